@@ -1,0 +1,183 @@
+//! The task's parameters, validated once.
+//!
+//! [`TaskConfig::paper`] is the paper's experimental setup; every field can be varied and
+//! [`TaskConfig::validate`] says what is wrong with a combination before any episode runs.
+
+use crate::geometry::Point;
+use crate::targets::TargetMotionSpec;
+use serde::{Deserialize, Serialize};
+
+/// How a diagonal action moves an agent (the paper does not say).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "kebab-case")]
+pub enum DiagonalMode {
+    /// `step` along each moving axis: a diagonal move covers `step * sqrt(2)` (default; the
+    /// paper encodes the two axes independently).
+    #[default]
+    PerAxis,
+    /// Every non-hold move covers exactly `step`.
+    Normalized,
+}
+
+/// Everything that defines one bridging task.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskConfig {
+    /// Agents' start positions ("base stations"); their count is N.
+    pub agent_starts: Vec<Point>,
+    /// Communication range of every node (paper: 0.25).
+    pub comm_range: f64,
+    /// Move length of agents and targets per decision (paper: 0.05).
+    pub step: f64,
+    /// Decisions per episode (paper: 100).
+    pub episode_steps: usize,
+    /// Targets are kept between these two distances apart (paper: 0.5 and 0.7).
+    pub target_min_sep: f64,
+    pub target_max_sep: f64,
+    pub diagonal: DiagonalMode,
+    /// The bonus awarded on every step with a T1-T2 path (paper: 100).
+    pub path_bonus: f64,
+    /// `U_T`, how the targets move.
+    pub target_motion: TargetMotionSpec,
+}
+
+/// A configuration that cannot define a task, with what would be accepted.
+/// (Display and Error are written by hand to keep this crate's dependencies to the random
+/// generator and serde.)
+#[derive(Debug, Clone, PartialEq)]
+pub enum ConfigError {
+    Invalid { field: &'static str, message: String },
+}
+
+impl std::fmt::Display for ConfigError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            ConfigError::Invalid { field, message } => write!(f, "{field}: {message}"),
+        }
+    }
+}
+
+impl std::error::Error for ConfigError {}
+
+fn invalid(field: &'static str, message: impl Into<String>) -> ConfigError {
+    ConfigError::Invalid { field, message: message.into() }
+}
+
+impl TaskConfig {
+    /// The paper's setup for `n` agents: N=3 starts at (0.1,0.42), (0.1,0.52), (0.1,0.62).
+    pub fn paper(n: usize) -> TaskConfig {
+        TaskConfig {
+            agent_starts: default_starts(n),
+            comm_range: 0.25,
+            step: 0.05,
+            episode_steps: 100,
+            target_min_sep: 0.5,
+            target_max_sep: 0.7,
+            diagonal: DiagonalMode::PerAxis,
+            path_bonus: 100.0,
+            target_motion: TargetMotionSpec::RandomWalk,
+        }
+    }
+
+    pub fn n_agents(&self) -> usize {
+        self.agent_starts.len()
+    }
+
+    /// Checks every field; a config that passes can run episodes without further checks.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        if self.agent_starts.is_empty() {
+            return Err(invalid("agents", "at least one agent is needed"));
+        }
+        if self.agent_starts.len() > 4096 {
+            return Err(invalid("agents", format!("{} agents: at most 4096 are supported", self.agent_starts.len())));
+        }
+        for p in &self.agent_starts {
+            if !p.is_finite() || !p.in_unit_square() {
+                return Err(invalid("agent_starts", format!("({}, {}) is outside the map [0,1]^2", p.x, p.y)));
+            }
+        }
+        if !(self.comm_range.is_finite() && self.comm_range > 0.0 && self.comm_range <= 1.5) {
+            return Err(invalid("comm_range", format!("{} is not in (0, 1.5]", self.comm_range)));
+        }
+        if !(self.step.is_finite() && self.step > 0.0 && self.step <= 0.5) {
+            return Err(invalid("step", format!("{} is not in (0, 0.5]", self.step)));
+        }
+        if self.episode_steps == 0 || self.episode_steps > 1_000_000 {
+            return Err(invalid("episode_steps", format!("{} is not in 1..=1000000", self.episode_steps)));
+        }
+        let (lo, hi) = (self.target_min_sep, self.target_max_sep);
+        if !(lo.is_finite() && hi.is_finite() && 0.0 <= lo && lo <= hi && hi <= std::f64::consts::SQRT_2) {
+            return Err(invalid(
+                "target_separation",
+                format!("[{lo}, {hi}] is not a range with 0 <= min <= max <= sqrt(2)"),
+            ));
+        }
+        if !self.path_bonus.is_finite() {
+            return Err(invalid("path_bonus", "must be a finite number"));
+        }
+        self.target_motion.validate()
+    }
+
+    /// The displacement of `action` for an agent (or a target moving on the same grid).
+    pub fn displacement(&self, action: crate::Action) -> Point {
+        let (dx, dy) = action.signs();
+        let mut d = Point::new(dx as f64 * self.step, dy as f64 * self.step);
+        if self.diagonal == DiagonalMode::Normalized && dx != 0 && dy != 0 {
+            d = d * std::f64::consts::FRAC_1_SQRT_2;
+        }
+        d
+    }
+}
+
+/// Start positions for `n` agents: the paper's three for `n = 3`; otherwise the same column
+/// x = 0.1, spaced 0.1 apart in y and centred on the paper's middle agent (y = 0.52), which
+/// reproduces the paper's layout for n = 3 and stays inside the map up to n = 10. Past that
+/// the column is compressed to fit in y in [0.02, 0.98].
+pub fn default_starts(n: usize) -> Vec<Point> {
+    if n == 0 {
+        return Vec::new();
+    }
+    let mut spacing = 0.1;
+    if (n - 1) as f64 * spacing > 0.96 {
+        spacing = 0.96 / (n - 1) as f64;
+    }
+    let half = (n - 1) as f64 * spacing / 2.0;
+    let lo = 0.02 + half;
+    let centre = 0.52_f64.clamp(lo, (0.98 - half).max(lo));
+    (0..n)
+        .map(|i| Point::new(0.1, round6(centre - half + i as f64 * spacing)))
+        .collect()
+}
+
+fn round6(v: f64) -> f64 {
+    (v * 1e6).round() / 1e6
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn three_agents_start_where_the_paper_puts_them() {
+        let s = default_starts(3);
+        assert_eq!(s, vec![Point::new(0.1, 0.42), Point::new(0.1, 0.52), Point::new(0.1, 0.62)]);
+    }
+
+    #[test]
+    fn starts_stay_inside_the_map_for_any_count() {
+        for n in 1..300 {
+            let s = default_starts(n);
+            assert_eq!(s.len(), n);
+            assert!(s.iter().all(|p| p.in_unit_square()), "n={n}");
+        }
+    }
+
+    #[test]
+    fn paper_config_is_valid_and_bad_range_is_refused() {
+        assert!(TaskConfig::paper(3).validate().is_ok());
+        let mut c = TaskConfig::paper(3);
+        c.comm_range = -1.0;
+        let e = c.validate().unwrap_err().to_string();
+        assert!(e.contains("comm_range"), "{e}");
+    }
+}

@@ -1,0 +1,90 @@
+//! The policy interface every decision maker implements, and the trivial policies.
+//!
+//! A policy receives the state and graph of one tick and fills one [`Decision`] per agent.
+//! Centralized baselines read the whole [`World`]; decentralized (learned) policies must
+//! build each agent's input from that agent's [`crate::Neighborhood`] only. A decision is a
+//! `Result` so that a policy can fail for one agent (a non-finite Q-value, a missed
+//! deadline) without failing the others: the controller then takes that agent's action from
+//! its fallback policy.
+
+use crate::action::{Action, ACTION_COUNT};
+use crate::config::TaskConfig;
+use crate::env::World;
+use crate::graph::Graph;
+use crate::rng::{derive_seed, purpose, TaskRng};
+
+/// Why a policy could not decide for an agent.
+#[derive(Debug, Clone, PartialEq)]
+pub enum PolicyFault {
+    /// The policy produced NaN or infinite values.
+    NonFinite,
+    /// The policy did not answer in time.
+    Deadline,
+    /// Any other failure, with a message for the operator.
+    Failed(String),
+}
+
+impl std::fmt::Display for PolicyFault {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PolicyFault::NonFinite => write!(f, "non-finite output"),
+            PolicyFault::Deadline => write!(f, "missed its deadline"),
+            PolicyFault::Failed(m) => write!(f, "{m}"),
+        }
+    }
+}
+
+impl std::error::Error for PolicyFault {}
+
+pub type Decision = Result<Action, PolicyFault>;
+
+pub trait Policy: Send {
+    /// The name shown in tables and reports.
+    fn name(&self) -> String;
+
+    /// Called at the start of every episode; `seed` identifies the scenario.
+    fn reset(&mut self, _seed: u64) {}
+
+    /// Decides for every agent: `out.len() == world.agents.len()`. Entries of inactive
+    /// agents are ignored.
+    fn decide(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]);
+}
+
+/// Every agent holds its position.
+#[derive(Debug, Clone, Default)]
+pub struct Hold;
+
+impl Policy for Hold {
+    fn name(&self) -> String {
+        "hold".into()
+    }
+    fn decide(&mut self, _: &TaskConfig, _: &World, _: &Graph, out: &mut [Decision]) {
+        out.fill(Ok(Action::HOLD));
+    }
+}
+
+/// Uniformly random actions, seeded per scenario.
+#[derive(Debug, Clone)]
+pub struct Random {
+    rng: TaskRng,
+}
+
+impl Default for Random {
+    fn default() -> Self {
+        Random { rng: TaskRng::new(0) }
+    }
+}
+
+impl Policy for Random {
+    fn name(&self) -> String {
+        "random".into()
+    }
+    fn reset(&mut self, seed: u64) {
+        self.rng = TaskRng::new(derive_seed(seed, 0, purpose::POLICY));
+    }
+    fn decide(&mut self, _: &TaskConfig, _: &World, _: &Graph, out: &mut [Decision]) {
+        for d in out.iter_mut() {
+            *d = Ok(Action::from_index(self.rng.below(ACTION_COUNT as u32) as usize).expect("index < 9"));
+        }
+    }
+}
