@@ -1,0 +1,1 @@
+//! Placeholder: the Python bindings (issue 5) are being built here.

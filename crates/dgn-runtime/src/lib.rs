@@ -1,0 +1,1 @@
+//! Placeholder: the learned-policy runtime (issue 5) is being built here.

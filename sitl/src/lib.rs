@@ -1,0 +1,1 @@
+//! Placeholder: the bundled SITL (issue 3) is being built here.
