@@ -1,0 +1,231 @@
+//! Many episodes of the bridging task stepped together, with observations written into flat
+//! row-major buffers (the layout of the numpy arrays the Python side builds on them).
+//!
+//! For `E` environments, `N` agents, `V = N + 2` nodes and neighborhood size `K`:
+//!
+//! | buffer | shape | meaning |
+//! |---|---|---|
+//! | features | `[E, V, 9]` f32 | `bridging::observation::node_features`, raw |
+//! | neighbors | `[E, V, K]` i32 | node `v`'s `Neighborhood` (self first, then ascending), padded with `v` |
+//! | mask | `[E, V, K]` u8 | 1 for a real member, 0 for padding |
+//! | adjacency | `[E, V, V]` u8 | 1 where an edge exists (no self loops) |
+//! | active | `[E, N]` u8 | agents still in the graph |
+//!
+//! A neighborhood larger than `K` keeps the node itself and its `K - 1` nearest neighbors
+//! (ties by node index), the same rule as the Rust policy runtime.
+
+use bridging::heuristic::RelayHeuristic;
+use bridging::observation::{node_features, Neighborhood, NODE_FEATURES};
+use bridging::{Action, ConfigError, Decision, Env, Graph, Policy, TaskConfig, World};
+
+/// Node `v`'s neighborhood truncated to at most `k` members: itself, then its nearest
+/// neighbors, listed in ascending node order.
+pub fn bounded_neighborhood(world: &World, graph: &Graph, v: usize, k: usize) -> Vec<usize> {
+    let mut members = Neighborhood::of(graph, v).members;
+    if members.len() > k {
+        let pos = world.node_positions();
+        let mut others: Vec<usize> = members[1..].to_vec();
+        others.sort_by(|&a, &b| pos[v].dist(pos[a]).total_cmp(&pos[v].dist(pos[b])).then(a.cmp(&b)));
+        others.truncate(k - 1);
+        others.sort_unstable();
+        members.truncate(1);
+        members.extend(others);
+    }
+    members
+}
+
+/// Rewards of one batched step.
+#[derive(Debug, Clone, Default)]
+pub struct StepBatch {
+    /// `reward.total` per environment.
+    pub reward: Vec<f32>,
+    /// `reward.linked` per environment.
+    pub linked: Vec<u8>,
+    /// `done` per environment.
+    pub done: Vec<u8>,
+    /// `reward.base` and `reward.centroid_penalty`, for diagnostics.
+    pub base: Vec<f32>,
+    pub centroid_penalty: Vec<f32>,
+}
+
+/// A batch of environments sharing one configuration.
+pub struct BatchEnv {
+    cfg: TaskConfig,
+    envs: Vec<Env>,
+    k: usize,
+}
+
+impl BatchEnv {
+    /// `n_envs` environments of `cfg`, seeded `0..n_envs` until [`BatchEnv::reset`];
+    /// neighborhoods padded (or truncated) to `k` members (`k >= 1`).
+    pub fn new(cfg: TaskConfig, n_envs: usize, k: usize) -> Result<BatchEnv, ConfigError> {
+        if k == 0 {
+            return Err(ConfigError::Invalid { field: "neighborhood_size", message: "must be at least 1".into() });
+        }
+        let envs = (0..n_envs as u64).map(|s| Env::new(cfg.clone(), s)).collect::<Result<Vec<_>, _>>()?;
+        Ok(BatchEnv { cfg, envs, k })
+    }
+
+    pub fn config(&self) -> &TaskConfig {
+        &self.cfg
+    }
+    pub fn n_envs(&self) -> usize {
+        self.envs.len()
+    }
+    pub fn n_agents(&self) -> usize {
+        self.cfg.n_agents()
+    }
+    pub fn n_nodes(&self) -> usize {
+        self.cfg.n_agents() + 2
+    }
+    pub fn neighborhood_size(&self) -> usize {
+        self.k
+    }
+    pub fn env(&self, i: usize) -> &Env {
+        &self.envs[i]
+    }
+    pub fn env_mut(&mut self, i: usize) -> &mut Env {
+        &mut self.envs[i]
+    }
+
+    /// Starts a new episode in every environment, `seeds[i]` for environment `i`.
+    pub fn reset(&mut self, seeds: &[u64]) {
+        assert_eq!(seeds.len(), self.envs.len(), "one seed per environment");
+        for (env, &s) in self.envs.iter_mut().zip(seeds) {
+            env.reset(s);
+        }
+    }
+
+    /// Applies `actions` (`[E, N]` action indices, row-major). An index outside 0..9 is
+    /// refused with the offending position.
+    pub fn step(&mut self, actions: &[u8]) -> Result<StepBatch, String> {
+        let (e, n) = (self.envs.len(), self.n_agents());
+        if actions.len() != e * n {
+            return Err(format!("expected {} actions ({e} envs x {n} agents), got {}", e * n, actions.len()));
+        }
+        let mut out = StepBatch::default();
+        let mut acts = vec![Action::HOLD; n];
+        for (i, env) in self.envs.iter_mut().enumerate() {
+            for (j, a) in acts.iter_mut().enumerate() {
+                let idx = actions[i * n + j] as usize;
+                *a = Action::from_index(idx)
+                    .ok_or_else(|| format!("action {idx} of env {i}, agent {j} is not in 0..=8"))?;
+            }
+            let o = env.step(&acts);
+            out.reward.push(o.reward.total as f32);
+            out.linked.push(o.reward.linked as u8);
+            out.done.push(o.done as u8);
+            out.base.push(o.reward.base as f32);
+            out.centroid_penalty.push(o.reward.centroid_penalty as f32);
+        }
+        Ok(out)
+    }
+
+    /// Writes the observation buffers described in the module docs. Each slice must have
+    /// exactly the length of its shape.
+    pub fn observe(&self, features: &mut [f32], neighbors: &mut [i32], mask: &mut [u8], adjacency: &mut [u8], active: &mut [u8]) {
+        let (v_n, k, n) = (self.n_nodes(), self.k, self.n_agents());
+        assert_eq!(features.len(), self.envs.len() * v_n * NODE_FEATURES);
+        assert_eq!(neighbors.len(), self.envs.len() * v_n * k);
+        assert_eq!(mask.len(), neighbors.len());
+        assert_eq!(adjacency.len(), self.envs.len() * v_n * v_n);
+        assert_eq!(active.len(), self.envs.len() * n);
+        for (i, env) in self.envs.iter().enumerate() {
+            let (world, graph) = (env.world(), env.graph());
+            for v in 0..v_n {
+                let f = node_features(world, v);
+                let base = (i * v_n + v) * NODE_FEATURES;
+                features[base..base + NODE_FEATURES].copy_from_slice(&f);
+                let members = bounded_neighborhood(world, graph, v, k);
+                let base = (i * v_n + v) * k;
+                for s in 0..k {
+                    let (idx, m) = match members.get(s) {
+                        Some(&u) => (u as i32, 1),
+                        None => (v as i32, 0),
+                    };
+                    neighbors[base + s] = idx;
+                    mask[base + s] = m;
+                }
+                let base = (i * v_n + v) * v_n;
+                adjacency[base..base + v_n].fill(0);
+                for &u in graph.neighbors(v) {
+                    adjacency[base + u as usize] = 1;
+                }
+            }
+            for j in 0..n {
+                active[i * n + j] = world.active[j] as u8;
+            }
+        }
+    }
+
+    /// The relay heuristic's action for every agent (`[E, N]`), e.g. for demonstrations.
+    pub fn heuristic_actions(&self) -> Vec<u8> {
+        let n = self.n_agents();
+        let mut out = Vec::with_capacity(self.envs.len() * n);
+        let mut d: Vec<Decision> = vec![Ok(Action::HOLD); n];
+        let mut h = RelayHeuristic;
+        for env in &self.envs {
+            h.decide(env.config(), env.world(), env.graph(), &mut d);
+            out.extend(d.iter().map(|x| x.as_ref().map(|a| a.index()).unwrap_or(Action::HOLD.index()) as u8));
+        }
+        out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn buffers(b: &BatchEnv) -> (Vec<f32>, Vec<i32>, Vec<u8>, Vec<u8>, Vec<u8>) {
+        let (e, v, k) = (b.n_envs(), b.n_nodes(), b.neighborhood_size());
+        (vec![0.0; e * v * 9], vec![0; e * v * k], vec![0; e * v * k], vec![0; e * v * v], vec![0; e * b.n_agents()])
+    }
+
+    #[test]
+    fn batched_steps_match_single_envs_step_for_step() {
+        let cfg = TaskConfig::paper(3);
+        let mut b = BatchEnv::new(cfg.clone(), 4, 5).unwrap();
+        let seeds = [11u64, 12, 13, 14];
+        b.reset(&seeds);
+        let mut singles: Vec<Env> = seeds.iter().map(|&s| Env::new(cfg.clone(), s).unwrap()).collect();
+        for t in 0..100u32 {
+            let acts: Vec<u8> = (0..12).map(|j| ((t as usize * 7 + j * 5) % 9) as u8).collect();
+            let r = b.step(&acts).unwrap();
+            for (i, env) in singles.iter_mut().enumerate() {
+                let a: Vec<Action> = acts[i * 3..i * 3 + 3].iter().map(|&x| Action::from_index(x as usize).unwrap()).collect();
+                let o = env.step(&a);
+                assert_eq!(r.reward[i], o.reward.total as f32);
+                assert_eq!(r.linked[i] == 1, o.reward.linked);
+                assert_eq!(b.env(i).world(), env.world());
+            }
+        }
+        assert!(b.step(&[9; 12]).is_err());
+    }
+
+    #[test]
+    fn neighborhoods_list_self_first_then_neighbors_and_mask_padding() {
+        let mut b = BatchEnv::new(TaskConfig::paper(3), 1, 5).unwrap();
+        b.reset(&[3]);
+        let (mut f, mut nb, mut m, mut adj, mut act) = buffers(&b);
+        b.observe(&mut f, &mut nb, &mut m, &mut adj, &mut act);
+        // The agents start 0.1 apart: agent 1 (the middle one) sees 0 and 2.
+        assert_eq!(&nb[5..8], &[1, 0, 2]);
+        assert_eq!(&m[5..10], &[1, 1, 1, 0, 0]);
+        assert_eq!(&nb[8..10], &[1, 1]);
+        assert_eq!(adj[5], 1);
+        assert_eq!(adj[5 + 1], 0);
+        assert_eq!(f[9 + 1], 2.0, "agent 1 has id 2");
+        assert_eq!(act, vec![1, 1, 1]);
+    }
+
+    #[test]
+    fn oversized_neighborhood_keeps_the_nearest() {
+        let mut b = BatchEnv::new(TaskConfig::paper(3), 1, 2).unwrap();
+        b.reset(&[3]);
+        let (mut f, mut nb, mut m, mut adj, mut act) = buffers(&b);
+        b.observe(&mut f, &mut nb, &mut m, &mut adj, &mut act);
+        // Agent 0 (y = 0.42) sees agent 1 (0.1 away) and agent 2 (0.2 away): it keeps 1.
+        assert_eq!(&nb[0..2], &[0, 1]);
+        assert_eq!(&m[0..2], &[1, 1]);
+    }
+}
