@@ -88,3 +88,84 @@ impl Policy for Random {
         }
     }
 }
+
+/// A policy whose unusable per-agent decisions are replaced by a fallback policy's, with a
+/// count of how often that happened. The fallback runs only on ticks that need it.
+pub struct WithFallback {
+    pub primary: Box<dyn Policy>,
+    pub fallback: Box<dyn Policy>,
+    /// Agent-decisions taken from the fallback since the last reset, by fault.
+    pub fallbacks: Vec<(usize, PolicyFault)>,
+    scratch: Vec<Decision>,
+}
+
+impl WithFallback {
+    pub fn new(primary: Box<dyn Policy>, fallback: Box<dyn Policy>) -> Self {
+        WithFallback { primary, fallback, fallbacks: Vec::new(), scratch: Vec::new() }
+    }
+
+    /// Replaces every `Err` in `out` (for active agents) by the fallback's decision.
+    pub fn repair(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]) {
+        let needs = out.iter().enumerate().any(|(i, d)| d.is_err() && world.active[i]);
+        if !needs {
+            return;
+        }
+        self.scratch.clear();
+        self.scratch.resize(out.len(), Ok(Action::HOLD));
+        self.fallback.decide(cfg, world, graph, &mut self.scratch);
+        for (i, d) in out.iter_mut().enumerate() {
+            if let Err(fault) = d {
+                if world.active[i] {
+                    self.fallbacks.push((i, fault.clone()));
+                }
+                *d = match &self.scratch[i] {
+                    Ok(a) => Ok(*a),
+                    Err(_) => Ok(Action::HOLD),
+                };
+            }
+        }
+    }
+}
+
+impl Policy for WithFallback {
+    fn name(&self) -> String {
+        format!("{}+{}", self.primary.name(), self.fallback.name())
+    }
+    fn reset(&mut self, seed: u64) {
+        self.primary.reset(seed);
+        self.fallback.reset(seed);
+        self.fallbacks.clear();
+    }
+    fn decide(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]) {
+        self.primary.decide(cfg, world, graph, out);
+        self.repair(cfg, world, graph, out);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Env;
+
+    struct Broken;
+    impl Policy for Broken {
+        fn name(&self) -> String {
+            "broken".into()
+        }
+        fn decide(&mut self, _: &TaskConfig, _: &World, _: &Graph, out: &mut [Decision]) {
+            out.fill(Ok(Action::from_index(0).unwrap()));
+            out[1] = Err(PolicyFault::NonFinite);
+        }
+    }
+
+    #[test]
+    fn fallback_replaces_only_the_faulty_agent_and_counts_it() {
+        let cfg = TaskConfig::paper(3);
+        let env = Env::new(cfg.clone(), 1).unwrap();
+        let mut p = WithFallback::new(Box::new(Broken), Box::new(Hold));
+        let mut out = vec![Ok(Action::HOLD); 3];
+        p.decide(&cfg, env.world(), env.graph(), &mut out);
+        assert_eq!(out, vec![Ok(Action::from_index(0).unwrap()), Ok(Action::HOLD), Ok(Action::from_index(0).unwrap())]);
+        assert_eq!(p.fallbacks, vec![(1, PolicyFault::NonFinite)]);
+    }
+}

@@ -1,0 +1,214 @@
+//! Command-line interface: raw flags (clap), validated once, dispatched to the library.
+//!
+//! Every command returns an exit code from the contract in `main.rs`; nothing below
+//! `main` calls `process::exit`, so every command's clean-up runs.
+
+use crate::eval::{self, Plan};
+use crate::{plot, policies};
+use anyhow::Context;
+use bridging::TaskConfig;
+use clap::{Args, Parser, Subcommand};
+use std::path::{Path, PathBuf};
+use swarm_mission::Mission;
+
+pub const EXIT_OK: u8 = 0;
+pub const EXIT_RUNTIME: u8 = 1;
+pub const EXIT_INVALID: u8 = 2;
+pub const EXIT_POLICY: u8 = 3;
+
+#[derive(Parser, Debug)]
+#[command(name = "swarmctl", version, about = "MAVLink ground-control swarm controller for dynamic network bridging")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Evaluate policies on the paper's protocol: seeded scenarios, coverage and return.
+    Eval(EvalArgs),
+    /// Mission file tools.
+    #[command(subcommand)]
+    Mission(MissionCommand),
+}
+
+#[derive(Subcommand, Debug)]
+pub enum MissionCommand {
+    /// Validate mission files: exit 0 when valid, 2 with FILE:LINE:COLUMN errors otherwise.
+    Check {
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+    },
+}
+
+/// Policies `swarmctl eval` compares when none is named.
+pub const DEFAULT_EVAL_POLICIES: [&str; 5] = ["heuristic", "heuristic-paper", "heuristic-paper-literal", "random", "hold"];
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// A built-in policy (heuristic, heuristic-paper, heuristic-paper-literal, random, hold)
+    /// or a policy bundle directory; repeat to compare. Default: every built-in.
+    #[arg(long = "policy", value_name = "NAME_OR_BUNDLE")]
+    pub policies: Vec<String>,
+    /// Per-agent fallback for decisions a policy cannot make (default: hold).
+    #[arg(long, value_name = "NAME")]
+    pub fallback: Option<String>,
+    /// Number of seeded scenarios (the paper: 100).
+    #[arg(long, default_value_t = 100)]
+    pub episodes: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Number of agents (the paper: 3).
+    #[arg(long, default_value_t = 3)]
+    pub agents: usize,
+    /// Take the task (agents' bases, range, step, episode length, target motion) from a mission file.
+    #[arg(long, value_name = "FILE", conflicts_with = "agents")]
+    pub mission: Option<PathBuf>,
+    /// Print the results as JSON on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Write SVG figures (trajectories per policy, coverage comparison) into DIR.
+    #[arg(long, value_name = "DIR")]
+    pub plots: Option<PathBuf>,
+}
+
+pub fn main() -> u8 {
+    let cli = match Cli::try_parse() {
+        Ok(c) => c,
+        Err(e) => {
+            let _ = e.print();
+            return if e.use_stderr() { EXIT_INVALID } else { EXIT_OK };
+        }
+    };
+    run(cli)
+}
+
+pub fn run(cli: Cli) -> u8 {
+    match cli.command {
+        Command::Eval(args) => eval_cmd(args),
+        Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
+    }
+}
+
+fn mission_check(files: &[PathBuf]) -> u8 {
+    let mut code = EXIT_OK;
+    for f in files {
+        match Mission::load(f) {
+            Ok(m) => println!(
+                "{}: ok ({} agents, targets {} and {}, policy {:?})",
+                f.display(),
+                m.agents.len(),
+                m.targets[0].id,
+                m.targets[1].id,
+                m.policy
+            ),
+            Err(e) => {
+                eprintln!("{e}");
+                code = EXIT_INVALID;
+            }
+        }
+    }
+    code
+}
+
+fn eval_cmd(args: EvalArgs) -> u8 {
+    // Validate everything before any work.
+    if args.episodes == 0 {
+        eprintln!("swarmctl eval: --episodes must be at least 1");
+        return EXIT_INVALID;
+    }
+    let task = match &args.mission {
+        Some(path) => match Mission::load(path) {
+            Ok(m) => m.task,
+            Err(e) => {
+                eprintln!("{e}");
+                return EXIT_INVALID;
+            }
+        },
+        None => {
+            if args.agents == 0 || args.agents > 4096 {
+                eprintln!("swarmctl eval: --agents {} is not in 1..=4096", args.agents);
+                return EXIT_INVALID;
+            }
+            TaskConfig::paper(args.agents)
+        }
+    };
+    if let Err(e) = task.validate() {
+        eprintln!("swarmctl eval: invalid task: {e}");
+        return EXIT_INVALID;
+    }
+    let names: Vec<String> = if args.policies.is_empty() {
+        DEFAULT_EVAL_POLICIES.iter().map(|s| s.to_string()).collect()
+    } else {
+        args.policies.clone()
+    };
+    let mut loaded = Vec::new();
+    for name in &names {
+        let primary = match policies::load(name, &task) {
+            Ok(p) => p,
+            Err(e) => {
+                eprintln!("swarmctl eval: {e}");
+                return EXIT_POLICY;
+            }
+        };
+        loaded.push(match &args.fallback {
+            None => primary,
+            Some(f) => match policies::load(f, &task) {
+                Ok(fb) => Box::new(bridging::policy::WithFallback::new(primary, fb)),
+                Err(e) => {
+                    eprintln!("swarmctl eval: fallback: {e}");
+                    return EXIT_POLICY;
+                }
+            },
+        });
+    }
+    let plan = Plan { task: task.clone(), episodes: args.episodes, seed: args.seed, record: if args.plots.is_some() { 3 } else { 0 } };
+    let total = (plan.episodes * loaded.len()) as u64;
+    let bar = indicatif::ProgressBar::with_draw_target(Some(total), indicatif::ProgressDrawTarget::stderr());
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_prefix("eval");
+    let report = eval::evaluate(&plan, loaded, || bar.inc(1));
+    bar.finish_and_clear();
+
+    if let Some(dir) = &args.plots {
+        if let Err(e) = write_plots(dir, &report, &task) {
+            eprintln!("swarmctl eval: {e:#}");
+            return EXIT_RUNTIME;
+        }
+    }
+    if args.json {
+        match serde_json::to_string(&report) {
+            Ok(s) => println!("{s}"),
+            Err(e) => {
+                eprintln!("swarmctl eval: cannot encode the report: {e}");
+                return EXIT_RUNTIME;
+            }
+        }
+    } else {
+        print!("{}", eval::format_table(&report, &task));
+        if let Some(dir) = &args.plots {
+            println!("\nfigures written to {}", dir.display());
+        }
+    }
+    EXIT_OK
+}
+
+fn file_name_of(policy: &str) -> String {
+    policy.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
+}
+
+fn write_plots(dir: &Path, report: &eval::Report, task: &TaskConfig) -> anyhow::Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("cannot create the plot directory {}", dir.display()))?;
+    for r in &report.results {
+        let eps: Vec<(usize, &eval::Episode)> = r.episodes.iter().enumerate().filter(|(_, e)| e.trajectory.is_some()).collect();
+        let path = dir.join(format!("trajectories-{}.svg", file_name_of(&r.policy)));
+        std::fs::write(&path, plot::trajectories(&r.policy, &eps, task)).with_context(|| format!("cannot write {}", path.display()))?;
+    }
+    let path = dir.join("coverage.svg");
+    std::fs::write(&path, plot::coverage(report)).with_context(|| format!("cannot write {}", path.display()))?;
+    Ok(())
+}

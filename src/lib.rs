@@ -1,0 +1,16 @@
+//! # swarmctl: a MAVLink ground-control swarm controller for dynamic network bridging
+//!
+//! The library behind the `swarmctl` binary. The task model (graph, reward, targets,
+//! baselines, oracle) is the pure `bridging` crate; mission files are `swarm-mission`. This
+//! crate holds what the commands do:
+//!
+//! * [`cli`]: argument parsing (raw flags, validated once) and dispatch, the exit-code
+//!   contract.
+//! * [`policies`]: turns a policy name or bundle path into a [`bridging::Policy`].
+//! * [`eval`]: the paper's evaluation protocol over seeded scenarios, with the oracle bound.
+//! * [`plot`]: SVG figures of trajectories and coverage.
+
+pub mod cli;
+pub mod eval;
+pub mod plot;
+pub mod policies;
