@@ -95,7 +95,7 @@ fn mission_check(files: &[PathBuf]) -> u8 {
     for f in files {
         match Mission::load(f) {
             Ok(m) => println!(
-                "{}: ok ({} agents, targets {} and {}, policy {:?})",
+                "{}: ok ({} agents, targets {} and {}, policy {})",
                 f.display(),
                 m.agents.len(),
                 m.targets[0].id,

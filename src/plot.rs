@@ -42,6 +42,7 @@ pub fn trajectories(policy: &str, episodes: &[(usize, &Episode)], task: &TaskCon
         let oy = pad;
         let map = |p: Point| (ox + p.x * panel, oy + (1.0 - p.y) * panel);
         let _ = writeln!(s, r##"<rect x="{ox}" y="{oy}" width="{panel}" height="{panel}" fill="#fafafa" stroke="#333"/>"##);
+        let _ = writeln!(s, r#"<clipPath id="map{k}"><rect x="{ox}" y="{oy}" width="{panel}" height="{panel}"/></clipPath><g clip-path="url(#map{k})">"#);
         let covered = ep.linked.iter().filter(|&&l| l).count();
         let _ = writeln!(
             s,
@@ -81,6 +82,7 @@ pub fn trajectories(policy: &str, episodes: &[(usize, &Episode)], task: &TaskCon
             let _ = writeln!(s, r#"<circle cx="{ex:.1}" cy="{ey:.1}" r="4" fill="{color}"/>"#);
             let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" fill="{color}">A{}</text>"#, ex + 5.0, ey + 12.0, i + 1);
         }
+        s.push_str("</g>\n");
     }
     s.push_str("</svg>\n");
     s

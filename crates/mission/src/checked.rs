@@ -67,6 +67,15 @@ pub enum PolicyRef {
     Bundle(PathBuf),
 }
 
+impl std::fmt::Display for PolicyRef {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            PolicyRef::Builtin(name) => write!(f, "{name}"),
+            PolicyRef::Bundle(path) => write!(f, "{}", path.display()),
+        }
+    }
+}
+
 impl PolicyRef {
     /// Parses `s`; relative bundle paths are taken relative to `base_dir`.
     pub fn parse(s: &str, base_dir: &Path) -> Result<PolicyRef, String> {

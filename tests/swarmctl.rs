@@ -1,0 +1,214 @@
+//! Integration tests of the `swarmctl` binary, one test binary for the whole CLI.
+//!
+//! Modules:
+//! - `eval`: the evaluation's JSON shape, reproducibility, plots, argument errors.
+//! - `mission_check`: every kind of bad mission gets exit 2 and `FILE:LINE:COLUMN: ...`.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn swarmctl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_swarmctl")).args(args).output().expect("swarmctl runs")
+}
+
+fn repo() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// A fresh scratch directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("swarmctl-test-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+mod eval {
+    use super::*;
+
+    #[test]
+    fn json_has_the_documented_shape() {
+        let out = swarmctl(&["eval", "--episodes", "5", "--policy", "heuristic", "--policy", "hold", "--json"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is JSON");
+        assert_eq!(v["episodes"], 5);
+        assert_eq!(v["seed"], 0);
+        assert_eq!(v["agents"], 3);
+        assert!(v["oracle_bound_pct"]["mean"].is_number() && v["oracle_bound_pct"]["std"].is_number());
+        let results = v["results"].as_array().unwrap();
+        assert_eq!(results.len(), 2);
+        assert_eq!(results[0]["policy"], "heuristic");
+        for r in results {
+            for k in ["coverage_pct", "return"] {
+                assert!(r[k]["mean"].is_number() && r[k]["std"].is_number(), "{k} in {r}");
+            }
+        }
+        let heuristic = results[0]["coverage_pct"]["mean"].as_f64().unwrap();
+        let bound = v["oracle_bound_pct"]["mean"].as_f64().unwrap();
+        assert!(heuristic <= bound + 1e-9, "heuristic {heuristic} above the bound {bound}");
+    }
+
+    #[test]
+    fn same_seed_same_numbers_other_seed_other_numbers() {
+        let run = |seed: &str| swarmctl(&["eval", "--episodes", "8", "--seed", seed, "--json"]).stdout;
+        assert_eq!(run("3"), run("3"));
+        assert_ne!(run("3"), run("4"));
+    }
+
+    #[test]
+    fn the_literal_reading_of_algorithm_1_cannot_bridge_and_the_interior_one_can() {
+        let out = swarmctl(&["eval", "--episodes", "20", "--policy", "heuristic-paper", "--policy", "heuristic-paper-literal", "--json"]);
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        let interior = v["results"][0]["coverage_pct"]["mean"].as_f64().unwrap();
+        let literal = v["results"][1]["coverage_pct"]["mean"].as_f64().unwrap();
+        assert!(interior > 50.0 && literal < 10.0, "interior {interior}, literal {literal}");
+    }
+
+    #[test]
+    fn plots_are_written_as_svg() {
+        let dir = scratch("plots");
+        let out = swarmctl(&["eval", "--episodes", "3", "--policy", "heuristic", "--plots", dir.to_str().unwrap()]);
+        assert!(out.status.success());
+        for f in ["coverage.svg", "trajectories-heuristic.svg"] {
+            let text = std::fs::read_to_string(dir.join(f)).unwrap();
+            assert!(text.starts_with("<svg") && text.trim_end().ends_with("</svg>"), "{f}");
+        }
+        let traj = std::fs::read_to_string(dir.join("trajectories-heuristic.svg")).unwrap();
+        assert_eq!(traj.matches("scenario ").count(), 3, "three episodes drawn");
+    }
+
+    #[test]
+    fn a_mission_file_sets_the_task() {
+        let m = repo().join("missions/paper-5-agents.yaml");
+        let out = swarmctl(&["eval", "--episodes", "2", "--policy", "heuristic", "--mission", m.to_str().unwrap(), "--json"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["agents"], 5);
+    }
+
+    #[test]
+    fn unknown_policy_exits_3_and_names_the_choices() {
+        let out = swarmctl(&["eval", "--episodes", "1", "--policy", "no-such-policy"]);
+        assert_eq!(out.status.code(), Some(3));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("no-such-policy") && err.contains("heuristic-paper"), "{err}");
+        assert!(out.stdout.is_empty());
+    }
+
+    #[test]
+    fn bad_arguments_exit_2() {
+        assert_eq!(swarmctl(&["eval", "--episodes", "0"]).status.code(), Some(2));
+        assert_eq!(swarmctl(&["eval", "--agents", "0"]).status.code(), Some(2));
+        assert_eq!(swarmctl(&["eval", "--episodes", "many"]).status.code(), Some(2));
+        assert_eq!(swarmctl(&["frobnicate"]).status.code(), Some(2));
+    }
+}
+
+mod mission_check {
+    use super::*;
+
+    const GOOD: &str = include_str!("../missions/paper-3-agents.yaml");
+
+    /// Writes `text` as a mission and checks it; returns (exit code, stderr, path).
+    fn check(name: &str, text: &str) -> (Option<i32>, String, PathBuf) {
+        let path = scratch(name).join("mission.yaml");
+        std::fs::write(&path, text).unwrap();
+        let out = swarmctl(&["mission", "check", path.to_str().unwrap()]);
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned(), path)
+    }
+
+    fn line_of(text: &str, needle: &str) -> usize {
+        text.lines().position(|l| l.contains(needle)).expect("needle in mission") + 1
+    }
+
+    fn assert_points_at(err: &str, path: &Path, line: usize, what: &str) {
+        let prefix = format!("{}:{}:", path.display(), line);
+        assert!(err.starts_with(&prefix), "expected `{prefix}...`, got: {err}");
+        assert!(err.contains(what), "expected `{what}` in: {err}");
+    }
+
+    #[test]
+    fn shipped_missions_are_valid() {
+        for m in ["paper-3-agents.yaml", "paper-5-agents.yaml", "field-deployment.yaml"] {
+            let out = swarmctl(&["mission", "check", repo().join("missions").join(m).to_str().unwrap()]);
+            assert!(out.status.success(), "{m}: {}", String::from_utf8_lossy(&out.stderr));
+        }
+    }
+
+    #[test]
+    fn bad_yaml_is_refused_with_its_position() {
+        let text = GOOD.replace("  size_m: [300.0, 300.0]", "  size_m: [300.0, 300.0\n  oops: {");
+        let (code, err, path) = check("bad-yaml", &text);
+        assert_eq!(code, Some(2));
+        assert!(err.starts_with(&format!("{}:", path.display())), "{err}");
+        let pos: Vec<&str> = err.splitn(4, ':').collect();
+        assert!(pos[1].parse::<usize>().is_ok() && pos[2].parse::<usize>().is_ok(), "{err}");
+    }
+
+    #[test]
+    fn an_unknown_field_is_refused_and_the_known_ones_are_listed() {
+        let text = GOOD.replace("end_action: rtl", "end_action: rtl\nwind_speed: 3");
+        let (code, err, path) = check("unknown-field", &text);
+        assert_eq!(code, Some(2));
+        assert_points_at(&err, &path, line_of(&text, "wind_speed"), "unknown field `wind_speed`");
+        assert!(err.contains("expected one of"), "{err}");
+    }
+
+    #[test]
+    fn a_value_out_of_range_is_refused_with_the_accepted_range() {
+        let text = GOOD.replace("comm_range: 0.25 ", "comm_range: 7.0  ");
+        let (code, err, path) = check("out-of-range", &text);
+        assert_eq!(code, Some(2));
+        assert_points_at(&err, &path, line_of(&text, "comm_range: 7.0"), "not in (0, 1.5]");
+
+        let text = GOOD.replace("{sysid: 3, link: sim", "{sysid: 300, link: sim");
+        let (_, err, path) = check("sysid-range", &text);
+        assert_points_at(&err, &path, line_of(&text, "sysid: 300"), "1..=254");
+    }
+
+    #[test]
+    fn a_duplicate_sysid_is_refused_naming_the_first_user() {
+        let text = GOOD.replace("{sysid: 3, link: sim", "{sysid: 2, link: sim");
+        let (code, err, path) = check("duplicate", &text);
+        assert_eq!(code, Some(2));
+        assert_points_at(&err, &path, line_of(&text, "base: [0.1, 0.62]"), "duplicate sysid 2: agents[1]");
+
+        let text = GOOD.replace("{sysid: 102, link: sim}", "{sysid: 1, link: sim}");
+        let (_, err, path) = check("duplicate-target", &text);
+        assert_points_at(&err, &path, line_of(&text, "{sysid: 1, link: sim}"), "duplicate sysid 1");
+    }
+
+    #[test]
+    fn a_base_outside_the_geofence_is_refused() {
+        let text = GOOD.replace("  max: [1.0, 1.0]", "  max: [0.05, 1.0]").replace("  min: [0.0, 0.0]", "  min: [0.0, 0.0]");
+        let (code, err, path) = check("geofence", &text);
+        assert_eq!(code, Some(2));
+        assert_points_at(&err, &path, line_of(&text, "base: [0.1, 0.42]"), "outside the geofence");
+    }
+
+    #[test]
+    fn a_bad_link_is_refused_with_the_accepted_forms() {
+        let text = GOOD.replace("{sysid: 2, link: sim", "{sysid: 2, link: \"udp:localhost\"");
+        let (code, err, path) = check("bad-link", &text);
+        assert_eq!(code, Some(2));
+        assert_points_at(&err, &path, line_of(&text, "udp:localhost"), "udpin:HOST:PORT");
+    }
+
+    #[test]
+    fn a_missing_file_is_refused() {
+        let path = scratch("missing").join("nope.yaml");
+        let out = swarmctl(&["mission", "check", path.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.starts_with(&format!("{}:1:1: cannot read", path.display())), "{err}");
+    }
+
+    #[test]
+    fn one_bad_file_among_good_ones_fails_the_check() {
+        let good = repo().join("missions/paper-3-agents.yaml");
+        let (_, _, bad) = check("mixed", "map: 3\n");
+        let out = swarmctl(&["mission", "check", good.to_str().unwrap(), bad.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2));
+        assert!(String::from_utf8_lossy(&out.stdout).contains("ok"));
+    }
+}
