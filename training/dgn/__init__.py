@@ -1,0 +1,1 @@
+"""DGN for dynamic network bridging: model, replay, training, export (see training/README.md)."""

@@ -1,0 +1,187 @@
+"""Export a checkpoint as a policy bundle: ONNX models, manifest, golden vectors.
+
+    python -m dgn.export --checkpoint RUN/best.pt --out policies/dgn [--run-dir RUN]
+
+Bundle (format version 1, read by crates/dgn-runtime):
+- ``encoder.onnx``: ``features [1,K,9]`` (normalized as the manifest says), ``mask [1,K]``
+  -> ``latent [1,H]``. Every node (agents and targets) runs it on its own neighborhood.
+- ``agent.onnx``: ``latents [1,K,H]`` (self first, then neighbors), ``mask [1,K]``,
+  ``h [1,L]``, ``c [1,L]`` -> ``q [1,9]``, ``h_out [1,L]``, ``c_out [1,L]``.
+- ``manifest.json``: format, feature layout and normalization, K, action map, the task it was
+  trained for (comm range, step), training config, seed, commit, demonstrations used.
+- ``golden.json``: inputs and PyTorch outputs of both models, and a greedy episode prefix.
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import os
+import platform
+import shutil
+
+import numpy as np
+import torch
+from torch import nn
+
+import bridging_py as bp
+
+from .model import DGN, N_ACTIONS, NODE_FEATURES, normalization_for
+from .train import git_commit, to_t
+
+FORMAT = "swarmctl-dgn"
+FORMAT_VERSION = 1
+OPSET = 17
+GOLDEN_EPISODE_STEPS = 40
+
+
+class EncoderExport(nn.Module):
+    def __init__(self, m: DGN):
+        super().__init__()
+        self.enc = m.encoder
+
+    def forward(self, features, mask):
+        return self.enc.forward_normalized(features, mask)
+
+
+class AgentExport(nn.Module):
+    def __init__(self, m: DGN):
+        super().__init__()
+        self.agent = m.agent
+
+    def forward(self, latents, mask, h, c):
+        return self.agent(latents, mask, h, c)
+
+
+def rounded(a) -> list:
+    return np.asarray(a, dtype=np.float64).round(8).tolist()
+
+
+def golden_vectors(model: DGN, k: int, n: int, seed: int = 4242) -> dict:
+    """Real inputs from a greedy episode, with the batched PyTorch model's outputs."""
+    offset, scale = normalization_for(n)
+    offset, scale = np.array(offset, np.float32), np.array(scale, np.float32)
+    env = bp.VecEnv(1, n_agents=n, neighborhood_size=k)
+    scenario = bp.derive_seed(seed, 0, 0)
+    obs = env.reset([scenario])
+    state = model.initial_state(n)
+    encoder_cases, agent_cases, steps = [], [], []
+    with torch.no_grad():
+        for t in range(GOLDEN_EPISODE_STEPS):
+            ft, nb, mk = to_t(obs.features, obs.neighbors, obs.mask)
+            # Per-node calls, as the runtime makes them (padding: zero features / latents).
+            if t in (0, 10, 25, 39):
+                lat = []
+                for v in range(n + 2):
+                    m = obs.mask[0, v].astype(np.float32)
+                    raw = obs.features[0][obs.neighbors[0, v]] * m[:, None]
+                    norm = ((raw - offset) * scale) * m[:, None]
+                    out = model.encoder.forward_normalized(torch.from_numpy(norm[None]).float(), torch.from_numpy(m[None]))
+                    lat.append(out[0].numpy())
+                    encoder_cases.append({"raw_features": rounded(raw), "mask": m.tolist(), "latent": rounded(out[0])})
+                for i in range(n):
+                    m = obs.mask[0, i].astype(np.float32)
+                    L = np.stack([lat[u] for u in obs.neighbors[0, i]]) * m[:, None]
+                    h, c = state[0][i:i + 1], state[1][i:i + 1]
+                    q, h2, c2 = model.agent(torch.from_numpy(L[None]).float(), torch.from_numpy(m[None]), h, c)
+                    agent_cases.append({"latents": rounded(L), "mask": m.tolist(), "h": rounded(h[0]), "c": rounded(c[0]),
+                                        "q": rounded(q[0]), "h_out": rounded(h2[0]), "c_out": rounded(c2[0])})
+            q, state = model.act_step(ft, nb, mk, state)
+            a = q.argmax(-1).numpy()
+            steps.append({"t": t, "q": rounded(q[0]), "actions": a[0].tolist()})
+            obs = env.step(a).obs
+    return {"tolerance": 1e-4, "encoder": encoder_cases, "agent": agent_cases,
+            "episode": {"n_agents": n, "env_seed": scenario, "note": "Env::new(TaskConfig::paper(n), env_seed); greedy actions",
+                        "steps": steps}}
+
+
+def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_path: str | None = None,
+                  evaluation: dict | None = None) -> str:
+    ck = torch.load(checkpoint, weights_only=False)
+    cfg = ck["cfg"]
+    n = cfg["task"]["n_agents"]
+    mc = cfg["model"]
+    model = DGN(n, mc["hidden"], mc["heads"], mc["lstm"])
+    model.load_state_dict(ck["online"])
+    model.eval()
+    k, H, L = n + 2, mc["hidden"], mc["lstm"]
+    os.makedirs(out, exist_ok=True)
+    f = torch.zeros(1, k, NODE_FEATURES)
+    m = torch.ones(1, k)
+    torch.onnx.export(EncoderExport(model), (f, m), os.path.join(out, "encoder.onnx"), input_names=["features", "mask"],
+                      output_names=["latent"], opset_version=OPSET, dynamo=False)
+    lat, h, c = torch.zeros(1, k, H), torch.zeros(1, L), torch.zeros(1, L)
+    torch.onnx.export(AgentExport(model), (lat, m, h, c), os.path.join(out, "agent.onnx"),
+                      input_names=["latents", "mask", "h", "c"], output_names=["q", "h_out", "c_out"], opset_version=OPSET,
+                      dynamo=False)
+    env = bp.VecEnv(1, n_agents=n)
+    task = env.config
+    offset, scale = normalization_for(n)
+    demo = cfg.get("demonstrations", {})
+    manifest = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "name": "dgn",
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "node_features": {
+            "names": list(bp.FEATURE_NAMES),
+            "normalization": "normalized[j] = (raw[j] - offset[j]) * scale[j]; padding slots are all zeros",
+            "offset": offset,
+            "scale": scale,
+        },
+        "neighborhood": {"size": k, "order": "self first, then neighbors in ascending node order",
+                         "overflow": "keep self and the size-1 nearest neighbors (ties: lower node index)"},
+        "actions": {"count": N_ACTIONS, "encoding": "index = 3*ix + iy, ix/iy in {0: backward, 1: hold, 2: forward}",
+                    "hold": 4, "signs": [[i // 3 - 1, i % 3 - 1] for i in range(N_ACTIONS)]},
+        "task": {"n_agents": n, "comm_range": task["comm_range"], "step": task["step"],
+                 "episode_steps": task["episode_steps"], "diagonal": task["diagonal"]},
+        "models": {
+            "encoder": {"file": "encoder.onnx", "opset": OPSET,
+                        "inputs": [{"name": "features", "shape": [1, k, NODE_FEATURES]}, {"name": "mask", "shape": [1, k]}],
+                        "outputs": [{"name": "latent", "shape": [1, H]}]},
+            "agent": {"file": "agent.onnx", "opset": OPSET,
+                      "inputs": [{"name": "latents", "shape": [1, k, H]}, {"name": "mask", "shape": [1, k]},
+                                 {"name": "h", "shape": [1, L]}, {"name": "c", "shape": [1, L]}],
+                      "outputs": [{"name": "q", "shape": [1, N_ACTIONS]}, {"name": "h_out", "shape": [1, L]},
+                                  {"name": "c_out", "shape": [1, L]}]},
+        },
+        "recurrent_state": {"size": L, "initial": "zeros", "reset": "every episode", "per": "agent"},
+        "training": {
+            "command": f"python -m dgn.train --config {os.path.relpath(config_path) if config_path else '?'} --seed {ck['seed']} --run-dir RUN --export OUT",
+            "seed": ck["seed"], "config": cfg, "git_commit": git_commit(),
+            "episodes": ck.get("episodes"), "updates": ck.get("updates"), "minutes": ck.get("minutes"),
+            "validation": ck.get("validation"),
+            "demonstrations": (f"{demo.get('episodes')} episodes of the centralized relay heuristic (bridging::heuristic::RelayHeuristic), "
+                               f"{demo.get('pretrain_updates')} pretraining updates on them, then a share of each batch "
+                               f"decaying {demo.get('ratio_start')} -> {demo.get('ratio_end')}; supervised loss on the demonstrated "
+                               f"actions: {demo.get('loss', 'margin')} (weight {demo.get('weight')}) added to the TD loss") if demo.get("episodes", 0) > 0 else "none",
+            "torch": torch.__version__, "python": platform.python_version(),
+        },
+    }
+    if evaluation is not None:
+        manifest["evaluation"] = evaluation
+    golden = golden_vectors(model, k, n)
+    with open(os.path.join(out, "manifest.json"), "w") as fo:
+        json.dump(manifest, fo, indent=2)
+        fo.write("\n")
+    with open(os.path.join(out, "golden.json"), "w") as fo:
+        json.dump(golden, fo)
+    if run_dir and os.path.exists(os.path.join(run_dir, "learning_curve.png")):
+        shutil.copy(os.path.join(run_dir, "learning_curve.png"), os.path.join(out, "learning_curve.png"))
+    print(f"bundle written to {out}")
+    return out
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--checkpoint", required=True)
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--run-dir", default=None)
+    ap.add_argument("--config", default=None)
+    args = ap.parse_args(argv)
+    export_bundle(args.checkpoint, args.out, run_dir=args.run_dir, config_path=args.config)
+
+
+if __name__ == "__main__":
+    main()

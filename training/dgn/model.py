@@ -1,0 +1,187 @@
+"""The DGN network, split where the paper splits it across the radio link.
+
+- :class:`Encoder` (every node, agents and targets): node encoder + first multi-head graph
+  attention layer over the node's own one-hop neighborhood. Its output ``h1`` is the latent a
+  node shares with its neighbors.
+- :class:`AgentCore` (agents only): second attention layer over the neighbors' ``h1``, one LSTM
+  cell (written as explicit matmuls so the ONNX export has no LSTM op), dueling head.
+
+Neighborhoods have a fixed size ``K`` with a mask (1 = real member, member 0 = the node
+itself). Masked members get an additive -1e9 attention score, i.e. weight exactly 0, so padding
+never changes an output. The same modules run batched over ``[..., K, F]`` in training and with
+batch 1 in the exported models.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+NODE_FEATURES = 9
+N_ACTIONS = 9
+# Feature columns 2, 3 are the node's (x, y).
+XY = slice(2, 4)
+
+
+class Normalizer(nn.Module):
+    """``(raw - offset) * scale`` per feature column; the values go into the manifest."""
+
+    def __init__(self, offset, scale):
+        super().__init__()
+        self.register_buffer("offset", torch.tensor(offset, dtype=torch.float32))
+        self.register_buffer("scale", torch.tensor(scale, dtype=torch.float32))
+
+    def forward(self, x):
+        return (x - self.offset) * self.scale
+
+
+def normalization_for(n_agents: int):
+    """The normalization trained with: ids to (0, 1], last action to [0, 1], coordinates from
+    [0, 1] to [-2, 2] (a step of 0.05 becomes 0.2)."""
+    offset = [0.0, 0.0, 0.5, 0.5, 0.0, 0.5, 0.5, 0.5, 0.5]
+    scale = [1.0, 1.0 / (n_agents + 2), 4.0, 4.0, 1.0 / 8.0, 4.0, 4.0, 4.0, 4.0]
+    return offset, scale
+
+
+class MaskedAttention(nn.Module):
+    """Multi-head dot-product attention of member 0 (the centre) over its neighborhood."""
+
+    def __init__(self, dim: int, heads: int):
+        super().__init__()
+        assert dim % heads == 0
+        self.heads, self.dk = heads, dim // heads
+        self.q = nn.Linear(dim, dim)
+        self.k = nn.Linear(dim, dim)
+        self.v = nn.Linear(dim, dim)
+        self.out = nn.Linear(dim, dim)
+
+    def forward(self, x, mask):
+        # x [B, K, D], mask [B, K] (float, 1 = member)
+        b, k, d = x.shape
+        q = self.q(x[:, 0:1, :]).reshape(b, 1, self.heads, self.dk).transpose(1, 2)  # [B,M,1,dk]
+        kk = self.k(x).reshape(b, k, self.heads, self.dk).transpose(1, 2)  # [B,M,K,dk]
+        v = self.v(x).reshape(b, k, self.heads, self.dk).transpose(1, 2)  # [B,M,K,dk]
+        scores = torch.matmul(q, kk.transpose(2, 3)) * (1.0 / self.dk ** 0.5)  # [B,M,1,K]
+        scores = scores + ((mask - 1.0) * 1e9).reshape(b, 1, 1, k)
+        att = torch.softmax(scores, dim=-1)
+        o = torch.matmul(att, v).reshape(b, d)  # [B,M,1,dk] -> [B, D]
+        return torch.relu(self.out(o)) + x[:, 0, :]
+
+
+class Encoder(nn.Module):
+    """Node encoder + first attention layer: (features [B,K,9] raw, mask [B,K]) -> h1 [B,H]."""
+
+    def __init__(self, n_agents: int, hidden: int, heads: int):
+        super().__init__()
+        self.norm = Normalizer(*normalization_for(n_agents))
+        self.embed = nn.Sequential(nn.Linear(NODE_FEATURES + 6, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
+        self.att = MaskedAttention(hidden, heads)
+
+    def forward(self, feats, mask):
+        return self.forward_normalized(self.norm(feats), mask)
+
+    def forward_normalized(self, x, mask):
+        """What ``encoder.onnx`` computes: the runtime applies the manifest's normalization."""
+        # Geometry the attention would otherwise have to discover: each member's position
+        # relative to the centre node, and each member's vectors to T1 and T2.
+        rel = x[:, :, XY] - x[:, 0:1, XY]
+        d1 = x[:, :, 5:7] - x[:, :, XY]
+        d2 = x[:, :, 7:9] - x[:, :, XY]
+        e = self.embed(torch.cat([x, rel, d1, d2], dim=-1))
+        return self.att(e, mask)
+
+
+class AgentCore(nn.Module):
+    """Second attention layer + LSTM cell + dueling head.
+
+    (latents [B,K,H] of self then neighbors, mask [B,K], h [B,L], c [B,L]) -> (q [B,9], h', c')
+    """
+
+    def __init__(self, hidden: int, heads: int, lstm: int):
+        super().__init__()
+        self.att = MaskedAttention(hidden, heads)
+        self.lstm_x = nn.Linear(2 * hidden, 4 * lstm)
+        self.lstm_h = nn.Linear(lstm, 4 * lstm, bias=False)
+        self.lstm = lstm
+        self.value = nn.Sequential(nn.Linear(lstm, hidden), nn.ReLU(), nn.Linear(hidden, 1))
+        self.adv = nn.Sequential(nn.Linear(lstm, hidden), nn.ReLU(), nn.Linear(hidden, N_ACTIONS))
+
+    def features(self, latents, mask):
+        """The non-recurrent part: [B,K,H] -> [B, 2H]."""
+        h2 = self.att(latents, mask)
+        return torch.cat([latents[:, 0, :], h2], dim=-1)
+
+    def cell(self, x, h, c):
+        g = self.lstm_x(x) + self.lstm_h(h)
+        L = self.lstm
+        i = torch.sigmoid(g[:, 0:L])
+        f = torch.sigmoid(g[:, L:2 * L])
+        gg = torch.tanh(g[:, 2 * L:3 * L])
+        o = torch.sigmoid(g[:, 3 * L:4 * L])
+        c2 = f * c + i * gg
+        h2 = o * torch.tanh(c2)
+        return h2, c2
+
+    def head(self, h):
+        a = self.adv(h)
+        return self.value(h) + a - a.mean(dim=-1, keepdim=True)
+
+    def forward(self, latents, mask, h, c):
+        h2, c2 = self.cell(self.features(latents, mask), h, c)
+        return self.head(h2), h2, c2
+
+
+class DGN(nn.Module):
+    """Both parts, with the batched graph forward used in training and acting."""
+
+    def __init__(self, n_agents: int, hidden: int = 64, heads: int = 4, lstm: int = 64):
+        super().__init__()
+        self.n_agents, self.hidden, self.heads, self.lstm_size = n_agents, hidden, heads, lstm
+        self.encoder = Encoder(n_agents, hidden, heads)
+        self.agent = AgentCore(hidden, heads, lstm)
+
+    def step_features(self, feats, neighbors, mask):
+        """Per-agent LSTM inputs for a batch of graph observations.
+
+        feats [B,V,9] raw, neighbors [B,V,K] long, mask [B,V,K] float -> [B, N, 2H].
+        Every node's h1 comes from its own neighborhood; agents then attend over their
+        neighbors' h1 (decentralized: the same values a radio link would carry).
+        """
+        b, v, k = neighbors.shape
+        n = self.n_agents
+        bidx = torch.arange(b, device=feats.device).reshape(b, 1, 1)
+        nb_feats = feats[bidx, neighbors]  # [B,V,K,9]
+        h1 = self.encoder(nb_feats.reshape(b * v, k, NODE_FEATURES), mask.reshape(b * v, k)).reshape(b, v, -1)
+        nb_lat = h1[bidx[:, :, :], neighbors[:, :n, :]]  # [B,N,K,H]
+        x = self.agent.features(nb_lat.reshape(b * n, k, -1), mask[:, :n, :].reshape(b * n, k))
+        return x.reshape(b, n, -1)
+
+    def initial_state(self, batch: int, device=None):
+        z = torch.zeros(batch, self.lstm_size, device=device)
+        return z, z.clone()
+
+    def unroll(self, feats, neighbors, mask, state=None):
+        """Q-values for sequences: feats [B,T,V,9], neighbors [B,T,V,K], mask [B,T,V,K]
+        -> q [B,T,N,9] (LSTM from ``state`` or zeros at t = 0)."""
+        b, t, v, k = neighbors.shape
+        n = self.n_agents
+        x = self.step_features(feats.reshape(b * t, v, -1), neighbors.reshape(b * t, v, k), mask.reshape(b * t, v, k))
+        x = x.reshape(b, t, n, -1)
+        h, c = state if state is not None else self.initial_state(b * n, feats.device)
+        # torch's fused LSTM computes exactly AgentCore.cell (same gate order i, f, g, o), much
+        # faster than a Python loop; the exported model keeps the explicit cell.
+        a = self.agent
+        seq = x.transpose(1, 2).reshape(b * n, t, -1)
+        weights = [a.lstm_x.weight, a.lstm_h.weight, a.lstm_x.bias, torch.zeros_like(a.lstm_x.bias)]
+        hs, h, c = torch.lstm(seq, (h.unsqueeze(0), c.unsqueeze(0)), weights, True, 1, 0.0, self.training, False, True)
+        h, c = h[0], c[0]
+        hs = hs.reshape(b, n, t, -1).transpose(1, 2)  # [B,T,N,L]
+        q = self.agent.head(hs.reshape(b * t * n, -1)).reshape(b, t, n, N_ACTIONS)
+        return q, (h, c)
+
+    def act_step(self, feats, neighbors, mask, state):
+        """One decision for a batch of envs: -> q [B,N,9], new state (each [B*N, L])."""
+        b = feats.shape[0]
+        x = self.step_features(feats, neighbors, mask).reshape(b * self.n_agents, -1)
+        h, c = self.agent.cell(x, *state)
+        return self.agent.head(h).reshape(b, self.n_agents, N_ACTIONS), (h, c)
