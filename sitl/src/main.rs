@@ -1,0 +1,247 @@
+//! `swarm-sitl`: run the bundled SITL from the command line.
+//!
+//! Arguments are parsed in two stages: clap reads the raw flags, [`build_config`] turns
+//! them (and a mission file, and a faults file) into a checked [`SitlConfig`]. At start the
+//! binary prints one JSON line per vehicle with its actual ports, then `READY`, so that a
+//! harness using OS-chosen ports (`--tcp-base 0 --udp-base 0`) knows where to connect.
+//!
+//! Exit codes: 0 after `--duration` or a clean stop; 1 on a runtime error (a port already
+//! in use, a socket failure); 2 on bad arguments or configuration.
+
+use anyhow::{bail, Context, Result};
+use clap::{Parser, Subcommand};
+use std::net::{IpAddr, SocketAddr, ToSocketAddrs};
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+use swarm_sitl::fault::{GpsLoss, LinkCut, LinkFault, Selector, VehicleFailure, VehicleRef};
+use swarm_sitl::{Failure, Geo, Sitl, SitlConfig, StopHandle, CMAC};
+
+#[derive(Parser, Debug)]
+#[command(name = "swarm-sitl", version, about = "A kinematic MAVLink SITL emulating a swarm of ArduCopters (see sitl/README.md)")]
+struct Cli {
+    #[command(subcommand)]
+    command: Option<Cmd>,
+    #[command(flatten)]
+    run: RunArgs,
+}
+
+#[derive(Subcommand, Debug)]
+enum Cmd {
+    /// Scale benchmark: N vehicles sending telemetry to a local sink, in real time.
+    Bench {
+        #[arg(long, default_value_t = 1000)]
+        vehicles: usize,
+        #[arg(long, default_value_t = 10.0)]
+        seconds: f64,
+        /// Also serve TCP on OS-chosen ports (one listener per vehicle).
+        #[arg(long)]
+        tcp: bool,
+    },
+}
+
+#[derive(clap::Args, Debug)]
+struct RunArgs {
+    /// Copters to simulate (ignored with --mission).
+    #[arg(long, default_value_t = 1)]
+    vehicles: usize,
+    /// Ground targets moved by the task model's U_T: 0 or 2.
+    #[arg(long, default_value_t = 0)]
+    targets: usize,
+    /// South-west corner of the map and base of the swarm: LAT,LON,ALT (AMSL).
+    #[arg(long, value_parser = parse_geo)]
+    origin: Option<Geo>,
+    /// Place vehicles from a mission file (its `sim` agents and targets).
+    #[arg(long)]
+    mission: Option<PathBuf>,
+    /// Seed of the fault generators, and of the targets without --mission.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Simulated seconds per wall-clock second.
+    #[arg(long, default_value_t = 1.0)]
+    speedup: f64,
+    /// Address the listening sockets bind to.
+    #[arg(long, default_value = "127.0.0.1")]
+    bind: IpAddr,
+    /// TCP port of place 0; place i serves base + 10*i (ArduPilot's convention). 0: OS-chosen.
+    #[arg(long, default_value_t = 5760)]
+    tcp_base: u16,
+    /// Serve no TCP.
+    #[arg(long)]
+    no_tcp: bool,
+    /// UDP port of place 0; place i listens on base + i. 0: OS-chosen.
+    #[arg(long)]
+    udp_base: Option<u16>,
+    /// Every vehicle sends to this GCS address from its own UDP socket (network k: port + k).
+    #[arg(long = "out", value_name = "udp:HOST:PORT")]
+    out: Vec<String>,
+    /// A parameter for every copter, NAME=VALUE (e.g. FS_GCS_ENABLE=1).
+    #[arg(long = "param", value_name = "NAME=VALUE")]
+    params: Vec<String>,
+    /// Simulated seconds before the GPS gets its fix.
+    #[arg(long, default_value_t = 2.0)]
+    gps_lock: f64,
+    /// Faults from a YAML file (a `faults:` section, see sitl/README.md).
+    #[arg(long)]
+    faults: Option<PathBuf>,
+    /// Packet loss on every link, percent.
+    #[arg(long)]
+    loss: Option<f64>,
+    /// Latency on every link, milliseconds.
+    #[arg(long)]
+    latency: Option<f64>,
+    /// Jitter on every link, milliseconds.
+    #[arg(long)]
+    jitter: Option<f64>,
+    /// Cut a vehicle's link: VEHICLE@FROM[-TO] (seconds), e.g. 2@10-20.
+    #[arg(long = "cut")]
+    cuts: Vec<String>,
+    /// Fail a vehicle: VEHICLE@T:silent or VEHICLE@T:fall.
+    #[arg(long = "fail")]
+    fails: Vec<String>,
+    /// GPS loss: VEHICLE@FROM[-TO].
+    #[arg(long = "gps-loss")]
+    gps_loss: Vec<String>,
+    /// Stop after this many wall-clock seconds.
+    #[arg(long)]
+    duration: Option<f64>,
+}
+
+fn parse_geo(s: &str) -> Result<Geo, String> {
+    let v: Vec<f64> = s.split(',').map(|x| x.trim().parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("`{s}`: expected LAT,LON,ALT"))?;
+    match v[..] {
+        [lat, lon, alt] if lat.abs() <= 90.0 && lon.abs() <= 180.0 && alt.is_finite() => Ok(Geo { lat, lon, alt }),
+        _ => Err(format!("`{s}`: expected LAT,LON,ALT with |LAT| <= 90 and |LON| <= 180")),
+    }
+}
+
+fn parse_out(s: &str) -> Result<SocketAddr> {
+    let rest = s.strip_prefix("udp:").or_else(|| s.strip_prefix("udpout:")).unwrap_or(s);
+    rest.to_socket_addrs()
+        .with_context(|| format!("--out {s}: expected udp:HOST:PORT"))?
+        .next()
+        .with_context(|| format!("--out {s}: host has no address"))
+}
+
+/// `VEHICLE@FROM[-TO]` -> (vehicle, from, to).
+fn parse_window(flag: &str, s: &str) -> Result<(VehicleRef, f64, Option<f64>)> {
+    let err = || format!("--{flag} {s}: expected VEHICLE@FROM[-TO], e.g. 2@10-20 or 1:3@5");
+    let (v, t) = s.split_once('@').with_context(err)?;
+    let vehicle: VehicleRef = v.parse().map_err(anyhow::Error::msg).with_context(err)?;
+    let (from, to) = match t.split_once('-') {
+        Some((a, b)) => (a.parse::<f64>().with_context(err)?, Some(b.parse::<f64>().with_context(err)?)),
+        None => (t.parse::<f64>().with_context(err)?, None),
+    };
+    Ok((vehicle, from, to))
+}
+
+fn build_config(a: &RunArgs) -> Result<SitlConfig> {
+    let mut cfg = match &a.mission {
+        Some(path) => {
+            let m = swarm_mission::Mission::load(path).map_err(|e| anyhow::anyhow!("{e}"))?;
+            swarm_sitl::mission::config_from_mission(&m, a.seed)
+        }
+        None => {
+            if a.targets != 0 && a.targets != 2 {
+                bail!("--targets {}: the task has two targets; use 0 or 2", a.targets);
+            }
+            SitlConfig::swarm(a.vehicles, a.targets == 2, a.origin.unwrap_or(CMAC), a.seed)
+        }
+    };
+    cfg.speedup = a.speedup;
+    cfg.gps_lock_s = a.gps_lock;
+    cfg.endpoints.bind = a.bind;
+    cfg.endpoints.tcp_base = (!a.no_tcp).then_some(a.tcp_base);
+    cfg.endpoints.udp_base = a.udp_base;
+    cfg.endpoints.out = a.out.iter().map(|s| parse_out(s)).collect::<Result<_>>()?;
+    for p in &a.params {
+        let (name, value) = p.split_once('=').with_context(|| format!("--param {p}: expected NAME=VALUE"))?;
+        let value: f32 = value.trim().parse().with_context(|| format!("--param {p}: `{value}` is not a number"))?;
+        cfg.params.push((name.trim().to_string(), value));
+    }
+    if let Some(path) = &a.faults {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        cfg.faults = swarm_sitl::FaultConfig::from_yaml(&text).with_context(|| path.display().to_string())?;
+    }
+    if a.loss.is_some() || a.latency.is_some() || a.jitter.is_some() {
+        cfg.faults.links.push(LinkFault {
+            vehicles: Selector::All,
+            loss_pct: a.loss.unwrap_or(0.0),
+            latency_ms: a.latency.unwrap_or(0.0),
+            jitter_ms: a.jitter.unwrap_or(0.0),
+        });
+    }
+    for c in &a.cuts {
+        let (v, at_s, restore_s) = parse_window("cut", c)?;
+        cfg.faults.cuts.push(LinkCut { vehicles: Selector::Some(vec![v]), at_s, restore_s });
+    }
+    for g in &a.gps_loss {
+        let (v, at_s, restore_s) = parse_window("gps-loss", g)?;
+        cfg.faults.gps_loss.push(GpsLoss { vehicles: Selector::Some(vec![v]), at_s, restore_s });
+    }
+    for f in &a.fails {
+        let err = || format!("--fail {f}: expected VEHICLE@T:silent or VEHICLE@T:fall");
+        let (w, kind) = f.rsplit_once(':').with_context(err)?;
+        let kind = match kind {
+            "silent" => Failure::Silent,
+            "fall" => Failure::Fall,
+            _ => bail!(err()),
+        };
+        let (vehicle, at_s, _) = parse_window("fail", w)?;
+        cfg.faults.failures.push(VehicleFailure { vehicle, at_s, kind });
+    }
+    cfg.validate().context("invalid configuration")?;
+    Ok(cfg)
+}
+
+fn run(a: &RunArgs) -> Result<()> {
+    let cfg = build_config(a).map_err(|e| Exit::Usage(format!("{e:#}")))?;
+    let kinds: Vec<_> = cfg.vehicles.iter().map(|v| v.kind).collect();
+    let mut sitl = Sitl::bind(cfg).context("starting the SITL")?;
+    for ep in sitl.endpoints() {
+        let line = serde_json::json!({
+            "place": ep.place,
+            "network": ep.id.network,
+            "sysid": ep.id.sysid,
+            "kind": kinds[ep.place],
+            "tcp": ep.tcp.map(|a| a.to_string()),
+            "udp": ep.udp.map(|a| a.to_string()),
+            "out": ep.out.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
+        });
+        println!("{line}");
+    }
+    println!("READY");
+    let stop = StopHandle::new();
+    if let Some(d) = a.duration {
+        let s = stop.clone();
+        let deadline = Instant::now() + Duration::from_secs_f64(d.max(0.0));
+        std::thread::spawn(move || {
+            while Instant::now() < deadline {
+                std::thread::sleep(Duration::from_millis(50));
+            }
+            s.stop();
+        });
+    }
+    sitl.run(&stop).context("running the SITL")?;
+    Ok(())
+}
+
+#[derive(Debug, thiserror::Error)]
+enum Exit {
+    #[error("{0}")]
+    Usage(String),
+}
+
+fn main() {
+    let cli = Cli::parse();
+    let r = match &cli.command {
+        Some(Cmd::Bench { vehicles, seconds, tcp }) => swarm_sitl::bench::run(*vehicles, *seconds, *tcp).map(|report| {
+            println!("{report}");
+        }),
+        None => run(&cli.run),
+    };
+    if let Err(e) = r {
+        eprintln!("swarm-sitl: {e:#}");
+        let code = if e.downcast_ref::<Exit>().is_some() { 2 } else { 1 };
+        std::process::exit(code);
+    }
+}

@@ -1,0 +1,51 @@
+//! A mission file as a SITL run: the `sim` vehicles of a [`Mission`] become a
+//! [`SitlConfig`]. Agents start on the ground at their base (the mission's `home_of`);
+//! simulated targets start where `U_T` puts them and move by it, one decision per
+//! `decision_period_s`. Vehicles whose link is real (serial, UDP, TCP) are not simulated.
+//! Places follow the mission's order: agents first, then targets.
+
+use crate::config::{Endpoints, SitlConfig, TargetsSpec, VehicleSpec};
+use crate::fault::FaultConfig;
+use crate::target::TargetTrack;
+use crate::vehicle::VehicleKind;
+use swarm_mission::Mission;
+
+/// The SITL config for a mission's simulated vehicles.
+pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
+    let mut vehicles = Vec::new();
+    for (i, a) in m.agents.iter().enumerate() {
+        if a.link.is_sim() {
+            vehicles.push(VehicleSpec { id: a.id, kind: VehicleKind::Copter, home: m.home_of(i) });
+        }
+    }
+    let period = m.decision_period.as_secs_f64();
+    let mut track = TargetTrack::new(m.target_motion(), &m.task, m.target_seed, m.frame.clone(), 1);
+    let start = track.normalized_at(0);
+    let mut nodes = Vec::new();
+    for (slot, t) in m.targets.iter().enumerate() {
+        if t.link.is_sim() {
+            vehicles.push(VehicleSpec { id: t.id, kind: VehicleKind::Target, home: m.frame.map_to_geo(start[slot], 0.0) });
+            nodes.push((slot, t.id));
+        }
+    }
+    let targets = (!nodes.is_empty()).then(|| TargetsSpec {
+        nodes,
+        motion: m.target_motion().clone(),
+        seed: m.target_seed,
+        task: m.task.clone(),
+        map_origin: m.frame.origin,
+        map_size_m: m.frame.size_m,
+        decision_period_s: period,
+    });
+    SitlConfig {
+        vehicles,
+        targets,
+        seed,
+        speedup: 1.0,
+        endpoints: Endpoints::default(),
+        faults: FaultConfig::default(),
+        params: Vec::new(),
+        gps_lock_s: 2.0,
+        physics_step_ms: 10,
+    }
+}

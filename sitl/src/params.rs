@@ -1,0 +1,183 @@
+//! The parameter table of one simulated vehicle: the few ArduCopter parameters the swarm
+//! controller and GCS tools read or set, with ArduPilot's names, units, types and defaults.
+//!
+//! Values are exchanged with ArduPilot's C-cast encoding (the float holds the number, even
+//! for integer types: `MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST`). A set is clamped to the
+//! parameter's range, rounded for integer types, and reported back in PARAM_VALUE, as
+//! ArduPilot does. Called by [`crate::vehicle`]; configuration overrides come from
+//! [`crate::config::SitlConfig::params`].
+
+use mavlink::dialects::ardupilotmega::MavParamType;
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamDef {
+    pub name: &'static str,
+    pub default: f32,
+    pub min: f32,
+    pub max: f32,
+    pub kind: MavParamType,
+}
+
+const fn def(name: &'static str, default: f32, min: f32, max: f32, kind: MavParamType) -> ParamDef {
+    ParamDef { name, default, min, max, kind }
+}
+
+use MavParamType::{MAV_PARAM_TYPE_INT16 as I16, MAV_PARAM_TYPE_INT8 as I8, MAV_PARAM_TYPE_REAL32 as F32};
+
+/// The table, in PARAM_REQUEST_LIST order. Units as ArduCopter 4.x has them.
+pub const DEFS: &[ParamDef] = &[
+    // This vehicle's system id (older name), and its newer name; both read and set the same
+    // value. A change takes effect at the next start, as on ArduPilot.
+    def("SYSID_THISMAV", 1.0, 1.0, 255.0, I16),
+    def("MAV_SYSID", 1.0, 1.0, 255.0, I16),
+    // The GCS whose heartbeats count for the GCS failsafe.
+    def("SYSID_MYGCS", 255.0, 1.0, 255.0, I16),
+    // Horizontal waypoint speed, cm/s.
+    def("WPNAV_SPEED", 500.0, 20.0, 2000.0, F32),
+    // Climb and descent speeds in auto modes, cm/s.
+    def("WPNAV_SPEED_UP", 250.0, 10.0, 1000.0, F32),
+    def("WPNAV_SPEED_DN", 150.0, 10.0, 500.0, F32),
+    // Horizontal acceleration, cm/s/s.
+    def("WPNAV_ACCEL", 250.0, 50.0, 500.0, F32),
+    // Vertical acceleration, cm/s/s.
+    def("WPNAV_ACCEL_Z", 100.0, 50.0, 500.0, F32),
+    // Final descent speed below 10 m, cm/s.
+    def("LAND_SPEED", 50.0, 30.0, 200.0, I16),
+    // RTL return altitude, cm (0: return at the current altitude).
+    def("RTL_ALT", 1500.0, 0.0, 8000.0, F32),
+    // RTL horizontal speed, cm/s (0: WPNAV_SPEED).
+    def("RTL_SPEED", 0.0, 0.0, 2000.0, I16),
+    // GCS failsafe: 0 off, 1 RTL, 3 SmartRTL-or-RTL (RTL here), 5 LAND. Others act as 1.
+    def("FS_GCS_ENABLE", 0.0, 0.0, 7.0, I8),
+    // Seconds without a GCS heartbeat before the GCS failsafe fires.
+    def("FS_GCS_TIMEOUT", 5.0, 2.0, 120.0, F32),
+    // Seconds an armed, landed copter waits before disarming itself.
+    def("DISARM_DELAY", 10.0, 0.0, 127.0, I8),
+    // Pre-arm checks: 0 skips them (the GPS lock is then not required).
+    def("ARMING_CHECK", 1.0, 0.0, 1048575.0, MavParamType::MAV_PARAM_TYPE_INT32),
+    // Maximum lean angle, centidegrees (drives the simulated attitude only).
+    def("ANGLE_MAX", 3000.0, 1000.0, 8000.0, I16),
+];
+
+pub const COUNT: usize = DEFS.len();
+
+/// Index of the parameter named `name`.
+pub fn index_of(name: &str) -> Option<usize> {
+    DEFS.iter().position(|d| d.name == name)
+}
+
+/// Typed indices for the parameters the simulation itself reads.
+pub mod id {
+    pub const SYSID_THISMAV: usize = 0;
+    pub const MAV_SYSID: usize = 1;
+    pub const SYSID_MYGCS: usize = 2;
+    pub const WPNAV_SPEED: usize = 3;
+    pub const WPNAV_SPEED_UP: usize = 4;
+    pub const WPNAV_SPEED_DN: usize = 5;
+    pub const WPNAV_ACCEL: usize = 6;
+    pub const WPNAV_ACCEL_Z: usize = 7;
+    pub const LAND_SPEED: usize = 8;
+    pub const RTL_ALT: usize = 9;
+    pub const RTL_SPEED: usize = 10;
+    pub const FS_GCS_ENABLE: usize = 11;
+    pub const FS_GCS_TIMEOUT: usize = 12;
+    pub const DISARM_DELAY: usize = 13;
+    pub const ARMING_CHECK: usize = 14;
+    pub const ANGLE_MAX: usize = 15;
+}
+
+/// One vehicle's values.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Params {
+    values: [f32; COUNT],
+}
+
+impl Params {
+    pub fn defaults(sysid: u8) -> Params {
+        let mut values = [0f32; COUNT];
+        for (v, d) in values.iter_mut().zip(DEFS) {
+            *v = d.default;
+        }
+        values[id::SYSID_THISMAV] = sysid as f32;
+        values[id::MAV_SYSID] = sysid as f32;
+        Params { values }
+    }
+
+    pub fn get(&self, index: usize) -> f32 {
+        self.values[index]
+    }
+
+    /// Sets a value, clamped and rounded as its definition says; returns what was stored, or
+    /// `None` for a value that is not a finite number (ArduPilot ignores those).
+    pub fn set(&mut self, index: usize, value: f32) -> Option<f32> {
+        if !value.is_finite() {
+            return None;
+        }
+        let d = &DEFS[index];
+        let mut v = value.clamp(d.min, d.max);
+        if d.kind != F32 {
+            v = v.round();
+        }
+        self.values[index] = v;
+        // The two names of the system id are one parameter.
+        match index {
+            id::SYSID_THISMAV => self.values[id::MAV_SYSID] = v,
+            id::MAV_SYSID => self.values[id::SYSID_THISMAV] = v,
+            _ => {}
+        }
+        Some(v)
+    }
+
+    /// Sets by name; `Err` names an unknown parameter.
+    pub fn set_named(&mut self, name: &str, value: f32) -> Result<Option<f32>, UnknownParam> {
+        let i = index_of(name).ok_or_else(|| UnknownParam(name.to_string()))?;
+        Ok(self.set(i, value))
+    }
+
+    /// Metres per second (the table holds cm/s).
+    pub fn m(&self, index: usize) -> f64 {
+        self.values[index] as f64 / 100.0
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("unknown parameter `{0}`; the SITL knows {known}", known = DEFS.iter().map(|d| d.name).collect::<Vec<_>>().join(", "))]
+pub struct UnknownParam(pub String);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_typed_indices_name_the_right_rows() {
+        for (i, name) in [
+            (id::SYSID_THISMAV, "SYSID_THISMAV"),
+            (id::MAV_SYSID, "MAV_SYSID"),
+            (id::SYSID_MYGCS, "SYSID_MYGCS"),
+            (id::WPNAV_SPEED, "WPNAV_SPEED"),
+            (id::WPNAV_SPEED_UP, "WPNAV_SPEED_UP"),
+            (id::WPNAV_SPEED_DN, "WPNAV_SPEED_DN"),
+            (id::WPNAV_ACCEL, "WPNAV_ACCEL"),
+            (id::WPNAV_ACCEL_Z, "WPNAV_ACCEL_Z"),
+            (id::LAND_SPEED, "LAND_SPEED"),
+            (id::RTL_ALT, "RTL_ALT"),
+            (id::RTL_SPEED, "RTL_SPEED"),
+            (id::FS_GCS_ENABLE, "FS_GCS_ENABLE"),
+            (id::FS_GCS_TIMEOUT, "FS_GCS_TIMEOUT"),
+            (id::DISARM_DELAY, "DISARM_DELAY"),
+            (id::ARMING_CHECK, "ARMING_CHECK"),
+            (id::ANGLE_MAX, "ANGLE_MAX"),
+        ] {
+            assert_eq!(DEFS[i].name, name);
+        }
+    }
+
+    #[test]
+    fn both_names_of_the_system_id_move_together_and_sets_are_clamped() {
+        let mut p = Params::defaults(3);
+        p.set(id::MAV_SYSID, 9.4);
+        assert_eq!(p.get(id::SYSID_THISMAV), 9.0);
+        assert_eq!(p.set(id::WPNAV_SPEED, 1e9), Some(2000.0));
+        assert_eq!(p.set(id::WPNAV_SPEED, f32::NAN), None);
+    }
+}

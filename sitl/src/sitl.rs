@@ -1,0 +1,154 @@
+//! The SITL runtime: a [`World`] behind real sockets, run in real time or stepped.
+//!
+//! [`Sitl::bind`] validates a config, builds the world and binds every vehicle's sockets
+//! (port 0 gives OS-chosen ports; [`Sitl::endpoints`] reports the actual addresses).
+//! Then either:
+//!
+//! * **real time**: [`Sitl::run`] loops until its [`StopHandle`] is triggered, advancing the
+//!   simulated clock at `speedup` times the wall clock, sleeping in `poll(2)` between
+//!   physics steps so that input is read as soon as it arrives; [`Sitl::spawn`] does it on
+//!   its own thread (what `swarmctl sim` uses from async code);
+//! * **stepped**: [`Sitl::step`] / [`Sitl::advance_to`] read whatever input is queued on
+//!   the sockets, advance the world by exactly that much simulated time and send the
+//!   resulting telemetry, without any sleep: tests drive the world from outside and two
+//!   runs with the same seed and inputs produce the same bytes.
+
+use crate::config::{ConfigError, SitlConfig};
+use crate::link::{LinkError, Transports, VehicleEndpoint};
+use crate::world::World;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+#[derive(Debug, thiserror::Error)]
+pub enum SitlError {
+    #[error("invalid SITL configuration: {0}")]
+    Config(#[from] ConfigError),
+    #[error(transparent)]
+    Link(#[from] LinkError),
+}
+
+/// Stops a running [`Sitl`]; cheap to clone, safe to trigger from any thread.
+#[derive(Debug, Clone, Default)]
+pub struct StopHandle(Arc<AtomicBool>);
+
+impl StopHandle {
+    pub fn new() -> StopHandle {
+        StopHandle::default()
+    }
+    pub fn stop(&self) {
+        self.0.store(true, Ordering::SeqCst);
+    }
+    pub fn is_stopped(&self) -> bool {
+        self.0.load(Ordering::SeqCst)
+    }
+}
+
+pub struct Sitl {
+    world: World,
+    transports: Transports,
+    speedup: f64,
+    step_us: u64,
+}
+
+/// A SITL running on its own thread.
+pub struct SitlHandle {
+    pub stop: StopHandle,
+    endpoints: Vec<VehicleEndpoint>,
+    thread: JoinHandle<Result<Sitl, SitlError>>,
+}
+
+impl SitlHandle {
+    pub fn endpoints(&self) -> &[VehicleEndpoint] {
+        &self.endpoints
+    }
+
+    /// Stops the run and gives the SITL back (for inspection of its world).
+    pub fn shutdown(self) -> Result<Sitl, SitlError> {
+        self.stop.stop();
+        match self.thread.join() {
+            Ok(r) => r,
+            Err(p) => std::panic::resume_unwind(p),
+        }
+    }
+}
+
+impl Sitl {
+    pub fn bind(config: SitlConfig) -> Result<Sitl, SitlError> {
+        let world = World::new(&config)?;
+        let transports = Transports::bind(&config.endpoints, &world)?;
+        Ok(Sitl { world, transports, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
+    }
+
+    /// The actual addresses of every vehicle, in place order.
+    pub fn endpoints(&self) -> &[VehicleEndpoint] {
+        self.transports.endpoints()
+    }
+
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    pub fn world_mut(&mut self) -> &mut World {
+        &mut self.world
+    }
+
+    /// Stepped mode: reads queued input, advances the world by `dt`, sends the output.
+    pub fn step(&mut self, dt: Duration) {
+        self.transports.receive(&mut self.world, true);
+        self.world.step(dt.as_micros() as u64);
+        self.transports.send(&mut self.world);
+    }
+
+    /// Stepped mode: like [`step`](Self::step) up to simulated time `t` since start.
+    pub fn advance_to(&mut self, t: Duration) {
+        let now = self.world.now_us();
+        let t = t.as_micros() as u64;
+        if t > now {
+            self.step(Duration::from_micros(t - now));
+        }
+    }
+
+    /// Real time: runs until `stop` is triggered.
+    pub fn run(&mut self, stop: &StopHandle) -> Result<(), SitlError> {
+        let wall0 = Instant::now();
+        let sim0 = self.world.now_us();
+        let step = self.step_us;
+        while !stop.is_stopped() {
+            let elapsed = wall0.elapsed().as_secs_f64();
+            let sim_now = sim0 + (elapsed * self.speedup * 1e6) as u64;
+            let next = self.world.now_us() + step;
+            if sim_now >= next {
+                // Catch up in whole steps; a stalled machine runs the world faster rather
+                // than dropping simulated time, but never more than a second per loop.
+                let target = sim_now.min(self.world.now_us() + 1_000_000);
+                let whole = (target - self.world.now_us()) / step * step;
+                self.world.step(whole);
+                self.transports.send(&mut self.world);
+                continue;
+            }
+            let wait_s = (next - sim_now) as f64 / 1e6 / self.speedup;
+            let timeout = Duration::from_secs_f64(wait_s.min(0.1)).max(Duration::from_millis(1));
+            if self.transports.wait(timeout)? {
+                self.transports.receive(&mut self.world, false);
+            }
+        }
+        Ok(())
+    }
+
+    /// Real time on a new thread.
+    pub fn spawn(mut self) -> SitlHandle {
+        let stop = StopHandle::new();
+        let endpoints = self.endpoints().to_vec();
+        let s = stop.clone();
+        let thread = std::thread::Builder::new()
+            .name("swarm-sitl".into())
+            .spawn(move || {
+                self.run(&s)?;
+                Ok(self)
+            })
+            .expect("spawning the SITL thread");
+        SitlHandle { stop, endpoints, thread }
+    }
+}

@@ -1,0 +1,91 @@
+//! The ground targets' trajectory: the task model's `U_T`, advanced once per decision
+//! period, scaled onto the mission's map and interpolated in between.
+//!
+//! At decision `k` (time `k * period`) the targets are at the model's `P_k`; between two
+//! decisions they drive in a straight line from `P_k` to `P_{k+1}` at constant speed, so
+//! that telemetry at 10 Hz shows smooth motion while the decision-level positions are
+//! exactly the model's. Normalized `(x, y)` maps to `x * size_east` metres east and
+//! `y * size_north` metres north of the map origin (its south-west corner), then to WGS84
+//! through [`MapFrame`]. Called by [`crate::world`].
+
+use bridging::{Point, TargetMotion, TargetMotionSpec, TaskConfig};
+use swarm_mission::{Geo, MapFrame};
+
+pub struct TargetTrack {
+    motion: Box<dyn TargetMotion>,
+    map: MapFrame,
+    period_us: u64,
+    /// Index of the decision the targets last passed.
+    k: usize,
+    at_k: [Point; 2],
+    at_next: [Point; 2],
+}
+
+impl std::fmt::Debug for TargetTrack {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TargetTrack").field("k", &self.k).field("at_k", &self.at_k).finish()
+    }
+}
+
+impl TargetTrack {
+    pub fn new(spec: &TargetMotionSpec, task: &TaskConfig, seed: u64, map: MapFrame, period_us: u64) -> TargetTrack {
+        let mut motion = spec.build(task, seed);
+        let at_k = motion.initial();
+        let at_next = motion.advance(0, at_k);
+        TargetTrack { motion, map, period_us: period_us.max(1), k: 0, at_k, at_next }
+    }
+
+    /// The decision-level positions `P_k` of the decision last passed at `now_us`.
+    pub fn decision_positions(&mut self, now_us: u64) -> (usize, [Point; 2]) {
+        self.catch_up(now_us);
+        (self.k, self.at_k)
+    }
+
+    fn catch_up(&mut self, now_us: u64) {
+        while now_us >= (self.k as u64 + 1) * self.period_us {
+            self.k += 1;
+            self.at_k = self.at_next;
+            self.at_next = self.motion.advance(self.k, self.at_k);
+        }
+    }
+
+    /// Interpolated normalized positions at `now_us`.
+    pub fn normalized_at(&mut self, now_us: u64) -> [Point; 2] {
+        self.catch_up(now_us);
+        let f = (now_us - self.k as u64 * self.period_us) as f64 / self.period_us as f64;
+        [self.at_k[0].lerp(self.at_next[0], f), self.at_k[1].lerp(self.at_next[1], f)]
+    }
+
+    /// WGS84 positions (at the map origin's altitude) and NED velocities at `now_us`.
+    pub fn at(&mut self, now_us: u64) -> [(Geo, [f64; 3]); 2] {
+        let p = self.normalized_at(now_us);
+        let period_s = self.period_us as f64 * 1e-6;
+        let [e, n] = self.map.size_m;
+        let vel = |k: usize| {
+            let d = self.at_next[k] - self.at_k[k];
+            [d.y * n / period_s, d.x * e / period_s, 0.0]
+        };
+        [(self.map.map_to_geo(p[0], 0.0), vel(0)), (self.map.map_to_geo(p[1], 0.0), vel(1))]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn targets_pass_through_the_models_positions_at_each_decision_and_move_smoothly_between() {
+        let task = TaskConfig::paper(3);
+        let map = MapFrame::new(Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 }, [300.0, 300.0]);
+        let mut reference = TargetMotionSpec::RandomWalk.build(&task, 7);
+        let mut p = reference.initial();
+        let mut track = TargetTrack::new(&TargetMotionSpec::RandomWalk, &task, 7, map, 3_000_000);
+        for k in 0..5usize {
+            assert_eq!(track.normalized_at(k as u64 * 3_000_000), p);
+            let half = track.normalized_at(k as u64 * 3_000_000 + 1_500_000);
+            let next = reference.advance(k, p);
+            assert!((half[0].x - (p[0].x + next[0].x) / 2.0).abs() < 1e-12);
+            p = next;
+        }
+    }
+}

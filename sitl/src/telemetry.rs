@@ -1,0 +1,176 @@
+//! Which telemetry a vehicle sends, and when: the stream schedule.
+//!
+//! Each periodic message has an interval (from the defaults below, SET_MESSAGE_INTERVAL or
+//! REQUEST_DATA_STREAM) and a next due time on the simulated clock, in integer microseconds
+//! so that schedules are exact and reproducible. Vehicles start their schedules at staggered
+//! phases so that a thousand of them do not all send in the same instant. This module only
+//! decides *when*; [`crate::vehicle`] builds the messages.
+
+use mavlink::dialects::ardupilotmega::MavDataStream;
+
+/// The periodic messages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Telemetry {
+    Heartbeat,
+    SysStatus,
+    GpsRawInt,
+    GlobalPositionInt,
+    LocalPositionNed,
+    Attitude,
+    VfrHud,
+    HomePosition,
+    ExtendedSysState,
+    EkfStatusReport,
+}
+
+pub const ALL: [Telemetry; 10] = [
+    Telemetry::Heartbeat,
+    Telemetry::SysStatus,
+    Telemetry::GpsRawInt,
+    Telemetry::GlobalPositionInt,
+    Telemetry::LocalPositionNed,
+    Telemetry::Attitude,
+    Telemetry::VfrHud,
+    Telemetry::HomePosition,
+    Telemetry::ExtendedSysState,
+    Telemetry::EkfStatusReport,
+];
+
+impl Telemetry {
+    pub fn message_id(self) -> u32 {
+        match self {
+            Telemetry::Heartbeat => 0,
+            Telemetry::SysStatus => 1,
+            Telemetry::GpsRawInt => 24,
+            Telemetry::GlobalPositionInt => 33,
+            Telemetry::LocalPositionNed => 32,
+            Telemetry::Attitude => 30,
+            Telemetry::VfrHud => 74,
+            Telemetry::HomePosition => 242,
+            Telemetry::ExtendedSysState => 245,
+            Telemetry::EkfStatusReport => 193,
+        }
+    }
+
+    pub fn from_message_id(id: u32) -> Option<Telemetry> {
+        ALL.iter().copied().find(|t| t.message_id() == id)
+    }
+
+    /// Default rate, Hz: position and attitude at 10 Hz (what the swarm controller needs),
+    /// status at 1 Hz, the home position every 5 s.
+    pub fn default_hz(self) -> f64 {
+        match self {
+            Telemetry::GlobalPositionInt | Telemetry::LocalPositionNed | Telemetry::Attitude => 10.0,
+            Telemetry::GpsRawInt => 5.0,
+            Telemetry::VfrHud => 4.0,
+            Telemetry::Heartbeat | Telemetry::SysStatus | Telemetry::ExtendedSysState | Telemetry::EkfStatusReport => 1.0,
+            Telemetry::HomePosition => 0.2,
+        }
+    }
+
+    /// ArduPilot's stream groups (the SRn_* parameters) for REQUEST_DATA_STREAM.
+    fn in_stream(self, stream: MavDataStream) -> bool {
+        use MavDataStream::*;
+        match stream {
+            MAV_DATA_STREAM_ALL => self != Telemetry::Heartbeat && self != Telemetry::HomePosition,
+            MAV_DATA_STREAM_EXTENDED_STATUS => {
+                matches!(self, Telemetry::SysStatus | Telemetry::GpsRawInt | Telemetry::ExtendedSysState)
+            }
+            MAV_DATA_STREAM_POSITION => matches!(self, Telemetry::GlobalPositionInt | Telemetry::LocalPositionNed),
+            MAV_DATA_STREAM_EXTRA1 => self == Telemetry::Attitude,
+            MAV_DATA_STREAM_EXTRA2 => self == Telemetry::VfrHud,
+            MAV_DATA_STREAM_EXTRA3 => self == Telemetry::EkfStatusReport,
+            _ => false,
+        }
+    }
+}
+
+fn interval_us(hz: f64) -> Option<u64> {
+    (hz > 0.0 && hz.is_finite()).then(|| (1e6 / hz).round().max(1000.0) as u64)
+}
+
+/// One vehicle's schedule.
+#[derive(Debug, Clone)]
+pub struct Schedule {
+    /// `None`: not sent.
+    interval: [Option<u64>; ALL.len()],
+    next: [u64; ALL.len()],
+}
+
+impl Schedule {
+    /// Default rates, first messages at `phase_us` into the schedule.
+    pub fn new(phase_us: u64) -> Schedule {
+        let mut s = Schedule { interval: [None; ALL.len()], next: [0; ALL.len()] };
+        for (k, t) in ALL.iter().enumerate() {
+            s.interval[k] = interval_us(t.default_hz());
+            s.next[k] = phase_us % s.interval[k].unwrap_or(1_000_000);
+        }
+        s
+    }
+
+    /// SET_MESSAGE_INTERVAL: `interval_us` < 0 disables, 0 restores the default. Returns
+    /// false for a message this vehicle does not stream.
+    pub fn set_message_interval(&mut self, message_id: u32, interval_us: i64, now_us: u64) -> bool {
+        let Some(t) = Telemetry::from_message_id(message_id) else { return false };
+        let k = ALL.iter().position(|x| *x == t).unwrap_or(0);
+        self.interval[k] = match interval_us {
+            i if i < 0 => None,
+            0 => self::interval_us(t.default_hz()),
+            i => Some((i as u64).max(1000)),
+        };
+        self.next[k] = now_us;
+        true
+    }
+
+    /// The interval in microseconds (for MESSAGE_INTERVAL), `None` when disabled.
+    pub fn message_interval(&self, message_id: u32) -> Option<Option<u64>> {
+        let t = Telemetry::from_message_id(message_id)?;
+        ALL.iter().position(|x| *x == t).map(|k| self.interval[k])
+    }
+
+    /// REQUEST_DATA_STREAM: start (at `hz`) or stop a group.
+    pub fn request_data_stream(&mut self, stream: MavDataStream, hz: u16, start: bool, now_us: u64) {
+        for (k, t) in ALL.iter().enumerate() {
+            if t.in_stream(stream) {
+                self.interval[k] = if start { interval_us(hz as f64) } else { None };
+                self.next[k] = now_us;
+            }
+        }
+    }
+
+    /// Calls `send` for every message due at `now_us` and moves its next time on. A
+    /// schedule that fell far behind (a paused clock) skips ahead rather than bursting.
+    pub fn take_due(&mut self, now_us: u64, mut send: impl FnMut(Telemetry)) {
+        for (k, t) in ALL.iter().enumerate() {
+            let Some(iv) = self.interval[k] else { continue };
+            if self.next[k] <= now_us {
+                send(*t);
+                self.next[k] += iv;
+                if self.next[k] <= now_us {
+                    self.next[k] = now_us + iv;
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn position_is_sent_at_ten_hertz_by_default_and_can_be_silenced() {
+        let mut s = Schedule::new(0);
+        let mut n = 0;
+        for ms in 0..1000u64 {
+            s.take_due(ms * 1000, |t| n += (t == Telemetry::GlobalPositionInt) as u32);
+        }
+        assert_eq!(n, 10);
+        assert!(s.set_message_interval(33, -1, 1_000_000));
+        let mut m = 0;
+        for ms in 1000..2000u64 {
+            s.take_due(ms * 1000, |t| m += (t == Telemetry::GlobalPositionInt) as u32);
+        }
+        assert_eq!(m, 0);
+    }
+}

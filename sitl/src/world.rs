@@ -1,0 +1,273 @@
+//! The simulated world: every vehicle, the targets' motion, the faults, and the simulated
+//! clock, with no sockets and no wall clock.
+//!
+//! [`World`] is the deterministic core of the SITL. Frames come in with
+//! [`World::deliver`] (from the transports, or directly from a test), time moves only with
+//! [`World::step`], and what the vehicles send waits in per-vehicle outboxes
+//! ([`World::take_output`]) until a transport or a test collects it. Link faults are applied
+//! here, on the simulated clock, so a run with the same config, seed and inputs produces the
+//! same bytes. [`crate::sitl::Sitl`] wraps a world with real sockets and a real-time clock.
+
+use crate::codec::Frame;
+use crate::config::{ConfigError, SitlConfig};
+use crate::fault::{scheduled_events, Direction, Event, LinkShaper};
+use crate::params::Params;
+use crate::target::TargetTrack;
+use crate::vehicle::{Outbox, Vehicle, VehicleInit, VehicleKind};
+use std::collections::VecDeque;
+use swarm_mission::VehicleId;
+
+/// Frames delayed on a link, ordered by release time (then arrival order).
+#[derive(Debug)]
+struct DelayLine<T> {
+    items: VecDeque<(u64, T)>,
+}
+
+impl<T> Default for DelayLine<T> {
+    fn default() -> Self {
+        DelayLine { items: VecDeque::new() }
+    }
+}
+
+impl<T> DelayLine<T> {
+    fn push(&mut self, release: u64, item: T) {
+        // Usually appended at the back; jitter may need an earlier slot.
+        let at = self.items.iter().rposition(|(r, _)| *r <= release).map(|i| i + 1).unwrap_or(0);
+        self.items.insert(at, (release, item));
+    }
+
+    fn pop_due(&mut self, now: u64) -> Option<T> {
+        if self.items.front().is_some_and(|(r, _)| *r <= now) {
+            self.items.pop_front().map(|(_, t)| t)
+        } else {
+            None
+        }
+    }
+}
+
+struct Place {
+    vehicle: Vehicle,
+    shaper: Option<LinkShaper>,
+    inbox: DelayLine<Frame>,
+    delayed_out: DelayLine<Vec<u8>>,
+    /// Frames ready for the transports.
+    ready: Outbox,
+}
+
+/// Counters for benchmarks and logs.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct WorldStats {
+    pub frames_in: u64,
+    pub frames_out: u64,
+    pub bytes_out: u64,
+    pub frames_dropped: u64,
+}
+
+pub struct World {
+    now_us: u64,
+    step_us: u64,
+    places: Vec<Place>,
+    targets: Option<(TargetTrack, Vec<(usize, usize)>)>,
+    events: Vec<(u64, usize, Event)>,
+    next_event: usize,
+    pub stats: WorldStats,
+}
+
+impl World {
+    pub fn new(cfg: &SitlConfig) -> Result<World, ConfigError> {
+        cfg.validate()?;
+        let ids: Vec<VehicleId> = cfg.vehicles.iter().map(|v| v.id).collect();
+        let n = cfg.vehicles.len() as u64;
+        let mut places = Vec::with_capacity(cfg.vehicles.len());
+        for (place, spec) in cfg.vehicles.iter().enumerate() {
+            let mut params = Params::defaults(spec.id.sysid);
+            if spec.kind == VehicleKind::Copter {
+                for (name, value) in &cfg.params {
+                    params.set_named(name, *value)?;
+                }
+            }
+            let vehicle = Vehicle::new(VehicleInit {
+                id: spec.id,
+                kind: spec.kind,
+                origin: spec.home,
+                params,
+                gps_lock_us: (cfg.gps_lock_s * 1e6) as u64,
+                // Spread the vehicles' schedules over a 100 ms window.
+                phase_us: (place as u64 * 100_000 / n.max(1)) / 1000 * 1000,
+            });
+            places.push(Place {
+                vehicle,
+                shaper: LinkShaper::for_vehicle(&cfg.faults, spec.id, place, cfg.seed),
+                inbox: DelayLine::default(),
+                delayed_out: DelayLine::default(),
+                ready: Outbox::default(),
+            });
+        }
+        let targets = cfg.targets.as_ref().map(|t| {
+            let track = TargetTrack::new(&t.motion, &t.task, t.seed, t.map(), (t.decision_period_s * 1e6) as u64);
+            let nodes = t.nodes.iter().filter_map(|(slot, id)| ids.iter().position(|x| x == id).map(|p| (*slot, p))).collect();
+            (track, nodes)
+        });
+        let mut w = World {
+            now_us: 0,
+            step_us: cfg.physics_step_ms as u64 * 1000,
+            places,
+            targets,
+            events: scheduled_events(&cfg.faults, &ids),
+            next_event: 0,
+            stats: WorldStats::default(),
+        };
+        w.place_targets();
+        Ok(w)
+    }
+
+    /// Simulated time, microseconds since start.
+    pub fn now_us(&self) -> u64 {
+        self.now_us
+    }
+
+    pub fn len(&self) -> usize {
+        self.places.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.places.is_empty()
+    }
+
+    pub fn vehicle(&self, place: usize) -> &Vehicle {
+        &self.places[place].vehicle
+    }
+
+    pub fn vehicles(&self) -> impl Iterator<Item = &Vehicle> {
+        self.places.iter().map(|p| &p.vehicle)
+    }
+
+    pub fn place_of(&self, id: VehicleId) -> Option<usize> {
+        self.places.iter().position(|p| p.vehicle.id == id)
+    }
+
+    /// The targets' decision index and normalized positions `P_k` (what the controller's
+    /// task model sees at each decision).
+    pub fn target_decision(&mut self) -> Option<(usize, [bridging::Point; 2])> {
+        let now = self.now_us;
+        self.targets.as_mut().map(|(t, _)| t.decision_positions(now))
+    }
+
+    /// A frame that arrived on the link of the vehicle at `place`, now. It goes through the
+    /// link's faults and is handled at the next step.
+    pub fn deliver(&mut self, place: usize, frame: Frame) {
+        let now = self.now_us;
+        let Some(p) = self.places.get_mut(place) else { return };
+        self.stats.frames_in += 1;
+        let release = match &mut p.shaper {
+            None => now,
+            Some(s) => match s.admit(now, Direction::Uplink) {
+                Some(t) => t,
+                None => {
+                    self.stats.frames_dropped += 1;
+                    return;
+                }
+            },
+        };
+        p.inbox.push(release, frame);
+    }
+
+    /// Advances the world by `dt_us` (rounded up to whole physics steps... and never less
+    /// than one step when `dt_us > 0`).
+    pub fn step(&mut self, dt_us: u64) {
+        let end = self.now_us + dt_us;
+        while self.now_us < end {
+            let dt = self.step_us.min(end - self.now_us);
+            self.substep(dt);
+        }
+    }
+
+    /// Advances to simulated time `t_us` (no-op if already there).
+    pub fn advance_to(&mut self, t_us: u64) {
+        if t_us > self.now_us {
+            self.step(t_us - self.now_us);
+        }
+    }
+
+    fn place_targets(&mut self) {
+        let now = self.now_us;
+        if let Some((track, nodes)) = &mut self.targets {
+            let at = track.at(now);
+            for &(slot, place) in nodes.iter() {
+                let (g, v) = at[slot];
+                self.places[place].vehicle.place(g, v);
+            }
+        }
+    }
+
+    fn substep(&mut self, dt: u64) {
+        let now = self.now_us + dt;
+        self.now_us = now;
+        while let Some(&(t, place, ev)) = self.events.get(self.next_event) {
+            if t > now {
+                break;
+            }
+            self.next_event += 1;
+            let v = &mut self.places[place].vehicle;
+            match ev {
+                Event::Fail(f) => v.fail(f, now),
+                Event::GpsLost(lost) => v.set_gps_lost(lost, now),
+            }
+        }
+        self.place_targets();
+        let stats = &mut self.stats;
+        for p in &mut self.places {
+            while let Some(frame) = p.inbox.pop_due(now) {
+                p.vehicle.handle(&frame, now);
+            }
+            p.vehicle.update(now, dt);
+            p.vehicle.emit_due(now);
+            // Through the link's faults to the ready queue.
+            let out = &mut p.vehicle.outbox;
+            if out.is_empty() && p.delayed_out.items.is_empty() {
+                continue;
+            }
+            match &mut p.shaper {
+                None => {
+                    let base = p.ready.bytes.len();
+                    p.ready.bytes.extend_from_slice(&out.bytes);
+                    p.ready.ends.extend(out.ends.iter().map(|e| e + base));
+                    stats.frames_out += out.ends.len() as u64;
+                    stats.bytes_out += out.bytes.len() as u64;
+                }
+                Some(s) => {
+                    for f in out.frames() {
+                        match s.admit(now, Direction::Downlink) {
+                            Some(t) if t <= now => {
+                                p.ready.bytes.extend_from_slice(f);
+                                p.ready.ends.push(p.ready.bytes.len());
+                                stats.frames_out += 1;
+                                stats.bytes_out += f.len() as u64;
+                            }
+                            Some(t) => p.delayed_out.push(t, f.to_vec()),
+                            None => stats.frames_dropped += 1,
+                        }
+                    }
+                    while let Some(f) = p.delayed_out.pop_due(now) {
+                        p.ready.bytes.extend_from_slice(&f);
+                        p.ready.ends.push(p.ready.bytes.len());
+                        stats.frames_out += 1;
+                        stats.bytes_out += f.len() as u64;
+                    }
+                }
+            }
+            out.clear();
+        }
+    }
+
+    /// The frames the vehicle at `place` has sent since the last call; the caller sends
+    /// them and then clears the outbox.
+    pub fn take_output(&mut self, place: usize) -> &mut Outbox {
+        &mut self.places[place].ready
+    }
+
+    /// Places with frames waiting.
+    pub fn places_with_output(&self) -> impl Iterator<Item = usize> + '_ {
+        self.places.iter().enumerate().filter(|(_, p)| !p.ready.is_empty()).map(|(i, _)| i)
+    }
+}
