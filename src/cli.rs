@@ -30,6 +30,100 @@ pub enum Command {
     /// Mission file tools.
     #[command(subcommand)]
     Mission(MissionCommand),
+    /// Fly a mission's vehicles over their MAVLink links.
+    Fly(FlyArgs),
+    /// Fly a mission against the bundled SITL, in-process over loopback MAVLink.
+    Sim(SimArgs),
+}
+
+/// The default mission of `swarmctl sim`.
+pub const DEFAULT_MISSION: &str = "missions/paper-3-agents.yaml";
+
+#[derive(Args, Debug, Clone)]
+pub struct FlightArgs {
+    /// Policy: a built-in name or a bundle directory (default: the mission's).
+    #[arg(long)]
+    pub policy: Option<String>,
+    /// Decides for an agent whose policy errs, returns non-finite values or misses its deadline.
+    #[arg(long)]
+    pub fallback: Option<String>,
+    /// Stop (with the end action) after this many seconds of mission time.
+    #[arg(long, value_name = "SECS")]
+    pub max_duration: Option<f64>,
+    /// Fly even if some agents are missing or unhealthy at preflight.
+    #[arg(long)]
+    pub allow_missing: bool,
+    /// Seconds to wait for every vehicle to be present and healthy (default 30).
+    #[arg(long, value_name = "SECS")]
+    pub preflight_timeout: Option<f64>,
+    /// Where to keep the record (default runs/MISSION-TIMESTAMP).
+    #[arg(long, value_name = "DIR")]
+    pub run_dir: Option<PathBuf>,
+    /// No live view, no summary.
+    #[arg(long)]
+    pub quiet: bool,
+    /// Print the JSON report on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// MAVLink 2 signing key file (32 bytes or 64 hex digits): sign output, drop unsigned input.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct FlyArgs {
+    #[arg(long)]
+    pub mission: PathBuf,
+    #[command(flatten)]
+    pub flight: FlightArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct SimArgs {
+    /// Mission file (default missions/paper-3-agents.yaml).
+    #[arg(long)]
+    pub mission: Option<PathBuf>,
+    /// Simulated seconds per second, for the SITL and the controller alike.
+    #[arg(long, default_value_t = 10.0)]
+    pub speedup: f64,
+    /// Fault injection YAML for the SITL (packet loss, latency, link cuts, failures).
+    #[arg(long, value_name = "FILE")]
+    pub faults: Option<PathBuf>,
+    /// Seed of the simulated targets' motion (default: the mission's).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    #[command(flatten)]
+    pub flight: FlightArgs,
+}
+
+fn run_options(mission: PathBuf, f: FlightArgs) -> Result<crate::run::RunOptions, String> {
+    let secs = |v: Option<f64>, what: &str| -> Result<Option<std::time::Duration>, String> {
+        match v {
+            None => Ok(None),
+            Some(s) if s.is_finite() && s > 0.0 && s < 1e7 => Ok(Some(std::time::Duration::from_secs_f64(s))),
+            Some(s) => Err(format!("--{what} {s}: expected a positive number of seconds")),
+        }
+    };
+    Ok(crate::run::RunOptions {
+        mission,
+        policy: f.policy,
+        fallback: f.fallback,
+        max_duration: secs(f.max_duration, "max-duration")?,
+        allow_missing: f.allow_missing,
+        run_dir: f.run_dir,
+        quiet: f.quiet,
+        json: f.json,
+        signing_key: f.signing_key,
+        preflight_timeout: secs(f.preflight_timeout, "preflight-timeout")?,
+    })
+}
+
+fn default_mission() -> PathBuf {
+    let here = PathBuf::from(DEFAULT_MISSION);
+    if here.exists() {
+        return here;
+    }
+    Path::new(env!("CARGO_MANIFEST_DIR")).join(DEFAULT_MISSION)
 }
 
 #[derive(Subcommand, Debug)]
@@ -87,6 +181,27 @@ pub fn run(cli: Cli) -> u8 {
     match cli.command {
         Command::Eval(args) => eval_cmd(args),
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
+        Command::Fly(a) => match run_options(a.mission, a.flight) {
+            Ok(o) => crate::run::run(o, None),
+            Err(e) => {
+                eprintln!("swarmctl fly: {e}");
+                EXIT_INVALID
+            }
+        },
+        Command::Sim(a) => {
+            if !(a.speedup.is_finite() && a.speedup > 0.0 && a.speedup <= 1000.0) {
+                eprintln!("swarmctl sim: --speedup {}: expected a number in (0, 1000]", a.speedup);
+                return EXIT_INVALID;
+            }
+            let mission = a.mission.unwrap_or_else(default_mission);
+            match run_options(mission, a.flight) {
+                Ok(o) => crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed })),
+                Err(e) => {
+                    eprintln!("swarmctl sim: {e}");
+                    EXIT_INVALID
+                }
+            }
+        }
     }
 }
 

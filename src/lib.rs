@@ -12,5 +12,10 @@
 
 pub mod cli;
 pub mod eval;
+pub mod flight;
+pub mod link;
+pub mod mav;
 pub mod plot;
 pub mod policies;
+pub mod run;
+pub mod tlog;

@@ -23,7 +23,7 @@ pub fn trajectories(policy: &str, episodes: &[(usize, &Episode)], task: &TaskCon
     let panel = 360.0;
     let pad = 40.0;
     let shown: Vec<_> = episodes.iter().filter(|(_, e)| e.trajectory.is_some()).collect();
-    let width = pad + shown.len().max(1) as f64 * (panel + pad);
+    let width = (pad + shown.len().max(1) as f64 * (panel + pad)).max(760.0);
     let height = panel + 2.0 * pad + 40.0;
     let mut s = String::new();
     let _ = writeln!(

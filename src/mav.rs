@@ -1,0 +1,333 @@
+//! MAVLink on the wire: frames in and out, and the messages a GCS sends.
+//!
+//! Decoding accepts MAVLink 1 and 2 and keeps each frame's raw bytes (for the `.tlog`);
+//! frames with a bad CRC or an unknown id are skipped by the crate's reader and never reach
+//! the controller. Encoding always writes MAVLink 2, signed when a key is configured. With
+//! signing on, incoming unsigned or badly signed frames are dropped and counted
+//! ([`Decoder::rejected_unsigned`]). The message builders follow ArduPilot's conventions
+//! (ArduCopter mode numbers, `MAV_FRAME_GLOBAL_RELATIVE_ALT_INT`, position-only type mask).
+
+// ArduPilot still speaks the MAVLink definitions that the standard has since deprecated
+// (MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, REQUEST_DATA_STREAM): we use them on purpose.
+#![allow(deprecated)]
+
+use mavlink::dialects::ardupilotmega::*;
+use mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkVersion, Message, SigningConfig, SigningData};
+use std::sync::Arc;
+
+/// ArduCopter flight modes (HEARTBEAT.custom_mode).
+pub mod copter_mode {
+    pub const STABILIZE: u32 = 0;
+    pub const AUTO: u32 = 3;
+    pub const GUIDED: u32 = 4;
+    pub const LOITER: u32 = 5;
+    pub const RTL: u32 = 6;
+    pub const LAND: u32 = 9;
+
+    pub fn name(mode: u32) -> &'static str {
+        match mode {
+            0 => "STABILIZE",
+            1 => "ACRO",
+            2 => "ALT_HOLD",
+            3 => "AUTO",
+            4 => "GUIDED",
+            5 => "LOITER",
+            6 => "RTL",
+            7 => "CIRCLE",
+            9 => "LAND",
+            16 => "POSHOLD",
+            17 => "BRAKE",
+            _ => "UNKNOWN",
+        }
+    }
+}
+
+/// A decoded frame with the bytes it came in.
+#[derive(Debug, Clone)]
+pub struct Inbound {
+    pub header: MavHeader,
+    pub message: MavMessage,
+    pub raw: Vec<u8>,
+}
+
+/// A MAVLink 2 signing key (32 bytes), read from a key file.
+#[derive(Clone)]
+pub struct SigningKey(pub [u8; 32]);
+
+impl SigningKey {
+    /// Reads a key file: 32 raw bytes, or 64 hex digits, or a passphrase whose SHA-256 is
+    /// the key (MAVProxy's `signing setup PASSPHRASE` convention) is *not* supported here;
+    /// give the key itself.
+    pub fn load(path: &std::path::Path) -> Result<SigningKey, String> {
+        let bytes = std::fs::read(path).map_err(|e| format!("cannot read signing key {}: {e}", path.display()))?;
+        if bytes.len() == 32 {
+            let mut k = [0u8; 32];
+            k.copy_from_slice(&bytes);
+            return Ok(SigningKey(k));
+        }
+        let text = String::from_utf8_lossy(&bytes);
+        let hex = text.trim();
+        if hex.len() == 64 && hex.chars().all(|c| c.is_ascii_hexdigit()) {
+            let mut k = [0u8; 32];
+            for (i, b) in k.iter_mut().enumerate() {
+                *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|e| e.to_string())?;
+            }
+            return Ok(SigningKey(k));
+        }
+        Err(format!(
+            "signing key {}: expected 32 raw bytes or 64 hexadecimal digits, found {} bytes",
+            path.display(),
+            bytes.len()
+        ))
+    }
+}
+
+/// Turns bytes (one datagram, or a chunk of a stream) into frames.
+pub struct Decoder {
+    buf: Vec<u8>,
+    signing: Option<Arc<SigningData>>,
+    /// Frames dropped because signing is on and they were unsigned or badly signed.
+    pub rejected_unsigned: u64,
+}
+
+impl Decoder {
+    pub fn new(signing: Option<Arc<SigningData>>) -> Decoder {
+        Decoder { buf: Vec::new(), signing, rejected_unsigned: 0 }
+    }
+
+    /// Decodes every complete frame in `bytes` (plus what a previous call left over when
+    /// `stream` is true: a frame split across reads is kept for the next call).
+    pub fn push(&mut self, bytes: &[u8], stream: bool, out: &mut Vec<Inbound>) {
+        let data: &[u8] = if stream {
+            self.buf.extend_from_slice(bytes);
+            &self.buf
+        } else {
+            bytes
+        };
+        let mut consumed = 0usize;
+        let mut frames = Vec::new();
+        let mut cursor = std::io::Cursor::new(data);
+        loop {
+            let start = cursor.position() as usize;
+            let mut reader = mavlink::MavlinkReader::new(&mut cursor);
+            let raw = reader.read_any_raw_message::<MavMessage>();
+            // The reader reads ahead; find how far the frame really went from its length.
+            match raw {
+                Ok(raw) => {
+                    let bytes = raw_bytes(&raw).to_vec();
+                    let end = find_frame_end(data, start, &bytes).unwrap_or(data.len());
+                    consumed = end;
+                    cursor.set_position(end as u64);
+                    frames.push((raw, bytes));
+                }
+                Err(_) => break,
+            }
+        }
+        for (raw, bytes) in frames {
+            if let Some(inb) = self.accept(raw, bytes) {
+                out.push(inb);
+            }
+        }
+        if stream {
+            // Keep the unconsumed tail (a partial frame) for the next read, bounded.
+            let tail = self.buf.split_off(consumed.min(self.buf.len()));
+            self.buf = tail;
+            if self.buf.len() > 4096 {
+                let cut = self.buf.len() - 280;
+                self.buf.drain(..cut);
+            }
+        }
+    }
+
+    fn accept(&mut self, raw: MAVLinkMessageRaw, bytes: Vec<u8>) -> Option<Inbound> {
+        if let Some(sd) = &self.signing {
+            let ok = match &raw {
+                MAVLinkMessageRaw::V2(v2) => sd.verify_signature(v2),
+                MAVLinkMessageRaw::V1(_) => false,
+            };
+            if !ok {
+                self.rejected_unsigned += 1;
+                return None;
+            }
+        }
+        let header = MavHeader {
+            system_id: raw.system_id(),
+            component_id: raw.component_id(),
+            sequence: raw.sequence(),
+        };
+        let message = MavMessage::parse(raw.version(), raw.message_id(), raw.payload()).ok()?;
+        Some(Inbound { header, message, raw: bytes })
+    }
+}
+
+fn raw_bytes(raw: &MAVLinkMessageRaw) -> &[u8] {
+    match raw {
+        MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
+        MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
+    }
+}
+
+/// Where `frame` (a copy of the bytes of a frame found at or after `from`) ends in `data`.
+fn find_frame_end(data: &[u8], from: usize, frame: &[u8]) -> Option<usize> {
+    if frame.is_empty() {
+        return None;
+    }
+    data[from..].windows(frame.len()).position(|w| w == frame).map(|p| from + p + frame.len())
+}
+
+/// Encodes GCS frames: MAVLink 2, one sequence counter, optional signing.
+pub struct Encoder {
+    pub sysid: u8,
+    pub compid: u8,
+    seq: u8,
+    signing: Option<Arc<SigningData>>,
+}
+
+impl Encoder {
+    pub fn new(sysid: u8, compid: u8, signing: Option<Arc<SigningData>>) -> Encoder {
+        Encoder { sysid, compid, seq: 0, signing }
+    }
+
+    pub fn encode(&mut self, msg: &MavMessage) -> Vec<u8> {
+        let header = MavHeader { system_id: self.sysid as u32, component_id: self.compid, sequence: self.seq };
+        self.seq = self.seq.wrapping_add(1);
+        let mut out = Vec::with_capacity(64);
+        let _ = mavlink::write_v2_msg_signed(&mut out, header, msg, self.signing.as_deref());
+        out
+    }
+}
+
+/// Signing data for a key: sign everything we send, accept only signed input.
+pub fn signing_data(key: &SigningKey, link_id: u8) -> Arc<SigningData> {
+    Arc::new(SigningData::from_config(SigningConfig::new(key.0, link_id, true, false)))
+}
+
+pub fn version_of(raw: &[u8]) -> MavlinkVersion {
+    if raw.first() == Some(&mavlink::MAV_STX) {
+        MavlinkVersion::V1
+    } else {
+        MavlinkVersion::V2
+    }
+}
+
+// ---- Messages a GCS sends ----
+
+pub fn gcs_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        custom_mode: 0,
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        base_mode: MavModeFlag::empty(),
+        system_status: MavState::MAV_STATE_ACTIVE,
+        mavlink_version: 3,
+    })
+}
+
+pub fn command_long(target: u8, command: MavCmd, confirmation: u8, params: [f32; 7]) -> MavMessage {
+    MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: params[0],
+        param2: params[1],
+        param3: params[2],
+        param4: params[3],
+        param5: params[4],
+        param6: params[5],
+        param7: params[6],
+        command,
+        target_system: target,
+        target_component: 1,
+        confirmation,
+    })
+}
+
+/// `SET_POSITION_TARGET_GLOBAL_INT`: go to `(lat, lon)` at `rel_alt` metres above home,
+/// position only (velocities, accelerations and yaw ignored).
+pub fn position_target(target: u8, time_boot_ms: u32, lat: f64, lon: f64, rel_alt: f32) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+        time_boot_ms,
+        lat_int: (lat * 1e7).round() as i32,
+        lon_int: (lon * 1e7).round() as i32,
+        alt: rel_alt,
+        type_mask: POSITION_ONLY,
+        target_system: target,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        ..Default::default()
+    })
+}
+
+/// Position-only type mask (0x0DF8): ignore velocity, acceleration, yaw and yaw rate.
+pub const POSITION_ONLY: PositionTargetTypemask = PositionTargetTypemask::from_bits_truncate(
+    PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE.bits()
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE.bits()
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE.bits()
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AX_IGNORE.bits()
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AY_IGNORE.bits()
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE.bits()
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE.bits()
+        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE.bits(),
+);
+
+/// The legacy stream request, for autopilots that refuse SET_MESSAGE_INTERVAL.
+pub fn request_data_stream(target: u8, stream: MavDataStream, rate_hz: u16) -> MavMessage {
+    MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA {
+        req_message_rate: rate_hz,
+        target_system: target,
+        target_component: 1,
+        req_stream_id: stream,
+        start_stop: 1,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip_and_split_stream_frames_are_reassembled() {
+        let mut enc = Encoder::new(255, 190, None);
+        let a = enc.encode(&gcs_heartbeat());
+        let b = enc.encode(&command_long(3, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        let mut all = a.clone();
+        all.extend_from_slice(&b);
+        let mut dec = Decoder::new(None);
+        let mut out = Vec::new();
+        let cut = a.len() + 5;
+        dec.push(&all[..cut], true, &mut out);
+        assert_eq!(out.len(), 1);
+        dec.push(&all[cut..], true, &mut out);
+        assert_eq!(out.len(), 2);
+        assert_eq!(out[1].raw, b);
+        assert!(matches!(out[1].message, MavMessage::COMMAND_LONG(ref c) if c.target_system == 3));
+        assert_eq!(out[0].header.system_id, 255);
+    }
+
+    #[test]
+    fn noise_and_corrupted_frames_are_skipped() {
+        let mut enc = Encoder::new(1, 1, None);
+        let good = enc.encode(&gcs_heartbeat());
+        let mut bad = good.clone();
+        let n = bad.len();
+        bad[n - 1] ^= 0xFF;
+        let mut data = vec![0x00, 0xFD, 0x13, 0x37];
+        data.extend_from_slice(&bad);
+        data.extend_from_slice(&good);
+        let mut out = Vec::new();
+        Decoder::new(None).push(&data, false, &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(out[0].raw, good);
+    }
+
+    #[test]
+    fn with_signing_unsigned_frames_are_dropped_and_counted() {
+        let key = SigningKey([7u8; 32]);
+        let mut signed = Encoder::new(1, 1, Some(signing_data(&key, 0)));
+        let mut plain = Encoder::new(1, 1, None);
+        let mut data = plain.encode(&gcs_heartbeat());
+        data.extend(signed.encode(&gcs_heartbeat()));
+        let mut dec = Decoder::new(Some(signing_data(&key, 1)));
+        let mut out = Vec::new();
+        dec.push(&data, false, &mut out);
+        assert_eq!(out.len(), 1);
+        assert_eq!(dec.rejected_unsigned, 1);
+    }
+}
