@@ -166,7 +166,21 @@ pub struct EvalArgs {
     pub plots: Option<PathBuf>,
 }
 
+/// Logs go to stderr; `SWARMCTL_LOG` (or `RUST_LOG`) sets the filter, default `warn`
+/// (`SWARMCTL_LOG=info` shows every vehicle's state changes, `debug` the reasons behind them).
+fn init_logging() {
+    let filter = std::env::var("SWARMCTL_LOG")
+        .or_else(|_| std::env::var("RUST_LOG"))
+        .unwrap_or_else(|_| "warn".into());
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .try_init();
+}
+
 pub fn main() -> u8 {
+    init_logging();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {

@@ -212,3 +212,74 @@ mod mission_check {
         assert!(String::from_utf8_lossy(&out.stdout).contains("ok"));
     }
 }
+
+mod sim {
+    use super::*;
+
+    fn sim_json(args: &[&str], name: &str) -> (Output, serde_json::Value, PathBuf) {
+        let dir = scratch(name);
+        let run = dir.join("run");
+        let mut full = vec!["sim", "--speedup", "20", "--json", "--run-dir", run.to_str().unwrap()];
+        full.extend_from_slice(args);
+        let out = swarmctl(&full);
+        let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+        (out, v, run)
+    }
+
+    fn phases(v: &serde_json::Value) -> Vec<(String, String)> {
+        v["vehicles"].as_array().unwrap().iter().map(|x| (x["role"].as_str().unwrap().to_string(), x["final_phase"].as_str().unwrap().to_string())).collect()
+    }
+
+    #[test]
+    fn the_default_mission_takes_off_bridges_the_targets_and_lands() {
+        let (out, v, run) = sim_json(&[], "default");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(v["decisions"], 100);
+        assert_eq!(v["end_reason"], "episode complete");
+        for (role, phase) in phases(&v) {
+            if role.starts_with("agent") {
+                assert_eq!(phase, "landed", "{role}");
+            }
+        }
+        for veh in v["vehicles"].as_array().unwrap().iter().filter(|x| x["role"] != "target") {
+            let hist: Vec<&str> = veh["history"].as_array().unwrap().iter().map(|h| h[1].as_str().unwrap()).collect();
+            assert!(hist.contains(&"taking_off") && hist.contains(&"swarm"), "{hist:?}");
+            assert_eq!(veh["end_action_acked"], true);
+        }
+        let cov = v["coverage_pct"].as_f64().unwrap();
+        assert!(cov > 60.0, "the swarm bridged the targets only {cov}% of the decisions");
+        for f in ["traffic.tlog", "decisions.jsonl", "report.json", "trajectory.svg"] {
+            assert!(run.join(f).metadata().map(|m| m.len() > 0).unwrap_or(false), "{f} missing");
+        }
+        let decisions = std::fs::read_to_string(run.join("decisions.jsonl")).unwrap();
+        assert_eq!(decisions.lines().count(), 100);
+    }
+
+    #[test]
+    fn injected_faults_are_survived_and_reported() {
+        let faults = repo().join("missions/faults/lossy-with-outages.yaml");
+        let (out, v, _) = sim_json(&["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(v["end_reason"], "episode complete");
+        assert_eq!(v["target_seed"], 3);
+        let vehicles = v["vehicles"].as_array().unwrap();
+        let agent2 = vehicles.iter().find(|x| x["sysid"] == 2).unwrap();
+        let events = agent2["events"].as_array().unwrap().iter().map(|e| e.as_str().unwrap()).collect::<Vec<_>>().join("; ");
+        assert!(events.contains("lost") && events.contains("rejoins"), "agent 2 events: {events}");
+        let t2 = vehicles.iter().find(|x| x["sysid"] == 102).unwrap();
+        assert!(!t2["events"].as_array().unwrap().is_empty(), "the target's outage is reported");
+        for veh in vehicles.iter().filter(|x| x["role"] != "target") {
+            assert_eq!(veh["final_phase"], "landed", "{}", veh["sysid"]);
+        }
+        let retries: u64 = vehicles.iter().map(|x| x["retries"].as_u64().unwrap()).sum();
+        let _ = retries; // with 10 % loss some commands are usually retried; not asserted (seeded loss may spare them)
+    }
+
+    #[test]
+    fn a_missing_policy_stops_the_run_before_anything_flies() {
+        let (out, _, run) = sim_json(&["--policy", "/nonexistent/bundle"], "no-policy");
+        assert_eq!(out.status.code(), Some(3));
+        assert!(String::from_utf8_lossy(&out.stderr).contains("/nonexistent/bundle"));
+        assert!(!run.exists(), "no run directory: nothing was flown");
+    }
+}
