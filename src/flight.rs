@@ -482,32 +482,18 @@ impl Ctl {
             return false;
         };
         let world = World { agents, last_actions, active, targets: [t1.clamp_unit(), t2.clamp_unit()], t: tick };
-        let graph = world.graph(task.comm_range);
-        let linked = graph.connected(n, n + 1);
-        let mut out: Vec<Decision> = vec![Ok(Action::HOLD); n];
-        let started = std::time::Instant::now();
-        policy.primary.decide(&task, &world, &graph, &mut out);
-        if started.elapsed() > deadline {
-            for d in out.iter_mut() {
-                *d = Err(bridging::PolicyFault::Deadline);
-            }
-        }
-        policy.repair(&task, &world, &graph, &mut out);
+        let previous: Vec<Option<Point>> = (0..n).map(|i| self.vehicles[i].waypoint).collect();
+        let plan = plan_tick(&task, &self.cfg.mission.geofence, &world, &previous, policy, deadline);
+        let linked = plan.linked;
         let mut line = serde_json::json!({"tick": tick, "t": self.t(now), "linked": linked, "targets": [[t1.x, t1.y], [t2.x, t2.y]], "agents": []});
         for i in 0..n {
             let v = i; // agents come first in the vehicle table
-            let action = out[i].clone().unwrap_or(Action::HOLD);
+            let action = plan.actions[i];
             let measured = world.agents[i];
-            let mut wp = None;
-            if world.active[i] {
-                let base = match self.vehicles[v].waypoint {
-                    Some(w) if w.dist(measured) < task.step / 2.0 => w,
-                    _ => measured,
-                };
-                let next = self.cfg.mission.geofence.clamp(apply_action(&task, base, action));
+            let wp = plan.waypoints[i];
+            if let Some(next) = wp {
                 self.vehicles[v].waypoint = Some(next);
                 self.vehicles[v].last_action = action;
-                wp = Some(next);
             }
             line["agents"].as_array_mut().expect("array").push(serde_json::json!({
                 "sysid": self.vehicles[v].id.sysid, "active": world.active[i], "pos": [measured.x, measured.y],
@@ -802,6 +788,55 @@ pub async fn fly(
         })
         .collect();
     report
+}
+
+/// One decision, as pure computation: what the policy chose and where each agent goes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TickPlan {
+    /// Whether T1 and T2 were linked on the positions the decision used.
+    pub linked: bool,
+    pub actions: Vec<Action>,
+    /// The next waypoint of each active agent (map coordinates, inside the geofence).
+    pub waypoints: Vec<Option<Point>>,
+}
+
+/// The decision step of the control loop: graph, policy (with per-agent fallback; a policy
+/// slower than `deadline` has all its decisions replaced), then waypoints one step away from
+/// the previous waypoint (if the agent reached it) or from where the agent is, clamped to the
+/// geofence.
+pub fn plan_tick(
+    task: &bridging::TaskConfig,
+    fence: &swarm_mission::Geofence,
+    world: &World,
+    previous: &[Option<Point>],
+    policy: &mut WithFallback,
+    deadline: Duration,
+) -> TickPlan {
+    let n = world.agents.len();
+    let graph = world.graph(task.comm_range);
+    let linked = graph.connected(n, n + 1);
+    let mut out: Vec<Decision> = vec![Ok(Action::HOLD); n];
+    let started = std::time::Instant::now();
+    policy.primary.decide(task, world, &graph, &mut out);
+    if started.elapsed() > deadline {
+        out.fill(Err(bridging::PolicyFault::Deadline));
+    }
+    policy.repair(task, world, &graph, &mut out);
+    let mut actions = Vec::with_capacity(n);
+    let mut waypoints = Vec::with_capacity(n);
+    for i in 0..n {
+        let action = out[i].clone().unwrap_or(Action::HOLD);
+        actions.push(action);
+        waypoints.push(world.active[i].then(|| {
+            let measured = world.agents[i];
+            let base = match previous[i] {
+                Some(w) if w.dist(measured) < task.step / 2.0 => w,
+                _ => measured,
+            };
+            fence.clamp(apply_action(task, base, action))
+        }));
+    }
+    TickPlan { linked, actions, waypoints }
 }
 
 /// Why the last command failed, if it did.
