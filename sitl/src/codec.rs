@@ -49,6 +49,8 @@ pub struct Command {
 }
 
 /// The decoded content of one frame.
+// Frames live for one hand-over; boxing the message would cost an allocation per frame.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone)]
 pub enum Payload {
     Message(MavMessage),
@@ -168,6 +170,7 @@ enum Reject {
     Unsupported,
 }
 
+#[allow(clippy::large_enum_variant)]
 enum Scan {
     Incomplete,
     /// Not a frame at this marker: skip one byte and resynchronise.
@@ -359,6 +362,26 @@ mod tests {
         assert_eq!(frames.len(), 1);
         assert_eq!((frames[0].system_id, frames[0].sequence), (7, 42));
         assert!(matches!(frames[0].payload, Payload::Message(MavMessage::HEARTBEAT(_))));
+    }
+
+    #[test]
+    fn a_mavlink1_command_is_read_like_a_mavlink2_one() {
+        // COMMAND_LONG as pymavlink writes it with MAVLink 1: STX 0xFE, len 33, seq, sys, comp, id 76.
+        let mut p = vec![0u8; 33];
+        p[0..4].copy_from_slice(&1.0f32.to_le_bytes());
+        p[28..30].copy_from_slice(&400u16.to_le_bytes());
+        p[30] = 1;
+        p[31] = 1;
+        let mut bytes = vec![0xFE, 33, 9, 255, 190, 76];
+        bytes.extend_from_slice(&p);
+        let crc = mavlink::calculate_crc(&bytes[1..], 152);
+        bytes.extend_from_slice(&crc.to_le_bytes());
+        let mut r = FrameReader::new();
+        r.push(&bytes);
+        let f = r.next_frame().unwrap();
+        assert_eq!(f.version, MavlinkVersion::V1);
+        assert_eq!((f.system_id, f.sequence), (255, 9));
+        assert!(matches!(f.payload, Payload::Command(c) if c.command == 400 && c.params[0] == 1.0 && c.target_system == 1));
     }
 
     #[test]

@@ -679,9 +679,9 @@ mod targets {
         assert_eq!(w.vehicle(3).kind, VehicleKind::Target);
         for k in 0..4usize {
             w.advance_to(k as u64 * 3_000_000);
-            for slot in 0..2 {
+            for (slot, at) in p.iter().enumerate() {
                 let g = w.vehicle(3 + slot).geo();
-                let want = map.map_to_geo(p[slot], 0.0);
+                let want = map.map_to_geo(*at, 0.0);
                 let e = map.geo_to_enu(g) - map.geo_to_enu(want);
                 assert!(e.norm() < 0.05, "decision {k}, target {slot}: off by {} m", e.norm());
             }

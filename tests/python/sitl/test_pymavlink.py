@@ -160,3 +160,28 @@ def test_all_vehicles_send_to_one_gcs_address_with_out(sitl_factory):
         if hb is not None:
             seen.add(hb.get_srcSystem())
     assert seen == {1, 2, 3}
+
+
+def test_a_vehicle_failed_from_the_command_line_goes_silent(sitl_factory):
+    s = sitl_factory("--vehicles", "2", "--fail", "1@2:silent", "--speedup", "5")
+    m = s.connect(0)
+    # Heartbeats until 2 s simulated, then nothing.
+    deadline = time.monotonic() + 10
+    last = time.monotonic()
+    while time.monotonic() < deadline:
+        if m.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5) is not None:
+            last = time.monotonic()
+        elif time.monotonic() - last > 2:
+            break
+    assert time.monotonic() - last > 2, "vehicle 1 kept sending"
+    assert s.connect(1) is not None  # vehicle 2 is fine
+
+
+def test_faults_from_a_yaml_file_cut_a_link(sitl_factory, tmp_path):
+    f = tmp_path / "faults.yaml"
+    f.write_text("faults:\n  cuts:\n    - {vehicles: [1], at_s: 0, restore_s: 3}\n")
+    s = sitl_factory("--vehicles", "1", "--faults", str(f))
+    m = mavutil.mavlink_connection("tcp:" + s.vehicles[0]["tcp"], source_system=255)
+    t0 = time.monotonic()
+    assert m.wait_heartbeat(timeout=10) is not None
+    assert time.monotonic() - t0 > 2, "the cut link carried a heartbeat"
