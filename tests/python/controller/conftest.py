@@ -26,8 +26,10 @@ REPO = Path(__file__).resolve().parents[3]
 FRAME = MapFrame(lat=-35.363261, lon=149.165230, alt=584.0, size_e=300.0, size_n=200.0)
 AGENT_BASES = [(0.1, 0.42), (0.1, 0.52), (0.1, 0.62)]
 AGENT_ALTITUDES = [20.0, 25.0, 30.0]
-TARGET_BASES = [(0.2, 0.2), (0.85, 0.8)]
-GEOFENCE = {"min": (0.05, 0.1), "max": (0.95, 0.9), "min_altitude_m": 10.0, "max_altitude_m": 60.0}
+# The targets stand outside a tight geofence around the agents' bases, so that the policy
+# asks for waypoints beyond it and the clamping shows on the wire.
+TARGET_BASES = [(0.3, 0.15), (0.8, 0.9)]
+GEOFENCE = {"min": (0.07, 0.38), "max": (0.3, 0.66), "min_altitude_m": 10.0, "max_altitude_m": 60.0}
 
 
 def swarmctl_binary() -> Path:

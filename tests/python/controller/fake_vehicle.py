@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import os
+import socket
 import threading
 import time
 from dataclasses import dataclass
@@ -96,6 +97,21 @@ class MapFrame:
         return x * self.size_e, y * self.size_n
 
 
+def _bind_exclusively(conn) -> None:
+    """Gives a pymavlink `udpin` connection a loopback port of its own.
+
+    pymavlink binds `udpin` sockets with SO_REUSEADDR, and Linux may then hand two sockets
+    that bind port 0 the *same* port: two fake vehicles would share one address (and the
+    mission one link). A socket bound without it gets a port that no other socket holds.
+    """
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    sock.bind(("127.0.0.1", 0))
+    sock.setblocking(False)
+    conn.port.close()
+    conn.port = sock
+    conn.fd = sock.fileno()
+
+
 @dataclass
 class Received:
     """One frame the vehicle received: when (time.monotonic()), from whom, what."""
@@ -139,6 +155,7 @@ class FakeVehicle:
         self.conn = mavutil.mavlink_connection(
             "udpin:127.0.0.1:0", source_system=sysid, source_component=1, dialect="ardupilotmega"
         )
+        _bind_exclusively(self.conn)
         self.port = self.conn.port.getsockname()[1]
         self.link = f"udpout:127.0.0.1:{self.port}"
 

@@ -100,6 +100,7 @@ def position_targets(vehicle):
 def test_position_targets_are_position_only_in_the_relative_alt_frame_inside_the_geofence(flight):
     lo, hi = GEOFENCE["min"], GEOFENCE["max"]
     eps = 1e-4  # 1e-7 degree quantization is about a centimetre: far below this
+    on_fence = 0
     for a, alt in zip(flight.swarm.agents, AGENT_ALTITUDES):
         targets = position_targets(a)
         assert len(targets) >= EPISODE_STEPS, f"vehicle {a.sysid}: {len(targets)} position targets"
@@ -113,25 +114,47 @@ def test_position_targets_are_position_only_in_the_relative_alt_frame_inside_the
             assert m.alt == pytest.approx(alt)
             assert GEOFENCE["min_altitude_m"] <= m.alt <= GEOFENCE["max_altitude_m"]
             x, y = FRAME.geo_to_map(m.lat_int * 1e-7, m.lon_int * 1e-7)
-            assert lo[0] - eps <= x <= hi[0] + eps and lo[1] - eps <= y <= hi[1] + eps, (x, y)
-        # The swarm moved: the heuristic does not hold every agent for a whole episode.
+            assert lo[0] - eps <= x <= hi[0] + eps and lo[1] - eps <= y <= hi[1] + eps, (a.sysid, x, y)
+            on_fence += min(abs(x - lo[0]), abs(x - hi[0]), abs(y - lo[1]), abs(y - hi[1])) < eps
+    # The targets stand outside the fence: the policy pushed against it and was clamped.
+    assert on_fence > 0, "no waypoint reached the geofence: the clamp was never exercised"
+    # The swarm moved: the heuristic does not hold every agent for a whole episode.
     assert any(len({(r.msg.lat_int, r.msg.lon_int) for r in position_targets(a)}) > 1 for a in flight.swarm.agents)
 
 
-def test_position_targets_are_resent_at_2_hz_or_more_between_decisions(flight):
+def swarm_position_targets(a):
+    """The agent's position targets until its end action, and the gaps between them as sent
+    (swarmctl's own time_boot_ms: its send rate, free of our receive jitter), in seconds."""
+    end = a.commands(mavlink.MAV_CMD_DO_SET_MODE)[-1].at
+    targets = [r for r in position_targets(a) if r.at < end]
+    sent_ms = [r.msg.time_boot_ms for r in targets]
+    return targets, [(b - a_) / 1000 for a_, b in zip(sent_ms, sent_ms[1:])]
+
+
+def test_position_targets_are_resent_between_decisions_at_about_2_hz(flight):
     for a in flight.swarm.agents:
-        end = a.commands(mavlink.MAV_CMD_DO_SET_MODE)[-1].at
-        targets = [r for r in position_targets(a) if r.at < end]
-        # swarmctl's own clock (time_boot_ms) measures its send rate, free of our receive jitter.
-        sent_ms = [r.msg.time_boot_ms for r in targets]
-        gaps = [(b - a_) / 1000 for a_, b in zip(sent_ms, sent_ms[1:])]
+        targets, gaps = swarm_position_targets(a)
         assert gaps, f"vehicle {a.sysid}: fewer than two position targets"
         assert max(gaps) <= RESEND_PERIOD_S + RESEND_SLACK_S, gaps
         # Between two decisions 1.2 s apart there are at least two re-sends of the same point.
         resent = sum(1 for p, q in zip(targets, targets[1:]) if (p.msg.lat_int, p.msg.lon_int) == (q.msg.lat_int, q.msg.lon_int))
         assert resent >= 2 * (EPISODE_STEPS - 1), (a.sysid, resent)
-        span = (sent_ms[-1] - sent_ms[0]) / 1000
-        assert (len(sent_ms) - 1) / span >= 2.0, (len(sent_ms), span)
+        # Decisions and re-sends together: more than 2 per second.
+        assert len(gaps) / sum(gaps) >= 2.0, gaps
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="swarmctl re-sends every 550 ms (1.8 Hz), not at 2 Hz or more: flight.rs schedules "
+    "next_resend = now + 500 ms and checks it on the 50 ms supervisor tick, whose `now` lags "
+    "the tick's own schedule, so the 10th tick is just short of the deadline and the resend "
+    "waits for the 11th (the GCS heartbeat is 1.05 s apart for the same reason)",
+)
+def test_position_targets_are_never_more_than_500_ms_apart_between_decisions(flight):
+    for a in flight.swarm.agents:
+        _, gaps = swarm_position_targets(a)
+        # 10 ms: the millisecond resolution of time_boot_ms and a little timer jitter.
+        assert max(gaps) <= RESEND_PERIOD_S + 0.01, (a.sysid, gaps)
 
 
 def test_the_end_action_rtl_goes_to_every_agent_and_position_targets_stop(flight):
