@@ -116,10 +116,27 @@ impl FrameReader {
         }
     }
 
-    /// Drops whatever is buffered (the end of a UDP datagram: frames never span datagrams).
+    /// Drops whatever is buffered.
     pub fn clear(&mut self) {
         self.discards.noise_bytes += self.buf.len() as u64;
         self.buf.clear();
+    }
+
+    /// The end of a UDP datagram (frames never span datagrams): what is still buffered can
+    /// never complete, so a marker that announced more bytes than came was noise; skip it
+    /// and look for frames after it. Calls `f` for every frame found, then empties the
+    /// buffer.
+    pub fn finish_datagram(&mut self, mut f: impl FnMut(Frame)) {
+        loop {
+            while let Some(frame) = self.next_frame() {
+                f(frame);
+            }
+            if self.buf.is_empty() {
+                return;
+            }
+            self.buf.drain(..1);
+            self.discards.noise_bytes += 1;
+        }
     }
 
     /// The next complete, valid frame, or `None` when more bytes are needed.
@@ -412,5 +429,37 @@ mod tests {
         // The generated decoder would refuse the unknown MavCmd; ours keeps the number.
         let f = r.next_frame().unwrap();
         assert!(matches!(f.payload, Payload::Ack(a) if a == ack));
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn any_bytes_in_any_pieces_never_panic_and_valid_frames_survive_the_noise(
+            noise in proptest::collection::vec(proptest::num::u8::ANY, 0..600),
+            cut in 1usize..64,
+            sysid in 1u8..=254,
+        ) {
+            let mut bytes = noise.clone();
+            encode(&mut bytes, Sender { system_id: sysid, component_id: 1 }, 3, &heartbeat());
+            let real = |f: &Frame| f.system_id == sysid && f.sequence == 3 && f.message_id == 0;
+            // As one datagram.
+            let mut r = FrameReader::new();
+            let mut got = Vec::new();
+            r.push(&bytes);
+            r.finish_datagram(|f| got.push(f));
+            proptest::prop_assert!(got.iter().any(real));
+            // As a stream in pieces, followed by more traffic (here: zeros), so that a fake
+            // header in the noise that swallowed the frame's start is eventually refuted.
+            bytes.extend_from_slice(&[0u8; MAX_FRAME]);
+            let mut r = FrameReader::new();
+            let mut got = Vec::new();
+            for piece in bytes.chunks(cut) {
+                r.push(piece);
+                while let Some(f) = r.next_frame() {
+                    got.push(f);
+                }
+            }
+            // Noise may by chance contain a valid frame, but the real one is always found.
+            proptest::prop_assert!(got.iter().any(real));
+        }
     }
 }

@@ -222,11 +222,10 @@ impl Transports {
             };
             self.scratch.push(&buf[..n]);
             let mut any = false;
-            while let Some(frame) = self.scratch.next_frame() {
+            self.scratch.finish_datagram(|frame| {
                 any = true;
                 world.deliver(place, frame);
-            }
-            self.scratch.clear();
+            });
             if any {
                 match v.peers.iter_mut().find(|(a, _)| *a == from) {
                     Some(p) => p.1 = now,

@@ -172,8 +172,8 @@ impl World {
         p.inbox.push(release, frame);
     }
 
-    /// Advances the world by `dt_us` (rounded up to whole physics steps... and never less
-    /// than one step when `dt_us > 0`).
+    /// Advances the world by exactly `dt_us`, in physics steps of at most
+    /// `physics_step_ms` (the last one shorter if `dt_us` is not a multiple).
     pub fn step(&mut self, dt_us: u64) {
         let end = self.now_us + dt_us;
         while self.now_us < end {

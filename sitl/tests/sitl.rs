@@ -830,6 +830,6 @@ mod mission {
         assert_eq!(ids.len(), 5);
         assert_eq!(ids[0], (VehicleId { network: 0, sysid: 1 }, VehicleKind::Copter));
         assert_eq!(ids[3], (VehicleId { network: 0, sysid: 101 }, VehicleKind::Target));
-        assert_eq!(cfg.targets.unwrap().decision_period_s, 3.0);
+        assert_eq!(cfg.targets.unwrap().decision_period_s, m.decision_period.as_secs_f64());
     }
 }

@@ -76,6 +76,9 @@ def test_guided_arm_takeoff_and_fly_to_a_position_target(sitl):
 
 def test_a_local_ned_velocity_target_moves_the_vehicle(sitl):
     m = sitl.connect(1)
+    wait_gps(m)
+    m.set_mode("GUIDED")  # pymavlink's own mode switch
+    wait(m, "HEARTBEAT", lambda h: h.custom_mode == GUIDED)
     guided_takeoff(m, 5)
     m.mav.set_position_target_local_ned_send(
         0, m.target_system, m.target_component, mav.MAV_FRAME_LOCAL_NED,
