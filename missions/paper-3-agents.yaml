@@ -12,7 +12,7 @@ task:
   comm_range: 0.25          # normalized: 75 m on this map
   step: 0.05                # normalized: 15 m per decision
   episode_steps: 100
-  decision_period_s: 3.0    # 15 m at ArduCopter's default WPNAV_SPEED (5 m/s)
+  decision_period_s: 5.0    # a diagonal step (21 m) at ArduCopter's default WPNAV_SPEED (5 m/s), with acceleration
   target_separation: [0.5, 0.7]
 
 agents:                      # the paper's base stations, one flight layer each

@@ -10,7 +10,7 @@ task:
   comm_range: 0.25
   step: 0.05
   episode_steps: 100
-  decision_period_s: 3.0
+  decision_period_s: 5.0
 
 agents:                      # the default column for five: x = 0.1, y from 0.32 to 0.72
   - {sysid: 1, link: sim, base: [0.1, 0.32], altitude_m: 20}

@@ -83,8 +83,8 @@ pub struct SimArgs {
     /// Mission file (default missions/paper-3-agents.yaml).
     #[arg(long)]
     pub mission: Option<PathBuf>,
-    /// Simulated seconds per second, for the SITL and the controller alike.
-    #[arg(long, default_value_t = 10.0)]
+    /// Simulated seconds per second, for the SITL and the controller alike (1 = real time).
+    #[arg(long, default_value_t = 20.0)]
     pub speedup: f64,
     /// Fault injection YAML for the SITL (packet loss, latency, link cuts, failures).
     #[arg(long, value_name = "FILE")]

@@ -219,7 +219,7 @@ mod sim {
     fn sim_json(args: &[&str], name: &str) -> (Output, serde_json::Value, PathBuf) {
         let dir = scratch(name);
         let run = dir.join("run");
-        let mut full = vec!["sim", "--speedup", "20", "--json", "--run-dir", run.to_str().unwrap()];
+        let mut full = vec!["sim", "--speedup", "30", "--json", "--run-dir", run.to_str().unwrap()];
         full.extend_from_slice(args);
         let out = swarmctl(&full);
         let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
