@@ -280,6 +280,49 @@ mod flight {
         assert!((4..=5).contains(&n), "2 Hz for 2 s, got {n}");
     }
 
+    /// COMMAND_INT with a raw command id, frame GLOBAL_RELATIVE_ALT.
+    fn command_int(target: u8, command: u16, params: [f32; 4], x: i32, y: i32, z: f32) -> swarm_sitl::codec::Frame {
+        let mut p = Vec::new();
+        for v in params {
+            p.extend_from_slice(&v.to_le_bytes());
+        }
+        p.extend_from_slice(&x.to_le_bytes());
+        p.extend_from_slice(&y.to_le_bytes());
+        p.extend_from_slice(&z.to_le_bytes());
+        p.extend_from_slice(&command.to_le_bytes());
+        p.extend_from_slice(&[target, 1, 3, 0, 0]);
+        let mut out = vec![0xFD, p.len() as u8, 0, 0, 0, 255, 190, 75, 0, 0];
+        out.extend_from_slice(&p);
+        let crc = mavlink::calculate_crc(&out[1..], 158);
+        out.extend_from_slice(&crc.to_le_bytes());
+        let mut r = swarm_sitl::codec::FrameReader::new();
+        r.push(&out);
+        r.next_frame().unwrap()
+    }
+
+    #[test]
+    fn command_int_sets_the_mode_arms_takes_off_and_repositions() {
+        let mut w = world(1);
+        w.advance_to(2_500_000);
+        let mut ack = |w: &mut World, f| {
+            drain(w, 0);
+            w.deliver(0, f);
+            w.step(10_000);
+            acks(&drain(w, 0))
+        };
+        assert_eq!(ack(&mut w, command_int(1, 176, [1.0, 4.0, 0.0, 0.0], 0, 0, 0.0)), vec![(176, ACCEPTED)]);
+        assert_eq!(ack(&mut w, command_int(1, 400, [1.0, 0.0, 0.0, 0.0], 0, 0, 0.0)), vec![(400, ACCEPTED)]);
+        assert_eq!(ack(&mut w, command_int(1, 22, [0.0; 4], 0, 0, 8.0)), vec![(22, ACCEPTED)]);
+        w.step(15_000_000);
+        assert!((w.vehicle(0).position_ned()[2] + 8.0).abs() < 0.3);
+        let here = w.vehicle(0).geo();
+        let lat = ((here.lat + 30.0 / 111_320.0) * 1e7) as i32;
+        assert_eq!(ack(&mut w, command_int(1, 192, [-1.0, 0.0, 0.0, f32::NAN], lat, (here.lon * 1e7) as i32, 12.0)), vec![(192, ACCEPTED)]);
+        w.step(20_000_000);
+        let p = w.vehicle(0).position_ned();
+        assert!((p[0] - 30.0).abs() < 1.0 && (p[2] + 12.0).abs() < 0.5, "{p:?}");
+    }
+
     #[test]
     fn request_message_answers_autopilot_version_after_the_ack() {
         let mut w = world(1);
@@ -802,6 +845,32 @@ mod loopback {
         gcs.send_to(&command_long_bytes(1, 31_999, [0.0; 7]), addr).unwrap();
         let seen = step_until(&mut sitl, &gcs, |f| !acks(f).is_empty());
         assert_eq!(acks(&seen), vec![(31_999, 3)]);
+    }
+
+    fn stepped_run_bytes() -> std::collections::BTreeMap<u8, Vec<u8>> {
+        let sink = UdpSocket::bind("127.0.0.1:0").unwrap();
+        sink.set_read_timeout(Some(Duration::from_millis(200))).unwrap();
+        let mut cfg = SitlConfig::swarm(1, true, CMAC, 3);
+        cfg.endpoints = Endpoints { tcp_base: None, udp_base: None, out: vec![sink.local_addr().unwrap()], ..Endpoints::loopback_any() };
+        let mut sitl = Sitl::bind(cfg).unwrap();
+        let mut by_sysid: std::collections::BTreeMap<u8, Vec<u8>> = Default::default();
+        let mut buf = [0u8; 2048];
+        for _ in 0..100 {
+            sitl.step(Duration::from_millis(50));
+            // Loopback delivers what was sent before the step returned; drain it all.
+            sink.set_nonblocking(true).unwrap();
+            while let Ok((n, _)) = sink.recv_from(&mut buf) {
+                by_sysid.entry(buf[5]).or_default().extend_from_slice(&buf[..n]);
+            }
+        }
+        by_sysid
+    }
+
+    #[test]
+    fn two_stepped_runs_with_the_same_seed_put_the_same_bytes_on_the_wire() {
+        let a = stepped_run_bytes();
+        assert_eq!(a.len(), 3, "the copter and both targets sent");
+        assert_eq!(a, stepped_run_bytes());
     }
 
     #[test]
