@@ -45,6 +45,13 @@ pub struct LinkTx {
 }
 
 impl LinkTx {
+    /// An in-memory link: what is sent comes out of the returned receiver (for tests and
+    /// for embedding the controller in another program).
+    pub fn channel(id: usize, name: &str) -> (LinkTx, mpsc::Receiver<Outgoing>) {
+        let (tx, rx) = mpsc::channel(4096);
+        (LinkTx { id, name: name.to_string(), tx }, rx)
+    }
+
     /// Queues `bytes` for `to` (or all peers); false if the link has closed.
     pub fn send(&self, to: Option<u8>, bytes: Vec<u8>) -> bool {
         self.tx.try_send(Outgoing { to, bytes }).is_ok()
