@@ -129,9 +129,15 @@ class Received:
 class FakeVehicle:
     """One vehicle on its own loopback UDP port, run by a background thread.
 
-    `role` is "copter" (an agent) or "target". `drop_first_ack` names MAV_CMD ids whose
-    first COMMAND_ACK is lost on the way back (the command itself is carried out, as when a
-    real ACK is lost on the radio). `silent` makes a vehicle that listens and never answers.
+    `role` is "copter" (an agent) or "target". How it answers commands (MAV_CMD ids):
+    - `drop_first_ack`: the first COMMAND_ACK of each is lost on the way back; the command
+      itself is carried out, as when a real ACK is lost on the radio;
+    - `lose_ack(msg)`: the same for every COMMAND_LONG for which it returns true;
+    - `ignore`: neither carried out nor answered (a vehicle deaf to that command);
+    - `deny`: answered MAV_RESULT_DENIED, not carried out;
+    - `in_progress`: {command: seconds}: answered IN_PROGRESS at once, ACCEPTED that much later.
+    `silent` makes a vehicle that listens and never answers; `mute(seconds)` silences it for
+    a while mid-flight (it goes on flying).
     """
 
     def __init__(
@@ -141,6 +147,10 @@ class FakeVehicle:
         base: tuple[float, float],
         role: str = "copter",
         drop_first_ack: tuple[int, ...] = (),
+        lose_ack=None,
+        ignore: tuple[int, ...] = (),
+        deny: tuple[int, ...] = (),
+        in_progress: dict[int, float] | None = None,
         silent: bool = False,
         speed_mps: float = 60.0,
         climb_mps: float = 25.0,
@@ -152,6 +162,12 @@ class FakeVehicle:
         self.speed = speed_mps
         self.climb = climb_mps
         self._drop = {int(c) for c in drop_first_ack}
+        self._lose_ack = lose_ack
+        self._ignore = {int(c) for c in ignore}
+        self._deny = {int(c) for c in deny}
+        self._in_progress = dict(in_progress or {})
+        self._acks_due: list[tuple[float, int, int]] = []
+        self._muted_until = 0.0
         self.conn = mavutil.mavlink_connection(
             "udpin:127.0.0.1:0", source_system=sysid, source_component=1, dialect="ardupilotmega"
         )
@@ -170,6 +186,10 @@ class FakeVehicle:
         self.target: tuple[float, float, float] | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=f"fake-vehicle-{sysid}", daemon=True)
+
+    def mute(self, seconds: float) -> None:
+        """Sends nothing for `seconds` from now (still listens, still flies)."""
+        self._muted_until = time.monotonic() + seconds
 
     # ---- lifecycle ----
 
@@ -231,8 +251,11 @@ class FakeVehicle:
             last = now
             # pymavlink's udpin answers the address that spoke to it: nothing to send to before
             # swarmctl's first frame.
-            if self.silent or not self.conn.clients:
+            if self.silent or not self.conn.clients or now < self._muted_until:
                 continue
+            for due_ack in [a for a in self._acks_due if a[0] <= now]:
+                self._acks_due.remove(due_ack)
+                self.conn.mav.command_ack_send(due_ack[1], due_ack[2])
             for k, p in period.items():
                 if now >= due[k]:
                     due[k] = now + p
@@ -246,38 +269,46 @@ class FakeVehicle:
         if t != "COMMAND_LONG" or msg.target_system not in (0, self.sysid):
             return
         cmd = msg.command
-        result = mavlink.MAV_RESULT_ACCEPTED
-        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            mode = int(round(msg.param2))
-            if mode in (STABILIZE, GUIDED, LOITER, RTL, LAND):
-                self.mode = mode
-                if mode in (RTL, LAND):
-                    self.target = None
-            else:
-                result = mavlink.MAV_RESULT_DENIED
-        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            if msg.param1 >= 0.5:
-                if self.mode == GUIDED or self.armed:
-                    self.armed = True
-                else:
-                    result = mavlink.MAV_RESULT_DENIED
-            elif self.on_ground:
-                self.armed = False
-            else:
-                result = mavlink.MAV_RESULT_DENIED
-        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
-            if self.armed and self.mode == GUIDED:
-                self.takeoff_alt = float(msg.param7)
-            else:
-                result = mavlink.MAV_RESULT_DENIED
-        elif cmd in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE):
-            pass
-        else:
-            result = mavlink.MAV_RESULT_UNSUPPORTED
+        if cmd in self._ignore:
+            return
+        result = mavlink.MAV_RESULT_DENIED if cmd in self._deny else self._carry_out(msg)
         if cmd in self._drop:
             self._drop.discard(cmd)
             return
-        self.conn.mav.command_ack_send(cmd, result)
+        if self._lose_ack is not None and self._lose_ack(msg):
+            return
+        if cmd in self._in_progress and result == mavlink.MAV_RESULT_ACCEPTED:
+            self._acks_due.append((time.monotonic() + self._in_progress[cmd], cmd, result))
+            result = mavlink.MAV_RESULT_IN_PROGRESS
+        if time.monotonic() >= self._muted_until:
+            self.conn.mav.command_ack_send(cmd, result)
+
+    def _carry_out(self, msg) -> int:
+        """Does what ArduCopter would do with the command; returns the MAV_RESULT."""
+        cmd = msg.command
+        if cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            mode = int(round(msg.param2))
+            if mode not in (STABILIZE, GUIDED, LOITER, RTL, LAND):
+                return mavlink.MAV_RESULT_DENIED
+            self.mode = mode
+            if mode in (RTL, LAND):
+                self.target = None
+        elif cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            if msg.param1 >= 0.5:
+                if not (self.mode == GUIDED or self.armed):
+                    return mavlink.MAV_RESULT_DENIED
+                self.armed = True
+            elif self.on_ground:
+                self.armed = False
+            else:
+                return mavlink.MAV_RESULT_DENIED
+        elif cmd == mavlink.MAV_CMD_NAV_TAKEOFF:
+            if not (self.armed and self.mode == GUIDED):
+                return mavlink.MAV_RESULT_DENIED
+            self.takeoff_alt = float(msg.param7)
+        elif cmd not in (mavlink.MAV_CMD_SET_MESSAGE_INTERVAL, mavlink.MAV_CMD_REQUEST_MESSAGE):
+            return mavlink.MAV_RESULT_UNSUPPORTED
+        return mavlink.MAV_RESULT_ACCEPTED
 
     def _on_position_target(self, m) -> None:
         # ArduCopter follows position targets in GUIDED only, and only once airborne.
