@@ -414,10 +414,79 @@ impl Vehicle {
             MavMessage::REQUEST_DATA_STREAM(r) => {
                 self.schedule.request_data_stream(r.req_stream_id, r.req_message_rate, r.start_stop != 0, now_us);
             }
+            MavMessage::MISSION_ITEM_INT(m) => {
+                let at = (m.x as f64 / 1e7, m.y as f64 / 1e7);
+                self.mission_item(frame, m.current, m.frame, at, m.z, m.mission_type, now_us);
+            }
+            MavMessage::MISSION_ITEM(m) => {
+                let at = (m.x as f64, m.y as f64);
+                self.mission_item(frame, m.current, m.frame, at, m.z, m.mission_type, now_us);
+            }
+            MavMessage::MISSION_REQUEST_LIST(r) => {
+                // No stored missions, fences or rally points: an empty list.
+                self.send(&MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+                    count: 0,
+                    target_system: frame.system_id,
+                    target_component: frame.component_id,
+                    mission_type: r.mission_type,
+                    opaque_id: 0,
+                }));
+            }
+            MavMessage::MISSION_COUNT(c) => {
+                let result = if c.count == 0 { MavMissionResult::MAV_MISSION_ACCEPTED } else { MavMissionResult::MAV_MISSION_UNSUPPORTED };
+                self.mission_ack(frame, result, c.mission_type);
+            }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) => self.position_target_local(t, now_us),
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(t) => self.position_target_global(t, now_us),
             _ => {}
         }
+    }
+
+    fn mission_ack(&mut self, frame: &Frame, result: MavMissionResult, mission_type: MavMissionType) {
+        self.send(&MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+            target_system: frame.system_id,
+            target_component: frame.component_id,
+            mavtype: result,
+            mission_type,
+            opaque_id: 0,
+        }));
+    }
+
+    /// ArduPilot's "guided goto": a mission item with `current == 2` flies to its position
+    /// in GUIDED (MAVProxy's `guided LAT LON ALT`, Mission Planner's "fly to here").
+    /// Missions themselves are not simulated.
+    #[allow(clippy::too_many_arguments)]
+    fn mission_item(&mut self, frame: &Frame, current: u8, mframe: MavFrame, (lat, lon): (f64, f64), z: f32, mt: MavMissionType, now_us: u64) {
+        if current != 2 {
+            self.mission_ack(frame, MavMissionResult::MAV_MISSION_UNSUPPORTED, mt);
+            return;
+        }
+        let alt = match mframe {
+            MavFrame::MAV_FRAME_GLOBAL | MavFrame::MAV_FRAME_GLOBAL_INT => z as f64,
+            MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT
+            | MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+            | MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT
+            | MavFrame::MAV_FRAME_GLOBAL_TERRAIN_ALT_INT => self.home_geo().alt + z as f64,
+            _ => {
+                self.mission_ack(frame, MavMissionResult::MAV_MISSION_UNSUPPORTED_FRAME, mt);
+                return;
+            }
+        };
+        let ok = lat.is_finite() && lon.is_finite() && alt.is_finite() && lat.abs() <= 90.0 && lon.abs() <= 180.0;
+        if !ok {
+            self.mission_ack(frame, MavMissionResult::MAV_MISSION_INVALID, mt);
+            return;
+        }
+        if !self.guided_accepts_targets() {
+            self.mission_ack(frame, MavMissionResult::MAV_MISSION_ERROR, mt);
+            return;
+        }
+        let mut at = self.geo_to_ned(Geo { lat, lon, alt });
+        at.z = at.z.min(0.0);
+        self.guidance = Guidance::Position { at, ff: Vector3::zeros() };
+        self.yaw_target = None;
+        let _ = now_us;
+        self.mission_ack(frame, MavMissionResult::MAV_MISSION_ACCEPTED, mt);
     }
 
     fn send_param(&mut self, i: usize) {
@@ -1115,9 +1184,11 @@ impl Vehicle {
                     | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
                     | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
                     | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS;
-                let mut health = present;
+                let present = present | S::MAV_SYS_STATUS_AHRS | S::MAV_SYS_STATUS_PREARM_CHECK;
+                // ArduPilot reports the fence healthy (not breached) even when it has none.
+                let mut health = present | S::MAV_SYS_STATUS_GEOFENCE;
                 if !self.gps_ok(now_us) {
-                    health.remove(S::MAV_SYS_STATUS_SENSOR_GPS);
+                    health.remove(S::MAV_SYS_STATUS_SENSOR_GPS | S::MAV_SYS_STATUS_PREARM_CHECK);
                 }
                 if self.failure.is_some() {
                     health.remove(S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS);

@@ -324,6 +324,32 @@ mod flight {
     }
 
     #[test]
+    fn a_mission_item_with_current_2_is_arducopters_guided_goto_and_is_acked() {
+        let mut w = world(1);
+        take_off(&mut w, 0, 10.0);
+        let here = w.vehicle(0).geo();
+        let item = MavMessage::MISSION_ITEM_INT(MISSION_ITEM_INT_DATA {
+            x: ((here.lat - 20.0 / 111_320.0) * 1e7) as i32,
+            y: (here.lon * 1e7) as i32,
+            z: 10.0,
+            command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+            target_system: 1,
+            target_component: 1,
+            frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            current: 2,
+            ..Default::default()
+        });
+        drain(&mut w, 0);
+        w.deliver(0, frame(&item));
+        w.step(20_000_000);
+        let acked = drain(&mut w, 0).iter().any(|f| matches!(&f.payload,
+            swarm_sitl::codec::Payload::Message(MavMessage::MISSION_ACK(a)) if a.mavtype == MavMissionResult::MAV_MISSION_ACCEPTED));
+        assert!(acked);
+        let p = w.vehicle(0).position_ned();
+        assert!((p[0] + 20.0).abs() < 0.5, "{p:?}");
+    }
+
+    #[test]
     fn request_message_answers_autopilot_version_after_the_ack() {
         let mut w = world(1);
         drain(&mut w, 0);
