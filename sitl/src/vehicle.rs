@@ -414,6 +414,34 @@ impl Vehicle {
             MavMessage::REQUEST_DATA_STREAM(r) => {
                 self.schedule.request_data_stream(r.req_stream_id, r.req_message_rate, r.start_stop != 0, now_us);
             }
+            MavMessage::TIMESYNC(t) if t.tc1 == 0 => {
+                // A time-sync request: answer with our clock (ns), echoing theirs.
+                self.send(&MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: (now_us as i64) * 1000,
+                    ts1: t.ts1,
+                    target_system: frame.system_id,
+                    target_component: frame.component_id,
+                }));
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
+                // MAVLink FTP is not simulated: NAK every request with FileNotFound, so that a
+                // GCS (MAVProxy fetches parameters over FTP first) falls back at once.
+                let req = &f.payload;
+                let seq = u16::from_le_bytes([req[0], req[1]]).wrapping_add(1);
+                let mut p = [0u8; 251];
+                p[0..2].copy_from_slice(&seq.to_le_bytes());
+                p[2] = req[2]; // session
+                p[3] = 129; // NAK
+                p[4] = 1; // size
+                p[5] = req[3]; // the request's opcode
+                p[12] = 10; // FileNotFound
+                self.send(&MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+                    target_network: 0,
+                    target_system: frame.system_id,
+                    target_component: frame.component_id,
+                    payload: p,
+                }));
+            }
             MavMessage::MISSION_ITEM_INT(m) => {
                 let at = (m.x as f64 / 1e7, m.y as f64 / 1e7);
                 self.mission_item(frame, m.current, m.frame, at, m.z, m.mission_type, now_us);
