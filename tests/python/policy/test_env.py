@@ -68,7 +68,8 @@ def test_bad_actions_are_refused():
 
 
 def test_numpy_reference_builds_the_same_observation_layout():
-    import sys, os
+    import os
+    import sys
 
     sys.path.insert(0, os.path.join(os.path.dirname(__file__), "../../../training"))
     from bench_env import NumpyBridging
@@ -80,8 +81,16 @@ def test_numpy_reference_builds_the_same_observation_layout():
     v = bp.VecEnv(4)
     obs = v.reset(range(4))
     np.testing.assert_allclose(feats[:, :3, :5], obs.features[:, :3, :5])
-    np.testing.assert_array_equal(nbrs[:, :3], obs.neighbors[:, :3])
+    # (Targets differ: the reference draws its own random numbers.) Agent-agent edges agree.
+    np.testing.assert_array_equal(adj[:, :3, :3], obs.adjacency[:, :3, :3])
+    rng = np.random.default_rng(1)
     for _ in range(100):
-        feats, nbrs, mask, adj = ref.step(np.random.default_rng(1).integers(0, 9, (4, 3)))[0]
+        (feats, nbrs, mask, adj), reward, linked = ref.step(rng.integers(0, 9, (4, 3)))
         d = np.linalg.norm(ref.targets[:, 0] - ref.targets[:, 1], axis=-1)
         assert ((d >= 0.5 - 1e-9) & (d <= 0.7 + 1e-9)).all()
+        for i in range(4):
+            for node in range(5):
+                members = nbrs[i, node][mask[i, node]]
+                assert members[0] == node
+                assert list(members[1:]) == list(np.flatnonzero(adj[i, node]))
+        assert np.all(reward[linked] == 100.0)
