@@ -188,3 +188,13 @@ def test_faults_from_a_yaml_file_cut_a_link(sitl_factory, tmp_path):
     t0 = time.monotonic()
     assert m.wait_heartbeat(timeout=10) is not None
     assert time.monotonic() - t0 > 2, "the cut link carried a heartbeat"
+
+
+def test_a_mission_file_places_its_sim_vehicles_with_their_sysids(sitl_factory):
+    import pathlib
+    mission = pathlib.Path(__file__).resolve().parents[3] / "missions" / "paper-3-agents.yaml"
+    s = sitl_factory("--mission", str(mission))
+    assert [v["sysid"] for v in s.vehicles] == [1, 2, 3, 101, 102]
+    assert [v["kind"] for v in s.vehicles] == ["copter"] * 3 + ["target"] * 2
+    m = s.connect(3)
+    assert wait(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 101).type == mav.MAV_TYPE_GROUND_ROVER
