@@ -85,8 +85,11 @@ pub struct FlightConfig {
     /// Where decisions are logged, one JSON object per line.
     pub decisions: Option<Box<dyn Write + Send>>,
     /// Called with a one-line status after every supervisor tick that changed something.
-    pub status: Option<Box<dyn FnMut(&str) + Send>>,
+    pub status: Option<StatusSink>,
 }
+
+/// Receives the live status line.
+pub type StatusSink = Box<dyn FnMut(&str) + Send>;
 
 /// Lifecycle of one agent.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]

@@ -180,7 +180,7 @@ mod mission_check {
 
     #[test]
     fn a_base_outside_the_geofence_is_refused() {
-        let text = GOOD.replace("  max: [1.0, 1.0]", "  max: [0.05, 1.0]").replace("  min: [0.0, 0.0]", "  min: [0.0, 0.0]");
+        let text = GOOD.replace("  max: [1.0, 1.0]", "  max: [0.05, 1.0]");
         let (code, err, path) = check("geofence", &text);
         assert_eq!(code, Some(2));
         assert_points_at(&err, &path, line_of(&text, "base: [0.1, 0.42]"), "outside the geofence");

@@ -30,6 +30,6 @@
 //!    the targets' own positions among the points, is `heuristic-paper-literal`
 //!    ([`crate::heuristic`]). The discretized direction uses 8 sectors of 45 degrees.
 //! 10. **Start positions for N != 3.** A column at x = 0.1, 0.1 apart, centred on y = 0.52
-//!    ([`crate::config::default_starts`]).
+//!     ([`crate::config::default_starts`]).
 //! 11. **Lost agents.** An inactive agent has no edges and does not move; it still counts in
-//!    `|V|` but not in the agents' centroid.
+//!     `|V|` but not in the agents' centroid.
