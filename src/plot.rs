@@ -25,17 +25,7 @@ pub fn trajectories(policy: &str, episodes: &[(usize, &Episode)], task: &TaskCon
     let shown: Vec<_> = episodes.iter().filter(|(_, e)| e.trajectory.is_some()).collect();
     let width = (pad + shown.len().max(1) as f64 * (panel + pad)).max(760.0);
     let height = panel + 2.0 * pad + 40.0;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        s,
-        r#"<text x="{pad}" y="22" font-size="15">Trajectories: {} (green/red: steps where T1 and T2 were linked)</text>"#,
-        esc(policy)
-    );
+    let mut s = svg_start(width, height, pad, &format!("Trajectories: {} (green/red: steps where T1 and T2 were linked)", esc(policy)));
     for (k, (index, ep)) in shown.iter().enumerate() {
         let traj = ep.trajectory.as_ref().expect("filtered");
         let ox = pad + k as f64 * (panel + pad);
@@ -88,6 +78,18 @@ pub fn trajectories(policy: &str, episodes: &[(usize, &Episode)], task: &TaskCon
     s
 }
 
+/// An SVG document of the given size on white, with a title at `(title_x, 22)`.
+fn svg_start(width: f64, height: f64, title_x: f64, title: &str) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">"#
+    );
+    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
+    let _ = writeln!(s, r#"<text x="{title_x}" y="22" font-size="15">{title}</text>"#);
+    s
+}
+
 fn polyline(s: &mut String, pts: &[(f64, f64)], color: &str, width: f64, dash: Option<&str>) {
     let mut d = String::new();
     for (x, y) in pts {
@@ -108,17 +110,8 @@ pub fn coverage(report: &Report) -> String {
     let width = left + n as f64 * (bar + gap) + 20.0;
     let height = top + h + 80.0;
     let y = |pct: f64| top + h * (1.0 - pct.clamp(0.0, 100.0) / 100.0);
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        r#"<svg xmlns="http://www.w3.org/2000/svg" width="{width}" height="{height}" viewBox="0 0 {width} {height}" font-family="sans-serif" font-size="12">"#
-    );
-    let _ = writeln!(s, r#"<rect width="100%" height="100%" fill="white"/>"#);
-    let _ = writeln!(
-        s,
-        r#"<text x="{left}" y="24" font-size="15">Time-step coverage over {} scenarios (seed {}, {} agents)</text>"#,
-        report.episodes, report.seed, report.agents
-    );
+    let title = format!("Time-step coverage over {} scenarios (seed {}, {} agents)", report.episodes, report.seed, report.agents);
+    let mut s = svg_start(width, height, left, &title);
     for pct in (0..=100).step_by(20) {
         let yy = y(pct as f64);
         let _ = writeln!(s, r##"<line x1="{left}" y1="{yy}" x2="{}" y2="{yy}" stroke="#e0e0e0"/>"##, width - 20.0);
