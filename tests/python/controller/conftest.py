@@ -10,7 +10,6 @@ OS-chosen port; every wait has a timeout.
 from __future__ import annotations
 
 import os
-import signal
 import subprocess
 import time
 from dataclasses import dataclass, field
@@ -145,9 +144,6 @@ class Run:
             self.kill()
             raise AssertionError(f"swarmctl still running after {timeout} s\nstderr:\n{self.stderr}")
 
-    def interrupt(self) -> None:
-        self.proc.send_signal(signal.SIGINT)
-
     def kill(self) -> None:
         if self.proc.poll() is None:
             self.proc.kill()
@@ -185,18 +181,3 @@ def launch(swarmctl_bin, tmp_path):
     yield start
     for r in runs:
         r.kill()
-
-
-@pytest.fixture
-def swarm(tmp_path):
-    """A factory of swarms (see `start_swarm`), all stopped at teardown."""
-    swarms: list[Swarm] = []
-
-    def make(**options) -> Swarm:
-        s = start_swarm(tmp_path, **options)
-        swarms.append(s)
-        return s
-
-    yield make
-    for s in swarms:
-        s.stop()

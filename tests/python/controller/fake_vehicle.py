@@ -135,9 +135,16 @@ class FakeVehicle:
     - `lose_ack(msg)`: the same for every COMMAND_LONG for which it returns true;
     - `ignore`: neither carried out nor answered (a vehicle deaf to that command);
     - `deny`: answered MAV_RESULT_DENIED, not carried out;
+    - `refuse_modes`: ArduCopter modes that DO_SET_MODE is DENIED for (say, RTL without home);
     - `in_progress`: {command: seconds}: answered IN_PROGRESS at once, ACCEPTED that much later.
     `silent` makes a vehicle that listens and never answers; `mute(seconds)` silences it for
     a while mid-flight (it goes on flying).
+
+    On the wire: by default the vehicle listens on its own port and answers whoever spoke
+    (swarmctl's `udpout:` link, in `self.link`). With `gcs_port` it speaks first, to a
+    swarmctl `udpin:127.0.0.1:gcs_port` link that many vehicles share. `mavlink1` makes it
+    send MAVLink 1 frames; `signing_key` (32 bytes) signs what it sends and makes it reject
+    unsigned or badly signed input (counted in `bad_frames`).
     """
 
     def __init__(
@@ -150,8 +157,12 @@ class FakeVehicle:
         lose_ack=None,
         ignore: tuple[int, ...] = (),
         deny: tuple[int, ...] = (),
+        refuse_modes: tuple[int, ...] = (),
         in_progress: dict[int, float] | None = None,
         silent: bool = False,
+        gcs_port: int | None = None,
+        mavlink1: bool = False,
+        signing_key: bytes | None = None,
         speed_mps: float = 60.0,
         climb_mps: float = 25.0,
     ):
@@ -165,15 +176,31 @@ class FakeVehicle:
         self._lose_ack = lose_ack
         self._ignore = {int(c) for c in ignore}
         self._deny = {int(c) for c in deny}
+        self._refuse_modes = {int(m) for m in refuse_modes}
         self._in_progress = dict(in_progress or {})
         self._acks_due: list[tuple[float, int, int]] = []
         self._muted_until = 0.0
-        self.conn = mavutil.mavlink_connection(
-            "udpin:127.0.0.1:0", source_system=sysid, source_component=1, dialect="ardupilotmega"
-        )
-        _bind_exclusively(self.conn)
-        self.port = self.conn.port.getsockname()[1]
-        self.link = f"udpout:127.0.0.1:{self.port}"
+        self.bad_frames = 0
+        if gcs_port is None:
+            self.conn = mavutil.mavlink_connection(
+                "udpin:127.0.0.1:0", source_system=sysid, source_component=1, dialect="ardupilotmega"
+            )
+            _bind_exclusively(self.conn)
+            self.port = self.conn.port.getsockname()[1]
+            self.link = f"udpout:127.0.0.1:{self.port}"
+            self._speaks_first = False
+        else:
+            self.conn = mavutil.mavlink_connection(
+                f"udpout:127.0.0.1:{gcs_port}", source_system=sysid, source_component=1, dialect="ardupilotmega"
+            )
+            self.port = None
+            self.link = f"udpin:127.0.0.1:{gcs_port}"
+            self._speaks_first = True
+        if mavlink1:
+            send = self.conn.mav.send
+            self.conn.mav.send = lambda msg, force_mavlink1=False: send(msg, force_mavlink1=True)
+        if signing_key is not None:
+            self.conn.setup_signing(signing_key, sign_outgoing=True)
 
         self._lock = threading.Lock()
         self._received: list[Received] = []
@@ -242,7 +269,9 @@ class FakeVehicle:
         while not self._stop.is_set():
             msg = self.conn.recv_match(blocking=True, timeout=0.01)
             now = time.monotonic()
-            if msg is not None and msg.get_type() != "BAD_DATA":
+            if msg is not None and msg.get_type() == "BAD_DATA":
+                self.bad_frames += 1
+            elif msg is not None:
                 with self._lock:
                     self._received.append(Received(now, msg.get_srcSystem(), msg.get_srcComponent(), msg))
                 if not self.silent:
@@ -251,7 +280,7 @@ class FakeVehicle:
             last = now
             # pymavlink's udpin answers the address that spoke to it: nothing to send to before
             # swarmctl's first frame.
-            if self.silent or not self.conn.clients or now < self._muted_until:
+            if self.silent or not (self._speaks_first or self.conn.clients) or now < self._muted_until:
                 continue
             for due_ack in [a for a in self._acks_due if a[0] <= now]:
                 self._acks_due.remove(due_ack)
@@ -288,7 +317,7 @@ class FakeVehicle:
         cmd = msg.command
         if cmd == mavlink.MAV_CMD_DO_SET_MODE:
             mode = int(round(msg.param2))
-            if mode not in (STABILIZE, GUIDED, LOITER, RTL, LAND):
+            if mode not in (STABILIZE, GUIDED, LOITER, RTL, LAND) or mode in self._refuse_modes:
                 return mavlink.MAV_RESULT_DENIED
             self.mode = mode
             if mode in (RTL, LAND):

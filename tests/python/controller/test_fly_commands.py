@@ -5,11 +5,12 @@ reported without holding up the others."""
 from __future__ import annotations
 
 import json
+import time
 
 import pytest
 
 from conftest import launch_swarmctl, start_swarm
-from fake_vehicle import RTL, mavlink
+from fake_vehicle import LAND, RTL, mavlink
 
 ACK_TIMEOUT_S = 1.5
 RETRIES = 5
@@ -128,3 +129,69 @@ def test_the_others_fly_the_mission_without_the_vehicle_that_never_answered(stub
     # Every agent got the end action, the one that never flew too.
     for a in swarm.agents:
         assert [r for r in a.commands(mavlink.MAV_CMD_DO_SET_MODE) if int(r.msg.param2) == RTL]
+
+
+@pytest.fixture(scope="module")
+def rtl_refused(swarmctl_bin, tmp_path_factory):
+    """One agent that refuses RTL (as ArduCopter does without a home position), watched for
+    4.5 s (three ACK timeouts) from the first end action on; swarmctl is then killed."""
+    tmp = tmp_path_factory.mktemp("rtl-refused")
+    swarm = start_swarm(tmp, n_agents=1, agent_options={1: {"refuse_modes": (RTL,)}}, decision_period_s=0.3, episode_steps=3)
+    run = launch_swarmctl(swarmctl_bin, swarm.mission, tmp / "run", tmp)
+    agent = swarm.agents[0]
+    try:
+        first = agent.wait_for(lambda: [r for r in agent.commands(mavlink.MAV_CMD_DO_SET_MODE) if int(r.msg.param2) == RTL], 60, "the end action")[0]
+        deadline = first.at + 3 * ACK_TIMEOUT_S
+        while time.monotonic() < deadline and run.proc.poll() is None:
+            time.sleep(0.05)
+        window = [r for r in agent.commands(mavlink.MAV_CMD_DO_SET_MODE) if first.at <= r.at <= deadline]
+        yield agent, window, run.proc.poll()
+    finally:
+        run.kill()
+        swarm.stop()
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="a DENIED end action is sent again on every 50 ms supervisor tick (about 20 per second, "
+    "each a new command with confirmation 0): flight.rs end_step re-commands whenever nothing is "
+    "pending and the end action is not acked, and a refusal clears `pending` at once",
+)
+def test_a_refused_end_action_is_not_resent_faster_than_once_per_ack_timeout(rtl_refused):
+    agent, window, rc = rtl_refused
+    rtl = [r for r in window if int(r.msg.param2) == RTL]
+    assert len(rtl) <= 4, f"{len(rtl)} DO_SET_MODE RTL in {3 * ACK_TIMEOUT_S} s"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="when a vehicle refuses RTL swarmctl never tries LAND: it insists on RTL until "
+    "landing_timeout (180 s), ignoring Ctrl-C meanwhile, then exits with the vehicle still "
+    "hovering in GUIDED",
+)
+def test_an_agent_that_refuses_rtl_is_sent_land_instead_and_brought_down(rtl_refused):
+    agent, window, rc = rtl_refused
+    assert [r for r in window if int(r.msg.param2) == LAND], "no DO_SET_MODE LAND after RTL was refused"
+    assert not agent.armed and agent.on_ground
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="an agent whose NAV_TAKEOFF is refused is marked failed and left armed on the ground "
+    "in GUIDED until the end of the episode: swarmctl neither disarms it nor gives it the end action",
+)
+def test_an_agent_whose_takeoff_is_refused_is_not_left_armed_on_the_ground(swarmctl_bin, tmp_path):
+    swarm = start_swarm(
+        tmp_path, n_agents=2, agent_options={1: {"deny": (mavlink.MAV_CMD_NAV_TAKEOFF,)}},
+        decision_period_s=0.5, episode_steps=12,
+    )
+    run = launch_swarmctl(swarmctl_bin, swarm.mission, tmp_path / "run", tmp_path)
+    refused = swarm.agents[0]
+    try:
+        takeoff = refused.wait_for(lambda: refused.commands(mavlink.MAV_CMD_NAV_TAKEOFF), 60, "the takeoff")[0]
+        time.sleep(max(0.0, takeoff.at + 3.0 - time.monotonic()))
+        assert run.proc.poll() is None, "the flight ended early: nothing to compare with"
+        assert not refused.armed, "still armed on the ground 3 s after its takeoff was refused"
+    finally:
+        run.kill()
+        swarm.stop()
