@@ -236,6 +236,7 @@ impl Transports {
                                 v.peers.remove(i);
                             }
                         }
+                        tracing::debug!(place, %from, "new UDP peer");
                         v.peers.push((from, now));
                     }
                 }
@@ -248,7 +249,8 @@ impl Transports {
         let Some(l) = &v.tcp else { return };
         for _ in 0..16 {
             match l.accept() {
-                Ok((stream, _)) => {
+                Ok((stream, from)) => {
+                    tracing::debug!(place, %from, "TCP client connected");
                     if stream.set_nonblocking(true).is_ok() {
                         let _ = stream.set_nodelay(true);
                         v.clients.push(TcpClient { stream, reader: FrameReader::new(), backlog: Vec::new() });

@@ -5,6 +5,9 @@
 //! binary prints one JSON line per vehicle with its actual ports, then `READY`, so that a
 //! harness using OS-chosen ports (`--tcp-base 0 --udp-base 0`) knows where to connect.
 //!
+//! Logs (mode changes, status texts, failsafes, scheduled faults) go to stderr through
+//! `tracing`; `RUST_LOG=swarm_sitl=debug` adds every command answered and every new peer.
+//!
 //! Exit codes: 0 after `--duration` or a clean stop; 1 on a runtime error (a port already
 //! in use, a socket failure); 2 on bad arguments or configuration.
 
@@ -233,6 +236,9 @@ enum Exit {
 
 fn main() {
     let cli = Cli::parse();
+    // Logs go to stderr: stdout carries the endpoint lines a harness reads.
+    let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("swarm_sitl=info"));
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(false).init();
     let r = match &cli.command {
         Some(Cmd::Bench { vehicles, seconds, tcp }) => swarm_sitl::bench::run(*vehicles, *seconds, *tcp).map(|report| {
             println!("{report}");

@@ -338,7 +338,8 @@ impl Vehicle {
         self.outbox.ends.push(self.outbox.bytes.len());
     }
 
-    fn text(&mut self, _now_us: u64, severity: MavSeverity, text: &str) {
+    fn text(&mut self, now_us: u64, severity: MavSeverity, text: &str) {
+        tracing::info!(net = self.id.network, sysid = self.id.sysid, t_ms = now_us / 1000, ?severity, "{text}");
         self.send(&MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity, text: text.into(), id: 0, chunk_seq: 0 }));
     }
 
@@ -363,6 +364,7 @@ impl Vehicle {
                 return;
             }
             let result = self.command(frame, c, now_us);
+            tracing::debug!(net = self.id.network, sysid = self.id.sysid, t_ms = now_us / 1000, from = frame.system_id, command = c.command, ?result, "command answered");
             if let Some(r) = result {
                 self.ack(frame, c.command, r);
             }
@@ -754,7 +756,10 @@ impl Vehicle {
         }
     }
 
-    fn enter_mode(&mut self, m: CopterMode, _now_us: u64) {
+    fn enter_mode(&mut self, m: CopterMode, now_us: u64) {
+        if self.mode != m.number() {
+            tracing::info!(net = self.id.network, sysid = self.id.sysid, t_ms = now_us / 1000, mode = m.name(), "mode changed");
+        }
         self.mode = m.number();
         self.yaw_target = None;
         self.guidance = match m {
@@ -941,6 +946,13 @@ impl Vehicle {
             return;
         }
         self.gcs_failsafe = true;
+        tracing::warn!(
+            net = self.id.network,
+            sysid = self.id.sysid,
+            t_ms = now_us / 1000,
+            silent_ms = now_us.saturating_sub(last) / 1000,
+            "no GCS heartbeat for longer than FS_GCS_TIMEOUT: GCS failsafe"
+        );
         if self.landed {
             self.text(now_us, MavSeverity::MAV_SEVERITY_CRITICAL, "GCS Failsafe");
             self.do_disarm(now_us);

@@ -209,6 +209,7 @@ impl World {
             }
             self.next_event += 1;
             let v = &mut self.places[place].vehicle;
+            tracing::info!(net = v.id.network, sysid = v.id.sysid, t_ms = now / 1000, event = ?ev, "scheduled fault");
             match ev {
                 Event::Fail(f) => v.fail(f, now),
                 Event::GpsLost(lost) => v.set_gps_lost(lost, now),

@@ -9,6 +9,7 @@ import json
 import os
 import shutil
 import subprocess
+import tempfile
 import time
 
 import pytest
@@ -31,13 +32,17 @@ class Sitl:
 
     def __init__(self, *args):
         cmd = [sitl_binary(), "--tcp-base", "0", "--udp-base", "0", *args]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        # Logs go to a file, never to a pipe nobody reads (a full pipe would block the SITL).
+        self.log = tempfile.TemporaryFile(mode="w+")
+        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self.log, text=True)
         self.vehicles = []
         deadline = time.monotonic() + STARTUP_TIMEOUT_S
         while time.monotonic() < deadline:
             line = self.proc.stdout.readline()
             if not line:
-                err = self.proc.stderr.read()
+                self.proc.wait(timeout=10)
+                self.log.seek(0)
+                err = self.log.read()
                 raise RuntimeError(f"swarm-sitl exited before READY: {err}")
             line = line.strip()
             if line == "READY":
