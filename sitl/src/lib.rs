@@ -20,7 +20,7 @@
 //! * [`world`]: all of the above on a simulated clock, no I/O: the deterministic core.
 //! * [`link`]: the sockets (per-vehicle TCP and UDP, `--out` GCS addresses, peer table).
 //! * [`sitl`]: [`Sitl`], the world behind the sockets, real time or stepped.
-//! * [`bench`]: the scale benchmark (`swarm-sitl bench`).
+//! * [`bench`](mod@bench): the scale benchmark (`swarm-sitl bench`).
 //!
 //! ## Using it in-process
 //!

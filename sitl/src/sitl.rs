@@ -126,6 +126,10 @@ impl Sitl {
                 let whole = (target - self.world.now_us()) / step * step;
                 self.world.step(whole);
                 self.transports.send(&mut self.world);
+                // Even a run that is behind reads its input, without waiting.
+                if self.transports.wait(Duration::ZERO)? {
+                    self.transports.receive(&mut self.world, false);
+                }
                 continue;
             }
             let wait_s = (next - sim_now) as f64 / 1e6 / self.speedup;
