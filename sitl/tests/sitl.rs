@@ -304,7 +304,7 @@ mod flight {
     fn command_int_sets_the_mode_arms_takes_off_and_repositions() {
         let mut w = world(1);
         w.advance_to(2_500_000);
-        let mut ack = |w: &mut World, f| {
+        let ack = |w: &mut World, f| {
             drain(w, 0);
             w.deliver(0, f);
             w.step(10_000);
