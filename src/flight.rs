@@ -55,7 +55,8 @@ impl Default for Timing {
         Timing {
             supervisor_period: Duration::from_millis(50),
             heartbeat_period: Duration::from_secs(1),
-            resend_period: Duration::from_millis(500),
+            // 2.5 Hz: "2 Hz or more" with room for scheduling jitter.
+            resend_period: Duration::from_millis(400),
             lost_after: Duration::from_secs(3),
             max_position_age: Duration::from_secs(2),
             ack_timeout: Duration::from_millis(1500),
@@ -151,6 +152,10 @@ struct Vehicle {
     commands_sent: u32,
     retries: u32,
     end_action_acked: bool,
+    /// The mode the end action asks for (RTL, or LAND once RTL was refused).
+    end_mode: u32,
+    /// When to ask again after a refused or unanswered end action.
+    end_retry_at: Option<Instant>,
 }
 
 /// What a flight did, for the JSON report and the summary.
@@ -393,10 +398,31 @@ impl Ctl {
         self.send(link, Some(sysid), &mav::request_data_stream(sysid, MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS, 2));
     }
 
+    /// An agent that cannot join the swarm: recorded, then brought down at once (LAND if it
+    /// is still on the ground, which disarms it; the mission's end action otherwise), so that
+    /// no vehicle is left armed without a command.
     fn fail(&mut self, v: usize, why: String, now: Instant) {
         tracing::warn!(vehicle = %self.vehicles[v].id, "{why}");
         self.vehicles[v].events.push(why);
         self.set_phase(v, Phase::Failed, now);
+        let low = self.fresh_position(v, now).map(|(_, rel)| rel < 1.0).unwrap_or(true);
+        let mode = if low { copter_mode::LAND } else { self.mission_end_mode() };
+        self.end_vehicle(v, mode, now);
+    }
+
+    fn mission_end_mode(&self) -> u32 {
+        match self.cfg.mission.end_action {
+            EndAction::Rtl => copter_mode::RTL,
+            EndAction::Land => copter_mode::LAND,
+        }
+    }
+
+    fn end_vehicle(&mut self, v: usize, mode: u32, now: Instant) {
+        tracing::info!(vehicle = %self.vehicles[v].id, "end action {}", copter_mode::name(mode));
+        self.vehicles[v].end_mode = mode;
+        self.vehicles[v].end_retry_at = None;
+        self.command(v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0], now);
+        self.set_phase(v, Phase::Ending, now);
     }
 
     fn launch_step(&mut self, v: usize, now: Instant) {
@@ -515,17 +541,13 @@ impl Ctl {
     }
 
     fn begin_end(&mut self, now: Instant) {
-        let (mode, name) = match self.cfg.mission.end_action {
-            EndAction::Rtl => (copter_mode::RTL, "RTL"),
-            EndAction::Land => (copter_mode::LAND, "LAND"),
-        };
+        let mode = self.mission_end_mode();
         for v in 0..self.vehicles.len() {
-            if self.vehicles[v].agent.is_none() || self.vehicles[v].phase == Phase::Waiting {
+            let phase = self.vehicles[v].phase;
+            if self.vehicles[v].agent.is_none() || matches!(phase, Phase::Waiting | Phase::Ending | Phase::Landed) {
                 continue;
             }
-            tracing::info!(vehicle = %self.vehicles[v].id, "end action {name}");
-            self.command(v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0], now);
-            self.set_phase(v, Phase::Ending, now);
+            self.end_vehicle(v, mode, now);
         }
     }
 
@@ -536,8 +558,24 @@ impl Ctl {
             if self.vehicles[v].phase != Phase::Ending {
                 continue;
             }
-            if matches!(self.vehicles[v].outcome, Some((MavCmd::MAV_CMD_DO_SET_MODE, CmdOutcome::Accepted))) {
-                self.vehicles[v].end_action_acked = true;
+            let retry_in = self.dur(self.cfg.timing.ack_timeout);
+            match self.vehicles[v].outcome.take() {
+                Some((MavCmd::MAV_CMD_DO_SET_MODE, CmdOutcome::Accepted)) => self.vehicles[v].end_action_acked = true,
+                Some((MavCmd::MAV_CMD_DO_SET_MODE, CmdOutcome::Refused(why))) if self.vehicles[v].end_mode == copter_mode::RTL => {
+                    // ArduCopter refuses RTL without a home or GPS; LAND needs neither.
+                    let msg = format!("RTL refused ({why}): LAND instead");
+                    tracing::warn!(vehicle = %self.vehicles[v].id, "{msg}");
+                    self.vehicles[v].events.push(msg);
+                    self.end_vehicle(v, copter_mode::LAND, now);
+                }
+                Some((_, CmdOutcome::Refused(why))) => {
+                    let msg = format!("{} refused ({why}): asking again", copter_mode::name(self.vehicles[v].end_mode));
+                    self.vehicles[v].events.push(msg);
+                    self.vehicles[v].end_retry_at = Some(now + retry_in);
+                }
+                // Unanswered after every retry (the vehicle may be out of contact): ask again later.
+                Some((_, CmdOutcome::TimedOut)) => self.vehicles[v].end_retry_at = Some(now + retry_in),
+                _ => {}
             }
             let tel = &self.vehicles[v].tel;
             let down = !tel.armed && tel.on_ground.unwrap_or(true) && tel.heard.is_some();
@@ -545,10 +583,9 @@ impl Ctl {
                 self.set_phase(v, Phase::Landed, now);
                 continue;
             }
-            // An end action that went unanswered is sent again (the vehicle may have been lost).
-            if self.vehicles[v].pending.is_none() && !self.vehicles[v].end_action_acked {
-                let mode = if self.cfg.mission.end_action == EndAction::Rtl { copter_mode::RTL } else { copter_mode::LAND };
-                self.command(v, MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0], now);
+            if self.vehicles[v].pending.is_none() && self.vehicles[v].end_retry_at.is_some_and(|t| now >= t) {
+                let mode = self.vehicles[v].end_mode;
+                self.end_vehicle(v, mode, now);
             }
             done = false;
         }
@@ -640,7 +677,7 @@ pub async fn fly(
     let mut end_started = now;
     let mut last_status = String::new();
     loop {
-        tokio::select! {
+        let tick_at = tokio::select! {
             ev = events.recv() => {
                 match ev {
                     Some(ev) => ctl.on_event(ev),
@@ -664,15 +701,21 @@ pub async fn fly(
                 end_started = now;
                 continue;
             }
-            _ = supervisor.tick() => {}
-        }
-        let now = Instant::now();
+            at = supervisor.tick() => at,
+        };
+        // Schedule on the tick's own instant, not on when the loop got to run: periodic
+        // sends then keep their period exactly, however late a tick is served.
+        let now = tick_at;
         if now >= next_heartbeat {
             ctl.gcs_heartbeat();
-            next_heartbeat = now + ctl.dur(timing.heartbeat_period);
+            next_heartbeat = advance(next_heartbeat, ctl.dur(timing.heartbeat_period), now);
         }
         ctl.pump_commands(now);
         ctl.supervise(now, stage == Stage::Launch || stage == Stage::Episode);
+        if stage != Stage::End {
+            // Agents that failed to launch are being brought down meanwhile.
+            ctl.end_step(now);
+        }
         if stage != Stage::End {
             if let Some(end) = max_end {
                 if now >= end {
@@ -711,7 +754,7 @@ pub async fn fly(
             }
             Stage::Launch => {
                 let agents: Vec<&Vehicle> = ctl.vehicles.iter().filter(|v| v.agent.is_some()).collect();
-                let settled = agents.iter().all(|v| matches!(v.phase, Phase::Swarm | Phase::Failed | Phase::Waiting | Phase::Discovered));
+                let settled = agents.iter().all(|v| matches!(v.phase, Phase::Swarm | Phase::Failed | Phase::Ending | Phase::Landed | Phase::Waiting | Phase::Discovered));
                 let flying = agents.iter().filter(|v| v.phase == Phase::Swarm).count();
                 if settled && flying > 0 {
                     tracing::info!(flying, "swarm airborne: episode starts");
@@ -743,7 +786,7 @@ pub async fn fly(
                     }
                 } else if now >= next_resend {
                     ctl.send_waypoints();
-                    next_resend = now + ctl.dur(timing.resend_period);
+                    next_resend = advance(next_resend, ctl.dur(timing.resend_period), now);
                 }
             }
             Stage::End => {
@@ -842,6 +885,17 @@ pub fn plan_tick(
     TickPlan { linked, actions, waypoints }
 }
 
+/// The next time of a periodic action due at `due`: one period on, or one period from `now`
+/// if the loop fell more than a period behind.
+fn advance(due: Instant, period: Duration, now: Instant) -> Instant {
+    let next = due + period;
+    if next <= now {
+        now + period
+    } else {
+        next
+    }
+}
+
 /// Why the last command failed, if it did.
 fn refusal(outcome: &Option<(MavCmd, CmdOutcome)>) -> Option<String> {
     match outcome {
@@ -870,5 +924,7 @@ fn new_vehicle(id: VehicleId, link: usize, agent: Option<usize>, now: Instant) -
         commands_sent: 0,
         retries: 0,
         end_action_acked: false,
+        end_mode: copter_mode::RTL,
+        end_retry_at: None,
     }
 }

@@ -31,7 +31,7 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
 fi
 
 echo "-- cargo build -p swarmctl"
-cargo build -p swarmctl --locked
+cargo build -p swarmctl
 export SWARMCTL_BIN="$CARGO_TARGET_DIR/debug/swarmctl"
 [ -x "$SWARMCTL_BIN" ] || { echo "no swarmctl binary at $SWARMCTL_BIN" >&2; exit 1; }
 

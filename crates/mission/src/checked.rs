@@ -14,7 +14,7 @@ pub const BUILTIN_POLICIES: [&str; 5] = ["heuristic", "heuristic-paper", "heuris
 
 /// A mission that cannot be flown: where and why. Displays as `FILE:LINE:COLUMN: message`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
-#[error("{}:{}:{}: {message}", file.display(), pos.line, pos.column)]
+#[error("{}:{}:{}: {}{message}", file.display(), pos.line, pos.column, if path.is_empty() { String::new() } else { format!("{path}: ") })]
 pub struct MissionError {
     pub file: PathBuf,
     pub pos: Pos,

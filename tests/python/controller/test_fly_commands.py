@@ -126,9 +126,15 @@ def test_the_others_fly_the_mission_without_the_vehicle_that_never_answered(stub
     for a in (swarm.agents[0], swarm.agents[2]):
         assert a.received("SET_POSITION_TARGET_GLOBAL_INT")
         assert not a.armed and a.on_ground, f"vehicle {a.sysid} was left flying"
-    # Every agent got the end action, the one that never flew too.
-    for a in swarm.agents:
+    # Every agent got an end action: the mission's RTL for those that flew, LAND (which
+    # disarms on the ground) at once for the one that failed to launch.
+    for a in (swarm.agents[0], swarm.agents[2]):
         assert [r for r in a.commands(mavlink.MAV_CMD_DO_SET_MODE) if int(r.msg.param2) == RTL]
+    assert [r for r in deaf_agent(swarm).commands(mavlink.MAV_CMD_DO_SET_MODE) if int(r.msg.param2) in (RTL, LAND)]
+
+
+def deaf_agent(swarm):
+    return swarm.agents[1]
 
 
 @pytest.fixture(scope="module")
@@ -151,35 +157,18 @@ def rtl_refused(swarmctl_bin, tmp_path_factory):
         swarm.stop()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="a DENIED end action is sent again on every 50 ms supervisor tick (about 20 per second, "
-    "each a new command with confirmation 0): flight.rs end_step re-commands whenever nothing is "
-    "pending and the end action is not acked, and a refusal clears `pending` at once",
-)
 def test_a_refused_end_action_is_not_resent_faster_than_once_per_ack_timeout(rtl_refused):
     agent, window, rc = rtl_refused
     rtl = [r for r in window if int(r.msg.param2) == RTL]
     assert len(rtl) <= 4, f"{len(rtl)} DO_SET_MODE RTL in {3 * ACK_TIMEOUT_S} s"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="when a vehicle refuses RTL swarmctl never tries LAND: it insists on RTL until "
-    "landing_timeout (180 s), ignoring Ctrl-C meanwhile, then exits with the vehicle still "
-    "hovering in GUIDED",
-)
 def test_an_agent_that_refuses_rtl_is_sent_land_instead_and_brought_down(rtl_refused):
     agent, window, rc = rtl_refused
     assert [r for r in window if int(r.msg.param2) == LAND], "no DO_SET_MODE LAND after RTL was refused"
     assert not agent.armed and agent.on_ground
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="an agent whose NAV_TAKEOFF is refused is marked failed and left armed on the ground "
-    "in GUIDED until the end of the episode: swarmctl neither disarms it nor gives it the end action",
-)
 def test_an_agent_whose_takeoff_is_refused_is_not_left_armed_on_the_ground(swarmctl_bin, tmp_path):
     swarm = start_swarm(
         tmp_path, n_agents=2, agent_options={1: {"deny": (mavlink.MAV_CMD_NAV_TAKEOFF,)}},

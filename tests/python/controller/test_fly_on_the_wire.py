@@ -143,13 +143,6 @@ def test_position_targets_are_resent_between_decisions_at_about_2_hz(flight):
         assert len(gaps) / sum(gaps) >= 2.0, gaps
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="swarmctl re-sends every 550 ms (1.8 Hz), not at 2 Hz or more: flight.rs schedules "
-    "next_resend = now + 500 ms and checks it on the 50 ms supervisor tick, whose `now` lags "
-    "the tick's own schedule, so the 10th tick is just short of the deadline and the resend "
-    "waits for the 11th (the GCS heartbeat is 1.05 s apart for the same reason)",
-)
 def test_position_targets_are_never_more_than_500_ms_apart_between_decisions(flight):
     for a in flight.swarm.agents:
         _, gaps = swarm_position_targets(a)
