@@ -63,8 +63,9 @@ pub struct Endpoints {
     /// `Some(0)`: OS-chosen ports. `None`: no listening UDP port (but see `out`).
     pub udp_base: Option<u16>,
     /// GCS addresses every vehicle of network 0 sends to from its own UDP socket (network
-    /// `k` sends to the same hosts at port + `k`), as multi-vehicle SITL launchers do with
-    /// `--out udp:127.0.0.1:14550`.
+    /// `k` sends to the same hosts at port + `k`, unless
+    /// [`SitlConfig::out_port_per_network`] is false), as multi-vehicle SITL launchers do
+    /// with `--out udp:127.0.0.1:14550`.
     pub out: Vec<SocketAddr>,
 }
 
@@ -100,6 +101,10 @@ pub struct SitlConfig {
     pub gps_lock_s: f64,
     /// Physics step, simulated milliseconds (telemetry times are multiples of it).
     pub physics_step_ms: u32,
+    /// Network `k` sends to the `out` addresses at port + `k` (true, the default: one GCS
+    /// port per network, like Skybrush), or every network to the same addresses (false: a
+    /// controller that tells networks apart by the vehicles' source addresses).
+    pub out_port_per_network: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -173,6 +178,7 @@ impl SitlConfig {
             params: Vec::new(),
             gps_lock_s: 2.0,
             physics_step_ms: 10,
+            out_port_per_network: true,
         }
     }
 

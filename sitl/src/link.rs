@@ -77,7 +77,7 @@ fn bind_err(place: usize, what: &'static str, addr: SocketAddr) -> impl FnOnce(s
 
 impl Transports {
     /// Binds every vehicle's sockets.
-    pub fn bind(ep: &Endpoints, world: &World) -> Result<Transports, LinkError> {
+    pub fn bind(ep: &Endpoints, out_port_per_network: bool, world: &World) -> Result<Transports, LinkError> {
         let mut vehicles = Vec::with_capacity(world.len());
         let mut endpoints = Vec::with_capacity(world.len());
         for place in 0..world.len() {
@@ -95,7 +95,10 @@ impl Transports {
             let out: Vec<SocketAddr> = ep
                 .out
                 .iter()
-                .map(|a| SocketAddr::new(a.ip(), a.port().wrapping_add(id.network)))
+                .map(|a| {
+                    let offset = if out_port_per_network { id.network } else { 0 };
+                    SocketAddr::new(a.ip(), a.port().wrapping_add(offset))
+                })
                 .collect();
             let udp_addr = match ep.udp_base {
                 Some(base) => Some(SocketAddr::new(ep.bind, if base == 0 { 0 } else { base + place as u16 })),

@@ -47,5 +47,6 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
         params: Vec::new(),
         gps_lock_s: 2.0,
         physics_step_ms: 10,
+        out_port_per_network: true,
     }
 }

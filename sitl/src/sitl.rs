@@ -77,7 +77,7 @@ impl SitlHandle {
 impl Sitl {
     pub fn bind(config: SitlConfig) -> Result<Sitl, SitlError> {
         let world = World::new(&config)?;
-        let transports = Transports::bind(&config.endpoints, &world)?;
+        let transports = Transports::bind(&config.endpoints, config.out_port_per_network, &world)?;
         Ok(Sitl { world, transports, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
     }
 

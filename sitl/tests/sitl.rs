@@ -835,6 +835,20 @@ mod loopback {
     }
 
     #[test]
+    fn all_networks_can_share_one_out_address() {
+        let gcs = UdpSocket::bind("127.0.0.1:0").unwrap();
+        let mut cfg = SitlConfig::swarm(256, false, CMAC, 0);
+        cfg.out_port_per_network = false;
+        cfg.endpoints = Endpoints { tcp_base: None, udp_base: None, out: vec![gcs.local_addr().unwrap()], ..Endpoints::loopback_any() };
+        let mut sitl = Sitl::bind(cfg).unwrap();
+        // 256 vehicles, 254 + 2 sysids over two networks: sysids 1 and 2 each come from two
+        // source addresses.
+        let seen = step_until(&mut sitl, &gcs, |f| f.iter().filter(|f| f.message_id == 0).count() >= 256);
+        let ones = seen.iter().filter(|f| f.message_id == 0 && f.system_id == 1).count();
+        assert!(ones >= 2, "sysid 1 of both networks reached the one address");
+    }
+
+    #[test]
     fn a_tcp_client_on_the_arducopter_port_convention_gets_heartbeats() {
         let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
         cfg.endpoints = Endpoints::loopback_any();
