@@ -813,9 +813,14 @@ mod loopback {
 
     #[test]
     fn every_vehicle_sends_to_the_out_address_and_networks_past_254_use_the_next_port() {
-        let gcs0 = UdpSocket::bind("127.0.0.1:0").unwrap();
-        let port = gcs0.local_addr().unwrap().port();
-        let Ok(gcs1) = UdpSocket::bind(("127.0.0.1", port + 1)) else { return }; // port taken: skip
+        // Two adjacent free ports, chosen by the OS for the first.
+        let (gcs0, gcs1) = (0..50)
+            .find_map(|_| {
+                let a = UdpSocket::bind("127.0.0.1:0").ok()?;
+                let b = UdpSocket::bind(("127.0.0.1", a.local_addr().ok()?.port().checked_add(1)?)).ok()?;
+                Some((a, b))
+            })
+            .expect("two adjacent free UDP ports");
         let mut cfg = SitlConfig::swarm(256, false, CMAC, 0);
         cfg.endpoints = Endpoints { tcp_base: None, udp_base: None, out: vec![gcs0.local_addr().unwrap()], ..Endpoints::loopback_any() };
         let mut sitl = Sitl::bind(cfg).unwrap();
