@@ -135,13 +135,17 @@ pub enum MissionCommand {
     },
 }
 
-/// Policies `swarmctl eval` compares when none is named.
+/// The learned policy shipped with swarmctl, compared by default when it is present.
+pub const SHIPPED_POLICY: &str = "policies/dgn";
+
+/// Policies `swarmctl eval` compares when none is named (plus [`SHIPPED_POLICY`]).
 pub const DEFAULT_EVAL_POLICIES: [&str; 5] = ["heuristic", "heuristic-paper", "heuristic-paper-literal", "random", "hold"];
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     /// A built-in policy (heuristic, heuristic-paper, heuristic-paper-literal, random, hold)
-    /// or a policy bundle directory; repeat to compare. Default: every built-in.
+    /// or a policy bundle directory; repeat to compare. Default: every built-in, and the
+    /// shipped learned policy policies/dgn when run from the repository.
     #[arg(long = "policy", value_name = "NAME_OR_BUNDLE")]
     pub policies: Vec<String>,
     /// Per-agent fallback for decisions a policy cannot make (default: hold).
@@ -267,7 +271,11 @@ fn eval_cmd(args: EvalArgs) -> u8 {
         return EXIT_INVALID;
     }
     let names: Vec<String> = if args.policies.is_empty() {
-        DEFAULT_EVAL_POLICIES.iter().map(|s| s.to_string()).collect()
+        let mut v: Vec<String> = DEFAULT_EVAL_POLICIES.iter().map(|s| s.to_string()).collect();
+        if Path::new(SHIPPED_POLICY).join("manifest.json").is_file() {
+            v.insert(1, SHIPPED_POLICY.to_string());
+        }
+        v
     } else {
         args.policies.clone()
     };

@@ -2,7 +2,8 @@
 //!
 //! Built-ins: `heuristic` (the strongest centralized baseline, [`RelayHeuristic`]),
 //! `heuristic-paper` (Algorithm 1, interior reading), `heuristic-paper-literal` (Algorithm 1
-//! as written), `hold` and `random`. Anything else must be a policy bundle directory.
+//! as written), `hold` and `random`. Anything else must be a policy bundle directory, loaded
+//! with the tract-onnx runtime of `dgn-runtime` (see `training/README.md`).
 
 use bridging::heuristic::{PaperHeuristic, PaperReading, RelayHeuristic};
 use bridging::policy::{Hold, Random};
@@ -43,9 +44,10 @@ pub fn load(spec: &str, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError>
     Err(LoadError::Unknown(spec.to_string()))
 }
 
-fn load_bundle(path: &Path, _task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError> {
-    Err(LoadError::Bundle {
-        path: path.to_path_buf(),
-        message: "this build has no learned-policy runtime".into(),
-    })
+/// A learned policy bundle (`dgn-runtime`): manifest, models and the task it was trained
+/// for are all checked here, before anything flies.
+fn load_bundle(path: &Path, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError> {
+    dgn_runtime::DgnPolicy::load_for_task(path, task)
+        .map(|p| Box::new(p) as Box<dyn Policy>)
+        .map_err(|e| LoadError::Bundle { path: path.to_path_buf(), message: e.to_string() })
 }

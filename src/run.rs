@@ -160,6 +160,8 @@ async fn run_async(
         let mut cfg = swarm_sitl::mission::config_from_mission(&mission, mission.target_seed);
         cfg.speedup = s.speedup;
         cfg.faults = faults;
+        // As a field operator would: if the controller vanishes, the copters return home.
+        cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
         cfg.endpoints = swarm_sitl::config::Endpoints {
             bind: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
             tcp_base: None,

@@ -283,3 +283,32 @@ mod sim {
         assert!(!run.exists(), "no run directory: nothing was flown");
     }
 }
+
+mod learned {
+    use super::*;
+
+    #[test]
+    fn the_shipped_learned_policy_flies_the_default_mission_over_mavlink() {
+        let dgn = repo().join("policies/dgn");
+        let run = scratch("dgn-sim").join("run");
+        let out = swarmctl(&["sim", "--speedup", "30", "--json", "--policy", dgn.to_str().unwrap(), "--fallback", "heuristic", "--run-dir", run.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["policy"], "dgn");
+        assert_eq!(v["decisions"], 100);
+        assert!(v["coverage_pct"].as_f64().unwrap() > 50.0, "{}", v["coverage_pct"]);
+        assert!(v["vehicles"].as_array().unwrap().iter().filter(|x| x["role"] != "target").all(|x| x["final_phase"] == "landed"));
+    }
+
+    #[test]
+    fn eval_compares_the_shipped_bundle_with_the_heuristic() {
+        let dgn = repo().join("policies/dgn");
+        let out = swarmctl(&["eval", "--episodes", "10", "--policy", dgn.to_str().unwrap(), "--policy", "heuristic", "--json"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(v["results"][0]["policy"], "dgn");
+        let dgn_cov = v["results"][0]["coverage_pct"]["mean"].as_f64().unwrap();
+        assert!(dgn_cov <= v["oracle_bound_pct"]["mean"].as_f64().unwrap() + 1e-9);
+        assert!(dgn_cov > 50.0, "{dgn_cov}");
+    }
+}
