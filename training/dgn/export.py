@@ -175,11 +175,26 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--checkpoint", required=True)
-    ap.add_argument("--out", required=True)
+    ap.add_argument("--checkpoint", help="the checkpoint to export (RUN/best.pt)")
+    ap.add_argument("--out", required=True, help="the bundle directory")
     ap.add_argument("--run-dir", default=None)
     ap.add_argument("--config", default=None)
+    ap.add_argument("--attach-evaluation", default=None, metavar="JSON",
+                    help="only record this evaluation (eval_bundle --json output) in OUT's manifest")
     args = ap.parse_args(argv)
+    if args.attach_evaluation:
+        path = os.path.join(args.out, "manifest.json")
+        with open(path) as f:
+            manifest = json.load(f)
+        with open(args.attach_evaluation) as f:
+            manifest["evaluation"] = json.load(f)
+        with open(path, "w") as f:
+            json.dump(manifest, f, indent=2)
+            f.write("\n")
+        print(f"evaluation recorded in {path}")
+        return
+    if not args.checkpoint:
+        ap.error("--checkpoint is required")
     export_bundle(args.checkpoint, args.out, run_dir=args.run_dir, config_path=args.config)
 
 
