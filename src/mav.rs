@@ -317,6 +317,31 @@ mod tests {
         assert_eq!(out[0].raw, good);
     }
 
+    proptest::proptest! {
+        #[test]
+        fn random_and_mutated_bytes_never_panic_the_decoder(
+            noise in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..600),
+            flips in proptest::collection::vec((0usize..600, proptest::prelude::any::<u8>()), 0..8),
+            cut in 0usize..600,
+        ) {
+            let mut enc = Encoder::new(1, 1, None);
+            let mut data = noise.clone();
+            data.extend(enc.encode(&gcs_heartbeat()));
+            data.extend(enc.encode(&position_target(2, 0, -35.0, 149.0, 20.0)));
+            for (i, b) in flips {
+                if let Some(x) = data.get_mut(i) {
+                    *x ^= b;
+                }
+            }
+            let mut out = Vec::new();
+            Decoder::new(None).push(&data, false, &mut out);
+            let mut stream = Decoder::new(Some(signing_data(&SigningKey([1; 32]), 0)));
+            let cut = cut.min(data.len());
+            stream.push(&data[..cut], true, &mut out);
+            stream.push(&data[cut..], true, &mut out);
+        }
+    }
+
     #[test]
     fn with_signing_unsigned_frames_are_dropped_and_counted() {
         let key = SigningKey([7u8; 32]);
