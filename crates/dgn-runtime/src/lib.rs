@@ -30,7 +30,20 @@ use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World, 
 use std::path::{Path, PathBuf};
 use tract_onnx::prelude::*;
 
-type Plan = Arc<TypedRunnableModel>;
+/// A loaded model with its run state spawned once: `SimplePlan::run` would allocate a fresh
+/// state on every call, which is most of the cost of a model this small.
+struct Plan {
+    state: std::cell::RefCell<TypedSimpleState>,
+}
+
+impl Plan {
+    fn new(plan: Arc<TypedRunnableModel>) -> TractResult<Plan> {
+        Ok(Plan { state: std::cell::RefCell::new(plan.spawn()?) })
+    }
+    fn run(&self, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
+        self.state.borrow_mut().run(inputs)
+    }
+}
 
 /// Node `v`'s neighborhood, at most `k` members: itself, then its `k - 1` nearest neighbors
 /// (ties by lower index), listed in ascending node order. The Python bindings apply the same
@@ -113,7 +126,7 @@ fn load_model(dir: &Path, spec: &bundle::ModelSpec, what: &'static str) -> Resul
             return Err(BundleError::Shape { path, tensor: t.name.clone(), expected: t.shape.clone(), found: format!("{:?}", fact.shape) });
         }
     }
-    typed.into_runnable().map_err(err)
+    Plan::new(typed.into_runnable().map_err(err)?).map_err(err)
 }
 
 fn values(t: &TValue) -> Result<Vec<f32>, PolicyFault> {
