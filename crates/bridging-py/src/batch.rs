@@ -176,7 +176,9 @@ impl BatchEnv {
 mod tests {
     use super::*;
 
-    fn buffers(b: &BatchEnv) -> (Vec<f32>, Vec<i32>, Vec<u8>, Vec<u8>, Vec<u8>) {
+    type Buffers = (Vec<f32>, Vec<i32>, Vec<u8>, Vec<u8>, Vec<u8>);
+
+    fn buffers(b: &BatchEnv) -> Buffers {
         let (e, v, k) = (b.n_envs(), b.n_nodes(), b.neighborhood_size());
         (vec![0.0; e * v * 9], vec![0; e * v * k], vec![0; e * v * k], vec![0; e * v * v], vec![0; e * b.n_agents()])
     }

@@ -320,9 +320,9 @@ impl Policy for DgnPolicy {
             .map(|v| (v >= n || world.active[v]).then(|| self.node_latent(world, graph, v)))
             .collect();
         // Round 2: each active agent decides from what its neighborhood sent.
-        for i in 0..n {
+        for (i, slot) in out.iter_mut().enumerate().take(n) {
             self.last_q[i] = None;
-            out[i] = if world.active[i] { self.decide_agent(world, graph, i, &latents) } else { Ok(Action::HOLD) };
+            *slot = if world.active[i] { self.decide_agent(world, graph, i, &latents) } else { Ok(Action::HOLD) };
         }
     }
 }
