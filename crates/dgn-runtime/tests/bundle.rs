@@ -88,7 +88,13 @@ fn decentralized_decisions_reproduce_a_pytorch_episode() {
             let q = p.last_q_values()[i].expect("active agent decided");
             let d = max_abs_diff(&q, &want_q[i * 9..(i + 1) * 9]);
             assert!(d <= TOLERANCE, "t={} agent {i}: max abs diff {d}", step["t"]);
-            assert_eq!(out[i].as_ref().unwrap().index(), want_a[i], "t={} agent {i}", step["t"]);
+            // The same greedy action, unless PyTorch's top two were within the tolerance
+            // (then either is a faithful reproduction).
+            let mut sorted = want_q[i * 9..(i + 1) * 9].to_vec();
+            sorted.sort_by(|a, b| b.total_cmp(a));
+            if sorted[0] - sorted[1] > 2.0 * TOLERANCE {
+                assert_eq!(out[i].as_ref().unwrap().index(), want_a[i], "t={} agent {i}", step["t"]);
+            }
         }
         let acts: Vec<Action> = want_a.iter().map(|&a| Action::from_index(a).unwrap()).collect();
         env.step(&acts);
