@@ -104,6 +104,22 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> u8 {
             }
         },
     };
+    if sim.is_some() {
+        let sim_networks: std::collections::BTreeSet<u16> = mission
+            .agents
+            .iter()
+            .map(|a| (a.id, &a.link))
+            .chain(mission.targets.iter().map(|t| (t.id, &t.link)))
+            .filter(|(_, l)| l.is_sim())
+            .map(|(id, _)| id.network)
+            .collect();
+        if sim_networks.len() > 1 {
+            eprintln!(
+                "swarmctl sim: the mission's simulated vehicles span MAVLink networks {sim_networks:?}; `sim` serves one network (up to 254 vehicles) per run. Run `swarm-sitl --mission` for larger swarms and fly them with one link per network."
+            );
+            return EXIT_INVALID;
+        }
+    }
     if sim.is_none() {
         if let Some(a) = mission.agents.iter().find(|a| a.link.is_sim()) {
             eprintln!(

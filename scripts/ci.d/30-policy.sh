@@ -53,6 +53,11 @@ for f in manifest.json encoder.onnx agent.onnx golden.json; do
 done
 
 echo "-- Rust runtime on the freshly exported bundle"
-DGN_BUNDLE="$tmp/bundle" cargo test -p dgn-runtime --locked --test bundle
-cargo run -p dgn-runtime --locked --quiet --example eval_bundle -- "$tmp/bundle" --scenarios 5
+# --workspace keeps cargo's feature unification identical to scripts/test-all's
+# `cargo test --workspace`, so nothing is rebuilt; -p would recompile tract.
+DGN_BUNDLE="$tmp/bundle" cargo test --workspace --test bundle
+# The fresh bundle through the product itself: swarmctl eval loads and runs it.
+swarmctl="${SWARMCTL_BIN:-${CARGO_TARGET_DIR:-$CACHE/target}/debug/swarmctl}"
+[ -x "$swarmctl" ] || cargo build --quiet -p swarmctl
+"$swarmctl" eval --episodes 5 --policy "$tmp/bundle" --policy heuristic
 echo "policy suite passed"

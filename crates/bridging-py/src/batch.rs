@@ -15,23 +15,13 @@
 //! (ties by node index), the same rule as the Rust policy runtime.
 
 use bridging::heuristic::RelayHeuristic;
-use bridging::observation::{node_features, Neighborhood, NODE_FEATURES};
+use bridging::observation::{node_features, NODE_FEATURES};
 use bridging::{Action, ConfigError, Decision, Env, Graph, Policy, TaskConfig, World};
 
-/// Node `v`'s neighborhood truncated to at most `k` members: itself, then its nearest
-/// neighbors, listed in ascending node order.
+/// Node `v`'s neighborhood truncated to at most `k` members: the task model's rule
+/// ([`bridging::observation::Neighborhood::bounded`]), shared with the other side of training.
 pub fn bounded_neighborhood(world: &World, graph: &Graph, v: usize, k: usize) -> Vec<usize> {
-    let mut members = Neighborhood::of(graph, v).members;
-    if members.len() > k {
-        let pos = world.node_positions();
-        let mut others: Vec<usize> = members[1..].to_vec();
-        others.sort_by(|&a, &b| pos[v].dist(pos[a]).total_cmp(&pos[v].dist(pos[b])).then(a.cmp(&b)));
-        others.truncate(k - 1);
-        others.sort_unstable();
-        members.truncate(1);
-        members.extend(others);
-    }
-    members
+    bridging::observation::Neighborhood::bounded(world, graph, v, k).members
 }
 
 /// Rewards of one batched step.

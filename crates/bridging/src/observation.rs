@@ -45,6 +45,26 @@ impl Neighborhood {
     }
 }
 
+impl Neighborhood {
+    /// Node `v`'s neighborhood truncated to at most `k` members (a learned policy's fixed
+    /// slot count): itself, then its `k - 1` nearest neighbors (ties by lower node index),
+    /// listed in ascending node order. Training (the Python bindings) and flight (the policy
+    /// runtime) both use this rule, so they always agree on what a node sees.
+    pub fn bounded(world: &World, graph: &Graph, v: usize, k: usize) -> Neighborhood {
+        let mut members = Neighborhood::of(graph, v).members;
+        if members.len() > k {
+            let pos = world.node_positions();
+            let mut others: Vec<usize> = members[1..].to_vec();
+            others.sort_by(|&a, &b| pos[v].dist(pos[a]).total_cmp(&pos[v].dist(pos[b])).then(a.cmp(&b)));
+            others.truncate(k.saturating_sub(1));
+            others.sort_unstable();
+            members.truncate(1);
+            members.extend(others);
+        }
+        Neighborhood { members }
+    }
+}
+
 /// The feature vector of node `v` (agents `0..n`, then T1, T2).
 pub fn node_features(world: &World, v: usize) -> NodeFeatures {
     let n = world.agents.len();

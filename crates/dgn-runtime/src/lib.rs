@@ -25,7 +25,7 @@ pub mod bundle;
 
 pub use bundle::{BundleError, Manifest};
 
-use bridging::observation::{node_features, Neighborhood, NodeFeatures};
+use bridging::observation::{node_features, NodeFeatures};
 use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World, ACTION_COUNT, NODE_FEATURES};
 use std::path::{Path, PathBuf};
 use tract_onnx::prelude::*;
@@ -45,21 +45,10 @@ impl Plan {
     }
 }
 
-/// Node `v`'s neighborhood, at most `k` members: itself, then its `k - 1` nearest neighbors
-/// (ties by lower index), listed in ascending node order. The Python bindings apply the same
-/// rule (`bridging_py::batch::bounded_neighborhood`), so training and flight agree.
+/// Node `v`'s neighborhood truncated to at most `k` members: the task model's rule
+/// ([`bridging::observation::Neighborhood::bounded`]), shared with the other side of training.
 pub fn bounded_neighborhood(world: &World, graph: &Graph, v: usize, k: usize) -> Vec<usize> {
-    let mut members = Neighborhood::of(graph, v).members;
-    if members.len() > k {
-        let pos = world.node_positions();
-        let mut others: Vec<usize> = members[1..].to_vec();
-        others.sort_by(|&a, &b| pos[v].dist(pos[a]).total_cmp(&pos[v].dist(pos[b])).then(a.cmp(&b)));
-        others.truncate(k - 1);
-        others.sort_unstable();
-        members.truncate(1);
-        members.extend(others);
-    }
-    members
+    bridging::observation::Neighborhood::bounded(world, graph, v, k).members
 }
 
 /// One agent's recurrent state.
