@@ -168,6 +168,12 @@ impl SitlConfig {
                 decision_period_s: 3.0,
             }
         });
+        SitlConfig::with_defaults(vehicles, targets, seed)
+    }
+
+    /// `vehicles` and `targets` with every other setting at its default: real time, ArduPilot's
+    /// TCP ports, no faults, no parameter overrides, GPS lock after 2 s, 100 Hz physics.
+    pub fn with_defaults(vehicles: Vec<VehicleSpec>, targets: Option<TargetsSpec>, seed: u64) -> SitlConfig {
         SitlConfig {
             vehicles,
             targets,

@@ -4,8 +4,7 @@
 //! `decision_period_s`. Vehicles whose link is real (serial, UDP, TCP) are not simulated.
 //! Places follow the mission's order: agents first, then targets.
 
-use crate::config::{Endpoints, SitlConfig, TargetsSpec, VehicleSpec};
-use crate::fault::FaultConfig;
+use crate::config::{SitlConfig, TargetsSpec, VehicleSpec};
 use crate::target::TargetTrack;
 use crate::vehicle::VehicleKind;
 use swarm_mission::Mission;
@@ -37,16 +36,5 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
         map_size_m: m.frame.size_m,
         decision_period_s: period,
     });
-    SitlConfig {
-        vehicles,
-        targets,
-        seed,
-        speedup: 1.0,
-        endpoints: Endpoints::default(),
-        faults: FaultConfig::default(),
-        params: Vec::new(),
-        gps_lock_s: 2.0,
-        physics_step_ms: 10,
-        out_port_per_network: true,
-    }
+    SitlConfig::with_defaults(vehicles, targets, seed)
 }
