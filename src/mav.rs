@@ -55,9 +55,8 @@ pub struct Inbound {
 pub struct SigningKey(pub [u8; 32]);
 
 impl SigningKey {
-    /// Reads a key file: 32 raw bytes, or 64 hex digits, or a passphrase whose SHA-256 is
-    /// the key (MAVProxy's `signing setup PASSPHRASE` convention) is *not* supported here;
-    /// give the key itself.
+    /// Reads a key file holding the 32-byte key itself: raw, or as 64 hexadecimal digits.
+    /// (A MAVProxy passphrase is not a key: give the SHA-256 of it, as MAVProxy does.)
     pub fn load(path: &std::path::Path) -> Result<SigningKey, String> {
         let bytes = std::fs::read(path).map_err(|e| format!("cannot read signing key {}: {e}", path.display()))?;
         if bytes.len() == 32 {
