@@ -194,12 +194,6 @@ pub struct VehicleReport {
     pub events: Vec<String>,
 }
 
-/// The flight failed before or while flying. Every agent got its end action regardless.
-#[derive(Debug, thiserror::Error)]
-pub enum FlightError {
-    #[error("preflight refused: {0}")]
-    Preflight(String),
-}
 
 struct Ctl {
     cfg: FlightConfig,
@@ -207,7 +201,6 @@ struct Ctl {
     index: HashMap<(usize, u8), usize>,
     enc: Encoder,
     start: Instant,
-    boot: Instant,
 }
 
 fn scaled(d: Duration, scale: f64) -> Duration {
@@ -474,7 +467,7 @@ impl Ctl {
     }
 
     fn send_waypoints(&mut self) {
-        let ms = self.boot.elapsed().as_millis() as u32;
+        let ms = self.start.elapsed().as_millis() as u32;
         for v in 0..self.vehicles.len() {
             let veh = &self.vehicles[v];
             if veh.phase != Phase::Swarm || veh.lost {
@@ -652,7 +645,7 @@ pub async fn fly(
         frames_logged: 0,
         trajectory: Vec::new(),
     };
-    let mut ctl = Ctl { cfg, vehicles, index, enc, start: now, boot: now };
+    let mut ctl = Ctl { cfg, vehicles, index, enc, start: now };
     let timing = ctl.cfg.timing.clone();
     let mut supervisor = tokio::time::interval(ctl.dur(timing.supervisor_period));
     supervisor.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);

@@ -69,8 +69,6 @@ pub struct OpenError {
 /// Counters a link keeps, read at the end of a run.
 #[derive(Debug, Default)]
 pub struct LinkStats {
-    pub frames_in: std::sync::atomic::AtomicU64,
-    pub frames_out: std::sync::atomic::AtomicU64,
     pub rejected_unsigned: std::sync::atomic::AtomicU64,
 }
 
@@ -182,7 +180,6 @@ async fn udp_task(
                     if let Ok(sysid) = u8::try_from(f.header.system_id) {
                         peers.insert(sysid, (from, now));
                     }
-                    stats.frames_in.fetch_add(1, Relaxed);
                     if events.send(LinkEvent { link: id, at: now, inbound: f }).await.is_err() {
                         return;
                     }
@@ -203,9 +200,7 @@ async fn udp_task(
                     }
                 };
                 for t in targets {
-                    if sock.send_to(&out.bytes, t).await.is_ok() {
-                        stats.frames_out.fetch_add(1, Relaxed);
-                    }
+                    let _ = sock.send_to(&out.bytes, t).await;
                 }
             }
         }
@@ -237,7 +232,6 @@ async fn stream_task<R, W>(
                 stats.rejected_unsigned.store(decoder.rejected_unsigned, Relaxed);
                 let now = Instant::now();
                 for f in frames.drain(..) {
-                    stats.frames_in.fetch_add(1, Relaxed);
                     if events.send(LinkEvent { link: id, at: now, inbound: f }).await.is_err() {
                         return;
                     }
@@ -248,7 +242,6 @@ async fn stream_task<R, W>(
                 if w.write_all(&out.bytes).await.is_err() {
                     return;
                 }
-                stats.frames_out.fetch_add(1, Relaxed);
             }
         }
     }

@@ -12,7 +12,7 @@
 #![allow(deprecated)]
 
 use mavlink::dialects::ardupilotmega::*;
-use mavlink::{MAVLinkMessageRaw, MavHeader, MavlinkVersion, Message, SigningConfig, SigningData};
+use mavlink::{MAVLinkMessageRaw, MavHeader, Message, SigningConfig, SigningData};
 use std::sync::Arc;
 
 /// ArduCopter flight modes (HEARTBEAT.custom_mode).
@@ -199,14 +199,6 @@ impl Encoder {
 /// Signing data for a key: sign everything we send, accept only signed input.
 pub fn signing_data(key: &SigningKey, link_id: u8) -> Arc<SigningData> {
     Arc::new(SigningData::from_config(SigningConfig::new(key.0, link_id, true, false)))
-}
-
-pub fn version_of(raw: &[u8]) -> MavlinkVersion {
-    if raw.first() == Some(&mavlink::MAV_STX) {
-        MavlinkVersion::V1
-    } else {
-        MavlinkVersion::V2
-    }
 }
 
 // ---- Messages a GCS sends ----
