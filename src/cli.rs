@@ -68,6 +68,10 @@ pub struct FlightArgs {
     /// MAVLink 2 signing key file (32 bytes or 64 hex digits): sign output, drop unsigned input.
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Fly a learned policy on a swarm size outside the range its manifest was trained and
+    /// validated on (refused with exit 3 otherwise).
+    #[arg(long)]
+    pub allow_untrained_size: bool,
 }
 
 #[derive(Args, Debug)]
@@ -168,6 +172,10 @@ pub struct EvalArgs {
     /// Write SVG figures (trajectories per policy, coverage comparison) into DIR.
     #[arg(long, value_name = "DIR")]
     pub plots: Option<PathBuf>,
+    /// Evaluate a learned policy on a swarm size outside the range its manifest was trained
+    /// and validated on (refused with exit 3 otherwise).
+    #[arg(long)]
+    pub allow_untrained_size: bool,
 }
 
 /// Logs go to stderr; `SWARMCTL_LOG` (or `RUST_LOG`) sets the filter, default `warn`
@@ -196,6 +204,12 @@ pub fn main() -> u8 {
 }
 
 pub fn run(cli: Cli) -> u8 {
+    policies::set_allow_untrained_size(match &cli.command {
+        Command::Eval(a) => a.allow_untrained_size,
+        Command::Fly(a) => a.flight.allow_untrained_size,
+        Command::Sim(a) => a.flight.allow_untrained_size,
+        Command::Mission(_) => false,
+    });
     match cli.command {
         Command::Eval(args) => eval_cmd(args),
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
@@ -273,7 +287,16 @@ fn eval_cmd(args: EvalArgs) -> u8 {
     let names: Vec<String> = if args.policies.is_empty() {
         let mut v: Vec<String> = DEFAULT_EVAL_POLICIES.iter().map(|s| s.to_string()).collect();
         if Path::new(SHIPPED_POLICY).join("manifest.json").is_file() {
-            v.insert(1, SHIPPED_POLICY.to_string());
+            // Compared by default only on the swarm sizes it was trained for (naming it with
+            // --policy outside them is refused with exit 3, unless --allow-untrained-size).
+            let covers = dgn_runtime::Manifest::load(Path::new(SHIPPED_POLICY))
+                .map(|m| args.allow_untrained_size || m.check_size(Path::new(SHIPPED_POLICY), &task).is_ok())
+                .unwrap_or(true);
+            if covers {
+                v.insert(1, SHIPPED_POLICY.to_string());
+            } else {
+                eprintln!("swarmctl eval: {SHIPPED_POLICY} left out: it was not trained on {} agents (--allow-untrained-size includes it)", task.n_agents());
+            }
         }
         v
     } else {

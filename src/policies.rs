@@ -2,14 +2,67 @@
 //!
 //! Built-ins: `heuristic` (the strongest centralized baseline, [`RelayHeuristic`]),
 //! `heuristic-paper` (Algorithm 1, interior reading), `heuristic-paper-literal` (Algorithm 1
-//! as written), `hold` and `random`. Anything else must be a policy bundle directory, loaded
-//! with the tract-onnx runtime of `dgn-runtime` (see `training/README.md`).
+//! as written), `hold` and `random`. `dgn` (the name the eval table prints for it) is the
+//! shipped learned policy, the bundle `policies/dgn` found by [`shipped_bundle`]. Anything
+//! else must be a policy bundle directory, loaded with the tract-onnx runtime of
+//! `dgn-runtime` (see `training/README.md`).
+//!
+//! A bundle is refused (exit 3) on a task with more or fewer agents than its manifest says
+//! it was trained and validated on, unless the operator passed `--allow-untrained-size`
+//! ([`set_allow_untrained_size`]).
 
 use bridging::heuristic::{PaperHeuristic, PaperReading, RelayHeuristic};
 use bridging::policy::{Hold, Random};
 use bridging::{Policy, TaskConfig};
 use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
 use swarm_mission::BUILTIN_POLICIES;
+
+/// The name of the shipped learned policy.
+pub const SHIPPED_NAME: &str = "dgn";
+/// Where the shipped bundle lives in the repository.
+pub const SHIPPED_DIR: &str = "policies/dgn";
+/// Overrides where `--policy dgn` looks (a bundle directory).
+pub const SHIPPED_ENV: &str = "SWARMCTL_DGN_BUNDLE";
+
+static ALLOW_UNTRAINED_SIZE: AtomicBool = AtomicBool::new(false);
+
+/// The operator's `--allow-untrained-size`: bundles load on swarm sizes outside the range
+/// their manifest states (for this process).
+pub fn set_allow_untrained_size(allow: bool) {
+    ALLOW_UNTRAINED_SIZE.store(allow, Ordering::Relaxed);
+}
+
+pub fn allow_untrained_size() -> bool {
+    ALLOW_UNTRAINED_SIZE.load(Ordering::Relaxed)
+}
+
+/// Where `--policy dgn` may be, in the order tried: `$SWARMCTL_DGN_BUNDLE`, `policies/dgn`
+/// under the working directory, under each ancestor of the executable's directory (a binary
+/// inside the repository), and under the repository this binary was built from.
+pub fn shipped_candidates() -> Vec<PathBuf> {
+    let mut v = Vec::new();
+    if let Some(d) = std::env::var_os(SHIPPED_ENV) {
+        v.push(PathBuf::from(d));
+    }
+    v.push(PathBuf::from(SHIPPED_DIR));
+    if let Ok(exe) = std::env::current_exe() {
+        for a in exe.ancestors().skip(1) {
+            v.push(a.join(SHIPPED_DIR));
+        }
+    }
+    v.push(Path::new(env!("CARGO_MANIFEST_DIR")).join(SHIPPED_DIR));
+    v
+}
+
+/// The shipped bundle: the first of [`shipped_candidates`] holding a manifest.
+pub fn shipped_bundle() -> Result<PathBuf, LoadError> {
+    let c = shipped_candidates();
+    c.iter()
+        .find(|d| d.join(dgn_runtime::bundle::MANIFEST_FILE).is_file())
+        .cloned()
+        .ok_or_else(|| LoadError::ShippedMissing { searched: c.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ") })
+}
 
 /// Why a policy could not be loaded. Maps to exit code 3.
 #[derive(Debug, thiserror::Error)]
@@ -18,6 +71,8 @@ pub enum LoadError {
     Unknown(String),
     #[error("policy bundle {}: {message}", path.display())]
     Bundle { path: PathBuf, message: String },
+    #[error("policy `dgn`: the shipped bundle policies/dgn was not found (looked in: {searched}); run from the repository, set {SHIPPED_ENV}=DIR, or pass the bundle directory itself")]
+    ShippedMissing { searched: String },
 }
 
 /// A built-in policy by name.
@@ -37,6 +92,9 @@ pub fn load(spec: &str, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError>
     if let Some(p) = builtin(spec) {
         return Ok(p);
     }
+    if spec == SHIPPED_NAME {
+        return load_bundle(&shipped_bundle()?, task);
+    }
     let path = Path::new(spec);
     if path.is_dir() {
         return load_bundle(path, task);
@@ -47,7 +105,32 @@ pub fn load(spec: &str, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError>
 /// A learned policy bundle (`dgn-runtime`): manifest, models and the task it was trained
 /// for are all checked here, before anything flies.
 fn load_bundle(path: &Path, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError> {
-    dgn_runtime::DgnPolicy::load_for_task(path, task)
+    dgn_runtime::DgnPolicy::load_for_task_with(path, task, allow_untrained_size())
         .map(|p| Box::new(p) as Box<dyn Policy>)
         .map_err(|e| LoadError::Bundle { path: path.to_path_buf(), message: e.to_string() })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dgn_resolves_to_the_shipped_bundle() {
+        let dir = shipped_bundle().unwrap();
+        assert!(dir.join("manifest.json").is_file());
+        let p = load("dgn", &TaskConfig::paper(3)).unwrap();
+        assert_eq!(p.name(), "dgn");
+    }
+
+    #[test]
+    fn a_bundle_outside_its_trained_sizes_is_refused_unless_allowed() {
+        // The shipped v1 bundle covers exactly 3 agents.
+        let e = load("dgn", &TaskConfig::paper(10)).err().expect("refused");
+        let msg = e.to_string();
+        assert!(msg.contains("10 agents") && msg.contains("exactly 3") && msg.contains("--allow-untrained-size"), "{msg}");
+        set_allow_untrained_size(true);
+        let ok = load("dgn", &TaskConfig::paper(10));
+        set_allow_untrained_size(false);
+        assert!(ok.is_ok());
+    }
 }

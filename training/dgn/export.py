@@ -2,7 +2,8 @@
 
     python -m dgn.export --checkpoint RUN/best.pt --out policies/dgn [--run-dir RUN]
 
-Bundle (format version 1, read by crates/dgn-runtime):
+Bundle (format version 1, read by crates/dgn-runtime; ``observation`` says the node-feature
+layout, v1 or the size-free v2, and ``swarm_sizes`` the agent counts it covers):
 - ``encoder.onnx``: ``features [1,K,9]`` (normalized as the manifest says), ``mask [1,K]``
   -> ``latent [1,H]``. Every node (agents and targets) runs it on its own neighborhood.
 - ``agent.onnx``: ``latents [1,K,H]`` (self first, then neighbors), ``mask [1,K]``,
@@ -28,7 +29,7 @@ from torch import nn
 import bridging_py as bp
 
 from .model import DGN, N_ACTIONS, NODE_FEATURES, normalization_for
-from .train import git_commit, to_t
+from .train import git_commit, neighborhood_of, observation_of, task_sizes, to_t
 
 FORMAT = "swarmctl-dgn"
 FORMAT_VERSION = 1
@@ -58,11 +59,11 @@ def rounded(a) -> list:
     return np.asarray(a, dtype=np.float64).round(8).tolist()
 
 
-def golden_vectors(model: DGN, k: int, n: int, seed: int = 4242) -> dict:
+def golden_vectors(model: DGN, k: int, n: int, seed: int = 4242, observation: str = "v1") -> dict:
     """Real inputs from a greedy episode, with the batched PyTorch model's outputs."""
-    offset, scale = normalization_for(n)
+    offset, scale = normalization_for(model.n_agents, observation)
     offset, scale = np.array(offset, np.float32), np.array(scale, np.float32)
-    env = bp.VecEnv(1, n_agents=n, neighborhood_size=k)
+    env = bp.VecEnv(1, n_agents=n, neighborhood_size=k, observation=observation)
     scenario = bp.derive_seed(seed, 0, 0)
     obs = env.reset([scenario])
     state = model.initial_state(n)
@@ -97,15 +98,20 @@ def golden_vectors(model: DGN, k: int, n: int, seed: int = 4242) -> dict:
 
 
 def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_path: str | None = None,
-                  evaluation: dict | None = None) -> str:
+                  evaluation: dict | None = None, agents_range: tuple[int, int] | None = None) -> str:
+    """``agents_range``: the swarm sizes the manifest states the bundle covers (default: the
+    sizes it was trained on); widen it only to sizes it was validated on."""
     ck = torch.load(checkpoint, weights_only=False)
     cfg = ck["cfg"]
-    n = cfg["task"]["n_agents"]
+    sizes = task_sizes(cfg)
+    n = sizes[0]
+    observation = observation_of(cfg)
     mc = cfg["model"]
-    model = DGN(n, mc["hidden"], mc["heads"], mc["lstm"])
+    model = DGN(n, mc["hidden"], mc["heads"], mc["lstm"], observation=observation)
     model.load_state_dict(ck["online"])
     model.eval()
-    k, H, L = n + 2, mc["hidden"], mc["lstm"]
+    k, H, L = neighborhood_of(cfg), mc["hidden"], mc["lstm"]
+    lo, hi = agents_range if agents_range is not None else (min(sizes), max(sizes))
     os.makedirs(out, exist_ok=True)
     f = torch.zeros(1, k, NODE_FEATURES)
     m = torch.ones(1, k)
@@ -117,15 +123,20 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
                       dynamo=False)
     env = bp.VecEnv(1, n_agents=n)
     task = env.config
-    offset, scale = normalization_for(n)
+    offset, scale = normalization_for(n, observation)
     demo = cfg.get("demonstrations", {})
+    names = list(bp.FEATURE_NAMES if observation == "v1" else bp.FEATURE_NAMES_V2)
     manifest = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,
         "name": "dgn",
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "observation": observation,
+        "swarm_sizes": {"agents": {"min": lo, "max": hi}, "targets": {"min": 2, "max": 2},
+                        "trained_on": sizes,
+                        "note": "the runtime refuses other sizes unless --allow-untrained-size"},
         "node_features": {
-            "names": list(bp.FEATURE_NAMES),
+            "names": names,
             "normalization": "normalized[j] = (raw[j] - offset[j]) * scale[j]; padding slots are all zeros",
             "offset": offset,
             "scale": scale,
@@ -151,7 +162,9 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
             "command": f"python -m dgn.train --config {os.path.relpath(config_path) if config_path else '?'} --seed {ck['seed']} --run-dir RUN --export OUT",
             "seed": ck["seed"], "config": cfg, "git_commit": git_commit(),
             "episodes": ck.get("episodes"), "updates": ck.get("updates"), "minutes": ck.get("minutes"),
-            "validation": ck.get("validation"),
+            "validation": ck.get("validation"), "validation_sizes": ck.get("validation_sizes"),
+            "randomization": cfg.get("randomization", "none"),
+            "method": "demonstration-assisted" if demo.get("episodes", 0) > 0 else "pure RL (no demonstrations)",
             "demonstrations": (f"{demo.get('episodes')} episodes of the centralized relay heuristic (bridging::heuristic::RelayHeuristic), "
                                f"{demo.get('pretrain_updates')} pretraining updates on them, then a share of each batch "
                                f"decaying {demo.get('ratio_start')} -> {demo.get('ratio_end')}; supervised loss on the demonstrated "
@@ -161,7 +174,7 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
     }
     if evaluation is not None:
         manifest["evaluation"] = evaluation
-    golden = golden_vectors(model, k, n)
+    golden = golden_vectors(model, k, min(max(sizes), 10), observation=observation)
     with open(os.path.join(out, "manifest.json"), "w") as fo:
         json.dump(manifest, fo, indent=2)
         fo.write("\n")
@@ -179,6 +192,8 @@ def main(argv=None):
     ap.add_argument("--out", required=True, help="the bundle directory")
     ap.add_argument("--run-dir", default=None)
     ap.add_argument("--config", default=None)
+    ap.add_argument("--agents-range", default=None, metavar="MIN-MAX",
+                    help="swarm sizes the manifest covers (default: the trained sizes); only sizes it was validated on")
     ap.add_argument("--attach-evaluation", default=None, metavar="JSON",
                     help="only record this evaluation (eval_bundle --json output) in OUT's manifest")
     args = ap.parse_args(argv)
@@ -195,7 +210,8 @@ def main(argv=None):
         return
     if not args.checkpoint:
         ap.error("--checkpoint is required")
-    export_bundle(args.checkpoint, args.out, run_dir=args.run_dir, config_path=args.config)
+    rng = tuple(int(x) for x in args.agents_range.split("-")) if args.agents_range else None
+    export_bundle(args.checkpoint, args.out, run_dir=args.run_dir, config_path=args.config, agents_range=rng)
 
 
 if __name__ == "__main__":

@@ -35,11 +35,23 @@ class Normalizer(nn.Module):
         return (x - self.offset) * self.scale
 
 
-def normalization_for(n_agents: int):
-    """The normalization trained with: ids to (0, 1], last action to [0, 1], coordinates from
-    [0, 1] to [-2, 2] (a step of 0.05 becomes 0.2)."""
+def normalization_for(n_agents: int, observation: str = "v1"):
+    """The normalization trained with: last action to [0, 1], coordinates from [0, 1] to
+    [-2, 2] (a step of 0.05 becomes 0.2), and column 1:
+
+    - observation ``v1``: the node id to (0, 1], i.e. scaled by ``1/(n_agents+2)``: the one
+      feature whose scale depends on the swarm size;
+    - observation ``v2`` (size-free): the node's degree, capped at 16 by the task model, times
+      1/8 (so in [0, 2]); ``n_agents`` is ignored.
+    """
     offset = [0.0, 0.0, 0.5, 0.5, 0.0, 0.5, 0.5, 0.5, 0.5]
-    scale = [1.0, 1.0 / (n_agents + 2), 4.0, 4.0, 1.0 / 8.0, 4.0, 4.0, 4.0, 4.0]
+    if observation == "v1":
+        col1 = 1.0 / (n_agents + 2)
+    elif observation == "v2":
+        col1 = 1.0 / 8.0
+    else:
+        raise ValueError(f"observation {observation!r}: expected 'v1' or 'v2'")
+    scale = [1.0, col1, 4.0, 4.0, 1.0 / 8.0, 4.0, 4.0, 4.0, 4.0]
     return offset, scale
 
 
@@ -71,9 +83,9 @@ class MaskedAttention(nn.Module):
 class Encoder(nn.Module):
     """Node encoder + first attention layer: (features [B,K,9] raw, mask [B,K]) -> h1 [B,H]."""
 
-    def __init__(self, n_agents: int, hidden: int, heads: int):
+    def __init__(self, n_agents: int, hidden: int, heads: int, observation: str = "v1"):
         super().__init__()
-        self.norm = Normalizer(*normalization_for(n_agents))
+        self.norm = Normalizer(*normalization_for(n_agents, observation))
         self.embed = nn.Sequential(nn.Linear(NODE_FEATURES + 6, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
         self.att = MaskedAttention(hidden, heads)
 
@@ -132,12 +144,18 @@ class AgentCore(nn.Module):
 
 
 class DGN(nn.Module):
-    """Both parts, with the batched graph forward used in training and acting."""
+    """Both parts, with the batched graph forward used in training and acting.
 
-    def __init__(self, n_agents: int, hidden: int = 64, heads: int = 4, lstm: int = 64):
+    Nothing in the network depends on the number of agents: the graph inputs carry it
+    (``V = N + 2`` nodes, agents first), so one model runs any swarm size. ``n_agents`` only
+    sets observation v1's id normalization (and is the default size for v1 bundles).
+    """
+
+    def __init__(self, n_agents: int, hidden: int = 64, heads: int = 4, lstm: int = 64, observation: str = "v1"):
         super().__init__()
         self.n_agents, self.hidden, self.heads, self.lstm_size = n_agents, hidden, heads, lstm
-        self.encoder = Encoder(n_agents, hidden, heads)
+        self.observation = observation
+        self.encoder = Encoder(n_agents, hidden, heads, observation)
         self.agent = AgentCore(hidden, heads, lstm)
 
     def step_features(self, feats, neighbors, mask):
@@ -148,7 +166,7 @@ class DGN(nn.Module):
         neighbors' h1 (decentralized: the same values a radio link would carry).
         """
         b, v, k = neighbors.shape
-        n = self.n_agents
+        n = v - 2
         bidx = torch.arange(b, device=feats.device).reshape(b, 1, 1)
         nb_feats = feats[bidx, neighbors]  # [B,V,K,9]
         h1 = self.encoder(nb_feats.reshape(b * v, k, NODE_FEATURES), mask.reshape(b * v, k)).reshape(b, v, -1)
@@ -164,7 +182,7 @@ class DGN(nn.Module):
         """Q-values for sequences: feats [B,T,V,9], neighbors [B,T,V,K], mask [B,T,V,K]
         -> q [B,T,N,9] (LSTM from ``state`` or zeros at t = 0)."""
         b, t, v, k = neighbors.shape
-        n = self.n_agents
+        n = v - 2
         x = self.step_features(feats.reshape(b * t, v, -1), neighbors.reshape(b * t, v, k), mask.reshape(b * t, v, k))
         x = x.reshape(b, t, n, -1)
         h, c = state if state is not None else self.initial_state(b * n, feats.device)
@@ -181,7 +199,7 @@ class DGN(nn.Module):
 
     def act_step(self, feats, neighbors, mask, state):
         """One decision for a batch of envs: -> q [B,N,9], new state (each [B*N, L])."""
-        b = feats.shape[0]
-        x = self.step_features(feats, neighbors, mask).reshape(b * self.n_agents, -1)
+        b, n = feats.shape[0], feats.shape[1] - 2
+        x = self.step_features(feats, neighbors, mask).reshape(b * n, -1)
         h, c = self.agent.cell(x, *state)
-        return self.agent.head(h).reshape(b, self.n_agents, N_ACTIONS), (h, c)
+        return self.agent.head(h).reshape(b, n, N_ACTIONS), (h, c)

@@ -6,6 +6,17 @@ RUN receives ``metrics.jsonl`` (one line per round and per evaluation), ``ckpt.p
 ``replay.npz`` (the latest state, for ``--resume``, which is the default when they exist),
 ``best.pt`` (the best validation coverage so far) and ``learning_curve.png``.
 
+Swarm sizes: ``[task] agents = [3, 4, ...]`` draws one size per round (each size has its own
+environments and replay; a batch holds episodes of one size); ``[task] n_agents = 3`` is the
+single-size form. ``[task] observation`` is ``"v1"`` (node id, size-dependent) or ``"v2"``
+(size-free), ``neighborhood_size`` the cap K (default N + 2 for one size).
+
+Domain randomization (``[randomization]``, all off when absent; training episodes only,
+validation is the clean protocol): position noise and staleness on every observed position,
+targets observed up to a fraction of a step off (they move between decisions), agents that
+drop out for a while and rejoin (the env's ``active`` mask), waypoints not quite reached.
+See ``Randomizer``.
+
 Algorithm (the paper's "Learning Approach", made concrete):
 - CTDE with one set of parameters shared by all agents; team reward for every agent.
 - Double Q-learning with a soft-updated target network and n-step returns, on sequences: the
@@ -52,10 +63,38 @@ def to_t(obs_feats, obs_nb, obs_mask):
         torch.from_numpy(obs_mask.astype(np.float32))
 
 
+def task_sizes(cfg: dict) -> list[int]:
+    """The swarm sizes trained on: ``[task] agents`` (a list) or ``[task] n_agents``."""
+    t = cfg["task"]
+    return sorted(set(int(n) for n in t["agents"])) if "agents" in t else [int(t["n_agents"])]
+
+
+def observation_of(cfg: dict) -> str:
+    return cfg["task"].get("observation", "v1")
+
+
+def neighborhood_of(cfg: dict) -> int:
+    t = cfg["task"]
+    if "neighborhood_size" in t:
+        return int(t["neighborhood_size"])
+    sizes = task_sizes(cfg)
+    if len(sizes) != 1:
+        raise ValueError("[task] neighborhood_size is needed when training on several swarm sizes")
+    return sizes[0] + 2
+
+
+def make_env(cfg: dict, n_envs: int, n_agents: int) -> bp.VecEnv:
+    return bp.VecEnv(n_envs, n_agents=n_agents, neighborhood_size=neighborhood_of(cfg), observation=observation_of(cfg))
+
+
+def validation_sizes(cfg: dict) -> list[int]:
+    return [int(n) for n in cfg["eval"].get("validation_sizes", [task_sizes(cfg)[0]])]
+
+
 @torch.no_grad()
-def evaluate(model: DGN, base_seed: int, scenarios: int, n_agents: int) -> dict:
+def evaluate(model: DGN, base_seed: int, scenarios: int, n_agents: int, cfg: dict | None = None) -> dict:
     """Greedy episodes on scenario i = derive_seed(base_seed, i, 0): coverage % and return."""
-    env = bp.VecEnv(scenarios, n_agents=n_agents)
+    env = make_env(cfg, scenarios, n_agents) if cfg is not None else bp.VecEnv(scenarios, n_agents=n_agents)
     obs = env.reset([bp.derive_seed(base_seed, i, 0) for i in range(scenarios)])
     state = model.initial_state(scenarios * n_agents)
     linked = np.zeros(scenarios)
@@ -84,9 +123,99 @@ def heuristic_eval(base_seed: int, scenarios: int, n_agents: int) -> dict:
     return {"coverage_pct": float(cov.mean()), "return_mean": float(ret.mean()), "return_std": float(ret.std())}
 
 
-def run_episodes(env: bp.VecEnv, seeds, policy, scale: float):
-    """Plays one episode in each env; ``policy(obs, t) -> actions [E,N]``. Returns the arrays
-    the replay stores plus the unscaled return and coverage per episode."""
+class Randomizer:
+    """Domain randomization of training episodes (``[randomization]``), documented in
+    training/README.md. All probabilities are per decision unless said otherwise.
+
+    - ``position_noise``: std (map units; a step is 0.05) of Gaussian noise on every node's
+      observed position, as telemetry would have it; the targets' position columns of every
+      node carry the same noisy target positions.
+    - ``stale_prob``: chance that a node's observed position is the one observed at the
+      previous decision (a telemetry message that did not arrive).
+    - ``target_drift``: targets are observed up to this fraction of a step off, per axis
+      (they keep moving between the observation and the decision).
+    - ``dropout_prob`` (per episode and env): one agent leaves the graph (``active`` false:
+      no edges, does not move) for ``dropout_steps = [lo, hi]`` decisions, then rejoins.
+    - ``shortfall_prob`` (per agent): a moving agent stops short of its waypoint by up to
+      ``shortfall_max`` of the step (applied after the step is scored, so it shapes the
+      next decision's start).
+
+    The communication graph (neighborhoods, masks, the degree feature) stays the true one.
+    """
+
+    def __init__(self, spec: dict | None, rng: np.random.Generator, step: float):
+        self.s = spec or {}
+        self.rng, self.step = rng, step
+        self.on = any(float(v) > 0 for k, v in self.s.items() if k != "dropout_steps")
+
+    def begin(self, env: bp.VecEnv):
+        e, n, steps = env.n_envs, env.n_agents, env.episode_steps
+        self.prev_xy = None
+        self.drop = []  # (env, agent, start, end)
+        p = float(self.s.get("dropout_prob", 0.0))
+        lo, hi = self.s.get("dropout_steps", [5, 25])
+        for i in range(e):
+            if n >= 2 and self.rng.random() < p:
+                start = int(self.rng.integers(0, max(1, steps - lo)))
+                self.drop.append((i, int(self.rng.integers(n)), start, start + int(self.rng.integers(lo, hi + 1))))
+
+    def before_decision(self, env: bp.VecEnv, t: int) -> bool:
+        """Toggles dropped agents; True when the observation must be taken again."""
+        changed = False
+        for i, a, start, end in self.drop:
+            if t == start:
+                env.set_active(i, a, False)
+                changed = True
+            elif t == end:
+                env.set_active(i, a, True)
+                changed = True
+        return changed
+
+    def features(self, feats: np.ndarray) -> np.ndarray:
+        if not self.on:
+            return feats
+        f = np.array(feats, copy=True)
+        e, v = f.shape[:2]
+        xy = f[:, :, 2:4]
+        sigma = float(self.s.get("position_noise", 0.0))
+        if sigma > 0:
+            xy += self.rng.normal(0.0, sigma, xy.shape).astype(np.float32)
+        d = float(self.s.get("target_drift", 0.0)) * self.step
+        if d > 0:
+            xy[:, v - 2:] += self.rng.uniform(-d, d, (e, 2, 2)).astype(np.float32)
+        ps = float(self.s.get("stale_prob", 0.0))
+        if ps > 0 and self.prev_xy is not None:
+            stale = self.rng.random((e, v)) < ps
+            xy[stale] = self.prev_xy[stale]
+        np.clip(xy, 0.0, 1.0, out=xy)
+        f[:, :, 2:4] = xy
+        f[:, :, 5:7] = xy[:, v - 2:v - 1, :]
+        f[:, :, 7:9] = xy[:, v - 1:v, :]
+        self.prev_xy = xy.copy()
+        return f
+
+    def after_step(self, env: bp.VecEnv, before: np.ndarray, obs) -> object:
+        """Waypoint shortfall; returns the observation to continue from."""
+        p = float(self.s.get("shortfall_prob", 0.0))
+        if p <= 0:
+            return obs
+        n = env.n_agents
+        after = obs.features[:, :n, 2:4]
+        moved = np.abs(after - before).sum(-1) > 1e-9
+        pick = (self.rng.random(moved.shape) < p) & moved & obs.active
+        if not pick.any():
+            return obs
+        frac = self.rng.uniform(0.0, float(self.s.get("shortfall_max", 0.5)), moved.shape)
+        for i, a in zip(*np.nonzero(pick)):
+            x, y = after[i, a] - frac[i, a] * (after[i, a] - before[i, a])
+            env.set_agent_position(int(i), int(a), float(x), float(y))
+        return env.observe()
+
+
+def run_episodes(env: bp.VecEnv, seeds, policy, scale: float, rand: Randomizer | None = None):
+    """Plays one episode in each env; ``policy(obs, feats, t) -> actions [E,N]`` (``feats``:
+    the randomized features the policy sees). Returns the arrays the replay stores plus the
+    unscaled return and coverage per episode."""
     e, steps = env.n_envs, env.episode_steps
     v, k, n = env.n_nodes, env.neighborhood_size, env.n_agents
     feats = np.zeros((e, steps, v, 9), np.float32)
@@ -95,14 +224,22 @@ def run_episodes(env: bp.VecEnv, seeds, policy, scale: float):
     acts = np.zeros((e, steps, n), np.int8)
     rew = np.zeros((e, steps), np.float32)
     linked = np.zeros((e, steps), bool)
+    active = np.ones((e, steps, n), bool)
     obs = env.reset(seeds)
+    if rand is not None:
+        rand.begin(env)
     for t in range(steps):
-        feats[:, t], nbrs[:, t], mask[:, t] = obs.features, obs.neighbors, obs.mask
-        a = policy(obs, t)
+        if rand is not None and rand.before_decision(env, t):
+            obs = env.observe()
+        f = rand.features(obs.features) if rand is not None else obs.features
+        feats[:, t], nbrs[:, t], mask[:, t], active[:, t] = f, obs.neighbors, obs.mask, obs.active
+        a = policy(obs, f, t)
+        before = obs.features[:, :n, 2:4].copy()
         r = env.step(a)
         acts[:, t], rew[:, t], linked[:, t] = a, r.reward * scale, r.linked
-        obs = r.obs
-    return (feats, nbrs, mask, acts, rew, linked), rew.sum(1) / scale, linked.mean(1) * 100.0
+        obs = rand.after_step(env, before, r.obs) if rand is not None else r.obs
+    # Rejoin every dropped agent, so the next reset starts clean (reset does it anyway).
+    return (feats, nbrs, mask, acts, rew, linked, active), rew.sum(1) / scale, linked.mean(1) * 100.0
 
 
 def td_loss(online: DGN, target: DGN, batch, cfg: dict, demo_count: int):
@@ -110,7 +247,7 @@ def td_loss(online: DGN, target: DGN, batch, cfg: dict, demo_count: int):
     ``demo_count`` episodes of the batch, which are demonstrations)."""
     tr, dm = cfg["train"], cfg["demonstrations"]
     gamma, n = tr["gamma"], tr["n_step"]
-    feats, nbrs, mask, acts, rew = batch
+    feats, nbrs, mask, acts, rew, active = batch
     ft, nb, mk = torch.from_numpy(feats), torch.from_numpy(nbrs), torch.from_numpy(mask.astype(np.float32))
     a = torch.from_numpy(acts)  # [B,T,N]
     r = torch.from_numpy(rew)  # [B,T]
@@ -128,18 +265,23 @@ def td_loss(online: DGN, target: DGN, batch, cfg: dict, demo_count: int):
         boot = F.pad(boot, (0, 0, 0, n))  # no bootstrap past the end
         y = g.unsqueeze(-1) + (gamma ** n) * boot
     q_sa = q.gather(-1, a.unsqueeze(-1)).squeeze(-1)
-    loss = F.smooth_l1_loss(q_sa, y)
+    # Agents out of the graph (dropped out) decided nothing: their Q-values are not trained.
+    w = torch.from_numpy(np.asarray(active, dtype=np.float32))  # [B,T,N]
+    wsum = w.sum().clamp(min=1.0)
+    loss = (F.smooth_l1_loss(q_sa, y, reduction="none") * w).sum() / wsum
     margin_loss = torch.zeros(())
     if demo_count > 0:
-        qd, ad = q[:demo_count], a[:demo_count]
+        qd, ad, wd = q[:demo_count], a[:demo_count], w[:demo_count]
         if dm.get("loss", "margin") == "cross_entropy":
             # Q-values as logits: pushes the demonstrated action's value above the others
             # without the margin loss's degenerate optimum (all Q equal, loss = margin).
-            margin_loss = F.cross_entropy(qd.reshape(-1, N_ACTIONS), ad.reshape(-1))
+            ce = F.cross_entropy(qd.reshape(-1, N_ACTIONS), ad.reshape(-1), reduction="none")
+            margin_loss = (ce * wd.reshape(-1)).sum() / wd.sum().clamp(min=1.0)
         else:
             margins = torch.full_like(qd, dm["margin"])
             margins.scatter_(-1, ad.unsqueeze(-1), 0.0)
-            margin_loss = ((qd + margins).max(-1).values - qd.gather(-1, ad.unsqueeze(-1)).squeeze(-1)).mean()
+            ml = (qd + margins).max(-1).values - qd.gather(-1, ad.unsqueeze(-1)).squeeze(-1)
+            margin_loss = (ml * wd).sum() / wd.sum().clamp(min=1.0)
         loss = loss + dm["weight"] * margin_loss
     return loss, float(margin_loss)
 
@@ -162,18 +304,26 @@ class Trainer:
         os.makedirs(run_dir, exist_ok=True)
         torch.manual_seed(seed)
         self.rng = np.random.default_rng(seed)
-        n = cfg["task"]["n_agents"]
+        self.sizes = task_sizes(cfg)
+        self.n = self.sizes[0]  # v1's id normalization (single-size runs)
         m = cfg["model"]
-        self.n = n
-        self.online = DGN(n, m["hidden"], m["heads"], m["lstm"])
-        self.target = DGN(n, m["hidden"], m["heads"], m["lstm"])
+        obs = observation_of(cfg)
+        if obs == "v1" and len(self.sizes) > 1:
+            raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\"")
+        self.online = DGN(self.n, m["hidden"], m["heads"], m["lstm"], observation=obs)
+        self.target = DGN(self.n, m["hidden"], m["heads"], m["lstm"], observation=obs)
         self.target.load_state_dict(self.online.state_dict())
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg["train"]["lr"])
-        self.env = bp.VecEnv(cfg["train"]["envs"], n_agents=n)
-        e = self.env
-        self.replay = EpisodeReplay(cfg["train"]["replay_capacity"], e.episode_steps, e.n_nodes, e.neighborhood_size, n)
+        tr = cfg["train"]
+        self.envs = {n: make_env(cfg, tr["envs"], n) for n in self.sizes}
+        e = self.envs[self.sizes[0]]
+        self.steps, self.k = e.episode_steps, e.neighborhood_size
+        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size)
+        cap = max(1, tr["replay_capacity"] // len(self.sizes))
+        self.replays = {n: EpisodeReplay(cap, self.steps, n + 2, self.k, n) for n in self.sizes}
         demo_n = cfg["demonstrations"]["episodes"]
-        self.demos = EpisodeReplay(max(demo_n, 1), e.episode_steps, e.n_nodes, e.neighborhood_size, n) if demo_n > 0 else None
+        self.demo_per_size = max(1, demo_n // len(self.sizes)) if demo_n > 0 else 0
+        self.demos = {n: EpisodeReplay(self.demo_per_size, self.steps, n + 2, self.k, n) for n in self.sizes} if demo_n > 0 else None
         self.episodes = 0
         self.updates = 0
         self.rounds = 0
@@ -189,8 +339,12 @@ class Trainer:
               "torch_rng": torch.get_rng_state(), "cfg": self.cfg, "seed": self.seed}
         tmp = os.path.join(self.run_dir, "ckpt.pt.tmp")
         torch.save(ck, tmp)
-        np.savez(os.path.join(self.run_dir, "replay.tmp.npz"), **self.replay.state(),
-                 **({f"demo_{k}": v for k, v in self.demos.state().items()} if self.demos else {}))
+        arrays = {}
+        for n, r in self.replays.items():
+            arrays.update({f"r{n}_{k}": v for k, v in r.state().items()})
+        for n, r in (self.demos or {}).items():
+            arrays.update({f"d{n}_{k}": v for k, v in r.state().items()})
+        np.savez(os.path.join(self.run_dir, "replay.tmp.npz"), **arrays)
         os.replace(os.path.join(self.run_dir, "replay.tmp.npz"), os.path.join(self.run_dir, "replay.npz"))
         os.replace(tmp, os.path.join(self.run_dir, "ckpt.pt"))
 
@@ -204,9 +358,10 @@ class Trainer:
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
         d = np.load(os.path.join(self.run_dir, "replay.npz"))
-        self.replay.load_state({k: d[k] for k in ("size", "next", "feats", "neighbors", "mask", "actions", "rewards", "linked")})
-        if self.demos is not None:
-            self.demos.load_state({k: d["demo_" + k] for k in ("size", "next", "feats", "neighbors", "mask", "actions", "rewards", "linked")})
+        for n, r in self.replays.items():
+            r.load_state({k[len(f"r{n}_"):]: d[k] for k in d.files if k.startswith(f"r{n}_")})
+        for n, r in (self.demos or {}).items():
+            r.load_state({k[len(f"d{n}_"):]: d[k] for k in d.files if k.startswith(f"d{n}_")})
         print(f"resumed at episode {self.episodes}, {self.updates} updates, {self.elapsed / 60:.1f} min trained", flush=True)
 
     def log(self, rec: dict):
@@ -214,17 +369,24 @@ class Trainer:
             f.write(json.dumps(rec) + "\n")
 
     # ---- learning ----------------------------------------------------------------------
+    def pick_size(self, buffers: dict) -> int:
+        """A swarm size for one batch, in proportion to what its buffer holds."""
+        sizes = [n for n in self.sizes if buffers[n].size > 0]
+        w = np.array([buffers[n].size for n in sizes], np.float64)
+        return int(sizes[self.rng.choice(len(sizes), p=w / w.sum())])
+
     def update(self, demo_ratio: float, demo_only: bool = False):
         tr = self.cfg["train"]
         bsz = tr["batch_episodes"]
+        n = self.pick_size(self.demos if demo_only else self.replays)
         nd = bsz if demo_only else (int(round(bsz * demo_ratio)) if self.demos is not None else 0)
         nd = min(nd, bsz) if self.demos is not None else 0
         parts = []
         if nd > 0:
-            parts.append(self.demos.sample(self.rng, nd))
+            parts.append(self.demos[n].sample(self.rng, nd))
         if bsz - nd > 0:
-            parts.append(self.replay.sample(self.rng, bsz - nd))
-        batch = tuple(np.concatenate([p[i] for p in parts]) for i in range(5))
+            parts.append(self.replays[n].sample(self.rng, bsz - nd))
+        batch = tuple(np.concatenate([p[i] for p in parts]) for i in range(6))
         loss, ml = td_loss(self.online, self.target, batch, self.cfg, nd)
         self.opt.zero_grad()
         loss.backward()
@@ -246,31 +408,43 @@ class Trainer:
         return schedule(dm["ratio_start"], dm["ratio_end"], dm["ratio_decay_episodes"], self.episodes)
 
     def collect_demos(self):
-        dm = self.cfg["demonstrations"]
-        env = bp.VecEnv(min(dm["episodes"], 100), n_agents=self.n)
-        done = 0
-        covs = []
-        while done < dm["episodes"]:
-            seeds = [bp.derive_seed(self.seed, done + i, PURPOSE_DEMO) for i in range(env.n_envs)]
-            data, ret, cov = run_episodes(env, seeds, lambda obs, t: env.heuristic_actions(), self.cfg["train"]["reward_scale"])
-            take = min(env.n_envs, dm["episodes"] - done)
-            self.demos.add(*(x[:take] for x in data))
-            covs.extend(cov[:take])
-            done += take
-        print(f"demonstrations: {done} relay-heuristic episodes, coverage {np.mean(covs):.1f} %", flush=True)
+        covs = {}
+        for n in self.sizes:
+            env = make_env(self.cfg, min(self.demo_per_size, 50), n)
+            done, c = 0, []
+            while done < self.demo_per_size:
+                seeds = [bp.derive_seed(self.seed * 1000 + n, done + i, PURPOSE_DEMO) for i in range(env.n_envs)]
+                data, ret, cov = run_episodes(env, seeds, lambda obs, f, t: env.heuristic_actions(),
+                                              self.cfg["train"]["reward_scale"], self.rand)
+                take = min(env.n_envs, self.demo_per_size - done)
+                self.demos[n].add(*(x[:take] for x in data))
+                c.extend(cov[:take])
+                done += take
+            covs[n] = float(np.mean(c))
+        print(f"demonstrations: {self.demo_per_size} relay-heuristic episodes per swarm size, coverage "
+              + ", ".join(f"{n} agents {c:.1f} %" for n, c in covs.items()), flush=True)
 
     def evaluate_and_keep_best(self):
         ev = self.cfg["eval"]
-        res = evaluate(self.online, ev["validation_seed"], ev["scenarios"], self.n)
-        rec = {"kind": "eval", "episodes": self.episodes, "updates": self.updates, "minutes": self.elapsed / 60, **res}
+        per = {}
+        for n in validation_sizes(self.cfg):
+            per[n] = evaluate(self.online, ev["validation_seed"], ev["scenarios"], n, self.cfg)
+        # Selection score: the mean coverage over the validation sizes.
+        score = float(np.mean([r["coverage_pct"] for r in per.values()]))
+        first = per[validation_sizes(self.cfg)[0]]
+        rec = {"kind": "eval", "episodes": self.episodes, "updates": self.updates, "minutes": self.elapsed / 60, **first,
+               "score": score, "sizes": {str(n): r["coverage_pct"] for n, r in per.items()}}
         self.log(rec)
-        if res["coverage_pct"] > self.best:
-            self.best = res["coverage_pct"]
+        if score > self.best:
+            self.best = score
             torch.save({"online": self.online.state_dict(), "cfg": self.cfg, "seed": self.seed, "episodes": self.episodes,
-                        "updates": self.updates, "minutes": self.elapsed / 60, "validation": res},
+                        "updates": self.updates, "minutes": self.elapsed / 60, "validation": first,
+                        "validation_sizes": {str(n): r for n, r in per.items()}, "score": score},
                        os.path.join(self.run_dir, "best.pt"))
-        print(f"  eval (validation seed {ev['validation_seed']}): coverage {res['coverage_pct']:.2f} %, "
-              f"return {res['return_mean']:.0f}, best {self.best:.2f} %", flush=True)
+        sizes = ", ".join(f"{n} agents {r['coverage_pct']:.2f} %" for n, r in per.items())
+        print(f"  eval (validation seed {ev['validation_seed']}, {ev['scenarios']} scenarios): {sizes}; "
+              f"score {score:.2f}, best {self.best:.2f}", flush=True)
+        return per
 
     def train(self, max_minutes_override=None):
         tr, dm = self.cfg["train"], self.cfg["demonstrations"]
@@ -278,10 +452,15 @@ class Trainer:
         session_start = time.time()
         elapsed0 = self.elapsed
         last_ck = time.time()
+        smoke = tr["max_episodes"] < 200
 
         def tick():
             self.elapsed = elapsed0 + (time.time() - session_start)
 
+        if smoke:
+            print(f"(a smoke run: {tr['max_episodes']} episodes, far too few to learn anything; coverage near 0 % "
+                  f"and identical validation lines are expected here, it checks the pipeline, not the policy)",
+                  flush=True)
         if self.demos is not None and not self.pretrained:
             self.collect_demos()
             for i in range(dm["pretrain_updates"]):
@@ -298,30 +477,32 @@ class Trainer:
         while self.episodes < tr["max_episodes"] and self.elapsed < max_minutes * 60:
             t0 = time.time()
             eps = self.epsilon()
-            state = [self.online.initial_state(self.env.n_envs * self.n)]
+            n = int(self.sizes[self.rng.integers(len(self.sizes))])
+            env = self.envs[n]
+            state = [self.online.initial_state(env.n_envs * n)]
 
             @torch.no_grad()
-            def policy(obs, t):
-                q, state[0] = self.online.act_step(*to_t(obs.features, obs.neighbors, obs.mask), state[0])
+            def policy(obs, f, t):
+                q, state[0] = self.online.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
                 a = q.argmax(-1).numpy()
                 explore = self.rng.random(a.shape) < eps
                 a[explore] = self.rng.integers(0, N_ACTIONS, size=int(explore.sum()))
                 return a
 
-            seeds = [bp.derive_seed(self.seed, self.episodes + i, PURPOSE_TRAIN) for i in range(self.env.n_envs)]
-            data, ret, cov = run_episodes(self.env, seeds, policy, scale)
-            self.replay.add(*data)
-            self.episodes += self.env.n_envs
+            seeds = [bp.derive_seed(self.seed, self.episodes + i, PURPOSE_TRAIN) for i in range(env.n_envs)]
+            data, ret, cov = run_episodes(env, seeds, policy, scale, self.rand)
+            self.replays[n].add(*data)
+            self.episodes += env.n_envs
             self.rounds += 1
             losses = [self.update(self.demo_ratio())[0] for _ in range(tr["updates_per_round"])]
             tick()
             rec = {"kind": "train", "episodes": self.episodes, "updates": self.updates, "minutes": self.elapsed / 60,
-                   "epsilon": eps, "demo_ratio": self.demo_ratio() if self.demos is not None else 0.0,
+                   "epsilon": eps, "demo_ratio": self.demo_ratio() if self.demos is not None else 0.0, "n_agents": n,
                    "coverage_pct": float(cov.mean()), "return_mean": float(ret.mean()), "loss": float(np.mean(losses)),
                    "round_s": time.time() - t0}
             self.log(rec)
-            if self.rounds % 5 == 0:
-                print(f"ep {self.episodes:6d} | {self.elapsed / 60:5.1f} min | eps {eps:.3f} | cov {cov.mean():5.1f} % | "
+            if self.rounds % 5 == 0 or smoke:
+                print(f"ep {self.episodes:6d} | {self.elapsed / 60:5.1f} min | N {n:2d} | eps {eps:.3f} | cov {cov.mean():5.1f} % | "
                       f"return {ret.mean():7.0f} | loss {np.mean(losses):.4f} | {rec['round_s']:.2f} s/round", flush=True)
             if self.rounds % tr["eval_every_rounds"] == 0:
                 self.evaluate_and_keep_best()
@@ -333,7 +514,9 @@ class Trainer:
         self.save()
         plot_safely(self.run_dir)
         print(f"done: {self.episodes} episodes, {self.updates} updates, {self.elapsed / 60:.1f} min, "
-              f"best validation coverage {self.best:.2f} %", flush=True)
+              f"best validation score {self.best:.2f} %", flush=True)
+        if smoke:
+            print("(smoke run: these figures say nothing about the method; see training/README.md for real runs)", flush=True)
 
 
 def plot_safely(run_dir: str):

@@ -5,7 +5,7 @@
 //!
 //! | buffer | shape | meaning |
 //! |---|---|---|
-//! | features | `[E, V, 9]` f32 | `bridging::observation::node_features`, raw |
+//! | features | `[E, V, 9]` f32 | `bridging::observation::node_features_versioned`, raw, in the batch's layout (v1 or v2) |
 //! | neighbors | `[E, V, K]` i32 | node `v`'s `Neighborhood` (self first, then ascending), padded with `v` |
 //! | mask | `[E, V, K]` u8 | 1 for a real member, 0 for padding |
 //! | adjacency | `[E, V, V]` u8 | 1 where an edge exists (no self loops) |
@@ -15,8 +15,8 @@
 //! (ties by node index), the same rule as the Rust policy runtime.
 
 use bridging::heuristic::RelayHeuristic;
-use bridging::observation::{node_features, NODE_FEATURES};
-use bridging::{Action, ConfigError, Decision, Env, Graph, Policy, TaskConfig, World};
+use bridging::observation::{node_features_versioned, ObservationVersion, NODE_FEATURES};
+use bridging::{Action, ConfigError, Decision, Env, Graph, Point, Policy, TaskConfig, World};
 
 /// Node `v`'s neighborhood truncated to at most `k` members: the task model's rule
 /// ([`bridging::observation::Neighborhood::bounded`]), shared with the other side of training.
@@ -43,6 +43,7 @@ pub struct BatchEnv {
     cfg: TaskConfig,
     envs: Vec<Env>,
     k: usize,
+    observation: ObservationVersion,
 }
 
 impl BatchEnv {
@@ -53,7 +54,22 @@ impl BatchEnv {
             return Err(ConfigError::Invalid { field: "neighborhood_size", message: "must be at least 1".into() });
         }
         let envs = (0..n_envs as u64).map(|s| Env::new(cfg.clone(), s)).collect::<Result<Vec<_>, _>>()?;
-        Ok(BatchEnv { cfg, envs, k })
+        Ok(BatchEnv { cfg, envs, k, observation: ObservationVersion::V1 })
+    }
+
+    /// The node-feature layout [`BatchEnv::observe`] writes (default v1).
+    pub fn with_observation(mut self, version: ObservationVersion) -> BatchEnv {
+        self.observation = version;
+        self
+    }
+
+    pub fn observation(&self) -> ObservationVersion {
+        self.observation
+    }
+
+    /// Moves agent `agent` of env `env` to `(x, y)` (clamped to the map), rebuilding its graph.
+    pub fn set_agent_position(&mut self, env: usize, agent: usize, x: f64, y: f64) {
+        self.envs[env].set_agent_position(agent, Point::new(x, y));
     }
 
     pub fn config(&self) -> &TaskConfig {
@@ -123,7 +139,7 @@ impl BatchEnv {
         for (i, env) in self.envs.iter().enumerate() {
             let (world, graph) = (env.world(), env.graph());
             for v in 0..v_n {
-                let f = node_features(world, v);
+                let f = node_features_versioned(world, graph, v, self.observation);
                 let base = (i * v_n + v) * NODE_FEATURES;
                 features[base..base + NODE_FEATURES].copy_from_slice(&f);
                 let members = bounded_neighborhood(world, graph, v, k);
@@ -219,5 +235,23 @@ mod tests {
         // Agent 0 (y = 0.42) sees agent 1 (0.1 away) and agent 2 (0.2 away): it keeps 1.
         assert_eq!(&nb[0..2], &[0, 1]);
         assert_eq!(&m[0..2], &[1, 1]);
+    }
+
+    #[test]
+    fn v2_writes_the_degree_and_moved_agents_rebuild_the_graph() {
+        let mut b = BatchEnv::new(TaskConfig::paper(3), 1, 5).unwrap().with_observation(ObservationVersion::V2);
+        b.reset(&[3]);
+        let (mut f, mut nb, mut m, mut adj, mut act) = buffers(&b);
+        b.observe(&mut f, &mut nb, &mut m, &mut adj, &mut act);
+        let degree = |b: &BatchEnv, v: usize| b.env(0).graph().neighbors(v).len() as f32;
+        for v in 0..5 {
+            assert_eq!(f[v * 9 + 1], degree(&b, v), "node {v}");
+        }
+        let before = degree(&b, 1);
+        b.set_agent_position(0, 0, 0.9, 0.05);
+        assert_eq!(b.env(0).world().agents[0], Point::new(0.9, 0.05));
+        b.observe(&mut f, &mut nb, &mut m, &mut adj, &mut act);
+        assert_eq!(f[9 + 1], before - 1.0, "agent 1 lost agent 0");
+        assert_eq!(f[1], degree(&b, 0));
     }
 }

@@ -34,15 +34,18 @@ struct PyBatchEnv {
 impl PyBatchEnv {
     /// `config_json`: a `bridging::TaskConfig` as JSON; default the paper's setup with
     /// `n_agents` agents. `neighborhood_size`: default `n_agents + 2` (every node).
+    /// `observation`: the node-feature layout, `"v1"` (node id) or `"v2"` (size-free).
     #[new]
-    #[pyo3(signature = (n_envs, n_agents=3, neighborhood_size=None, config_json=None))]
-    fn new(n_envs: usize, n_agents: usize, neighborhood_size: Option<usize>, config_json: Option<&str>) -> PyResult<Self> {
+    #[pyo3(signature = (n_envs, n_agents=3, neighborhood_size=None, config_json=None, observation="v1"))]
+    fn new(n_envs: usize, n_agents: usize, neighborhood_size: Option<usize>, config_json: Option<&str>, observation: &str) -> PyResult<Self> {
+        let version = bridging::observation::ObservationVersion::parse(observation)
+            .ok_or_else(|| PyValueError::new_err(format!("observation {observation:?}: expected \"v1\" or \"v2\"")))?;
         let cfg = match config_json {
             Some(s) => serde_json::from_str::<TaskConfig>(s).map_err(|e| PyValueError::new_err(format!("config_json: {e}")))?,
             None => TaskConfig::paper(n_agents),
         };
         let k = neighborhood_size.unwrap_or(cfg.n_agents() + 2);
-        let inner = BatchEnv::new(cfg, n_envs, k).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let inner = BatchEnv::new(cfg, n_envs, k).map_err(|e| PyValueError::new_err(e.to_string()))?.with_observation(version);
         Ok(PyBatchEnv { inner })
     }
 
@@ -61,6 +64,10 @@ impl PyBatchEnv {
     #[getter]
     fn neighborhood_size(&self) -> usize {
         self.inner.neighborhood_size()
+    }
+    #[getter]
+    fn observation(&self) -> &'static str {
+        self.inner.observation().name()
     }
     #[getter]
     fn episode_steps(&self) -> usize {
@@ -137,6 +144,15 @@ impl PyBatchEnv {
         Ok(())
     }
 
+    /// Moves agent `agent` of env `env` to `(x, y)` (clamped to the map) without a decision.
+    fn set_agent_position(&mut self, env: usize, agent: usize, x: f64, y: f64) -> PyResult<()> {
+        if env >= self.inner.n_envs() || agent >= self.inner.n_agents() || !x.is_finite() || !y.is_finite() {
+            return Err(PyValueError::new_err("env or agent index out of range, or a non-finite position"));
+        }
+        self.inner.set_agent_position(env, agent, x, y);
+        Ok(())
+    }
+
     /// Positions `[(x, y)] * N` of the agents and `[(x, y)] * 2` of the targets in env `env`.
     #[allow(clippy::type_complexity)]
     fn positions(&self, env: usize) -> PyResult<(Vec<(f64, f64)>, Vec<(f64, f64)>, usize)> {
@@ -160,5 +176,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(derive_seed, m)?)?;
     m.add("NODE_FEATURES", bridging::NODE_FEATURES)?;
     m.add("FEATURE_NAMES", bridging::observation::FEATURE_NAMES.to_vec())?;
+    m.add("FEATURE_NAMES_V2", bridging::observation::FEATURE_NAMES_V2.to_vec())?;
+    m.add("DEGREE_CAP", bridging::observation::DEGREE_CAP)?;
     Ok(())
 }

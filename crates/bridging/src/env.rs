@@ -130,6 +130,13 @@ impl Env {
         self.graph = self.world.graph(self.cfg.comm_range);
     }
 
+    /// Puts an agent at `p` (clamped to the map) without a decision, e.g. a waypoint that
+    /// was not quite reached (training's domain randomization); the graph follows.
+    pub fn set_agent_position(&mut self, agent: usize, p: Point) {
+        self.world.agents[agent] = p.clamp_unit();
+        self.graph = self.world.graph(self.cfg.comm_range);
+    }
+
     /// Applies one decision per agent. `actions.len()` must equal the number of agents.
     pub fn step(&mut self, actions: &[Action]) -> StepOutcome {
         assert_eq!(actions.len(), self.world.agents.len(), "one action per agent");

@@ -14,6 +14,17 @@
 //! Raw values, unnormalized: a learned policy's bundle manifest states the normalization it
 //! was trained with. A neighborhood lists the node itself first, then its neighbors in
 //! ascending node order.
+//!
+//! Two versions of the layout exist ([`ObservationVersion`]); a bundle's manifest names the
+//! one it was trained on:
+//!
+//! - **v1** (above): column 1 is the node id `1..=N+2`. Its scale depends on the number of
+//!   agents, so a policy trained on one swarm size sees out-of-range values on another.
+//! - **v2** (size-free): column 1 is the node's *degree*, its number of one-hop neighbors,
+//!   capped at [`DEGREE_CAP`]. Every other column is unchanged. No v2 feature depends on the
+//!   number of agents (positions, actions and the targets' positions are all on the map's
+//!   fixed scale); which target a target node is follows from its own position being T1's
+//!   or T2's.
 
 use crate::env::World;
 use crate::graph::Graph;
@@ -22,9 +33,51 @@ pub const NODE_FEATURES: usize = 9;
 
 pub type NodeFeatures = [f32; NODE_FEATURES];
 
-/// Names of the feature columns, as written in policy manifests.
+/// Names of the feature columns of observation v1, as written in policy manifests.
 pub const FEATURE_NAMES: [&str; NODE_FEATURES] =
     ["node_type", "id", "x", "y", "last_action", "t1_x", "t1_y", "t2_x", "t2_y"];
+
+/// Names of the feature columns of observation v2 (size-free).
+pub const FEATURE_NAMES_V2: [&str; NODE_FEATURES] =
+    ["node_type", "degree", "x", "y", "last_action", "t1_x", "t1_y", "t2_x", "t2_y"];
+
+/// The v2 degree feature counts at most this many neighbors (a dense swarm saturates it).
+pub const DEGREE_CAP: usize = 16;
+
+/// Which node-feature layout a policy observes (see the module docs).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
+pub enum ObservationVersion {
+    /// Node id in column 1 (scale depends on the swarm size).
+    #[default]
+    V1,
+    /// Capped degree in column 1: no feature depends on the swarm size.
+    V2,
+}
+
+impl ObservationVersion {
+    /// The name written in manifests: `"v1"` or `"v2"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ObservationVersion::V1 => "v1",
+            ObservationVersion::V2 => "v2",
+        }
+    }
+
+    pub fn parse(s: &str) -> Option<ObservationVersion> {
+        match s {
+            "v1" => Some(ObservationVersion::V1),
+            "v2" => Some(ObservationVersion::V2),
+            _ => None,
+        }
+    }
+
+    pub fn feature_names(self) -> [&'static str; NODE_FEATURES] {
+        match self {
+            ObservationVersion::V1 => FEATURE_NAMES,
+            ObservationVersion::V2 => FEATURE_NAMES_V2,
+        }
+    }
+}
 
 /// Node `v`'s one-hop neighborhood: `members[0] == v`, then its neighbors ascending.
 #[derive(Debug, Clone, PartialEq)]
@@ -92,6 +145,16 @@ pub fn all_node_features(world: &World) -> Vec<NodeFeatures> {
     (0..world.node_count()).map(|v| node_features(world, v)).collect()
 }
 
+/// The feature vector of node `v` in layout `version` (`graph` is the world's graph: v2
+/// reads the node's degree from it).
+pub fn node_features_versioned(world: &World, graph: &Graph, v: usize, version: ObservationVersion) -> NodeFeatures {
+    let mut f = node_features(world, v);
+    if version == ObservationVersion::V2 {
+        f[1] = graph.neighbors(v).len().min(DEGREE_CAP) as f32;
+    }
+    f
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -113,5 +176,53 @@ mod tests {
         let a = node_features(&world, 0);
         assert_eq!(&a[..5], &[0.0, 1.0, 0.1, 0.2, 2.0]);
         assert_eq!(&a[5..], &[0.7, 0.8, 0.9, 1.0]);
+    }
+
+    fn line_world(n: usize, spacing: f64) -> World {
+        World {
+            agents: (0..n).map(|i| Point::new(0.1 + spacing * i as f64, 0.5)).collect(),
+            last_actions: vec![Action::HOLD; n],
+            active: vec![true; n],
+            targets: [Point::new(0.05, 0.5), Point::new(0.95, 0.5)],
+            t: 0,
+        }
+    }
+
+    #[test]
+    fn v2_replaces_the_id_by_the_degree_and_keeps_the_rest() {
+        let world = line_world(3, 0.2);
+        let graph = world.graph(0.25);
+        for v in 0..world.node_count() {
+            let f1 = node_features_versioned(&world, &graph, v, ObservationVersion::V1);
+            let f2 = node_features_versioned(&world, &graph, v, ObservationVersion::V2);
+            assert_eq!(f1, node_features(&world, v));
+            assert_eq!(f2[1], graph.neighbors(v).len() as f32);
+            assert_eq!((&f1[..1], &f1[2..]), (&f2[..1], &f2[2..]));
+        }
+        assert_eq!(ObservationVersion::parse("v2"), Some(ObservationVersion::V2));
+        assert_eq!(ObservationVersion::V2.feature_names()[1], "degree");
+    }
+
+    #[test]
+    fn v2_features_do_not_depend_on_the_swarm_size() {
+        // The same local picture (agent 0 and its neighbors) inside a swarm of 3 and of 40:
+        // v1's id column is the same here, but T1's id (N+1) changes with N; v2's never does.
+        let small = line_world(3, 0.2);
+        let mut big = line_world(3, 0.2);
+        big.agents.extend((0..37).map(|i| Point::new(0.9, 0.02 + 0.001 * i as f64)));
+        big.last_actions.resize(40, Action::HOLD);
+        big.active.resize(40, true);
+        let (gs, gb) = (small.graph(0.25), big.graph(0.25));
+        let t1_small = node_features_versioned(&small, &gs, small.target_node(0), ObservationVersion::V2);
+        let t1_big = node_features_versioned(&big, &gb, big.target_node(0), ObservationVersion::V2);
+        assert_eq!(t1_small, t1_big);
+        assert_ne!(node_features(&small, small.target_node(0))[1], node_features(&big, big.target_node(0))[1]);
+        let a_small = node_features_versioned(&small, &gs, 0, ObservationVersion::V2);
+        let a_big = node_features_versioned(&big, &gb, 0, ObservationVersion::V2);
+        assert_eq!(a_small, a_big);
+        // The degree is capped.
+        let crowd = line_world(40, 0.001);
+        let g = crowd.graph(0.25);
+        assert_eq!(node_features_versioned(&crowd, &g, 0, ObservationVersion::V2)[1], DEGREE_CAP as f32);
     }
 }

@@ -13,9 +13,10 @@
 //! [`crate::DgnPolicy::load`] then checks that the ONNX files agree with it. Each failure is a
 //! [`BundleError`] naming the file and the field, and what would have been accepted.
 
-use bridging::observation::FEATURE_NAMES;
+use bridging::observation::ObservationVersion;
 use bridging::{Action, DiagonalMode, TaskConfig, ACTION_COUNT, NODE_FEATURES};
 use serde::Deserialize;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 
 /// The `format` string of a DGN bundle manifest.
@@ -24,6 +25,18 @@ pub const FORMAT: &str = "swarmctl-dgn";
 pub const SUPPORTED_VERSIONS: &[u32] = &[1];
 pub const MANIFEST_FILE: &str = "manifest.json";
 pub const GOLDEN_FILE: &str = "golden.json";
+/// The most a manifest may weigh (they are a few KB; this bounds what a bad path can cost).
+pub const MAX_MANIFEST_BYTES: u64 = 4 << 20;
+/// The most a model file may weigh (the shipped ones are under 1 MB).
+pub const MAX_MODEL_BYTES: u64 = 256 << 20;
+/// The largest magnitude a normalization offset or scale may have. Raw features are map
+/// coordinates in [0, 1], action indices and small counts; a scale beyond this (say 3e38)
+/// turns every input into +-inf or garbage and is a broken manifest, not a choice.
+pub const MAX_NORMALIZATION: f32 = 1e6;
+/// The operator's override of [`BundleError::UntrainedSize`], as the CLI spells it.
+pub const UNTRAINED_SIZE_FLAG: &str = "--allow-untrained-size";
+/// The task model always has two targets (T1, T2).
+pub const TASK_TARGETS: usize = 2;
 
 /// Why a bundle cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -32,6 +45,10 @@ pub enum BundleError {
     NotADirectory { path: PathBuf },
     #[error("{path}: missing {what}")]
     MissingFile { path: PathBuf, what: &'static str },
+    #[error("{path}: {what} is not a regular file ({kind}); a bundle's files must be plain files")]
+    NotRegularFile { path: PathBuf, what: &'static str, kind: &'static str },
+    #[error("{path}: {what} is {size} bytes, more than the {limit} this runtime reads")]
+    TooLarge { path: PathBuf, what: &'static str, size: u64, limit: u64 },
     #[error("{path}: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: invalid manifest: {message}")]
@@ -48,6 +65,55 @@ pub enum BundleError {
     Model { path: PathBuf, message: String },
     #[error("bundle trained for {field} = {bundle}, but the task has {field} = {task}; retrain or use a task with {field} = {bundle}")]
     TaskMismatch { field: &'static str, bundle: String, task: String },
+    #[error("{path}: trained and validated on {range} {what}, but the task has {found} {what}; \
+             pass {UNTRAINED_SIZE_FLAG} to run it outside that range anyway")]
+    UntrainedSize { path: PathBuf, what: &'static str, range: String, found: usize },
+}
+
+/// What is at `path`, for a file the bundle needs: `Ok(size)` for a regular file (symlinks
+/// followed), else the error naming what it is instead. Never opens it, so a FIFO cannot block.
+pub(crate) fn regular_file(path: &Path, what: &'static str, limit: u64) -> Result<u64, BundleError> {
+    let meta = match std::fs::metadata(path) {
+        Ok(m) => m,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Err(BundleError::MissingFile { path: path.to_path_buf(), what }),
+        Err(source) => return Err(BundleError::Io { path: path.to_path_buf(), source }),
+    };
+    if !meta.is_file() {
+        use std::os::unix::fs::FileTypeExt;
+        let t = meta.file_type();
+        let kind = if t.is_dir() {
+            "a directory"
+        } else if t.is_fifo() {
+            "a FIFO"
+        } else if t.is_char_device() {
+            "a character device"
+        } else if t.is_block_device() {
+            "a block device"
+        } else if t.is_socket() {
+            "a socket"
+        } else {
+            "not a plain file"
+        };
+        return Err(BundleError::NotRegularFile { path: path.to_path_buf(), what, kind });
+    }
+    if meta.len() > limit {
+        return Err(BundleError::TooLarge { path: path.to_path_buf(), what, size: meta.len(), limit });
+    }
+    Ok(meta.len())
+}
+
+/// Reads a bundle file whole, checked by [`regular_file`] first and never past `limit`
+/// bytes (a file that grows while being read is refused too).
+pub(crate) fn read_bounded(path: &Path, what: &'static str, limit: u64) -> Result<Vec<u8>, BundleError> {
+    let size = regular_file(path, what, limit)?;
+    let io = |source| BundleError::Io { path: path.to_path_buf(), source };
+    let f = std::fs::File::open(path).map_err(io)?;
+    let mut buf = Vec::with_capacity(size as usize);
+    f.take(limit + 1).read_to_end(&mut buf).map_err(io)?;
+    if buf.len() as u64 > limit {
+        return Err(BundleError::TooLarge { path: path.to_path_buf(), what, size: buf.len() as u64, limit });
+    }
+    Ok(buf)
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -105,6 +171,31 @@ pub struct RecurrentSpec {
     pub size: usize,
 }
 
+/// An inclusive range of counts.
+#[derive(Debug, Clone, Copy, Deserialize, PartialEq, Eq)]
+pub struct CountRange {
+    pub min: usize,
+    pub max: usize,
+}
+
+impl std::fmt::Display for CountRange {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        if self.min == self.max {
+            write!(f, "exactly {}", self.min)
+        } else {
+            write!(f, "{} to {}", self.min, self.max)
+        }
+    }
+}
+
+/// The swarm sizes and target counts a bundle was trained and validated on (manifest field
+/// `swarm_sizes`; a manifest without it covers exactly `task.n_agents` agents and 2 targets).
+#[derive(Debug, Clone, Deserialize)]
+pub struct SwarmSizes {
+    pub agents: CountRange,
+    pub targets: CountRange,
+}
+
 /// `manifest.json`, checked.
 #[derive(Debug, Clone, Deserialize)]
 pub struct Manifest {
@@ -112,6 +203,12 @@ pub struct Manifest {
     pub format_version: u32,
     #[serde(default = "default_name")]
     pub name: String,
+    /// The node-feature layout, `"v1"` (node id; the default, for bundles written before
+    /// the field existed) or `"v2"` (size-free): [`bridging::observation::ObservationVersion`].
+    #[serde(default = "default_observation")]
+    pub observation: String,
+    #[serde(default)]
+    pub swarm_sizes: Option<SwarmSizes>,
     pub node_features: NodeFeatureSpec,
     pub neighborhood: NeighborhoodSpec,
     pub actions: ActionSpec,
@@ -129,6 +226,10 @@ fn default_name() -> String {
     "dgn".into()
 }
 
+fn default_observation() -> String {
+    "v1".into()
+}
+
 /// The relative tolerance for comm range and step (they are written as decimal JSON).
 const TASK_TOLERANCE: f64 = 1e-9;
 
@@ -139,10 +240,8 @@ impl Manifest {
             return Err(BundleError::NotADirectory { path: dir.to_path_buf() });
         }
         let path = dir.join(MANIFEST_FILE);
-        if !path.is_file() {
-            return Err(BundleError::MissingFile { path, what: "the manifest" });
-        }
-        let text = std::fs::read_to_string(&path).map_err(|source| BundleError::Io { path: path.clone(), source })?;
+        let bytes = read_bounded(&path, "the manifest", MAX_MANIFEST_BYTES)?;
+        let text = String::from_utf8(bytes).map_err(|e| BundleError::Manifest { path: path.clone(), message: format!("not UTF-8: {e}") })?;
         // Format and version first, so that a future manifest gets the version error rather
         // than a confusing missing-field one.
         let head: serde_json::Value =
@@ -163,16 +262,32 @@ impl Manifest {
 
     fn check(&self, path: &Path) -> Result<(), BundleError> {
         let field = |field: &str, message: String| BundleError::Field { path: path.to_path_buf(), field: field.into(), message };
+        let Some(version) = ObservationVersion::parse(&self.observation) else {
+            return Err(field("observation", format!("{:?} is not an observation layout this runtime builds (\"v1\", \"v2\")", self.observation)));
+        };
         let nf = &self.node_features;
-        if nf.names != FEATURE_NAMES {
+        let names = version.feature_names();
+        if nf.names != names {
             return Err(field(
                 "node_features.names",
-                format!("{:?} is not this runtime's layout {:?} (bridging::observation)", nf.names, FEATURE_NAMES),
+                format!("{:?} is not this runtime's observation {} layout {names:?} (bridging::observation)", nf.names, version.name()),
             ));
         }
         for (name, v) in [("node_features.offset", &nf.offset), ("node_features.scale", &nf.scale)] {
             if v.len() != NODE_FEATURES || v.iter().any(|x| !x.is_finite()) {
                 return Err(field(name, format!("needs {NODE_FEATURES} finite numbers, got {v:?}")));
+            }
+            if let Some((j, x)) = v.iter().enumerate().find(|(_, x)| x.abs() > MAX_NORMALIZATION) {
+                return Err(field(
+                    name,
+                    format!("{x:e} for feature {:?} is beyond +-{MAX_NORMALIZATION:e}: raw features are map coordinates, action indices and small counts, so this would turn them into overflowing or meaningless inputs", names[j]),
+                ));
+            }
+        }
+        let sizes = self.sizes();
+        for (what, r) in [("swarm_sizes.agents", sizes.agents), ("swarm_sizes.targets", sizes.targets)] {
+            if r.min == 0 || r.min > r.max {
+                return Err(field(what, format!("min {} / max {}: needs 1 <= min <= max", r.min, r.max)));
             }
         }
         if self.neighborhood.size < 1 {
@@ -240,9 +355,34 @@ impl Manifest {
         self.models.encoder.outputs[0].shape[1]
     }
 
+    /// The observation layout (checked at load).
+    pub fn observation_version(&self) -> ObservationVersion {
+        ObservationVersion::parse(&self.observation).unwrap_or_default()
+    }
+
+    /// The swarm sizes and target counts trained and validated on.
+    pub fn sizes(&self) -> SwarmSizes {
+        self.swarm_sizes.clone().unwrap_or(SwarmSizes {
+            agents: CountRange { min: self.task.n_agents, max: self.task.n_agents },
+            targets: CountRange { min: TASK_TARGETS, max: TASK_TARGETS },
+        })
+    }
+
+    /// Refuses a task whose number of agents (or targets) is outside what the bundle was
+    /// trained and validated on ([`BundleError::UntrainedSize`]). `dir` names the bundle.
+    pub fn check_size(&self, dir: &Path, cfg: &TaskConfig) -> Result<(), BundleError> {
+        let s = self.sizes();
+        for (what, r, found) in [("agents", s.agents, cfg.n_agents()), ("targets", s.targets, TASK_TARGETS)] {
+            if found < r.min || found > r.max {
+                return Err(BundleError::UntrainedSize { path: dir.to_path_buf(), what, range: r.to_string(), found });
+            }
+        }
+        Ok(())
+    }
+
     /// Whether `cfg` is the task this bundle was trained for: comm range, step and diagonal
-    /// mode must match (the agent count may differ: ids beyond the trained count and
-    /// neighborhoods larger than `neighborhood.size` are outside what it was trained on).
+    /// mode must match. The agent count is [`Manifest::check_size`]'s (an operator may
+    /// override that one).
     pub fn check_task(&self, cfg: &TaskConfig) -> Result<(), BundleError> {
         let close = |a: f64, b: f64| (a - b).abs() <= TASK_TOLERANCE * a.abs().max(b.abs()).max(1.0);
         if !close(self.task.comm_range, cfg.comm_range) {

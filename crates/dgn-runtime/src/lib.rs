@@ -25,7 +25,7 @@ pub mod bundle;
 
 pub use bundle::{BundleError, Manifest};
 
-use bridging::observation::{node_features, NodeFeatures};
+use bridging::observation::{node_features_versioned, NodeFeatures, ObservationVersion};
 use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World, ACTION_COUNT, NODE_FEATURES};
 use std::path::{Path, PathBuf};
 use tract_onnx::prelude::*;
@@ -67,6 +67,7 @@ pub struct DgnPolicy {
     k: usize,
     latent: usize,
     lstm: usize,
+    observation: ObservationVersion,
     states: Vec<AgentState>,
     last_q: Vec<Option<[f32; ACTION_COUNT]>>,
 }
@@ -79,11 +80,9 @@ impl std::fmt::Debug for DgnPolicy {
 
 fn load_model(dir: &Path, spec: &bundle::ModelSpec, what: &'static str) -> Result<Plan, BundleError> {
     let path = dir.join(&spec.file);
-    if !path.is_file() {
-        return Err(BundleError::MissingFile { path, what });
-    }
+    let bytes = bundle::read_bounded(&path, what, bundle::MAX_MODEL_BYTES)?;
     let err = |e: TractError| BundleError::Model { path: path.clone(), message: format!("{e:#}") };
-    let mut model = tract_onnx::onnx().model_for_path(&path).map_err(err)?;
+    let mut model = tract_onnx::onnx().model_for_read(&mut bytes.as_slice()).map_err(err)?;
     // The ONNX file's own declared inputs and outputs must be the manifest's, in order.
     let names = |outlets: &[OutletId], model: &InferenceModel| -> Vec<String> {
         outlets.iter().map(|o| model.node(o.node).name.clone()).collect()
@@ -137,6 +136,7 @@ impl DgnPolicy {
             k: manifest.neighborhood.size,
             latent: manifest.latent(),
             lstm: manifest.recurrent_state.size,
+            observation: manifest.observation_version(),
             manifest,
             encoder,
             agent,
@@ -145,11 +145,32 @@ impl DgnPolicy {
         })
     }
 
-    /// [`DgnPolicy::load`], then [`DgnPolicy::check_task`]: what a controller should call.
+    /// [`DgnPolicy::load`], then [`DgnPolicy::check_task`] and [`DgnPolicy::check_size`]:
+    /// what a controller should call.
     pub fn load_for_task(dir: &Path, cfg: &TaskConfig) -> Result<DgnPolicy, BundleError> {
+        DgnPolicy::load_for_task_with(dir, cfg, false)
+    }
+
+    /// [`DgnPolicy::load_for_task`]; `allow_untrained_size` skips the swarm-size check (the
+    /// operator's explicit `--allow-untrained-size`), never the task check.
+    pub fn load_for_task_with(dir: &Path, cfg: &TaskConfig, allow_untrained_size: bool) -> Result<DgnPolicy, BundleError> {
         let p = DgnPolicy::load(dir)?;
         p.check_task(cfg)?;
+        if !allow_untrained_size {
+            p.check_size(cfg)?;
+        }
         Ok(p)
+    }
+
+    /// Refuses a task with more or fewer agents (or targets) than the bundle was trained and
+    /// validated on (the manifest's `swarm_sizes`).
+    pub fn check_size(&self, cfg: &TaskConfig) -> Result<(), BundleError> {
+        self.manifest.check_size(&self.dir, cfg)
+    }
+
+    /// The node-feature layout this bundle observes.
+    pub fn observation(&self) -> ObservationVersion {
+        self.observation
     }
 
     /// Refuses a task whose comm range, step or diagonal mode differ from the bundle's.
@@ -238,7 +259,7 @@ impl DgnPolicy {
         let mut raw = vec![[0f32; NODE_FEATURES]; self.k];
         let mut mask = vec![false; self.k];
         for (s, &u) in members.iter().enumerate() {
-            raw[s] = node_features(world, u);
+            raw[s] = node_features_versioned(world, graph, u, self.observation);
             mask[s] = true;
         }
         self.encode(&raw, &mask)

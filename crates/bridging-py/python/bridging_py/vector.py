@@ -3,7 +3,9 @@
 Shapes, for ``E`` envs, ``N`` agents, ``V = N + 2`` nodes (agents, then T1, T2) and
 neighborhood size ``K``:
 
-- ``features``  float32 ``[E, V, 9]``: raw node features (layout in ``FEATURE_NAMES``)
+- ``features``  float32 ``[E, V, 9]``: raw node features (layout ``FEATURE_NAMES`` for
+  observation ``"v1"``, ``FEATURE_NAMES_V2`` for the size-free ``"v2"``: capped degree
+  instead of the node id)
 - ``neighbors`` int32   ``[E, V, K]``: node v's one-hop neighborhood, self first, then ascending,
   padded with v itself
 - ``mask``      bool    ``[E, V, K]``: True for a real member
@@ -43,12 +45,13 @@ class StepResult:
 
 class VecEnv:
     """``n_envs`` bridging episodes. ``config`` is a ``bridging::TaskConfig`` as a dict (or None
-    for the paper's setup with ``n_agents`` agents)."""
+    for the paper's setup with ``n_agents`` agents). ``observation``: ``"v1"`` or ``"v2"``."""
 
     def __init__(self, n_envs: int, n_agents: int = 3, neighborhood_size: Optional[int] = None,
-                 config: Optional[dict] = None):
+                 config: Optional[dict] = None, observation: str = "v1"):
         cfg = json.dumps(config) if config is not None else None
-        self._env = BatchEnv(n_envs, n_agents, neighborhood_size, cfg)
+        self._env = BatchEnv(n_envs, n_agents, neighborhood_size, cfg, observation)
+        self.observation = self._env.observation
         self.n_envs = self._env.n_envs
         self.n_agents = self._env.n_agents
         self.n_nodes = self._env.n_nodes
@@ -97,6 +100,10 @@ class VecEnv:
 
     def set_active(self, env: int, agent: int, active: bool) -> None:
         self._env.set_active(env, agent, active)
+
+    def set_agent_position(self, env: int, agent: int, x: float, y: float) -> None:
+        """Moves an agent without a decision (clamped to the map); its graph follows."""
+        self._env.set_agent_position(env, agent, float(x), float(y))
 
     def positions(self, env: int):
         """(agents [(x, y)], targets [(x, y)], t) of env ``env``."""
