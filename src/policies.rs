@@ -37,15 +37,15 @@ pub fn allow_untrained_size() -> bool {
     ALLOW_UNTRAINED_SIZE.load(Ordering::Relaxed)
 }
 
-/// Where `--policy dgn` may be, in the order tried: `$SWARMCTL_DGN_BUNDLE`, `policies/dgn`
-/// under the working directory, under each ancestor of the executable's directory (a binary
-/// inside the repository), and under the repository this binary was built from.
+/// Where `--policy dgn` may be, in the order tried: `policies/dgn` under the working
+/// directory, under each ancestor of the executable's directory (a binary inside the
+/// repository), and under the repository this binary was built from. `$SWARMCTL_DGN_BUNDLE`,
+/// when set, replaces them all.
 pub fn shipped_candidates() -> Vec<PathBuf> {
-    let mut v = Vec::new();
     if let Some(d) = std::env::var_os(SHIPPED_ENV) {
-        v.push(PathBuf::from(d));
+        return vec![PathBuf::from(d)];
     }
-    v.push(PathBuf::from(SHIPPED_DIR));
+    let mut v = vec![PathBuf::from(SHIPPED_DIR)];
     if let Ok(exe) = std::env::current_exe() {
         for a in exe.ancestors().skip(1) {
             v.push(a.join(SHIPPED_DIR));
@@ -64,7 +64,6 @@ pub fn shipped_bundle() -> Result<PathBuf, LoadError> {
         .ok_or_else(|| LoadError::ShippedMissing { searched: c.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ") })
 }
 
-/// Why a policy could not be loaded. Maps to exit code 3.
 #[derive(Debug, thiserror::Error)]
 pub enum LoadError {
     #[error("policy `{0}` is neither a built-in policy ({list}) nor a policy bundle directory", list = BUILTIN_POLICIES.join(", "))]

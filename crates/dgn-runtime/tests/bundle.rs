@@ -5,6 +5,7 @@
 //!   (each model alone, then a greedy episode through `Policy::decide`), max abs diff 1e-4;
 //! - validation: a broken bundle is refused at load with an error naming the problem.
 
+use bridging::observation::ObservationVersion;
 use bridging::{Action, Env, Policy, TaskConfig};
 use dgn_runtime::{BundleError, DgnPolicy};
 use serde_json::Value;
@@ -241,6 +242,137 @@ fn comm_range_or_step_other_than_trained_is_refused() {
     let mut out = vec![Ok(Action::HOLD); 3];
     p.decide(&cfg, env.world(), env.graph(), &mut out);
     assert!(out.iter().all(|d| d.is_err()));
+}
+
+// ---- swarm sizes and observation versions ---------------------------------------------
+
+#[test]
+fn a_task_outside_the_trained_swarm_sizes_is_refused_naming_the_range_and_the_flag() {
+    let m = dgn_runtime::Manifest::load(&bundle_dir()).unwrap();
+    let sizes = m.sizes();
+    let outside = TaskConfig::paper(sizes.agents.max + 1);
+    let e = DgnPolicy::load_for_task(&bundle_dir(), &outside).unwrap_err();
+    assert!(matches!(e, BundleError::UntrainedSize { what: "agents", .. }), "{e}");
+    let msg = e.to_string();
+    assert!(msg.contains(&format!("{} agents", sizes.agents.max + 1)), "{msg}");
+    assert!(msg.contains(&sizes.agents.to_string()), "{msg}");
+    assert!(msg.contains(dgn_runtime::bundle::UNTRAINED_SIZE_FLAG), "{msg}");
+    // The operator's override loads it; the task check still applies.
+    assert!(DgnPolicy::load_for_task_with(&bundle_dir(), &outside, true).is_ok());
+    let mut bad = outside.clone();
+    bad.comm_range = 0.3;
+    assert!(matches!(DgnPolicy::load_for_task_with(&bundle_dir(), &bad, true), Err(BundleError::TaskMismatch { .. })));
+    if sizes.agents.min > 1 {
+        let e = DgnPolicy::load_for_task(&bundle_dir(), &TaskConfig::paper(sizes.agents.min - 1)).unwrap_err();
+        assert!(matches!(e, BundleError::UntrainedSize { .. }), "{e}");
+    }
+}
+
+#[test]
+fn a_manifest_saying_five_agents_does_not_run_a_three_agent_task() {
+    let s = Scratch::copy("five");
+    s.edit_manifest(|m| {
+        m["task"]["n_agents"] = 5.into();
+        m.as_object_mut().unwrap().remove("swarm_sizes");
+    });
+    let e = DgnPolicy::load_for_task(&s.0, &TaskConfig::paper(3)).unwrap_err();
+    assert!(e.to_string().contains("exactly 5 agents") && e.to_string().contains("3 agents"), "{e}");
+    s.edit_manifest(|m| m["swarm_sizes"] = serde_json::json!({"agents": {"min": 5, "max": 3}, "targets": {"min": 2, "max": 2}}));
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(e.to_string().contains("swarm_sizes.agents"), "{e}");
+}
+
+#[test]
+fn the_observation_version_must_be_known_and_match_the_feature_names() {
+    let s = Scratch::copy("obsv3");
+    s.edit_manifest(|m| m["observation"] = "v3".into());
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(e.to_string().contains("observation") && e.to_string().contains("v3"), "{e}");
+    let s = Scratch::copy("obsmismatch");
+    let other = if DgnPolicy::load(&bundle_dir()).unwrap().observation() == ObservationVersion::V1 { "v2" } else { "v1" };
+    s.edit_manifest(|m| m["observation"] = other.into());
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(e.to_string().contains("node_features.names"), "{e}");
+}
+
+#[test]
+fn the_runtime_builds_the_features_of_the_bundles_observation_version() {
+    // The same models read as v1 and as v2: column 1 (id vs degree) differs, so the latents
+    // differ; the bundle's own version is what reproduces the golden vectors (tests above).
+    let v1 = Scratch::copy("asv1");
+    v1.edit_manifest(|m| {
+        m["observation"] = "v1".into();
+        m["node_features"]["names"] = serde_json::json!(bridging::observation::FEATURE_NAMES);
+    });
+    let v2 = Scratch::copy("asv2");
+    v2.edit_manifest(|m| {
+        m["observation"] = "v2".into();
+        m["node_features"]["names"] = serde_json::json!(bridging::observation::FEATURE_NAMES_V2);
+        m["node_features"]["scale"][1] = 1.0.into();
+    });
+    let (p1, p2) = (DgnPolicy::load(&v1.0).unwrap(), DgnPolicy::load(&v2.0).unwrap());
+    assert_eq!((p1.observation(), p2.observation()), (ObservationVersion::V1, ObservationVersion::V2));
+    let env = Env::new(TaskConfig::paper(3), 7).unwrap();
+    let (w, g) = (env.world(), env.graph());
+    // Agent 1 (the middle of the column) has id 2 and degree 2 (+ targets): pick a node whose
+    // id and degree differ.
+    let v = (0..w.node_count()).find(|&v| (v + 1) != g.neighbors(v).len()).unwrap();
+    let (l1, l2) = (p1.node_latent(w, g, v).unwrap(), p2.node_latent(w, g, v).unwrap());
+    assert!(max_abs_diff(&l1, &l2) > 1e-6, "node {v}: v1 and v2 features gave the same latent");
+}
+
+// ---- what a bundle file may be (issue 12) -----------------------------------------------
+
+#[test]
+fn an_absurd_but_finite_normalization_scale_is_refused() {
+    let s = Scratch::copy("scale");
+    s.edit_manifest(|m| m["node_features"]["scale"][2] = 3e38.into());
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    let msg = e.to_string();
+    assert!(msg.contains("node_features.scale") && msg.contains("3e38") && msg.contains("\"x\""), "{msg}");
+    let s = Scratch::copy("offset");
+    s.edit_manifest(|m| m["node_features"]["offset"][0] = (-1e7).into());
+    assert!(DgnPolicy::load(&s.0).unwrap_err().to_string().contains("node_features.offset"));
+}
+
+#[test]
+fn a_device_as_model_file_is_not_a_regular_file_not_missing() {
+    let s = Scratch::copy("devzero");
+    std::fs::remove_file(s.0.join("encoder.onnx")).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", s.0.join("encoder.onnx")).unwrap();
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(matches!(e, BundleError::NotRegularFile { .. }), "{e}");
+    assert!(e.to_string().contains("not a regular file") && e.to_string().contains("character device"), "{e}");
+    // The manifest too.
+    let s = Scratch::copy("devzero-manifest");
+    std::fs::remove_file(s.0.join("manifest.json")).unwrap();
+    std::os::unix::fs::symlink("/dev/zero", s.0.join("manifest.json")).unwrap();
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(matches!(e, BundleError::NotRegularFile { .. }), "{e}");
+}
+
+#[test]
+fn a_fifo_as_model_file_is_refused_without_blocking() {
+    let s = Scratch::copy("fifo");
+    let path = s.0.join("agent.onnx");
+    std::fs::remove_file(&path).unwrap();
+    let ok = std::process::Command::new("mkfifo").arg(&path).status().map(|st| st.success()).unwrap_or(false);
+    if !ok {
+        eprintln!("mkfifo unavailable: skipped");
+        return;
+    }
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(matches!(e, BundleError::NotRegularFile { kind: "a FIFO", .. }), "{e}");
+    assert!(e.to_string().contains("agent.onnx"), "{e}");
+}
+
+#[test]
+fn a_directory_as_model_file_is_not_missing_either() {
+    let s = Scratch::copy("dirmodel");
+    std::fs::remove_file(s.0.join("encoder.onnx")).unwrap();
+    std::fs::create_dir(s.0.join("encoder.onnx")).unwrap();
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(matches!(e, BundleError::NotRegularFile { kind: "a directory", .. }), "{e}");
 }
 
 #[test]

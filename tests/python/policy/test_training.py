@@ -53,3 +53,77 @@ def test_unroll_equals_stepping_the_cell():
         for t in range(6):
             q, state = m.act_step(*to_t(f[:, t], nb[:, t], mk[:, t]), state)
             np.testing.assert_allclose(q.numpy(), q_seq[:, t].numpy(), atol=1e-5)
+
+
+# ---- size-free observation (v2), several swarm sizes, domain randomization --------------
+
+from dgn.train import Randomizer, run_episodes, td_loss  # noqa: E402
+
+
+def test_v2_column_1_is_the_capped_degree_and_normalization_ignores_the_size():
+    for n in (3, 12, 40):
+        v = bp.VecEnv(2, n_agents=n, neighborhood_size=8, observation="v2")
+        obs = v.reset([1, 2])
+        deg = np.minimum(obs.adjacency.sum(-1), bp.DEGREE_CAP)
+        np.testing.assert_array_equal(obs.features[:, :, 1], deg)
+    assert normalization_for(3, "v2") == normalization_for(30, "v2")
+    assert normalization_for(3, "v1") != normalization_for(30, "v1")
+
+
+def test_one_model_runs_every_swarm_size():
+    torch.manual_seed(0)
+    m = DGN(3, 16, 2, 16, observation="v2").eval()
+    for n in (3, 7, 12):
+        v = bp.VecEnv(2, n_agents=n, neighborhood_size=8, observation="v2")
+        obs = v.reset([3, 4])
+        with torch.no_grad():
+            q, _ = m.act_step(*to_t(obs.features, obs.neighbors, obs.mask), m.initial_state(2 * n))
+        assert q.shape == (2, n, 9)
+
+
+def test_randomization_perturbs_positions_drops_agents_and_stops_short():
+    spec = {"position_noise": 0.01, "stale_prob": 0.2, "target_drift": 0.5, "dropout_prob": 1.0,
+            "dropout_steps": [5, 10], "shortfall_prob": 1.0, "shortfall_max": 0.5}
+    rng = np.random.default_rng(0)
+    v = bp.VecEnv(4, n_agents=5, neighborhood_size=8, observation="v2")
+    rand = Randomizer(spec, rng, v.step_size)
+    seen = []
+
+    def policy(obs, f, t):
+        seen.append((obs.features.copy(), f.copy()))
+        return np.full((4, 5), 8)  # diagonal forward: every agent moves
+
+    data, _, _ = run_episodes(v, [1, 2, 3, 4], policy, 0.01, rand)
+    feats, nbrs, mask, acts, rew, linked, active = data
+    true, noisy = seen[10]
+    assert np.abs(noisy[:, :, 2:4] - true[:, :, 2:4]).max() > 0
+    np.testing.assert_array_equal(noisy[:, :, [0, 1, 4]], true[:, :, [0, 1, 4]])
+    # The targets' columns carry the observed (noisy) target positions.
+    np.testing.assert_array_equal(noisy[:, 0, 5:7], noisy[:, -2, 2:4])
+    # Every env lost one agent for 5-10 decisions, then got it back.
+    out = (~active).sum(1)  # [E, N] decisions out
+    assert ((out > 0).sum(1) == 1).all() and (out.max(1) >= 5).all() and (out.max(1) <= 10).all()
+    assert active[:, -1].all() or (out.sum(1) > 0).all()
+    # Shortfall: some moves covered less than a full step (per axis 0.05).
+    moved = np.abs(np.diff(np.stack([s[0][:, :5, 2] for s in seen], 1), axis=1))
+    assert (moved[moved > 0] < 0.05 - 1e-6).any()
+
+
+def test_dropped_out_agents_are_not_trained_on():
+    torch.manual_seed(2)
+    m = DGN(3, 16, 2, 16, observation="v2")
+    cfg = {"train": {"gamma": 0.95, "n_step": 3}, "demonstrations": {}}
+    v = bp.VecEnv(2, n_agents=3, neighborhood_size=5, observation="v2")
+    data, _, _ = run_episodes(v, [1, 2], lambda o, f, t: np.full((2, 3), 4), 0.01)
+    feats, nbrs, mask, acts, rew, linked, active = data
+    batch = (feats, nbrs.astype(np.int64), mask, acts.astype(np.int64), rew, active)
+    base, _ = td_loss(m, m, batch, cfg, 0)
+    # Changing the actions of an agent marked inactive changes nothing.
+    active2 = active.copy()
+    active2[:, :, 1] = False
+    acts2 = acts.copy()
+    acts2[:, :, 1] = 0
+    l1, _ = td_loss(m, m, (feats, nbrs.astype(np.int64), mask, acts.astype(np.int64), rew, active2), cfg, 0)
+    l2, _ = td_loss(m, m, (feats, nbrs.astype(np.int64), mask, acts2.astype(np.int64), rew, active2), cfg, 0)
+    assert abs(float(l1) - float(l2)) < 1e-6
+    assert abs(float(base) - float(l1)) > 0

@@ -1,0 +1,64 @@
+//! The learned policy through the `swarmctl` binary: `--policy dgn` and the swarm-size check.
+
+use std::process::{Command, Output};
+
+fn swarmctl(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_swarmctl")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().expect("swarmctl runs")
+}
+
+fn shipped_agents() -> (u64, u64) {
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/dgn/manifest.json");
+    let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+    let a = &m["swarm_sizes"]["agents"];
+    (a["min"].as_u64().unwrap(), a["max"].as_u64().unwrap())
+}
+
+#[test]
+fn policy_dgn_is_the_shipped_bundle_from_any_working_directory() {
+    let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+        .args(["eval", "--episodes", "2", "--policy", "dgn", "--json"])
+        .current_dir(std::env::temp_dir())
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["results"][0]["policy"], "dgn");
+}
+
+#[test]
+fn a_missing_shipped_bundle_is_a_clear_exit_3() {
+    let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+        .args(["eval", "--episodes", "1", "--policy", "dgn"])
+        .env("SWARMCTL_DGN_BUNDLE", "/nonexistent/bundle")
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(3));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("policies/dgn was not found") && err.contains("/nonexistent/bundle"), "{err}");
+}
+
+#[test]
+fn eval_outside_the_trained_swarm_sizes_exits_3_unless_allowed() {
+    let (_, max) = shipped_agents();
+    let n = (max + 1).to_string();
+    let out = swarmctl(&["eval", "--agents", &n, "--episodes", "2", "--policy", "dgn"]);
+    assert_eq!(out.status.code(), Some(3));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains(&format!("{n} agents")) && err.contains("--allow-untrained-size"), "{err}");
+    let out = swarmctl(&["eval", "--agents", &n, "--episodes", "2", "--policy", "dgn", "--allow-untrained-size"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // The default comparison leaves the bundle out on such a size instead of failing.
+    let out = swarmctl(&["eval", "--agents", &n, "--episodes", "2"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+}
+
+#[test]
+fn sim_outside_the_trained_swarm_sizes_exits_3_before_anything_flies() {
+    let (_, max) = shipped_agents();
+    if max >= 5 {
+        return; // the 5-agent mission is within the shipped bundle's range
+    }
+    let out = swarmctl(&["sim", "--mission", "missions/paper-5-agents.yaml", "--policy", "dgn", "--quiet"]);
+    assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--allow-untrained-size"));
+}
