@@ -6,8 +6,38 @@ use crate::locate::{Locations, Pos};
 use crate::raw::RawMission;
 use bridging::{Point, TargetMotionSpec, TaskConfig};
 use std::collections::HashMap;
+use std::io::Read;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
+
+pub use crate::locate::MAX_NESTING_DEPTH;
+
+/// Largest mission file read, in bytes (1 MiB; the shipped missions are about 3 KB, and a
+/// 4096-agent swarm written one agent a line fits in a quarter of it).
+pub const MAX_MISSION_BYTES: usize = 1 << 20;
+
+/// Longest mission `name`, in bytes of UTF-8 (the name becomes part of run directory names).
+pub const MAX_NAME_BYTES: usize = 64;
+
+/// Most agents a mission may have (the task model's own limit).
+pub const MAX_AGENTS: usize = 4096;
+
+/// Accepted `task.decision_period_s`, seconds. Below 0.1 s a vehicle has not even reported
+/// its position (10 Hz telemetry) before the next decision, and the SITL's target clock
+/// counts in microseconds.
+pub const DECISION_PERIOD_RANGE_S: (f64, f64) = (0.1, 3600.0);
+
+/// Smallest normalized length accepted for `task.comm_range`, `task.step`, an orbit's radius,
+/// the geofence's sides and the width of `task.target_separation`: a thousandth of the map.
+/// Smaller values are not meaningful distances (`5e-324` passed before) and make the
+/// decision loop and the simulated targets degenerate.
+pub const MIN_MAP_FRACTION: f64 = 1e-3;
+
+/// Largest accepted `geofence.layer_separation_m`, metres (the highest accepted fence).
+pub const MAX_LAYER_SEPARATION_M: f64 = 10_000.0;
+
+/// Error messages echo parts of the file (unknown keys, names); longer ones are cut.
+const MAX_MESSAGE_CHARS: usize = 1000;
 
 /// The policies built into swarmctl, by name.
 pub const BUILTIN_POLICIES: [&str; 5] = ["heuristic", "heuristic-paper", "heuristic-paper-literal", "hold", "random"];
@@ -21,6 +51,60 @@ pub struct MissionError {
     /// The YAML path of the offending value (`agents[1].sysid`), empty for syntax errors.
     pub path: String,
     pub message: String,
+}
+
+impl MissionError {
+    /// An error whose message is made safe to print: control characters (which a file can
+    /// smuggle into an echoed key or name) are escaped, and a very long message is cut in the
+    /// middle, keeping its end (where serde lists what is accepted).
+    pub fn new(file: &Path, pos: Pos, path: String, message: String) -> MissionError {
+        MissionError { file: file.to_path_buf(), pos, path, message: printable(&message) }
+    }
+}
+
+fn printable(s: &str) -> String {
+    let escaped: String = s.chars().map(|c| if c.is_control() { c.escape_default().collect() } else { c.to_string() }).collect();
+    let n = escaped.chars().count();
+    if n <= MAX_MESSAGE_CHARS {
+        return escaped;
+    }
+    let head: String = escaped.chars().take(MAX_MESSAGE_CHARS / 2).collect();
+    let tail: String = escaped.chars().skip(n - MAX_MESSAGE_CHARS / 2 + 10).collect();
+    format!("{head} [...] {tail}")
+}
+
+fn too_large() -> String {
+    format!("the mission file is larger than {MAX_MISSION_BYTES} bytes (1 MiB), the most a mission file may be")
+}
+
+/// `s` quoted for an error message, cut to 80 characters.
+fn quoted(s: &str) -> String {
+    let cut: String = s.chars().take(80).collect();
+    if cut.len() < s.len() {
+        format!("`{cut}`... ({} bytes)", s.len())
+    } else {
+        format!("`{cut}`")
+    }
+}
+
+/// Why `name` cannot name a mission, if it cannot.
+fn name_problem(name: &str) -> Option<String> {
+    if name.is_empty() {
+        return Some("the name is empty".into());
+    }
+    if name.len() > MAX_NAME_BYTES {
+        return Some(format!("the name is {} bytes long", name.len()));
+    }
+    if let Some(c) = name.chars().find(|c| c.is_control()) {
+        return Some(format!("the name contains the control character {}", c.escape_default()));
+    }
+    if name.contains(['/', '\\']) {
+        return Some("the name contains a path separator".into());
+    }
+    if name == "." || name == ".." || name.trim() != name {
+        return Some("the name is `.`, `..` or starts or ends with white space".into());
+    }
+    None
 }
 
 /// A vehicle's identity: its MAVLink network and system id.
@@ -136,41 +220,81 @@ pub struct Mission {
 }
 
 impl Mission {
-    /// Reads, parses and checks the mission file at `path`.
+    /// Reads, parses and checks the mission file at `path`. Reads at most
+    /// [`MAX_MISSION_BYTES`] (plus one, to tell a larger file), whatever the file is.
     pub fn load(path: impl AsRef<Path>) -> Result<Mission, MissionError> {
         let path = path.as_ref();
-        let text = std::fs::read_to_string(path).map_err(|e| MissionError {
-            file: path.to_path_buf(),
-            pos: Pos { line: 1, column: 1 },
-            path: String::new(),
-            message: format!("cannot read the mission file ({e}); expected a readable YAML mission such as missions/paper-3-agents.yaml"),
+        let at_start = |message: String| MissionError::new(path, Pos { line: 1, column: 1 }, String::new(), message);
+        let cannot_read = |e: std::io::Error| {
+            at_start(format!(
+                "cannot read the mission file ({e}); expected a readable YAML mission such as missions/paper-3-agents.yaml"
+            ))
+        };
+        let mut bytes = Vec::new();
+        std::fs::File::open(path)
+            .and_then(|f| f.take(MAX_MISSION_BYTES as u64 + 1).read_to_end(&mut bytes))
+            .map_err(cannot_read)?;
+        if bytes.len() > MAX_MISSION_BYTES {
+            return Err(at_start(too_large()));
+        }
+        let text = String::from_utf8(bytes).map_err(|e| {
+            let good = &e.as_bytes()[..e.utf8_error().valid_up_to()];
+            let bad = e.as_bytes()[good.len()];
+            // The valid prefix is UTF-8: count its lines and the characters of the last one.
+            let prefix = std::str::from_utf8(good).unwrap_or_default();
+            let line = prefix.matches('\n').count() + 1;
+            let column = prefix.rsplit('\n').next().unwrap_or("").chars().count() + 1;
+            MissionError::new(
+                path,
+                Pos { line, column },
+                String::new(),
+                format!("byte 0x{bad:02x} is not UTF-8 text; a mission file is UTF-8 encoded YAML"),
+            )
         })?;
         Mission::parse(&text, path)
     }
 
     /// Parses and checks mission `text`, reporting errors against `file`.
+    ///
+    /// Hostile input is bounded: more than [`MAX_MISSION_BYTES`] is refused unread, and the
+    /// YAML is scanned once event by event before serde reads it, refusing any node nested
+    /// deeper than [`MAX_NESTING_DEPTH`] as soon as it starts, so the time taken is linear
+    /// in the size of the text.
     pub fn parse(text: &str, file: &Path) -> Result<Mission, MissionError> {
+        if text.len() > MAX_MISSION_BYTES {
+            return Err(MissionError::new(file, Pos { line: 1, column: 1 }, String::new(), too_large()));
+        }
+        let locations = Locations::scan(text).map_err(|e| MissionError::new(file, e.pos, String::new(), e.message))?;
         let raw: RawMission = serde_yaml::from_str(text).map_err(|e| {
             let pos = e.location().map(|l| Pos { line: l.line(), column: l.column() }).unwrap_or(Pos { line: 1, column: 1 });
             let mut message = e.to_string();
             if let Some(i) = message.rfind(" at line ") {
                 message.truncate(i);
             }
-            MissionError { file: file.to_path_buf(), pos, path: String::new(), message }
+            MissionError::new(file, pos, String::new(), message)
         })?;
-        let locations = Locations::of(text);
-        Mission::from_raw(raw, file).map_err(|(path, message)| MissionError {
-            file: file.to_path_buf(),
-            pos: locations.find(&path),
-            path,
-            message,
-        })
+        Mission::from_raw(raw, file).map_err(|(path, message)| MissionError::new(file, locations.find(&path), path, message))
     }
 
     /// The checks. Errors are `(yaml path, message)`.
     pub fn from_raw(raw: RawMission, file: &Path) -> Result<Mission, (String, String)> {
         let fail = |path: &str, msg: String| Err((path.to_string(), msg));
         let base_dir = file.parent().unwrap_or(Path::new("."));
+
+        let name = match &raw.name {
+            Some(n) => n.clone(),
+            None => file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mission".into()),
+        };
+        if let Some(problem) = name_problem(&name) {
+            let whose = if raw.name.is_some() { "" } else { " (taken from the file name, as `name` is not set)" };
+            return fail(
+                "name",
+                format!(
+                    "{}{whose}: {problem}; expected 1 to {MAX_NAME_BYTES} bytes without control characters or path separators (`/`, `\\`), not `.` or `..`",
+                    quoted(&name)
+                ),
+            );
+        }
 
         let o = raw.map.origin;
         if !(o.lat.is_finite() && (-90.0..=90.0).contains(&o.lat)) {
@@ -187,21 +311,52 @@ impl Mission {
                 return fail(&format!("map.size_m[{i}]"), format!("map size {s} m is not in 1..=100000 m"));
             }
         }
+        let [east, north] = raw.map.size_m;
+        // A normalized length on this map, in metres east and north, for messages.
+        let metres = |v: f64| format!("{:.3} m east, {:.3} m north on this {east} m x {north} m map", v * east, v * north);
 
         let t = &raw.task;
-        if !(t.decision_period_s.is_finite() && t.decision_period_s > 0.0 && t.decision_period_s <= 3600.0) {
-            return fail("task.decision_period_s", format!("{} s is not in (0, 3600] seconds", t.decision_period_s));
+        let (lo, hi) = DECISION_PERIOD_RANGE_S;
+        if !(t.decision_period_s.is_finite() && t.decision_period_s >= lo && t.decision_period_s <= hi) {
+            return fail("task.decision_period_s", format!("{} s is not in {lo}..={hi} seconds", t.decision_period_s));
+        }
+        // The upper bounds are the task model's, checked (with its message) below.
+        for (path, v, max) in [("task.comm_range", t.comm_range, 1.5), ("task.step", t.step, 0.5)] {
+            if v.is_finite() && v < MIN_MAP_FRACTION {
+                return fail(
+                    path,
+                    format!(
+                        "{v} is too small: expected {MIN_MAP_FRACTION}..={max} in normalized map units (at least {})",
+                        metres(MIN_MAP_FRACTION)
+                    ),
+                );
+            }
+        }
+        let [sep_lo, sep_hi] = t.target_separation;
+        if sep_lo.is_finite() && sep_hi.is_finite() && sep_lo <= sep_hi && sep_hi - sep_lo < MIN_MAP_FRACTION {
+            return fail(
+                "task.target_separation",
+                format!(
+                    "[{sep_lo}, {sep_hi}] is narrower than {MIN_MAP_FRACTION}: simulated targets could neither be placed nor move; expected [min, max] with 0 <= min, min + {MIN_MAP_FRACTION} <= max <= sqrt(2)"
+                ),
+            );
         }
 
         let g = &raw.geofence;
-        let fence_ok = g.min.is_finite()
-            && g.max.is_finite()
-            && g.min.in_unit_square()
-            && g.max.in_unit_square()
-            && g.min.x < g.max.x
-            && g.min.y < g.max.y;
-        if !fence_ok {
-            return fail("geofence", "geofence min and max must be points of [0,1]^2 with min < max on both axes".into());
+        let (gmin, gmax): (Point, Point) = (g.min.into(), g.max.into());
+        for (path, p) in [("geofence.min", gmin), ("geofence.max", gmax)] {
+            if !(p.is_finite() && p.in_unit_square()) {
+                return fail(path, format!("({}, {}) is not a point of the map [0,1]^2", p.x, p.y));
+            }
+        }
+        if gmax.x - gmin.x < MIN_MAP_FRACTION || gmax.y - gmin.y < MIN_MAP_FRACTION {
+            return fail(
+                "geofence.max",
+                format!(
+                    "max ({}, {}) must be at least {MIN_MAP_FRACTION} above min ({}, {}) on both axes",
+                    gmax.x, gmax.y, gmin.x, gmin.y
+                ),
+            );
         }
         if !(g.min_altitude_m.is_finite() && g.min_altitude_m >= 0.0) {
             return fail("geofence.min_altitude_m", format!("{} m: expected a non-negative altitude", g.min_altitude_m));
@@ -212,13 +367,19 @@ impl Mission {
                 format!("{} m: expected more than min_altitude_m ({} m) and at most 10000 m", g.max_altitude_m, g.min_altitude_m),
             );
         }
-        if !(g.layer_separation_m.is_finite() && g.layer_separation_m >= 0.0) {
-            return fail("geofence.layer_separation_m", format!("{}: expected metres >= 0", g.layer_separation_m));
+        if !(g.layer_separation_m.is_finite() && g.layer_separation_m >= 0.0 && g.layer_separation_m <= MAX_LAYER_SEPARATION_M) {
+            return fail(
+                "geofence.layer_separation_m",
+                format!("{}: expected metres in 0..={MAX_LAYER_SEPARATION_M} (0 disables the check)", g.layer_separation_m),
+            );
         }
-        let geofence = Geofence { min: g.min, max: g.max, min_altitude_m: g.min_altitude_m, max_altitude_m: g.max_altitude_m };
+        let geofence = Geofence { min: gmin, max: gmax, min_altitude_m: g.min_altitude_m, max_altitude_m: g.max_altitude_m };
 
         if raw.agents.is_empty() {
             return fail("agents", "no agents: a mission needs at least one agent".into());
+        }
+        if raw.agents.len() > MAX_AGENTS {
+            return fail("agents", format!("{} agents: at most {MAX_AGENTS} are supported", raw.agents.len()));
         }
         let mut seen: HashMap<VehicleId, String> = HashMap::new();
         let mut vehicle_id = |path: String, sysid: u32, network: u32| -> Result<VehicleId, (String, String)> {
@@ -239,12 +400,13 @@ impl Mission {
             let path = format!("agents[{i}]");
             let id = vehicle_id(path.clone(), a.sysid, a.network)?;
             let link = Link::parse(&a.link).map_err(|e| (format!("{path}.link"), e.to_string()))?;
-            if !a.base.is_finite() || !geofence.contains(a.base) {
+            let base: Point = a.base.into();
+            if !base.is_finite() || !geofence.contains(base) {
                 return Err((
                     format!("{path}.base"),
                     format!(
                         "base ({}, {}) is outside the geofence [{}, {}] x [{}, {}]",
-                        a.base.x, a.base.y, geofence.min.x, geofence.max.x, geofence.min.y, geofence.max.y
+                        base.x, base.y, geofence.min.x, geofence.max.x, geofence.min.y, geofence.max.y
                     ),
                 ));
             }
@@ -254,7 +416,7 @@ impl Mission {
                     format!("altitude {} m is outside the geofence's {}..={} m", a.altitude_m, geofence.min_altitude_m, geofence.max_altitude_m),
                 ));
             }
-            agents.push(Agent { id, link, base: a.base, altitude_m: a.altitude_m });
+            agents.push(Agent { id, link, base, altitude_m: a.altitude_m });
         }
         if g.layer_separation_m > 0.0 {
             for i in 0..agents.len() {
@@ -283,7 +445,16 @@ impl Mission {
             targets.push(TargetNode { id, link });
         }
         let targets: [TargetNode; 2] = targets.try_into().expect("two targets");
-        raw.targets.motion.validate().map_err(|e| ("targets.motion".to_string(), e.to_string()))?;
+        let motion: TargetMotionSpec = raw.targets.motion.clone().into();
+        motion.validate().map_err(|e| ("targets.motion".to_string(), e.to_string()))?;
+        if let TargetMotionSpec::Orbit { radius, .. } = motion {
+            if radius < MIN_MAP_FRACTION {
+                return fail(
+                    "targets.motion.radius",
+                    format!("orbit radius {radius} is too small: expected at least {MIN_MAP_FRACTION} ({})", metres(MIN_MAP_FRACTION)),
+                );
+            }
+        }
 
         let mut task = TaskConfig::paper(agents.len());
         task.agent_starts = agents.iter().map(|a| a.base).collect();
@@ -293,7 +464,7 @@ impl Mission {
         task.target_min_sep = t.target_separation[0];
         task.target_max_sep = t.target_separation[1];
         task.diagonal = t.diagonal;
-        task.target_motion = raw.targets.motion.clone();
+        task.target_motion = motion;
         if let Err(bridging::ConfigError::Invalid { field, message }) = task.validate() {
             let path = match field {
                 "comm_range" => "task.comm_range",
@@ -314,19 +485,13 @@ impl Mission {
         let end_action = match raw.end_action.to_ascii_lowercase().as_str() {
             "rtl" => EndAction::Rtl,
             "land" => EndAction::Land,
-            other => return fail("end_action", format!("`{other}` is not an end action; expected rtl or land")),
+            _ => return fail("end_action", format!("{} is not an end action; expected rtl or land", quoted(&raw.end_action))),
         };
         if !(1..=255).contains(&raw.gcs.sysid) {
             return fail("gcs.sysid", format!("{} is not in 1..=255", raw.gcs.sysid));
         }
         if raw.gcs.compid > 255 {
             return fail("gcs.compid", format!("{} is not in 0..=255", raw.gcs.compid));
-        }
-        let name = raw.name.clone().unwrap_or_else(|| {
-            file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mission".into())
-        });
-        if name.is_empty() || name.contains(['/', '\\']) {
-            return fail("name", "expected a non-empty name without path separators".into());
         }
         let origin = Geo { lat: o.lat, lon: o.lon, alt: o.alt };
         Ok(Mission {

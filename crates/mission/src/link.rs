@@ -22,6 +22,10 @@ pub enum Link {
 pub const ACCEPTED_LINKS: &str =
     "sim, udpin:HOST:PORT, udpout:HOST:PORT, tcp:HOST:PORT (tcpout:), tcpin:HOST:PORT or serial:DEVICE:BAUD";
 
+/// Longest link string accepted, in bytes (serial device paths under `/dev/serial/by-id/`
+/// run to about 100).
+pub const MAX_LINK_BYTES: usize = 256;
+
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 #[error("link `{input}`: {problem}; expected {ACCEPTED_LINKS}")]
 pub struct LinkError {
@@ -31,7 +35,13 @@ pub struct LinkError {
 
 impl Link {
     pub fn parse(s: &str) -> Result<Link, LinkError> {
-        let err = |problem: &str| LinkError { input: s.to_string(), problem: problem.to_string() };
+        let err = |problem: &str| LinkError { input: printable(s), problem: problem.to_string() };
+        if s.len() > MAX_LINK_BYTES {
+            return Err(err(&format!("{} bytes long, more than the {MAX_LINK_BYTES} accepted", s.len())));
+        }
+        if s.chars().any(char::is_control) {
+            return Err(err("it contains a control character"));
+        }
         if s == "sim" {
             return Ok(Link::Sim);
         }
@@ -69,6 +79,11 @@ impl Link {
     pub fn is_sim(&self) -> bool {
         matches!(self, Link::Sim)
     }
+}
+
+/// `s` with control characters escaped, cut to [`MAX_LINK_BYTES`] characters.
+fn printable(s: &str) -> String {
+    s.chars().take(MAX_LINK_BYTES).map(|c| if c.is_control() { c.escape_default().collect() } else { c.to_string() }).collect()
 }
 
 fn split_host_port(s: &str) -> Option<(&str, &str)> {
@@ -120,7 +135,8 @@ mod tests {
 
     #[test]
     fn bad_links_say_what_is_accepted() {
-        for s in ["", "udpin:14550", "udp:host:99999", "serial:/dev/ttyUSB0", "carrier-pigeon:1:2"] {
+        let long = format!("serial:/dev/{}:57600", "x".repeat(MAX_LINK_BYTES));
+        for s in ["", "udpin:14550", "udp:host:99999", "serial:/dev/ttyUSB0", "carrier-pigeon:1:2", "serial:/dev/tty\0S0:57600", "udpin:lo\ncalhost:1", &long] {
             let e = Link::parse(s).unwrap_err().to_string();
             assert!(e.contains("expected sim, udpin:HOST:PORT"), "{e}");
         }

@@ -3,7 +3,9 @@
 //! Field docs here are the reference for mission authors (see also `missions/*.yaml`).
 
 use bridging::{DiagonalMode, Point, TargetMotionSpec};
+use serde::de::{self, Deserializer, MapAccess, SeqAccess, Visitor};
 use serde::Deserialize;
+use std::fmt;
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -93,7 +95,7 @@ pub struct RawAgent {
     /// `sim` or a link address (see `swarm_mission::link`).
     pub link: String,
     /// Start ("base station") on the normalized map; also where RTL brings it back.
-    pub base: Point,
+    pub base: RawPoint,
     /// Flight altitude above the origin, metres.
     pub altitude_m: f64,
 }
@@ -104,15 +106,124 @@ pub struct RawTargets {
     /// Exactly two: T1 then T2.
     pub nodes: Vec<RawTargetNode>,
     /// How simulated targets move (`U_T`); default the paper's random walk.
-    #[serde(default = "default_motion")]
-    pub motion: TargetMotionSpec,
+    #[serde(default, deserialize_with = "motion_at_its_mapping")]
+    pub motion: RawMotion,
     /// Seed of the simulated targets' motion.
     #[serde(default)]
     pub seed: u64,
 }
 
-fn default_motion() -> TargetMotionSpec {
-    TargetMotionSpec::RandomWalk
+/// `targets.motion`: the mission's mirror of [`TargetMotionSpec`], written `{kind: ..}`.
+///
+/// A mirror rather than the task model's type because serde ignores unknown keys beside the
+/// tag of a variant without fields (`{kind: random-walk, sed: 5}` would pass): here every
+/// variant has named fields, so unknown keys are refused as everywhere else in the file.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum RawMotion {
+    /// The paper's seeded random walk (`target_separation` applies).
+    RandomWalk {},
+    /// Targets that stay put: at `positions`, or drawn as for the random walk.
+    Static {
+        #[serde(default)]
+        positions: Option<[RawPoint; 2]>,
+    },
+    /// Waypoint lists flown at one step per decision; `repeat` starts over at the end.
+    Scripted {
+        t1: Vec<RawPoint>,
+        t2: Vec<RawPoint>,
+        #[serde(default)]
+        repeat: bool,
+    },
+    /// T1 and T2 opposite on a circle, one revolution per `period_steps` decisions.
+    Orbit { centre: RawPoint, radius: f64, period_steps: usize },
+}
+
+/// Reads `targets.motion` through a YAML value inside the mapping's own visit, so that an
+/// error (an unknown key, a missing field) is positioned at the motion's mapping: the derived
+/// reader of a tagged enum reports its errors after serde_yaml has left the mapping, and they
+/// would point at the enclosing `targets` instead.
+fn motion_at_its_mapping<'de, D: Deserializer<'de>>(d: D) -> Result<RawMotion, D::Error> {
+    struct V;
+    impl<'de> Visitor<'de> for V {
+        type Value = RawMotion;
+        fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+            f.write_str("a target motion such as {kind: random-walk}")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<RawMotion, A::Error> {
+            let value = serde_yaml::Value::deserialize(de::value::MapAccessDeserializer::new(map))?;
+            RawMotion::deserialize(value).map_err(de::Error::custom)
+        }
+    }
+    d.deserialize_map(V)
+}
+
+impl Default for RawMotion {
+    fn default() -> Self {
+        RawMotion::RandomWalk {}
+    }
+}
+
+impl From<RawMotion> for TargetMotionSpec {
+    fn from(m: RawMotion) -> TargetMotionSpec {
+        let pts = |v: Vec<RawPoint>| v.into_iter().map(Point::from).collect();
+        match m {
+            RawMotion::RandomWalk {} => TargetMotionSpec::RandomWalk,
+            RawMotion::Static { positions } => TargetMotionSpec::Static { positions: positions.map(|[a, b]| [a.into(), b.into()]) },
+            RawMotion::Scripted { t1, t2, repeat } => TargetMotionSpec::Scripted { t1: pts(t1), t2: pts(t2), repeat },
+            RawMotion::Orbit { centre, radius, period_steps } => TargetMotionSpec::Orbit { centre: centre.into(), radius, period_steps },
+        }
+    }
+}
+
+/// A point of the normalized map as written: `[x, y]` or `{x: .., y: ..}`. Unlike the task
+/// model's own reader, any other key, or a list of other than two numbers, is refused.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RawPoint {
+    pub x: f64,
+    pub y: f64,
+}
+
+impl From<RawPoint> for Point {
+    fn from(p: RawPoint) -> Point {
+        Point::new(p.x, p.y)
+    }
+}
+
+impl<'de> Deserialize<'de> for RawPoint {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<RawPoint, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = RawPoint;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a point [x, y] or {x: .., y: ..}")
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<RawPoint, A::Error> {
+                let x = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(0, &self))?;
+                let y = seq.next_element()?.ok_or_else(|| de::Error::invalid_length(1, &self))?;
+                if seq.next_element::<de::IgnoredAny>()?.is_some() {
+                    return Err(de::Error::invalid_length(3, &self));
+                }
+                Ok(RawPoint { x, y })
+            }
+            fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<RawPoint, A::Error> {
+                let (mut x, mut y) = (None, None);
+                while let Some(k) = map.next_key::<String>()? {
+                    let slot = match k.as_str() {
+                        "x" => &mut x,
+                        "y" => &mut y,
+                        _ => return Err(de::Error::unknown_field(&k, &["x", "y"])),
+                    };
+                    if slot.is_some() {
+                        return Err(de::Error::custom(format_args!("duplicate field `{k}`")));
+                    }
+                    *slot = Some(map.next_value()?);
+                }
+                Ok(RawPoint { x: x.ok_or_else(|| de::Error::missing_field("x"))?, y: y.ok_or_else(|| de::Error::missing_field("y"))? })
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 #[derive(Debug, Clone, Deserialize)]
@@ -130,9 +241,9 @@ pub struct RawTargetNode {
 pub struct RawGeofence {
     /// Corners of the allowed box on the normalized map.
     #[serde(default = "zero_point")]
-    pub min: Point,
+    pub min: RawPoint,
     #[serde(default = "one_point")]
-    pub max: Point,
+    pub max: RawPoint,
     #[serde(default = "default_min_alt")]
     pub min_altitude_m: f64,
     pub max_altitude_m: f64,
@@ -141,11 +252,11 @@ pub struct RawGeofence {
     pub layer_separation_m: f64,
 }
 
-fn zero_point() -> Point {
-    Point::new(0.0, 0.0)
+fn zero_point() -> RawPoint {
+    RawPoint { x: 0.0, y: 0.0 }
 }
-fn one_point() -> Point {
-    Point::new(1.0, 1.0)
+fn one_point() -> RawPoint {
+    RawPoint { x: 1.0, y: 1.0 }
 }
 fn default_min_alt() -> f64 {
     5.0
