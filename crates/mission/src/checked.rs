@@ -133,6 +133,27 @@ pub struct Mission {
     pub end_action: EndAction,
     pub gcs_sysid: u8,
     pub gcs_compid: u8,
+    pub supervision: Supervision,
+}
+
+/// What the controller does when a vehicle stops doing what it was asked (mission
+/// `supervision:`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Supervision {
+    /// Take back an agent that a failsafe sent home during a link outage, if it is still
+    /// airborne when heard again.
+    pub resume_after_failsafe: bool,
+    /// The swarm ends (every vehicle gets its end action) below this many agents.
+    pub min_agents: usize,
+    /// Preflight refuses (instead of warning) when a vehicle's GCS failsafe would not see
+    /// this controller.
+    pub refuse_unseen_gcs: bool,
+}
+
+impl Default for Supervision {
+    fn default() -> Self {
+        Supervision { resume_after_failsafe: false, min_agents: 1, refuse_unseen_gcs: false }
+    }
 }
 
 impl Mission {
@@ -322,6 +343,24 @@ impl Mission {
         if raw.gcs.compid > 255 {
             return fail("gcs.compid", format!("{} is not in 0..=255", raw.gcs.compid));
         }
+        let sv = &raw.supervision;
+        let resume_after_failsafe = match sv.on_failsafe.to_ascii_lowercase().as_str() {
+            "release" => false,
+            "resume" => true,
+            other => return fail("supervision.on_failsafe", format!("`{other}` is not accepted; expected release or resume")),
+        };
+        if sv.min_agents < 1 || sv.min_agents > agents.len() {
+            return fail(
+                "supervision.min_agents",
+                format!("{} is not in 1..={} (the mission's agent count)", sv.min_agents, agents.len()),
+            );
+        }
+        let refuse_unseen_gcs = match sv.gcs_failsafe_check.to_ascii_lowercase().as_str() {
+            "warn" => false,
+            "refuse" => true,
+            other => return fail("supervision.gcs_failsafe_check", format!("`{other}` is not accepted; expected warn or refuse")),
+        };
+        let supervision = Supervision { resume_after_failsafe, min_agents: sv.min_agents, refuse_unseen_gcs };
         let name = raw.name.clone().unwrap_or_else(|| {
             file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_else(|| "mission".into())
         });
@@ -344,6 +383,7 @@ impl Mission {
             end_action,
             gcs_sysid: raw.gcs.sysid as u8,
             gcs_compid: raw.gcs.compid as u8,
+            supervision,
         })
     }
 

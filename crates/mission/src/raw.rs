@@ -29,6 +29,9 @@ pub struct RawMission {
     pub end_action: String,
     #[serde(default)]
     pub gcs: RawGcs,
+    /// How the controller supervises vehicles that stop doing what it asked.
+    #[serde(default)]
+    pub supervision: RawSupervision,
 }
 
 fn default_policy() -> String {
@@ -165,5 +168,28 @@ impl Default for RawGcs {
     fn default() -> Self {
         // MAVProxy's and QGroundControl's defaults.
         RawGcs { sysid: 255, compid: 190 }
+    }
+}
+
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct RawSupervision {
+    /// What to do with an agent that a failsafe took out of GUIDED while its link was down,
+    /// once it is heard again and still airborne: `release` (leave it to its failsafe, the
+    /// default) or `resume` (put it back in GUIDED and back to work). A pilot's mode change
+    /// while the link was up is never taken back, whatever this says.
+    pub on_failsafe: String,
+    /// Fewer agents than this in the swarm after the launch (or at any time during the
+    /// episode): every vehicle gets its end action. Default 1.
+    pub min_agents: usize,
+    /// When a vehicle's GCS failsafe would not see this controller (its `MAV_GCS_SYSID` /
+    /// `SYSID_MYGCS` is not `gcs.sysid` while `FS_GCS_ENABLE` is on): `warn` (default) or
+    /// `refuse` (preflight refuses to fly).
+    pub gcs_failsafe_check: String,
+}
+
+impl Default for RawSupervision {
+    fn default() -> Self {
+        RawSupervision { on_failsafe: "release".into(), min_agents: 1, gcs_failsafe_check: "warn".into() }
     }
 }
