@@ -53,7 +53,8 @@ pub struct FlightArgs {
     /// Fly even if some agents are missing or unhealthy at preflight.
     #[arg(long)]
     pub allow_missing: bool,
-    /// Seconds to wait for every vehicle to be present and healthy (default 30).
+    /// Seconds to wait for every vehicle to be present and ready: 3D fix, EKF, prearm checks
+    /// (default 120; ArduCopter refuses to arm for about 40 s after boot).
     #[arg(long, value_name = "SECS")]
     pub preflight_timeout: Option<f64>,
     /// Where to keep the record (default runs/MISSION-TIMESTAMP).
@@ -68,6 +69,10 @@ pub struct FlightArgs {
     /// MAVLink 2 signing key file (32 bytes or 64 hex digits): sign output, drop unsigned input.
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// Relay every vehicle's traffic to another ground station (MAVProxy, QGroundControl)
+    /// and its traffic back, as MAVProxy's `--out` does: `udp:HOST:PORT`. Repeatable.
+    #[arg(long = "forward", value_name = "ADDR")]
+    pub forwards: Vec<String>,
 }
 
 #[derive(Args, Debug)]
@@ -115,6 +120,7 @@ fn run_options(mission: PathBuf, f: FlightArgs) -> Result<crate::run::RunOptions
         json: f.json,
         signing_key: f.signing_key,
         preflight_timeout: secs(f.preflight_timeout, "preflight-timeout")?,
+        forwards: f.forwards.iter().map(|a| crate::run::parse_forward(a)).collect::<Result<_, _>>()?,
     })
 }
 

@@ -4,15 +4,23 @@
 //! frames to send from its own channel ([`LinkTx`]). A `udpin` socket may serve a whole
 //! swarm: it keeps a peer table keyed by system id (with the source address and the time it
 //! was last heard), so a command for sysid 7 goes to the address sysid 7 last spoke from, not
-//! to whoever spoke last. `udpout` sends to one fixed address; `tcp` connects out, `tcpin`
-//! accepts one connection at a time; `serial` opens a tty with tokio-serial. Each link is
-//! opened once however many vehicles use it. Links never panic on input: undecodable bytes
-//! are skipped by [`crate::mav::Decoder`].
+//! to whoever spoke last. A sysid's address moves only after the old address has been silent
+//! for [`PEER_MOVE_AFTER`]: a frame claiming a known vehicle from another address meanwhile
+//! is dropped and counted (`rejected_spoofed`), so nobody redirects a vehicle's commands by
+//! claiming its system id. `udpout` sends to one fixed address.
+//!
+//! Links heal: `tcp` reconnects and `serial` reopens with a backoff (0.5 s doubling to
+//! 8 s) when the connection drops (an autopilot reboot drops TCP clients); `tcpin` accepts a
+//! new client when the old one leaves (one client at a time, as a GCS link). Frames to send
+//! while a link is down or its queue is full are dropped and counted per link
+//! ([`LinkStats::dropped_outbound`]). Each link is opened once however many vehicles use it.
+//! Links never panic on input: undecodable bytes are skipped by [`crate::mav::Decoder`].
 
 use crate::mav::{Decoder, Inbound};
 use mavlink::SigningData;
 use std::collections::HashMap;
 use std::net::SocketAddr;
+use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::Arc;
 use std::time::Duration;
 use swarm_mission::Link;
@@ -42,19 +50,28 @@ pub struct LinkTx {
     pub id: usize,
     pub name: String,
     tx: mpsc::Sender<Outgoing>,
+    pub stats: Arc<LinkStats>,
 }
+
+/// Frames a link's outbound queue holds before it drops (and counts) new ones.
+pub const OUTBOUND_QUEUE: usize = 4096;
 
 impl LinkTx {
     /// An in-memory link: what is sent comes out of the returned receiver (for tests and
     /// for embedding the controller in another program).
     pub fn channel(id: usize, name: &str) -> (LinkTx, mpsc::Receiver<Outgoing>) {
-        let (tx, rx) = mpsc::channel(4096);
-        (LinkTx { id, name: name.to_string(), tx }, rx)
+        let (tx, rx) = mpsc::channel(OUTBOUND_QUEUE);
+        (LinkTx { id, name: name.to_string(), tx, stats: Arc::new(LinkStats::default()) }, rx)
     }
 
-    /// Queues `bytes` for `to` (or all peers); false if the link has closed.
+    /// Queues `bytes` for `to` (or all peers); false (and counted) if the queue is full or
+    /// the link has closed.
     pub fn send(&self, to: Option<u8>, bytes: Vec<u8>) -> bool {
-        self.tx.try_send(Outgoing { to, bytes }).is_ok()
+        let ok = self.tx.try_send(Outgoing { to, bytes }).is_ok();
+        if !ok {
+            self.stats.dropped_outbound.fetch_add(1, Relaxed);
+        }
+        ok
     }
 }
 
@@ -69,7 +86,13 @@ pub struct OpenError {
 /// Counters a link keeps, read at the end of a run.
 #[derive(Debug, Default)]
 pub struct LinkStats {
-    pub rejected_unsigned: std::sync::atomic::AtomicU64,
+    pub rejected_unsigned: AtomicU64,
+    /// Frames that claimed a known system id from another address (see [`PEER_MOVE_AFTER`]).
+    pub rejected_spoofed: AtomicU64,
+    /// Frames not sent: the queue was full or the link was down.
+    pub dropped_outbound: AtomicU64,
+    /// Times a `tcp`/`serial` link reconnected or a `tcpin` link accepted a new client.
+    pub reconnects: AtomicU64,
 }
 
 /// Opens `link` as link number `id`. Frames go to `events`; the returned [`LinkTx`] sends.
@@ -82,7 +105,8 @@ pub async fn open(
 ) -> Result<LinkTx, OpenError> {
     let name = link.to_string();
     let err = |reason: String| OpenError { link: name.clone(), reason };
-    let (tx, rx) = mpsc::channel::<Outgoing>(1024);
+    let (tx, rx) = mpsc::channel::<Outgoing>(OUTBOUND_QUEUE);
+    let out = LinkTx { id, name: name.clone(), tx, stats: stats.clone() };
     match link {
         Link::Sim => return Err(err("`sim` links are resolved by `swarmctl sim`; `fly` needs a real address".into())),
         Link::UdpIn { host, port } => {
@@ -100,32 +124,145 @@ pub async fn open(
             tokio::spawn(udp_task(id, sock, Some(remote), rx, events, signing, stats));
         }
         Link::TcpOut { host, port } => {
-            let stream = tokio::time::timeout(Duration::from_secs(5), TcpStream::connect(addr(host, *port)))
-                .await
-                .map_err(|_| err("connection timed out after 5 s".into()))?
-                .map_err(|e| err(e.to_string()))?;
-            let _ = stream.set_nodelay(true);
-            let (r, w) = stream.into_split();
-            tokio::spawn(stream_task(id, r, w, rx, events, signing, stats));
+            let target = addr(host, *port);
+            // The first connection must succeed (a typo'd address is an error, exit 5);
+            // later drops are healed by reconnecting.
+            let stream = connect_tcp(&target).await.map_err(err)?;
+            tokio::spawn(async move {
+                let mut rx = rx;
+                let mut stream = Some(stream);
+                let mut decoder = Decoder::new(signing);
+                loop {
+                    let s = match stream.take() {
+                        Some(s) => s,
+                        None => match reconnect(&mut rx, &stats, || connect_tcp(&target)).await {
+                            Some(s) => s,
+                            None => return,
+                        },
+                    };
+                    let (r, w) = s.into_split();
+                    if let Ended::Closed = stream_task(id, r, w, &mut rx, &events, &mut decoder, &stats).await {
+                        return;
+                    }
+                    tracing::warn!(link = %target, "TCP connection lost: reconnecting");
+                }
+            });
         }
         Link::TcpIn { host, port } => {
             let listener = TcpListener::bind(addr(host, *port)).await.map_err(|e| err(e.to_string()))?;
             tokio::spawn(async move {
-                // One client at a time, as a GCS link: the first to connect is served.
-                if let Ok((stream, _)) = listener.accept().await {
+                let mut rx = rx;
+                let mut decoder = Decoder::new(signing);
+                let mut first = true;
+                // One client at a time, as a GCS link; when it leaves, the next is accepted.
+                loop {
+                    let accepted = tokio::select! {
+                        a = listener.accept() => a,
+                        closed = drain_while_down(&mut rx, &stats) => { if closed { return; } continue; }
+                    };
+                    let Ok((stream, peer)) = accepted else { continue };
+                    if !first {
+                        stats.reconnects.fetch_add(1, Relaxed);
+                    }
+                    first = false;
+                    tracing::info!(%peer, "tcpin: client connected");
+                    let _ = stream.set_nodelay(true);
                     let (r, w) = stream.into_split();
-                    stream_task(id, r, w, rx, events, signing, stats).await;
+                    if let Ended::Closed = stream_task(id, r, w, &mut rx, &events, &mut decoder, &stats).await {
+                        return;
+                    }
+                    tracing::warn!(%peer, "tcpin: client left; waiting for the next");
                 }
             });
         }
         Link::Serial { device, baud } => {
-            use tokio_serial::SerialPortBuilderExt;
-            let port = tokio_serial::new(device, *baud).open_native_async().map_err(|e| err(e.to_string()))?;
-            let (r, w) = tokio::io::split(port);
-            tokio::spawn(stream_task(id, r, w, rx, events, signing, stats));
+            let open_port = {
+                let (device, baud) = (device.clone(), *baud);
+                move || {
+                    let (device, baud) = (device.clone(), baud);
+                    async move {
+                        use tokio_serial::SerialPortBuilderExt;
+                        tokio_serial::new(&device, baud).open_native_async().map_err(|e| e.to_string())
+                    }
+                }
+            };
+            let port = open_port().await.map_err(err)?;
+            let device = device.clone();
+            tokio::spawn(async move {
+                let mut rx = rx;
+                let mut port = Some(port);
+                let mut decoder = Decoder::new(signing);
+                loop {
+                    let p = match port.take() {
+                        Some(p) => p,
+                        None => match reconnect(&mut rx, &stats, &open_port).await {
+                            Some(p) => p,
+                            None => return,
+                        },
+                    };
+                    let (r, w) = tokio::io::split(p);
+                    if let Ended::Closed = stream_task(id, r, w, &mut rx, &events, &mut decoder, &stats).await {
+                        return;
+                    }
+                    tracing::warn!(device = %device, "serial port lost: reopening");
+                }
+            });
         }
     }
-    Ok(LinkTx { id, name, tx })
+    Ok(out)
+}
+
+async fn connect_tcp(target: &str) -> Result<TcpStream, String> {
+    let stream = tokio::time::timeout(Duration::from_secs(5), TcpStream::connect(target))
+        .await
+        .map_err(|_| "connection timed out after 5 s".to_string())?
+        .map_err(|e| e.to_string())?;
+    let _ = stream.set_nodelay(true);
+    Ok(stream)
+}
+
+/// Backoff between reconnection attempts.
+const BACKOFF_FIRST: Duration = Duration::from_millis(500);
+const BACKOFF_MAX: Duration = Duration::from_secs(8);
+
+/// Retries `connect` with a growing backoff until it succeeds; frames queued meanwhile are
+/// dropped and counted. `None` when the controller has closed the link.
+async fn reconnect<T, F, Fut>(rx: &mut mpsc::Receiver<Outgoing>, stats: &LinkStats, connect: F) -> Option<T>
+where
+    F: Fn() -> Fut,
+    Fut: std::future::Future<Output = Result<T, String>>,
+{
+    let mut wait = BACKOFF_FIRST;
+    loop {
+        let sleep = tokio::time::sleep(wait);
+        tokio::pin!(sleep);
+        loop {
+            tokio::select! {
+                _ = &mut sleep => break,
+                closed = drain_while_down(rx, stats) => if closed { return None; },
+            }
+        }
+        match connect().await {
+            Ok(t) => {
+                stats.reconnects.fetch_add(1, Relaxed);
+                return Some(t);
+            }
+            Err(e) => tracing::debug!("reconnect failed: {e}; next try in {:?}", (wait * 2).min(BACKOFF_MAX)),
+        }
+        wait = (wait * 2).min(BACKOFF_MAX);
+    }
+}
+
+/// Takes one outbound frame while the link is down (dropped and counted); true once the
+/// controller has closed the link.
+async fn drain_while_down(rx: &mut mpsc::Receiver<Outgoing>, stats: &LinkStats) -> bool {
+    match rx.recv().await {
+        Some(_) => {
+            stats.dropped_outbound.fetch_add(1, Relaxed);
+            false
+        }
+        None => true,
+    }
 }
 
 /// Serves an already bound UDP socket as a `udpin` link (used by `sim`, which must know the
@@ -138,9 +275,9 @@ pub fn attach_udp(
     events: mpsc::Sender<LinkEvent>,
     stats: Arc<LinkStats>,
 ) -> LinkTx {
-    let (tx, rx) = mpsc::channel::<Outgoing>(1024);
-    tokio::spawn(udp_task(id, sock, None, rx, events, signing, stats));
-    LinkTx { id, name, tx }
+    let (tx, rx) = mpsc::channel::<Outgoing>(OUTBOUND_QUEUE);
+    tokio::spawn(udp_task(id, sock, None, rx, events, signing, stats.clone()));
+    LinkTx { id, name, tx, stats }
 }
 
 fn addr(host: &str, port: u16) -> String {
@@ -152,7 +289,13 @@ fn addr(host: &str, port: u16) -> String {
 }
 
 /// How long a peer may stay silent before the table forgets its address.
-const PEER_EXPIRY: Duration = Duration::from_secs(60);
+pub const PEER_EXPIRY: Duration = Duration::from_secs(60);
+/// How long a vehicle's address must have been silent before a frame from another address
+/// may take its place in the peer table (a vehicle that really moved, e.g. after a reboot
+/// with a new source port, is heard again from the new address after this).
+pub const PEER_MOVE_AFTER: Duration = Duration::from_secs(3);
+/// The most system ids one socket's peer table holds (one network's sysid space).
+pub const MAX_PEERS: usize = 255;
 
 async fn udp_task(
     id: usize,
@@ -163,7 +306,6 @@ async fn udp_task(
     signing: Option<Arc<SigningData>>,
     stats: Arc<LinkStats>,
 ) {
-    use std::sync::atomic::Ordering::Relaxed;
     let mut decoder = Decoder::new(signing);
     let mut peers: HashMap<u8, (SocketAddr, Instant)> = HashMap::new();
     let mut buf = vec![0u8; 65_536];
@@ -177,8 +319,13 @@ async fn udp_task(
                 stats.rejected_unsigned.store(decoder.rejected_unsigned, Relaxed);
                 let now = Instant::now();
                 for f in frames.drain(..) {
-                    if let Ok(sysid) = u8::try_from(f.header.system_id) {
-                        peers.insert(sysid, (from, now));
+                    if fixed.is_none() {
+                        let Ok(sysid) = u8::try_from(f.header.system_id) else { continue };
+                        if !admit_peer(&mut peers, sysid, from, now) {
+                            stats.rejected_spoofed.fetch_add(1, Relaxed);
+                            tracing::debug!(sysid, %from, "frame claims a vehicle that speaks from another address: dropped");
+                            continue;
+                        }
                     }
                     if events.send(LinkEvent { link: id, at: now, inbound: f }).await.is_err() {
                         return;
@@ -191,7 +338,14 @@ async fn udp_task(
                 peers.retain(|_, (_, seen)| now.duration_since(*seen) < PEER_EXPIRY);
                 let targets: Vec<SocketAddr> = match (fixed, out.to) {
                     (Some(remote), _) => vec![remote],
-                    (None, Some(sysid)) => peers.get(&sysid).map(|p| vec![p.0]).unwrap_or_default(),
+                    (None, Some(sysid)) => match peers.get(&sysid) {
+                        Some(p) => vec![p.0],
+                        None => {
+                            // Not heard yet (or forgotten): nowhere to send it.
+                            stats.dropped_outbound.fetch_add(1, Relaxed);
+                            Vec::new()
+                        }
+                    },
                     (None, None) => {
                         let mut v: Vec<SocketAddr> = peers.values().map(|p| p.0).collect();
                         v.sort();
@@ -200,49 +354,123 @@ async fn udp_task(
                     }
                 };
                 for t in targets {
-                    let _ = sock.send_to(&out.bytes, t).await;
+                    if sock.send_to(&out.bytes, t).await.is_err() {
+                        stats.dropped_outbound.fetch_add(1, Relaxed);
+                    }
                 }
             }
         }
     }
 }
 
+/// The peer-table rule: a new sysid takes the address it speaks from (while the table has
+/// room); a known sysid keeps its address until that address has been silent for
+/// [`PEER_MOVE_AFTER`]. Returns whether the frame is admitted.
+pub fn admit_peer(peers: &mut HashMap<u8, (SocketAddr, Instant)>, sysid: u8, from: SocketAddr, now: Instant) -> bool {
+    match peers.get_mut(&sysid) {
+        Some((addr, seen)) if *addr == from => {
+            *seen = now;
+            true
+        }
+        Some((addr, seen)) => {
+            if now.duration_since(*seen) >= PEER_MOVE_AFTER {
+                tracing::warn!(sysid, old = %addr, new = %from, "vehicle heard from a new address after {:.1} s of silence: commands follow it", now.duration_since(*seen).as_secs_f64());
+                *addr = from;
+                *seen = now;
+                true
+            } else {
+                false
+            }
+        }
+        None => {
+            if peers.len() >= MAX_PEERS {
+                peers.retain(|_, (_, seen)| now.duration_since(*seen) < PEER_EXPIRY);
+                if peers.len() >= MAX_PEERS {
+                    return false;
+                }
+            }
+            peers.insert(sysid, (from, now));
+            true
+        }
+    }
+}
+
+/// Why a stream connection ended.
+enum Ended {
+    /// The connection dropped (EOF, error): the link may reconnect.
+    Dropped,
+    /// The controller closed the link (or stopped listening): the task ends.
+    Closed,
+}
+
 async fn stream_task<R, W>(
     id: usize,
     mut r: R,
     mut w: W,
-    mut rx: mpsc::Receiver<Outgoing>,
-    events: mpsc::Sender<LinkEvent>,
-    signing: Option<Arc<SigningData>>,
-    stats: Arc<LinkStats>,
-) where
-    R: AsyncRead + Unpin + Send + 'static,
-    W: AsyncWrite + Unpin + Send + 'static,
+    rx: &mut mpsc::Receiver<Outgoing>,
+    events: &mpsc::Sender<LinkEvent>,
+    decoder: &mut Decoder,
+    stats: &LinkStats,
+) -> Ended
+where
+    R: AsyncRead + Unpin,
+    W: AsyncWrite + Unpin,
 {
-    use std::sync::atomic::Ordering::Relaxed;
-    let mut decoder = Decoder::new(signing);
     let mut buf = vec![0u8; 8192];
     let mut frames = Vec::new();
     loop {
         tokio::select! {
             n = r.read(&mut buf) => {
-                let n = match n { Ok(0) | Err(_) => return, Ok(n) => n };
+                let n = match n { Ok(0) | Err(_) => return Ended::Dropped, Ok(n) => n };
                 frames.clear();
                 decoder.push(&buf[..n], true, &mut frames);
                 stats.rejected_unsigned.store(decoder.rejected_unsigned, Relaxed);
                 let now = Instant::now();
                 for f in frames.drain(..) {
                     if events.send(LinkEvent { link: id, at: now, inbound: f }).await.is_err() {
-                        return;
+                        return Ended::Closed;
                     }
                 }
             }
             out = rx.recv() => {
-                let Some(out) = out else { return };
+                let Some(out) = out else { return Ended::Closed };
                 if w.write_all(&out.bytes).await.is_err() {
-                    return;
+                    stats.dropped_outbound.fetch_add(1, Relaxed);
+                    return Ended::Dropped;
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[tokio::test(start_paused = true)]
+    async fn a_sysid_claimed_from_another_address_does_not_move_the_peer_until_the_owner_is_silent() {
+        let owner: SocketAddr = "127.0.0.1:5001".parse().unwrap();
+        let stranger: SocketAddr = "127.0.0.1:6666".parse().unwrap();
+        let mut peers = HashMap::new();
+        let t0 = Instant::now();
+        assert!(admit_peer(&mut peers, 1, owner, t0));
+        assert!(!admit_peer(&mut peers, 1, stranger, t0 + Duration::from_millis(100)));
+        assert!(admit_peer(&mut peers, 1, owner, t0 + Duration::from_secs(1)));
+        assert!(!admit_peer(&mut peers, 1, stranger, t0 + Duration::from_secs(3)), "the owner spoke 2 s ago");
+        assert_eq!(peers[&1].0, owner);
+        // The owner silent for the move limit: a vehicle that really moved is followed.
+        assert!(admit_peer(&mut peers, 1, stranger, t0 + Duration::from_secs(1) + PEER_MOVE_AFTER));
+        assert_eq!(peers[&1].0, stranger);
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn the_peer_table_is_bounded() {
+        let mut peers = HashMap::new();
+        let t0 = Instant::now();
+        for s in 0..=254u8 {
+            assert!(admit_peer(&mut peers, s, format!("127.0.0.1:{}", 1000 + s as u16).parse().unwrap(), t0));
+        }
+        assert_eq!(peers.len(), MAX_PEERS);
+        assert!(!admit_peer(&mut peers, 255, "127.0.0.1:9".parse().unwrap(), t0));
     }
 }

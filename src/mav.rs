@@ -258,6 +258,20 @@ pub const POSITION_ONLY: PositionTargetTypemask = PositionTargetTypemask::from_b
         | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE.bits(),
 );
 
+/// `PARAM_REQUEST_READ` of one parameter by name (index -1).
+pub fn param_request_read(target: u8, name: &str) -> MavMessage {
+    let mut id = [0u8; 16];
+    for (d, c) in id.iter_mut().zip(name.bytes()) {
+        *d = c;
+    }
+    MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: target,
+        target_component: 1,
+        param_id: id.into(),
+    })
+}
+
 /// The legacy stream request, for autopilots that refuse SET_MESSAGE_INTERVAL.
 pub fn request_data_stream(target: u8, stream: MavDataStream, rate_hz: u16) -> MavMessage {
     MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA {

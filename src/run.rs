@@ -37,6 +37,23 @@ pub struct RunOptions {
     pub json: bool,
     pub signing_key: Option<PathBuf>,
     pub preflight_timeout: Option<Duration>,
+    /// Ground stations to relay the vehicles' traffic to and from (`--forward`).
+    pub forwards: Vec<Link>,
+}
+
+/// Parses a `--forward` address as MAVProxy's `--out` does: `udp:HOST:PORT` (or
+/// `udpout:`) sends to a ground station there, `udpin:HOST:PORT` waits for one to speak
+/// first, `tcp:`/`tcpin:` as for vehicles.
+pub fn parse_forward(s: &str) -> Result<Link, String> {
+    let spec = match s.strip_prefix("udp:") {
+        Some(rest) => format!("udpout:{rest}"),
+        None => s.to_string(),
+    };
+    match Link::parse(&spec) {
+        Ok(Link::Sim) | Ok(Link::Serial { .. }) => Err(format!("--forward {s}: expected udp:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT or tcpin:HOST:PORT")),
+        Ok(l) => Ok(l),
+        Err(e) => Err(format!("--forward {s}: {e}")),
+    }
 }
 
 /// `sim`-only options.
@@ -152,7 +169,6 @@ async fn run_async(
     let signing = key.as_ref().map(|k| mav::signing_data(k, 0));
     let (events_tx, events_rx) = tokio::sync::mpsc::channel(8192);
     let mut links: Vec<LinkTx> = Vec::new();
-    let mut stats: Vec<Arc<LinkStats>> = Vec::new();
     let mut by_name: HashMap<String, usize> = HashMap::new();
 
     // 2. In `sim`, the shared loopback socket every simulated vehicle sends to, then the SITL.
@@ -193,7 +209,6 @@ async fn run_async(
         };
         let st = Arc::new(LinkStats::default());
         links.push(link::attach_udp(0, format!("udpin:{local}"), sock, signing.clone(), events_tx.clone(), st.clone()));
-        stats.push(st);
         by_name.insert("sim".into(), 0);
         sitl_handle = Some(sitl.spawn());
     }
@@ -212,12 +227,26 @@ async fn run_async(
         match link::open(id, l, signing.clone(), events_tx.clone(), st.clone()).await {
             Ok(tx) => {
                 links.push(tx);
-                stats.push(st);
                 by_name.insert(l.to_string(), id);
                 resolved.push(id);
             }
             Err(e) => {
                 eprintln!("swarmctl: {e}");
+                if let Some(h) = sitl_handle {
+                    let _ = h.shutdown();
+                }
+                return EXIT_LINK;
+            }
+        }
+    }
+    // 3b. Ground stations beside it (`--forward`), after the vehicles' links.
+    let mut forwards = Vec::new();
+    for (k, l) in opts.forwards.iter().enumerate() {
+        let id = links.len() + k;
+        match link::open(id, l, None, events_tx.clone(), Arc::new(LinkStats::default())).await {
+            Ok(tx) => forwards.push(tx),
+            Err(e) => {
+                eprintln!("swarmctl: --forward: {e}");
                 if let Some(h) = sitl_handle {
                     let _ = h.shutdown();
                 }
@@ -245,8 +274,32 @@ async fn run_async(
         .ok()
         .map(|f| Box::new(std::io::BufWriter::new(f)) as Box<dyn std::io::Write + Send>);
 
-    let bar = indicatif::ProgressBar::with_draw_target(None, if opts.quiet || opts.json { indicatif::ProgressDrawTarget::hidden() } else { indicatif::ProgressDrawTarget::stderr() });
+    // On a terminal, a live status line; elsewhere (a file, a pipe, CI) a plain line every
+    // 10 s and at every stage change, as cargo and pip print.
+    use std::io::IsTerminal;
+    let tty = std::io::stderr().is_terminal();
+    let show = !(opts.quiet || opts.json);
+    let bar = indicatif::ProgressBar::with_draw_target(None, if show && tty { indicatif::ProgressDrawTarget::stderr() } else { indicatif::ProgressDrawTarget::hidden() });
     let status_bar = bar.clone();
+    let mut last_plain: Option<(std::time::Instant, String)> = None;
+    let status: flight::StatusSink = Box::new(move |line: &str| {
+        if tty {
+            status_bar.set_message(line.to_string());
+            return;
+        }
+        if !show {
+            return;
+        }
+        let stage = line.split(" |").next().unwrap_or("").to_string();
+        let due = match &last_plain {
+            None => true,
+            Some((at, st)) => at.elapsed() >= Duration::from_secs(10) || *st != stage,
+        };
+        if due {
+            eprintln!("swarmctl: {line}");
+            last_plain = Some((std::time::Instant::now(), stage));
+        }
+    });
     let mut timing = Timing::default();
     if let Some(p) = opts.preflight_timeout {
         timing.preflight_timeout = p;
@@ -256,7 +309,7 @@ async fn run_async(
         agent_links: resolved[..n].to_vec(),
         target_links: [resolved[n], resolved[n + 1]],
         links,
-        link_stats: stats,
+        forwards,
         policy,
         fallback,
         time_scale,
@@ -266,7 +319,7 @@ async fn run_async(
         signing,
         tlog,
         decisions,
-        status: Some(Box::new(move |line: &str| status_bar.set_message(line.to_string()))),
+        status: Some(status),
     };
     bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"));
     bar.enable_steady_tick(Duration::from_millis(200));
@@ -319,12 +372,33 @@ async fn run_async(
     if report.interrupted {
         return EXIT_INTERRUPTED;
     }
+    if let Some(why) = &report.failure {
+        eprintln!("swarmctl: the run failed: {why}");
+        return EXIT_RUNTIME;
+    }
     EXIT_OK
 }
 
+/// `runs/MISSION-YYYYMMDD-HHMMSSZ` (UTC): sorts by time and reads as a date.
 fn default_run_dir(name: &str) -> PathBuf {
-    let stamp = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
-    Path::new("runs").join(format!("{name}-{stamp}"))
+    let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
+    Path::new("runs").join(format!("{name}-{}", utc_stamp(secs)))
+}
+
+/// Unix seconds as `YYYYMMDD-HHMMSSZ` (the civil-from-days algorithm of H. Hinnant).
+fn utc_stamp(secs: u64) -> String {
+    let days = (secs / 86_400) as i64;
+    let rem = secs % 86_400;
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + if m <= 2 { 1 } else { 0 };
+    format!("{y:04}{m:02}{d:02}-{:02}{:02}{:02}Z", rem / 3600, rem % 3600 / 60, rem % 60)
 }
 
 /// The pure-model coverage of the same policy on the same scenario (the sim-to-eval gap).
@@ -374,17 +448,38 @@ fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {
     if r.rejected_unsigned > 0 {
         println!("unsigned or badly signed frames dropped: {}", r.rejected_unsigned);
     }
-    println!("{:<8} {:<9} {:<10} {:>6} {:>7}  events", "sysid", "role", "final", "cmds", "retries");
+    if let Some(why) = &r.failure {
+        println!("FAILED: {why}");
+    }
+    println!("{:<8} {:<10} {:<14} {:>6} {:>7} {:>9}  events", "sysid", "role", "final", "cmds", "retries", "relaying");
     for v in &r.vehicles {
+        let events = if v.events.is_empty() { "-".to_string() } else { v.events.join("; ") };
+        let relaying = if v.role.starts_with("agent") { format!("{}/{}", v.relaying_decisions, r.decisions) } else { "-".into() };
         println!(
-            "{:<8} {:<9} {:<10} {:>6} {:>7}  {}",
-            v.sysid,
-            v.role,
-            format!("{:?}", v.final_phase).to_lowercase(),
-            v.commands_sent,
-            v.retries,
-            v.events.join("; ")
+            "{:<8} {:<10} {:<14} {:>6} {:>7} {:>9}  {}",
+            v.sysid, v.role, v.final_phase.name(), v.commands_sent, v.retries, relaying, events
         );
     }
     println!("run directory: {}", dir.display());
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn run_directories_are_named_by_utc_date_and_time() {
+        assert_eq!(utc_stamp(0), "19700101-000000Z");
+        assert_eq!(utc_stamp(951_782_400), "20000229-000000Z");
+        assert_eq!(utc_stamp(1_797_234_373), "20261214-074613Z");
+    }
+
+    #[test]
+    fn forward_addresses_follow_mavproxy_out() {
+        assert!(matches!(parse_forward("udp:127.0.0.1:14550"), Ok(Link::UdpOut { port: 14550, .. })));
+        assert!(matches!(parse_forward("udpin:0.0.0.0:14551"), Ok(Link::UdpIn { port: 14551, .. })));
+        let e = parse_forward("serial:/dev/ttyUSB0:57600").unwrap_err();
+        assert!(e.contains("expected udp:HOST:PORT"), "{e}");
+        assert!(parse_forward("udp:nowhere").is_err());
+    }
 }

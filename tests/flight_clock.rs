@@ -14,21 +14,38 @@ use mavlink::MavHeader;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use swarm_mission::Mission;
-use swarmctl::flight::{self, FlightConfig, FlightReport, Phase, Timing};
-use swarmctl::link::{LinkEvent, LinkStats, LinkTx, Outgoing};
+use swarmctl::flight::{self, FlightConfig, FlightReport, Phase, Release, Timing};
+use swarmctl::link::{LinkEvent, LinkTx, Outgoing};
 use swarmctl::mav::{Decoder, Encoder, Inbound};
 use swarmctl::tlog::Tlog;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
-/// What a scripted vehicle saw and how it misbehaves.
+/// What a scripted vehicle saw and how it misbehaves (times are mission seconds).
 #[derive(Default)]
 struct Script {
     /// Drop the first N COMMAND_ACKs.
     drop_acks: usize,
     /// Go silent between these mission times (seconds since start).
     silent: Option<(f64, f64)>,
+    /// Go silent for good once this command arrives.
+    silent_after: Option<MavCmd>,
+    /// SYS_STATUS reports the prearm checks failing until then.
+    prearm_ok_after: f64,
+    /// ARM answered MAV_RESULT_FAILED, with an `Arm:` STATUSTEXT, until then.
+    arm_refused_until: f64,
+    /// Mode changes are ACCEPTED but never happen.
+    ignore_mode_changes: bool,
+    /// At this time the vehicle changes mode by itself (a pilot's switch, a failsafe),
+    /// announcing it with the STATUSTEXT if one is given.
+    mode_switch: Option<(f64, u32, Option<&'static str>)>,
+    /// From this time on only HEARTBEATs go out, until the streams are asked for again.
+    telemetry_stops: Option<f64>,
+    /// PARAM_VALUEs it answers with.
+    params: Vec<(&'static str, f32)>,
     seen_commands: Vec<(MavCmd, u8, f32)>,
+    /// When each command was seen (mission seconds).
+    seen_at: Vec<f64>,
 }
 
 struct Sim {
@@ -40,6 +57,8 @@ struct Sim {
     armed: bool,
     target_alt: f64,
     is_target: bool,
+    switched: bool,
+    streaming: bool,
 }
 
 fn msg(sim: &Sim, m: MavMessage, enc: &mut Encoder) -> Inbound {
@@ -47,48 +66,88 @@ fn msg(sim: &Sim, m: MavMessage, enc: &mut Encoder) -> Inbound {
     Inbound { header: MavHeader { system_id: sim.sysid as u32, component_id: 1, sequence: 0 }, message: m, raw }
 }
 
+fn text(s: &str) -> MavMessage {
+    MavMessage::STATUSTEXT(STATUSTEXT_DATA { severity: MavSeverity::MAV_SEVERITY_CRITICAL, text: s.into(), ..Default::default() })
+}
+
 async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, events: mpsc::Sender<LinkEvent>, script: Arc<Mutex<Script>>, start: Instant) {
     let mut enc = Encoder::new(sim.sysid, 1, None);
     let mut dec = Decoder::new(None);
     let mut tick = tokio::time::interval(Duration::from_millis(100));
+    let mut gone = false;
+    sim.streaming = true;
     loop {
         tokio::select! {
             out = rx.recv() => {
                 let Some(out) = out else { return };
                 if out.to.is_some() && out.to != Some(sim.sysid) { continue; }
                 let t = start.elapsed().as_secs_f64();
-                if script.lock().unwrap().silent.is_some_and(|(a, b)| t >= a && t < b) { continue; }
+                if gone || script.lock().unwrap().silent.is_some_and(|(a, b)| t >= a && t < b) { continue; }
                 let mut frames = Vec::new();
                 dec.push(&out.bytes, false, &mut frames);
                 for f in frames {
-                    let MavMessage::COMMAND_LONG(c) = f.message else { continue };
-                    if c.target_system != sim.sysid { continue; }
-                    match c.command {
-                        MavCmd::MAV_CMD_DO_SET_MODE => sim.mode = c.param2 as u32,
-                        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => sim.armed = c.param1 == 1.0,
-                        MavCmd::MAV_CMD_NAV_TAKEOFF => sim.target_alt = c.param7 as f64,
-                        _ => {}
-                    }
-                    let answer = {
-                        let mut s = script.lock().unwrap();
-                        s.seen_commands.push((c.command, c.confirmation, c.param2));
-                        if s.drop_acks > 0 && c.command != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL {
-                            s.drop_acks -= 1;
-                            false
-                        } else {
-                            true
+                    let mut replies = Vec::new();
+                    if let MavMessage::PARAM_REQUEST_READ(r) = &f.message {
+                        let name: String = r.param_id.iter().take_while(|&&c| c != 0).map(|&c| c as char).collect();
+                        if let Some((_, v)) = script.lock().unwrap().params.iter().find(|(n, _)| *n == name) {
+                            replies.push(MavMessage::PARAM_VALUE(PARAM_VALUE_DATA { param_value: *v, param_id: r.param_id, ..Default::default() }));
                         }
-                    };
-                    if !answer {
-                        continue;
                     }
-                    let ack = MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command: c.command, result: MavResult::MAV_RESULT_ACCEPTED, ..Default::default() });
-                    let _ = events.send(LinkEvent { link, at: Instant::now(), inbound: msg(&sim, ack, &mut enc) }).await;
+                    if let MavMessage::COMMAND_LONG(c) = &f.message {
+                        if c.target_system != sim.sysid { continue; }
+                        let mut result = MavResult::MAV_RESULT_ACCEPTED;
+                        let answer = {
+                            let mut s = script.lock().unwrap();
+                            s.seen_commands.push((c.command, c.confirmation, c.param2));
+                            s.seen_at.push(t);
+                            match c.command {
+                                MavCmd::MAV_CMD_DO_SET_MODE if !s.ignore_mode_changes => sim.mode = c.param2 as u32,
+                                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 1.0 && t < s.arm_refused_until => {
+                                    result = MavResult::MAV_RESULT_FAILED;
+                                    replies.push(text("Arm: AHRS: waiting for home"));
+                                }
+                                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => sim.armed = c.param1 == 1.0,
+                                MavCmd::MAV_CMD_NAV_TAKEOFF => sim.target_alt = c.param7 as f64,
+                                MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => sim.streaming = true,
+                                _ => {}
+                            }
+                            if s.silent_after == Some(c.command) {
+                                gone = true;
+                            }
+                            if s.drop_acks > 0 && c.command != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL {
+                                s.drop_acks -= 1;
+                                false
+                            } else {
+                                !gone
+                            }
+                        };
+                        if answer {
+                            replies.push(MavMessage::COMMAND_ACK(COMMAND_ACK_DATA { command: c.command, result, target_system: 255, target_component: 190, ..Default::default() }));
+                        }
+                    }
+                    for m in replies {
+                        let _ = events.send(LinkEvent { link, at: Instant::now(), inbound: msg(&sim, m, &mut enc) }).await;
+                    }
                 }
             }
             _ = tick.tick() => {
                 let t = start.elapsed().as_secs_f64();
-                if script.lock().unwrap().silent.is_some_and(|(a, b)| t >= a && t < b) { continue; }
+                if gone || script.lock().unwrap().silent.is_some_and(|(a, b)| t >= a && t < b) { continue; }
+                let mut extra = Vec::new();
+                let (prearm_ok, stops) = {
+                    let s = script.lock().unwrap();
+                    if let Some((at, mode, why)) = s.mode_switch {
+                        if t >= at && !sim.switched {
+                            sim.switched = true;
+                            sim.mode = mode;
+                            if let Some(w) = why { extra.push(text(w)); }
+                        }
+                    }
+                    (t >= s.prearm_ok_after, s.telemetry_stops)
+                };
+                if let Some(at) = stops {
+                    if t >= at && t < at + 0.1 { sim.streaming = false; }
+                }
                 // Climb or descend at 5 m/s.
                 if sim.mode == 6 || sim.mode == 9 { sim.target_alt = 0.0; }
                 let d = (sim.target_alt - sim.rel_alt).clamp(-0.5, 0.5);
@@ -97,11 +156,24 @@ async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, ev
                 let base = if sim.armed { MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED | MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED } else { MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED };
                 let mavtype = if sim.is_target { MavType::MAV_TYPE_GROUND_ROVER } else { MavType::MAV_TYPE_QUADROTOR };
                 let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA { custom_mode: sim.mode, mavtype, autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, base_mode: base, system_status: MavState::MAV_STATE_ACTIVE, mavlink_version: 3 });
-                let gps = MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA { fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX, satellites_visible: 12, ..Default::default() });
-                let pos = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { lat: (sim.lat * 1e7) as i32, lon: (sim.lon * 1e7) as i32, alt: 584_000 + (sim.rel_alt * 1000.0) as i32, relative_alt: (sim.rel_alt * 1000.0) as i32, ..Default::default() });
-                let landed = if sim.rel_alt < 0.1 { MavLandedState::MAV_LANDED_STATE_ON_GROUND } else { MavLandedState::MAV_LANDED_STATE_IN_AIR };
-                let ext = MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA { landed_state: landed, ..Default::default() });
-                for m in [hb, gps, pos, ext] {
+                let mut out = vec![hb];
+                if sim.streaming {
+                    let gps = MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA { fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX, satellites_visible: 12, ..Default::default() });
+                    let pos = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { time_boot_ms: (t * 1000.0) as u32 + 60_000, lat: (sim.lat * 1e7) as i32, lon: (sim.lon * 1e7) as i32, alt: 584_000 + (sim.rel_alt * 1000.0) as i32, relative_alt: (sim.rel_alt * 1000.0) as i32, ..Default::default() });
+                    let landed = if sim.rel_alt < 0.1 { MavLandedState::MAV_LANDED_STATE_ON_GROUND } else { MavLandedState::MAV_LANDED_STATE_IN_AIR };
+                    let ext = MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA { landed_state: landed, ..Default::default() });
+                    let bit = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+                    let sys = MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+                        onboard_control_sensors_present: bit,
+                        onboard_control_sensors_enabled: bit,
+                        onboard_control_sensors_health: if prearm_ok { bit } else { MavSysStatusSensor::empty() },
+                        ..Default::default()
+                    });
+                    out.extend([gps, pos, ext]);
+                    if !sim.is_target { out.push(sys); }
+                }
+                out.extend(extra);
+                for m in out {
                     if events.send(LinkEvent { link, at: Instant::now(), inbound: msg(&sim, m, &mut enc) }).await.is_err() { return; }
                 }
             }
@@ -116,7 +188,13 @@ fn mission() -> Mission {
 
 /// Flies the 3-agent mission against scripted vehicles; `shutdown_after` interrupts it.
 async fn fly_scripted(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Option<Duration>) -> FlightReport {
-    let m = mission();
+    fly_scripted_with(scripts, shutdown_after, |_| {}).await
+}
+
+/// As [`fly_scripted`], with the mission edited first.
+async fn fly_scripted_with(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Option<Duration>, edit: impl FnOnce(&mut Mission)) -> FlightReport {
+    let mut m = mission();
+    edit(&mut m);
     let (events_tx, events_rx) = mpsc::channel(4096);
     let start = Instant::now();
     let mut links: Vec<LinkTx> = Vec::new();
@@ -127,15 +205,15 @@ async fn fly_scripted(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Option<D
         links.push(tx);
         let p = if is_target { bridging::Point::new(0.3 + 0.4 * idx as f64, 0.5) } else { m.agents[idx].base };
         let g = m.frame.map_to_geo(p, 0.0);
-        let sim = Sim { sysid, lat: g.lat, lon: g.lon, rel_alt: 0.0, mode: if is_target { 10 } else { 0 }, armed: false, target_alt: 0.0, is_target };
+        let sim = Sim { sysid, lat: g.lat, lon: g.lon, rel_alt: 0.0, mode: if is_target { 10 } else { 0 }, armed: false, target_alt: 0.0, is_target, switched: false, streaming: true };
         tokio::spawn(vehicle(sim, n, rx, events_tx.clone(), scripts[n].clone(), start));
     }
     drop(events_tx);
     let cfg = FlightConfig {
         agent_links: vec![0, 1, 2],
         target_links: [3, 4],
-        link_stats: (0..5).map(|_| Arc::new(LinkStats::default())).collect(),
         links,
+        forwards: Vec::new(),
         policy: Box::new(Hold),
         fallback: None,
         time_scale: 1.0,
@@ -173,6 +251,7 @@ async fn a_lost_ack_is_retried_with_the_confirmation_incremented() {
     assert_eq!((modes[0].1, modes[1].1), (0, 1), "the retry carries confirmation 1");
     assert_eq!(report.vehicles[0].retries, 1);
     assert!(report.vehicles.iter().take(3).all(|v| v.final_phase == Phase::Landed));
+    assert_eq!(report.failure, None);
 }
 
 #[tokio::test(start_paused = true)]
@@ -215,4 +294,190 @@ async fn a_vehicle_that_never_answers_fails_preflight_and_the_others_get_the_end
     let seen = s[0].lock().unwrap().seen_commands.clone();
     assert!(!seen.iter().any(|c| c.0 == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM), "nothing armed: {seen:?}");
     assert!(seen.iter().any(|c| c.0 == MavCmd::MAV_CMD_DO_SET_MODE && c.2 == 6.0), "end action sent anyway");
+}
+
+/// Flies the scripted mission to its end (with a generous limit on the paused clock).
+async fn fly_to_end(s: &[Arc<Mutex<Script>>]) -> FlightReport {
+    tokio::time::timeout(Duration::from_secs(2000), fly_scripted(s.to_vec(), None)).await.expect("flight ends")
+}
+
+fn commands_after(s: &Arc<Mutex<Script>>, t: f64) -> Vec<(MavCmd, u8, f32)> {
+    let s = s.lock().unwrap();
+    s.seen_commands.iter().zip(&s.seen_at).filter(|(_, &at)| at >= t).map(|(c, _)| *c).collect()
+}
+
+#[tokio::test(start_paused = true)]
+async fn arming_refused_while_the_autopilot_boots_is_asked_again_until_it_arms() {
+    let s = scripts();
+    for sc in s.iter().take(3) {
+        sc.lock().unwrap().arm_refused_until = 20.0;
+    }
+    let report = fly_to_end(&s).await;
+    assert_eq!(report.end_reason, "episode complete", "{report:?}");
+    assert_eq!(report.failure, None);
+    let arms = s[0].lock().unwrap().seen_commands.iter().filter(|c| c.0 == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM).count();
+    assert!(arms >= 5, "ARM asked {arms} times in 20 s of refusals");
+    assert!(report.vehicles.iter().take(3).all(|v| v.final_phase == Phase::Landed && v.relaying_decisions == 6), "{:?}", report.vehicles);
+}
+
+#[tokio::test(start_paused = true)]
+async fn preflight_waits_for_the_prearm_checks_before_arming() {
+    let s = scripts();
+    s[1].lock().unwrap().prearm_ok_after = 30.0;
+    let report = fly_to_end(&s).await;
+    assert_eq!(report.end_reason, "episode complete");
+    let first_arm = {
+        let sc = s[1].lock().unwrap();
+        sc.seen_commands.iter().zip(&sc.seen_at).find(|(c, _)| c.0 == MavCmd::MAV_CMD_COMPONENT_ARM_DISARM).map(|(_, t)| *t)
+    };
+    assert!(first_arm.is_some_and(|t| t >= 30.0), "armed at {first_arm:?}, before its prearm checks passed");
+}
+
+#[tokio::test(start_paused = true)]
+async fn arming_refused_past_its_limit_drops_the_agent_and_names_the_last_prearm_text() {
+    let s = scripts();
+    s[0].lock().unwrap().arm_refused_until = 1e9;
+    let report = fly_to_end(&s).await;
+    assert_eq!(report.end_reason, "episode complete");
+    let v = &report.vehicles[0];
+    let events = v.events.join("; ");
+    assert!(events.contains("arming refused for 60 s") && events.contains("Arm: AHRS: waiting for home"), "{events}");
+    assert!(v.left_swarm.as_deref().unwrap_or("").contains("could not launch"), "{v:?}");
+    assert!(v.statustexts.iter().any(|t| t.text == "Arm: AHRS: waiting for home"));
+    assert_eq!(v.relaying_decisions, 0);
+    assert!(report.vehicles[1].relaying_decisions == 6 && report.vehicles[2].relaying_decisions == 6);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_mode_change_accepted_but_never_shown_fails_the_launch_within_its_limit() {
+    let s = scripts();
+    s[2].lock().unwrap().ignore_mode_changes = true;
+    let report = fly_to_end(&s).await;
+    assert_eq!(report.end_reason, "episode complete");
+    let events = report.vehicles[2].events.join("; ");
+    assert!(events.contains("GUIDED not shown in its HEARTBEAT within 15 s"), "{events}");
+    // It never armed, so nothing to land: the run is not a failure.
+    assert_eq!(report.failure, None, "{:?}", report.unconfirmed_landings);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_vehicle_silent_during_launch_is_dropped_and_its_landing_reported_unconfirmed() {
+    let s = scripts();
+    s[1].lock().unwrap().silent_after = Some(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM);
+    let report = fly_to_end(&s).await;
+    assert_eq!(report.decisions, 6, "the others flew the episode");
+    let events = report.vehicles[1].events.join("; ");
+    assert!(events.contains("no COMMAND_ACK after 6 tries"), "{events}");
+    assert_eq!(report.vehicles[1].final_phase, Phase::Ending);
+    assert_eq!(report.unconfirmed_landings.len(), 1, "{:?}", report.unconfirmed_landings);
+    assert!(report.failure.as_deref().unwrap_or("").contains("no confirmed landing"), "{:?}", report.failure);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_pilots_mode_change_takes_the_agent_out_of_the_graph_and_is_never_fought() {
+    let s = scripts();
+    s[1].lock().unwrap().mode_switch = Some((12.0, 5, None)); // LOITER, link up, no failsafe text
+    let report = fly_to_end(&s).await;
+    let v = &report.vehicles[1];
+    assert!(matches!(v.final_phase, Phase::Released(Release::PilotOverride { mode: 5 })), "{:?}", v.final_phase);
+    assert!(v.relaying_decisions < 6, "still counted as a relay: {}", v.relaying_decisions);
+    let after = commands_after(&s[1], 12.5);
+    assert!(after.iter().all(|c| c.0 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL), "commanded after the pilot took it: {after:?}");
+    // Not a failure of the run: the pilot holds it.
+    assert_eq!(report.failure, None);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_failsafe_announced_by_statustext_is_a_failsafe_not_a_pilot() {
+    let s = scripts();
+    s[0].lock().unwrap().mode_switch = Some((12.0, 6, Some("Battery 1 is low 10.50V used 4200 mAh")));
+    let report = fly_to_end(&s).await;
+    let v = &report.vehicles[0];
+    let left = v.left_swarm.clone().unwrap_or_default();
+    assert!(left.contains("failsafe") && left.contains("Battery 1 is low"), "{left}");
+    // RTL'd home by its failsafe, confirmed on the ground, never commanded again.
+    assert_eq!(v.final_phase, Phase::Landed);
+    assert!(commands_after(&s[0], 12.5).iter().all(|c| c.0 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL));
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_gcs_failsafe_during_an_outage_is_left_alone_by_default() {
+    let s = scripts();
+    {
+        let mut sc = s[1].lock().unwrap();
+        sc.silent = Some((14.0, 22.0));
+        sc.mode_switch = Some((17.0, 6, None)); // RTL while nobody hears it
+    }
+    let report = fly_to_end(&s).await;
+    let v = &report.vehicles[1];
+    assert!(v.left_swarm.as_deref().unwrap_or("").contains("after a link outage"), "{v:?}");
+    assert_eq!(v.final_phase, Phase::Landed);
+    assert!(!commands_after(&s[1], 22.0).iter().any(|c| c.0 == MavCmd::MAV_CMD_DO_SET_MODE && c.2 == 4.0), "taken back without supervision.on_failsafe: resume");
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_gcs_failsafe_during_an_outage_is_resumed_when_the_mission_says_so() {
+    let s = scripts();
+    {
+        let mut sc = s[1].lock().unwrap();
+        sc.silent = Some((14.0, 18.0));
+        sc.mode_switch = Some((15.0, 5, None)); // LOITER (it holds in the air) while unheard
+    }
+    let report = tokio::time::timeout(Duration::from_secs(2000), fly_scripted_with(s.clone(), None, |m| m.supervision.resume_after_failsafe = true))
+        .await
+        .expect("flight ends");
+    let v = &report.vehicles[1];
+    let events = v.events.join("; ");
+    assert!(events.contains("taken back") && events.contains("back in GUIDED"), "{events}");
+    assert!(commands_after(&s[1], 18.0).iter().any(|c| c.0 == MavCmd::MAV_CMD_DO_SET_MODE && c.2 == 4.0));
+    assert!(v.rejoins >= 1);
+    assert_eq!(v.final_phase, Phase::Landed);
+}
+
+#[tokio::test(start_paused = true)]
+async fn telemetry_that_stops_while_heartbeats_go_on_is_asked_for_again() {
+    let s = scripts();
+    s[2].lock().unwrap().telemetry_stops = Some(12.0);
+    let report = fly_to_end(&s).await;
+    let events = report.vehicles[2].events.join("; ");
+    assert!(events.contains("streams asked for again"), "{events}");
+    let asked = commands_after(&s[2], 12.0).iter().filter(|c| c.0 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL).count();
+    assert!(asked > 0);
+    assert_eq!(report.vehicles[2].final_phase, Phase::Landed);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_run_in_which_no_agent_reaches_the_swarm_is_a_failure() {
+    let s = scripts();
+    for sc in s.iter().take(3) {
+        sc.lock().unwrap().ignore_mode_changes = true;
+    }
+    let report = fly_to_end(&s).await;
+    assert_eq!(report.end_reason, "no agent reached the swarm");
+    assert!(report.failure.is_some());
+    assert_eq!(report.decisions, 0);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_vehicle_whose_gcs_failsafe_would_not_see_this_controller_is_refused_when_the_mission_says_so() {
+    let s = scripts();
+    for sc in s.iter().take(3) {
+        sc.lock().unwrap().params = vec![("FS_GCS_ENABLE", 1.0), ("MAV_GCS_SYSID", 255.0)];
+    }
+    s[0].lock().unwrap().params = vec![("FS_GCS_ENABLE", 1.0), ("MAV_GCS_SYSID", 254.0)];
+    let report = tokio::time::timeout(Duration::from_secs(2000), fly_scripted_with(s.clone(), None, |m| m.supervision.refuse_unseen_gcs = true))
+        .await
+        .expect("flight ends");
+    let why = report.preflight_error.clone().expect("refused");
+    assert!(why.contains("sysid 1") && why.contains("is 254"), "{why}");
+    // With the default (warn) it flies, and says so in the vehicle's events.
+    let s2 = scripts();
+    for sc in s2.iter().take(3) {
+        sc.lock().unwrap().params = vec![("FS_GCS_ENABLE", 1.0), ("MAV_GCS_SYSID", 255.0)];
+    }
+    s2[0].lock().unwrap().params = vec![("FS_GCS_ENABLE", 1.0), ("SYSID_MYGCS", 254.0)];
+    let report = fly_to_end(&s2).await;
+    assert_eq!(report.end_reason, "episode complete");
+    assert!(report.vehicles[0].events.join("; ").contains("would not see this controller"));
+    assert!(report.vehicles[1].events.is_empty(), "{:?}", report.vehicles[1].events);
 }

@@ -241,9 +241,9 @@ mod sim {
                 assert_eq!(phase, "landed", "{role}");
             }
         }
-        for veh in v["vehicles"].as_array().unwrap().iter().filter(|x| x["role"] != "target") {
+        for veh in v["vehicles"].as_array().unwrap().iter().filter(|x| x["role"].as_str().unwrap().starts_with("agent")) {
             let hist: Vec<&str> = veh["history"].as_array().unwrap().iter().map(|h| h[1].as_str().unwrap()).collect();
-            assert!(hist.contains(&"taking_off") && hist.contains(&"swarm"), "{hist:?}");
+            assert!(hist.contains(&"taking_off") && hist.contains(&"relaying"), "{hist:?}");
             assert_eq!(veh["end_action_acked"], true);
         }
         let cov = v["coverage_pct"].as_f64().unwrap();
@@ -258,17 +258,29 @@ mod sim {
     #[test]
     fn injected_faults_are_survived_and_reported() {
         let faults = repo().join("missions/faults/lossy-with-outages.yaml");
-        let (out, v, _) = sim_json(&["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
+        let (out, v, _run) = sim_json(&["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         assert_eq!(v["end_reason"], "episode complete");
         assert_eq!(v["target_seed"], 3);
         let vehicles = v["vehicles"].as_array().unwrap();
         let agent2 = vehicles.iter().find(|x| x["sysid"] == 2).unwrap();
         let events = agent2["events"].as_array().unwrap().iter().map(|e| e.as_str().unwrap()).collect::<Vec<_>>().join("; ");
-        assert!(events.contains("lost") && events.contains("rejoins"), "agent 2 events: {events}");
+        assert!(events.contains("lost"), "agent 2 events: {events}");
+        // Cut for 30 s with FS_GCS_ENABLE=1, it went home: from then on it is no relay, and the
+        // coverage counts only the decisions at which the relays really flew.
+        let left = agent2["left_swarm"].as_str().unwrap_or("");
+        assert!(left.contains("failsafe") && left.contains("after a link outage"), "agent 2 left_swarm: {left}");
+        let relaying = agent2["relaying_decisions"].as_u64().unwrap();
+        assert!(relaying < 40, "agent 2 counted as a relay at {relaying} of 100 decisions after its failsafe");
+        let lines = std::fs::read_to_string(_run.join("decisions.jsonl")).unwrap();
+        let after_cut = lines.lines().filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok()).filter(|d| d["t"].as_f64().unwrap() > 140.0 && d["skipped"].is_null());
+        for d in after_cut {
+            let a2 = d["agents"].as_array().unwrap().iter().find(|a| a["sysid"] == 2).unwrap().clone();
+            assert_eq!(a2["active"], false, "agent 2 in the graph at t={}", d["t"]);
+        }
         let t2 = vehicles.iter().find(|x| x["sysid"] == 102).unwrap();
         assert!(!t2["events"].as_array().unwrap().is_empty(), "the target's outage is reported");
-        for veh in vehicles.iter().filter(|x| x["role"] != "target") {
+        for veh in vehicles.iter().filter(|x| x["role"].as_str().unwrap().starts_with("agent")) {
             assert_eq!(veh["final_phase"], "landed", "{}", veh["sysid"]);
         }
         let retries: u64 = vehicles.iter().map(|x| x["retries"].as_u64().unwrap()).sum();
@@ -297,7 +309,7 @@ mod learned {
         assert_eq!(v["policy"], "dgn");
         assert_eq!(v["decisions"], 100);
         assert!(v["coverage_pct"].as_f64().unwrap() > 50.0, "{}", v["coverage_pct"]);
-        assert!(v["vehicles"].as_array().unwrap().iter().filter(|x| x["role"] != "target").all(|x| x["final_phase"] == "landed"));
+        assert!(v["vehicles"].as_array().unwrap().iter().filter(|x| x["role"].as_str().unwrap().starts_with("agent")).all(|x| x["final_phase"] == "landed"));
     }
 
     #[test]

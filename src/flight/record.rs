@@ -1,0 +1,141 @@
+//! The record of a flight: the JSON report (coverage, outcome, per-vehicle states, events and
+//! ArduPilot's STATUSTEXTs, per-link counters) and the decisions log (`decisions.jsonl`,
+//! one [`DecisionLine`] per decision). The `.tlog` is [`crate::tlog`].
+
+use super::vehicle::{Phase, Release, StatusText, Vehicle};
+use bridging::Point;
+use serde::Serialize;
+use std::collections::HashMap;
+
+/// What a flight did, for the JSON report and the summary.
+#[derive(Debug, Clone, Serialize)]
+pub struct FlightReport {
+    pub mission: String,
+    pub policy: String,
+    pub decisions: usize,
+    pub episode_steps: usize,
+    /// Decisions at which T1 and T2 were linked through agents that were really relaying.
+    pub linked_decisions: usize,
+    pub coverage_pct: f64,
+    pub fallbacks: usize,
+    pub fallbacks_by_reason: HashMap<String, usize>,
+    pub interrupted: bool,
+    pub end_reason: String,
+    /// Why preflight refused to fly, if it did.
+    pub preflight_error: Option<String>,
+    /// Why the run failed (exit code 1), if it did: nothing flew, every link closed, a vehicle
+    /// did not confirm its landing.
+    pub failure: Option<String>,
+    /// Agents whose landing was not confirmed within the landing limit.
+    pub unconfirmed_landings: Vec<String>,
+    pub vehicles: Vec<VehicleReport>,
+    pub links: Vec<LinkReport>,
+    pub rejected_unsigned: u64,
+    pub frames_logged: u64,
+    /// Agents' and targets' map positions per decision, for the trajectory figure.
+    #[serde(skip)]
+    pub trajectory: Vec<(Vec<Point>, [Point; 2], bool)>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct VehicleReport {
+    pub sysid: u8,
+    pub network: u16,
+    pub role: String,
+    pub final_phase: Phase,
+    /// Why it left the swarm, if it did (pilot override, failsafe, launch failure, ...).
+    pub left_swarm: Option<String>,
+    pub end_action_acked: bool,
+    pub commands_sent: u32,
+    pub retries: u32,
+    /// Decisions at which it was in the graph (really relaying).
+    pub relaying_decisions: usize,
+    /// Times it came back into the graph after leaving it (silence, no position, resumed).
+    pub rejoins: usize,
+    pub history: Vec<(f64, Phase)>,
+    pub events: Vec<String>,
+    pub statustexts: Vec<StatusText>,
+    /// The GCS-failsafe parameters it reported (FS_GCS_ENABLE, MAV_GCS_SYSID / SYSID_MYGCS).
+    pub gcs_params: HashMap<String, f32>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LinkReport {
+    pub name: String,
+    /// Outbound frames dropped because the link's queue was full or it was down.
+    pub dropped_outbound: u64,
+    pub rejected_unsigned: u64,
+    /// Frames refused because they claimed a vehicle that speaks from another address.
+    pub rejected_spoofed: u64,
+    pub reconnects: u64,
+}
+
+/// One line of `decisions.jsonl`.
+#[derive(Debug, Serialize)]
+pub struct DecisionLine {
+    pub tick: usize,
+    /// Mission seconds since the start.
+    pub t: f64,
+    pub linked: bool,
+    /// T1's and T2's map positions; `null` when a decision could not be taken.
+    pub targets: Option<[[f64; 2]; 2]>,
+    pub agents: Vec<AgentLine>,
+    pub fallbacks: usize,
+    /// Why no decision was taken at this tick (agents held their waypoints), if none was.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub skipped: Option<String>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct AgentLine {
+    pub sysid: u8,
+    pub network: u16,
+    /// In the graph for this decision (really relaying).
+    pub active: bool,
+    pub phase: Phase,
+    pub pos: [f64; 2],
+    pub action: usize,
+    pub waypoint: Option<[f64; 2]>,
+}
+
+/// Per-vehicle counters kept by the hub for the report.
+#[derive(Debug, Clone, Default)]
+pub struct Counters {
+    pub relaying_decisions: usize,
+}
+
+pub fn vehicle_report(v: &Vehicle, c: &Counters) -> VehicleReport {
+    let left_swarm = v.history.iter().find_map(|(t, p)| match p {
+        Phase::Released(r) => Some(format!("t={t:.1}s: {}", r.describe())),
+        _ => None,
+    });
+    let rejoins = v
+        .history
+        .windows(2)
+        .filter(|w| w[1].1 == Phase::Relaying && matches!(w[0].1, Phase::Suspended(_) | Phase::Resuming))
+        .count();
+    VehicleReport {
+        sysid: v.id.sysid,
+        network: v.id.network,
+        role: match v.role {
+            super::vehicle::Role::Agent(i) => format!("agent {}", i + 1),
+            super::vehicle::Role::Target(k) => format!("target T{}", k + 1),
+        },
+        final_phase: v.phase.clone(),
+        left_swarm,
+        end_action_acked: v.end_action_acked,
+        commands_sent: v.cmd.sent,
+        retries: v.cmd.retries,
+        relaying_decisions: c.relaying_decisions,
+        rejoins,
+        history: v.history.clone(),
+        events: v.events.clone(),
+        statustexts: v.statustexts.iter().cloned().collect(),
+        gcs_params: v.tel.params.clone(),
+    }
+}
+
+/// Whether the pilot holds the vehicle (the controller leaves it alone).
+pub fn under_pilot(v: &Vehicle) -> bool {
+    matches!(v.phase, Phase::Released(Release::PilotOverride { .. }))
+}

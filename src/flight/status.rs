@@ -1,0 +1,28 @@
+//! The live one-line status of a flight: decision tick, link state, coverage so far, and
+//! each agent's state under the same names as the report and the summary.
+
+use super::vehicle::Vehicle;
+
+pub struct Snapshot<'a> {
+    pub tick: usize,
+    pub episode_steps: usize,
+    pub linked: Option<bool>,
+    pub covered: usize,
+    pub stage: &'a str,
+}
+
+pub fn line(s: &Snapshot<'_>, vehicles: &[Vehicle]) -> String {
+    let mut out = format!("{} | tick {}/{}", s.stage, s.tick, s.episode_steps);
+    match s.linked {
+        Some(true) => out.push_str(" | T1-T2 linked  "),
+        Some(false) => out.push_str(" | T1-T2 unlinked"),
+        None => out.push_str(" | T1-T2 --      "),
+    }
+    if s.tick > 0 {
+        out.push_str(&format!(" | coverage {:.0}%", 100.0 * s.covered as f64 / s.tick as f64));
+    }
+    for v in vehicles.iter().filter(|v| v.agent().is_some()) {
+        out.push_str(&format!(" | {}:{}", v.id.sysid, v.phase));
+    }
+    out
+}

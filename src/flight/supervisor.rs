@@ -1,0 +1,478 @@
+//! The supervisor: every tick, each vehicle's state is compared with what the vehicle
+//! itself reports, and moved on.
+//!
+//! It holds the lifecycle rules and nothing else: no sockets, no clock of its own (the
+//! hub passes `now`), no policy. Its output is a list of [`Request`]s (commands, stream and
+//! parameter requests) that the hub sends. The rules, in the words of the README:
+//!
+//! * **Preflight**: ready = 3D fix, a fresh position, the EKF using it (EKF_STATUS_REPORT),
+//!   ArduPilot's prearm checks passing (the SYS_STATUS prearm health bit), when the vehicle
+//!   reports those.
+//! * **Launch**: GUIDED, ARM, TAKEOFF, each with a limit; an ARM refused with FAILED or
+//!   TEMPORARILY_REJECTED (what ArduCopter answers while its prearm checks fail after boot) is
+//!   asked again until the arming limit, and a refusal names the last PreArm text. An agent
+//!   that cannot launch is dropped from the swarm with the reason, and brought down.
+//! * **Relaying** means: in GUIDED, armed, airborne, position fresh. Anything else takes the
+//!   agent out of the graph at once: silence or missing positions for now (it rejoins by
+//!   itself), a mode change, a disarm or a landing for good. A mode change that the
+//!   controller did not ask for while the link was up is a pilot's override and is never
+//!   fought; one found after a link outage (or announced by a failsafe STATUSTEXT) is a
+//!   failsafe, taken back only if the mission says `supervision.on_failsafe: resume` and the
+//!   agent is still airborne and armed.
+//! * **Ending**: the end action is re-asked until acknowledged (RTL refused: LAND); an agent
+//!   counts as landed only on telemetry newer than its last command (disarmed, or
+//!   EXTENDED_SYS_STATE on the ground).
+
+#![allow(deprecated)]
+
+use super::command::Outcome;
+use super::config::Timing;
+use super::vehicle::{Phase, Release, Role, Suspension, Vehicle};
+use crate::mav::copter_mode;
+use mavlink::dialects::ardupilotmega::{MavCmd, MavLandedState};
+use swarm_mission::{Mission, Supervision};
+use tokio::time::Instant;
+
+/// What the supervisor asks the hub to send to a vehicle.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Request {
+    /// A tracked COMMAND_LONG.
+    Command(MavCmd, [f32; 7]),
+    /// SET_MESSAGE_INTERVAL and REQUEST_DATA_STREAM for the telemetry the controller reads.
+    Streams,
+    /// PARAM_REQUEST_READ of the GCS-failsafe parameters.
+    ReadParams,
+}
+
+/// The parameters read from every agent: the GCS failsafe and whose heartbeats it counts.
+/// ArduPilot 4.7 calls the second `MAV_GCS_SYSID`; earlier versions `SYSID_MYGCS`.
+pub const GCS_PARAMS: [&str; 3] = ["FS_GCS_ENABLE", "MAV_GCS_SYSID", "SYSID_MYGCS"];
+
+/// What the supervisor works with this tick.
+pub struct Ctx<'a> {
+    pub now: Instant,
+    /// Mission time (seconds since start, unscaled), for the record.
+    pub t: f64,
+    /// Every limit, already scaled to the run's clock.
+    pub timing: &'a Timing,
+    /// Seconds of mission time per second of the clock (the SITL's speedup).
+    pub time_scale: f64,
+    pub mission: &'a Mission,
+    /// Whether agents that are ready may be launched now.
+    pub launching: bool,
+}
+
+fn set_mode(mode: u32) -> Request {
+    Request::Command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
+fn arm() -> Request {
+    Request::Command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+}
+
+impl Ctx<'_> {
+    fn supervision(&self) -> Supervision {
+        self.mission.supervision
+    }
+
+    /// Moves `v` to `phase`, recording the change.
+    pub fn enter(&self, v: &mut Vehicle, phase: Phase) {
+        if v.phase != phase {
+            tracing::info!(vehicle = %v.id, from = %v.phase, to = %phase, t = self.t, "state change");
+            v.phase = phase.clone();
+            v.phase_since = self.now;
+            v.history.push((self.t, phase));
+        }
+    }
+
+    fn mission_secs(&self, d: std::time::Duration) -> f64 {
+        d.as_secs_f64() * self.time_scale
+    }
+
+    fn fresh_position(&self, v: &Vehicle) -> bool {
+        v.tel.position.is_some_and(|(_, _, at)| self.now.duration_since(at) <= self.timing.max_position_age)
+    }
+
+    fn silent(&self, v: &Vehicle) -> bool {
+        v.tel.heard.is_none_or(|h| self.now.duration_since(h) > self.timing.lost_after)
+    }
+
+    /// Telemetry item `at` says something about the last command only if newer than it.
+    fn after_last_command(&self, v: &Vehicle, at: Instant) -> bool {
+        v.cmd.last_sent.is_none_or(|s| at > s)
+    }
+
+    /// Why a vehicle is not ready for flight, or `None` when it is.
+    pub fn not_ready(&self, v: &Vehicle) -> Option<String> {
+        if v.tel.heard.is_none() {
+            return Some("never heard".into());
+        }
+        if self.silent(v) {
+            return Some("silent".into());
+        }
+        if !v.tel.fix_3d {
+            return Some("no 3D GPS fix".into());
+        }
+        if !self.fresh_position(v) {
+            return Some("no position".into());
+        }
+        if matches!(v.role, Role::Target(_)) {
+            return None;
+        }
+        if v.tel.ekf_ok == Some(false) {
+            return Some("EKF not using GPS yet".into());
+        }
+        match v.tel.prearm_ok {
+            Some(false) => Some(match &v.last_prearm_text {
+                Some(t) => format!("prearm checks failing (last: \"{t}\")"),
+                None => "prearm checks failing".into(),
+            }),
+            Some(true) => None,
+            // An autopilot that does not report the prearm bit: give its SYS_STATUS a
+            // moment to arrive before trusting the fix alone.
+            None if self.now.duration_since(v.phase_since) < self.timing.heartbeat_period * 2 => Some("waiting for SYS_STATUS".into()),
+            None => None,
+        }
+    }
+
+    /// One tick for one vehicle: discovery, health, links, launch and the swarm checks.
+    pub fn step(&self, v: &mut Vehicle) -> Vec<Request> {
+        let mut out = Vec::new();
+        if v.phase == Phase::Waiting {
+            if v.tel.heard.is_none() {
+                return out;
+            }
+            self.enter(v, Phase::Discovered);
+        }
+        self.keep_streams(v, &mut out);
+        if v.agent().is_some() && !v.params_requested {
+            v.params_requested = true;
+            out.push(Request::ReadParams);
+        }
+        let silent = self.silent(v);
+        match v.phase.clone() {
+            Phase::Discovered if self.not_ready(v).is_none() => self.enter(v, Phase::Ready),
+            Phase::Ready if self.not_ready(v).is_some() && !self.launching => self.enter(v, Phase::Discovered),
+            Phase::Ready if self.launching && v.agent().is_some() => {
+                out.push(set_mode(copter_mode::GUIDED));
+                v.step_started = Some(self.now);
+                self.enter(v, Phase::SettingGuided);
+            }
+            p if p.launching() => self.launch_step(v, &mut out),
+            p if p.in_swarm() => self.swarm_step(v, silent, &mut out),
+            _ => {}
+        }
+        if silent && !v.was_silent && v.tel.heard.is_some() {
+            v.was_silent = true;
+            if !v.phase.in_swarm() {
+                let s = v.tel.heard.map(|h| self.mission_secs(self.now.duration_since(h))).unwrap_or(0.0);
+                v.event(format!("silent for {s:.1} s at t={:.1}s", self.t));
+            }
+        } else if !silent && v.was_silent && !v.phase.in_swarm() {
+            v.was_silent = false;
+        }
+        out
+    }
+
+    /// Asks for the telemetry streams when first heard, and again whenever heartbeats go on
+    /// but positions stop (a lost stream-rate setting, an autopilot reboot).
+    fn keep_streams(&self, v: &mut Vehicle, out: &mut Vec<Request>) {
+        let due = match v.streams_requested {
+            None => true,
+            Some(at) => {
+                let hb_fresh = v.tel.heartbeat.is_some_and(|h| self.now.duration_since(h) <= self.timing.lost_after);
+                let pos_stale = v.tel.position.is_none_or(|(_, _, p)| self.now.duration_since(p) > self.timing.stream_stale_after);
+                hb_fresh && pos_stale && self.now.duration_since(at) > self.timing.stream_stale_after
+            }
+        };
+        if due {
+            if v.streams_requested.is_some() {
+                tracing::info!(vehicle = %v.id, "heartbeats but no position: telemetry streams asked for again");
+                v.event(format!("no telemetry at t={:.1}s while its heartbeat went on: streams asked for again", self.t));
+            }
+            v.streams_requested = Some(self.now);
+            out.push(Request::Streams);
+        }
+    }
+
+    /// An agent that cannot launch: out of the swarm with the reason, then brought down at
+    /// once (LAND if it is on the ground, which disarms it; the mission's end action if it
+    /// is in the air), so that no vehicle is left armed without a command.
+    pub fn fail_launch(&self, v: &mut Vehicle, why: String, out: &mut Vec<Request>) {
+        tracing::warn!(vehicle = %v.id, "{why}");
+        v.event(format!("t={:.1}s: {why}; dropped from the swarm", self.t));
+        self.enter(v, Phase::Released(Release::LaunchFailed(why)));
+        let low = v.tel.position.map(|(_, rel, _)| rel < 1.0).unwrap_or(true);
+        let mode = if low { copter_mode::LAND } else { self.end_mode() };
+        self.begin_ending(v, mode, out);
+    }
+
+    pub fn end_mode(&self) -> u32 {
+        match self.mission.end_action {
+            swarm_mission::EndAction::Rtl => copter_mode::RTL,
+            swarm_mission::EndAction::Land => copter_mode::LAND,
+        }
+    }
+
+    /// Sends the end action (`mode`) and moves to Ending.
+    pub fn begin_ending(&self, v: &mut Vehicle, mode: u32, out: &mut Vec<Request>) {
+        tracing::info!(vehicle = %v.id, "end action {}", copter_mode::name(mode));
+        v.end_mode = mode;
+        v.retry_at = None;
+        out.push(set_mode(mode));
+        self.enter(v, Phase::Ending);
+    }
+
+    fn step_overdue(&self, v: &Vehicle, limit: std::time::Duration) -> bool {
+        v.step_started.is_some_and(|s| self.now.duration_since(s) > limit)
+    }
+
+    fn launch_step(&self, v: &mut Vehicle, out: &mut Vec<Request>) {
+        let agent = v.agent().expect("agents launch");
+        let alt = self.mission.agents[agent].altitude_m;
+        let busy = v.cmd.busy();
+        let outcome = if busy { None } else { v.cmd.take_outcome() };
+        let hb_after_cmd = v.tel.heartbeat.is_some_and(|h| self.after_last_command(v, h));
+        let secs = |d| self.mission_secs(d);
+        match v.phase {
+            Phase::SettingGuided => {
+                if v.tel.mode == Some(copter_mode::GUIDED) && !busy && hb_after_cmd {
+                    out.push(arm());
+                    v.step_started = Some(self.now);
+                    self.enter(v, Phase::Arming);
+                } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
+                    if o.is_transient() && !self.step_overdue(v, self.timing.mode_timeout) {
+                        v.retry_at = Some(self.now + self.timing.arm_retry_period);
+                    } else {
+                        self.fail_launch(v, format!("GUIDED refused: {}", o.describe()), out);
+                    }
+                } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
+                    v.retry_at = None;
+                    out.push(set_mode(copter_mode::GUIDED));
+                } else if self.step_overdue(v, self.timing.mode_timeout) && !busy {
+                    self.fail_launch(v, format!("GUIDED not shown in its HEARTBEAT within {:.0} s", secs(self.timing.mode_timeout)), out);
+                }
+            }
+            Phase::Arming => {
+                if v.tel.armed && !busy && hb_after_cmd {
+                    out.push(Request::Command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32]));
+                    v.step_started = Some(self.now);
+                    self.enter(v, Phase::TakingOff);
+                } else if hb_after_cmd && v.tel.mode.is_some_and(|m| m != copter_mode::GUIDED) && !busy {
+                    let mode = v.tel.mode.unwrap_or(0);
+                    self.release_for_mode(v, mode, out);
+                } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
+                    let last = v.last_prearm_text.clone().map(|t| format!("; last: \"{t}\"")).unwrap_or_default();
+                    if o.is_transient() && !self.step_overdue(v, self.timing.arm_timeout) {
+                        // ArduCopter refuses arming for a while after boot: ask again.
+                        if v.retry_at.is_none() {
+                            tracing::info!(vehicle = %v.id, "arming refused ({}{last}): asking again", o.describe());
+                        }
+                        v.retry_at = Some(self.now + self.timing.arm_retry_period);
+                    } else if o.is_transient() {
+                        self.fail_launch(v, format!("arming refused for {:.0} s: {}{last}", secs(self.timing.arm_timeout), o.describe()), out);
+                    } else {
+                        self.fail_launch(v, format!("arming refused: {}{last}", o.describe()), out);
+                    }
+                } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
+                    v.retry_at = None;
+                    out.push(arm());
+                } else if self.step_overdue(v, self.timing.arm_timeout) && !busy && v.retry_at.is_none() {
+                    self.fail_launch(v, format!("not armed within {:.0} s", secs(self.timing.arm_timeout)), out);
+                }
+            }
+            Phase::TakingOff => {
+                let climbed = self.fresh_position(v) && v.tel.position.is_some_and(|(_, rel, _)| rel >= 0.9 * alt);
+                if climbed && v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED) {
+                    v.reached_swarm = true;
+                    self.enter(v, Phase::Relaying);
+                } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
+                    self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
+                } else if hb_after_cmd && !busy && v.tel.mode.is_some_and(|m| m != copter_mode::GUIDED) {
+                    let mode = v.tel.mode.unwrap_or(0);
+                    self.release_for_mode(v, mode, out);
+                } else if hb_after_cmd && !busy && !v.tel.armed {
+                    self.fail_launch(v, "disarmed during the takeoff".into(), out);
+                } else if self.step_overdue(v, self.timing.takeoff_timeout) && !busy {
+                    self.fail_launch(v, format!("did not reach {alt:.0} m within {:.0} s", secs(self.timing.takeoff_timeout)), out);
+                }
+            }
+            _ => {}
+        }
+    }
+
+    /// A mode the controller did not ask for: a failsafe (after an outage, or announced by a
+    /// failsafe STATUSTEXT) or a pilot's override.
+    fn release_for_mode(&self, v: &mut Vehicle, mode: u32, out: &mut Vec<Request>) {
+        let text = v.failsafe_text_since(self.now - self.timing.failsafe_text_window.min(self.now.duration_since(v.phase_since)));
+        let during_outage = v.was_silent;
+        let release = if during_outage || text.is_some() {
+            Release::Failsafe { mode, during_outage, text }
+        } else {
+            Release::PilotOverride { mode }
+        };
+        let msg = format!("t={:.1}s: {}; out of the graph", self.t, release.describe());
+        tracing::warn!(vehicle = %v.id, "{msg}");
+        v.event(msg);
+        let resumable = matches!(release, Release::Failsafe { during_outage: true, .. })
+            && self.supervision().resume_after_failsafe
+            && v.tel.armed
+            && v.tel.airborne()
+            && v.phase.in_swarm();
+        if resumable {
+            v.event(format!("t={:.1}s: still airborne after the outage: taken back (supervision.on_failsafe: resume)", self.t));
+            out.push(set_mode(copter_mode::GUIDED));
+            v.step_started = Some(self.now);
+            self.enter(v, Phase::Resuming);
+        } else {
+            self.enter(v, Phase::Released(release));
+        }
+    }
+
+    fn swarm_step(&self, v: &mut Vehicle, silent: bool, out: &mut Vec<Request>) {
+        if silent {
+            if v.phase != Phase::Suspended(Suspension::Silent) && v.phase != Phase::Resuming {
+                let s = v.tel.heard.map(|h| self.mission_secs(self.now.duration_since(h))).unwrap_or(0.0);
+                let msg = format!("silent for {s:.1} s at t={:.1}s: lost, removed from the graph", self.t);
+                tracing::warn!(vehicle = %v.id, "{msg}");
+                v.event(msg);
+                v.was_silent = true;
+                self.enter(v, Phase::Suspended(Suspension::Silent));
+            }
+            return;
+        }
+        let Some(hb) = v.tel.heartbeat else { return };
+        // Judge the heartbeat only once it is newer than our last command (a mode change in
+        // flight shows a moment after its ACK).
+        let judged = self.after_last_command(v, hb) && !v.cmd.busy();
+        if v.phase == Phase::Resuming {
+            let outcome = if v.cmd.busy() { None } else { v.cmd.take_outcome() };
+            if judged && v.tel.mode == Some(copter_mode::GUIDED) && v.tel.armed && v.tel.airborne() {
+                v.was_silent = false;
+                v.event(format!("t={:.1}s: back in GUIDED: rejoins the graph", self.t));
+                self.enter(v, Phase::Relaying);
+            } else if outcome.is_some_and(|(_, o)| o != Outcome::Accepted) || self.step_overdue(v, self.timing.mode_timeout) {
+                let mode = v.tel.mode.unwrap_or(0);
+                v.event(format!("t={:.1}s: could not be taken back; left to its failsafe", self.t));
+                self.enter(v, Phase::Released(Release::Failsafe { mode, during_outage: true, text: None }));
+            }
+            return;
+        }
+        if !judged {
+            return;
+        }
+        if v.tel.mode.is_some_and(|m| m != copter_mode::GUIDED) {
+            let mode = v.tel.mode.unwrap_or(0);
+            self.release_for_mode(v, mode, out);
+            return;
+        }
+        if !v.tel.armed {
+            let msg = format!("t={:.1}s: disarmed (or rebooted) in flight; out of the swarm", self.t);
+            tracing::warn!(vehicle = %v.id, "{msg}");
+            v.event(msg);
+            self.enter(v, Phase::Released(Release::Disarmed));
+            return;
+        }
+        if let Some((MavLandedState::MAV_LANDED_STATE_ON_GROUND, at)) = v.tel.landed_state {
+            if self.after_last_command(v, at) && self.now.duration_since(at) <= self.timing.lost_after {
+                v.event(format!("t={:.1}s: reports being on the ground; out of the swarm", self.t));
+                self.enter(v, Phase::Released(Release::Landed));
+                return;
+            }
+        }
+        if !self.fresh_position(v) {
+            if v.phase == Phase::Relaying {
+                v.event(format!("t={:.1}s: no fresh position: out of the graph until it reports one", self.t));
+                self.enter(v, Phase::Suspended(Suspension::NoPosition));
+            }
+            return;
+        }
+        if v.phase != Phase::Relaying {
+            if v.phase == Phase::Suspended(Suspension::Silent) {
+                let msg = format!("heard again at t={:.1}s: rejoins the graph", self.t);
+                tracing::info!(vehicle = %v.id, "{msg}");
+                v.event(msg);
+            } else {
+                v.event(format!("t={:.1}s: position again: rejoins the graph", self.t));
+            }
+            v.was_silent = false;
+            self.enter(v, Phase::Relaying);
+        }
+    }
+
+    /// The end of the mission for one agent: every agent the controller still commands gets
+    /// the end action; a pilot's vehicle is left to the pilot, a failsafe's to its failsafe.
+    pub fn begin_end(&self, v: &mut Vehicle, out: &mut Vec<Request>) {
+        if v.agent().is_none() {
+            return;
+        }
+        match &v.phase {
+            Phase::Waiting | Phase::Ending | Phase::Landed => {}
+            Phase::Released(Release::PilotOverride { .. } | Release::Failsafe { .. }) => {}
+            _ => {
+                let mode = self.end_mode();
+                self.begin_ending(v, mode, out);
+            }
+        }
+    }
+
+    /// Whether `v` is confirmed on the ground by telemetry newer than its last command.
+    pub fn confirmed_down(&self, v: &Vehicle) -> bool {
+        let disarmed = v.tel.heartbeat.is_some_and(|h| self.after_last_command(v, h)) && !v.tel.armed;
+        let on_ground = v
+            .tel
+            .landed_state
+            .is_some_and(|(s, at)| s == MavLandedState::MAV_LANDED_STATE_ON_GROUND && self.after_last_command(v, at));
+        disarmed || (on_ground && !v.tel.armed)
+    }
+
+    /// One tick of the end phase for `v`; true when nothing more is awaited from it.
+    pub fn end_step(&self, v: &mut Vehicle, out: &mut Vec<Request>) -> bool {
+        match v.phase.clone() {
+            Phase::Ending => {}
+            Phase::Released(r) => {
+                // Released agents are not commanded; those that flew are still awaited on the
+                // ground, except a pilot's (the pilot lands it).
+                if matches!(r, Release::PilotOverride { .. }) || !v.reached_swarm {
+                    return true;
+                }
+                if self.confirmed_down(v) {
+                    self.enter(v, Phase::Landed);
+                    return true;
+                }
+                return false;
+            }
+            _ => return true,
+        }
+        let retry_in = self.timing.ack_timeout;
+        if !v.cmd.busy() {
+            match v.cmd.take_outcome() {
+                Some((MavCmd::MAV_CMD_DO_SET_MODE, Outcome::Accepted)) => v.end_action_acked = true,
+                Some((MavCmd::MAV_CMD_DO_SET_MODE, o @ Outcome::Refused(_))) if v.end_mode == copter_mode::RTL => {
+                    // ArduCopter refuses RTL without a home or GPS; LAND needs neither.
+                    let msg = format!("RTL refused ({}): LAND instead", o.describe());
+                    tracing::warn!(vehicle = %v.id, "{msg}");
+                    v.event(msg);
+                    self.begin_ending(v, copter_mode::LAND, out);
+                    return false;
+                }
+                Some((_, o @ Outcome::Refused(_))) => {
+                    v.event(format!("{} refused ({}): asking again", copter_mode::name(v.end_mode), o.describe()));
+                    v.retry_at = Some(self.now + retry_in);
+                }
+                // Unanswered after every retry (the vehicle may be out of contact): ask again later.
+                Some((_, Outcome::TimedOut)) => v.retry_at = Some(self.now + retry_in),
+                _ => {}
+            }
+        }
+        if !v.cmd.busy() && self.confirmed_down(v) {
+            self.enter(v, Phase::Landed);
+            return true;
+        }
+        if !v.cmd.busy() && v.retry_at.is_some_and(|t| self.now >= t) {
+            v.retry_at = None;
+            out.push(set_mode(v.end_mode));
+        }
+        false
+    }
+}

@@ -1,0 +1,357 @@
+//! One vehicle as the controller knows it: its single lifecycle state ([`Phase`]), what it
+//! last reported ([`Telemetry`], each item with the time it arrived), its command books, and
+//! its record (state history, events, ArduPilot's STATUSTEXTs).
+//!
+//! Telemetry is only ever *stored* here ([`Vehicle::ingest`]); deciding what it means
+//! (lost, relaying, overridden by a pilot) is the supervisor's job ([`super::supervisor`]).
+
+#![allow(deprecated)]
+
+use super::command::Tracker;
+use bridging::{Action, Point};
+use mavlink::dialects::ardupilotmega::*;
+use serde::{Serialize, Serializer};
+use std::collections::{HashMap, VecDeque};
+use swarm_mission::{Geo, VehicleId};
+use tokio::time::Instant;
+
+/// The most STATUSTEXTs kept per vehicle (the oldest are dropped first).
+pub const MAX_STATUSTEXTS: usize = 200;
+/// The most events kept per vehicle.
+pub const MAX_EVENTS: usize = 500;
+
+/// What a vehicle is to the swarm: agent `i` (flown) or target `k` (tracked only).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    Agent(usize),
+    Target(usize),
+}
+
+/// Why an agent is out of the swarm for good (or until the mission's policy takes it back).
+#[derive(Debug, Clone, PartialEq)]
+pub enum Release {
+    /// It left GUIDED while its link was up, without being asked: a pilot's mode switch (RC
+    /// or another ground station). Never fought.
+    PilotOverride { mode: u32 },
+    /// A failsafe took it out of GUIDED (GCS failsafe during a link outage, battery, ...).
+    Failsafe { mode: u32, during_outage: bool, text: Option<String> },
+    /// It disarmed (or rebooted) while flying the mission.
+    Disarmed,
+    /// It reports being on the ground.
+    Landed,
+    /// It could not launch.
+    LaunchFailed(String),
+}
+
+impl Release {
+    pub fn describe(&self) -> String {
+        use crate::mav::copter_mode::name;
+        match self {
+            Release::PilotOverride { mode } => format!("left GUIDED for {} with the link up: a pilot's override, not fought", name(*mode)),
+            Release::Failsafe { mode, during_outage, text } => {
+                let mut s = format!("failsafe: now in {}", name(*mode));
+                if *during_outage {
+                    s.push_str(" after a link outage");
+                }
+                if let Some(t) = text {
+                    s.push_str(&format!(" ({t})"));
+                }
+                s
+            }
+            Release::Disarmed => "disarmed in flight (or rebooted)".into(),
+            Release::Landed => "on the ground".into(),
+            Release::LaunchFailed(why) => format!("could not launch: {why}"),
+        }
+    }
+}
+
+/// Why an agent in the swarm is out of the graph for now; it rejoins by itself.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Suspension {
+    /// Nothing heard for the lost timeout.
+    Silent,
+    /// Heartbeats arrive but positions do not (streams asked for again).
+    NoPosition,
+}
+
+/// The one lifecycle state of a vehicle.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Phase {
+    /// Never heard.
+    Waiting,
+    /// Heard, not yet ready to fly (no 3D fix, EKF not using GPS, prearm checks failing).
+    Discovered,
+    /// Every preflight check passes.
+    Ready,
+    SettingGuided,
+    Arming,
+    TakingOff,
+    /// In GUIDED, armed, airborne and reporting its position: a relay, in the graph.
+    Relaying,
+    /// In the swarm but out of the graph until it is heard (or positioned) again.
+    Suspended(Suspension),
+    /// Taken back after a failsafe (GUIDED requested).
+    Resuming,
+    /// Out of the swarm: not commanded any more, not in the graph.
+    Released(Release),
+    /// Its end action was sent; waiting for it to land.
+    Ending,
+    /// Confirmed on the ground (disarmed or landed, reported after the last command).
+    Landed,
+    /// A target being tracked.
+    Tracked,
+}
+
+impl Phase {
+    /// The state's name in the report, the logs and the status line.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Phase::Waiting => "waiting",
+            Phase::Discovered => "discovered",
+            Phase::Ready => "ready",
+            Phase::SettingGuided => "setting_guided",
+            Phase::Arming => "arming",
+            Phase::TakingOff => "taking_off",
+            Phase::Relaying => "relaying",
+            Phase::Suspended(Suspension::Silent) => "lost",
+            Phase::Suspended(Suspension::NoPosition) => "no_position",
+            Phase::Resuming => "resuming",
+            Phase::Released(Release::PilotOverride { .. }) => "pilot_control",
+            Phase::Released(Release::Failsafe { .. }) => "failsafe",
+            Phase::Released(Release::Disarmed) => "disarmed",
+            Phase::Released(Release::Landed) => "on_ground",
+            Phase::Released(Release::LaunchFailed(_)) => "launch_failed",
+            Phase::Ending => "ending",
+            Phase::Landed => "landed",
+            Phase::Tracked => "tracked",
+        }
+    }
+
+    /// Whether the vehicle is being launched.
+    pub fn launching(&self) -> bool {
+        matches!(self, Phase::SettingGuided | Phase::Arming | Phase::TakingOff)
+    }
+
+    /// Whether the vehicle is in the swarm (relaying now, or about to be again).
+    pub fn in_swarm(&self) -> bool {
+        matches!(self, Phase::Relaying | Phase::Suspended(_) | Phase::Resuming)
+    }
+}
+
+impl Serialize for Phase {
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_str(self.name())
+    }
+}
+
+impl std::fmt::Display for Phase {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// What the vehicle last reported, each with when it arrived.
+#[derive(Debug, Clone, Default)]
+pub struct Telemetry {
+    /// Any frame from the vehicle's autopilot.
+    pub heard: Option<Instant>,
+    pub heartbeat: Option<Instant>,
+    pub mode: Option<u32>,
+    pub armed: bool,
+    pub fix_3d: bool,
+    /// WGS84 position, altitude above home (m), arrival.
+    pub position: Option<(Geo, f64, Instant)>,
+    pub landed_state: Option<(MavLandedState, Instant)>,
+    /// SYS_STATUS's prearm-check health bit, when the autopilot reports it.
+    pub prearm_ok: Option<bool>,
+    /// EKF_STATUS_REPORT: the EKF has an absolute horizontal position.
+    pub ekf_ok: Option<bool>,
+    /// The autopilot's boot clock (GLOBAL_POSITION_INT.time_boot_ms): a jump back is a reboot.
+    pub boot_ms: Option<u32>,
+    /// Parameters read back (PARAM_VALUE).
+    pub params: HashMap<String, f32>,
+}
+
+impl Telemetry {
+    /// Airborne as the autopilot says (EXTENDED_SYS_STATE), or by altitude when it does not.
+    pub fn airborne(&self) -> bool {
+        match self.landed_state {
+            Some((s, _)) => matches!(
+                s,
+                MavLandedState::MAV_LANDED_STATE_IN_AIR | MavLandedState::MAV_LANDED_STATE_TAKEOFF | MavLandedState::MAV_LANDED_STATE_LANDING
+            ),
+            None => self.position.is_some_and(|(_, rel, _)| rel > 1.0),
+        }
+    }
+}
+
+/// A STATUSTEXT as the vehicle sent it.
+#[derive(Debug, Clone, Serialize)]
+pub struct StatusText {
+    pub t: f64,
+    pub severity: String,
+    pub text: String,
+    #[serde(skip)]
+    pub at: Option<Instant>,
+}
+
+pub struct Vehicle {
+    pub id: VehicleId,
+    pub link: usize,
+    pub role: Role,
+    pub phase: Phase,
+    pub phase_since: Instant,
+    pub tel: Telemetry,
+    pub cmd: Tracker,
+    /// When the telemetry streams were last asked for.
+    pub streams_requested: Option<Instant>,
+    pub params_requested: bool,
+    /// The waypoint the agent was last sent (map coordinates).
+    pub waypoint: Option<Point>,
+    pub last_action: Action,
+    /// The mode the end action asks for (RTL, or LAND once RTL was refused).
+    pub end_mode: u32,
+    pub end_action_acked: bool,
+    /// When to ask again after a refused or unanswered end action or ARM.
+    pub retry_at: Option<Instant>,
+    /// When the current launch step's first request went out (its limit counts from here).
+    pub step_started: Option<Instant>,
+    /// The last PreArm/Arm STATUSTEXT (named in an arming refusal).
+    pub last_prearm_text: Option<String>,
+    /// Whether the vehicle was silent (lost) just before the frame being handled.
+    pub was_silent: bool,
+    /// Whether it ever relayed (reached the swarm).
+    pub reached_swarm: bool,
+    pub history: Vec<(f64, Phase)>,
+    pub events: Vec<String>,
+    pub statustexts: VecDeque<StatusText>,
+}
+
+impl Vehicle {
+    pub fn new(id: VehicleId, link: usize, role: Role, now: Instant) -> Vehicle {
+        Vehicle {
+            id,
+            link,
+            role,
+            phase: Phase::Waiting,
+            phase_since: now,
+            tel: Telemetry::default(),
+            cmd: Tracker::default(),
+            streams_requested: None,
+            params_requested: false,
+            waypoint: None,
+            last_action: Action::HOLD,
+            end_mode: crate::mav::copter_mode::RTL,
+            end_action_acked: false,
+            retry_at: None,
+            step_started: None,
+            last_prearm_text: None,
+            was_silent: false,
+            reached_swarm: false,
+            history: vec![(0.0, Phase::Waiting)],
+            events: Vec::new(),
+            statustexts: VecDeque::new(),
+        }
+    }
+
+    pub fn agent(&self) -> Option<usize> {
+        match self.role {
+            Role::Agent(i) => Some(i),
+            Role::Target(_) => None,
+        }
+    }
+
+    /// Records an event (bounded).
+    pub fn event(&mut self, msg: String) {
+        if self.events.len() < MAX_EVENTS {
+            self.events.push(msg);
+        }
+    }
+
+    /// Stores what a frame from this vehicle says. `t` is mission time, for the record.
+    pub fn ingest(&mut self, component: u8, msg: &MavMessage, now: Instant, t: f64) {
+        match msg {
+            MavMessage::HEARTBEAT(hb) => {
+                // The autopilot's heartbeat only (not a gimbal's, not another GCS's).
+                if component != 1 || hb.mavtype == MavType::MAV_TYPE_GCS {
+                    return;
+                }
+                self.tel.heard = Some(now);
+                self.tel.heartbeat = Some(now);
+                self.tel.mode = Some(hb.custom_mode);
+                self.tel.armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+            }
+            MavMessage::GLOBAL_POSITION_INT(p) => {
+                self.tel.heard = Some(now);
+                let geo = Geo { lat: p.lat as f64 * 1e-7, lon: p.lon as f64 * 1e-7, alt: p.alt as f64 * 1e-3 };
+                if geo.lat.abs() <= 90.0 && geo.lon.abs() <= 180.0 && !(p.lat == 0 && p.lon == 0) {
+                    self.tel.position = Some((geo, p.relative_alt as f64 * 1e-3, now));
+                }
+                self.tel.boot_ms = Some(p.time_boot_ms);
+            }
+            MavMessage::GPS_RAW_INT(g) => {
+                self.tel.heard = Some(now);
+                self.tel.fix_3d = matches!(
+                    g.fix_type,
+                    GpsFixType::GPS_FIX_TYPE_3D_FIX
+                        | GpsFixType::GPS_FIX_TYPE_DGPS
+                        | GpsFixType::GPS_FIX_TYPE_RTK_FLOAT
+                        | GpsFixType::GPS_FIX_TYPE_RTK_FIXED
+                        | GpsFixType::GPS_FIX_TYPE_STATIC
+                        | GpsFixType::GPS_FIX_TYPE_PPP
+                );
+            }
+            MavMessage::EXTENDED_SYS_STATE(s) => {
+                self.tel.heard = Some(now);
+                self.tel.landed_state = Some((s.landed_state, now));
+            }
+            MavMessage::SYS_STATUS(s) => {
+                self.tel.heard = Some(now);
+                let bit = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+                if s.onboard_control_sensors_present.contains(bit) {
+                    self.tel.prearm_ok = Some(s.onboard_control_sensors_health.contains(bit));
+                }
+            }
+            MavMessage::EKF_STATUS_REPORT(e) => {
+                self.tel.heard = Some(now);
+                self.tel.ekf_ok = Some(e.flags.contains(EkfStatusFlags::EKF_POS_HORIZ_ABS));
+            }
+            MavMessage::PARAM_VALUE(p) => {
+                let name: String = p.param_id.iter().take_while(|&&c| c != 0).map(|&c| c as char).collect();
+                if !name.is_empty() && p.param_value.is_finite() && self.tel.params.len() < 64 {
+                    self.tel.params.insert(name, p.param_value);
+                }
+            }
+            MavMessage::STATUSTEXT(st) => {
+                let text: String = st.text.iter().take_while(|&&c| c != 0).map(|&c| c as char).collect();
+                let text = text.trim().to_string();
+                if text.is_empty() {
+                    return;
+                }
+                tracing::info!(vehicle = %self.id, "STATUSTEXT {:?}: {text}", st.severity);
+                if text.starts_with("PreArm:") || text.starts_with("Arm:") {
+                    self.last_prearm_text = Some(text.clone());
+                }
+                if self.statustexts.len() >= MAX_STATUSTEXTS {
+                    self.statustexts.pop_front();
+                }
+                let severity = format!("{:?}", st.severity).trim_start_matches("MAV_SEVERITY_").to_string();
+                self.statustexts.push_back(StatusText { t, severity, text, at: Some(now) });
+            }
+            _ => {}
+        }
+    }
+
+    /// The most recent STATUSTEXT that announces a failsafe, if it arrived after `since`.
+    pub fn failsafe_text_since(&self, since: Instant) -> Option<String> {
+        self.statustexts
+            .iter()
+            .rev()
+            .take_while(|s| s.at.is_some_and(|a| a >= since))
+            .find(|s| {
+                let l = s.text.to_ascii_lowercase();
+                l.contains("failsafe") || l.contains("battery") || l.contains("fence breach") || l.contains("ekf variance")
+            })
+            .map(|s| s.text.clone())
+    }
+}
