@@ -26,7 +26,8 @@ const SEEDS: [(&str, &str); 4] = [
          targets:\n  nodes: [{sysid: 9, link: sim}, {sysid: 8, network: 1, link: 'tcp:h:1'}]\n\
          \x20 motion: {kind: scripted, t1: [[0.1, 0.1], [0.9, 0.9]], t2: [{x: 0.5, y: 0.5}], repeat: true}\n\
          \x20 seed: 7\npolicy: hold\ngeofence: {min: [0, 0], max: [1, 1], min_altitude_m: 0, max_altitude_m: 100, layer_separation_m: 0}\n\
-         end_action: LAND\ngcs: {sysid: 250, compid: 0}\n",
+         end_action: LAND\ngcs: {sysid: 250, compid: 0}\n\
+         supervision: {on_failsafe: resume, min_agents: 1, gcs_failsafe_check: refuse}\n",
     ),
 ];
 
@@ -142,10 +143,15 @@ fn apply(mut b: Vec<u8>, m: &Mutation) -> Vec<u8> {
     b
 }
 
+/// Lines as YAML counts them: `\r\n`, `\n`, `\r`, NEL, LS and PS each end one.
+fn yaml_lines(text: &str) -> usize {
+    text.replace("\r\n", "\n").chars().filter(|c| matches!(c, '\n' | '\r' | '\u{85}' | '\u{2028}' | '\u{2029}')).count() + 1
+}
+
 /// The loader's contract on any text: no panic; `Ok` only for a mission that holds the
 /// checked invariants; otherwise `FILE:LINE:COLUMN: ` with the position inside the text.
 fn check(text: &str, file: &Path) -> Result<bool, TestCaseError> {
-    let lines = text.lines().count().max(1);
+    let lines = yaml_lines(text);
     match Mission::parse(text, file) {
         Ok(m) => {
             prop_assert!(m.task.validate().is_ok());
@@ -159,6 +165,7 @@ fn check(text: &str, file: &Path) -> Result<bool, TestCaseError> {
             let prefix = format!("{}:{}:{}: ", file.display(), e.pos.line, e.pos.column);
             prop_assert!(shown.starts_with(&prefix), "{shown:?}");
             prop_assert!(e.pos.line >= 1 && e.pos.column >= 1, "{shown:?}");
+            // libyaml puts the end of a text without a final line break on the next line.
             prop_assert!(e.pos.line <= lines + 1, "line {} of {lines}: {shown:?}", e.pos.line);
             prop_assert!(!e.message.is_empty() && !e.message.chars().any(char::is_control), "{shown:?}");
             Ok(false)
