@@ -357,11 +357,20 @@ class Trainer:
         self.pretrained, self.elapsed, self.best = ck["pretrained"], ck["elapsed"], ck["best"]
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
-        d = np.load(os.path.join(self.run_dir, "replay.npz"))
-        for n, r in self.replays.items():
-            r.load_state({k[len(f"r{n}_"):]: d[k] for k in d.files if k.startswith(f"r{n}_")})
-        for n, r in (self.demos or {}).items():
-            r.load_state({k[len(f"d{n}_"):]: d[k] for k in d.files if k.startswith(f"d{n}_")})
+        rp = os.path.join(self.run_dir, "replay.npz")
+        if os.path.exists(rp):
+            d = np.load(rp)
+            for n, r in self.replays.items():
+                r.load_state({k[len(f"r{n}_"):]: d[k] for k in d.files if k.startswith(f"r{n}_")})
+            for n, r in (self.demos or {}).items():
+                r.load_state({k[len(f"d{n}_"):]: d[k] for k in d.files if k.startswith(f"d{n}_")})
+        else:
+            # A checkpoint kept without its replay (e.g. committed to the repository, where the
+            # ~100 MB replay does not fit): the network, optimizer and counters resume; the
+            # replay refills from new episodes and the demonstrations are collected again.
+            print(f"(no {rp}: resuming with an empty replay)", flush=True)
+            if self.demos is not None and self.pretrained:
+                self.collect_demos()
         print(f"resumed at episode {self.episodes}, {self.updates} updates, {self.elapsed / 60:.1f} min trained", flush=True)
 
     def log(self, rec: dict):
