@@ -18,6 +18,8 @@ use swarm_mission::{Geo, MapFrame, VehicleId};
 
 /// ArduPilot's SITL default location (CMAC, Canberra).
 pub const CMAC: Geo = Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 };
+/// Simulated seconds from boot until ArduCopter's EKF uses the GPS, typically.
+pub const DEFAULT_EKF_READY_S: f64 = 40.0;
 /// Vehicles per MAVLink network: system ids 1..=254 (0 is broadcast, 255 the GCS).
 pub const VEHICLES_PER_NETWORK: usize = 254;
 
@@ -99,6 +101,11 @@ pub struct SitlConfig {
     /// Simulated seconds from start until the GPS has a 3D fix and the EKF a position
     /// (arming in GPS modes is refused before).
     pub gps_lock_s: f64,
+    /// Simulated seconds from boot until the EKF uses the GPS: home set, position estimate,
+    /// pre-arm checks able to pass (ArduCopter: about 40 s). Sets every copter's SITL
+    /// parameter SIM_EKF_READY_S (a `params` entry for it wins). Tests that need a quick arm
+    /// set it short.
+    pub ekf_ready_s: f64,
     /// Physics step, simulated milliseconds (telemetry times are multiples of it).
     pub physics_step_ms: u32,
     /// Network `k` sends to the `out` addresses at port + `k` (true, the default: one GCS
@@ -172,7 +179,8 @@ impl SitlConfig {
     }
 
     /// `vehicles` and `targets` with every other setting at its default: real time, ArduPilot's
-    /// TCP ports, no faults, no parameter overrides, GPS lock after 2 s, 100 Hz physics.
+    /// TCP ports, no faults, no parameter overrides, GPS lock after 2 s, EKF ready after
+    /// ArduCopter's 40 s, 100 Hz physics.
     pub fn with_defaults(vehicles: Vec<VehicleSpec>, targets: Option<TargetsSpec>, seed: u64) -> SitlConfig {
         SitlConfig {
             vehicles,
@@ -183,6 +191,7 @@ impl SitlConfig {
             faults: FaultConfig::default(),
             params: Vec::new(),
             gps_lock_s: 2.0,
+            ekf_ready_s: DEFAULT_EKF_READY_S,
             physics_step_ms: 10,
             out_port_per_network: true,
         }
@@ -225,6 +234,9 @@ impl SitlConfig {
         }
         if !(self.gps_lock_s >= 0.0 && self.gps_lock_s.is_finite()) {
             return Err(ConfigError::Invalid { field: "gps_lock_s", message: "must be >= 0".into() });
+        }
+        if !(0.0..=600.0).contains(&self.ekf_ready_s) {
+            return Err(ConfigError::Invalid { field: "ekf_ready_s", message: format!("{} is not in [0, 600] seconds", self.ekf_ready_s) });
         }
         if let Some(base) = self.endpoints.tcp_base.filter(|b| *b != 0) {
             if base as usize + 10 * (self.vehicles.len() - 1) > u16::MAX as usize {

@@ -2,36 +2,67 @@
 //!
 //! [`FaultConfig`] is the YAML section (`faults:`) and what the command-line flags build:
 //! per-link packet loss, latency and jitter; link cuts with restore times; vehicles that
-//! fail (go silent, or fall); GPS loss. [`LinkShaper`] applies the link faults to one
+//! fail (go silent, or fall); GPS loss; a pilot's RC mode switch; a battery failsafe; an
+//! autopilot reboot; telemetry streams that stop. [`FaultConfig::load`] checks a fault file
+//! as `swarmctl mission check` does a mission: unknown fields, values out of range and bad
+//! vehicle references are refused with `FILE:LINE:COLUMN: path.to.field: what is wrong; what
+//! is accepted` ([`FaultFileError`]). [`LinkShaper`] applies the link faults to one
 //! vehicle's frames, in both directions, drawing from a generator seeded by the run's seed
 //! and the vehicle's place, so that a run with the same seed and inputs loses and delays the
-//! very same frames. The scheduled events (failures, GPS loss) are applied by
-//! [`crate::world`] at their simulated times.
+//! very same frames. The scheduled events (failures, GPS loss, mode changes, battery,
+//! reboots, telemetry stops) are applied by [`crate::world`] at their simulated times.
 
-use crate::vehicle::Failure;
+use crate::mode::CopterMode;
+use crate::vehicle::{BatteryLevel, Failure};
 use bridging::rng::{derive_seed, TaskRng};
 use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use swarm_mission::locate::{Locations, Pos};
 use swarm_mission::VehicleId;
 
+/// What a vehicle reference accepts, for error messages.
+const VEHICLE_FORMS: &str = "expected a system id 1..=254 (network 0) or \"NETWORK:SYSID\" such as \"1:3\"";
+
 /// A vehicle named in a fault: `3` (network 0, sysid 3) or `"1:3"` (network 1, sysid 3).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(try_from = "RawRef", into = "String")]
+/// System ids are 1..=254 (0 is broadcast, 255 the GCS).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(into = "String")]
 pub struct VehicleRef(pub VehicleId);
 
-#[derive(Deserialize)]
-#[serde(untagged)]
-enum RawRef {
-    Sysid(u8),
-    Text(String),
+fn sysid_ok(s: u64) -> Option<u8> {
+    (1..=254).contains(&s).then_some(s as u8)
 }
 
-impl TryFrom<RawRef> for VehicleRef {
-    type Error = String;
-    fn try_from(r: RawRef) -> Result<Self, String> {
-        match r {
-            RawRef::Sysid(s) => Ok(VehicleRef(VehicleId { network: 0, sysid: s })),
-            RawRef::Text(t) => t.parse(),
+/// Reads a vehicle reference from an integer or a string.
+struct RefVisitor;
+
+impl serde::de::Visitor<'_> for RefVisitor {
+    type Value = VehicleRef;
+    fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+        f.write_str(VEHICLE_FORMS)
+    }
+    fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<VehicleRef, E> {
+        sysid_ok(v)
+            .map(|sysid| VehicleRef(VehicleId { network: 0, sysid }))
+            .ok_or_else(|| E::custom(format!("`{v}` is not a vehicle; {VEHICLE_FORMS}")))
+    }
+    fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<VehicleRef, E> {
+        match u64::try_from(v) {
+            Ok(u) => self.visit_u64(u),
+            Err(_) => Err(E::custom(format!("`{v}` is not a vehicle; {VEHICLE_FORMS}"))),
         }
+    }
+    fn visit_f64<E: serde::de::Error>(self, v: f64) -> Result<VehicleRef, E> {
+        Err(E::custom(format!("`{v}` is not a vehicle; {VEHICLE_FORMS}")))
+    }
+    fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<VehicleRef, E> {
+        v.parse().map_err(E::custom)
+    }
+}
+
+impl<'de> Deserialize<'de> for VehicleRef {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        d.deserialize_any(RefVisitor)
     }
 }
 
@@ -44,12 +75,12 @@ impl From<VehicleRef> for String {
 impl std::str::FromStr for VehicleRef {
     type Err = String;
     fn from_str(s: &str) -> Result<Self, String> {
-        let bad = || format!("vehicle `{s}`: expected SYSID or NETWORK:SYSID, e.g. 3 or 1:3");
+        let bad = || format!("`{s}` is not a vehicle; {VEHICLE_FORMS}");
         let (net, sys) = match s.split_once(':') {
             Some((n, s)) => (n.trim().parse::<u16>().map_err(|_| bad())?, s),
             None => (0, s),
         };
-        let sysid = sys.trim().parse::<u8>().map_err(|_| bad())?;
+        let sysid = sys.trim().parse::<u64>().ok().and_then(sysid_ok).ok_or_else(bad)?;
         Ok(VehicleRef(VehicleId { network: net, sysid }))
     }
 }
@@ -73,19 +104,38 @@ impl Serialize for Selector {
 
 impl<'de> Deserialize<'de> for Selector {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        #[derive(Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            List(Vec<VehicleRef>),
-            Sysid(u8),
-            Text(String),
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Selector;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "`all`, a vehicle or a list of vehicles ({VEHICLE_FORMS})")
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<Selector, E> {
+                serde::de::Visitor::visit_u64(RefVisitor, v).map(|r| Selector::Some(vec![r]))
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<Selector, E> {
+                serde::de::Visitor::visit_i64(RefVisitor, v).map(|r| Selector::Some(vec![r]))
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Selector, E> {
+                if v == "all" {
+                    return Ok(Selector::All);
+                }
+                v.parse::<VehicleRef>()
+                    .map(|r| Selector::Some(vec![r]))
+                    .map_err(|e| E::custom(format!("{e}, or `all`")))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(self, mut seq: A) -> Result<Selector, A::Error> {
+                let mut v = Vec::new();
+                while let Some(r) = seq.next_element::<VehicleRef>()? {
+                    v.push(r);
+                }
+                if v.is_empty() {
+                    return Err(serde::de::Error::custom("an empty list names no vehicle; expected `all`, a vehicle or a non-empty list of vehicles"));
+                }
+                Ok(Selector::Some(v))
+            }
         }
-        match Raw::deserialize(d)? {
-            Raw::List(v) => Ok(Selector::Some(v)),
-            Raw::Sysid(s) => Ok(Selector::Some(vec![VehicleRef(VehicleId { network: 0, sysid: s })])),
-            Raw::Text(t) if t == "all" => Ok(Selector::All),
-            Raw::Text(t) => t.parse::<VehicleRef>().map(|r| Selector::Some(vec![r])).map_err(serde::de::Error::custom),
-        }
+        d.deserialize_any(V)
     }
 }
 
@@ -95,6 +145,48 @@ impl Selector {
             Selector::All => true,
             Selector::Some(list) => list.iter().any(|r| r.0 == id),
         }
+    }
+}
+
+/// A flight mode in a fault file: its ArduCopter name (`LOITER`, any case) or number; only
+/// the modes the SITL flies.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+#[serde(into = "String")]
+pub struct ModeRef(pub CopterMode);
+
+impl From<ModeRef> for String {
+    fn from(m: ModeRef) -> String {
+        m.0.name().to_string()
+    }
+}
+
+fn simulated_modes() -> String {
+    ["STABILIZE", "ALT_HOLD", "GUIDED", "LOITER", "RTL", "LAND", "POSHOLD", "BRAKE"].join(", ")
+}
+
+impl<'de> Deserialize<'de> for ModeRef {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl serde::de::Visitor<'_> for V {
+            type Value = ModeRef;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "a flight mode: one of {} (or its ArduCopter number)", simulated_modes())
+            }
+            fn visit_u64<E: serde::de::Error>(self, v: u64) -> Result<ModeRef, E> {
+                self.visit_str(&v.to_string())
+            }
+            fn visit_i64<E: serde::de::Error>(self, v: i64) -> Result<ModeRef, E> {
+                self.visit_str(&v.to_string())
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<ModeRef, E> {
+                match CopterMode::parse(v.trim()) {
+                    Some(m) if m.is_simulated() => Ok(ModeRef(m)),
+                    Some(m) => Err(E::custom(format!("`{v}` ({}) is not a mode the SITL flies; expected one of {}", m.name(), simulated_modes()))),
+                    None => Err(E::custom(format!("`{v}` is not an ArduCopter mode; expected one of {} (or its number)", simulated_modes()))),
+                }
+            }
+        }
+        d.deserialize_any(V)
     }
 }
 
@@ -144,6 +236,58 @@ pub struct GpsLoss {
     pub restore_s: Option<f64>,
 }
 
+/// A pilot's RC mode switch at `at_s`: the vehicle changes to `mode` itself.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ModeChange {
+    pub vehicle: VehicleRef,
+    pub at_s: f64,
+    pub mode: ModeRef,
+}
+
+/// The battery drops to `level` (default `low`) at `at_s`: the battery failsafe.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BatteryFault {
+    pub vehicle: VehicleRef,
+    pub at_s: f64,
+    #[serde(default = "default_battery_level")]
+    pub level: BatteryLevel,
+}
+
+fn default_battery_level() -> BatteryLevel {
+    BatteryLevel::Low
+}
+
+/// The autopilot reboots at `at_s`, down (silent, links dropped, motors stopped) for
+/// `down_s` seconds (default [`DEFAULT_REBOOT_DOWN_S`]).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Reboot {
+    pub vehicle: VehicleRef,
+    pub at_s: f64,
+    #[serde(default = "default_down_s")]
+    pub down_s: f64,
+}
+
+/// How long a rebooting autopilot is down by default, simulated seconds.
+pub const DEFAULT_REBOOT_DOWN_S: f64 = 2.0;
+/// The longest reboot a fault file may ask for.
+pub const MAX_REBOOT_DOWN_S: f64 = 600.0;
+
+fn default_down_s() -> f64 {
+    DEFAULT_REBOOT_DOWN_S
+}
+
+/// The vehicle stops its telemetry streams at `at_s` (HEARTBEAT goes on), as when its
+/// stream rates are lost; a new SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM restarts them.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TelemetryStop {
+    pub vehicle: VehicleRef,
+    pub at_s: f64,
+}
+
 /// The `faults:` section.
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -156,62 +300,258 @@ pub struct FaultConfig {
     pub failures: Vec<VehicleFailure>,
     #[serde(default)]
     pub gps_loss: Vec<GpsLoss>,
+    #[serde(default)]
+    pub mode_changes: Vec<ModeChange>,
+    #[serde(default)]
+    pub battery: Vec<BatteryFault>,
+    #[serde(default)]
+    pub reboots: Vec<Reboot>,
+    #[serde(default)]
+    pub telemetry_stops: Vec<TelemetryStop>,
+}
+
+/// A fault file that cannot be used: where and why. Displays as
+/// `FILE:LINE:COLUMN: path.to.field: what is wrong; what is accepted`.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+#[error("{}:{}:{}: {}{message}", file.display(), pos.line, pos.column, if path.is_empty() { String::new() } else { format!("{path}: ") })]
+pub struct FaultFileError {
+    pub file: PathBuf,
+    pub pos: Pos,
+    /// The YAML path of the offending value (`faults.cuts[0].restore_s`), empty for syntax
+    /// errors.
+    pub path: String,
+    pub message: String,
 }
 
 #[derive(Debug, thiserror::Error)]
 pub enum FaultError {
-    #[error("faults: {0}")]
-    Yaml(#[from] serde_yaml::Error),
-    #[error("faults: {0}")]
-    Invalid(String),
+    /// From [`FaultConfig::from_yaml`]: the text, positioned (file name `faults`).
+    #[error("{0}")]
+    File(#[from] FaultFileError),
+    /// From [`FaultConfig::validate`] on a config built in code.
+    #[error("faults: {path}: {message}")]
+    Invalid { path: String, message: String },
+}
+
+/// Splits serde_yaml's `path.to.field: message at line L column C` into path and message.
+fn split_serde_message(e: &serde_yaml::Error) -> (String, String) {
+    let mut message = e.to_string();
+    if let Some(i) = message.rfind(" at line ") {
+        message.truncate(i);
+    }
+    if let Some((path, rest)) = message.split_once(": ") {
+        if !path.is_empty() && !path.contains(char::is_whitespace) && !path.contains('`') {
+            return (path.to_string(), rest.to_string());
+        }
+    }
+    (String::new(), message)
 }
 
 impl FaultConfig {
-    /// Parses a YAML document that is either the section itself or has a `faults:` key.
-    pub fn from_yaml(text: &str) -> Result<FaultConfig, FaultError> {
-        #[derive(Deserialize)]
-        struct Wrapped {
-            faults: FaultConfig,
+    /// Whether `text` is a fault file: a YAML mapping with a top-level `faults` key.
+    pub fn is_fault_document(text: &str) -> bool {
+        match serde_yaml::from_str::<serde_yaml::Value>(text) {
+            Ok(serde_yaml::Value::Mapping(m)) => m.contains_key("faults"),
+            _ => false,
         }
-        let cfg = match serde_yaml::from_str::<Wrapped>(text) {
-            Ok(w) => w.faults,
-            Err(_) => serde_yaml::from_str::<FaultConfig>(text)?,
+    }
+
+    /// Reads and checks the fault file at `path` (the section under a `faults:` key, or
+    /// the section itself).
+    pub fn load(path: impl AsRef<Path>) -> Result<FaultConfig, FaultFileError> {
+        let path = path.as_ref();
+        let text = std::fs::read_to_string(path).map_err(|e| FaultFileError {
+            file: path.to_path_buf(),
+            pos: Pos { line: 1, column: 1 },
+            path: String::new(),
+            message: format!("cannot read the fault file ({e}); expected a readable YAML file with a `faults:` section such as missions/faults/lossy-with-outages.yaml"),
+        })?;
+        FaultConfig::parse(&text, path)
+    }
+
+    /// Parses and checks fault-file `text`, reporting errors against `file`.
+    pub fn parse(text: &str, file: &Path) -> Result<FaultConfig, FaultFileError> {
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Wrapped {
+            #[serde(default)]
+            faults: Option<FaultConfig>,
+        }
+        let fail = |e: serde_yaml::Error| {
+            let pos = e.location().map(|l| Pos { line: l.line(), column: l.column() }).unwrap_or(Pos { line: 1, column: 1 });
+            let (path, message) = split_serde_message(&e);
+            FaultFileError { file: file.to_path_buf(), pos, path, message }
         };
-        cfg.validate()?;
+        let wrapped = match serde_yaml::from_str::<serde_yaml::Value>(text).map_err(fail)? {
+            serde_yaml::Value::Mapping(m) => m.contains_key("faults"),
+            serde_yaml::Value::Null => false,
+            _ => {
+                return Err(FaultFileError {
+                    file: file.to_path_buf(),
+                    pos: Pos { line: 1, column: 1 },
+                    path: String::new(),
+                    message: "a fault file is a YAML mapping; expected a `faults:` section with links, cuts, failures, gps_loss, mode_changes, battery, reboots or telemetry_stops".into(),
+                })
+            }
+        };
+        let (cfg, prefix) = if wrapped {
+            (serde_yaml::from_str::<Wrapped>(text).map_err(fail)?.faults.unwrap_or_default(), "faults.")
+        } else if text.trim().is_empty() {
+            (FaultConfig::default(), "")
+        } else {
+            (serde_yaml::from_str::<FaultConfig>(text).map_err(fail)?, "")
+        };
+        cfg.check().map_err(|(path, message)| {
+            let path = format!("{prefix}{path}");
+            FaultFileError { file: file.to_path_buf(), pos: Locations::of(text).find(&path), path, message }
+        })?;
         Ok(cfg)
     }
 
+    /// Parses a YAML document that is either the section itself or has a `faults:` key;
+    /// errors are positioned in a file called `faults`.
+    pub fn from_yaml(text: &str) -> Result<FaultConfig, FaultError> {
+        Ok(FaultConfig::parse(text, Path::new("faults"))?)
+    }
+
+    /// Checks every value once (a config built in code, or by the flags).
     pub fn validate(&self) -> Result<(), FaultError> {
-        let bad = |m: String| Err(FaultError::Invalid(m));
-        for l in &self.links {
-            if !(0.0..=100.0).contains(&l.loss_pct) {
-                return bad(format!("loss_pct {} is not a percentage in [0, 100]", l.loss_pct));
+        self.check().map_err(|(path, message)| FaultError::Invalid { path, message })
+    }
+
+    /// The checks; errors are `(yaml path within the section, message)`.
+    fn check(&self) -> Result<(), (String, String)> {
+        fn at(path: &str, at_s: f64) -> Result<(), (String, String)> {
+            if !at_s.is_finite() || at_s < 0.0 {
+                return Err((format!("{path}.at_s"), format!("`{at_s}` is not a time of the run; expected simulated seconds >= 0 from the start")));
             }
-            if !(l.latency_ms >= 0.0 && l.latency_ms.is_finite() && l.jitter_ms >= 0.0 && l.jitter_ms.is_finite()) {
-                return bad("latency_ms and jitter_ms must be finite and >= 0".into());
-            }
+            Ok(())
         }
-        let times = self
-            .cuts
-            .iter()
-            .map(|c| (c.at_s, c.restore_s))
-            .chain(self.gps_loss.iter().map(|g| (g.at_s, g.restore_s)))
-            .chain(self.failures.iter().map(|f| (f.at_s, None)));
-        for (at, restore) in times {
-            if !(at >= 0.0 && at.is_finite()) {
-                return bad(format!("time {at} s must be finite and >= 0"));
-            }
-            if let Some(r) = restore {
-                if !(r > at && r.is_finite()) {
-                    return bad(format!("restore time {r} s must come after {at} s"));
+        fn window(path: &str, at_s: f64, restore_s: Option<f64>) -> Result<(), (String, String)> {
+            at(path, at_s)?;
+            if let Some(r) = restore_s {
+                if !(r.is_finite() && r > at_s) {
+                    return Err((
+                        format!("{path}.restore_s"),
+                        format!("restore at {r} s is not after at_s {at_s} s; expected a restore time later than at_s, or no restore_s for a fault that lasts"),
+                    ));
                 }
             }
+            Ok(())
+        }
+        for (i, l) in self.links.iter().enumerate() {
+            let p = format!("links[{i}]");
+            if !(0.0..=100.0).contains(&l.loss_pct) {
+                return Err((format!("{p}.loss_pct"), format!("`{}` is not a percentage; expected a loss in [0, 100]", l.loss_pct)));
+            }
+            for (name, v) in [("latency_ms", l.latency_ms), ("jitter_ms", l.jitter_ms)] {
+                if !(v.is_finite() && (0.0..=60_000.0).contains(&v)) {
+                    return Err((format!("{p}.{name}"), format!("`{v}` is not a delay; expected milliseconds in [0, 60000]")));
+                }
+            }
+        }
+        for (i, c) in self.cuts.iter().enumerate() {
+            window(&format!("cuts[{i}]"), c.at_s, c.restore_s)?;
+        }
+        for (i, f) in self.failures.iter().enumerate() {
+            at(&format!("failures[{i}]"), f.at_s)?;
+        }
+        for (i, g) in self.gps_loss.iter().enumerate() {
+            window(&format!("gps_loss[{i}]"), g.at_s, g.restore_s)?;
+        }
+        for (i, m) in self.mode_changes.iter().enumerate() {
+            at(&format!("mode_changes[{i}]"), m.at_s)?;
+        }
+        for (i, b) in self.battery.iter().enumerate() {
+            at(&format!("battery[{i}]"), b.at_s)?;
+            if b.level == BatteryLevel::Ok {
+                return Err((format!("battery[{i}].level"), "`ok` is no fault; expected `low` or `critical`".into()));
+            }
+        }
+        for (i, r) in self.reboots.iter().enumerate() {
+            at(&format!("reboots[{i}]"), r.at_s)?;
+            if !(r.down_s.is_finite() && (0.0..=MAX_REBOOT_DOWN_S).contains(&r.down_s)) {
+                return Err((format!("reboots[{i}].down_s"), format!("`{}` is not a reboot time; expected seconds in [0, {MAX_REBOOT_DOWN_S}]", r.down_s)));
+            }
+        }
+        for (i, t) in self.telemetry_stops.iter().enumerate() {
+            at(&format!("telemetry_stops[{i}]"), t.at_s)?;
         }
         Ok(())
     }
 
+    /// Vehicles the faults name that are not among `ids`, with the path of the first
+    /// mention of each (a fault for a vehicle that is not simulated never happens).
+    pub fn unknown_vehicles(&self, ids: &[VehicleId]) -> Vec<(String, VehicleRef)> {
+        let mut out: Vec<(String, VehicleRef)> = Vec::new();
+        let mut note = |path: String, r: VehicleRef| {
+            if !ids.contains(&r.0) && !out.iter().any(|(_, x)| *x == r) {
+                out.push((path, r));
+            }
+        };
+        let sel = |s: &Selector| match s {
+            Selector::All => Vec::new(),
+            Selector::Some(v) => v.clone(),
+        };
+        for (i, l) in self.links.iter().enumerate() {
+            sel(&l.vehicles).into_iter().for_each(|r| note(format!("links[{i}].vehicles"), r));
+        }
+        for (i, c) in self.cuts.iter().enumerate() {
+            sel(&c.vehicles).into_iter().for_each(|r| note(format!("cuts[{i}].vehicles"), r));
+        }
+        for (i, g) in self.gps_loss.iter().enumerate() {
+            sel(&g.vehicles).into_iter().for_each(|r| note(format!("gps_loss[{i}].vehicles"), r));
+        }
+        for (i, f) in self.failures.iter().enumerate() {
+            note(format!("failures[{i}].vehicle"), f.vehicle);
+        }
+        for (i, m) in self.mode_changes.iter().enumerate() {
+            note(format!("mode_changes[{i}].vehicle"), m.vehicle);
+        }
+        for (i, b) in self.battery.iter().enumerate() {
+            note(format!("battery[{i}].vehicle"), b.vehicle);
+        }
+        for (i, r) in self.reboots.iter().enumerate() {
+            note(format!("reboots[{i}].vehicle"), r.vehicle);
+        }
+        for (i, t) in self.telemetry_stops.iter().enumerate() {
+            note(format!("telemetry_stops[{i}].vehicle"), t.vehicle);
+        }
+        out
+    }
+
     pub fn is_empty(&self) -> bool {
-        self.links.is_empty() && self.cuts.is_empty() && self.failures.is_empty() && self.gps_loss.is_empty()
+        self.links.is_empty()
+            && self.cuts.is_empty()
+            && self.failures.is_empty()
+            && self.gps_loss.is_empty()
+            && self.mode_changes.is_empty()
+            && self.battery.is_empty()
+            && self.reboots.is_empty()
+            && self.telemetry_stops.is_empty()
+    }
+
+    /// One line saying what the file holds, e.g. `2 links, 1 cut, 1 reboot`.
+    pub fn summary(&self) -> String {
+        let parts: Vec<String> = [
+            (self.links.len(), "link fault", "link faults"),
+            (self.cuts.len(), "cut", "cuts"),
+            (self.failures.len(), "failure", "failures"),
+            (self.gps_loss.len(), "GPS loss", "GPS losses"),
+            (self.mode_changes.len(), "mode change", "mode changes"),
+            (self.battery.len(), "battery fault", "battery faults"),
+            (self.reboots.len(), "reboot", "reboots"),
+            (self.telemetry_stops.len(), "telemetry stop", "telemetry stops"),
+        ]
+        .iter()
+        .filter(|(n, _, _)| *n > 0)
+        .map(|(n, one, many)| format!("{n} {}", if *n == 1 { one } else { many }))
+        .collect();
+        if parts.is_empty() {
+            "no faults".into()
+        } else {
+            parts.join(", ")
+        }
     }
 }
 
@@ -292,23 +632,49 @@ impl LinkShaper {
 pub enum Event {
     Fail(Failure),
     GpsLost(bool),
+    ModeChange(CopterMode),
+    Battery(BatteryLevel),
+    Reboot { down_us: u64 },
+    TelemetryStop,
 }
 
-/// The failures and GPS losses of a run, as `(time, place, event)`, sorted by time (then
-/// place, then order of appearance) so that they apply in a reproducible order.
+/// The scheduled faults of a run, as `(time, place, event)`, sorted by time (then place,
+/// then order of appearance) so that they apply in a reproducible order. Faults naming a
+/// vehicle that is not simulated are dropped.
 pub fn scheduled_events(cfg: &FaultConfig, ids: &[VehicleId]) -> Vec<(u64, usize, Event)> {
     let mut ev = Vec::new();
+    let place = |r: VehicleRef| ids.iter().position(|id| *id == r.0);
     for f in &cfg.failures {
-        if let Some(place) = ids.iter().position(|id| *id == f.vehicle.0) {
-            ev.push((us(f.at_s), place, Event::Fail(f.kind)));
+        if let Some(p) = place(f.vehicle) {
+            ev.push((us(f.at_s), p, Event::Fail(f.kind)));
         }
     }
     for g in &cfg.gps_loss {
-        for (place, _) in ids.iter().enumerate().filter(|(_, id)| g.vehicles.matches(**id)) {
-            ev.push((us(g.at_s), place, Event::GpsLost(true)));
+        for (p, _) in ids.iter().enumerate().filter(|(_, id)| g.vehicles.matches(**id)) {
+            ev.push((us(g.at_s), p, Event::GpsLost(true)));
             if let Some(r) = g.restore_s {
-                ev.push((us(r), place, Event::GpsLost(false)));
+                ev.push((us(r), p, Event::GpsLost(false)));
             }
+        }
+    }
+    for m in &cfg.mode_changes {
+        if let Some(p) = place(m.vehicle) {
+            ev.push((us(m.at_s), p, Event::ModeChange(m.mode.0)));
+        }
+    }
+    for b in &cfg.battery {
+        if let Some(p) = place(b.vehicle) {
+            ev.push((us(b.at_s), p, Event::Battery(b.level)));
+        }
+    }
+    for r in &cfg.reboots {
+        if let Some(p) = place(r.vehicle) {
+            ev.push((us(r.at_s), p, Event::Reboot { down_us: us(r.down_s) }));
+        }
+    }
+    for t in &cfg.telemetry_stops {
+        if let Some(p) = place(t.vehicle) {
+            ev.push((us(t.at_s), p, Event::TelemetryStop));
         }
     }
     ev.sort_by_key(|(t, p, _)| (*t, *p));
@@ -329,6 +695,114 @@ mod tests {
         let bare = FaultConfig::from_yaml("links: [{loss_pct: 5}]").unwrap();
         assert_eq!(bare.links[0].loss_pct, 5.0);
         assert!(FaultConfig::from_yaml("links: [{loss_pct: 500}]").is_err());
+    }
+
+    fn err(text: &str) -> FaultFileError {
+        FaultConfig::parse(text, Path::new("f.yaml")).expect_err("refused")
+    }
+
+    /// 1-based line and column of `needle` in `text`.
+    fn pos_of(text: &str, needle: &str) -> (usize, usize) {
+        let (i, line) = text.lines().enumerate().find(|(_, l)| l.contains(needle)).expect("needle");
+        (i + 1, line.find(needle).unwrap() + 1)
+    }
+
+    #[test]
+    fn the_shipped_fault_files_are_valid() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions/faults");
+        let mut n = 0;
+        for e in std::fs::read_dir(&dir).unwrap() {
+            let p = e.unwrap().path();
+            if p.extension().is_some_and(|x| x == "yaml") {
+                let text = std::fs::read_to_string(&p).unwrap();
+                assert!(FaultConfig::is_fault_document(&text), "{}", p.display());
+                FaultConfig::load(&p).unwrap_or_else(|e| panic!("{e}"));
+                n += 1;
+            }
+        }
+        assert!(n >= 2);
+    }
+
+    #[test]
+    fn every_new_fault_reads_with_its_defaults() {
+        let text = "faults:\n  mode_changes:\n    - {vehicle: 2, at_s: 60, mode: loiter}\n  battery:\n    - {vehicle: 2, at_s: 80}\n    - {vehicle: \"1:3\", at_s: 85, level: critical}\n  reboots:\n    - {vehicle: 2, at_s: 90}\n  telemetry_stops:\n    - {vehicle: 2, at_s: 70}\n";
+        let f = FaultConfig::parse(text, Path::new("f.yaml")).unwrap();
+        assert_eq!(f.mode_changes[0].mode, ModeRef(CopterMode::Loiter));
+        assert_eq!(f.battery[0].level, BatteryLevel::Low);
+        assert_eq!(f.battery[1].level, BatteryLevel::Critical);
+        assert_eq!(f.reboots[0].down_s, DEFAULT_REBOOT_DOWN_S);
+        assert_eq!(f.telemetry_stops[0].at_s, 70.0);
+        assert_eq!(f.summary(), "1 mode change, 2 battery faults, 1 reboot, 1 telemetry stop");
+        let ids = [VehicleId { network: 0, sysid: 2 }];
+        let ev = scheduled_events(&f, &ids);
+        assert_eq!(ev.iter().map(|e| e.0 / 1_000_000).collect::<Vec<_>>(), vec![60, 70, 80, 90], "the 1:3 fault names no simulated vehicle");
+        assert_eq!(f.unknown_vehicles(&ids), vec![("battery[1].vehicle".to_string(), VehicleRef(VehicleId { network: 1, sysid: 3 }))]);
+    }
+
+    #[test]
+    fn an_unknown_field_is_refused_at_its_line_with_the_known_ones() {
+        let text = "faults:\n  cuts:\n    - vehicles: [2]\n      at_s: 10\n      restor_s: 20\n";
+        let e = err(text);
+        assert_eq!(e.pos.line, 5, "{e}");
+        assert_eq!(e.path, "faults.cuts[0]");
+        assert!(e.message.contains("unknown field `restor_s`") && e.message.contains("restore_s"), "{e}");
+        assert!(e.to_string().starts_with("f.yaml:5:"), "{e}");
+        let e = err("faults:\n  reboot:\n    - {vehicle: 2, at_s: 1}\n");
+        assert!(e.message.contains("unknown field `reboot`") && e.message.contains("reboots"), "{e}");
+        let e = err("faults: {}\nlinks: []\n");
+        assert!(e.message.contains("unknown field `links`"), "{e}");
+    }
+
+    #[test]
+    fn a_bad_vehicle_reference_is_refused_with_the_accepted_forms() {
+        for (text, bad) in [
+            ("faults:\n  reboots:\n    - {vehicle: 300, at_s: 1}\n", "`300`"),
+            ("faults:\n  reboots:\n    - {vehicle: 0, at_s: 1}\n", "`0`"),
+            ("faults:\n  cuts:\n    - {vehicles: [2, \"x:3\"], at_s: 1}\n", "`x:3`"),
+            ("faults:\n  battery:\n    - {vehicle: \"1:255\", at_s: 1}\n", "`1:255`"),
+        ] {
+            let e = err(text);
+            assert_eq!(e.pos.line, 3, "{e}");
+            assert!(e.message.contains(bad) && e.message.contains("1..=254") && e.message.contains("NETWORK:SYSID"), "{e}");
+            assert!(e.path.starts_with("faults."), "{e}");
+        }
+        let e = err("faults:\n  cuts:\n    - {vehicles: [], at_s: 1}\n");
+        assert!(e.message.contains("empty list"), "{e}");
+    }
+
+    #[test]
+    fn a_negative_time_is_refused_at_its_value() {
+        let text = "faults:\n  telemetry_stops:\n    - {vehicle: 2, at_s: 5}\n  reboots:\n    - {vehicle: 2, at_s: -5}\n";
+        let e = err(text);
+        assert_eq!(e.path, "faults.reboots[0].at_s");
+        assert_eq!((e.pos.line, e.pos.column), pos_of(text, "-5"));
+        assert!(e.message.contains(">= 0"), "{e}");
+        assert_eq!(e.to_string(), format!("f.yaml:5:{}: faults.reboots[0].at_s: {}", pos_of(text, "-5").1, e.message));
+    }
+
+    #[test]
+    fn a_restore_before_the_fault_is_refused() {
+        let text = "cuts:\n  - {vehicles: [2], at_s: 30, restore_s: 20}\n";
+        let e = err(text);
+        assert_eq!(e.path, "cuts[0].restore_s");
+        assert_eq!((e.pos.line, e.pos.column), pos_of(text, "20}"));
+        assert!(e.message.contains("not after at_s 30") && e.message.contains("later than at_s"), "{e}");
+    }
+
+    #[test]
+    fn other_bad_values_are_refused_with_what_is_accepted() {
+        let e = err("faults:\n  mode_changes:\n    - {vehicle: 2, at_s: 1, mode: AUTO}\n");
+        assert!(e.message.contains("not a mode the SITL flies") && e.message.contains("LOITER"), "{e}");
+        let e = err("faults:\n  mode_changes:\n    - {vehicle: 2, at_s: 1, mode: WARP}\n");
+        assert!(e.message.contains("not an ArduCopter mode"), "{e}");
+        let e = err("faults:\n  battery:\n    - {vehicle: 2, at_s: 1, level: empty}\n");
+        assert!(e.message.contains("`low`") && e.message.contains("`critical`"), "{e}");
+        let e = err("faults:\n  reboots:\n    - {vehicle: 2, at_s: 1, down_s: 9000}\n");
+        assert_eq!(e.path, "faults.reboots[0].down_s");
+        let e = err("faults:\n  links:\n    - {loss_pct: 101}\n");
+        assert_eq!(e.path, "faults.links[0].loss_pct");
+        let e = err("faults:\n  cuts: [\n");
+        assert!(e.path.is_empty() && e.pos.line >= 2, "a syntax error has a position: {e}");
     }
 
     #[test]

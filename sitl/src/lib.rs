@@ -63,5 +63,5 @@ pub use fault::FaultConfig;
 pub use link::VehicleEndpoint;
 pub use sitl::{Sitl, SitlError, SitlHandle, StopHandle};
 pub use swarm_mission::{Geo, VehicleId};
-pub use vehicle::{Failure, VehicleKind};
+pub use vehicle::{BatteryLevel, Failure, VehicleKind};
 pub use world::World;

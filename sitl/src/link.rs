@@ -140,6 +140,26 @@ impl Transports {
         &self.endpoints
     }
 
+    /// The autopilot at `place` rebooted: its TCP clients are disconnected (they reconnect
+    /// to the same listener, as to a restarted ArduPilot SITL) and its UDP peer table is
+    /// forgotten (a GCS is learned again when it next writes; `--out` addresses stay).
+    pub fn reset_links(&mut self, place: usize) {
+        if let Some(v) = self.vehicles.get_mut(place) {
+            for c in &v.clients {
+                let _ = c.stream.shutdown(std::net::Shutdown::Both);
+            }
+            v.clients.clear();
+            v.peers.clear();
+        }
+    }
+
+    /// Applies the world's pending link resets (reboots).
+    pub fn apply_link_resets(&mut self, world: &mut World) {
+        for place in world.take_link_resets() {
+            self.reset_links(place);
+        }
+    }
+
     /// Sleeps until a socket is readable or `timeout` passes. Returns whether any is.
     pub fn wait(&mut self, timeout: Duration) -> Result<bool, LinkError> {
         self.pollfds.clear();

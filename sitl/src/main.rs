@@ -16,8 +16,9 @@ use clap::{Parser, Subcommand};
 use std::net::{IpAddr, SocketAddr, ToSocketAddrs};
 use std::path::PathBuf;
 use std::time::{Duration, Instant};
-use swarm_sitl::fault::{GpsLoss, LinkCut, LinkFault, Selector, VehicleFailure, VehicleRef};
-use swarm_sitl::{Failure, Geo, Sitl, SitlConfig, StopHandle, CMAC};
+use swarm_sitl::fault::{BatteryFault, GpsLoss, LinkCut, LinkFault, ModeChange, ModeRef, Reboot, Selector, TelemetryStop, VehicleFailure, VehicleRef};
+use swarm_sitl::mode::CopterMode;
+use swarm_sitl::{BatteryLevel, Failure, Geo, Sitl, SitlConfig, StopHandle, CMAC};
 
 #[derive(Parser, Debug)]
 #[command(name = "swarm-sitl", version, about = "A kinematic MAVLink SITL emulating a swarm of ArduCopters (see sitl/README.md)")]
@@ -80,9 +81,13 @@ struct RunArgs {
     /// A parameter for every copter, NAME=VALUE (e.g. FS_GCS_ENABLE=1).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     params: Vec<String>,
-    /// Simulated seconds before the GPS gets its fix.
+    /// Simulated seconds after boot before the GPS gets its fix.
     #[arg(long, default_value_t = 2.0)]
     gps_lock: f64,
+    /// Simulated seconds after boot before the EKF uses the GPS (home set, arming possible):
+    /// every copter's SIM_EKF_READY_S. ArduCopter takes about 40.
+    #[arg(long, default_value_t = swarm_sitl::config::DEFAULT_EKF_READY_S)]
+    ekf_ready: f64,
     /// Faults from a YAML file (a `faults:` section, see sitl/README.md).
     #[arg(long)]
     faults: Option<PathBuf>,
@@ -104,6 +109,18 @@ struct RunArgs {
     /// GPS loss: VEHICLE@FROM[-TO].
     #[arg(long = "gps-loss")]
     gps_loss: Vec<String>,
+    /// A pilot's RC mode switch: VEHICLE@T:MODE, e.g. 2@60:LOITER.
+    #[arg(long = "mode-change")]
+    mode_changes: Vec<String>,
+    /// Battery failsafe: VEHICLE@T or VEHICLE@T:critical.
+    #[arg(long = "battery")]
+    battery: Vec<String>,
+    /// Autopilot reboot: VEHICLE@T, down 2 s, or VEHICLE@T:DOWN_S.
+    #[arg(long = "reboot")]
+    reboots: Vec<String>,
+    /// Telemetry streams stop (HEARTBEAT goes on): VEHICLE@T.
+    #[arg(long = "telemetry-stop")]
+    telemetry_stops: Vec<String>,
     /// Stop after this many wall-clock seconds.
     #[arg(long)]
     duration: Option<f64>,
@@ -152,6 +169,7 @@ fn build_config(a: &RunArgs) -> Result<SitlConfig> {
     };
     cfg.speedup = a.speedup;
     cfg.gps_lock_s = a.gps_lock;
+    cfg.ekf_ready_s = a.ekf_ready;
     cfg.endpoints.bind = a.bind;
     cfg.endpoints.tcp_base = (!a.no_tcp).then_some(a.tcp_base);
     cfg.endpoints.udp_base = a.udp_base;
@@ -162,8 +180,7 @@ fn build_config(a: &RunArgs) -> Result<SitlConfig> {
         cfg.params.push((name.trim().to_string(), value));
     }
     if let Some(path) = &a.faults {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        cfg.faults = swarm_sitl::FaultConfig::from_yaml(&text).with_context(|| path.display().to_string())?;
+        cfg.faults = swarm_sitl::FaultConfig::load(path)?;
     }
     if a.loss.is_some() || a.latency.is_some() || a.jitter.is_some() {
         cfg.faults.links.push(LinkFault {
@@ -191,6 +208,35 @@ fn build_config(a: &RunArgs) -> Result<SitlConfig> {
         };
         let (vehicle, at_s, _) = parse_window("fail", w)?;
         cfg.faults.failures.push(VehicleFailure { vehicle, at_s, kind });
+    }
+    for m in &a.mode_changes {
+        let err = || format!("--mode-change {m}: expected VEHICLE@T:MODE, e.g. 2@60:LOITER");
+        let (w, mode) = m.rsplit_once(':').with_context(err)?;
+        let mode = CopterMode::parse(mode).filter(|m| m.is_simulated()).with_context(err)?;
+        let (vehicle, at_s, _) = parse_window("mode-change", w)?;
+        cfg.faults.mode_changes.push(ModeChange { vehicle, at_s, mode: ModeRef(mode) });
+    }
+    for b in &a.battery {
+        let (w, level) = match b.rsplit_once(':') {
+            Some((w, "critical")) => (w, BatteryLevel::Critical),
+            Some((w, "low")) => (w, BatteryLevel::Low),
+            _ => (b.as_str(), BatteryLevel::Low),
+        };
+        let (vehicle, at_s, _) = parse_window("battery", w)?;
+        cfg.faults.battery.push(BatteryFault { vehicle, at_s, level });
+    }
+    for r in &a.reboots {
+        let err = || format!("--reboot {r}: expected VEHICLE@T or VEHICLE@T:DOWN_S");
+        let (w, down_s) = match r.split_once('@').and_then(|(_, t)| t.split_once(':')).map(|(_, d)| d) {
+            Some(d) => (&r[..r.len() - d.len() - 1], d.parse::<f64>().ok().with_context(err)?),
+            None => (r.as_str(), swarm_sitl::fault::DEFAULT_REBOOT_DOWN_S),
+        };
+        let (vehicle, at_s, _) = parse_window("reboot", w)?;
+        cfg.faults.reboots.push(Reboot { vehicle, at_s, down_s });
+    }
+    for t in &a.telemetry_stops {
+        let (vehicle, at_s, _) = parse_window("telemetry-stop", t)?;
+        cfg.faults.telemetry_stops.push(TelemetryStop { vehicle, at_s });
     }
     cfg.validate().context("invalid configuration")?;
     Ok(cfg)

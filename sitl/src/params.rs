@@ -30,8 +30,13 @@ pub const DEFS: &[ParamDef] = &[
     // value. A change takes effect at the next start, as on ArduPilot.
     def("SYSID_THISMAV", 1.0, 1.0, 255.0, I16),
     def("MAV_SYSID", 1.0, 1.0, 255.0, I16),
-    // The GCS whose heartbeats count for the GCS failsafe.
+    // The GCS whose heartbeats count for the GCS failsafe (ArduCopter 4.5 and older), and the
+    // same parameter under ArduPilot 4.7's name; both read and set one value.
     def("SYSID_MYGCS", 255.0, 1.0, 255.0, I16),
+    def("MAV_GCS_SYSID", 255.0, 1.0, 255.0, I16),
+    // ArduPilot 4.7: when >= MAV_GCS_SYSID, every system id in MAV_GCS_SYSID..=MAV_GCS_SYSID_HI
+    // is a GCS; below it (the default 0) only MAV_GCS_SYSID is.
+    def("MAV_GCS_SYSID_HI", 0.0, 0.0, 255.0, I16),
     // Horizontal waypoint speed, cm/s.
     def("WPNAV_SPEED", 500.0, 20.0, 2000.0, F32),
     // Climb and descent speeds in auto modes, cm/s.
@@ -57,6 +62,18 @@ pub const DEFS: &[ParamDef] = &[
     def("ARMING_CHECK", 1.0, 0.0, 1048575.0, MavParamType::MAV_PARAM_TYPE_INT32),
     // Maximum lean angle, centidegrees (drives the simulated attitude only).
     def("ANGLE_MAX", 3000.0, 1000.0, 8000.0, I16),
+    // Battery failsafe actions (ArduCopter's numbering): 0 warn only, 1 LAND, 2 RTL, 3 SmartRTL
+    // or RTL (RTL here), 4 SmartRTL or LAND (LAND here), 5 terminate (disarm), 6 DO_LAND_START
+    // or RTL (RTL here), 7 Brake or LAND (LAND here). ArduPilot ships 0 for both; the SITL
+    // ships what fleets commonly configure: RTL on low, LAND on critical.
+    def("BATT_FS_LOW_ACT", 2.0, 0.0, 7.0, I8),
+    def("BATT_FS_CRT_ACT", 1.0, 0.0, 7.0, I8),
+    // Low and critical battery voltages, volts (what the battery fault drops the voltage under).
+    def("BATT_LOW_VOLT", 10.5, 0.0, 100.0, F32),
+    def("BATT_CRT_VOLT", 10.0, 0.0, 100.0, F32),
+    // SITL only: simulated seconds after boot until the EKF uses the GPS (origin and home set,
+    // position estimate, pre-arm checks can pass). ArduCopter takes about 40 s.
+    def("SIM_EKF_READY_S", 40.0, 0.0, 600.0, F32),
 ];
 
 pub const COUNT: usize = DEFS.len();
@@ -71,19 +88,26 @@ pub mod id {
     pub const SYSID_THISMAV: usize = 0;
     pub const MAV_SYSID: usize = 1;
     pub const SYSID_MYGCS: usize = 2;
-    pub const WPNAV_SPEED: usize = 3;
-    pub const WPNAV_SPEED_UP: usize = 4;
-    pub const WPNAV_SPEED_DN: usize = 5;
-    pub const WPNAV_ACCEL: usize = 6;
-    pub const WPNAV_ACCEL_Z: usize = 7;
-    pub const LAND_SPEED: usize = 8;
-    pub const RTL_ALT: usize = 9;
-    pub const RTL_SPEED: usize = 10;
-    pub const FS_GCS_ENABLE: usize = 11;
-    pub const FS_GCS_TIMEOUT: usize = 12;
-    pub const DISARM_DELAY: usize = 13;
-    pub const ARMING_CHECK: usize = 14;
-    pub const ANGLE_MAX: usize = 15;
+    pub const MAV_GCS_SYSID: usize = 3;
+    pub const MAV_GCS_SYSID_HI: usize = 4;
+    pub const WPNAV_SPEED: usize = 5;
+    pub const WPNAV_SPEED_UP: usize = 6;
+    pub const WPNAV_SPEED_DN: usize = 7;
+    pub const WPNAV_ACCEL: usize = 8;
+    pub const WPNAV_ACCEL_Z: usize = 9;
+    pub const LAND_SPEED: usize = 10;
+    pub const RTL_ALT: usize = 11;
+    pub const RTL_SPEED: usize = 12;
+    pub const FS_GCS_ENABLE: usize = 13;
+    pub const FS_GCS_TIMEOUT: usize = 14;
+    pub const DISARM_DELAY: usize = 15;
+    pub const ARMING_CHECK: usize = 16;
+    pub const ANGLE_MAX: usize = 17;
+    pub const BATT_FS_LOW_ACT: usize = 18;
+    pub const BATT_FS_CRT_ACT: usize = 19;
+    pub const BATT_LOW_VOLT: usize = 20;
+    pub const BATT_CRT_VOLT: usize = 21;
+    pub const SIM_EKF_READY_S: usize = 22;
 }
 
 /// One vehicle's values.
@@ -119,10 +143,12 @@ impl Params {
             v = v.round();
         }
         self.values[index] = v;
-        // The two names of the system id are one parameter.
+        // The two names of the system id, and of the GCS's, are one parameter each.
         match index {
             id::SYSID_THISMAV => self.values[id::MAV_SYSID] = v,
             id::MAV_SYSID => self.values[id::SYSID_THISMAV] = v,
+            id::SYSID_MYGCS => self.values[id::MAV_GCS_SYSID] = v,
+            id::MAV_GCS_SYSID => self.values[id::SYSID_MYGCS] = v,
             _ => {}
         }
         Some(v)
@@ -132,6 +158,16 @@ impl Params {
     pub fn set_named(&mut self, name: &str, value: f32) -> Result<Option<f32>, UnknownParam> {
         let i = index_of(name).ok_or_else(|| UnknownParam(name.to_string()))?;
         Ok(self.set(i, value))
+    }
+
+    /// Whether MAVLink system `sysid` is this vehicle's ground station (ArduPilot 4.7's
+    /// `sysid_is_gcs`: MAV_GCS_SYSID, or the range up to MAV_GCS_SYSID_HI when that is not
+    /// below it).
+    pub fn is_gcs(&self, sysid: u8) -> bool {
+        let lo = self.values[id::MAV_GCS_SYSID] as u32;
+        let hi = self.values[id::MAV_GCS_SYSID_HI] as u32;
+        let s = sysid as u32;
+        s == lo || (hi >= lo && (lo..=hi).contains(&s))
     }
 
     /// Metres per second (the table holds cm/s).
@@ -154,6 +190,8 @@ mod tests {
             (id::SYSID_THISMAV, "SYSID_THISMAV"),
             (id::MAV_SYSID, "MAV_SYSID"),
             (id::SYSID_MYGCS, "SYSID_MYGCS"),
+            (id::MAV_GCS_SYSID, "MAV_GCS_SYSID"),
+            (id::MAV_GCS_SYSID_HI, "MAV_GCS_SYSID_HI"),
             (id::WPNAV_SPEED, "WPNAV_SPEED"),
             (id::WPNAV_SPEED_UP, "WPNAV_SPEED_UP"),
             (id::WPNAV_SPEED_DN, "WPNAV_SPEED_DN"),
@@ -167,6 +205,11 @@ mod tests {
             (id::DISARM_DELAY, "DISARM_DELAY"),
             (id::ARMING_CHECK, "ARMING_CHECK"),
             (id::ANGLE_MAX, "ANGLE_MAX"),
+            (id::BATT_FS_LOW_ACT, "BATT_FS_LOW_ACT"),
+            (id::BATT_FS_CRT_ACT, "BATT_FS_CRT_ACT"),
+            (id::BATT_LOW_VOLT, "BATT_LOW_VOLT"),
+            (id::BATT_CRT_VOLT, "BATT_CRT_VOLT"),
+            (id::SIM_EKF_READY_S, "SIM_EKF_READY_S"),
         ] {
             assert_eq!(DEFS[i].name, name);
         }
@@ -179,5 +222,10 @@ mod tests {
         assert_eq!(p.get(id::SYSID_THISMAV), 9.0);
         assert_eq!(p.set(id::WPNAV_SPEED, 1e9), Some(2000.0));
         assert_eq!(p.set(id::WPNAV_SPEED, f32::NAN), None);
+        p.set(id::SYSID_MYGCS, 200.0);
+        assert_eq!(p.get(id::MAV_GCS_SYSID), 200.0);
+        assert!(p.is_gcs(200) && !p.is_gcs(255));
+        p.set(id::MAV_GCS_SYSID_HI, 210.0);
+        assert!(p.is_gcs(205) && !p.is_gcs(211));
     }
 }

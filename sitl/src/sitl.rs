@@ -98,7 +98,9 @@ impl Sitl {
     pub fn step(&mut self, dt: Duration) {
         self.transports.receive(&mut self.world, true);
         self.world.step(dt.as_micros() as u64);
+        // What a rebooting vehicle sent before it went down still leaves; then its links drop.
         self.transports.send(&mut self.world);
+        self.transports.apply_link_resets(&mut self.world);
     }
 
     /// Stepped mode: like [`step`](Self::step) up to simulated time `t` since start.
@@ -126,6 +128,7 @@ impl Sitl {
                 let whole = (target - self.world.now_us()) / step * step;
                 self.world.step(whole);
                 self.transports.send(&mut self.world);
+                self.transports.apply_link_resets(&mut self.world);
                 // Even a run that is behind reads its input, without waiting.
                 if self.transports.wait(Duration::ZERO)? {
                     self.transports.receive(&mut self.world, false);

@@ -68,7 +68,9 @@ impl Telemetry {
         }
     }
 
-    /// ArduPilot's stream groups (the SRn_* parameters) for REQUEST_DATA_STREAM.
+    /// ArduPilot's stream groups (the SRn_* parameters) for REQUEST_DATA_STREAM, as
+    /// ArduCopter's GCS_Mavlink.cpp has them (EKF_STATUS_REPORT is in EXTRA3, EXTENDED_SYS_STATE
+    /// is sent with SYS_STATUS).
     fn in_stream(self, stream: MavDataStream) -> bool {
         use MavDataStream::*;
         match stream {
@@ -100,12 +102,29 @@ pub struct Schedule {
 impl Schedule {
     /// Default rates, first messages at `phase_us` into the schedule.
     pub fn new(phase_us: u64) -> Schedule {
+        Schedule::starting_at(0, phase_us)
+    }
+
+    /// Default rates for a vehicle (re)booted at `boot_us`: first messages `phase_us` (modulo
+    /// each interval) after it.
+    pub fn starting_at(boot_us: u64, phase_us: u64) -> Schedule {
         let mut s = Schedule { interval: [None; ALL.len()], next: [0; ALL.len()] };
         for (k, t) in ALL.iter().enumerate() {
             s.interval[k] = interval_us(t.default_hz());
-            s.next[k] = phase_us % s.interval[k].unwrap_or(1_000_000);
+            s.next[k] = boot_us + phase_us % s.interval[k].unwrap_or(1_000_000);
         }
         s
+    }
+
+    /// Stops every stream but HEARTBEAT, as when a vehicle's stream rates are lost (SRn_*
+    /// at 0). SET_MESSAGE_INTERVAL and REQUEST_DATA_STREAM start them again, one message or
+    /// one group at a time.
+    pub fn stop_streams(&mut self) {
+        for (k, t) in ALL.iter().enumerate() {
+            if *t != Telemetry::Heartbeat {
+                self.interval[k] = None;
+            }
+        }
     }
 
     /// SET_MESSAGE_INTERVAL: `interval_us` < 0 disables, 0 restores the default. Returns
@@ -172,5 +191,22 @@ mod tests {
             s.take_due(ms * 1000, |t| m += (t == Telemetry::GlobalPositionInt) as u32);
         }
         assert_eq!(m, 0);
+    }
+
+    #[test]
+    fn stopped_streams_keep_the_heartbeat_and_restart_on_request() {
+        let mut s = Schedule::new(0);
+        s.stop_streams();
+        let mut seen = Vec::new();
+        for ms in 0..2000u64 {
+            s.take_due(ms * 1000, |t| seen.push(t));
+        }
+        assert!(seen.iter().all(|t| *t == Telemetry::Heartbeat) && seen.len() == 2);
+        s.request_data_stream(MavDataStream::MAV_DATA_STREAM_POSITION, 5, true, 2_000_000);
+        let mut n = 0;
+        for ms in 2000..3000u64 {
+            s.take_due(ms * 1000, |t| n += (t == Telemetry::GlobalPositionInt) as u32);
+        }
+        assert_eq!(n, 5);
     }
 }

@@ -70,6 +70,8 @@ pub struct World {
     targets: Option<(TargetTrack, Vec<(usize, usize)>)>,
     events: Vec<(u64, usize, Event)>,
     next_event: usize,
+    /// Places whose autopilot went down for a reboot since the transports last looked.
+    link_resets: Vec<usize>,
     pub stats: WorldStats,
 }
 
@@ -81,6 +83,7 @@ impl World {
         let mut places = Vec::with_capacity(cfg.vehicles.len());
         for (place, spec) in cfg.vehicles.iter().enumerate() {
             let mut params = Params::defaults(spec.id.sysid);
+            params.set(crate::params::id::SIM_EKF_READY_S, cfg.ekf_ready_s as f32);
             if spec.kind == VehicleKind::Copter {
                 for (name, value) in &cfg.params {
                     params.set_named(name, *value)?;
@@ -115,6 +118,7 @@ impl World {
             targets,
             events: scheduled_events(&cfg.faults, &ids),
             next_event: 0,
+            link_resets: Vec::new(),
             stats: WorldStats::default(),
         };
         w.place_targets();
@@ -213,16 +217,23 @@ impl World {
             match ev {
                 Event::Fail(f) => v.fail(f, now),
                 Event::GpsLost(lost) => v.set_gps_lost(lost, now),
+                Event::ModeChange(m) => v.pilot_mode_change(m, now),
+                Event::Battery(level) => v.battery_fault(level, now),
+                Event::Reboot { down_us } => v.reboot(now, down_us),
+                Event::TelemetryStop => v.stop_telemetry(now),
             }
         }
         self.place_targets();
         let stats = &mut self.stats;
-        for p in &mut self.places {
+        for (place, p) in self.places.iter_mut().enumerate() {
             while let Some(frame) = p.inbox.pop_due(now) {
                 p.vehicle.handle(&frame, now);
             }
             p.vehicle.update(now, dt);
             p.vehicle.emit_due(now);
+            if p.vehicle.take_link_reset() {
+                self.link_resets.push(place);
+            }
             // Through the link's faults to the ready queue.
             let out = &mut p.vehicle.outbox;
             if out.is_empty() && p.delayed_out.items.is_empty() {
@@ -265,6 +276,11 @@ impl World {
     /// them and then clears the outbox.
     pub fn take_output(&mut self, place: usize) -> &mut Outbox {
         &mut self.places[place].ready
+    }
+
+    /// Places whose autopilot rebooted since the last call: their connections are dropped.
+    pub fn take_link_resets(&mut self) -> Vec<usize> {
+        std::mem::take(&mut self.link_resets)
     }
 
     /// Places with frames waiting.

@@ -11,6 +11,13 @@
 //! * `targets`: the ground targets follow U_T.
 //! * `loopback`: the real sockets (UDP, TCP, --out, several networks).
 //! * `mission`: a mission file as a SITL config.
+//! * `arming`: ArduCopter's arming after boot: the EKF delay, pre-arm texts and bit.
+//! * `gcs_identity`: only heartbeats from MAV_GCS_SYSID / SYSID_MYGCS count.
+//! * `new_faults`: pilot mode switch, battery failsafe, reboot, telemetry stop.
+//! * `reboot_links`: a reboot drops the TCP connections.
+
+// REQUEST_DATA_STREAM is deprecated in the dialect but ArduPilot honours it; so do the tests.
+#![allow(deprecated)]
 
 mod gcs {
     use mavlink::dialects::ardupilotmega::*;
@@ -26,9 +33,48 @@ mod gcs {
     }
 
     pub fn frame(msg: &MavMessage) -> Frame {
+        frame_from(GCS, msg)
+    }
+
+    /// A frame sent by another system (e.g. a second ground station).
+    pub fn frame_from(sender: Sender, msg: &MavMessage) -> Frame {
+        let mut b = Vec::new();
+        encode(&mut b, sender, 0, msg);
         let mut r = FrameReader::new();
-        r.push(&bytes(msg));
+        r.push(&b);
         r.next_frame().expect("a valid frame")
+    }
+
+    /// The decoded messages among `frames`.
+    pub fn messages(frames: &[Frame]) -> Vec<MavMessage> {
+        frames
+            .iter()
+            .filter_map(|f| match &f.payload {
+                Payload::Message(m) => Some(m.clone()),
+                _ => None,
+            })
+            .collect()
+    }
+
+    pub fn last_sys_status(frames: &[Frame]) -> Option<SYS_STATUS_DATA> {
+        messages(frames).into_iter().rev().find_map(|m| match m {
+            MavMessage::SYS_STATUS(s) => Some(s),
+            _ => None,
+        })
+    }
+
+    pub fn last_heartbeat(frames: &[Frame]) -> Option<HEARTBEAT_DATA> {
+        messages(frames).into_iter().rev().find_map(|m| match m {
+            MavMessage::HEARTBEAT(h) => Some(h),
+            _ => None,
+        })
+    }
+
+    pub fn last_ekf_flags(frames: &[Frame]) -> Option<EkfStatusFlags> {
+        messages(frames).into_iter().rev().find_map(|m| match m {
+            MavMessage::EKF_STATUS_REPORT(e) => Some(e.flags),
+            _ => None,
+        })
     }
 
     /// COMMAND_LONG with a raw command id (so that unknown ids can be sent).
@@ -123,8 +169,16 @@ mod flight {
     pub const ACCEPTED: u8 = 0;
     pub const GUIDED: f32 = 4.0;
 
+    /// `n` copters whose EKF is ready as soon as the GPS has its fix (2 s), so tests can
+    /// arm quickly; the realistic default (40 s) is tested in `arming`.
+    pub fn quick(n: usize) -> SitlConfig {
+        let mut cfg = SitlConfig::swarm(n, false, CMAC, 0);
+        cfg.ekf_ready_s = 2.0;
+        cfg
+    }
+
     pub fn world(n: usize) -> World {
-        World::new(&SitlConfig::swarm(n, false, CMAC, 0)).unwrap()
+        World::new(&quick(n)).unwrap()
     }
 
     /// Waits for the GPS, sets GUIDED, arms and takes off to `alt` m.
@@ -453,11 +507,11 @@ mod failsafe {
     use super::flight::*;
     use super::gcs::*;
     use swarm_sitl::mode::CopterMode;
-    use swarm_sitl::{SitlConfig, World, CMAC};
+    use swarm_sitl::World;
 
     #[test]
     fn losing_the_gcs_heartbeat_for_fs_gcs_timeout_triggers_rtl() {
-        let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        let mut cfg = quick(1);
         cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
         let mut w = World::new(&cfg).unwrap();
         w.advance_to(2_500_000);
@@ -476,7 +530,7 @@ mod failsafe {
 
     #[test]
     fn heartbeats_keep_the_failsafe_away_and_land_is_chosen_by_fs_gcs_enable_5() {
-        let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        let mut cfg = quick(1);
         cfg.params.push(("FS_GCS_ENABLE".into(), 5.0));
         let mut w = World::new(&cfg).unwrap();
         w.advance_to(2_500_000);
@@ -665,10 +719,10 @@ mod faults {
     use super::gcs::*;
     use swarm_sitl::fault::{GpsLoss, LinkCut, LinkFault, Selector, VehicleFailure, VehicleRef};
     use swarm_sitl::mode::CopterMode;
-    use swarm_sitl::{Failure, SitlConfig, VehicleId, World, CMAC};
+    use swarm_sitl::{Failure, SitlConfig, VehicleId, World};
 
     fn cfg() -> SitlConfig {
-        SitlConfig::swarm(2, false, CMAC, 0)
+        quick(2)
     }
 
     fn v(sysid: u8) -> VehicleRef {
@@ -945,5 +999,425 @@ mod mission {
         assert_eq!(ids[0], (VehicleId { network: 0, sysid: 1 }, VehicleKind::Copter));
         assert_eq!(ids[3], (VehicleId { network: 0, sysid: 101 }, VehicleKind::Target));
         assert_eq!(cfg.targets.unwrap().decision_period_s, m.decision_period.as_secs_f64());
+    }
+}
+
+mod arming {
+    use super::flight::*;
+    use super::gcs::*;
+    use mavlink::dialects::ardupilotmega::*;
+    use swarm_sitl::{SitlConfig, World, CMAC};
+
+    const FAILED: u8 = 4;
+    const ARM: [f32; 7] = [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0];
+
+    /// Sends an arm command at the current time; returns the ACK and the texts sent with it.
+    fn arm(w: &mut World) -> (u8, Vec<String>) {
+        drain(w, 0);
+        w.deliver(0, command(1, 400, ARM));
+        w.step(10_000);
+        let frames = drain(w, 0);
+        let a = acks(&frames);
+        assert_eq!(a.len(), 1, "{a:?}");
+        (a[0].1, texts(&frames))
+    }
+
+    #[test]
+    fn the_default_ekf_delay_is_arducopters_40_s() {
+        let cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        assert_eq!(cfg.ekf_ready_s, 40.0);
+        let mut w = World::new(&cfg).unwrap();
+        w.advance_to(39_000_000);
+        assert_eq!(arm(&mut w).0, FAILED);
+        w.advance_to(40_500_000);
+        assert_eq!(arm(&mut w).0, ACCEPTED);
+    }
+
+    #[test]
+    fn arming_is_refused_with_arducopters_texts_until_the_ekf_uses_the_gps() {
+        let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        cfg.ekf_ready_s = 10.0;
+        let mut w = World::new(&cfg).unwrap();
+        w.advance_to(500_000);
+        let (r, t) = arm(&mut w);
+        assert_eq!(r, FAILED);
+        assert_eq!(t, vec!["Arm: GPS 1: Bad fix".to_string()], "before the GPS fix");
+        w.advance_to(5_000_000);
+        let (r, t) = arm(&mut w);
+        assert_eq!(r, FAILED);
+        assert_eq!(t, vec!["Arm: AHRS: waiting for home".to_string()], "fix, but the EKF does not use it yet");
+        // GUIDED needs the position estimate too.
+        assert_eq!(ack_of(&mut w, 0, 1, 176, [1.0, GUIDED, 0.0, 0.0, 0.0, 0.0, 0.0]), FAILED);
+        drain(&mut w, 0);
+        w.advance_to(10_500_000);
+        let t = texts(&drain(&mut w, 0));
+        assert!(t.contains(&"EKF3 IMU0 is using GPS".to_string()), "{t:?}");
+        let (r, t) = arm(&mut w);
+        assert_eq!(r, ACCEPTED, "{t:?}");
+        assert!(t.contains(&"Arming motors".to_string()));
+    }
+
+    #[test]
+    fn the_prearm_bit_and_the_ekf_flags_follow_the_ekf() {
+        let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        cfg.ekf_ready_s = 10.0;
+        let mut w = World::new(&cfg).unwrap();
+        w.advance_to(9_000_000);
+        let frames = drain(&mut w, 0);
+        let s = last_sys_status(&frames).unwrap();
+        let prearm = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
+        assert!(s.onboard_control_sensors_present.contains(prearm) && s.onboard_control_sensors_enabled.contains(prearm));
+        assert!(!s.onboard_control_sensors_health.contains(prearm), "pre-arm checks fail before the EKF is ready");
+        assert!(s.onboard_control_sensors_health.contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_GPS), "the GPS itself has its fix");
+        let f = last_ekf_flags(&frames).unwrap();
+        assert!(f.contains(EkfStatusFlags::EKF_ATTITUDE) && f.contains(EkfStatusFlags::EKF_CONST_POS_MODE));
+        assert!(!f.contains(EkfStatusFlags::EKF_POS_HORIZ_ABS) && !f.contains(EkfStatusFlags::EKF_PRED_POS_HORIZ_ABS));
+        assert!(!frames.iter().any(|f| f.message_id == 242), "no HOME_POSITION before home is set");
+        w.advance_to(12_000_000);
+        let frames = drain(&mut w, 0);
+        let s = last_sys_status(&frames).unwrap();
+        assert!(s.onboard_control_sensors_health.contains(prearm));
+        let f = last_ekf_flags(&frames).unwrap();
+        for flag in [
+            EkfStatusFlags::EKF_ATTITUDE,
+            EkfStatusFlags::EKF_VELOCITY_HORIZ,
+            EkfStatusFlags::EKF_POS_HORIZ_REL,
+            EkfStatusFlags::EKF_POS_HORIZ_ABS,
+            EkfStatusFlags::EKF_PRED_POS_HORIZ_REL,
+            EkfStatusFlags::EKF_PRED_POS_HORIZ_ABS,
+        ] {
+            assert!(f.contains(flag), "{flag:?} once the EKF uses the GPS");
+        }
+        assert!(!f.contains(EkfStatusFlags::EKF_CONST_POS_MODE));
+        w.advance_to(17_000_000);
+        assert!(drain(&mut w, 0).iter().any(|f| f.message_id == 242), "HOME_POSITION once home is set");
+    }
+
+    #[test]
+    fn failing_prearm_checks_are_reported_every_30_s_while_disarmed() {
+        let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        cfg.ekf_ready_s = 45.0;
+        let mut w = World::new(&cfg).unwrap();
+        let mut seen: Vec<(u64, String)> = Vec::new();
+        for _ in 0..800 {
+            w.step(100_000);
+            for t in texts(&drain(&mut w, 0)) {
+                if t.starts_with("PreArm:") {
+                    seen.push((w.now_us() / 1_000_000, t));
+                }
+            }
+        }
+        assert_eq!(seen, vec![(31, "PreArm: AHRS: waiting for home".to_string())], "one report 30 s after boot, none once the checks pass");
+    }
+
+    #[test]
+    fn force_arming_skips_the_checks() {
+        let mut w = World::new(&SitlConfig::swarm(1, false, CMAC, 0)).unwrap();
+        w.advance_to(1_000_000);
+        assert_eq!(ack_of(&mut w, 0, 1, 400, [1.0, 2989.0, 0.0, 0.0, 0.0, 0.0, 0.0]), ACCEPTED);
+        assert!(w.vehicle(0).is_armed());
+    }
+
+    #[test]
+    fn get_home_position_fails_until_home_is_set() {
+        let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        cfg.ekf_ready_s = 5.0;
+        let mut w = World::new(&cfg).unwrap();
+        w.advance_to(3_000_000);
+        assert_eq!(ack_of(&mut w, 0, 1, 410, [0.0; 7]), FAILED);
+        w.advance_to(6_000_000);
+        assert!(w.vehicle(0).home_is_set());
+        assert_eq!(ack_of(&mut w, 0, 1, 410, [0.0; 7]), ACCEPTED);
+    }
+}
+
+mod gcs_identity {
+    use super::flight::*;
+    use super::gcs::*;
+    use mavlink::dialects::ardupilotmega::*;
+    use swarm_sitl::codec::{Payload, Sender};
+    use swarm_sitl::mode::CopterMode;
+    use swarm_sitl::World;
+
+    fn airborne_with_failsafe() -> World {
+        let mut cfg = quick(1);
+        cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
+        let mut w = World::new(&cfg).unwrap();
+        take_off(&mut w, 0, 10.0);
+        // The GCS (255) is heard once: from now on its silence counts.
+        w.deliver(0, frame(&heartbeat()));
+        w.step(10_000);
+        w
+    }
+
+    fn param(w: &mut World, name: &str) -> Option<f32> {
+        drain(w, 0);
+        w.deliver(0, frame(&MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA { param_index: -1, target_system: 1, target_component: 1, param_id: name.into() })));
+        w.step(10_000);
+        drain(w, 0).iter().find_map(|f| match &f.payload {
+            Payload::Message(MavMessage::PARAM_VALUE(p)) if p.param_id.to_str().unwrap().trim_end_matches('\0') == name => Some(p.param_value),
+            _ => None,
+        })
+    }
+
+    #[test]
+    fn a_heartbeat_from_another_system_does_not_reset_the_gcs_failsafe() {
+        let mut w = airborne_with_failsafe();
+        // The controller's GCS (255) goes quiet; a second ground station (254) keeps beating.
+        let other = Sender { system_id: 254, component_id: 190 };
+        for _ in 0..8 {
+            w.deliver(0, frame_from(other, &heartbeat()));
+            w.step(1_000_000);
+        }
+        assert!(w.vehicle(0).in_gcs_failsafe(), "254 is not SYSID_MYGCS");
+        assert_eq!(w.vehicle(0).copter_mode(), Some(CopterMode::Rtl));
+    }
+
+    #[test]
+    fn mav_gcs_sysid_chooses_the_gcs_and_both_names_read_the_same_value() {
+        let mut w = airborne_with_failsafe();
+        assert_eq!(param(&mut w, "SYSID_MYGCS"), Some(255.0));
+        assert_eq!(param(&mut w, "MAV_GCS_SYSID"), Some(255.0));
+        assert_eq!(param(&mut w, "FS_GCS_ENABLE"), Some(1.0));
+        assert_eq!(param(&mut w, "FS_GCS_TIMEOUT"), Some(5.0));
+        w.deliver(0, frame(&MavMessage::PARAM_SET(PARAM_SET_DATA { param_value: 254.0, target_system: 1, target_component: 1, param_id: "MAV_GCS_SYSID".into(), param_type: MavParamType::MAV_PARAM_TYPE_INT16 })));
+        w.step(10_000);
+        assert_eq!(param(&mut w, "SYSID_MYGCS"), Some(254.0));
+        let other = Sender { system_id: 254, component_id: 190 };
+        for _ in 0..8 {
+            w.deliver(0, frame_from(other, &heartbeat()));
+            w.step(1_000_000);
+        }
+        assert!(!w.vehicle(0).in_gcs_failsafe(), "254 is now the GCS");
+    }
+
+    #[test]
+    fn the_failsafe_on_the_ground_disarms_and_clears_when_the_gcs_returns() {
+        let mut cfg = quick(1);
+        cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
+        let mut w = World::new(&cfg).unwrap();
+        w.advance_to(2_500_000);
+        w.deliver(0, frame(&heartbeat()));
+        assert_eq!(ack_of(&mut w, 0, 1, 400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), ACCEPTED);
+        drain(&mut w, 0);
+        w.step(6_000_000);
+        let t = texts(&drain(&mut w, 0));
+        assert!(t.contains(&"GCS Failsafe - Disarming".to_string()), "{t:?}");
+        assert!(!w.vehicle(0).is_armed());
+        w.deliver(0, frame(&heartbeat()));
+        w.step(100_000);
+        assert!(texts(&drain(&mut w, 0)).contains(&"GCS Failsafe Cleared".to_string()));
+        assert!(!w.vehicle(0).in_gcs_failsafe());
+    }
+}
+
+mod new_faults {
+    use super::flight::*;
+    use super::gcs::*;
+    use mavlink::dialects::ardupilotmega::*;
+    use swarm_sitl::fault::{BatteryFault, ModeChange, ModeRef, Reboot, TelemetryStop, VehicleRef};
+    use swarm_sitl::mode::CopterMode;
+    use swarm_sitl::{BatteryLevel, SitlConfig, VehicleId, World};
+
+    fn v1() -> VehicleRef {
+        VehicleRef(VehicleId { network: 0, sysid: 1 })
+    }
+
+    fn flying(cfg: SitlConfig) -> World {
+        let mut w = World::new(&cfg).unwrap();
+        take_off(&mut w, 0, 10.0);
+        w
+    }
+
+    #[test]
+    fn a_pilot_mode_switch_changes_the_mode_the_heartbeat_shows_without_a_text() {
+        let mut cfg = quick(1);
+        cfg.faults.mode_changes.push(ModeChange { vehicle: v1(), at_s: 30.0, mode: ModeRef(CopterMode::Loiter) });
+        let mut w = flying(cfg);
+        w.advance_to(29_000_000);
+        drain(&mut w, 0);
+        let before = w.vehicle(0).position_ned();
+        w.advance_to(33_000_000);
+        let frames = drain(&mut w, 0);
+        assert_eq!(last_heartbeat(&frames).unwrap().custom_mode, 5, "LOITER");
+        assert!(texts(&frames).is_empty(), "ArduCopter sends no text for an RC mode change: {:?}", texts(&frames));
+        let p = w.vehicle(0).position_ned();
+        assert!((p[2] - before[2]).abs() < 0.3, "LOITER holds: {before:?} -> {p:?}");
+        // The GCS can take it back.
+        assert_eq!(ack_of(&mut w, 0, 1, 176, [1.0, GUIDED, 0.0, 0.0, 0.0, 0.0, 0.0]), ACCEPTED);
+    }
+
+    #[test]
+    fn the_battery_failsafe_warns_as_arducopter_and_returns_home() {
+        let mut cfg = quick(1);
+        cfg.faults.battery.push(BatteryFault { vehicle: v1(), at_s: 30.0, level: BatteryLevel::Low });
+        let mut w = flying(cfg);
+        w.advance_to(29_900_000);
+        drain(&mut w, 0);
+        w.advance_to(31_500_000);
+        let frames = drain(&mut w, 0);
+        let t = texts(&frames);
+        assert_eq!(t, vec!["Battery 1 is low 10.40V used 2200 mAh".to_string(), "Battery Failsafe".to_string()]);
+        assert_eq!(w.vehicle(0).copter_mode(), Some(CopterMode::Rtl), "BATT_FS_LOW_ACT 2: RTL");
+        let s = last_sys_status(&frames).unwrap();
+        assert_eq!((s.voltage_battery, s.battery_remaining), (10_400, 15));
+        assert!(!s.onboard_control_sensors_health.contains(MavSysStatusSensor::MAV_SYS_STATUS_SENSOR_BATTERY));
+        assert_eq!(last_heartbeat(&frames).unwrap().system_status, MavState::MAV_STATE_CRITICAL);
+        w.step(60_000_000);
+        assert!(w.vehicle(0).is_landed() && !w.vehicle(0).is_armed());
+        drain(&mut w, 0);
+        w.deliver(0, command(1, 400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]));
+        w.step(10_000);
+        let frames = drain(&mut w, 0);
+        assert_eq!(acks(&frames), vec![(400, 4)]);
+        assert!(texts(&frames).contains(&"Arm: Battery 1 low voltage failsafe".to_string()));
+    }
+
+    #[test]
+    fn a_critical_battery_lands_per_batt_fs_crt_act() {
+        let mut cfg = quick(1);
+        cfg.faults.battery.push(BatteryFault { vehicle: v1(), at_s: 30.0, level: BatteryLevel::Critical });
+        let mut w = flying(cfg);
+        w.advance_to(31_000_000);
+        assert_eq!(w.vehicle(0).copter_mode(), Some(CopterMode::Land));
+        assert!(w.vehicle(0).in_battery_failsafe());
+    }
+
+    #[test]
+    fn a_copter_rebooting_in_the_air_falls_goes_silent_and_boots_disarmed_on_the_ground() {
+        let mut cfg = quick(1);
+        cfg.faults.reboots.push(Reboot { vehicle: v1(), at_s: 30.0, down_s: 3.0 });
+        let mut w = flying(cfg);
+        w.advance_to(30_000_000);
+        drain(&mut w, 0);
+        w.advance_to(32_900_000);
+        assert!(drain(&mut w, 0).is_empty(), "silent while down");
+        assert!(w.vehicle(0).is_rebooting());
+        w.deliver(0, command(1, 31_999, [0.0; 7]));
+        w.advance_to(33_000_000);
+        assert!(acks(&drain(&mut w, 0)).is_empty(), "no answers while down");
+        w.advance_to(34_500_000);
+        let frames = drain(&mut w, 0);
+        let hb = last_heartbeat(&frames).expect("heartbeats again after the boot");
+        assert_eq!(hb.custom_mode, 0, "boots in STABILIZE");
+        assert!(!hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED));
+        let v = w.vehicle(0);
+        assert!(v.is_landed() && !v.is_armed() && !v.is_rebooting() && v.position_ned()[2] == 0.0);
+        assert_eq!(v.boot_time_us(), 33_000_000);
+        let boot_ms = messages(&frames).iter().find_map(|m| match m {
+            MavMessage::GLOBAL_POSITION_INT(g) => Some(g.time_boot_ms),
+            _ => None,
+        });
+        assert!(boot_ms.unwrap() < 2_000, "time_boot_ms restarts at the boot: {boot_ms:?}");
+        // The EKF warms up again (2 s here) before arming is possible.
+        assert!(!w.vehicle(0).home_is_set());
+        w.advance_to(35_500_000);
+        assert!(w.vehicle(0).home_is_set());
+        assert_eq!(ack_of(&mut w, 0, 1, 400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), ACCEPTED);
+    }
+
+    #[test]
+    fn stopped_telemetry_leaves_the_heartbeat_and_restarts_on_request() {
+        let mut cfg = quick(1);
+        cfg.faults.telemetry_stops.push(TelemetryStop { vehicle: v1(), at_s: 5.0 });
+        let mut w = World::new(&cfg).unwrap();
+        w.advance_to(5_100_000);
+        drain(&mut w, 0);
+        w.step(3_000_000);
+        let ids: Vec<u32> = drain(&mut w, 0).iter().map(|f| f.message_id).collect();
+        assert!(!ids.is_empty() && ids.iter().all(|id| *id == 0), "only HEARTBEAT: {ids:?}");
+        w.deliver(0, frame(&MavMessage::REQUEST_DATA_STREAM(REQUEST_DATA_STREAM_DATA {
+            req_message_rate: 5,
+            target_system: 1,
+            target_component: 1,
+            req_stream_id: MavDataStream::MAV_DATA_STREAM_POSITION,
+            start_stop: 1,
+        })));
+        assert_eq!(ack_of(&mut w, 0, 1, 511, [24.0, 200_000.0, 0.0, 0.0, 0.0, 0.0, 0.0]), ACCEPTED);
+        w.step(1_000_000);
+        let frames = drain(&mut w, 0);
+        let n = |id: u32| frames.iter().filter(|f| f.message_id == id).count();
+        assert!((4..=6).contains(&n(33)), "GLOBAL_POSITION_INT at 5 Hz: {}", n(33));
+        assert!((4..=6).contains(&n(24)), "GPS_RAW_INT at 5 Hz: {}", n(24));
+        assert_eq!(n(1), 0, "SYS_STATUS was not asked for");
+    }
+
+    #[test]
+    fn runs_with_the_new_faults_repeat_byte_for_byte() {
+        let run = || {
+            let mut cfg = quick(2);
+            let v2 = VehicleRef(VehicleId { network: 0, sysid: 2 });
+            cfg.faults.mode_changes.push(ModeChange { vehicle: v1(), at_s: 4.0, mode: ModeRef(CopterMode::Loiter) });
+            cfg.faults.battery.push(BatteryFault { vehicle: v2, at_s: 5.0, level: BatteryLevel::Low });
+            cfg.faults.reboots.push(Reboot { vehicle: v2, at_s: 6.0, down_s: 1.0 });
+            cfg.faults.telemetry_stops.push(TelemetryStop { vehicle: v1(), at_s: 7.0 });
+            let mut w = World::new(&cfg).unwrap();
+            let mut all = Vec::new();
+            for _ in 0..100 {
+                w.step(100_000);
+                for p in 0..w.len() {
+                    let out = w.take_output(p);
+                    all.extend_from_slice(&out.bytes);
+                    out.clear();
+                }
+            }
+            all
+        };
+        let a = run();
+        assert!(a.len() > 5_000);
+        assert_eq!(a, run());
+    }
+}
+
+mod reboot_links {
+    use std::io::Read;
+    use std::net::TcpStream;
+    use std::time::{Duration, Instant};
+    use swarm_sitl::codec::FrameReader;
+    use swarm_sitl::fault::{Reboot, VehicleRef};
+    use swarm_sitl::{Endpoints, Sitl, SitlConfig, VehicleId, CMAC};
+
+    /// Reads what is there within the stream's timeout; `None` once the peer closed.
+    fn read_some(c: &mut TcpStream, buf: &mut [u8]) -> Option<usize> {
+        match c.read(buf) {
+            Ok(0) => None,
+            Ok(n) => Some(n),
+            Err(e) if matches!(e.kind(), std::io::ErrorKind::WouldBlock | std::io::ErrorKind::TimedOut) => Some(0),
+            Err(_) => None,
+        }
+    }
+
+    #[test]
+    fn a_reboot_drops_the_tcp_connection_and_the_vehicle_can_be_reached_again() {
+        let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        cfg.endpoints = Endpoints::loopback_any();
+        cfg.faults.reboots.push(Reboot { vehicle: VehicleRef(VehicleId { network: 0, sysid: 1 }), at_s: 1.0, down_s: 0.5 });
+        let mut sitl = Sitl::bind(cfg).unwrap();
+        let addr = sitl.endpoints()[0].tcp.unwrap();
+        let mut c = TcpStream::connect(addr).unwrap();
+        c.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+        let mut buf = [0u8; 4096];
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut closed = false;
+        while Instant::now() < deadline && !closed {
+            sitl.step(Duration::from_millis(100));
+            closed = read_some(&mut c, &mut buf).is_none();
+        }
+        assert!(closed, "the reboot closed the connection");
+        let mut c = TcpStream::connect(addr).unwrap();
+        c.set_read_timeout(Some(Duration::from_millis(20))).unwrap();
+        let mut reader = FrameReader::new();
+        let mut heartbeats = 0;
+        while heartbeats < 1 && Instant::now() < deadline {
+            sitl.step(Duration::from_millis(100));
+            if let Some(n) = read_some(&mut c, &mut buf) {
+                reader.push(&buf[..n]);
+                while let Some(f) = reader.next_frame() {
+                    heartbeats += (f.message_id == 0) as u32;
+                }
+            }
+        }
+        assert!(heartbeats >= 1, "heartbeats after reconnecting");
+        assert!(sitl.world().vehicle(0).boot_time_us() >= 1_500_000);
     }
 }
