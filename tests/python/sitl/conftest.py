@@ -87,5 +87,6 @@ def sitl_factory():
 
 @pytest.fixture
 def sitl(sitl_factory):
-    """Three copters and the two targets, GPS lock after 1 s, five times real time."""
-    return sitl_factory("--vehicles", "3", "--targets", "2", "--gps-lock", "1", "--speedup", "5")
+    """Three copters and the two targets, GPS lock and EKF ready after 1 s (ArduCopter's EKF
+    takes about 40 s; these tests want a quick arm), five times real time."""
+    return sitl_factory("--vehicles", "3", "--targets", "2", "--gps-lock", "1", "--ekf-ready", "1", "--speedup", "5")

@@ -16,7 +16,7 @@ def mavproxy_command():
 
 
 def test_mavproxy_reports_mode_and_position(sitl_factory, tmp_path):
-    s = sitl_factory("--vehicles", "2", "--gps-lock", "0")
+    s = sitl_factory("--vehicles", "2", "--gps-lock", "0", "--ekf-ready", "0")
     tcp = s.vehicles[1]["tcp"]
     cmd = mavproxy_command() + [
         "--master", f"tcp:{tcp}", "--non-interactive", "--state-basedir", str(tmp_path),
@@ -95,7 +95,7 @@ class Console:
 
 
 def test_mavproxy_flies_a_vehicle_in_guided_from_its_console(sitl_factory, tmp_path):
-    s = sitl_factory("--vehicles", "3", "--gps-lock", "0", "--speedup", "2")
+    s = sitl_factory("--vehicles", "3", "--gps-lock", "0", "--ekf-ready", "0", "--speedup", "2")
     c = Console(s.vehicles[2]["tcp"], tmp_path)
     try:
         c.wait_for(r"online system 3")

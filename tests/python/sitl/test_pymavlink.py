@@ -96,7 +96,7 @@ def test_refusals_carry_arducopters_results(sitl_factory):
     assert command(m, mav.MAV_CMD_DO_SET_SERVO, 1, 1500) == mav.MAV_RESULT_UNSUPPORTED
     m.close()
 
-    s = sitl_factory("--vehicles", "1", "--gps-lock", "0")
+    s = sitl_factory("--vehicles", "1", "--gps-lock", "0", "--ekf-ready", "0")
     m = s.connect(0)
     wait_gps(m)
     # Takeoff while disarmed (in GUIDED), and armed outside GUIDED.
@@ -109,6 +109,23 @@ def test_refusals_carry_arducopters_results(sitl_factory):
     # Arming in LAND.
     assert command(m, mav.MAV_CMD_DO_SET_MODE, 1, 9) == mav.MAV_RESULT_ACCEPTED
     assert command(m, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_FAILED
+
+
+def test_arming_is_refused_until_the_ekf_uses_the_gps_then_accepted(sitl_factory):
+    # ArduCopter's EKF needs about 40 s after boot; 20 s here (simulated, at 5x real time).
+    s = sitl_factory("--vehicles", "1", "--gps-lock", "1", "--ekf-ready", "20", "--speedup", "5")
+    m = s.connect(0)
+    m.mav.command_long_send(m.target_system, m.target_component, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    text = wait(m, "STATUSTEXT", lambda t: t.text.startswith("Arm: "))
+    assert text.severity == mav.MAV_SEVERITY_CRITICAL, text
+    assert ack(m, mav.MAV_CMD_COMPONENT_ARM_DISARM) == mav.MAV_RESULT_FAILED
+    prearm = mav.MAV_SYS_STATUS_PREARM_CHECK
+    st = wait(m, "SYS_STATUS")
+    assert st.onboard_control_sensors_present & prearm and not st.onboard_control_sensors_health & prearm
+    wait(m, "STATUSTEXT", lambda t: t.text == "EKF3 IMU0 is using GPS")
+    wait(m, "SYS_STATUS", lambda st: st.onboard_control_sensors_health & prearm)
+    assert command(m, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+    m.motors_armed_wait()
 
 
 def test_get_and_set_a_parameter(sitl):
@@ -139,8 +156,8 @@ def test_the_gcs_failsafe_switches_to_rtl_when_heartbeats_stop(sitl):
     m.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
     assert command(m, mav.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10) == mav.MAV_RESULT_ACCEPTED
     # Now silence: RTL within FS_GCS_TIMEOUT (2 s simulated).
-    text = wait(m, "STATUSTEXT", lambda t: t.text.startswith("GCS Failsafe"))
-    assert "RTL" in text.text
+    # ArduCopter says "GCS Failsafe" and switches to RTL (FS_GCS_ENABLE 1).
+    wait(m, "STATUSTEXT", lambda t: t.text.startswith("GCS Failsafe"))
     wait(m, "HEARTBEAT", lambda h: h.custom_mode == 6)
 
 
