@@ -13,9 +13,11 @@
 //! * [`params`]: the parameter table (ArduPilot names, units, defaults).
 //! * [`mode`]: ArduCopter's mode numbers and their properties.
 //! * [`telemetry`]: which periodic messages are due when.
-//! * [`vehicle`]: one vehicle: state machine, point-mass kinematics, answers, telemetry.
+//! * [`vehicle`]: one vehicle: boot and EKF, arming, failsafes, answers, point-mass
+//!   kinematics, telemetry (one submodule each).
 //! * [`target`]: the targets' trajectory from `U_T`, interpolated between decisions.
-//! * [`fault`]: loss, latency, jitter, link cuts, vehicle failures, GPS loss.
+//! * [`fault`]: loss, latency, jitter, link cuts, vehicle failures, GPS loss, pilot mode
+//!   switches, battery failsafes, reboots, telemetry stops; the fault-file checker.
 //! * [`config`]: [`SitlConfig`], what a run simulates; [`mission`]: built from a mission.
 //! * [`world`]: all of the above on a simulated clock, no I/O: the deterministic core.
 //! * [`link`]: the sockets (per-vehicle TCP and UDP, `--out` GCS addresses, peer table).
