@@ -134,8 +134,7 @@ fn default_mission() -> PathBuf {
 
 #[derive(Subcommand, Debug)]
 pub enum MissionCommand {
-    /// Validate mission files and SITL fault files (a top-level `faults:` key): exit 0 when
-    /// valid, 2 with FILE:LINE:COLUMN errors otherwise.
+    /// Validate mission files: exit 0 when valid, 2 with FILE:LINE:COLUMN errors otherwise.
     Check {
         #[arg(required = true)]
         files: Vec<PathBuf>,
@@ -233,20 +232,9 @@ pub fn run(cli: Cli) -> u8 {
 fn mission_check(files: &[PathBuf]) -> u8 {
     let mut code = EXIT_OK;
     for f in files {
-        // A fault file (top-level `faults:`) is checked as one, by the SITL's checker.
-        if std::fs::read_to_string(f).is_ok_and(|t| swarm_sitl::fault::FaultConfig::is_fault_document(&t)) {
-            match swarm_sitl::fault::FaultConfig::load(f) {
-                Ok(c) => println!("{}: ok: fault file ({})", f.display(), c.summary()),
-                Err(e) => {
-                    eprintln!("{e}");
-                    code = EXIT_INVALID;
-                }
-            }
-            continue;
-        }
         match Mission::load(f) {
             Ok(m) => println!(
-                "{}: ok: mission ({} agents, targets {} and {}, policy {})",
+                "{}: ok ({} agents, targets {} and {}, policy {})",
                 f.display(),
                 m.agents.len(),
                 m.targets[0].id,
