@@ -36,12 +36,6 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
         map_size_m: m.frame.size_m,
         decision_period_s: period,
     });
-    let mut cfg = SitlConfig::with_defaults(vehicles, targets, seed);
-    // TRANSITIONAL (issue 8): the controller behind `swarmctl sim` on main still arms as soon as
-    // the GPS has its fix and gives a vehicle up when GUIDED or arming is refused, so missions
-    // get an EKF that is ready with the fix. Once the controller waits for the EKF (the
-    // PREARM_CHECK bit, EKF_STATUS_REPORT) this line goes and missions get ArduCopter's 40 s
-    // (`config::DEFAULT_EKF_READY_S`, which `swarm-sitl --mission` already uses).
-    cfg.ekf_ready_s = cfg.gps_lock_s;
-    cfg
+    // ArduCopter's EKF delay (`config::DEFAULT_EKF_READY_S`, 40 s): the controller waits for it.
+    SitlConfig::with_defaults(vehicles, targets, seed)
 }

@@ -999,8 +999,7 @@ mod mission {
         assert_eq!(ids[0], (VehicleId { network: 0, sysid: 1 }, VehicleKind::Copter));
         assert_eq!(ids[3], (VehicleId { network: 0, sysid: 101 }, VehicleKind::Target));
         assert_eq!(cfg.targets.unwrap().decision_period_s, m.decision_period.as_secs_f64());
-        // Transitional: an EKF ready with the GPS fix until swarmctl's controller waits for it.
-        assert_eq!(cfg.ekf_ready_s, cfg.gps_lock_s);
+        assert_eq!(cfg.ekf_ready_s, 40.0, "ArduCopter's EKF delay");
     }
 }
 
