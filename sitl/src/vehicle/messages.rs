@@ -36,13 +36,11 @@ impl Vehicle {
         }
         let Payload::Message(msg) = &frame.payload else { return };
         match msg {
-            MavMessage::HEARTBEAT(_) => {
-                // ArduPilot counts heartbeats from its GCS's system id only (MAV_GCS_SYSID,
-                // SYSID_MYGCS before 4.7), whatever their MAV_TYPE; the failsafe check
-                // clears a GCS failsafe once they are back.
-                if self.params.is_gcs(frame.system_id) {
-                    self.last_gcs_heartbeat_us = Some(now_us);
-                }
+            // ArduPilot counts heartbeats from its GCS's system id only (MAV_GCS_SYSID,
+            // SYSID_MYGCS before 4.7), whatever their MAV_TYPE; the failsafe check clears a GCS
+            // failsafe once they are back.
+            MavMessage::HEARTBEAT(_) if self.params.is_gcs(frame.system_id) => {
+                self.last_gcs_heartbeat_us = Some(now_us);
             }
             MavMessage::SET_MODE(m) => {
                 let r = if m.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) {
