@@ -80,27 +80,38 @@ fn corpus() -> &'static [Vec<u8>] {
     })
 }
 
+/// The length of the CRC-valid frame (of a message id the dialect knows, signed or not, with
+/// an 8- or 32-bit system id as the mavlink crate reads them) that starts `b`, if one does.
+fn valid_prefix(b: &[u8]) -> Option<usize> {
+    let (header, msgid, trailer) = match *b.first()? {
+        0xFE if b.len() >= 6 => (6, b[5] as u32, 0),
+        0xFD if b.len() >= 10 && b[2] & !0x03 == 0 => {
+            let h = if b[2] & 0x02 != 0 { 13 } else { 10 };
+            if b.len() < h {
+                return None;
+            }
+            (h, u32::from_le_bytes([b[h - 3], b[h - 2], b[h - 1], 0]), if b[2] & 0x01 != 0 { 13 } else { 0 })
+        }
+        _ => return None,
+    };
+    let len = b[1] as usize;
+    let total = header + len + 2 + trailer;
+    if b.len() < total || MavMessage::default_message_from_id(msgid).is_none() {
+        return None;
+    }
+    let crc = mavlink::calculate_crc(&b[1..header + len], MavMessage::extra_crc(msgid));
+    (crc == u16::from_le_bytes([b[header + len], b[header + len + 1]])).then_some(total)
+}
+
 /// Whether `raw` is exactly one MAVLink frame with a correct CRC for its message id.
 fn crc_ok(raw: &[u8]) -> bool {
-    let (header, msgid, trailer) = match raw.first() {
-        Some(0xFE) if raw.len() >= 6 => (6, raw[5] as u32, 0),
-        Some(0xFD) if raw.len() >= 10 => {
-            let sysid32 = raw[2] & 0x02 != 0;
-            let h = if sysid32 { 13 } else { 10 };
-            if raw.len() < h {
-                return false;
-            }
-            let id = u32::from_le_bytes([raw[h - 3], raw[h - 2], raw[h - 1], 0]);
-            (h, id, if raw[2] & 0x01 != 0 { 13 } else { 0 })
-        }
-        _ => return false,
-    };
-    let len = raw[1] as usize;
-    if raw.len() != header + len + 2 + trailer {
-        return false;
-    }
-    let crc = mavlink::calculate_crc(&raw[1..header + len], MavMessage::extra_crc(msgid));
-    crc == u16::from_le_bytes([raw[header + len], raw[header + len + 1]])
+    valid_prefix(raw) == Some(raw.len())
+}
+
+/// Whether a valid frame found by chance in the first `garbage` bytes of `data` runs into
+/// what follows (then it legitimately takes those bytes with it).
+fn chance_frame(data: &[u8], garbage: usize) -> bool {
+    (0..garbage).any(|i| valid_prefix(&data[i..]).is_some_and(|n| i + n > garbage))
 }
 
 /// Every yielded frame is CRC-valid and a verbatim piece of `input`.
@@ -221,19 +232,6 @@ fn random_bytes_never_panic() {
     });
 }
 
-/// The start offsets in `data` of the yielded frames (searching forward).
-fn spans(out: &[Inbound], data: &[u8]) -> Vec<(usize, usize)> {
-    let mut from = 0;
-    let mut v = Vec::new();
-    for f in out {
-        if let Some(p) = data[from..].windows(f.raw.len()).position(|w| w == f.raw.as_slice()) {
-            v.push((from + p, from + p + f.raw.len()));
-            from += p + 1;
-        }
-    }
-    v
-}
-
 #[test]
 fn valid_frames_after_garbage_are_recovered_from_a_stream() {
     let strategy = (garbage(), frames(), proptest::collection::vec(1usize..300, 1..8));
@@ -258,9 +256,8 @@ fn valid_frames_after_garbage_are_recovered_from_a_stream() {
         }
         assert_sound(&out, &data)?;
         // A frame found by chance in the garbage may run into the real ones; then they are
-        // legitimately part of it.
-        let overlap = spans(&out, &data).iter().any(|&(s, e)| s < noise.len() && e > noise.len());
-        prop_assume!(!overlap);
+        // legitimately part of it (yielded or not: its payload may not decode).
+        prop_assume!(!chance_frame(&data, noise.len()));
         prop_assert!(in_order(&out, &frames), "lost frames after {} bytes of garbage {:02x?}", noise.len(), noise);
         Ok(())
     });
@@ -294,8 +291,7 @@ fn valid_frames_after_garbage_are_recovered_from_a_datagram() {
         let mut out = Vec::new();
         Decoder::new(None).push(&data, false, &mut out);
         assert_sound(&out, &data)?;
-        let overlap = spans(&out, &data).iter().any(|&(s, e)| s < noise.len() && e > noise.len());
-        prop_assume!(!overlap);
+        prop_assume!(!chance_frame(&data, noise.len()));
         prop_assert!(in_order(&out, &frames), "lost frames after {} bytes of garbage {:02x?}", noise.len(), noise);
         Ok(())
     });

@@ -192,9 +192,9 @@ fn valid_frames_after_garbage_are_recovered() {
             data.extend_from_slice(f);
             want.push(oracle(f)[0]);
         }
-        // A valid frame by chance in the garbage that runs into the real ones takes them.
-        let chance = (0..noise.len()).any(|i| valid_at(&data, i).is_some_and(|n| i + n > noise.len()));
-        prop_assume!(!chance);
+        // A valid frame by chance in the garbage that runs into the real ones takes them
+        // (found by the 100 000-case run: one whose end came with the stream's padding).
+        let chance = |data: &[u8]| (0..noise.len()).any(|i| valid_at(data, i).is_some_and(|n| i + n > noise.len()));
         let in_order = |got: &[(u8, u8, u32)]| {
             let mut it = got.iter();
             want.iter().all(|w| it.any(|g| g == w))
@@ -204,9 +204,10 @@ fn valid_frames_after_garbage_are_recovered() {
         r.push(&data);
         let mut got = Vec::new();
         r.finish_datagram(|f| got.push(key(&f)));
-        prop_assert!(in_order(&got), "datagram: {got:?}, want {want:?}");
+        prop_assert!(chance(&data) || in_order(&got), "datagram: {got:?}, want {want:?}");
         // A stream, followed by more traffic (zeros) that refutes fake headers.
         data.extend_from_slice(&[0u8; MAX_FRAME]);
+        prop_assume!(!chance(&data));
         let got: Vec<_> = read_stream(&data, &pieces).iter().map(key).collect();
         prop_assert!(in_order(&got), "stream: {got:?}, want {want:?}");
         Ok(())
