@@ -73,6 +73,21 @@ fn printable(s: &str) -> String {
     format!("{head} [...] {tail}")
 }
 
+/// A number as a message shows it: tiny and huge values in exponent form (`5e-324`, not
+/// 324 digits).
+struct N(f64);
+
+impl std::fmt::Display for N {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let v = self.0;
+        if v != 0.0 && v.is_finite() && (v.abs() < 1e-4 || v.abs() >= 1e9) {
+            write!(f, "{v:e}")
+        } else {
+            write!(f, "{v}")
+        }
+    }
+}
+
 fn too_large() -> String {
     format!("the mission file is larger than {MAX_MISSION_BYTES} bytes (1 MiB), the most a mission file may be")
 }
@@ -319,17 +334,17 @@ impl Mission {
 
         let o = raw.map.origin;
         if !(o.lat.is_finite() && (-90.0..=90.0).contains(&o.lat)) {
-            return fail("map.origin.lat", format!("latitude {} is not in -90..=90 degrees", o.lat));
+            return fail("map.origin.lat", format!("latitude {} is not in -90..=90 degrees", N(o.lat)));
         }
         if !(o.lon.is_finite() && (-180.0..=180.0).contains(&o.lon)) {
-            return fail("map.origin.lon", format!("longitude {} is not in -180..=180 degrees", o.lon));
+            return fail("map.origin.lon", format!("longitude {} is not in -180..=180 degrees", N(o.lon)));
         }
         if !(o.alt.is_finite() && (-500.0..=9000.0).contains(&o.alt)) {
-            return fail("map.origin.alt", format!("altitude {} m is not in -500..=9000 m AMSL", o.alt));
+            return fail("map.origin.alt", format!("altitude {} m is not in -500..=9000 m AMSL", N(o.alt)));
         }
         for (i, s) in raw.map.size_m.iter().enumerate() {
             if !(s.is_finite() && *s >= 1.0 && *s <= 100_000.0) {
-                return fail(&format!("map.size_m[{i}]"), format!("map size {s} m is not in 1..=100000 m"));
+                return fail(&format!("map.size_m[{i}]"), format!("map size {} m is not in 1..=100000 m", N(*s)));
             }
         }
         let [east, north] = raw.map.size_m;
@@ -339,7 +354,7 @@ impl Mission {
         let t = &raw.task;
         let (lo, hi) = DECISION_PERIOD_RANGE_S;
         if !(t.decision_period_s.is_finite() && t.decision_period_s >= lo && t.decision_period_s <= hi) {
-            return fail("task.decision_period_s", format!("{} s is not in {lo}..={hi} seconds", t.decision_period_s));
+            return fail("task.decision_period_s", format!("{} s is not in {lo}..={hi} seconds", N(t.decision_period_s)));
         }
         // The upper bounds are the task model's, checked (with its message) below.
         for (path, v, max) in [("task.comm_range", t.comm_range, 1.5), ("task.step", t.step, 0.5)] {
@@ -347,7 +362,8 @@ impl Mission {
                 return fail(
                     path,
                     format!(
-                        "{v} is too small: expected {MIN_MAP_FRACTION}..={max} in normalized map units (at least {})",
+                        "{} is too small: expected {MIN_MAP_FRACTION}..={max} in normalized map units (at least {})",
+                        N(v),
                         metres(MIN_MAP_FRACTION)
                     ),
                 );
@@ -358,7 +374,9 @@ impl Mission {
             return fail(
                 "task.target_separation",
                 format!(
-                    "[{sep_lo}, {sep_hi}] is narrower than {MIN_MAP_FRACTION}: simulated targets could neither be placed nor move; expected [min, max] with 0 <= min, min + {MIN_MAP_FRACTION} <= max <= sqrt(2)"
+                    "[{}, {}] is narrower than {MIN_MAP_FRACTION}: simulated targets could neither be placed nor move; expected [min, max] with 0 <= min, min + {MIN_MAP_FRACTION} <= max <= sqrt(2)",
+                    N(sep_lo),
+                    N(sep_hi)
                 ),
             );
         }
@@ -367,7 +385,7 @@ impl Mission {
         let (gmin, gmax): (Point, Point) = (g.min.into(), g.max.into());
         for (path, p) in [("geofence.min", gmin), ("geofence.max", gmax)] {
             if !(p.is_finite() && p.in_unit_square()) {
-                return fail(path, format!("({}, {}) is not a point of the map [0,1]^2", p.x, p.y));
+                return fail(path, format!("({}, {}) is not a point of the map [0,1]^2", N(p.x), N(p.y)));
             }
         }
         if gmax.x - gmin.x < MIN_MAP_FRACTION || gmax.y - gmin.y < MIN_MAP_FRACTION {
@@ -375,23 +393,26 @@ impl Mission {
                 "geofence.max",
                 format!(
                     "max ({}, {}) must be at least {MIN_MAP_FRACTION} above min ({}, {}) on both axes",
-                    gmax.x, gmax.y, gmin.x, gmin.y
+                    N(gmax.x),
+                    N(gmax.y),
+                    N(gmin.x),
+                    N(gmin.y)
                 ),
             );
         }
         if !(g.min_altitude_m.is_finite() && g.min_altitude_m >= 0.0) {
-            return fail("geofence.min_altitude_m", format!("{} m: expected a non-negative altitude", g.min_altitude_m));
+            return fail("geofence.min_altitude_m", format!("{} m: expected a non-negative altitude", N(g.min_altitude_m)));
         }
         if !(g.max_altitude_m.is_finite() && g.max_altitude_m > g.min_altitude_m && g.max_altitude_m <= 10_000.0) {
             return fail(
                 "geofence.max_altitude_m",
-                format!("{} m: expected more than min_altitude_m ({} m) and at most 10000 m", g.max_altitude_m, g.min_altitude_m),
+                format!("{} m: expected more than min_altitude_m ({} m) and at most 10000 m", N(g.max_altitude_m), N(g.min_altitude_m)),
             );
         }
         if !(g.layer_separation_m.is_finite() && g.layer_separation_m >= 0.0 && g.layer_separation_m <= MAX_LAYER_SEPARATION_M) {
             return fail(
                 "geofence.layer_separation_m",
-                format!("{}: expected metres in 0..={MAX_LAYER_SEPARATION_M} (0 disables the check)", g.layer_separation_m),
+                format!("{}: expected metres in 0..={MAX_LAYER_SEPARATION_M} (0 disables the check)", N(g.layer_separation_m)),
             );
         }
         let geofence = Geofence { min: gmin, max: gmax, min_altitude_m: g.min_altitude_m, max_altitude_m: g.max_altitude_m };
@@ -427,14 +448,19 @@ impl Mission {
                     format!("{path}.base"),
                     format!(
                         "base ({}, {}) is outside the geofence [{}, {}] x [{}, {}]",
-                        base.x, base.y, geofence.min.x, geofence.max.x, geofence.min.y, geofence.max.y
+                        N(base.x),
+                        N(base.y),
+                        N(geofence.min.x),
+                        N(geofence.max.x),
+                        N(geofence.min.y),
+                        N(geofence.max.y)
                     ),
                 ));
             }
             if !(a.altitude_m.is_finite() && a.altitude_m >= geofence.min_altitude_m && a.altitude_m <= geofence.max_altitude_m) {
                 return Err((
                     format!("{path}.altitude_m"),
-                    format!("altitude {} m is outside the geofence's {}..={} m", a.altitude_m, geofence.min_altitude_m, geofence.max_altitude_m),
+                    format!("altitude {} m is outside the geofence's {}..={} m", N(a.altitude_m), N(geofence.min_altitude_m), N(geofence.max_altitude_m)),
                 ));
             }
             agents.push(Agent { id, link, base, altitude_m: a.altitude_m });
@@ -447,7 +473,9 @@ impl Mission {
                             format!("agents[{i}].altitude_m"),
                             format!(
                                 "altitude {} m is within {} m of agents[{j}] ({} m); flight layers must be separated by geofence.layer_separation_m",
-                                agents[i].altitude_m, g.layer_separation_m, agents[j].altitude_m
+                                N(agents[i].altitude_m),
+                                N(g.layer_separation_m),
+                                N(agents[j].altitude_m)
                             ),
                         ));
                     }
@@ -472,7 +500,7 @@ impl Mission {
             if radius < MIN_MAP_FRACTION {
                 return fail(
                     "targets.motion.radius",
-                    format!("orbit radius {radius} is too small: expected at least {MIN_MAP_FRACTION} ({})", metres(MIN_MAP_FRACTION)),
+                    format!("orbit radius {} is too small: expected at least {MIN_MAP_FRACTION} ({})", N(radius), metres(MIN_MAP_FRACTION)),
                 );
             }
         }

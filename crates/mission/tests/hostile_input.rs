@@ -132,7 +132,7 @@ fn names_that_are_paths_are_refused() {
 #[test]
 fn decision_period_1e_300_is_refused_with_the_accepted_range() {
     let text = edit("decision_period_s: 5.0", "decision_period_s: 1e-300");
-    refused(&text, line_of(&text, "decision_period_s"), "task.decision_period_s", "not in 0.1..=3600 seconds");
+    refused(&text, line_of(&text, "decision_period_s"), "task.decision_period_s", "1e-300 s is not in 0.1..=3600 seconds");
     for bad in ["0.05", "0", "-1", "3601", ".nan", ".inf", "-.inf"] {
         let text = edit("decision_period_s: 5.0", &format!("decision_period_s: {bad}"));
         refused(&text, line_of(&text, "decision_period_s"), "task.decision_period_s", "0.1..=3600");
@@ -144,7 +144,7 @@ fn decision_period_1e_300_is_refused_with_the_accepted_range() {
 #[test]
 fn step_5e_324_is_refused_with_the_accepted_range() {
     let text = edit("step: 0.05 ", "step: 5e-324 ");
-    let shown = refused(&text, line_of(&text, "step: 5e-324"), "task.step", "expected 0.001..=0.5 in normalized map units");
+    let shown = refused(&text, line_of(&text, "step: 5e-324"), "task.step", "5e-324 is too small: expected 0.001..=0.5 in normalized map units");
     assert!(shown.contains("0.300 m east, 0.300 m north on this 300 m x 300 m map"), "{shown}");
     for bad in ["0", "-0.05", "0.6", ".nan", ".inf"] {
         let text = edit("step: 0.05 ", &format!("step: {bad} "));
@@ -155,7 +155,7 @@ fn step_5e_324_is_refused_with_the_accepted_range() {
 #[test]
 fn comm_range_5e_324_is_refused_with_the_accepted_range() {
     let text = edit("comm_range: 0.25 ", "comm_range: 5e-324 ");
-    refused(&text, line_of(&text, "comm_range"), "task.comm_range", "expected 0.001..=1.5 in normalized map units");
+    refused(&text, line_of(&text, "comm_range"), "task.comm_range", "5e-324 is too small: expected 0.001..=1.5 in normalized map units");
     for bad in ["0", "-1", "1.6", ".nan", "-.inf"] {
         let text = edit("comm_range: 0.25 ", &format!("comm_range: {bad} "));
         refused(&text, line_of(&text, "comm_range"), "task.comm_range", "");
@@ -167,7 +167,7 @@ fn degenerate_target_separation_and_geofence_are_refused() {
     let text = edit("target_separation: [0.5, 0.7]", "target_separation: [0.5, 0.5]");
     refused(&text, line_of(&text, "target_separation"), "task.target_separation", "narrower than 0.001");
     let text = edit("  max: [1.0, 1.0]", "  max: [1.0, 5e-324]");
-    refused(&text, line_of(&text, "max: [1.0, 5e-324]"), "geofence.max", "at least 0.001 above min");
+    refused(&text, line_of(&text, "max: [1.0, 5e-324]"), "geofence.max", "max (1, 5e-324) must be at least 0.001 above min (0, 0)");
     let text = edit("max_altitude_m: 60", "max_altitude_m: 60\n  layer_separation_m: 1e300");
     refused(&text, line_of(&text, "layer_separation_m"), "geofence.layer_separation_m", "0..=10000");
 }
