@@ -36,11 +36,13 @@ agents:
     link: udpout:192.168.10.13:14550
     base: [0.05, 0.60]
     altitude_m: 40
-  # A simulated wingman flying in the same swarm (Live-Virtual-Constructive, as in the paper).
-  - sysid: 14
-    link: sim
-    base: [0.05, 0.70]
-    altitude_m: 45
+  # A simulated wingman in the same swarm (Live-Virtual-Constructive, as in the paper) is
+  # an agent with `link: sim`; such a mission is flown with `swarmctl sim --mission FILE`,
+  # which starts the bundled SITL for it and opens the real links as `fly` does:
+  # - sysid: 14
+  #   link: sim
+  #   base: [0.05, 0.70]
+  #   altitude_m: 45
 
 targets:
   nodes:
@@ -64,5 +66,12 @@ geofence:
 end_action: rtl                    # or land; sent to every vehicle whenever swarmctl stops
 
 gcs:                               # default: MAVProxy's 255/190
-  sysid: 255
+  sysid: 255                       # set MAV_GCS_SYSID (SYSID_MYGCS before 4.7) on every vehicle to this
   compid: 190
+
+supervision:
+  on_failsafe: release             # default; `resume` takes back an agent that a failsafe sent
+                                   # home during a link outage, if it is still airborne
+  min_agents: 2                    # fewer agents than this in the swarm: everyone gets end_action
+  gcs_failsafe_check: refuse       # default warn; refuse to fly when a vehicle's GCS failsafe
+                                   # (FS_GCS_ENABLE, MAV_GCS_SYSID) would not see this controller

@@ -11,7 +11,9 @@ use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use swarm_mission::Mission;
 
-pub const EXIT_OK: u8 = 0;
+pub use crate::exit::EXIT_OK;
+/// Exit codes of the contract ([`crate::exit::Failure::code`]), for the commands that
+/// return a code directly.
 pub const EXIT_RUNTIME: u8 = 1;
 pub const EXIT_INVALID: u8 = 2;
 pub const EXIT_POLICY: u8 = 3;
@@ -206,7 +208,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Eval(args) => eval_cmd(args),
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
         Command::Fly(a) => match run_options(a.mission, a.flight) {
-            Ok(o) => crate::run::run(o, None),
+            Ok(o) => crate::exit::report(crate::run::run(o, None)),
             Err(e) => {
                 eprintln!("swarmctl fly: {e}");
                 EXIT_INVALID
@@ -219,7 +221,7 @@ pub fn run(cli: Cli) -> u8 {
             }
             let mission = a.mission.unwrap_or_else(default_mission);
             match run_options(mission, a.flight) {
-                Ok(o) => crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed })),
+                Ok(o) => crate::exit::report(crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed }))),
                 Err(e) => {
                     eprintln!("swarmctl sim: {e}");
                     EXIT_INVALID

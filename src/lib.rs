@@ -9,13 +9,18 @@
 //! * [`policies`]: turns a policy name or bundle path into a [`bridging::Policy`].
 //! * [`eval`]: the paper's evaluation protocol over seeded scenarios, with the oracle bound.
 //! * [`plot`]: SVG figures of trajectories and coverage.
+//! * [`run`]: `fly` and `sim`: validation, links, the record; [`flight`]: the controller
+//!   itself; [`link`], [`mav`], [`tlog`]: MAVLink on the wire and on disk.
+//! * [`exit`]: every failure and its exit code, in one place.
 
 pub mod cli;
 pub mod eval;
+pub mod exit;
 pub mod flight;
 pub mod link;
 pub mod mav;
 pub mod plot;
 pub mod policies;
 pub mod run;
+pub mod sim;
 pub mod tlog;

@@ -8,8 +8,9 @@
 //! simulated vehicle at one shared `udpin` socket of the controller (the peer table routes
 //! commands by system id) and scales the controller's clock by the SITL's speedup. The run
 //! directory receives the `.tlog`, the decisions, the JSON report and a trajectory SVG.
+//! What is `sim`-only (the SITL) lives in [`crate::sim`].
 
-use crate::cli::{EXIT_INVALID, EXIT_OK, EXIT_POLICY, EXIT_RUNTIME};
+use crate::exit::Failure;
 use crate::flight::{self, FlightConfig, FlightReport, Timing};
 use crate::link::{self, LinkStats, LinkTx};
 use crate::mav::{self, SigningKey};
@@ -20,9 +21,6 @@ use std::sync::Arc;
 use std::time::Duration;
 use swarm_mission::{Link, Mission, PolicyRef};
 
-pub const EXIT_PREFLIGHT: u8 = 4;
-pub const EXIT_LINK: u8 = 5;
-pub const EXIT_INTERRUPTED: u8 = 130;
 
 /// Options common to `fly` and `sim`, already validated by the CLI.
 #[derive(Debug, Clone)]
@@ -71,14 +69,13 @@ fn policy_spec(r: &PolicyRef) -> String {
     }
 }
 
-/// Runs `fly` (no `sim`) or `sim`; returns the exit code.
-pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> u8 {
+/// Runs `fly` (no `sim`) or `sim`.
+pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
     // 1. Validate: mission, seed, policy, fallback, faults, key. Nothing is sent yet.
     let mut mission = match Mission::load(&opts.mission) {
         Ok(m) => m,
         Err(e) => {
-            eprintln!("{e}");
-            return EXIT_INVALID;
+            return Err(Failure::Invalid(e.to_string()));
         }
     };
     if let Some(s) = sim.as_ref().and_then(|s| s.seed) {
@@ -88,8 +85,7 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> u8 {
     let policy = match policies::load(&policy_name, &mission.task) {
         Ok(p) => p,
         Err(e) => {
-            eprintln!("swarmctl: {e}");
-            return EXIT_POLICY;
+            return Err(Failure::Policy(format!("swarmctl: {e}")));
         }
     };
     let fallback_name = opts.fallback.clone().or_else(|| mission.fallback.as_ref().map(policy_spec));
@@ -97,8 +93,7 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> u8 {
         None => None,
         Some(Ok(p)) => Some(p),
         Some(Err(e)) => {
-            eprintln!("swarmctl: fallback: {e}");
-            return EXIT_POLICY;
+            return Err(Failure::Policy(format!("swarmctl: fallback: {e}")));
         }
     };
     let key = match &opts.signing_key {
@@ -106,21 +101,11 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> u8 {
         Some(p) => match SigningKey::load(p) {
             Ok(k) => Some(k),
             Err(e) => {
-                eprintln!("swarmctl: {e}");
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(format!("swarmctl: {e}")));
             }
         },
     };
-    let faults = match sim.as_ref().and_then(|s| s.faults.as_ref()) {
-        None => swarm_sitl::fault::FaultConfig::default(),
-        Some(p) => match std::fs::read_to_string(p).map_err(|e| e.to_string()).and_then(|t| swarm_sitl::fault::FaultConfig::from_yaml(&t).map_err(|e| e.to_string())) {
-            Ok(f) => f,
-            Err(e) => {
-                eprintln!("{}: {e}", p.display());
-                return EXIT_INVALID;
-            }
-        },
-    };
+    let faults = crate::sim::load_faults(sim.as_ref().and_then(|s| s.faults.as_deref()))?;
     if sim.is_some() {
         let sim_networks: std::collections::BTreeSet<u16> = mission
             .agents
@@ -131,26 +116,25 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> u8 {
             .map(|(id, _)| id.network)
             .collect();
         if sim_networks.len() > 1 {
-            eprintln!(
+            let why = format!(
                 "swarmctl sim: the mission's simulated vehicles span MAVLink networks {sim_networks:?}; `sim` serves one network (up to 254 vehicles) per run. Run `swarm-sitl --mission` for larger swarms and fly them with one link per network."
             );
-            return EXIT_INVALID;
+            return Err(Failure::Invalid(why));
         }
     }
     if sim.is_none() {
         if let Some(a) = mission.agents.iter().find(|a| a.link.is_sim()) {
-            eprintln!(
+            let why = format!(
                 "swarmctl fly: {} has `link: sim`; fly talks to real links only (use `swarmctl sim` to fly simulated vehicles)",
                 a.id
             );
-            return EXIT_INVALID;
+            return Err(Failure::Invalid(why));
         }
     }
     let runtime = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
         Ok(r) => r,
         Err(e) => {
-            eprintln!("swarmctl: cannot start the runtime: {e}");
-            return EXIT_RUNTIME;
+            return Err(Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")));
         }
     };
     runtime.block_on(run_async(opts, sim, mission, (policy_name, policy), fallback, key, faults))
@@ -164,8 +148,8 @@ async fn run_async(
     (policy_name, policy): (String, Box<dyn bridging::Policy>),
     fallback: Option<Box<dyn bridging::Policy>>,
     key: Option<SigningKey>,
-    faults: swarm_sitl::fault::FaultConfig,
-) -> u8 {
+    faults: crate::sim::Faults,
+) -> Result<(), Failure> {
     let signing = key.as_ref().map(|k| mav::signing_data(k, 0));
     let (events_tx, events_rx) = tokio::sync::mpsc::channel(8192);
     let mut links: Vec<LinkTx> = Vec::new();
@@ -175,42 +159,10 @@ async fn run_async(
     let mut sitl_handle = None;
     let time_scale = sim.as_ref().map(|s| s.speedup).unwrap_or(1.0);
     if let Some(s) = &sim {
-        let sock = match tokio::net::UdpSocket::bind("127.0.0.1:0").await {
-            Ok(s) => s,
-            Err(e) => {
-                eprintln!("swarmctl sim: cannot bind a loopback UDP port: {e}");
-                return EXIT_LINK;
-            }
-        };
-        let local = match sock.local_addr() {
-            Ok(a) => a,
-            Err(e) => {
-                eprintln!("swarmctl sim: {e}");
-                return EXIT_LINK;
-            }
-        };
-        let mut cfg = swarm_sitl::mission::config_from_mission(&mission, mission.target_seed);
-        cfg.speedup = s.speedup;
-        cfg.faults = faults;
-        // As a field operator would: if the controller vanishes, the copters return home.
-        cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
-        cfg.endpoints = swarm_sitl::config::Endpoints {
-            bind: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
-            tcp_base: None,
-            udp_base: Some(0),
-            out: vec![local],
-        };
-        let sitl = match swarm_sitl::sitl::Sitl::bind(cfg) {
-            Ok(s) => s,
-            Err(e) => {
-                eprintln!("swarmctl sim: cannot start the SITL: {e}");
-                return EXIT_LINK;
-            }
-        };
-        let st = Arc::new(LinkStats::default());
-        links.push(link::attach_udp(0, format!("udpin:{local}"), sock, signing.clone(), events_tx.clone(), st.clone()));
+        let (tx, running) = crate::sim::start(&mission, s.speedup, faults, 0, signing.clone(), events_tx.clone()).await?;
+        links.push(tx);
         by_name.insert("sim".into(), 0);
-        sitl_handle = Some(sitl.spawn());
+        sitl_handle = Some(running);
     }
 
     // 3. Every real link, once each.
@@ -231,11 +183,11 @@ async fn run_async(
                 resolved.push(id);
             }
             Err(e) => {
-                eprintln!("swarmctl: {e}");
+                let why = format!("swarmctl: {e}");
                 if let Some(h) = sitl_handle {
-                    let _ = h.shutdown();
+                    h.stop();
                 }
-                return EXIT_LINK;
+                return Err(Failure::Link(why));
             }
         }
     }
@@ -246,11 +198,11 @@ async fn run_async(
         match link::open(id, l, None, events_tx.clone(), Arc::new(LinkStats::default())).await {
             Ok(tx) => forwards.push(tx),
             Err(e) => {
-                eprintln!("swarmctl: --forward: {e}");
+                let why = format!("swarmctl: --forward: {e}");
                 if let Some(h) = sitl_handle {
-                    let _ = h.shutdown();
+                    h.stop();
                 }
-                return EXIT_LINK;
+                return Err(Failure::Link(why));
             }
         }
     }
@@ -260,14 +212,12 @@ async fn run_async(
     // 4. The run directory.
     let run_dir = opts.run_dir.clone().unwrap_or_else(|| default_run_dir(&mission.name));
     if let Err(e) = std::fs::create_dir_all(&run_dir) {
-        eprintln!("swarmctl: cannot create the run directory {}: {e}", run_dir.display());
-        return EXIT_RUNTIME;
+        return Err(Failure::Runtime(format!("swarmctl: cannot create the run directory {}: {e}", run_dir.display())));
     }
     let tlog = match Tlog::create(&run_dir.join("traffic.tlog")) {
         Ok(t) => t,
         Err(e) => {
-            eprintln!("swarmctl: cannot create {}: {e}", run_dir.join("traffic.tlog").display());
-            return EXIT_RUNTIME;
+            return Err(Failure::Runtime(format!("swarmctl: cannot create {}: {e}", run_dir.join("traffic.tlog").display())));
         }
     };
     let decisions: Option<Box<dyn std::io::Write + Send>> = std::fs::File::create(run_dir.join("decisions.jsonl"))
@@ -347,7 +297,7 @@ async fn run_async(
     let report = flight::fly(cfg, events_rx, shutdown).await;
     bar.finish_and_clear();
     if let Some(h) = sitl_handle {
-        let _ = h.shutdown();
+        h.stop();
     }
 
     // 5. The record and the summary.
@@ -366,17 +316,15 @@ async fn run_async(
         print_summary(&report, &run_dir, json.get("eval_coverage_pct_same_seed").and_then(|v| v.as_f64()));
     }
     if let Some(why) = &report.preflight_error {
-        eprintln!("swarmctl: preflight refused: {why}");
-        return EXIT_PREFLIGHT;
+        return Err(Failure::Preflight(format!("swarmctl: preflight refused: {why}")));
     }
     if report.interrupted {
-        return EXIT_INTERRUPTED;
+        return Err(Failure::Interrupted);
     }
     if let Some(why) = &report.failure {
-        eprintln!("swarmctl: the run failed: {why}");
-        return EXIT_RUNTIME;
+        return Err(Failure::Runtime(format!("swarmctl: the run failed: {why}")));
     }
-    EXIT_OK
+    Ok(())
 }
 
 /// `runs/MISSION-YYYYMMDD-HHMMSSZ` (UTC): sorts by time and reads as a date.

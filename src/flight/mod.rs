@@ -529,7 +529,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 }
                 if go {
                     let (problems, unknown) = hub.gcs_failsafe_problems();
-                    let waited = now.duration_since(hub.start) > timing.heartbeat_period * 3;
+                    let waited = now.duration_since(hub.start) > timing.heartbeat_period;
                     let refuse = mission.supervision.refuse_unseen_gcs;
                     if refuse && !problems.is_empty() {
                         report.preflight_error = Some(format!("GCS failsafe check (supervision.gcs_failsafe_check: refuse): {}", problems.join("; ")));

@@ -55,6 +55,8 @@ pub struct VehicleReport {
     pub history: Vec<(f64, Phase)>,
     pub events: Vec<String>,
     pub statustexts: Vec<StatusText>,
+    /// Positions ignored because they jumped farther than a copter flies.
+    pub implausible_positions: u64,
     /// The GCS-failsafe parameters it reported (FS_GCS_ENABLE, MAV_GCS_SYSID / SYSID_MYGCS).
     pub gcs_params: HashMap<String, f32>,
 }
@@ -132,6 +134,7 @@ pub fn vehicle_report(v: &Vehicle, c: &Counters) -> VehicleReport {
         events: v.events.clone(),
         statustexts: v.statustexts.iter().cloned().collect(),
         gcs_params: v.tel.params.clone(),
+        implausible_positions: v.implausible_positions,
     }
 }
 

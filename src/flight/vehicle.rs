@@ -19,6 +19,8 @@ use tokio::time::Instant;
 pub const MAX_STATUSTEXTS: usize = 200;
 /// The most events kept per vehicle.
 pub const MAX_EVENTS: usize = 500;
+/// Positions implying a faster flight than this (m/s) are ignored.
+pub const MAX_PLAUSIBLE_SPEED: f64 = 100.0;
 
 /// What a vehicle is to the swarm: agent `i` (flown) or target `k` (tracked only).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -225,6 +227,8 @@ pub struct Vehicle {
     pub history: Vec<(f64, Phase)>,
     pub events: Vec<String>,
     pub statustexts: VecDeque<StatusText>,
+    /// Positions ignored as implausible jumps.
+    pub implausible_positions: u64,
 }
 
 impl Vehicle {
@@ -251,6 +255,7 @@ impl Vehicle {
             history: vec![(0.0, Phase::Waiting)],
             events: Vec::new(),
             statustexts: VecDeque::new(),
+            implausible_positions: 0,
         }
     }
 
@@ -285,6 +290,13 @@ impl Vehicle {
                 self.tel.heard = Some(now);
                 let geo = Geo { lat: p.lat as f64 * 1e-7, lon: p.lon as f64 * 1e-7, alt: p.alt as f64 * 1e-3 };
                 if geo.lat.abs() <= 90.0 && geo.lon.abs() <= 180.0 && !(p.lat == 0 && p.lon == 0) {
+                    if let Some(jump) = self.implausible_jump(geo, p.time_boot_ms) {
+                        self.implausible_positions += 1;
+                        if self.implausible_positions == 1 {
+                            self.event(format!("t={t:.1}s: a position {jump:.0} m from the last one, faster than any copter flies: ignored (and every such one after it)"));
+                        }
+                        return;
+                    }
                     self.tel.position = Some((geo, p.relative_alt as f64 * 1e-3, now));
                 }
                 self.tel.boot_ms = Some(p.time_boot_ms);
@@ -342,6 +354,22 @@ impl Vehicle {
         }
     }
 
+    /// The distance (m) of `geo` from the last position if it implies a speed no copter
+    /// reaches ([`MAX_PLAUSIBLE_SPEED`], measured on the autopilot's own boot clock), as a
+    /// spoofed or corrupted frame would.
+    fn implausible_jump(&self, geo: Geo, boot_ms: u32) -> Option<f64> {
+        let (last, _, _) = self.tel.position?;
+        let last_ms = self.tel.boot_ms?;
+        if boot_ms < last_ms {
+            return None; // a reboot: nothing to compare with
+        }
+        let dt = (boot_ms - last_ms) as f64 * 1e-3;
+        let dy = (geo.lat - last.lat) * 110_540.0;
+        let dx = (geo.lon - last.lon) * 111_320.0 * last.lat.to_radians().cos();
+        let d = dx.hypot(dy);
+        (d > 50.0 && d > MAX_PLAUSIBLE_SPEED * dt).then_some(d)
+    }
+
     /// The most recent STATUSTEXT that announces a failsafe, if it arrived after `since`.
     pub fn failsafe_text_since(&self, since: Instant) -> Option<String> {
         self.statustexts
@@ -353,5 +381,30 @@ impl Vehicle {
                 l.contains("failsafe") || l.contains("battery") || l.contains("fence breach") || l.contains("ekf variance")
             })
             .map(|s| s.text.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pos(lat: f64, lon: f64, boot_ms: u32) -> MavMessage {
+        MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { lat: (lat * 1e7) as i32, lon: (lon * 1e7) as i32, time_boot_ms: boot_ms, ..Default::default() })
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_position_jump_no_copter_can_fly_is_ignored_and_reported_once() {
+        let now = Instant::now();
+        let mut v = Vehicle::new(VehicleId { network: 0, sysid: 1 }, 0, Role::Agent(0), now);
+        v.ingest(1, &pos(-35.0, 149.0, 10_000), now, 0.0);
+        // 2 km in 100 ms (a spoofed frame), then again.
+        v.ingest(1, &pos(-35.018, 149.0, 10_100), now, 0.1);
+        v.ingest(1, &pos(-35.018, 149.0, 10_200), now, 0.2);
+        assert_eq!(v.tel.position.unwrap().0.lat, -35.0);
+        assert_eq!(v.implausible_positions, 2);
+        assert_eq!(v.events.len(), 1);
+        // 5 m in 1 s is flying.
+        v.ingest(1, &pos(-35.000045, 149.0, 11_000), now, 1.0);
+        assert!((v.tel.position.unwrap().0.lat + 35.000045).abs() < 1e-9);
     }
 }

@@ -263,7 +263,7 @@ class FakeVehicle:
     # ---- the vehicle ----
 
     def _run(self) -> None:
-        period = {"hb": 0.5, "pos": 0.1, "gps": 0.25, "ext": 0.5}
+        period = {"hb": 0.5, "pos": 0.1, "gps": 0.25, "ext": 0.5, "sys": 0.5}
         due = {k: 0.0 for k in period}
         last = time.monotonic()
         while not self._stop.is_set():
@@ -294,6 +294,14 @@ class FakeVehicle:
         t = msg.get_type()
         if t == "SET_POSITION_TARGET_GLOBAL_INT":
             self._on_position_target(msg)
+            return
+        if t == "PARAM_REQUEST_READ" and msg.target_system in (0, self.sysid) and self.role == "copter":
+            # ArduCopter answers with PARAM_VALUE; 4.7 names the GCS sysid MAV_GCS_SYSID.
+            name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+            params = {"FS_GCS_ENABLE": 1.0, "MAV_GCS_SYSID": 255.0}
+            if name in params and time.monotonic() >= self._muted_until:
+                index = list(params).index(name)
+                self.conn.mav.param_value_send(name.encode(), params[name], mavlink.MAV_PARAM_TYPE_INT16, len(params), index)
             return
         if t != "COMMAND_LONG" or msg.target_system not in (0, self.sysid):
             return
@@ -416,3 +424,7 @@ class FakeVehicle:
             else:
                 landed = mavlink.MAV_LANDED_STATE_IN_AIR
             mav.extended_sys_state_send(mavlink.MAV_VTOL_STATE_MC, landed)
+        elif what == "sys" and self.role == "copter":
+            # As ArduCopter: the prearm-check bit present, enabled and (here always) healthy.
+            prearm = mavlink.MAV_SYS_STATUS_PREARM_CHECK
+            mav.sys_status_send(prearm, prearm, prearm, 0, 12000, -1, -1, 0, 0, 0, 0, 0, 0)
