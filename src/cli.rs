@@ -136,7 +136,8 @@ fn default_mission() -> PathBuf {
 
 #[derive(Subcommand, Debug)]
 pub enum MissionCommand {
-    /// Validate mission files: exit 0 when valid, 2 with FILE:LINE:COLUMN errors otherwise.
+    /// Validate mission files and SITL fault files (a top-level `faults:` key): exit 0 when
+    /// valid, 2 with FILE:LINE:COLUMN errors otherwise.
     Check {
         #[arg(required = true)]
         files: Vec<PathBuf>,
@@ -234,9 +235,16 @@ pub fn run(cli: Cli) -> u8 {
 fn mission_check(files: &[PathBuf]) -> u8 {
     let mut code = EXIT_OK;
     for f in files {
+        // A fault file (top-level `faults:`) is checked as one, by the SITL's checker.
+        if let Some(ok) = check_fault_file(f) {
+            if !ok {
+                code = EXIT_INVALID;
+            }
+            continue;
+        }
         match Mission::load(f) {
             Ok(m) => println!(
-                "{}: ok ({} agents, targets {} and {}, policy {})",
+                "{}: ok: mission ({} agents, targets {} and {}, policy {})",
                 f.display(),
                 m.agents.len(),
                 m.targets[0].id,
@@ -250,6 +258,33 @@ fn mission_check(files: &[PathBuf]) -> u8 {
         }
     }
     code
+}
+
+/// Checks `f` as a SITL fault file if it is one (a top-level `faults:` key): `Some(valid)`;
+/// `None` for any other file (a mission).
+fn check_fault_file(f: &Path) -> Option<bool> {
+    let text = std::fs::read_to_string(f).ok()?;
+    #[cfg(feature = "sim")]
+    {
+        use swarm_sitl::fault::FaultConfig;
+        if !FaultConfig::is_fault_document(&text) {
+            return None;
+        }
+        let checked = FaultConfig::load(f);
+        match &checked {
+            Ok(c) => println!("{}: ok: fault file ({})", f.display(), c.summary()),
+            Err(e) => eprintln!("{e}"),
+        }
+        Some(checked.is_ok())
+    }
+    #[cfg(not(feature = "sim"))]
+    {
+        if !text.lines().any(|l| l.starts_with("faults:")) {
+            return None;
+        }
+        eprintln!("{}:1:1: a fault file for the bundled SITL; this swarmctl is built without the `sim` feature that checks them", f.display());
+        Some(false)
+    }
 }
 
 fn eval_cmd(args: EvalArgs) -> u8 {
