@@ -16,7 +16,6 @@
 use std::collections::HashMap;
 use std::mem::MaybeUninit;
 use std::ptr::NonNull;
-use unsafe_libyaml as sys;
 
 /// Deepest nesting of mappings and sequences a mission may have. The schema itself needs
 /// five (`targets.motion.t1[0]` written as `{x: .., y: ..}`); the margin is for hand-written
@@ -102,7 +101,7 @@ impl Walker {
 /// libyaml's parser over one string, freed on drop. Boxed: libyaml keeps a pointer to the
 /// parser itself (its read handler's data), so it must not move once the input is set.
 struct LibYaml<'a> {
-    sys: Box<MaybeUninit<sys::yaml_parser_t>>,
+    sys: Box<MaybeUninit<unsafe_libyaml::yaml_parser_t>>,
     _input: std::marker::PhantomData<&'a [u8]>,
 }
 
@@ -119,49 +118,49 @@ enum Event<'e> {
 
 impl<'a> LibYaml<'a> {
     fn new(input: &'a [u8]) -> Option<LibYaml<'a>> {
-        let mut sys = Box::new(MaybeUninit::<sys::yaml_parser_t>::uninit());
+        let mut sys = Box::new(MaybeUninit::<unsafe_libyaml::yaml_parser_t>::uninit());
         // SAFETY: `yaml_parser_initialize` initializes the boxed (never moved) parser; it
         // fails only when out of memory, and then there is nothing to free. The input
         // outlives the parser (lifetime 'a).
         unsafe {
             let p = sys.as_mut_ptr();
-            if sys::yaml_parser_initialize(p).fail {
+            if unsafe_libyaml::yaml_parser_initialize(p).fail {
                 return None;
             }
-            sys::yaml_parser_set_encoding(p, sys::YAML_UTF8_ENCODING);
-            sys::yaml_parser_set_input_string(p, input.as_ptr(), input.len() as u64);
+            unsafe_libyaml::yaml_parser_set_encoding(p, unsafe_libyaml::YAML_UTF8_ENCODING);
+            unsafe_libyaml::yaml_parser_set_input_string(p, input.as_ptr(), input.len() as u64);
         }
         Some(LibYaml { sys, _input: std::marker::PhantomData })
     }
 
     /// The next event, handed to `f` with its start position (the event is freed after).
     fn next<T>(&mut self, f: impl FnOnce(Event<'_>, Pos) -> T) -> Result<T, ScanError> {
-        let mut event = MaybeUninit::<sys::yaml_event_t>::uninit();
+        let mut event = MaybeUninit::<unsafe_libyaml::yaml_event_t>::uninit();
         // SAFETY: the parser is initialized (see `new`); a successful `yaml_parser_parse`
         // initializes `event`, whose scalar data is read before `yaml_event_delete` frees it.
         unsafe {
             let p = self.sys.as_mut_ptr();
-            if (&*p).error != sys::YAML_NO_ERROR || sys::yaml_parser_parse(p, event.as_mut_ptr()).fail {
+            if (&*p).error != unsafe_libyaml::YAML_NO_ERROR || unsafe_libyaml::yaml_parser_parse(p, event.as_mut_ptr()).fail {
                 return Err(parse_error(p));
             }
             let ev = event.as_mut_ptr();
             let m = (*ev).start_mark;
             let pos = Pos { line: m.line as usize + 1, column: m.column as usize + 1 };
             let kind = match (*ev).type_ {
-                sys::YAML_MAPPING_START_EVENT => Event::Open { mapping: true },
-                sys::YAML_SEQUENCE_START_EVENT => Event::Open { mapping: false },
-                sys::YAML_MAPPING_END_EVENT | sys::YAML_SEQUENCE_END_EVENT => Event::Close,
-                sys::YAML_SCALAR_EVENT => {
+                unsafe_libyaml::YAML_MAPPING_START_EVENT => Event::Open { mapping: true },
+                unsafe_libyaml::YAML_SEQUENCE_START_EVENT => Event::Open { mapping: false },
+                unsafe_libyaml::YAML_MAPPING_END_EVENT | unsafe_libyaml::YAML_SEQUENCE_END_EVENT => Event::Close,
+                unsafe_libyaml::YAML_SCALAR_EVENT => {
                     let s = (*ev).data.scalar;
                     let text = if s.value.is_null() { &[][..] } else { std::slice::from_raw_parts(s.value, s.length as usize) };
                     Event::Leaf(Some(text))
                 }
-                sys::YAML_ALIAS_EVENT => Event::Leaf(None),
-                sys::YAML_STREAM_END_EVENT => Event::StreamEnd,
+                unsafe_libyaml::YAML_ALIAS_EVENT => Event::Leaf(None),
+                unsafe_libyaml::YAML_STREAM_END_EVENT => Event::StreamEnd,
                 _ => Event::Other,
             };
             let out = f(kind, pos);
-            sys::yaml_event_delete(ev);
+            unsafe_libyaml::yaml_event_delete(ev);
             Ok(out)
         }
     }
@@ -170,7 +169,7 @@ impl<'a> LibYaml<'a> {
 impl Drop for LibYaml<'_> {
     fn drop(&mut self) {
         // SAFETY: initialized in `new`, deleted once.
-        unsafe { sys::yaml_parser_delete(self.sys.as_mut_ptr()) }
+        unsafe { unsafe_libyaml::yaml_parser_delete(self.sys.as_mut_ptr()) }
     }
 }
 
@@ -184,9 +183,9 @@ fn c_text(p: *const i8) -> Option<String> {
 ///
 /// # Safety
 /// `p` is an initialized parser whose last call failed.
-unsafe fn parse_error(p: *const sys::yaml_parser_t) -> ScanError {
+unsafe fn parse_error(p: *const unsafe_libyaml::yaml_parser_t) -> ScanError {
     // SAFETY: see the function's contract; nothing else uses the parser meanwhile.
-    let parser: &sys::yaml_parser_t = unsafe { &*p };
+    let parser: &unsafe_libyaml::yaml_parser_t = unsafe { &*p };
     let (problem, pm, offset, context, cm) =
         (c_text(parser.problem), parser.problem_mark, parser.problem_offset, c_text(parser.context), parser.context_mark);
     let mut message = problem.unwrap_or_else(|| "the YAML parser failed".into());
