@@ -9,6 +9,12 @@
 //! and says what would be accepted ([`MissionError`]); line numbers of semantic errors come
 //! from [`locate`], which maps YAML paths to source positions.
 //!
+//! Mission files are outside input and are read as such: at most [`MAX_MISSION_BYTES`], no
+//! node nested deeper than [`MAX_NESTING_DEPTH`] (refused while scanning, so the time is
+//! linear in the file's size), every number finite and inside a stated range, unknown keys
+//! refused everywhere, names and link strings bounded and free of control characters, and
+//! error messages safe to print.
+//!
 //! [`frame`] converts between the normalized map and WGS84 (through ECEF and a local ENU
 //! tangent plane). This crate does no networking and reads only the mission file itself.
 

@@ -10,7 +10,8 @@ use std::fmt;
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawMission {
-    /// A name for logs and run directories; defaults to the file's stem.
+    /// A name for logs and run directories; defaults to the file's stem. 1 to 64 bytes, no
+    /// control characters or path separators, not `.` or `..`.
     #[serde(default)]
     pub name: Option<String>,
     pub map: RawMap,
@@ -64,12 +65,16 @@ pub struct RawGeo {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RawTask {
+    /// Communication range, normalized map units: 0.001..=1.5.
     pub comm_range: f64,
+    /// Distance moved per decision, normalized map units: 0.001..=0.5.
     pub step: f64,
+    /// Decisions per episode: 1..=1000000.
     pub episode_steps: usize,
-    /// Seconds between two decisions.
+    /// Seconds between two decisions: 0.1..=3600.
     pub decision_period_s: f64,
-    /// [min, max] distance kept between simulated targets.
+    /// [min, max] distance kept between simulated targets: 0 <= min, min + 0.001 <= max <=
+    /// sqrt(2).
     pub target_separation: [f64; 2],
     pub diagonal: DiagonalMode,
 }
@@ -242,7 +247,8 @@ pub struct RawTargetNode {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawGeofence {
-    /// Corners of the allowed box on the normalized map.
+    /// Corners of the allowed box on the normalized map (max at least 0.001 above min on
+    /// both axes).
     #[serde(default = "zero_point")]
     pub min: RawPoint,
     #[serde(default = "one_point")]
@@ -250,7 +256,8 @@ pub struct RawGeofence {
     #[serde(default = "default_min_alt")]
     pub min_altitude_m: f64,
     pub max_altitude_m: f64,
-    /// Minimum vertical spacing between agents' flight altitudes (0 disables the check).
+    /// Minimum vertical spacing between agents' flight altitudes, 0..=10000 m (0 disables the
+    /// check).
     #[serde(default = "default_layer_sep")]
     pub layer_separation_m: f64,
 }
@@ -302,5 +309,35 @@ pub struct RawSupervision {
 impl Default for RawSupervision {
     fn default() -> Self {
         RawSupervision { on_failsafe: "release".into(), min_agents: 1, gcs_failsafe_check: "warn".into() }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_motion_mirror_reads_every_variant_of_the_task_model_as_written() {
+        let p = |x, y| Point::new(x, y);
+        let all = [
+            TargetMotionSpec::RandomWalk,
+            TargetMotionSpec::Static { positions: None },
+            TargetMotionSpec::Static { positions: Some([p(0.2, 0.3), p(0.7, 0.8)]) },
+            TargetMotionSpec::Scripted { t1: vec![p(0.1, 0.1), p(0.2, 0.2)], t2: vec![p(0.9, 0.9)], repeat: true },
+            TargetMotionSpec::Orbit { centre: p(0.5, 0.5), radius: 0.25, period_steps: 40 },
+        ];
+        for spec in all {
+            // Exhaustive on purpose: a variant added to the task model fails to compile here
+            // until `RawMotion` mirrors it.
+            match &spec {
+                TargetMotionSpec::RandomWalk
+                | TargetMotionSpec::Static { .. }
+                | TargetMotionSpec::Scripted { .. }
+                | TargetMotionSpec::Orbit { .. } => {}
+            }
+            let yaml = serde_yaml::to_string(&spec).unwrap();
+            let raw: RawMotion = serde_yaml::from_str(&yaml).unwrap_or_else(|e| panic!("{yaml}: {e}"));
+            assert_eq!(TargetMotionSpec::from(raw), spec, "{yaml}");
+        }
     }
 }
