@@ -24,8 +24,10 @@ use tokio::time::Instant;
 /// What a scripted vehicle saw and how it misbehaves (times are mission seconds).
 #[derive(Default)]
 struct Script {
-    /// Drop the first N COMMAND_ACKs.
+    /// Lose the first N commands on the way (no effect, no ACK).
     drop_acks: usize,
+    /// Drop the first COMMAND_ACK of this command.
+    drop_ack_of: Option<MavCmd>,
     /// Go silent between these mission times (seconds since start).
     silent: Option<(f64, f64)>,
     /// Go silent for good once this command arrives.
@@ -100,6 +102,12 @@ async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, ev
                             let mut s = script.lock().unwrap();
                             s.seen_commands.push((c.command, c.confirmation, c.param2));
                             s.seen_at.push(t);
+                            // A dropped command is lost on the way: no effect, no ACK.
+                            let lost = s.drop_acks > 0 && c.command != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL;
+                            if lost {
+                                s.drop_acks -= 1;
+                                continue;
+                            }
                             match c.command {
                                 MavCmd::MAV_CMD_DO_SET_MODE if !s.ignore_mode_changes => sim.mode = c.param2 as u32,
                                 MavCmd::MAV_CMD_COMPONENT_ARM_DISARM if c.param1 == 1.0 && t < s.arm_refused_until => {
@@ -107,6 +115,8 @@ async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, ev
                                     replies.push(text("Arm: AHRS: waiting for home"));
                                 }
                                 MavCmd::MAV_CMD_COMPONENT_ARM_DISARM => sim.armed = c.param1 == 1.0,
+                                // As ArduCopter: no takeoff once off the ground.
+                                MavCmd::MAV_CMD_NAV_TAKEOFF if sim.rel_alt > 0.05 => result = MavResult::MAV_RESULT_FAILED,
                                 MavCmd::MAV_CMD_NAV_TAKEOFF => sim.target_alt = c.param7 as f64,
                                 MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL => sim.streaming = true,
                                 _ => {}
@@ -114,8 +124,8 @@ async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, ev
                             if s.silent_after == Some(c.command) {
                                 gone = true;
                             }
-                            if s.drop_acks > 0 && c.command != MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL {
-                                s.drop_acks -= 1;
+                            if s.drop_ack_of == Some(c.command) {
+                                s.drop_ack_of = None;
                                 false
                             } else {
                                 !gone
@@ -480,4 +490,15 @@ async fn a_vehicle_whose_gcs_failsafe_would_not_see_this_controller_is_refused_w
     assert_eq!(report.end_reason, "episode complete");
     assert!(report.vehicles[0].events.join("; ").contains("would not see this controller"));
     assert!(report.vehicles[1].events.is_empty(), "{:?}", report.vehicles[1].events);
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_resent_takeoff_refused_while_the_first_one_climbs_is_no_launch_failure() {
+    let s = scripts();
+    s[0].lock().unwrap().drop_ack_of = Some(MavCmd::MAV_CMD_NAV_TAKEOFF);
+    let report = fly_to_end(&s).await;
+    let v = &report.vehicles[0];
+    assert!(v.left_swarm.is_none(), "{:?}", v.events);
+    assert!(v.events.join("; ").contains("a resent takeoff was refused"), "{:?}", v.events);
+    assert_eq!(v.relaying_decisions, 6);
 }

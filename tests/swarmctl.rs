@@ -287,6 +287,50 @@ mod sim {
         let _ = retries; // with 10 % loss some commands are usually retried; not asserted (seeded loss may spare them)
     }
 
+    /// Flies the default mission under `faults` (a `faults:` section as JSON); the report.
+    fn sim_with_faults(faults: &str, name: &str) -> (Output, serde_json::Value) {
+        let dir = scratch(name);
+        let f = dir.join("faults.yaml");
+        std::fs::write(&f, faults).unwrap();
+        let (out, v, _) = sim_json(&["--faults", f.to_str().unwrap()], name);
+        (out, v)
+    }
+
+    fn agent(v: &serde_json::Value, sysid: u64) -> serde_json::Value {
+        v["vehicles"].as_array().unwrap().iter().find(|x| x["sysid"] == sysid).unwrap().clone()
+    }
+
+    #[test]
+    fn a_pilots_mode_switch_in_the_sitl_is_honoured_and_the_agent_leaves_the_coverage() {
+        let (out, v) = sim_with_faults(r#"{"faults": {"mode_changes": [{"vehicle": 2, "at_s": 100, "mode": "RTL"}]}}"#, "pilot");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let a2 = agent(&v, 2);
+        assert!(a2["left_swarm"].as_str().unwrap_or("").contains("pilot"), "{a2}");
+        assert_eq!(a2["final_phase"], "pilot_control");
+        assert!(a2["relaying_decisions"].as_u64().unwrap() < 30, "{}", a2["relaying_decisions"]);
+        // Not commanded after the pilot took it: its last command is older than the switch.
+        let cmds_after: Vec<_> = a2["history"].as_array().unwrap().iter().filter(|h| h[1] == "ending").collect();
+        assert!(cmds_after.is_empty(), "the end action was sent to the pilot's vehicle: {a2}");
+        for s in [1, 3] {
+            assert_eq!(agent(&v, s)["final_phase"], "landed");
+        }
+    }
+
+    #[test]
+    fn an_autopilot_reboot_in_flight_takes_the_agent_out_of_the_swarm_and_the_run_ends_on_the_ground() {
+        let (out, v) = sim_with_faults(r#"{"faults": {"reboots": [{"vehicle": 3, "at_s": 100}]}}"#, "reboot");
+        let a3 = agent(&v, 3);
+        let events = a3["events"].as_array().unwrap().iter().map(|e| e.as_str().unwrap().to_string()).collect::<Vec<_>>().join("; ");
+        assert!(a3["left_swarm"].is_string(), "{events}");
+        assert!(a3["relaying_decisions"].as_u64().unwrap() < 30, "{events}");
+        assert_eq!(v["end_reason"], "episode complete");
+        // Every agent ends confirmed on the ground, so the run succeeds.
+        for s in [1, 2, 3] {
+            assert_eq!(agent(&v, s)["final_phase"], "landed", "{}", agent(&v, s));
+        }
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+
     #[test]
     fn a_missing_policy_stops_the_run_before_anything_flies() {
         let (out, _, run) = sim_json(&["--policy", "/nonexistent/bundle"], "no-policy");

@@ -128,6 +128,20 @@ impl Tracker {
         Ok(Some(Send { command: p.command, params: p.params, confirmation: p.confirmation }))
     }
 
+    /// Whether the pending command has been resent at least once (its first ACK is lost).
+    pub fn retried(&self) -> bool {
+        self.pending.as_ref().is_some_and(|p| p.confirmation > 0)
+    }
+
+    /// The pending command took effect (the vehicle's telemetry shows it): stop waiting for
+    /// its ACK, which a lossy link may have lost.
+    pub fn settle(&mut self) {
+        if let Some(p) = self.pending.take() {
+            self.outcome = Some((p.command, Outcome::Accepted));
+        }
+        self.outcome = None;
+    }
+
     /// Takes the outcome of the last finished command.
     pub fn take_outcome(&mut self) -> Option<(MavCmd, Outcome)> {
         self.outcome.take()

@@ -236,7 +236,10 @@ impl Ctx<'_> {
         let secs = |d| self.mission_secs(d);
         match v.phase {
             Phase::SettingGuided => {
-                if v.tel.mode == Some(copter_mode::GUIDED) && !busy && hb_after_cmd {
+                // The ACK, or the effect once a retry went unanswered too: on a lossy link
+                // the ACKs may be lost while the HEARTBEAT already shows GUIDED.
+                if v.tel.mode == Some(copter_mode::GUIDED) && hb_after_cmd && (!busy || v.cmd.retried()) {
+                    v.cmd.settle();
                     out.push(arm());
                     v.step_started = Some(self.now);
                     self.enter(v, Phase::Arming);
@@ -254,7 +257,8 @@ impl Ctx<'_> {
                 }
             }
             Phase::Arming => {
-                if v.tel.armed && !busy && hb_after_cmd {
+                if v.tel.armed && hb_after_cmd && v.tel.mode == Some(copter_mode::GUIDED) && (!busy || v.cmd.retried()) {
+                    v.cmd.settle();
                     out.push(Request::Command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32]));
                     v.step_started = Some(self.now);
                     self.enter(v, Phase::TakingOff);
@@ -284,10 +288,19 @@ impl Ctx<'_> {
             Phase::TakingOff => {
                 let climbed = self.fresh_position(v) && v.tel.position.is_some_and(|(_, rel, _)| rel >= 0.9 * alt);
                 if climbed && v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED) {
+                    v.cmd.settle();
                     v.reached_swarm = true;
                     self.enter(v, Phase::Relaying);
                 } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
-                    self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
+                    // ArduCopter refuses a takeoff once the vehicle has left the ground: a
+                    // retry (after a lost ACK) of a takeoff that has begun is refused while
+                    // the first one climbs. That is no failure; the takeoff limit still holds.
+                    let climbing = v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED) && (v.tel.airborne() || v.tel.position.is_some_and(|(_, rel, _)| rel > 0.3));
+                    if climbing && v.cmd.retries > 0 {
+                        v.event(format!("t={:.1}s: a resent takeoff was refused ({}) while the first one climbs: waiting for the altitude", self.t, o.describe()));
+                    } else {
+                        self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
+                    }
                 } else if hb_after_cmd && !busy && v.tel.mode.is_some_and(|m| m != copter_mode::GUIDED) {
                     let mode = v.tel.mode.unwrap_or(0);
                     self.release_for_mode(v, mode, out);
