@@ -23,6 +23,7 @@ pub mod copter_mode {
     pub const LOITER: u32 = 5;
     pub const RTL: u32 = 6;
     pub const LAND: u32 = 9;
+    pub const SMART_RTL: u32 = 21;
 
     pub fn name(mode: u32) -> &'static str {
         match mode {
@@ -37,6 +38,7 @@ pub mod copter_mode {
             9 => "LAND",
             16 => "POSHOLD",
             17 => "BRAKE",
+            21 => "SMART_RTL",
             _ => "UNKNOWN",
         }
     }

@@ -217,9 +217,15 @@ mod sim {
     use super::*;
 
     fn sim_json(args: &[&str], name: &str) -> (Output, serde_json::Value, PathBuf) {
+        sim_json_at("30", args, name)
+    }
+
+    /// `sim` at a speedup; the SITL runs on the wall clock, so a loaded machine stalls it
+    /// less, in mission seconds, at a lower speedup.
+    fn sim_json_at(speedup: &str, args: &[&str], name: &str) -> (Output, serde_json::Value, PathBuf) {
         let dir = scratch(name);
         let run = dir.join("run");
-        let mut full = vec!["sim", "--speedup", "30", "--json", "--run-dir", run.to_str().unwrap()];
+        let mut full = vec!["sim", "--speedup", speedup, "--json", "--run-dir", run.to_str().unwrap()];
         full.extend_from_slice(args);
         let out = swarmctl(&full);
         let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
@@ -258,7 +264,7 @@ mod sim {
     #[test]
     fn injected_faults_are_survived_and_reported() {
         let faults = repo().join("missions/faults/lossy-with-outages.yaml");
-        let (out, v, _run) = sim_json(&["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
+        let (out, v, _run) = sim_json_at("15", &["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         assert_eq!(v["end_reason"], "episode complete");
         assert_eq!(v["target_seed"], 3);
@@ -289,10 +295,10 @@ mod sim {
 
     /// Flies the default mission under `faults` (a `faults:` section as JSON); the report.
     fn sim_with_faults(faults: &str, name: &str) -> (Output, serde_json::Value) {
-        let dir = scratch(name);
+        let dir = scratch(&format!("{name}-faults"));
         let f = dir.join("faults.yaml");
         std::fs::write(&f, faults).unwrap();
-        let (out, v, _) = sim_json(&["--faults", f.to_str().unwrap()], name);
+        let (out, v, _) = sim_json_at("15", &["--faults", f.to_str().unwrap()], name);
         (out, v)
     }
 
@@ -306,7 +312,8 @@ mod sim {
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let a2 = agent(&v, 2);
         assert!(a2["left_swarm"].as_str().unwrap_or("").contains("pilot"), "{a2}");
-        assert_eq!(a2["final_phase"], "pilot_control");
+        // Sent home by its pilot: not commanded, but awaited and confirmed on the ground.
+        assert_eq!(a2["final_phase"], "landed");
         assert!(a2["relaying_decisions"].as_u64().unwrap() < 30, "{}", a2["relaying_decisions"]);
         // Not commanded after the pilot took it: its last command is older than the switch.
         let cmds_after: Vec<_> = a2["history"].as_array().unwrap().iter().filter(|h| h[1] == "ending").collect();

@@ -191,6 +191,7 @@ impl Hub {
                         veh.event(msg);
                         veh.streams_requested = None;
                         veh.params_requested = false;
+                        veh.rebooted = true;
                     }
                 }
                 veh.ingest(ev.inbound.header.component_id, &ev.inbound.message, now, t);
@@ -634,7 +635,7 @@ fn finish(mut hub: Hub, policy: WithFallback, mut report: FlightReport) -> Fligh
         let veh = &hub.vehicles[v];
         let awaited = match &veh.phase {
             Phase::Ending => true,
-            Phase::Released(Release::PilotOverride { .. }) => false,
+            Phase::Released(Release::PilotOverride { mode }) => veh.reached_swarm && matches!(*mode, mav::copter_mode::RTL | mav::copter_mode::LAND | mav::copter_mode::SMART_RTL),
             Phase::Released(_) => veh.reached_swarm,
             _ => false,
         };

@@ -150,6 +150,13 @@ impl Ctx<'_> {
             out.push(Request::ReadParams);
         }
         let silent = self.silent(v);
+        if std::mem::take(&mut v.rebooted) && (v.phase.in_swarm() || v.phase.launching()) {
+            let msg = format!("t={:.1}s: its autopilot rebooted; out of the swarm", self.t);
+            tracing::warn!(vehicle = %v.id, "{msg}");
+            v.event(msg);
+            self.enter(v, Phase::Released(Release::Rebooted));
+            return out;
+        }
         match v.phase.clone() {
             Phase::Discovered if self.not_ready(v).is_none() => self.enter(v, Phase::Ready),
             Phase::Ready if self.not_ready(v).is_some() && !self.launching => self.enter(v, Phase::Discovered),
@@ -319,6 +326,10 @@ impl Ctx<'_> {
     fn release_for_mode(&self, v: &mut Vehicle, mode: u32, out: &mut Vec<Request>) {
         let text = v.failsafe_text_since(self.now - self.timing.failsafe_text_window.min(self.now.duration_since(v.phase_since)));
         let during_outage = v.was_silent;
+        // A failsafe shows three ways: the link was out when it happened, ArduPilot announced
+        // it (STATUSTEXT, which a lossy link may lose), or the HEARTBEAT says CRITICAL (every
+        // heartbeat, while any failsafe is active).
+        let text = text.or_else(|| v.tel.failsafe_state.then(|| "HEARTBEAT system_status CRITICAL".to_string()));
         let release = if during_outage || text.is_some() {
             Release::Failsafe { mode, during_outage, text }
         } else {
@@ -357,7 +368,10 @@ impl Ctx<'_> {
         let Some(hb) = v.tel.heartbeat else { return };
         // Judge the heartbeat only once it is newer than our last command (a mode change in
         // flight shows a moment after its ACK).
-        let judged = self.after_last_command(v, hb) && !v.cmd.busy();
+        // After a silence, only a heartbeat from after it says what the vehicle does now (the
+        // first frames back may be positions, with the last heartbeat from before the cut).
+        let since_silence = v.phase != Phase::Suspended(Suspension::Silent) || hb > v.phase_since;
+        let judged = self.after_last_command(v, hb) && !v.cmd.busy() && since_silence;
         if v.phase == Phase::Resuming {
             let outcome = if v.cmd.busy() { None } else { v.cmd.take_outcome() };
             if judged && v.tel.mode == Some(copter_mode::GUIDED) && v.tel.armed && v.tel.airborne() {
@@ -445,8 +459,11 @@ impl Ctx<'_> {
             Phase::Ending => {}
             Phase::Released(r) => {
                 // Released agents are not commanded; those that flew are still awaited on the
-                // ground, except a pilot's (the pilot lands it).
-                if matches!(r, Release::PilotOverride { .. }) || !v.reached_swarm {
+                // ground, except one a pilot holds in the air (LOITER, POSHOLD, ...). One the
+                // pilot sent to RTL or LAND is coming down by itself and is awaited, as is a
+                // GCS failsafe whose STATUSTEXT a lossy link lost (it looks like a pilot's).
+                let coming_down = matches!(r, Release::PilotOverride { mode } if matches!(mode, copter_mode::RTL | copter_mode::LAND | copter_mode::SMART_RTL));
+                if (matches!(r, Release::PilotOverride { .. }) && !coming_down) || !v.reached_swarm {
                     return true;
                 }
                 if self.confirmed_down(v) {

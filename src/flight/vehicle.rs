@@ -37,8 +37,10 @@ pub enum Release {
     PilotOverride { mode: u32 },
     /// A failsafe took it out of GUIDED (GCS failsafe during a link outage, battery, ...).
     Failsafe { mode: u32, during_outage: bool, text: Option<String> },
-    /// It disarmed (or rebooted) while flying the mission.
+    /// It disarmed while flying the mission.
     Disarmed,
+    /// Its autopilot rebooted (its boot clock went back).
+    Rebooted,
     /// It reports being on the ground.
     Landed,
     /// It could not launch.
@@ -60,7 +62,8 @@ impl Release {
                 }
                 s
             }
-            Release::Disarmed => "disarmed in flight (or rebooted)".into(),
+            Release::Disarmed => "disarmed in flight".into(),
+            Release::Rebooted => "its autopilot rebooted".into(),
             Release::Landed => "on the ground".into(),
             Release::LaunchFailed(why) => format!("could not launch: {why}"),
         }
@@ -121,6 +124,7 @@ impl Phase {
             Phase::Released(Release::PilotOverride { .. }) => "pilot_control",
             Phase::Released(Release::Failsafe { .. }) => "failsafe",
             Phase::Released(Release::Disarmed) => "disarmed",
+            Phase::Released(Release::Rebooted) => "rebooted",
             Phase::Released(Release::Landed) => "on_ground",
             Phase::Released(Release::LaunchFailed(_)) => "launch_failed",
             Phase::Ending => "ending",
@@ -160,6 +164,9 @@ pub struct Telemetry {
     pub heartbeat: Option<Instant>,
     pub mode: Option<u32>,
     pub armed: bool,
+    /// HEARTBEAT.system_status is CRITICAL or EMERGENCY: ArduCopter reports CRITICAL while
+    /// any failsafe is active (`vehicle_system_status`), on every heartbeat.
+    pub failsafe_state: bool,
     pub fix_3d: bool,
     /// WGS84 position, altitude above home (m), arrival.
     pub position: Option<(Geo, f64, Instant)>,
@@ -229,6 +236,8 @@ pub struct Vehicle {
     pub statustexts: VecDeque<StatusText>,
     /// Positions ignored as implausible jumps.
     pub implausible_positions: u64,
+    /// Set when a reboot is seen, until the supervisor has acted on it.
+    pub rebooted: bool,
 }
 
 impl Vehicle {
@@ -256,6 +265,7 @@ impl Vehicle {
             events: Vec::new(),
             statustexts: VecDeque::new(),
             implausible_positions: 0,
+            rebooted: false,
         }
     }
 
@@ -285,6 +295,7 @@ impl Vehicle {
                 self.tel.heartbeat = Some(now);
                 self.tel.mode = Some(hb.custom_mode);
                 self.tel.armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                self.tel.failsafe_state = matches!(hb.system_status, MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY);
             }
             MavMessage::GLOBAL_POSITION_INT(p) => {
                 self.tel.heard = Some(now);
