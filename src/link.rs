@@ -128,25 +128,11 @@ pub async fn open(
             // The first connection must succeed (a typo'd address is an error, exit 5);
             // later drops are healed by reconnecting.
             let stream = connect_tcp(&target).await.map_err(err)?;
-            tokio::spawn(async move {
-                let mut rx = rx;
-                let mut stream = Some(stream);
-                let mut decoder = Decoder::new(signing);
-                loop {
-                    let s = match stream.take() {
-                        Some(s) => s,
-                        None => match reconnect(&mut rx, &stats, || connect_tcp(&target)).await {
-                            Some(s) => s,
-                            None => return,
-                        },
-                    };
-                    let (r, w) = s.into_split();
-                    if let Ended::Closed = stream_task(id, r, w, &mut rx, &events, &mut decoder, &stats).await {
-                        return;
-                    }
-                    tracing::warn!(link = %target, "TCP connection lost: reconnecting");
-                }
-            });
+            let connect = move || {
+                let target = target.clone();
+                async move { connect_tcp(&target).await }
+            };
+            tokio::spawn(serve_reconnecting(id, stream, connect, name.clone(), rx, events, signing, stats));
         }
         Link::TcpIn { host, port } => {
             let listener = TcpListener::bind(addr(host, *port)).await.map_err(|e| err(e.to_string()))?;
@@ -187,29 +173,45 @@ pub async fn open(
                 }
             };
             let port = open_port().await.map_err(err)?;
-            let device = device.clone();
-            tokio::spawn(async move {
-                let mut rx = rx;
-                let mut port = Some(port);
-                let mut decoder = Decoder::new(signing);
-                loop {
-                    let p = match port.take() {
-                        Some(p) => p,
-                        None => match reconnect(&mut rx, &stats, &open_port).await {
-                            Some(p) => p,
-                            None => return,
-                        },
-                    };
-                    let (r, w) = tokio::io::split(p);
-                    if let Ended::Closed = stream_task(id, r, w, &mut rx, &events, &mut decoder, &stats).await {
-                        return;
-                    }
-                    tracing::warn!(device = %device, "serial port lost: reopening");
-                }
-            });
+            tokio::spawn(serve_reconnecting(id, port, open_port, name.clone(), rx, events, signing, stats));
         }
     }
     Ok(out)
+}
+
+/// Serves a stream link (`tcp`, `serial`) from its first connection on; when it drops,
+/// `connect` is retried with a backoff ([`reconnect`]) and the link goes on.
+#[allow(clippy::too_many_arguments)]
+async fn serve_reconnecting<S, F, Fut>(
+    id: usize,
+    first: S,
+    connect: F,
+    name: String,
+    mut rx: mpsc::Receiver<Outgoing>,
+    events: mpsc::Sender<LinkEvent>,
+    signing: Option<Arc<SigningData>>,
+    stats: Arc<LinkStats>,
+) where
+    S: AsyncRead + AsyncWrite + Send + 'static,
+    F: Fn() -> Fut,
+    Fut: std::future::Future<Output = Result<S, String>>,
+{
+    let mut next = Some(first);
+    let mut decoder = Decoder::new(signing);
+    loop {
+        let s = match next.take() {
+            Some(s) => s,
+            None => match reconnect(&mut rx, &stats, &connect).await {
+                Some(s) => s,
+                None => return,
+            },
+        };
+        let (r, w) = tokio::io::split(s);
+        if let Ended::Closed = stream_task(id, r, w, &mut rx, &events, &mut decoder, &stats).await {
+            return;
+        }
+        tracing::warn!(link = %name, "connection lost: reconnecting");
+    }
 }
 
 async fn connect_tcp(target: &str) -> Result<TcpStream, String> {

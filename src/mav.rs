@@ -98,45 +98,53 @@ impl Decoder {
 
     /// Decodes every complete frame in `bytes` (plus what a previous call left over when
     /// `stream` is true: a frame split across reads is kept for the next call).
+    ///
+    /// Framing is done here, in one pass: at each MAVLink 1 or 2 marker the header gives the
+    /// frame's exact length; the crate then checks that slice alone (CRC, known message). A
+    /// candidate that is not a valid frame costs one byte and the scan goes on, so garbage
+    /// (a stray marker included) never hides the valid frames after it. In a stream, a
+    /// candidate that runs past the end waits for the next read; in a datagram it is skipped.
     pub fn push(&mut self, bytes: &[u8], stream: bool, out: &mut Vec<Inbound>) {
+        let owned;
         let data: &[u8] = if stream {
             self.buf.extend_from_slice(bytes);
-            &self.buf
+            owned = std::mem::take(&mut self.buf);
+            &owned
         } else {
             bytes
         };
-        let mut consumed = 0usize;
-        let mut frames = Vec::new();
-        let mut cursor = std::io::Cursor::new(data);
-        loop {
-            let start = cursor.position() as usize;
-            let mut reader = mavlink::MavlinkReader::new(&mut cursor);
-            let raw = reader.read_any_raw_message::<MavMessage>();
-            // The reader reads ahead; find how far the frame really went from its length.
-            match raw {
-                Ok(raw) => {
-                    let bytes = raw_bytes(&raw).to_vec();
-                    let end = find_frame_end(data, start, &bytes).unwrap_or(data.len());
-                    consumed = end;
-                    cursor.set_position(end as u64);
-                    frames.push((raw, bytes));
+        let mut i = 0usize;
+        let mut keep_from = data.len();
+        while i < data.len() {
+            let Some(off) = data[i..].iter().position(|&b| b == STX_V1 || b == STX_V2) else { break };
+            i += off;
+            let complete = frame_len(&data[i..]).filter(|len| i + len <= data.len());
+            let Some(len) = complete else {
+                if stream {
+                    keep_from = i;
+                    break;
                 }
-                Err(_) => break,
-            }
-        }
-        for (raw, bytes) in frames {
-            if let Some(inb) = self.accept(raw, bytes) {
-                out.push(inb);
+                i += 1;
+                continue;
+            };
+            let frame = &data[i..i + len];
+            match parse_exact(frame) {
+                Some(raw) => {
+                    if let Some(inb) = self.accept(raw, frame.to_vec()) {
+                        out.push(inb);
+                    }
+                    i += len;
+                }
+                None => i += 1,
             }
         }
         if stream {
             // Keep the unconsumed tail (a partial frame) for the next read, bounded.
-            let tail = self.buf.split_off(consumed.min(self.buf.len()));
-            self.buf = tail;
-            if self.buf.len() > 4096 {
-                let cut = self.buf.len() - 280;
-                self.buf.drain(..cut);
+            let mut tail = data[keep_from.min(data.len())..].to_vec();
+            if tail.len() > MAX_PENDING {
+                tail.drain(..tail.len() - MAX_FRAME);
             }
+            self.buf = tail;
         }
     }
 
@@ -161,19 +169,40 @@ impl Decoder {
     }
 }
 
+const STX_V1: u8 = 0xFE;
+const STX_V2: u8 = 0xFD;
+/// The longest MAVLink frame: 10 header + 255 payload + 2 CRC + 13 signature bytes.
+pub const MAX_FRAME: usize = 280;
+/// The most bytes a stream decoder keeps between reads (beyond that, only the last
+/// [`MAX_FRAME`] bytes are kept).
+pub const MAX_PENDING: usize = 4096;
+
+/// The length of the frame whose marker is `data[0]`, once its header is there.
+fn frame_len(data: &[u8]) -> Option<usize> {
+    match *data.first()? {
+        STX_V1 => Some(6 + *data.get(1)? as usize + 2),
+        STX_V2 => {
+            let len = *data.get(1)? as usize;
+            let signed = *data.get(2)? & 0x01 != 0;
+            Some(10 + len + 2 + if signed { 13 } else { 0 })
+        }
+        _ => None,
+    }
+}
+
+/// `frame` as one valid frame of the dialect (CRC checked), or `None`.
+fn parse_exact(frame: &[u8]) -> Option<MAVLinkMessageRaw> {
+    let mut reader = mavlink::MavlinkReader::with_capacity(MAX_FRAME + 8, frame);
+    let raw = reader.read_any_raw_message::<MavMessage>().ok()?;
+    // The crate scans on past a bad candidate: accept only the frame that fills the slice.
+    (raw_bytes(&raw) == frame).then_some(raw)
+}
+
 fn raw_bytes(raw: &MAVLinkMessageRaw) -> &[u8] {
     match raw {
         MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
         MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
     }
-}
-
-/// Where `frame` (a copy of the bytes of a frame found at or after `from`) ends in `data`.
-fn find_frame_end(data: &[u8], from: usize, frame: &[u8]) -> Option<usize> {
-    if frame.is_empty() {
-        return None;
-    }
-    data[from..].windows(frame.len()).position(|w| w == frame).map(|p| from + p + frame.len())
 }
 
 /// Encodes GCS frames: MAVLink 2, one sequence counter, optional signing.

@@ -268,7 +268,6 @@ fn valid_frames_after_garbage_are_recovered_from_a_stream() {
 /// reports end of input) and drops every valid frame after it. One bit error in a frame
 /// forwarded by a serial-to-UDP bridge does that.
 #[test]
-#[ignore = "fails on today's src/mav.rs: Decoder::push drops the frames after a stray marker in a datagram (issue 12, lead)"]
 fn a_stray_marker_in_a_datagram_does_not_hide_the_frames_after_it() {
     let good = Encoder::new(1, 1, None).encode(&mav::gcs_heartbeat());
     // Found by `valid_frames_after_garbage_are_recovered_from_a_datagram`: two bytes, a
@@ -281,7 +280,6 @@ fn a_stray_marker_in_a_datagram_does_not_hide_the_frames_after_it() {
 }
 
 #[test]
-#[ignore = "fails on today's src/mav.rs: see a_stray_marker_in_a_datagram_does_not_hide_the_frames_after_it"]
 fn valid_frames_after_garbage_are_recovered_from_a_datagram() {
     run("datagram recovery", 1500, (garbage(), frames()), |(noise, frames)| {
         let mut data = noise.clone();

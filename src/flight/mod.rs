@@ -95,6 +95,18 @@ fn scaled(t: &Timing, scale: f64) -> Timing {
     }
 }
 
+/// The supervisor's view of the run at `now`.
+fn ctx_of<'a>(now: Instant, start: Instant, stage: Stage, timing: &'a Timing, cfg: &'a FlightConfig) -> Ctx<'a> {
+    Ctx {
+        now,
+        t: now.duration_since(start).as_secs_f64() * cfg.time_scale,
+        timing,
+        time_scale: cfg.time_scale,
+        mission: &cfg.mission,
+        launching: matches!(stage, Stage::Launch | Stage::Episode),
+    }
+}
+
 struct Hub {
     cfg: FlightConfig,
     /// `cfg.timing` scaled to the run's clock.
@@ -116,14 +128,7 @@ impl Hub {
     }
 
     fn ctx(&self, now: Instant) -> Ctx<'_> {
-        Ctx {
-            now,
-            t: self.t(now),
-            timing: &self.timing,
-            time_scale: self.cfg.time_scale,
-            mission: &self.cfg.mission,
-            launching: matches!(self.stage, Stage::Launch | Stage::Episode),
-        }
+        ctx_of(now, self.start, self.stage, &self.timing, &self.cfg)
     }
 
     fn send(&mut self, link: usize, to: Option<u8>, msg: &MavMessage) {
@@ -247,14 +252,8 @@ impl Hub {
 
     /// Runs `f` with the supervisor's context on vehicle `v`, then sends what it asked for.
     fn with_ctx<R>(&mut self, v: usize, now: Instant, f: impl FnOnce(&Ctx<'_>, &mut Vehicle, &mut Vec<Request>) -> R) -> R {
-        let cx = Ctx {
-            now,
-            t: self.t(now),
-            timing: &self.timing,
-            time_scale: self.cfg.time_scale,
-            mission: &self.cfg.mission,
-            launching: matches!(self.stage, Stage::Launch | Stage::Episode),
-        };
+        // The context borrows the timing and the mission, the vehicle is borrowed apart.
+        let cx = ctx_of(now, self.start, self.stage, &self.timing, &self.cfg);
         let mut out = Vec::new();
         let r = f(&cx, &mut self.vehicles[v], &mut out);
         self.apply(v, out, now);
