@@ -11,7 +11,9 @@ use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use swarm_mission::Mission;
 
-pub const EXIT_OK: u8 = 0;
+pub use crate::exit::EXIT_OK;
+/// Exit codes of the contract ([`crate::exit::Failure::code`]), for the commands that
+/// return a code directly.
 pub const EXIT_RUNTIME: u8 = 1;
 pub const EXIT_INVALID: u8 = 2;
 pub const EXIT_POLICY: u8 = 3;
@@ -138,7 +140,8 @@ fn default_mission() -> PathBuf {
 
 #[derive(Subcommand, Debug)]
 pub enum MissionCommand {
-    /// Validate mission files: exit 0 when valid, 2 with FILE:LINE:COLUMN errors otherwise.
+    /// Validate mission files and SITL fault files (a top-level `faults:` key): exit 0 when
+    /// valid, 2 with FILE:LINE:COLUMN errors otherwise.
     Check {
         #[arg(required = true)]
         files: Vec<PathBuf>,
@@ -220,7 +223,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Eval(args) => eval_cmd(args),
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
         Command::Fly(a) => match run_options(a.mission, a.flight) {
-            Ok(o) => crate::run::run(o, None),
+            Ok(o) => crate::exit::report(crate::run::run(o, None)),
             Err(e) => {
                 eprintln!("swarmctl fly: {e}");
                 EXIT_INVALID
@@ -233,7 +236,7 @@ pub fn run(cli: Cli) -> u8 {
             }
             let mission = a.mission.unwrap_or_else(default_mission);
             match run_options(mission, a.flight) {
-                Ok(o) => crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed })),
+                Ok(o) => crate::exit::report(crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed }))),
                 Err(e) => {
                     eprintln!("swarmctl sim: {e}");
                     EXIT_INVALID
@@ -246,9 +249,16 @@ pub fn run(cli: Cli) -> u8 {
 fn mission_check(files: &[PathBuf]) -> u8 {
     let mut code = EXIT_OK;
     for f in files {
+        // A fault file (top-level `faults:`) is checked as one, by the SITL's checker.
+        if let Some(ok) = check_fault_file(f) {
+            if !ok {
+                code = EXIT_INVALID;
+            }
+            continue;
+        }
         match Mission::load(f) {
             Ok(m) => println!(
-                "{}: ok ({} agents, targets {} and {}, policy {})",
+                "{}: ok: mission ({} agents, targets {} and {}, policy {})",
                 f.display(),
                 m.agents.len(),
                 m.targets[0].id,
@@ -262,6 +272,33 @@ fn mission_check(files: &[PathBuf]) -> u8 {
         }
     }
     code
+}
+
+/// Checks `f` as a SITL fault file if it is one (a top-level `faults:` key): `Some(valid)`;
+/// `None` for any other file (a mission).
+fn check_fault_file(f: &Path) -> Option<bool> {
+    let text = std::fs::read_to_string(f).ok()?;
+    #[cfg(feature = "sim")]
+    {
+        use swarm_sitl::fault::FaultConfig;
+        if !FaultConfig::is_fault_document(&text) {
+            return None;
+        }
+        let checked = FaultConfig::load(f);
+        match &checked {
+            Ok(c) => println!("{}: ok: fault file ({})", f.display(), c.summary()),
+            Err(e) => eprintln!("{e}"),
+        }
+        Some(checked.is_ok())
+    }
+    #[cfg(not(feature = "sim"))]
+    {
+        if !text.lines().any(|l| l.starts_with("faults:")) {
+            return None;
+        }
+        eprintln!("{}:1:1: a fault file for the bundled SITL; this swarmctl is built without the `sim` feature that checks them", f.display());
+        Some(false)
+    }
 }
 
 fn eval_cmd(args: EvalArgs) -> u8 {

@@ -19,6 +19,8 @@ use tokio::time::Instant;
 pub const MAX_STATUSTEXTS: usize = 200;
 /// The most events kept per vehicle.
 pub const MAX_EVENTS: usize = 500;
+/// Positions implying a faster flight than this (m/s) are ignored.
+pub const MAX_PLAUSIBLE_SPEED: f64 = 100.0;
 
 /// What a vehicle is to the swarm: agent `i` (flown) or target `k` (tracked only).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,8 +37,10 @@ pub enum Release {
     PilotOverride { mode: u32 },
     /// A failsafe took it out of GUIDED (GCS failsafe during a link outage, battery, ...).
     Failsafe { mode: u32, during_outage: bool, text: Option<String> },
-    /// It disarmed (or rebooted) while flying the mission.
+    /// It disarmed while flying the mission.
     Disarmed,
+    /// Its autopilot rebooted (its boot clock went back).
+    Rebooted,
     /// It reports being on the ground.
     Landed,
     /// It could not launch.
@@ -58,7 +62,8 @@ impl Release {
                 }
                 s
             }
-            Release::Disarmed => "disarmed in flight (or rebooted)".into(),
+            Release::Disarmed => "disarmed in flight".into(),
+            Release::Rebooted => "its autopilot rebooted".into(),
             Release::Landed => "on the ground".into(),
             Release::LaunchFailed(why) => format!("could not launch: {why}"),
         }
@@ -119,6 +124,7 @@ impl Phase {
             Phase::Released(Release::PilotOverride { .. }) => "pilot_control",
             Phase::Released(Release::Failsafe { .. }) => "failsafe",
             Phase::Released(Release::Disarmed) => "disarmed",
+            Phase::Released(Release::Rebooted) => "rebooted",
             Phase::Released(Release::Landed) => "on_ground",
             Phase::Released(Release::LaunchFailed(_)) => "launch_failed",
             Phase::Ending => "ending",
@@ -158,6 +164,9 @@ pub struct Telemetry {
     pub heartbeat: Option<Instant>,
     pub mode: Option<u32>,
     pub armed: bool,
+    /// HEARTBEAT.system_status is CRITICAL or EMERGENCY: ArduCopter reports CRITICAL while
+    /// any failsafe is active (`vehicle_system_status`), on every heartbeat.
+    pub failsafe_state: bool,
     pub fix_3d: bool,
     /// WGS84 position, altitude above home (m), arrival.
     pub position: Option<(Geo, f64, Instant)>,
@@ -225,6 +234,10 @@ pub struct Vehicle {
     pub history: Vec<(f64, Phase)>,
     pub events: Vec<String>,
     pub statustexts: VecDeque<StatusText>,
+    /// Positions ignored as implausible jumps.
+    pub implausible_positions: u64,
+    /// Set when a reboot is seen, until the supervisor has acted on it.
+    pub rebooted: bool,
 }
 
 impl Vehicle {
@@ -251,6 +264,8 @@ impl Vehicle {
             history: vec![(0.0, Phase::Waiting)],
             events: Vec::new(),
             statustexts: VecDeque::new(),
+            implausible_positions: 0,
+            rebooted: false,
         }
     }
 
@@ -280,11 +295,19 @@ impl Vehicle {
                 self.tel.heartbeat = Some(now);
                 self.tel.mode = Some(hb.custom_mode);
                 self.tel.armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                self.tel.failsafe_state = matches!(hb.system_status, MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY);
             }
             MavMessage::GLOBAL_POSITION_INT(p) => {
                 self.tel.heard = Some(now);
                 let geo = Geo { lat: p.lat as f64 * 1e-7, lon: p.lon as f64 * 1e-7, alt: p.alt as f64 * 1e-3 };
                 if geo.lat.abs() <= 90.0 && geo.lon.abs() <= 180.0 && !(p.lat == 0 && p.lon == 0) {
+                    if let Some(jump) = self.implausible_jump(geo, p.time_boot_ms) {
+                        self.implausible_positions += 1;
+                        if self.implausible_positions == 1 {
+                            self.event(format!("t={t:.1}s: a position {jump:.0} m from the last one, faster than any copter flies: ignored (and every such one after it)"));
+                        }
+                        return;
+                    }
                     self.tel.position = Some((geo, p.relative_alt as f64 * 1e-3, now));
                 }
                 self.tel.boot_ms = Some(p.time_boot_ms);
@@ -342,6 +365,22 @@ impl Vehicle {
         }
     }
 
+    /// The distance (m) of `geo` from the last position if it implies a speed no copter
+    /// reaches ([`MAX_PLAUSIBLE_SPEED`], measured on the autopilot's own boot clock), as a
+    /// spoofed or corrupted frame would.
+    fn implausible_jump(&self, geo: Geo, boot_ms: u32) -> Option<f64> {
+        let (last, _, _) = self.tel.position?;
+        let last_ms = self.tel.boot_ms?;
+        if boot_ms < last_ms {
+            return None; // a reboot: nothing to compare with
+        }
+        let dt = (boot_ms - last_ms) as f64 * 1e-3;
+        let dy = (geo.lat - last.lat) * 110_540.0;
+        let dx = (geo.lon - last.lon) * 111_320.0 * last.lat.to_radians().cos();
+        let d = dx.hypot(dy);
+        (d > 50.0 && d > MAX_PLAUSIBLE_SPEED * dt).then_some(d)
+    }
+
     /// The most recent STATUSTEXT that announces a failsafe, if it arrived after `since`.
     pub fn failsafe_text_since(&self, since: Instant) -> Option<String> {
         self.statustexts
@@ -353,5 +392,30 @@ impl Vehicle {
                 l.contains("failsafe") || l.contains("battery") || l.contains("fence breach") || l.contains("ekf variance")
             })
             .map(|s| s.text.clone())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn pos(lat: f64, lon: f64, boot_ms: u32) -> MavMessage {
+        MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { lat: (lat * 1e7) as i32, lon: (lon * 1e7) as i32, time_boot_ms: boot_ms, ..Default::default() })
+    }
+
+    #[tokio::test(start_paused = true)]
+    async fn a_position_jump_no_copter_can_fly_is_ignored_and_reported_once() {
+        let now = Instant::now();
+        let mut v = Vehicle::new(VehicleId { network: 0, sysid: 1 }, 0, Role::Agent(0), now);
+        v.ingest(1, &pos(-35.0, 149.0, 10_000), now, 0.0);
+        // 2 km in 100 ms (a spoofed frame), then again.
+        v.ingest(1, &pos(-35.018, 149.0, 10_100), now, 0.1);
+        v.ingest(1, &pos(-35.018, 149.0, 10_200), now, 0.2);
+        assert_eq!(v.tel.position.unwrap().0.lat, -35.0);
+        assert_eq!(v.implausible_positions, 2);
+        assert_eq!(v.events.len(), 1);
+        // 5 m in 1 s is flying.
+        v.ingest(1, &pos(-35.000045, 149.0, 11_000), now, 1.0);
+        assert!((v.tel.position.unwrap().0.lat + 35.000045).abs() < 1e-9);
     }
 }
