@@ -348,12 +348,14 @@ fn split_serde_message(e: &serde_yaml::Error) -> (String, String) {
 }
 
 impl FaultConfig {
-    /// Whether `text` is a fault file: a YAML mapping with a top-level `faults` key.
+    /// Whether `text` is a fault file: it has a top-level `faults:` key (a line starting
+    /// with it). A textual test, linear in the text and never parsing it, so that telling a
+    /// hostile mission from a fault file costs nothing.
     pub fn is_fault_document(text: &str) -> bool {
-        match serde_yaml::from_str::<serde_yaml::Value>(text) {
-            Ok(serde_yaml::Value::Mapping(m)) => m.contains_key("faults"),
-            _ => false,
-        }
+        text.lines().any(|l| {
+            let l = l.strip_prefix('"').map(|r| r.replacen('"', "", 1)).unwrap_or_else(|| l.to_string());
+            l.strip_prefix("faults").is_some_and(|r| r.trim_start().starts_with(':'))
+        })
     }
 
     /// Reads and checks the fault file at `path` (the section under a `faults:` key, or
@@ -382,18 +384,17 @@ impl FaultConfig {
             let (path, message) = split_serde_message(&e);
             FaultFileError { file: file.to_path_buf(), pos, path, message }
         };
-        let wrapped = match serde_yaml::from_str::<serde_yaml::Value>(text).map_err(fail)? {
-            serde_yaml::Value::Mapping(m) => m.contains_key("faults"),
-            serde_yaml::Value::Null => false,
-            _ => {
-                return Err(FaultFileError {
-                    file: file.to_path_buf(),
-                    pos: Pos { line: 1, column: 1 },
-                    path: String::new(),
-                    message: "a fault file is a YAML mapping; expected a `faults:` section with links, cuts, failures, gps_loss, mode_changes, battery, reboots or telemetry_stops".into(),
-                })
-            }
-        };
+        let refuse = |pos: Pos, message: String| FaultFileError { file: file.to_path_buf(), pos, path: String::new(), message };
+        // Hostile input is bounded as missions are: a size limit, then one event-by-event scan
+        // that refuses deep nesting at once, before serde reads anything.
+        if text.len() > swarm_mission::MAX_MISSION_BYTES {
+            return Err(refuse(
+                Pos { line: 1, column: 1 },
+                format!("the file is {} bytes; a fault file is at most {} bytes", text.len(), swarm_mission::MAX_MISSION_BYTES),
+            ));
+        }
+        let locations = Locations::scan(text).map_err(|e| refuse(e.pos, e.message.replace("a mission needs", "a fault file needs")))?;
+        let wrapped = FaultConfig::is_fault_document(text);
         let (cfg, prefix) = if wrapped {
             (serde_yaml::from_str::<Wrapped>(text).map_err(fail)?.faults.unwrap_or_default(), "faults.")
         } else if text.trim().is_empty() {
@@ -403,7 +404,7 @@ impl FaultConfig {
         };
         cfg.check().map_err(|(path, message)| {
             let path = format!("{prefix}{path}");
-            FaultFileError { file: file.to_path_buf(), pos: Locations::of(text).find(&path), path, message }
+            FaultFileError { file: file.to_path_buf(), pos: locations.find(&path), path, message }
         })?;
         Ok(cfg)
     }
@@ -803,6 +804,19 @@ mod tests {
         assert_eq!(e.path, "faults.links[0].loss_pct");
         let e = err("faults:\n  cuts: [\n");
         assert!(e.path.is_empty() && e.pos.line >= 2, "a syntax error has a position: {e}");
+        let e = err("faults: 3\n");
+        assert!(e.message.contains("FaultConfig"), "{e}");
+    }
+
+    #[test]
+    fn hostile_nesting_is_refused_at_once() {
+        let deep = format!("faults:\n  links: {}{}\n", "[".repeat(100_000), "]".repeat(100_000));
+        let t = std::time::Instant::now();
+        let e = err(&deep);
+        assert!(e.message.contains("nested more than") && e.message.contains("a fault file"), "{e}");
+        assert!(t.elapsed() < std::time::Duration::from_secs(5), "{:?}", t.elapsed());
+        assert!(FaultConfig::is_fault_document("# x\nfaults:\n  cuts: []\n") && FaultConfig::is_fault_document("\"faults\": {}"));
+        assert!(!FaultConfig::is_fault_document("map:\n  faults: 1\nagents: []\n"));
     }
 
     #[test]
