@@ -333,6 +333,11 @@ pub enum FaultError {
     Invalid { path: String, message: String },
 }
 
+/// Whether `text` (already scanned: bounded depth) is a mapping with a top-level `faults` key.
+fn has_faults_key(text: &str) -> bool {
+    matches!(serde_yaml::from_str::<serde_yaml::Value>(text), Ok(serde_yaml::Value::Mapping(m)) if m.contains_key("faults"))
+}
+
 /// Splits serde_yaml's `path.to.field: message at line L column C` into path and message.
 fn split_serde_message(e: &serde_yaml::Error) -> (String, String) {
     let mut message = e.to_string();
@@ -348,14 +353,12 @@ fn split_serde_message(e: &serde_yaml::Error) -> (String, String) {
 }
 
 impl FaultConfig {
-    /// Whether `text` is a fault file: it has a top-level `faults:` key (a line starting
-    /// with it). A textual test, linear in the text and never parsing it, so that telling a
-    /// hostile mission from a fault file costs nothing.
+    /// Whether `text` is a fault file: a YAML mapping with a top-level `faults` key (block or
+    /// flow style, `{"faults": {...}}` too). Bounded like a mission: text over the size limit,
+    /// or that does not scan (syntax, nesting deeper than a mission allows), is not one, and
+    /// is refused as a mission; the scan is linear in the text.
     pub fn is_fault_document(text: &str) -> bool {
-        text.lines().any(|l| {
-            let l = l.strip_prefix('"').map(|r| r.replacen('"', "", 1)).unwrap_or_else(|| l.to_string());
-            l.strip_prefix("faults").is_some_and(|r| r.trim_start().starts_with(':'))
-        })
+        text.len() <= swarm_mission::MAX_MISSION_BYTES && Locations::scan(text).is_ok() && has_faults_key(text)
     }
 
     /// Reads and checks the fault file at `path` (the section under a `faults:` key, or
@@ -394,7 +397,7 @@ impl FaultConfig {
             ));
         }
         let locations = Locations::scan(text).map_err(|e| refuse(e.pos, e.message.replace("a mission needs", "a fault file needs")))?;
-        let wrapped = FaultConfig::is_fault_document(text);
+        let wrapped = has_faults_key(text);
         let (cfg, prefix) = if wrapped {
             (serde_yaml::from_str::<Wrapped>(text).map_err(fail)?.faults.unwrap_or_default(), "faults.")
         } else if text.trim().is_empty() {
@@ -815,8 +818,13 @@ mod tests {
         let e = err(&deep);
         assert!(e.message.contains("nested more than") && e.message.contains("a fault file"), "{e}");
         assert!(t.elapsed() < std::time::Duration::from_secs(5), "{:?}", t.elapsed());
-        assert!(FaultConfig::is_fault_document("# x\nfaults:\n  cuts: []\n") && FaultConfig::is_fault_document("\"faults\": {}"));
+        assert!(FaultConfig::is_fault_document("# x\nfaults:\n  cuts: []\n") && FaultConfig::is_fault_document("{\"faults\": {\"reboots\": []}}"));
         assert!(!FaultConfig::is_fault_document("map:\n  faults: 1\nagents: []\n"));
+        let t = std::time::Instant::now();
+        assert!(!FaultConfig::is_fault_document(&format!("seed: {}{}", "[".repeat(100_000), "]".repeat(100_000))));
+        assert!(t.elapsed() < std::time::Duration::from_secs(5), "{:?}", t.elapsed());
+        let f = FaultConfig::parse("{\"faults\": {\"reboots\": [{\"vehicle\": 3, \"at_s\": 100}]}}", Path::new("f.json")).unwrap();
+        assert_eq!(f.reboots[0].at_s, 100.0);
     }
 
     #[test]
