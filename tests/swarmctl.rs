@@ -217,7 +217,7 @@ mod sim {
     use super::*;
 
     fn sim_json(args: &[&str], name: &str) -> (Output, serde_json::Value, PathBuf) {
-        sim_json_at("30", args, name)
+        sim_json_at("20", args, name)
     }
 
     /// `sim` at a speedup; the SITL runs on the wall clock, so a loaded machine stalls it
@@ -354,7 +354,7 @@ mod learned {
     fn the_shipped_learned_policy_flies_the_default_mission_over_mavlink() {
         let dgn = repo().join("policies/dgn");
         let run = scratch("dgn-sim").join("run");
-        let out = swarmctl(&["sim", "--speedup", "30", "--json", "--policy", dgn.to_str().unwrap(), "--fallback", "heuristic", "--run-dir", run.to_str().unwrap()]);
+        let out = swarmctl(&["sim", "--speedup", "20", "--json", "--policy", dgn.to_str().unwrap(), "--fallback", "heuristic", "--run-dir", run.to_str().unwrap()]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(v["policy"], "dgn");
