@@ -333,6 +333,11 @@ pub enum FaultError {
     Invalid { path: String, message: String },
 }
 
+/// Whether `text` (already scanned: bounded depth) is a mapping with a top-level `faults` key.
+fn has_faults_key(text: &str) -> bool {
+    matches!(serde_yaml::from_str::<serde_yaml::Value>(text), Ok(serde_yaml::Value::Mapping(m)) if m.contains_key("faults"))
+}
+
 /// Splits serde_yaml's `path.to.field: message at line L column C` into path and message.
 fn split_serde_message(e: &serde_yaml::Error) -> (String, String) {
     let mut message = e.to_string();
@@ -348,12 +353,12 @@ fn split_serde_message(e: &serde_yaml::Error) -> (String, String) {
 }
 
 impl FaultConfig {
-    /// Whether `text` is a fault file: a YAML mapping with a top-level `faults` key.
+    /// Whether `text` is a fault file: a YAML mapping with a top-level `faults` key (block or
+    /// flow style, `{"faults": {...}}` too). Bounded like a mission: text over the size limit,
+    /// or that does not scan (syntax, nesting deeper than a mission allows), is not one, and
+    /// is refused as a mission; the scan is linear in the text.
     pub fn is_fault_document(text: &str) -> bool {
-        match serde_yaml::from_str::<serde_yaml::Value>(text) {
-            Ok(serde_yaml::Value::Mapping(m)) => m.contains_key("faults"),
-            _ => false,
-        }
+        text.len() <= swarm_mission::MAX_MISSION_BYTES && Locations::scan(text).is_ok() && has_faults_key(text)
     }
 
     /// Reads and checks the fault file at `path` (the section under a `faults:` key, or
@@ -382,18 +387,17 @@ impl FaultConfig {
             let (path, message) = split_serde_message(&e);
             FaultFileError { file: file.to_path_buf(), pos, path, message }
         };
-        let wrapped = match serde_yaml::from_str::<serde_yaml::Value>(text).map_err(fail)? {
-            serde_yaml::Value::Mapping(m) => m.contains_key("faults"),
-            serde_yaml::Value::Null => false,
-            _ => {
-                return Err(FaultFileError {
-                    file: file.to_path_buf(),
-                    pos: Pos { line: 1, column: 1 },
-                    path: String::new(),
-                    message: "a fault file is a YAML mapping; expected a `faults:` section with links, cuts, failures, gps_loss, mode_changes, battery, reboots or telemetry_stops".into(),
-                })
-            }
-        };
+        let refuse = |pos: Pos, message: String| FaultFileError { file: file.to_path_buf(), pos, path: String::new(), message };
+        // Hostile input is bounded as missions are: a size limit, then one event-by-event scan
+        // that refuses deep nesting at once, before serde reads anything.
+        if text.len() > swarm_mission::MAX_MISSION_BYTES {
+            return Err(refuse(
+                Pos { line: 1, column: 1 },
+                format!("the file is {} bytes; a fault file is at most {} bytes", text.len(), swarm_mission::MAX_MISSION_BYTES),
+            ));
+        }
+        let locations = Locations::scan(text).map_err(|e| refuse(e.pos, e.message.replace("a mission needs", "a fault file needs")))?;
+        let wrapped = has_faults_key(text);
         let (cfg, prefix) = if wrapped {
             (serde_yaml::from_str::<Wrapped>(text).map_err(fail)?.faults.unwrap_or_default(), "faults.")
         } else if text.trim().is_empty() {
@@ -403,7 +407,7 @@ impl FaultConfig {
         };
         cfg.check().map_err(|(path, message)| {
             let path = format!("{prefix}{path}");
-            FaultFileError { file: file.to_path_buf(), pos: Locations::of(text).find(&path), path, message }
+            FaultFileError { file: file.to_path_buf(), pos: locations.find(&path), path, message }
         })?;
         Ok(cfg)
     }
@@ -803,6 +807,24 @@ mod tests {
         assert_eq!(e.path, "faults.links[0].loss_pct");
         let e = err("faults:\n  cuts: [\n");
         assert!(e.path.is_empty() && e.pos.line >= 2, "a syntax error has a position: {e}");
+        let e = err("faults: 3\n");
+        assert!(e.message.contains("FaultConfig"), "{e}");
+    }
+
+    #[test]
+    fn hostile_nesting_is_refused_at_once() {
+        let deep = format!("faults:\n  links: {}{}\n", "[".repeat(100_000), "]".repeat(100_000));
+        let t = std::time::Instant::now();
+        let e = err(&deep);
+        assert!(e.message.contains("nested more than") && e.message.contains("a fault file"), "{e}");
+        assert!(t.elapsed() < std::time::Duration::from_secs(5), "{:?}", t.elapsed());
+        assert!(FaultConfig::is_fault_document("# x\nfaults:\n  cuts: []\n") && FaultConfig::is_fault_document("{\"faults\": {\"reboots\": []}}"));
+        assert!(!FaultConfig::is_fault_document("map:\n  faults: 1\nagents: []\n"));
+        let t = std::time::Instant::now();
+        assert!(!FaultConfig::is_fault_document(&format!("seed: {}{}", "[".repeat(100_000), "]".repeat(100_000))));
+        assert!(t.elapsed() < std::time::Duration::from_secs(5), "{:?}", t.elapsed());
+        let f = FaultConfig::parse("{\"faults\": {\"reboots\": [{\"vehicle\": 3, \"at_s\": 100}]}}", Path::new("f.json")).unwrap();
+        assert_eq!(f.reboots[0].at_s, 100.0);
     }
 
     #[test]
