@@ -27,7 +27,7 @@ fn every_hostile_mission_of_the_probe_is_refused_by_mission_check() {
     let deep = format!("seed: {}{}", "[".repeat(100_000), "]".repeat(100_000));
     let long_name = format!("name: {}", "a".repeat(300));
     let cases: [(&str, &str, &str, &str); 8] = [
-        ("seed: 0", &deep, "seed: [[", "nested more than 32 levels"),
+        ("seed: 0", &deep, "seed: [[", "targets.seed: mappings and sequences nested more than 32 levels"),
         ("name: paper-3-agents", "name: \"paper\\0agents\"", "name:", "name: `paper\\u{0}agents`"),
         ("name: paper-3-agents", &long_name, "name:", "(300 bytes): the name is 300 bytes long"),
         ("decision_period_s: 5.0", "decision_period_s: 1e-300", "decision_period_s", "task.decision_period_s: 1e-300 s is not in 0.1..=3600"),

@@ -300,7 +300,7 @@ impl Mission {
         if text.len() > MAX_MISSION_BYTES {
             return Err(MissionError::new(file, Pos { line: 1, column: 1 }, String::new(), too_large()));
         }
-        let locations = Locations::scan(text).map_err(|e| MissionError::new(file, e.pos, String::new(), e.message))?;
+        let locations = Locations::scan(text).map_err(|e| MissionError::new(file, e.pos, e.path, e.message))?;
         let raw: RawMission = serde_yaml::from_str(text).map_err(|e| {
             let pos = e.location().map(|l| Pos { line: l.line(), column: l.column() }).unwrap_or(Pos { line: 1, column: 1 });
             let mut message = e.to_string();

@@ -38,6 +38,9 @@ pub struct Pos {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct ScanError {
     pub pos: Pos,
+    /// For a refusal of depth, the YAML path of the field the deep value is in
+    /// (`targets.seed`); empty for syntax errors.
+    pub path: String,
     pub message: String,
 }
 
@@ -89,6 +92,21 @@ impl Walker {
                 }
             },
         }
+    }
+
+    /// The path of the innermost recorded mapping value, without the list indices under it.
+    fn field(&self) -> String {
+        let inner = self.stack.iter().rev().find_map(|f| match f {
+            Frame::Map { path, .. } | Frame::Seq { path, .. } => path.clone(),
+        });
+        let mut p = inner.unwrap_or_default();
+        while p.ends_with(']') {
+            match p.rfind('[') {
+                Some(i) => p.truncate(i),
+                None => break,
+            }
+        }
+        p
     }
 
     fn record(&mut self, path: Path, pos: Pos) {
@@ -202,7 +220,7 @@ unsafe fn parse_error(p: *const unsafe_libyaml::yaml_parser_t) -> ScanError {
         // A reader error (bad encoding) has only a byte offset.
         Pos { line: 1, column: 1 }
     };
-    ScanError { pos, message }
+    ScanError { pos, path: String::new(), message }
 }
 
 impl Locations {
@@ -217,7 +235,11 @@ impl Locations {
     /// document of a multi-document stream is scanned.
     pub fn scan(source: &str) -> Result<Locations, ScanError> {
         let Some(mut parser) = LibYaml::new(source.as_bytes()) else {
-            return Err(ScanError { pos: Pos { line: 1, column: 1 }, message: "out of memory starting the YAML parser".into() });
+            return Err(ScanError {
+                pos: Pos { line: 1, column: 1 },
+                path: String::new(),
+                message: "out of memory starting the YAML parser".into(),
+            });
         };
         let mut w = Walker::default();
         loop {
@@ -232,6 +254,7 @@ impl Locations {
                         if w.stack.len() >= MAX_NESTING_DEPTH {
                             return Err(ScanError {
                                 pos,
+                                path: w.field(),
                                 message: format!(
                                     "mappings and sequences nested more than {MAX_NESTING_DEPTH} levels deep; a mission needs at most 5"
                                 ),
@@ -292,6 +315,7 @@ mod tests {
         let deep = format!("a:\n  {}{}", "[".repeat(MAX_NESTING_DEPTH), "]".repeat(MAX_NESTING_DEPTH));
         let e = Locations::scan(&deep).unwrap_err();
         assert_eq!(e.pos, Pos { line: 2, column: 2 + MAX_NESTING_DEPTH });
+        assert_eq!(e.path, "a");
         assert!(e.message.contains("nested more than 32 levels"), "{}", e.message);
     }
 

@@ -55,6 +55,7 @@ fn flow_nesting_100k_levels_deep_is_refused_at_the_limit() {
     let col = "  seed: ".len() + MAX_NESTING_DEPTH - 1;
     assert_eq!((e.pos.line, e.pos.column), (line, col), "{e}");
     assert!(e.message.contains(&format!("nested more than {MAX_NESTING_DEPTH} levels")), "{e}");
+    assert!(e.to_string().contains(": targets.seed: mappings and sequences nested more than 32 levels deep; a mission needs at most 5"), "{e}");
     // Not a timed assertion (shared machines); the figure is printed for BENCHMARKS.md.
     eprintln!("100k-deep flow nesting ({} bytes) refused in {took:?}", text.len());
 }
