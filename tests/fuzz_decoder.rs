@@ -7,7 +7,8 @@
 //! markers) and feed them as datagrams and as a stream cut at random points.
 //!
 //! Properties: the decoder never panics; every frame it yields has a correct CRC and is a
-//! verbatim piece of its input; and the valid frames after garbage are recovered.
+//! verbatim piece of its input; and the valid frames after garbage are recovered, from a
+//! stream and from a datagram.
 //!
 //! CI runs a bounded number of cases (a few seconds in the dev profile); more with
 //! `PROPTEST_CASES=100000 cargo test --workspace --test fuzz_decoder -- --nocapture`
@@ -263,10 +264,10 @@ fn valid_frames_after_garbage_are_recovered_from_a_stream() {
     });
 }
 
-/// Issue 12 finding (for the owner of src/mav.rs): in a datagram, a stray frame marker whose
-/// length runs past the end of the datagram makes `Decoder::push` stop (the mavlink reader
-/// reports end of input) and drops every valid frame after it. One bit error in a frame
-/// forwarded by a serial-to-UDP bridge does that.
+/// Issue 12 finding: in a datagram, a stray frame marker whose length ran past the end of the
+/// datagram made `Decoder::push` stop (the mavlink reader reported end of input) and drop
+/// every valid frame after it; one bit error in a frame forwarded by a serial-to-UDP bridge
+/// did that. Fixed in src/mav.rs (e013c03: a bad candidate costs one byte).
 #[test]
 fn a_stray_marker_in_a_datagram_does_not_hide_the_frames_after_it() {
     let good = Encoder::new(1, 1, None).encode(&mav::gcs_heartbeat());
