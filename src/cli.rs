@@ -170,21 +170,8 @@ pub struct EvalArgs {
     pub plots: Option<PathBuf>,
 }
 
-/// Logs go to stderr; `SWARMCTL_LOG` (or `RUST_LOG`) sets the filter, default `warn`
-/// (`SWARMCTL_LOG=info` shows every vehicle's state changes, `debug` the reasons behind them).
-fn init_logging() {
-    let filter = std::env::var("SWARMCTL_LOG")
-        .or_else(|_| std::env::var("RUST_LOG"))
-        .unwrap_or_else(|_| "warn".into());
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(tracing_subscriber::EnvFilter::new(filter))
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .try_init();
-}
-
 pub fn main() -> u8 {
-    init_logging();
+    crate::logging::init();
     let cli = match Cli::try_parse() {
         Ok(c) => c,
         Err(e) => {
@@ -300,16 +287,9 @@ fn eval_cmd(args: EvalArgs) -> u8 {
         });
     }
     let plan = Plan { task: task.clone(), episodes: args.episodes, seed: args.seed, record: if args.plots.is_some() { 3 } else { 0 } };
-    let total = (plan.episodes * loaded.len()) as u64;
-    let bar = indicatif::ProgressBar::with_draw_target(Some(total), indicatif::ProgressDrawTarget::stderr());
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} episodes ({eta})")
-            .expect("static template")
-            .progress_chars("=> "),
-    );
-    bar.set_prefix("eval");
-    let report = eval::evaluate(&plan, loaded, || bar.inc(1));
-    bar.finish_and_clear();
+    let mut progress = crate::progress::EvalProgress::stderr(loaded.len(), plan.episodes);
+    let report = eval::evaluate(&plan, loaded, |policy, done| progress.tick(policy, done));
+    progress.finish();
 
     if let Some(dir) = &args.plots {
         if let Err(e) = write_plots(dir, &report, &task) {

@@ -141,8 +141,9 @@ pub struct Plan {
     pub record: usize,
 }
 
-/// Runs `policies` over the plan's scenarios; `tick` is called after every episode.
-pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMut()) -> Report {
+/// Runs `policies` over the plan's scenarios; `tick(policy, done)` is called after every
+/// episode, with the policy's name and how many of its episodes are done.
+pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMut(&str, usize)) -> Report {
     let seeds: Vec<u64> = (0..plan.episodes).map(|i| scenario_seed(plan.seed, i)).collect();
     let bounds: Vec<Bound> = seeds
         .iter()
@@ -153,16 +154,17 @@ pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMu
     let first: Vec<f64> = bounds.iter().filter_map(|b| b.first_feasible.map(|t| t as f64)).collect();
     let mut results = Vec::new();
     for mut policy in policies {
+        let name = policy.name();
         let mut episodes = Vec::with_capacity(plan.episodes);
         for (i, &s) in seeds.iter().enumerate() {
             episodes.push(run_episode(policy.as_mut(), &plan.task, s, i < plan.record));
-            tick();
+            tick(&name, i + 1);
         }
         let cov: Vec<f64> = episodes.iter().map(|e| e.coverage_pct).collect();
         let ret: Vec<f64> = episodes.iter().map(|e| e.total_return).collect();
         let coverage = Stat::of(&cov);
         results.push(PolicyResult {
-            policy: policy.name(),
+            policy: name,
             coverage_pct: coverage,
             total_return: Stat::of(&ret),
             faults: episodes.iter().map(|e| e.faults).sum(),

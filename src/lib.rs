@@ -9,13 +9,17 @@
 //! * [`policies`]: turns a policy name or bundle path into a [`bridging::Policy`].
 //! * [`eval`]: the paper's evaluation protocol over seeded scenarios, with the oracle bound.
 //! * [`plot`]: SVG figures of trajectories and coverage.
+//! * [`progress`]: `eval`'s progress on stderr (a bar on a terminal, plain lines elsewhere).
+//! * [`logging`]: the stderr log setup (filter, colours only on a terminal, component per line).
 
 pub mod cli;
 pub mod eval;
 pub mod flight;
 pub mod link;
+pub mod logging;
 pub mod mav;
 pub mod plot;
 pub mod policies;
+pub mod progress;
 pub mod run;
 pub mod tlog;

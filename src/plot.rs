@@ -1,13 +1,15 @@
 //! SVG figures, written by hand (no plotting dependency): the paper's "Examples of
 //! trajectories" and its coverage comparison.
 //!
-//! [`trajectories`] draws episodes side by side on the unit map: each agent's path, each
-//! target's path in grey with the steps where T1 and T2 were linked drawn over it in green
-//! (T1) and red (T2), start and end markers, and the communication range around the final
-//! positions. [`coverage`] draws each policy's mean coverage with a ±1 std whisker against
+//! [`trajectories`] (evaluation episodes) and [`trajectory_figure`] (any [`Panel`]s, e.g. a
+//! flight's `trajectory.svg`) draw panels side by side on the unit map: each agent's path,
+//! each target's path in grey with the steps where T1 and T2 were linked drawn over it in
+//! green (T1) and red (T2), start and end markers, the communication range around the final
+//! positions, a caption with the coverage as the report states it and, when the map's size in
+//! metres is known, a scale bar. Labels never leave the canvas. [`coverage`] draws each policy's mean coverage with a ±1 std whisker against
 //! the oracle upper bound.
 
-use crate::eval::{Episode, Report};
+use crate::eval::{Episode, Report, Trajectory};
 use bridging::{Point, TaskConfig};
 use std::fmt::Write;
 
@@ -18,36 +20,127 @@ fn esc(s: &str) -> String {
     s.replace('&', "&amp;").replace('<', "&lt;").replace('>', "&gt;").replace('"', "&quot;")
 }
 
+/// One trajectory panel: positions over time and, per position, whether T1 and T2 were linked.
+#[derive(Debug, Clone)]
+pub struct Panel<'a> {
+    /// Caption prefix, e.g. `scenario 3`; empty for none.
+    pub label: String,
+    /// Positions at every recorded time, `agents[t][i]` and `targets[t]` (`targets` may be
+    /// empty when the targets' positions are unknown).
+    pub trajectory: &'a Trajectory,
+    /// Per recorded time (same length as `trajectory.agents`): were T1 and T2 linked there?
+    /// The path segment that ends at a linked position is drawn in the target's colour.
+    pub linked_at: Vec<bool>,
+    /// The caption's figures: `linked` of `scored` `unit` (`steps`, `decisions`) and their
+    /// percentage, exactly as the run's report states them.
+    pub linked: usize,
+    pub scored: usize,
+    pub coverage_pct: f64,
+    pub unit: &'static str,
+}
+
+impl Panel<'_> {
+    fn caption(&self) -> String {
+        let figures = format!("linked {} of {} {} ({:.1}%)", self.linked, self.scored, self.unit, self.coverage_pct);
+        if self.label.is_empty() {
+            figures
+        } else {
+            format!("{}: {figures}", self.label)
+        }
+    }
+}
+
 /// Trajectory panels for `episodes` (those with a recorded trajectory), titled by `policy`.
 pub fn trajectories(policy: &str, episodes: &[(usize, &Episode)], task: &TaskConfig) -> String {
-    let panel = 360.0;
-    let pad = 40.0;
-    let shown: Vec<_> = episodes.iter().filter(|(_, e)| e.trajectory.is_some()).collect();
-    let width = (pad + shown.len().max(1) as f64 * (panel + pad)).max(760.0);
-    let height = panel + 2.0 * pad + 40.0;
-    let mut s = svg_start(width, height, pad, &format!("Trajectories: {} (green/red: steps where T1 and T2 were linked)", esc(policy)));
-    for (k, (index, ep)) in shown.iter().enumerate() {
-        let traj = ep.trajectory.as_ref().expect("filtered");
-        let ox = pad + k as f64 * (panel + pad);
-        let oy = pad;
-        let map = |p: Point| (ox + p.x * panel, oy + (1.0 - p.y) * panel);
-        let _ = writeln!(s, r##"<rect x="{ox}" y="{oy}" width="{panel}" height="{panel}" fill="#fafafa" stroke="#333"/>"##);
-        let _ = writeln!(s, r#"<clipPath id="map{k}"><rect x="{ox}" y="{oy}" width="{panel}" height="{panel}"/></clipPath><g clip-path="url(#map{k})">"#);
-        let covered = ep.linked.iter().filter(|&&l| l).count();
-        let _ = writeln!(
-            s,
-            r#"<text x="{ox}" y="{}">scenario {index}: linked {covered}/{} steps ({:.0}%)</text>"#,
-            oy + panel + 18.0,
-            ep.linked.len(),
-            ep.coverage_pct
-        );
-        // Targets: full path in grey, linked steps in colour.
-        for (j, color) in T_COLORS.iter().enumerate() {
+    let panels: Vec<Panel> = episodes
+        .iter()
+        .filter_map(|(index, ep)| {
+            let traj = ep.trajectory.as_ref()?;
+            // Position 0 is the start (not scored); position t is the state after step t.
+            let linked_at = std::iter::once(false).chain(ep.linked.iter().copied()).collect();
+            Some(Panel {
+                label: format!("scenario {index}"),
+                trajectory: traj,
+                linked_at,
+                linked: ep.linked.iter().filter(|&&l| l).count(),
+                scored: ep.linked.len(),
+                coverage_pct: ep.coverage_pct,
+                unit: "steps",
+            })
+        })
+        .collect();
+    trajectory_figure(&format!("Trajectories: {policy}"), &panels, task, None)
+}
+
+/// Approximate width in pixels of `text` at `size` px in a sans-serif font (an upper bound
+/// for Latin text: average glyphs are narrower than 0.6 em).
+pub fn text_width(text: &str, size: f64) -> f64 {
+    text.chars().count() as f64 * size * 0.6
+}
+
+/// A "nice" scale-bar length (1, 2 or 5 times a power of ten) of about a quarter of `extent`.
+pub fn scale_bar_length(extent: f64) -> f64 {
+    let raw = (extent / 4.0).max(f64::MIN_POSITIVE);
+    let base = 10f64.powf(raw.log10().floor());
+    [5.0, 2.0, 1.0].iter().map(|m| m * base).find(|&l| l <= raw).unwrap_or(base)
+}
+
+fn metres(m: f64) -> String {
+    if m >= 1000.0 {
+        format!("{} km", m / 1000.0)
+    } else {
+        format!("{m} m")
+    }
+}
+
+/// The trajectory figure: `panels` side by side on the unit map. With `size_m` (the map's
+/// east and north extent in metres) each panel keeps the map's aspect ratio and gets a scale
+/// bar. Every label stays inside the canvas: captions and the scale bar sit below the panels,
+/// outside the clipped map, and the node labels are kept inside their panel.
+pub fn trajectory_figure(title: &str, panels: &[Panel], task: &TaskConfig, size_m: Option<[f64; 2]>) -> String {
+    const PAD: f64 = 30.0;
+    const TOP: f64 = 60.0;
+    let panel_w = 360.0;
+    let panel_h = match size_m {
+        Some([e, n]) if e > 0.0 && n > 0.0 => (panel_w * n / e).clamp(120.0, 720.0),
+        _ => panel_w,
+    };
+    let legend = "grey: target paths; green (T1), red (T2): linked";
+    let legend2 = "○ start, ● end, dashed: comm range at the end";
+    let captions: Vec<String> = panels.iter().map(Panel::caption).collect();
+    let slot = captions.iter().map(|c| text_width(c, 12.0)).fold(panel_w, f64::max);
+    let content = PAD + panels.len().max(1) as f64 * (slot + PAD);
+    let width = content
+        .max(2.0 * PAD + text_width(title, 15.0))
+        .max(2.0 * PAD + text_width(legend, 12.0))
+        .max(2.0 * PAD + text_width(legend2, 12.0))
+        .ceil();
+    let below = if size_m.is_some() { 46.0 } else { 26.0 };
+    let height = (TOP + panel_h + below + PAD / 2.0).ceil();
+    let mut s = svg_start(width, height, PAD, &esc(title));
+    let _ = writeln!(s, r##"<text x="{PAD}" y="38" fill="#444">{}</text>"##, esc(legend));
+    let _ = writeln!(s, r##"<text x="{PAD}" y="52" fill="#444">{}</text>"##, esc(legend2));
+    for (k, p) in panels.iter().enumerate() {
+        let traj = p.trajectory;
+        let ox = PAD + k as f64 * (slot + PAD);
+        let oy = TOP;
+        let map = |q: Point| (ox + q.x * panel_w, oy + (1.0 - q.y) * panel_h);
+        let _ = writeln!(s, r##"<rect x="{ox}" y="{oy}" width="{panel_w}" height="{panel_h}" fill="#fafafa" stroke="#333"/>"##);
+        let _ = writeln!(s, r#"<clipPath id="map{k}"><rect x="{ox}" y="{oy}" width="{panel_w}" height="{panel_h}"/></clipPath><g clip-path="url(#map{k})">"#);
+        let mut labels: Vec<(f64, f64, &str, String)> = Vec::new();
+        // Targets: full path in grey, the steps that end linked in colour.
+        let n_targets = if traj.targets.is_empty() { 0 } else { T_COLORS.len() };
+        for (j, color) in T_COLORS.iter().enumerate().take(n_targets) {
             let pts: Vec<(f64, f64)> = traj.targets.iter().map(|t| map(t[j])).collect();
             polyline(&mut s, &pts, "#bbbbbb", 1.5, None);
-            for (step, &l) in ep.linked.iter().enumerate() {
-                if l {
-                    let (a, b) = (pts[step], pts[step + 1]);
+            for (t, &l) in p.linked_at.iter().enumerate().take(pts.len()) {
+                if !l {
+                    continue;
+                }
+                if t == 0 {
+                    let _ = writeln!(s, r#"<circle cx="{:.1}" cy="{:.1}" r="2" fill="{color}"/>"#, pts[0].0, pts[0].1);
+                } else {
+                    let (a, b) = (pts[t - 1], pts[t]);
                     let _ = writeln!(
                         s,
                         r#"<line x1="{:.1}" y1="{:.1}" x2="{:.1}" y2="{:.1}" stroke="{color}" stroke-width="4" stroke-linecap="round"/>"#,
@@ -56,12 +149,12 @@ pub fn trajectories(policy: &str, episodes: &[(usize, &Episode)], task: &TaskCon
                 }
             }
             let (ex, ey) = *pts.last().expect("non-empty");
-            let r = task.comm_range * panel;
+            let r = task.comm_range * panel_w;
             let _ = writeln!(s, r#"<circle cx="{ex:.1}" cy="{ey:.1}" r="{r:.1}" fill="{color}" fill-opacity="0.06" stroke="{color}" stroke-dasharray="3 3"/>"#);
             let _ = writeln!(s, r#"<rect x="{:.1}" y="{:.1}" width="8" height="8" fill="{color}"/>"#, ex - 4.0, ey - 4.0);
-            let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" fill="{color}">T{}</text>"#, ex + 6.0, ey - 6.0, j + 1);
+            labels.push((ex + 6.0, ey - 6.0, color, format!("T{}", j + 1)));
         }
-        let n = traj.agents[0].len();
+        let n = traj.agents.first().map_or(0, Vec::len);
         for i in 0..n {
             let color = AGENT_COLORS[i % AGENT_COLORS.len()];
             let pts: Vec<(f64, f64)> = traj.agents.iter().map(|a| map(a[i])).collect();
@@ -70,9 +163,43 @@ pub fn trajectories(policy: &str, episodes: &[(usize, &Episode)], task: &TaskCon
             let _ = writeln!(s, r#"<circle cx="{sx:.1}" cy="{sy:.1}" r="3" fill="none" stroke="{color}"/>"#);
             let (ex, ey) = *pts.last().expect("non-empty");
             let _ = writeln!(s, r#"<circle cx="{ex:.1}" cy="{ey:.1}" r="4" fill="{color}"/>"#);
-            let _ = writeln!(s, r#"<text x="{:.1}" y="{:.1}" fill="{color}">A{}</text>"#, ex + 5.0, ey + 12.0, i + 1);
+            labels.push((ex + 5.0, ey + 12.0, color, format!("A{}", i + 1)));
         }
         s.push_str("</g>\n");
+        // Node labels outside the clip, moved inside the panel where they would cross its edge.
+        for (x, y, color, text) in labels {
+            let w = text_width(&text, 12.0);
+            let x = x.clamp(ox + 2.0, ox + panel_w - w - 2.0);
+            let y = y.clamp(oy + 12.0, oy + panel_h - 3.0);
+            let _ = writeln!(s, r#"<text x="{x:.1}" y="{y:.1}" fill="{color}">{text}</text>"#);
+        }
+        let cy = oy + panel_h + 18.0;
+        let _ = writeln!(s, r#"<text x="{ox}" y="{cy}">{}</text>"#, esc(&captions[k]));
+        if let Some([east, _]) = size_m.filter(|[e, n]| *e > 0.0 && *n > 0.0) {
+            let len = scale_bar_length(east);
+            let px = len / east * panel_w;
+            let by = cy + 16.0;
+            let _ = writeln!(
+                s,
+                r##"<g stroke="#333" stroke-width="1.5"><line x1="{ox}" y1="{by}" x2="{:.1}" y2="{by}"/><line x1="{ox}" y1="{}" x2="{ox}" y2="{}"/><line x1="{:.1}" y1="{}" x2="{:.1}" y2="{}"/></g>"##,
+                ox + px,
+                by - 4.0,
+                by + 4.0,
+                ox + px,
+                by - 4.0,
+                ox + px,
+                by + 4.0
+            );
+            let _ = writeln!(
+                s,
+                r#"<text x="{:.1}" y="{}">{} (map {} x {})</text>"#,
+                ox + px + 6.0,
+                by + 4.0,
+                metres(len),
+                metres(east),
+                metres(size_m.map_or(0.0, |m| m[1]))
+            );
+        }
     }
     s.push_str("</svg>\n");
     s
@@ -143,4 +270,133 @@ pub fn coverage(report: &Report) -> String {
     let _ = writeln!(s, r##"<line x1="{left}" y1="{oy:.1}" x2="{}" y2="{oy:.1}" stroke="#555" stroke-dasharray="6 4"/>"##, width - 20.0);
     s.push_str("</svg>\n");
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// (x, y, font size, anchor, content) of every `<text>` element, and the viewBox size.
+    pub(crate) fn texts(svg: &str) -> (f64, f64, Vec<(f64, f64, f64, String, String)>) {
+        let attr = |tag: &str, name: &str| -> Option<String> {
+            let key = format!(" {name}=\"");
+            let i = tag.find(&key)? + key.len();
+            Some(tag[i..i + tag[i..].find('"')?].to_string())
+        };
+        let head = &svg[..svg.find('>').expect("svg tag")];
+        let vb: Vec<f64> = attr(head, "viewBox").expect("viewBox").split(' ').map(|v| v.parse().expect("number")).collect();
+        let default_size: f64 = attr(head, "font-size").map_or(12.0, |v| v.parse().expect("number"));
+        let mut out = Vec::new();
+        let mut rest = svg;
+        while let Some(i) = rest.find("<text ") {
+            let tag_end = i + rest[i..].find('>').expect("tag end");
+            let close = tag_end + rest[tag_end..].find("</text>").expect("closed");
+            let tag = &rest[i..tag_end];
+            let num = |n: &str| attr(tag, n).map(|v| v.parse::<f64>().expect("number"));
+            out.push((
+                num("x").expect("x"),
+                num("y").expect("y"),
+                num("font-size").unwrap_or(default_size),
+                attr(tag, "text-anchor").unwrap_or_else(|| "start".into()),
+                rest[tag_end + 1..close].to_string(),
+            ));
+            rest = &rest[close..];
+        }
+        (vb[2], vb[3], out)
+    }
+
+    fn assert_texts_inside(svg: &str) {
+        let (w, h, texts) = texts(svg);
+        for (x, y, size, anchor, content) in texts {
+            let tw = text_width(&content.replace("&amp;", "&").replace("&lt;", "<").replace("&gt;", ">"), size);
+            let (left, right) = match anchor.as_str() {
+                "end" => (x - tw, x),
+                "middle" => (x - tw / 2.0, x + tw / 2.0),
+                _ => (x, x + tw),
+            };
+            assert!(left >= 0.0 && right <= w && y - size >= 0.0 && y <= h, "{content:?} at ({x}, {y}) leaves the {w}x{h} canvas");
+        }
+    }
+
+    fn one_flight(targets_end: [Point; 2]) -> Trajectory {
+        let n = 100;
+        let mut t = Trajectory { agents: Vec::new(), targets: Vec::new() };
+        for k in 0..n {
+            let f = k as f64 / (n - 1) as f64;
+            t.agents.push(vec![Point { x: 0.1 + 0.3 * f, y: 0.42 }, Point { x: 0.1 + 0.4 * f, y: 0.52 }, Point { x: 0.1 + 0.5 * f, y: 0.99 }]);
+            let lerp = |a: f64, b: f64| a + (b - a) * f;
+            t.targets.push([
+                Point { x: lerp(0.2, targets_end[0].x), y: lerp(0.3, targets_end[0].y) },
+                Point { x: lerp(0.8, targets_end[1].x), y: lerp(0.7, targets_end[1].y) },
+            ]);
+        }
+        t
+    }
+
+    #[test]
+    fn the_caption_states_the_given_counts_outside_the_clipped_map() {
+        let traj = one_flight([Point { x: 0.2, y: 0.3 }, Point { x: 0.9, y: 1.0 }]);
+        let mut linked_at = vec![true; 100];
+        for l in linked_at.iter_mut().take(12) {
+            *l = false;
+        }
+        let panel = Panel { label: String::new(), trajectory: &traj, linked_at, linked: 88, scored: 100, coverage_pct: 88.0, unit: "decisions" };
+        let svg = trajectory_figure("Trajectories: paper-3-agents (heuristic)", &[panel], &TaskConfig::paper(3), Some([2000.0, 2000.0]));
+        let caption = svg.find("linked 88 of 100 decisions (88.0%)").expect("caption");
+        // Every clipped group opened before the caption is closed before it.
+        assert_eq!(svg[..caption].matches("<g clip-path").count(), svg[..caption].matches("</g>").count(), "caption inside a clipped group");
+        assert!(svg.contains(">500 m (map 2 km x 2 km)</text>"), "{svg}");
+        assert_texts_inside(&svg);
+        // No empty right part: the canvas is the panel and its margins (or the title's width).
+        let (w, _, _) = texts(&svg);
+        assert!(w <= 30.0 + 360.0 + 30.0 + 1.0, "canvas {w} px wide for one 360 px panel");
+    }
+
+    #[test]
+    fn labels_at_the_map_edges_stay_inside_their_panel() {
+        // T2 ends in the top right corner, A3 on the top edge: their labels would be cut.
+        let traj = one_flight([Point { x: 0.0, y: 0.0 }, Point { x: 1.0, y: 1.0 }]);
+        let panel = Panel { label: "scenario 0".into(), trajectory: &traj, linked_at: vec![false; 100], linked: 0, scored: 99, coverage_pct: 0.0, unit: "steps" };
+        let svg = trajectory_figure("Trajectories: heuristic", &[panel], &TaskConfig::paper(3), None);
+        assert_texts_inside(&svg);
+        let (_, _, texts) = texts(&svg);
+        for (x, y, size, _, content) in texts.iter().filter(|t| t.4 == "T2" || t.4 == "T1" || t.4.starts_with('A')) {
+            assert!(*x >= 30.0 && x + text_width(content, *size) <= 30.0 + 360.0, "{content} at x {x}");
+            assert!(y - size >= 60.0 && *y <= 60.0 + 360.0, "{content} at y {y}");
+        }
+    }
+
+    #[test]
+    fn eval_panels_caption_each_scenario_with_the_episode_counts() {
+        let traj = one_flight([Point { x: 0.5, y: 0.5 }, Point { x: 0.6, y: 0.6 }]);
+        let linked: Vec<bool> = (0..99).map(|t| t % 3 != 0).collect();
+        let ep = Episode { coverage_pct: 100.0 * 66.0 / 99.0, total_return: 0.0, linked, faults: 0, trajectory: Some(traj) };
+        let svg = trajectories("heuristic & co", &[(0, &ep), (1, &ep), (2, &ep)], &TaskConfig::paper(3));
+        assert!(svg.contains("scenario 2: linked 66 of 99 steps (66.7%)"), "{svg}");
+        assert!(svg.contains("heuristic &amp; co"));
+        assert_texts_inside(&svg);
+        let (w, _, _) = texts(&svg);
+        assert!(w <= 30.0 + 3.0 * 390.0 + 1.0, "canvas {w} px for three panels");
+    }
+
+    #[test]
+    fn a_flight_without_decisions_draws_the_bases_only() {
+        let traj = Trajectory { agents: vec![TaskConfig::paper(3).agent_starts.clone()], targets: Vec::new() };
+        let panel = Panel { label: String::new(), trajectory: &traj, linked_at: vec![false], linked: 0, scored: 0, coverage_pct: 0.0, unit: "decisions" };
+        let svg = trajectory_figure("Trajectories: x (hold)", &[panel], &TaskConfig::paper(3), Some([1500.0, 750.0]));
+        assert!(svg.contains("linked 0 of 0 decisions"));
+        assert!(!svg.contains(">T1<"));
+        assert!(svg.contains(r#"height="180""#), "the panel keeps the map's 2:1 aspect");
+        assert_texts_inside(&svg);
+    }
+
+    #[test]
+    fn scale_bars_are_round_numbers_near_a_quarter_of_the_map() {
+        assert_eq!(scale_bar_length(2000.0), 500.0);
+        assert_eq!(scale_bar_length(1000.0), 200.0);
+        assert_eq!(scale_bar_length(300.0), 50.0);
+        assert_eq!(scale_bar_length(45.0), 10.0);
+        assert_eq!(metres(500.0), "500 m");
+        assert_eq!(metres(2500.0), "2.5 km");
+    }
 }

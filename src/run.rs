@@ -335,30 +335,32 @@ fn eval_same_scenario(mission: &Mission, policy: &str) -> f64 {
     }
 }
 
+/// The run's trajectory figure: one position per decision, the caption's coverage exactly the
+/// report's (`linked_decisions` of `decisions`), a scale bar from the mission's map size.
 fn trajectory_svg(report: &FlightReport, mission: &Mission) -> String {
-    let mut agents = Vec::new();
-    let mut targets = Vec::new();
-    let mut linked = Vec::new();
+    let mut traj = crate::eval::Trajectory { agents: Vec::new(), targets: Vec::new() };
+    let mut linked_at = Vec::new();
     for (a, t, l) in &report.trajectory {
-        agents.push(a.clone());
-        targets.push(*t);
-        linked.push(*l);
+        traj.agents.push(a.clone());
+        traj.targets.push(*t);
+        linked_at.push(*l);
     }
-    if agents.is_empty() {
-        agents.push(mission.task.agent_starts.clone());
-        targets.push([bridging::Point::default(); 2]);
-    } else {
-        linked.remove(0);
+    if traj.agents.is_empty() {
+        // No decision was made: show the bases only (the targets' positions are unknown).
+        traj.agents.push(mission.task.agent_starts.clone());
+        linked_at.push(false);
     }
-    let coverage = if linked.is_empty() { 0.0 } else { 100.0 * linked.iter().filter(|&&l| l).count() as f64 / linked.len() as f64 };
-    let ep = crate::eval::Episode {
-        coverage_pct: coverage,
-        total_return: 0.0,
-        linked,
-        faults: report.fallbacks,
-        trajectory: Some(crate::eval::Trajectory { agents, targets }),
+    let panel = plot::Panel {
+        label: String::new(),
+        trajectory: &traj,
+        linked_at,
+        linked: report.linked_decisions,
+        scored: report.decisions,
+        coverage_pct: report.coverage_pct,
+        unit: "decisions",
     };
-    plot::trajectories(&format!("{} ({})", report.mission, report.policy), &[(0, &ep)], &mission.task)
+    let title = format!("Trajectories: {} ({})", report.mission, report.policy);
+    plot::trajectory_figure(&title, &[panel], &mission.task, Some(mission.frame.size_m))
 }
 
 fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {

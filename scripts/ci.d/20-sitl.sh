@@ -1,27 +1,25 @@
 #!/usr/bin/env bash
-# The bundled SITL's Python harness: pymavlink and MAVProxy (from PyPI) fly swarm-sitl
-# vehicles (tests/python/sitl). Installs what it needs itself into a cached venv; safe to run
-# again. The Rust tests of the SITL run with the workspace (`cargo test --workspace`).
+# The bundled SITL seen from real ground-station tools (tests/python/sitl): pymavlink and
+# MAVProxy, pinned in tests/python/sitl/requirements.txt, connect to swarm-sitl vehicles over
+# UDP and TCP and check their heartbeats and sysids, GUIDED arm/takeoff/position and velocity
+# targets, ArduCopter's refusal results, parameters, the GCS failsafe, faults and mission
+# files. The SITL's Rust tests run with the workspace (`cargo test --workspace`).
+# Installs its Python environment into a cached venv, reinstalled only when the pins change.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+# shellcheck source=scripts/lib.sh
+. scripts/lib.sh
+swarmctl_env
 
-CACHE="${SWARMCTL_CACHE:-$HOME/.cache/swarmctl}"
-VENV="$CACHE/venv-sitl"
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$CACHE/target}"
-if ! command -v cargo >/dev/null 2>&1; then
-  # shellcheck disable=SC1091
-  [ -f "$HOME/.cargo/env" ] && . "$HOME/.cargo/env"
-fi
+pip_install_pinned "$SWARMCTL_CACHE/venv-sitl" tests/python/sitl/requirements.txt
+VENV="$SWARMCTL_CACHE/venv-sitl"
 
-if [ ! -x "$VENV/bin/python" ]; then
-  python3 -m venv "$VENV"
-fi
-# pip is quick when everything is already there.
-"$VENV/bin/python" -m pip install --quiet --disable-pip-version-check pymavlink MAVProxy pytest
+# The workspace build's binary (with -p, cargo would resolve other features and recompile).
+cargo_reusing "sitl: cargo build --workspace --bins" build --locked --workspace --bins
+export SWARM_SITL_BIN="$SWARMCTL_TARGET/debug/swarm-sitl"
+[ -x "$SWARM_SITL_BIN" ] || { echo "no swarm-sitl binary at $SWARM_SITL_BIN" >&2; exit 1; }
 
-cargo build --locked -p swarm-sitl --bin swarm-sitl
-export SWARM_SITL_BIN="$CARGO_TARGET_DIR/debug/swarm-sitl"
-
+echo "-- pytest tests/python/sitl"
 set +e
 "$VENV/bin/python" -m pytest -q tests/python/sitl
 rc=$?

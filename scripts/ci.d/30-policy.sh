@@ -1,37 +1,35 @@
 #!/usr/bin/env bash
-# The learned-policy suite (issue 5). Installs its own Python environment, then:
-#   1. builds the PyO3 bindings (crates/bridging-py) with maturin and installs them;
+# The learned policy end to end. Installs its pinned Python environment (PyTorch and
+# training/requirements.txt) into a cached venv, reinstalled only when the pins change; then:
+#   1. builds the PyO3 bindings (crates/bridging-py) with maturin, in the dev profile and the
+#      target directory of the workspace build, so only the bindings themselves and PyO3 are
+#      compiled, and installs the wheel;
 #   2. pytest tests/python/policy: the PettingZoo parallel_api_test, the vector env, the model;
 #   3. a training smoke run (a few episodes) that exports a bundle to a temp dir;
 #   4. the Rust runtime on that fresh bundle: parity with its golden vectors, validation
-#      errors, and an evaluation run through the Policy interface.
+#      errors, and an evaluation run through the Policy interface and `swarmctl eval`.
 # (The same Rust tests run against the shipped policies/dgn in `cargo test --workspace`.)
+# `scripts/test-all --no-training` skips this suite.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
 
-CACHE="${SWARMCTL_CACHE:-$HOME/.cache/swarmctl}"
-VENV="$CACHE/venv-train"
-PYTHON="${PYTHON:-python3}"
-mkdir -p "$CACHE"
+# shellcheck source=scripts/lib.sh
+. scripts/lib.sh
+swarmctl_env
+VENV="$SWARMCTL_CACHE/venv-train"
+# Reinstall only when the pins change (torch's wheels are large: pip shows what it downloads).
+pip_install_pinned "$VENV" training/requirements.txt
 
-if [ ! -x "$VENV/bin/python" ]; then
-  echo "-- creating $VENV"
-  "$PYTHON" -m venv "$VENV"
-fi
-# Reinstall only when the pins change (torch's wheels are large).
-stamp="$VENV/.requirements.sha256"
-want="$(sha256sum training/requirements.txt | cut -d' ' -f1)"
-if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "-- pip install -r training/requirements.txt"
-  "$VENV/bin/pip" install --quiet --disable-pip-version-check -r training/requirements.txt
-  echo "$want" > "$stamp"
-fi
-
-echo "-- building the bindings (maturin)"
-wheels="$CACHE/wheels-policy"
+echo "-- building the bindings (maturin, dev profile)"
+wheels="$SWARMCTL_CACHE/wheels-policy"
 rm -rf "$wheels"
-(cd crates/bridging-py && "$VENV/bin/maturin" build --release --quiet --out "$wheels" --interpreter "$VENV/bin/python")
-"$VENV/bin/pip" install --quiet --disable-pip-version-check --force-reinstall --no-deps "$wheels"/bridging_py-*.whl
+log="$(mktemp)"
+# The dev profile's dependencies are optimized ([profile.dev.package."*"] in Cargo.toml) and
+# already built by the workspace build; a release build would compile them all again.
+(cd crates/bridging-py && "$VENV/bin/maturin" build --profile dev --locked --out "$wheels" --interpreter "$VENV/bin/python") 2>&1 | tee "$log"
+check_reused "policy: maturin build" "$log"
+rm -f "$log"
+"$VENV/bin/pip" install --disable-pip-version-check --force-reinstall --no-deps "$wheels"/bridging_py-*.whl
 
 echo "-- pytest tests/python/policy"
 set +e
@@ -55,9 +53,9 @@ done
 echo "-- Rust runtime on the freshly exported bundle"
 # --workspace keeps cargo's feature unification identical to scripts/test-all's
 # `cargo test --workspace`, so nothing is rebuilt; -p would recompile tract.
-DGN_BUNDLE="$tmp/bundle" cargo test --workspace --test bundle
+DGN_BUNDLE="$tmp/bundle" cargo_reusing "policy: cargo test --test bundle" test --locked --workspace --test bundle --no-run
+DGN_BUNDLE="$tmp/bundle" cargo test --locked --workspace --test bundle
 # The fresh bundle through the product itself: swarmctl eval loads and runs it.
-swarmctl="${SWARMCTL_BIN:-${CARGO_TARGET_DIR:-$CACHE/target}/debug/swarmctl}"
-[ -x "$swarmctl" ] || cargo build --quiet -p swarmctl
-"$swarmctl" eval --episodes 5 --policy "$tmp/bundle" --policy heuristic
+cargo_reusing "policy: cargo build --workspace --bins" build --locked --workspace --bins
+"$SWARMCTL_TARGET/debug/swarmctl" eval --episodes 5 --policy "$tmp/bundle" --policy heuristic
 echo "policy suite passed"

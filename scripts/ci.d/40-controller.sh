@@ -1,38 +1,22 @@
 #!/usr/bin/env bash
-# The controller harness (issue 4): pymavlink plays the vehicles and checks `swarmctl fly` on
-# the wire, over loopback only. Installs its own Python environment, builds swarmctl, then
-# runs pytest tests/python/controller with SWARMCTL_BIN pointing at the fresh binary.
+# `swarmctl fly` on the wire (tests/python/controller): pymavlink plays the vehicles over
+# loopback and checks the GCS heartbeat, GUIDED/arm/takeoff sequence, position targets (frame,
+# type mask, geofence, 2 Hz re-sends), COMMAND_ACK retries, shared udpin ports, MAVLink 1 and 2,
+# signing, refusals with their exit codes, stops (signal, --max-duration, silent vehicles) and
+# the run directory. Installs its pinned Python environment into a cached venv, reinstalled
+# only when the pins change; runs the swarmctl binary of the workspace build.
 set -euo pipefail
 cd "$(dirname "$0")/../.."
+# shellcheck source=scripts/lib.sh
+. scripts/lib.sh
+swarmctl_env
 
-CACHE="${SWARMCTL_CACHE:-$HOME/.cache/swarmctl}"
-VENV="$CACHE/venv-controller"
-PYTHON="${PYTHON:-python3}"
-export CARGO_TARGET_DIR="${CARGO_TARGET_DIR:-$CACHE/target}"
-mkdir -p "$CACHE"
+VENV="$SWARMCTL_CACHE/venv-controller"
+pip_install_pinned "$VENV" tests/python/controller/requirements.txt
 
-if ! command -v cargo >/dev/null 2>&1; then
-  # shellcheck disable=SC1091
-  [ -f "$HOME/.cargo/env" ] && . "$HOME/.cargo/env"
-fi
-
-if [ ! -x "$VENV/bin/python" ]; then
-  echo "-- creating $VENV"
-  "$PYTHON" -m venv "$VENV"
-fi
-# Reinstall only when the pins change.
-req=tests/python/controller/requirements.txt
-stamp="$VENV/.requirements.sha256"
-want="$(sha256sum "$req" | cut -d' ' -f1)"
-if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
-  echo "-- pip install -r $req"
-  "$VENV/bin/pip" install --quiet --disable-pip-version-check -r "$req"
-  echo "$want" > "$stamp"
-fi
-
-echo "-- cargo build -p swarmctl"
-cargo build -p swarmctl
-export SWARMCTL_BIN="$CARGO_TARGET_DIR/debug/swarmctl"
+# The workspace build's binary (with -p, cargo would resolve other features and recompile).
+cargo_reusing "controller: cargo build --workspace --bins" build --locked --workspace --bins
+export SWARMCTL_BIN="$SWARMCTL_TARGET/debug/swarmctl"
 [ -x "$SWARMCTL_BIN" ] || { echo "no swarmctl binary at $SWARMCTL_BIN" >&2; exit 1; }
 
 echo "-- pytest tests/python/controller"

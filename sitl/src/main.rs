@@ -238,7 +238,10 @@ fn main() {
     let cli = Cli::parse();
     // Logs go to stderr: stdout carries the endpoint lines a harness reads.
     let filter = tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("swarm_sitl=info"));
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(false).init();
+    // Colours only on a terminal (and not with NO_COLOR set): a redirected log holds no escapes.
+    // Each line names its target (`swarm_sitl::...`), so it reads apart from a controller's.
+    let colour = std::io::IsTerminal::is_terminal(&std::io::stderr()) && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty());
+    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(colour).with_target(true).init();
     let r = match &cli.command {
         Some(Cmd::Bench { vehicles, seconds, tcp }) => swarm_sitl::bench::run(*vehicles, *seconds, *tcp).map(|report| {
             println!("{report}");

@@ -1,0 +1,120 @@
+# Helpers shared by scripts/test-all and the suites in scripts/ci.d. Sourced, not run.
+#
+#   swarmctl_env          cargo on PATH, SWARMCTL_CACHE set, SWARMCTL_TARGET = cargo's target dir
+#   pip_install_pinned    installs a requirements file into a venv once per change of the file
+#   cargo_reusing LABEL   runs cargo ARGS...; after scripts/test-all's workspace build it fails
+#                         if cargo compiled anything (every suite reuses that one build)
+#   check_reused LABEL LOG  the same check on the "Compiling" lines of a tool that runs cargo
+#                         itself (maturin): none of them may be a crate the workspace build built
+
+swarmctl_env() {
+  export SWARMCTL_CACHE="${SWARMCTL_CACHE:-$HOME/.cache/swarmctl}"
+  mkdir -p "$SWARMCTL_CACHE"
+  if ! command -v cargo >/dev/null 2>&1; then
+    # shellcheck disable=SC1091
+    [ -f "$HOME/.cargo/env" ] && . "$HOME/.cargo/env"
+  fi
+  # The same directory `cargo run` and `cargo test` use: ./target, or CARGO_TARGET_DIR when set
+  # (.ci/run points it at the persistent cache).
+  SWARMCTL_TARGET="$(cargo metadata --format-version 1 --no-deps --offline 2>/dev/null \
+    | python3 -c 'import json, sys; print(json.load(sys.stdin)["target_directory"])' 2>/dev/null \
+    || echo "${CARGO_TARGET_DIR:-$PWD/target}")"
+  export SWARMCTL_TARGET
+}
+
+# pip_install_pinned VENV REQUIREMENTS: creates VENV if needed, installs REQUIREMENTS when the
+# file changed since the last install (a stamp in the venv), with pip's normal output (what it
+# downloads, and a progress bar on a terminal).
+pip_install_pinned() {
+  local venv="$1" req="$2"
+  if [ ! -x "$venv/bin/python" ]; then
+    echo "-- creating $venv"
+    "${PYTHON:-python3}" -m venv "$venv"
+  fi
+  local stamp="$venv/.requirements.sha256" want
+  want="$(sha256sum "$req" | cut -d' ' -f1)"
+  if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
+    echo "-- pip install -r $req (into $venv)"
+    "$venv/bin/pip" install --disable-pip-version-check -r "$req"
+    echo "$want" > "$stamp"
+  else
+    echo "-- $venv is up to date with $req"
+  fi
+}
+
+# The package names cargo built in the workspace build, one per line (written by test-all).
+built_list() { echo "$SWARMCTL_TARGET/.swarmctl-workspace-built"; }
+
+# cargo_json_summary LABEL: reads cargo's JSON messages on stdin, prints "LABEL: N compiled, M
+# reused" and the compiled units to stderr, and writes the compiled package names to fd 3.
+cargo_json_summary() {
+  python3 -c '
+import json, sys
+label = sys.argv[1]
+compiled, fresh = [], 0
+out = open(3, "w", closefd=False)
+for line in sys.stdin:
+    try:
+        m = json.loads(line)
+    except ValueError:
+        continue
+    if m.get("reason") != "compiler-artifact":
+        continue
+    if m.get("fresh"):
+        fresh += 1
+    else:
+        pkg = m["package_id"]
+        # "registry+...#name@1.2.3", "path+file:///...#name@0.1.0" or "path+file:///.../name#0.1.0"
+        tail = pkg.rsplit("#", 1)[-1]
+        name = tail.split("@")[0] if "@" in tail else pkg.rsplit("#", 1)[0].rstrip("/").rsplit("/", 1)[-1]
+        compiled.append("%s (%s)" % (name, m["target"]["name"]))
+        print(name, file=out)
+sys.stderr.write("%s: %d units compiled, %d reused\n" % (label, len(compiled), fresh))
+for c in compiled:
+    sys.stderr.write("  compiled %s\n" % c)
+out.close()
+' "$1"
+}
+
+# cargo_reusing LABEL CARGO-ARGS...: runs `cargo CARGO-ARGS... --message-format
+# json-render-diagnostics`. With SWARMCTL_EXPECT_BUILT=1 (set by scripts/test-all once the
+# workspace is built) it fails when cargo compiled any unit: the suites must reuse that build.
+cargo_reusing() {
+  local label="$1"
+  shift
+  local compiled
+  compiled="$(mktemp)"
+  set +e
+  cargo "$@" --message-format json-render-diagnostics | cargo_json_summary "$label" 3>"$compiled"
+  local rc="${PIPESTATUS[0]}"
+  set -e
+  if [ "$rc" -ne 0 ]; then
+    rm -f "$compiled"
+    echo "$label: cargo $* failed (exit $rc)" >&2
+    return "$rc"
+  fi
+  if [ "${SWARMCTL_EXPECT_BUILT:-0}" = 1 ] && [ -s "$compiled" ]; then
+    echo "$label: cargo $* compiled $(sort -u "$compiled" | tr '\n' ' ')after the workspace build;" \
+      "it must reuse it (same profile, same unified features: build with --workspace, never -p)" >&2
+    rm -f "$compiled"
+    return 1
+  fi
+  rm -f "$compiled"
+}
+
+# check_reused LABEL LOG: LOG holds cargo's human output ("Compiling NAME vX"), e.g. maturin's.
+# Fails when a crate the workspace build compiled was compiled again.
+check_reused() {
+  local label="$1" log="$2" list
+  list="$(built_list)"
+  local compiled again
+  compiled="$(sed -n 's/^ *Compiling \([^ ]*\) .*/\1/p' "$log" | sort -u)"
+  echo "$label: $(printf '%s' "$compiled" | grep -c . || true) crates compiled: $(echo $compiled)" >&2
+  if [ "${SWARMCTL_EXPECT_BUILT:-0}" = 1 ] && [ -s "$list" ]; then
+    again="$(comm -12 <(printf '%s\n' "$compiled" | sort -u) <(sort -u "$list") | grep . || true)"
+    if [ -n "$again" ]; then
+      echo "$label: compiled again what the workspace build already built: $(echo $again)" >&2
+      return 1
+    fi
+  fi
+}
