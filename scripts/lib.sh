@@ -4,8 +4,8 @@
 #   pip_install_pinned    installs a requirements file into a venv once per change of the file
 #   cargo_reusing LABEL   runs cargo ARGS...; after scripts/test-all's workspace build it fails
 #                         if cargo compiled anything (every suite reuses that one build)
-#   check_reused LABEL LOG  the same check on the "Compiling" lines of a tool that runs cargo
-#                         itself (maturin): none of them may be a crate the workspace build built
+#   check_reused LABEL LOG [EXPECTED...]  the same check on the "Compiling" lines of a tool that
+#                         runs cargo itself (maturin): none may be a crate the workspace built
 
 swarmctl_env() {
   export SWARMCTL_CACHE="${SWARMCTL_CACHE:-$HOME/.cache/swarmctl}"
@@ -102,16 +102,20 @@ cargo_reusing() {
   rm -f "$compiled"
 }
 
-# check_reused LABEL LOG: LOG holds cargo's human output ("Compiling NAME vX"), e.g. maturin's.
-# Fails when a crate the workspace build compiled was compiled again.
+# check_reused LABEL LOG [EXPECTED...]: LOG holds cargo's human output ("Compiling NAME vX"),
+# e.g. maturin's. Fails when a crate the workspace build compiled was compiled again, but for
+# the EXPECTED ones (the crate being built itself, with other features).
 check_reused() {
   local label="$1" log="$2" list
+  shift 2
+  local expected
+  expected="$(printf '%s\n' "$@")"
   list="$(built_list)"
   local compiled again
   compiled="$(sed -n 's/^ *Compiling \([^ ]*\) .*/\1/p' "$log" | sort -u)"
   echo "$label: $(printf '%s' "$compiled" | grep -c . || true) crates compiled: $(echo $compiled)" >&2
   if [ "${SWARMCTL_EXPECT_BUILT:-0}" = 1 ] && [ -s "$list" ]; then
-    again="$(comm -12 <(printf '%s\n' "$compiled" | sort -u) <(sort -u "$list") | grep . || true)"
+    again="$(comm -12 <(printf '%s\n' "$compiled" | sort -u) <(sort -u "$list") | grep -vxF -e "$expected" | grep . || true)"
     if [ -n "$again" ]; then
       echo "$label: compiled again what the workspace build already built: $(echo $again)" >&2
       return 1

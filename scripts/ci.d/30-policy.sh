@@ -27,7 +27,7 @@ log="$(mktemp)"
 # The dev profile's dependencies are optimized ([profile.dev.package."*"] in Cargo.toml) and
 # already built by the workspace build; a release build would compile them all again.
 (cd crates/bridging-py && "$VENV/bin/maturin" build --profile dev --locked --out "$wheels" --interpreter "$VENV/bin/python") 2>&1 | tee "$log"
-check_reused "policy: maturin build" "$log"
+check_reused "policy: maturin build" "$log" bridging-py
 rm -f "$log"
 "$VENV/bin/pip" install --disable-pip-version-check --force-reinstall --no-deps "$wheels"/bridging_py-*.whl
 
