@@ -230,15 +230,25 @@ fn polyline(s: &mut String, pts: &[(f64, f64)], color: &str, width: f64, dash: O
 pub fn coverage(report: &Report) -> String {
     let bar = 70.0;
     let gap = 30.0;
-    let left = 60.0;
     let top = 50.0;
     let h = 300.0;
     let n = report.results.len() + 1;
-    let width = left + n as f64 * (bar + gap) + 20.0;
-    let height = top + h + 80.0;
-    let y = |pct: f64| top + h * (1.0 - pct.clamp(0.0, 100.0) / 100.0);
+    // Policy names are drawn under their bars rotated by 30 degrees, ending at the bar's centre:
+    // a name of width w reaches w cos 30 to the left and w sin 30 down. Margins make room.
+    let names: Vec<&str> = report.results.iter().map(|r| r.policy.as_str()).chain(std::iter::once("oracle bound")).collect();
+    let (cos30, sin30) = (3f64.sqrt() / 2.0, 0.5);
+    let left = names
+        .iter()
+        .enumerate()
+        .map(|(k, name)| text_width(name, 12.0) * cos30 + 4.0 - (gap / 2.0 + k as f64 * (bar + gap) + bar / 2.0))
+        .fold(60.0, f64::max)
+        .ceil();
+    let longest = names.iter().map(|name| text_width(name, 12.0)).fold(0.0, f64::max);
     let title = format!("Time-step coverage over {} scenarios (seed {}, {} agents)", report.episodes, report.seed, report.agents);
-    let mut s = svg_start(width, height, left, &title);
+    let width = (left + n as f64 * (bar + gap) + 20.0).max(left + text_width(&title, 15.0) + 20.0).ceil();
+    let height = (top + h + 18.0 + longest * sin30 + 12.0 + 16.0).max(top + h + 80.0).ceil();
+    let y = |pct: f64| top + h * (1.0 - pct.clamp(0.0, 100.0) / 100.0);
+    let mut s = svg_start(width, height, left, &esc(&title));
     for pct in (0..=100).step_by(20) {
         let yy = y(pct as f64);
         let _ = writeln!(s, r##"<line x1="{left}" y1="{yy}" x2="{}" y2="{yy}" stroke="#e0e0e0"/>"##, width - 20.0);
@@ -388,6 +398,32 @@ mod tests {
         assert!(!svg.contains(">T1<"));
         assert!(svg.contains(r#"height="180""#), "the panel keeps the map's 2:1 aspect");
         assert_texts_inside(&svg);
+    }
+
+    #[test]
+    fn the_coverage_chart_keeps_long_rotated_policy_names_and_its_title_on_the_canvas() {
+        let task = TaskConfig::paper(3);
+        let plan = crate::eval::Plan { task: task.clone(), episodes: 2, seed: 0, record: 0 };
+        let policies = ["heuristic-paper-literal", "hold"].iter().map(|p| crate::policies::load(p, &task).expect("built-in")).collect();
+        let report = crate::eval::evaluate(&plan, policies, |_, _| {});
+        let svg = coverage(&report);
+        let (w, h, texts) = texts(&svg);
+        for (x, y, size, anchor, content) in texts {
+            let tw = text_width(&content, size);
+            let rotated = svg.contains(&format!(r#"transform="rotate(-30 {x} {y})">{content}<"#));
+            let (l, r) = match anchor.as_str() {
+                "end" => (x - tw, x),
+                "middle" => (x - tw / 2.0, x + tw / 2.0),
+                _ => (x, x + tw),
+            };
+            // Corners of the text's box, rotated by -30 degrees about (x, y) when it is.
+            let (c, sn) = if rotated { (3f64.sqrt() / 2.0, -0.5) } else { (1.0, 0.0) };
+            for (cx, cy) in [(l, y - size), (r, y - size), (l, y), (r, y)] {
+                let (dx, dy) = (cx - x, cy - y);
+                let (px, py) = (x + dx * c - dy * sn, y + dx * sn + dy * c);
+                assert!(px >= 0.0 && px <= w && py >= 0.0 && py <= h, "{content:?} reaches ({px:.0}, {py:.0}) outside the {w}x{h} canvas");
+            }
+        }
     }
 
     #[test]

@@ -10,7 +10,9 @@ SWARMCTL_BIN: the binary under test. SWARMCTL_FIGURES_OUT: a directory to keep t
 """
 
 import json
+import math
 import os
+import re
 import shutil
 import subprocess
 import xml.etree.ElementTree as ET
@@ -40,7 +42,7 @@ def sim_run(tmp_path_factory):
 @pytest.fixture(scope="module")
 def eval_plots(tmp_path_factory):
     d = tmp_path_factory.mktemp("plots")
-    run("eval", "--episodes", "3", "--policy", "heuristic", "--policy", "hold", "--plots", str(d))
+    run("eval", "--episodes", "3", "--policy", "heuristic", "--policy", "heuristic-paper-literal", "--plots", str(d))
     return d
 
 
@@ -54,8 +56,10 @@ def texts(svg_path):
     def walk(el, clipped):
         clipped = clipped or el.get("clip-path") is not None
         if el.tag == SVG + "text":
+            t = el.get("transform", "")
+            angle = float(t[len("rotate("):].split()[0]) if t.startswith("rotate(") else 0.0
             out.append((float(el.get("x")), float(el.get("y")), float(el.get("font-size", default_size)),
-                        el.get("text-anchor", "start"), "".join(el.itertext()), clipped))
+                        el.get("text-anchor", "start"), "".join(el.itertext()), clipped, angle))
         for child in el:
             walk(child, clipped)
 
@@ -63,10 +67,15 @@ def texts(svg_path):
     return w, h, out
 
 
-def extent(x, size, anchor, text):
-    # An upper bound of the text's width in a sans-serif font: 0.6 em per character.
+def box(x, y, size, anchor, text, angle):
+    """The bounding box (left, top, right, bottom) of a text, rotated by `angle` degrees about
+    its anchor point as SVG's rotate(angle x y) does. Width: an upper bound for a sans-serif
+    font, 0.6 em per character."""
     tw = len(text) * size * 0.6
-    return {"end": (x - tw, x), "middle": (x - tw / 2, x + tw / 2)}.get(anchor, (x, x + tw))
+    l, r = {"end": (x - tw, x), "middle": (x - tw / 2, x + tw / 2)}.get(anchor, (x, x + tw))
+    c, s = math.cos(math.radians(angle)), math.sin(math.radians(angle))
+    pts = [(x + (px - x) * c - (py - y) * s, y + (px - x) * s + (py - y) * c) for px in (l, r) for py in (y - size, y + 0.25 * size)]
+    return min(p[0] for p in pts), min(p[1] for p in pts), max(p[0] for p in pts), max(p[1] for p in pts)
 
 
 def render(svg_path, name):
@@ -87,12 +96,12 @@ def assert_renders_fully(svg_path, name):
     left, top, right, bottom = ImageChops.difference(im, white).getbbox()
     assert right >= 0.9 * w, f"{name}: nothing drawn right of x={right} on a {w:.0f} px canvas"
     assert bottom >= 0.85 * h, f"{name}: nothing drawn below y={bottom} on a {h:.0f} px canvas"
-    for x, y, size, anchor, text, _ in ts:
-        l, r = extent(x, size, anchor, text)
-        assert l >= 0 and r <= w and y - size >= 0 and y <= h, f"{name}: {text!r} at ({x}, {y}) leaves the {w}x{h} canvas"
+    for x, y, size, anchor, text, _, angle in ts:
+        l, t, r, b = box(x, y, size, anchor, text, angle)
+        assert l >= 0 and r <= w and t >= 0 and b <= h, f"{name}: {text!r} at ({x}, {y}) reaches ({l:.0f}, {t:.0f})-({r:.0f}, {b:.0f}), outside the {w:.0f}x{h:.0f} canvas"
         # The label is drawn: its box holds non-white pixels.
-        box = (max(0, int(l)), max(0, int(y - size)), min(int(w), int(r) + 1), min(int(h), int(y + 3)))
-        assert ImageChops.difference(im.crop(box), white.crop(box)).getbbox(), f"{name}: {text!r} is not drawn"
+        crop = (max(0, int(l)), max(0, int(t)), min(int(w), int(r) + 1), min(int(h), int(b) + 1))
+        assert ImageChops.difference(im.crop(crop), white.crop(crop)).getbbox(), f"{name}: {text!r} is not drawn"
     return ts
 
 
@@ -103,7 +112,7 @@ def test_the_sim_figure_states_the_reports_coverage_outside_the_clipped_map(sim_
     found = [t for t in ts if t[4] == caption]
     assert found, f"no caption {caption!r} in {[t[4] for t in ts]}"
     assert not found[0][5], "the caption is inside a clipped group: renderers hide it"
-    assert any(t[4].endswith(" m)") and " m (map " in t[4] for t in ts), "no scale bar in metres"
+    assert any(re.match(r"\d+(\.\d+)? k?m \(map ", t[4]) for t in ts), "no scale bar in metres"
 
 
 def test_the_sim_figure_renders_with_every_label_on_the_canvas(sim_run):
@@ -112,5 +121,5 @@ def test_the_sim_figure_renders_with_every_label_on_the_canvas(sim_run):
 
 
 def test_the_eval_figures_render_with_every_label_on_the_canvas(eval_plots):
-    for name in ["trajectories-heuristic.svg", "trajectories-hold.svg", "coverage.svg"]:
+    for name in ["trajectories-heuristic.svg", "trajectories-heuristic-paper-literal.svg", "coverage.svg"]:
         assert_renders_fully(eval_plots / name, name.replace(".svg", ".png"))
