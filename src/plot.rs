@@ -234,13 +234,14 @@ pub fn coverage(report: &Report) -> String {
     let h = 300.0;
     let n = report.results.len() + 1;
     // Policy names are drawn under their bars rotated by 30 degrees, ending at the bar's centre:
-    // a name of width w reaches w cos 30 to the left and w sin 30 down. Margins make room.
+    // a name of width w and height h reaches w cos 30 + h sin 30 to the left and w sin 30 down.
+    // Margins make room.
     let names: Vec<&str> = report.results.iter().map(|r| r.policy.as_str()).chain(std::iter::once("oracle bound")).collect();
     let (cos30, sin30) = (3f64.sqrt() / 2.0, 0.5);
     let left = names
         .iter()
         .enumerate()
-        .map(|(k, name)| text_width(name, 12.0) * cos30 + 4.0 - (gap / 2.0 + k as f64 * (bar + gap) + bar / 2.0))
+        .map(|(k, name)| text_width(name, 12.0) * cos30 + 12.0 * sin30 + 4.0 - (gap / 2.0 + k as f64 * (bar + gap) + bar / 2.0))
         .fold(60.0, f64::max)
         .ceil();
     let longest = names.iter().map(|name| text_width(name, 12.0)).fold(0.0, f64::max);
