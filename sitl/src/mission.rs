@@ -36,5 +36,6 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
         map_size_m: m.frame.size_m,
         decision_period_s: period,
     });
+    // ArduCopter's EKF delay (`config::DEFAULT_EKF_READY_S`, 40 s): the controller waits for it.
     SitlConfig::with_defaults(vehicles, targets, seed)
 }
