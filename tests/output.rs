@@ -87,7 +87,9 @@ fn texts(svg: &str) -> (f64, f64, Vec<(f64, f64, f64, String, String)>) {
 fn a_sim_run_logs_both_components_plainly_and_its_figure_states_the_reports_coverage() {
     let run = scratch("sim").join("run");
     let out = swarmctl(&["sim", "--speedup", "30", "--json", "--run-dir", run.to_str().unwrap()], &[("SWARMCTL_LOG", "info")]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    // Whether the flight itself succeeds is tests/swarmctl.rs's business: a run that ends early
+    // (exit 1) still writes its report and figure, and those are what is checked here.
+    assert!(matches!(out.status.code(), Some(0 | 1)), "{}", String::from_utf8_lossy(&out.stderr));
     assert_no_escapes("stderr", &out.stderr);
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.lines().any(|l| l.contains(" swarmctl::")), "no controller line names its component:\n{err}");

@@ -26,16 +26,19 @@ REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.a
 SVG = "{http://www.w3.org/2000/svg}"
 
 
-def run(*args):
+def run(*args, ok=(0,)):
     p = subprocess.run([SWARMCTL, *args], cwd=REPO, capture_output=True, text=True, timeout=600)
-    assert p.returncode == 0, p.stderr
+    assert p.returncode in ok, p.stderr
     return p
 
 
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("sim") / "run"
-    run("sim", "--speedup", "30", "--quiet", "--run-dir", str(d))
+    # A flight that ends early (exit 1) still writes its report and figure: those are checked
+    # here, the flight itself by the Rust tests.
+    run("sim", "--speedup", "30", "--quiet", "--run-dir", str(d), ok=(0, 1))
+    assert (d / "report.json").is_file() and (d / "trajectory.svg").is_file()
     return d
 
 
