@@ -11,9 +11,13 @@
 //! * [`plot`]: SVG figures of trajectories and coverage.
 //! * [`progress`]: `eval`'s progress on stderr (a bar on a terminal, plain lines elsewhere).
 //! * [`logging`]: the stderr log setup (filter, colours only on a terminal, component per line).
+//! * [`run`]: `fly` and `sim`: validation, links, the record; [`flight`]: the controller
+//!   itself; [`link`], [`mav`], [`tlog`]: MAVLink on the wire and on disk.
+//! * [`exit`]: every failure and its exit code, in one place.
 
 pub mod cli;
 pub mod eval;
+pub mod exit;
 pub mod flight;
 pub mod link;
 pub mod logging;
@@ -22,4 +26,5 @@ pub mod plot;
 pub mod policies;
 pub mod progress;
 pub mod run;
+pub mod sim;
 pub mod tlog;
