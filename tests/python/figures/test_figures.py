@@ -35,9 +35,9 @@ def run(*args, ok=(0,)):
 @pytest.fixture(scope="module")
 def sim_run(tmp_path_factory):
     d = tmp_path_factory.mktemp("sim") / "run"
-    # A flight that ends early (exit 1) still writes its report and figure: those are checked
-    # here, the flight itself by the Rust tests.
-    run("sim", "--speedup", "30", "--quiet", "--run-dir", str(d), ok=(0, 1))
+    # A flight that ends early (exit 1, or 130 when stopped) still writes its report and figure:
+    # those are checked here, the flight itself by the Rust tests.
+    run("sim", "--speedup", "30", "--quiet", "--run-dir", str(d), ok=(0, 1, 130))
     assert (d / "report.json").is_file() and (d / "trajectory.svg").is_file()
     return d
 
