@@ -150,6 +150,13 @@ impl Ctx<'_> {
             out.push(Request::ReadParams);
         }
         let silent = self.silent(v);
+        if std::mem::take(&mut v.rebooted) && (v.phase.in_swarm() || v.phase.launching()) {
+            let msg = format!("t={:.1}s: its autopilot rebooted; out of the swarm", self.t);
+            tracing::warn!(vehicle = %v.id, "{msg}");
+            v.event(msg);
+            self.enter(v, Phase::Released(Release::Rebooted));
+            return out;
+        }
         match v.phase.clone() {
             Phase::Discovered if self.not_ready(v).is_none() => self.enter(v, Phase::Ready),
             Phase::Ready if self.not_ready(v).is_some() && !self.launching => self.enter(v, Phase::Discovered),
@@ -236,7 +243,10 @@ impl Ctx<'_> {
         let secs = |d| self.mission_secs(d);
         match v.phase {
             Phase::SettingGuided => {
-                if v.tel.mode == Some(copter_mode::GUIDED) && !busy && hb_after_cmd {
+                // The ACK, or the effect once a retry went unanswered too: on a lossy link
+                // the ACKs may be lost while the HEARTBEAT already shows GUIDED.
+                if v.tel.mode == Some(copter_mode::GUIDED) && hb_after_cmd && (!busy || v.cmd.retried()) {
+                    v.cmd.settle();
                     out.push(arm());
                     v.step_started = Some(self.now);
                     self.enter(v, Phase::Arming);
@@ -254,7 +264,8 @@ impl Ctx<'_> {
                 }
             }
             Phase::Arming => {
-                if v.tel.armed && !busy && hb_after_cmd {
+                if v.tel.armed && hb_after_cmd && v.tel.mode == Some(copter_mode::GUIDED) && (!busy || v.cmd.retried()) {
+                    v.cmd.settle();
                     out.push(Request::Command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32]));
                     v.step_started = Some(self.now);
                     self.enter(v, Phase::TakingOff);
@@ -284,10 +295,19 @@ impl Ctx<'_> {
             Phase::TakingOff => {
                 let climbed = self.fresh_position(v) && v.tel.position.is_some_and(|(_, rel, _)| rel >= 0.9 * alt);
                 if climbed && v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED) {
+                    v.cmd.settle();
                     v.reached_swarm = true;
                     self.enter(v, Phase::Relaying);
                 } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
-                    self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
+                    // ArduCopter refuses a takeoff once the vehicle has left the ground: a
+                    // retry (after a lost ACK) of a takeoff that has begun is refused while
+                    // the first one climbs. That is no failure; the takeoff limit still holds.
+                    let climbing = v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED) && (v.tel.airborne() || v.tel.position.is_some_and(|(_, rel, _)| rel > 0.3));
+                    if climbing && v.cmd.retries > 0 {
+                        v.event(format!("t={:.1}s: a resent takeoff was refused ({}) while the first one climbs: waiting for the altitude", self.t, o.describe()));
+                    } else {
+                        self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
+                    }
                 } else if hb_after_cmd && !busy && v.tel.mode.is_some_and(|m| m != copter_mode::GUIDED) {
                     let mode = v.tel.mode.unwrap_or(0);
                     self.release_for_mode(v, mode, out);
@@ -306,6 +326,10 @@ impl Ctx<'_> {
     fn release_for_mode(&self, v: &mut Vehicle, mode: u32, out: &mut Vec<Request>) {
         let text = v.failsafe_text_since(self.now - self.timing.failsafe_text_window.min(self.now.duration_since(v.phase_since)));
         let during_outage = v.was_silent;
+        // A failsafe shows three ways: the link was out when it happened, ArduPilot announced
+        // it (STATUSTEXT, which a lossy link may lose), or the HEARTBEAT says CRITICAL (every
+        // heartbeat, while any failsafe is active).
+        let text = text.or_else(|| v.tel.failsafe_state.then(|| "HEARTBEAT system_status CRITICAL".to_string()));
         let release = if during_outage || text.is_some() {
             Release::Failsafe { mode, during_outage, text }
         } else {
@@ -344,7 +368,10 @@ impl Ctx<'_> {
         let Some(hb) = v.tel.heartbeat else { return };
         // Judge the heartbeat only once it is newer than our last command (a mode change in
         // flight shows a moment after its ACK).
-        let judged = self.after_last_command(v, hb) && !v.cmd.busy();
+        // After a silence, only a heartbeat from after it says what the vehicle does now (the
+        // first frames back may be positions, with the last heartbeat from before the cut).
+        let since_silence = v.phase != Phase::Suspended(Suspension::Silent) || hb > v.phase_since;
+        let judged = self.after_last_command(v, hb) && !v.cmd.busy() && since_silence;
         if v.phase == Phase::Resuming {
             let outcome = if v.cmd.busy() { None } else { v.cmd.take_outcome() };
             if judged && v.tel.mode == Some(copter_mode::GUIDED) && v.tel.armed && v.tel.airborne() {
@@ -432,8 +459,11 @@ impl Ctx<'_> {
             Phase::Ending => {}
             Phase::Released(r) => {
                 // Released agents are not commanded; those that flew are still awaited on the
-                // ground, except a pilot's (the pilot lands it).
-                if matches!(r, Release::PilotOverride { .. }) || !v.reached_swarm {
+                // ground, except one a pilot holds in the air (LOITER, POSHOLD, ...). One the
+                // pilot sent to RTL or LAND is coming down by itself and is awaited, as is a
+                // GCS failsafe whose STATUSTEXT a lossy link lost (it looks like a pilot's).
+                let coming_down = matches!(r, Release::PilotOverride { mode } if matches!(mode, copter_mode::RTL | copter_mode::LAND | copter_mode::SMART_RTL));
+                if (matches!(r, Release::PilotOverride { .. }) && !coming_down) || !v.reached_swarm {
                     return true;
                 }
                 if self.confirmed_down(v) {
