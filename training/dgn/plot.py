@@ -32,7 +32,13 @@ def plot_run(run_dir: str, out: str | None = None) -> str:
             ys = np.convolve(y, np.ones(w) / w, mode="valid")
             ax.plot(x, y, color="tab:blue", alpha=0.2, lw=0.8)
             ax.plot(x[w - 1:], ys, color="tab:blue", label="training episodes (epsilon-greedy)")
-        if evals:
+        if evals and key == "coverage_pct" and "sizes" in evals[-1]:
+            # Several validation swarm sizes: one greedy curve per size.
+            for j, size in enumerate(evals[-1]["sizes"]):
+                pts = [(r["episodes"], r["sizes"][size]) for r in evals if size in r.get("sizes", {})]
+                ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=3, color=f"C{j + 1}",
+                        label=f"greedy, {size} agents, validation scenarios")
+        elif evals:
             ax.plot([r["episodes"] for r in evals], [r[key] for r in evals], "o-", color="tab:orange", ms=3,
                     label="greedy, 100 validation scenarios")
         if key == "coverage_pct":
@@ -41,7 +47,9 @@ def plot_run(run_dir: str, out: str | None = None) -> str:
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("DGN on dynamic network bridging (3 agents)")
+    sizes = sorted({r.get("n_agents", 3) for r in train}) or [3]
+    what = f"{sizes[0]} agents" if len(sizes) == 1 else f"{min(sizes)}-{max(sizes)} agents per episode"
+    fig.suptitle(f"DGN on dynamic network bridging ({what})")
     fig.tight_layout()
     out = out or os.path.join(run_dir, "learning_curve.png")
     fig.savefig(out, dpi=110)

@@ -65,7 +65,7 @@ pub enum BundleError {
     Model { path: PathBuf, message: String },
     #[error("bundle trained for {field} = {bundle}, but the task has {field} = {task}; retrain or use a task with {field} = {bundle}")]
     TaskMismatch { field: &'static str, bundle: String, task: String },
-    #[error("{path}: trained and validated on {range} {what}, but the task has {found} {what}; \
+    #[error("trained and validated on {range} {what}, but the task has {found} {what}; \
              pass {UNTRAINED_SIZE_FLAG} to run it outside that range anyway")]
     UntrainedSize { path: PathBuf, what: &'static str, range: String, found: usize },
 }
