@@ -5,7 +5,8 @@
 //! Then either:
 //!
 //! * **real time**: [`Sitl::run`] loops until its [`StopHandle`] is triggered, advancing the
-//!   simulated clock at `speedup` times the wall clock, sleeping in `poll(2)` between
+//!   simulated clock at `speedup` times the wall clock (a stall of the whole process drops
+//!   the lost time rather than catching up: see [`MAX_STALL_US`]), sleeping in `poll(2)` between
 //!   physics steps so that input is read as soon as it arrives; [`Sitl::spawn`] does it on
 //!   its own thread (what `swarmctl sim` uses from async code);
 //! * **stepped**: [`Sitl::step`] / [`Sitl::advance_to`] read whatever input is queued on
@@ -28,6 +29,11 @@ pub enum SitlError {
     #[error(transparent)]
     Link(#[from] LinkError),
 }
+
+/// A lag of simulated time behind the wall clock beyond which the SITL drops the lost time
+/// instead of catching up: 2 s of simulated time (100 ms of wall time at `--speedup 20`),
+/// well inside ArduCopter's 5 s GCS failsafe timeout, above the loop's ordinary delays.
+pub const MAX_STALL_US: u64 = 2_000_000;
 
 /// Stops a running [`Sitl`]; cheap to clone, safe to trigger from any thread.
 #[derive(Debug, Clone, Default)]
@@ -114,16 +120,27 @@ impl Sitl {
 
     /// Real time: runs until `stop` is triggered.
     pub fn run(&mut self, stop: &StopHandle) -> Result<(), SitlError> {
-        let wall0 = Instant::now();
-        let sim0 = self.world.now_us();
+        let mut wall0 = Instant::now();
+        let mut sim0 = self.world.now_us();
         let step = self.step_us;
         while !stop.is_stopped() {
             let elapsed = wall0.elapsed().as_secs_f64();
-            let sim_now = sim0 + (elapsed * self.speedup * 1e6) as u64;
+            let mut sim_now = sim0 + (elapsed * self.speedup * 1e6) as u64;
+            if sim_now > self.world.now_us() + MAX_STALL_US {
+                // The whole process stalled (a loaded machine): everything that talks to the
+                // vehicles stalled with it, so catching up would fire their failsafes (no GCS
+                // heartbeat for FS_GCS_TIMEOUT) for a silence nobody caused. Simulated time
+                // stands still instead: the lost wall time is dropped.
+                let dropped = sim_now - self.world.now_us() - step;
+                tracing::debug!(dropped_ms = dropped / 1000, "the SITL stalled: simulated time dropped, not caught up");
+                wall0 = Instant::now();
+                sim0 = self.world.now_us() + step;
+                sim_now = sim0;
+            }
             let next = self.world.now_us() + step;
             if sim_now >= next {
-                // Catch up in whole steps; a stalled machine runs the world faster rather
-                // than dropping simulated time, but never more than a second per loop.
+                // Catch up in whole steps (a short delay of the loop), never more than a
+                // second per loop.
                 let target = sim_now.min(self.world.now_us() + 1_000_000);
                 let whole = (target - self.world.now_us()) / step * step;
                 self.world.step(whole);
