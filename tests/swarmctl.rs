@@ -338,6 +338,56 @@ mod sim {
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     }
 
+    /// `--forward` as MAVProxy's `--out`: a ground station on a UDP port of its own hears
+    /// every vehicle, and its mode change reaches the vehicle and is honoured as a pilot's.
+    #[test]
+    #[allow(deprecated)]
+    fn a_forwarded_ground_station_sees_the_swarm_and_its_mode_change_is_a_pilots() {
+        use mavlink::dialects::ardupilotmega::*;
+        use swarmctl::mav::{command_long, Decoder, Encoder};
+        let gcs = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        gcs.set_read_timeout(Some(std::time::Duration::from_millis(200))).unwrap();
+        let port = gcs.local_addr().unwrap().port();
+        let run = scratch("forward").join("run");
+        let child = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+            .args(["sim", "--speedup", "15", "--json", "--quiet", "--run-dir", run.to_str().unwrap(), "--forward", &format!("udp:127.0.0.1:{port}")])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut dec = Decoder::new(None);
+        let mut enc = Encoder::new(250, 190, None);
+        let mut buf = [0u8; 2048];
+        let mut heard = std::collections::BTreeSet::new();
+        let mut sent = false;
+        let deadline = std::time::Instant::now() + std::time::Duration::from_secs(300);
+        while std::time::Instant::now() < deadline && !sent {
+            let Ok((n, from)) = gcs.recv_from(&mut buf) else { continue };
+            let mut frames = Vec::new();
+            dec.push(&buf[..n], false, &mut frames);
+            for f in frames {
+                let MavMessage::HEARTBEAT(hb) = &f.message else { continue };
+                heard.insert(f.header.system_id);
+                let relaying = hb.custom_mode == 4 && hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
+                if f.header.system_id == 2 && relaying && !sent {
+                    // As an operator's GCS would: LOITER for vehicle 2, through swarmctl.
+                    let cmd = command_long(2, MavCmd::MAV_CMD_DO_SET_MODE, 0, [1.0, 5.0, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                    for _ in 0..3 {
+                        gcs.send_to(&enc.encode(&cmd), from).unwrap();
+                    }
+                    sent = true;
+                }
+            }
+        }
+        assert!(sent, "vehicle 2 never seen relaying through the forward link (heard {heard:?})");
+        let out = child.wait_with_output().unwrap();
+        assert!(heard.is_superset(&[1, 2, 3, 101, 102].into_iter().collect()), "the forwarded GCS heard only {heard:?}");
+        let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("report");
+        let a2 = v["vehicles"].as_array().unwrap().iter().find(|x| x["sysid"] == 2).unwrap();
+        assert_eq!(a2["final_phase"], "pilot_control", "{a2}");
+        assert!(a2["left_swarm"].as_str().unwrap().contains("LOITER"), "{a2}");
+    }
+
     #[test]
     fn a_missing_policy_stops_the_run_before_anything_flies() {
         let (out, _, run) = sim_json(&["--policy", "/nonexistent/bundle"], "no-policy");

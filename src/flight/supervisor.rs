@@ -247,6 +247,7 @@ impl Ctx<'_> {
                 // the ACKs may be lost while the HEARTBEAT already shows GUIDED.
                 if v.tel.mode == Some(copter_mode::GUIDED) && hb_after_cmd && (!busy || v.cmd.retried()) {
                     v.cmd.settle();
+                    v.retry_at = None;
                     out.push(arm());
                     v.step_started = Some(self.now);
                     self.enter(v, Phase::Arming);
@@ -266,6 +267,7 @@ impl Ctx<'_> {
             Phase::Arming => {
                 if v.tel.armed && hb_after_cmd && v.tel.mode == Some(copter_mode::GUIDED) && (!busy || v.cmd.retried()) {
                     v.cmd.settle();
+                    v.retry_at = None;
                     out.push(Request::Command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32]));
                     v.step_started = Some(self.now);
                     self.enter(v, Phase::TakingOff);
@@ -303,8 +305,14 @@ impl Ctx<'_> {
                     // retry (after a lost ACK) of a takeoff that has begun is refused while
                     // the first one climbs. That is no failure; the takeoff limit still holds.
                     let climbing = v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED) && (v.tel.airborne() || v.tel.position.is_some_and(|(_, rel, _)| rel > 0.3));
+                    let ready = v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED);
                     if climbing && v.cmd.retries > 0 {
                         v.event(format!("t={:.1}s: a resent takeoff was refused ({}) while the first one climbs: waiting for the altitude", self.t, o.describe()));
+                    } else if o.is_transient() && ready && !self.step_overdue(v, self.timing.takeoff_timeout) {
+                        // Still armed in GUIDED on the ground: ask again (within the takeoff limit;
+                        // a disarm meanwhile ends the launch below).
+                        v.event(format!("t={:.1}s: takeoff refused ({}) while armed in GUIDED: asking again", self.t, o.describe()));
+                        v.retry_at = Some(self.now + self.timing.arm_retry_period);
                     } else {
                         self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
                     }
@@ -313,6 +321,9 @@ impl Ctx<'_> {
                     self.release_for_mode(v, mode, out);
                 } else if hb_after_cmd && !busy && !v.tel.armed {
                     self.fail_launch(v, "disarmed during the takeoff".into(), out);
+                } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
+                    v.retry_at = None;
+                    out.push(Request::Command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32]));
                 } else if self.step_overdue(v, self.timing.takeoff_timeout) && !busy {
                     self.fail_launch(v, format!("did not reach {alt:.0} m within {:.0} s", secs(self.timing.takeoff_timeout)), out);
                 }
