@@ -6,7 +6,9 @@
 //! simulator at all; there, [`load_faults`] and [`start`] say so instead of running.
 
 use crate::exit::Failure;
-use crate::link::{self, LinkEvent, LinkStats, LinkTx};
+#[cfg(feature = "sim")]
+use crate::link::{self, LinkStats};
+use crate::link::{LinkEvent, LinkTx};
 use std::path::Path;
 use std::sync::Arc;
 use swarm_mission::Mission;

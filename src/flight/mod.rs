@@ -667,15 +667,6 @@ fn finish(mut hub: Hub, policy: WithFallback, mut report: FlightReport) -> Fligh
     report
 }
 
-impl Vehicle {
-    fn role_name(&self) -> String {
-        match self.role {
-            Role::Agent(i) => format!("agent {}", i + 1),
-            Role::Target(k) => format!("target T{}", k + 1),
-        }
-    }
-}
-
 /// The next time of a periodic action due at `due`: one period on, or one period from `now`
 /// if the loop fell more than a period behind.
 fn advance(due: Instant, period: Duration, now: Instant) -> Instant {

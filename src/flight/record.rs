@@ -119,10 +119,7 @@ pub fn vehicle_report(v: &Vehicle, c: &Counters) -> VehicleReport {
     VehicleReport {
         sysid: v.id.sysid,
         network: v.id.network,
-        role: match v.role {
-            super::vehicle::Role::Agent(i) => format!("agent {}", i + 1),
-            super::vehicle::Role::Target(k) => format!("target T{}", k + 1),
-        },
+        role: v.role_name(),
         final_phase: v.phase.clone(),
         left_swarm,
         end_action_acked: v.end_action_acked,

@@ -103,8 +103,6 @@ pub enum Phase {
     Ending,
     /// Confirmed on the ground (disarmed or landed, reported after the last command).
     Landed,
-    /// A target being tracked.
-    Tracked,
 }
 
 impl Phase {
@@ -129,7 +127,6 @@ impl Phase {
             Phase::Released(Release::LaunchFailed(_)) => "launch_failed",
             Phase::Ending => "ending",
             Phase::Landed => "landed",
-            Phase::Tracked => "tracked",
         }
     }
 
@@ -266,6 +263,14 @@ impl Vehicle {
             statustexts: VecDeque::new(),
             implausible_positions: 0,
             rebooted: false,
+        }
+    }
+
+    /// "agent 1", "target T2": the role as the report and the summary name it.
+    pub fn role_name(&self) -> String {
+        match self.role {
+            Role::Agent(i) => format!("agent {}", i + 1),
+            Role::Target(k) => format!("target T{}", k + 1),
         }
     }
 
