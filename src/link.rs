@@ -16,8 +16,8 @@
 //! ([`LinkStats::dropped_outbound`]). Each link is opened once however many vehicles use it.
 //! Links never panic on input: undecodable bytes are skipped by [`crate::mav::Decoder`].
 
-use crate::mav::{Decoder, Inbound};
-use mavlink::SigningData;
+use crate::mav::{Decoder, Inbound, SigningKey};
+use mav_signing::Rejection;
 use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
@@ -84,9 +84,13 @@ pub struct OpenError {
 }
 
 /// Counters a link keeps, read at the end of a run.
-#[derive(Debug, Default)]
+#[derive(Debug)]
 pub struct LinkStats {
-    pub rejected_unsigned: AtomicU64,
+    /// Frames refused by signing, by reason ([`Rejection::index`]).
+    pub rejected_signing: [AtomicU64; Rejection::ALL.len()],
+    /// Frames refused by signing, by the system id they claimed (unverified, but it tells an
+    /// operator whose frames they were: "never heard" is not the same as "heard, refused").
+    pub rejected_signing_by_sysid: [AtomicU64; 256],
     /// Frames that claimed a known system id from another address (see [`PEER_MOVE_AFTER`]).
     pub rejected_spoofed: AtomicU64,
     /// Frames not sent: the queue was full or the link was down.
@@ -95,11 +99,38 @@ pub struct LinkStats {
     pub reconnects: AtomicU64,
 }
 
+impl Default for LinkStats {
+    fn default() -> LinkStats {
+        LinkStats {
+            rejected_signing: std::array::from_fn(|_| AtomicU64::new(0)),
+            rejected_signing_by_sysid: std::array::from_fn(|_| AtomicU64::new(0)),
+            rejected_spoofed: AtomicU64::new(0),
+            dropped_outbound: AtomicU64::new(0),
+            reconnects: AtomicU64::new(0),
+        }
+    }
+}
+
+impl LinkStats {
+    /// Adds what `decoder` refused since the last call.
+    pub fn count_rejections(&self, decoder: &mut Decoder) {
+        for (sysid, why) in decoder.take_refused() {
+            self.rejected_signing[why.index()].fetch_add(1, Relaxed);
+            self.rejected_signing_by_sysid[sysid as usize].fetch_add(1, Relaxed);
+        }
+    }
+
+    /// Frames refused by signing, all reasons together.
+    pub fn rejected_signing_total(&self) -> u64 {
+        self.rejected_signing.iter().map(|c| c.load(Relaxed)).sum()
+    }
+}
+
 /// Opens `link` as link number `id`. Frames go to `events`; the returned [`LinkTx`] sends.
 pub async fn open(
     id: usize,
     link: &Link,
-    signing: Option<Arc<SigningData>>,
+    signing: Option<SigningKey>,
     events: mpsc::Sender<LinkEvent>,
     stats: Arc<LinkStats>,
 ) -> Result<LinkTx, OpenError> {
@@ -138,7 +169,7 @@ pub async fn open(
             let listener = TcpListener::bind(addr(host, *port)).await.map_err(|e| err(e.to_string()))?;
             tokio::spawn(async move {
                 let mut rx = rx;
-                let mut decoder = Decoder::new(signing);
+                let mut decoder = Decoder::new(signing.as_ref());
                 let mut first = true;
                 // One client at a time, as a GCS link; when it leaves, the next is accepted.
                 loop {
@@ -189,7 +220,7 @@ async fn serve_reconnecting<S, F, Fut>(
     name: String,
     mut rx: mpsc::Receiver<Outgoing>,
     events: mpsc::Sender<LinkEvent>,
-    signing: Option<Arc<SigningData>>,
+    signing: Option<SigningKey>,
     stats: Arc<LinkStats>,
 ) where
     S: AsyncRead + AsyncWrite + Send + 'static,
@@ -197,7 +228,7 @@ async fn serve_reconnecting<S, F, Fut>(
     Fut: std::future::Future<Output = Result<S, String>>,
 {
     let mut next = Some(first);
-    let mut decoder = Decoder::new(signing);
+    let mut decoder = Decoder::new(signing.as_ref());
     loop {
         let s = match next.take() {
             Some(s) => s,
@@ -273,7 +304,7 @@ pub fn attach_udp(
     id: usize,
     name: String,
     sock: UdpSocket,
-    signing: Option<Arc<SigningData>>,
+    signing: Option<SigningKey>,
     events: mpsc::Sender<LinkEvent>,
     stats: Arc<LinkStats>,
 ) -> LinkTx {
@@ -305,10 +336,10 @@ async fn udp_task(
     fixed: Option<SocketAddr>,
     mut rx: mpsc::Receiver<Outgoing>,
     events: mpsc::Sender<LinkEvent>,
-    signing: Option<Arc<SigningData>>,
+    signing: Option<SigningKey>,
     stats: Arc<LinkStats>,
 ) {
-    let mut decoder = Decoder::new(signing);
+    let mut decoder = Decoder::new(signing.as_ref());
     let mut peers: HashMap<u8, (SocketAddr, Instant)> = HashMap::new();
     let mut buf = vec![0u8; 65_536];
     let mut frames = Vec::new();
@@ -318,7 +349,7 @@ async fn udp_task(
                 let Ok((n, from)) = r else { continue };
                 frames.clear();
                 decoder.push(&buf[..n], false, &mut frames);
-                stats.rejected_unsigned.store(decoder.rejected_unsigned, Relaxed);
+                stats.count_rejections(&mut decoder);
                 let now = Instant::now();
                 for f in frames.drain(..) {
                     if fixed.is_none() {
@@ -426,7 +457,7 @@ where
                 let n = match n { Ok(0) | Err(_) => return Ended::Dropped, Ok(n) => n };
                 frames.clear();
                 decoder.push(&buf[..n], true, &mut frames);
-                stats.rejected_unsigned.store(decoder.rejected_unsigned, Relaxed);
+                stats.count_rejections(decoder);
                 let now = Instant::now();
                 for f in frames.drain(..) {
                     if events.send(LinkEvent { link: id, at: now, inbound: f }).await.is_err() {

@@ -12,8 +12,8 @@
 #![allow(deprecated)]
 
 use mavlink::dialects::ardupilotmega::*;
-use mavlink::{MAVLinkMessageRaw, MavHeader, Message, SigningConfig, SigningData};
-use std::sync::Arc;
+use mav_signing::{Rejection, Signer};
+use mavlink::{MAVLinkMessageRaw, MavHeader, Message};
 
 /// ArduCopter flight modes (HEARTBEAT.custom_mode).
 pub mod copter_mode {
@@ -53,47 +53,48 @@ pub struct Inbound {
 }
 
 /// A MAVLink 2 signing key (32 bytes), read from a key file.
-#[derive(Clone)]
-pub struct SigningKey(pub [u8; 32]);
+pub use mav_signing::Key as SigningKey;
 
-impl SigningKey {
-    /// Reads a key file holding the 32-byte key itself: raw, or as 64 hexadecimal digits.
-    /// (A MAVProxy passphrase is not a key: give the SHA-256 of it, as MAVProxy does.)
-    pub fn load(path: &std::path::Path) -> Result<SigningKey, String> {
-        let bytes = std::fs::read(path).map_err(|e| format!("cannot read signing key {}: {e}", path.display()))?;
-        if bytes.len() == 32 {
-            let mut k = [0u8; 32];
-            k.copy_from_slice(&bytes);
-            return Ok(SigningKey(k));
-        }
-        let text = String::from_utf8_lossy(&bytes);
-        let hex = text.trim();
-        if hex.len() == 64 && hex.chars().all(|c| c.is_ascii_hexdigit()) {
-            let mut k = [0u8; 32];
-            for (i, b) in k.iter_mut().enumerate() {
-                *b = u8::from_str_radix(&hex[2 * i..2 * i + 2], 16).map_err(|e| e.to_string())?;
-            }
-            return Ok(SigningKey(k));
-        }
-        Err(format!(
-            "signing key {}: expected 32 raw bytes or 64 hexadecimal digits, found {} bytes",
-            path.display(),
-            bytes.len()
-        ))
-    }
+/// Reads a key file holding the 32-byte key itself: raw, or as 64 hexadecimal digits.
+/// (A MAVProxy passphrase is not a key: give the SHA-256 of it, as MAVProxy does.)
+pub fn load_signing_key(path: &std::path::Path) -> Result<SigningKey, String> {
+    let bytes = std::fs::read(path).map_err(|e| format!("cannot read signing key {}: {e}", path.display()))?;
+    SigningKey::from_file_bytes(&bytes).map_err(|e| format!("signing key {}: {e}", path.display()))
 }
+
+/// Rejected frames by reason, indexed by [`Rejection::index`].
+pub type Rejections = [u64; Rejection::ALL.len()];
 
 /// Turns bytes (one datagram, or a chunk of a stream) into frames.
 pub struct Decoder {
     buf: Vec<u8>,
-    signing: Option<Arc<SigningData>>,
-    /// Frames dropped because signing is on and they were unsigned or badly signed.
-    pub rejected_unsigned: u64,
+    /// With a key: this link's verifier (its own stream table, so timestamps are checked
+    /// per link).
+    signing: Option<Signer>,
+    /// Frames dropped because signing is on and they did not pass, by reason.
+    pub rejected: Rejections,
+    /// The same frames since the last [`take_refused`](Self::take_refused): the system id
+    /// each claimed, and why it was refused (at most [`MAX_REFUSED_KEPT`] kept).
+    refused: Vec<(u8, Rejection)>,
 }
 
+/// Refusals a decoder keeps for its caller between two `take_refused` calls.
+pub const MAX_REFUSED_KEPT: usize = 4096;
+
 impl Decoder {
-    pub fn new(signing: Option<Arc<SigningData>>) -> Decoder {
-        Decoder { buf: Vec::new(), signing, rejected_unsigned: 0 }
+    pub fn new(key: Option<&SigningKey>) -> Decoder {
+        let signing = key.map(|k| Signer::new(k.clone(), 0, mav_signing::timestamp_now()));
+        Decoder { buf: Vec::new(), signing, rejected: [0; Rejection::ALL.len()], refused: Vec::new() }
+    }
+
+    /// The refusals since the last call (claimed system id, reason).
+    pub fn take_refused(&mut self) -> std::vec::Drain<'_, (u8, Rejection)> {
+        self.refused.drain(..)
+    }
+
+    /// Frames dropped by signing, all reasons together.
+    pub fn rejected_total(&self) -> u64 {
+        self.rejected.iter().sum()
     }
 
     /// Decodes every complete frame in `bytes` (plus what a previous call left over when
@@ -149,13 +150,13 @@ impl Decoder {
     }
 
     fn accept(&mut self, raw: MAVLinkMessageRaw, bytes: Vec<u8>) -> Option<Inbound> {
-        if let Some(sd) = &self.signing {
-            let ok = match &raw {
-                MAVLinkMessageRaw::V2(v2) => sd.verify_signature(v2),
-                MAVLinkMessageRaw::V1(_) => false,
-            };
-            if !ok {
-                self.rejected_unsigned += 1;
+        if let Some(signer) = &mut self.signing {
+            signer.observe_clock(mav_signing::timestamp_now());
+            if let Err(why) = signer.verify(&bytes) {
+                self.rejected[why.index()] += 1;
+                if self.refused.len() < MAX_REFUSED_KEPT {
+                    self.refused.push((u8::try_from(raw.system_id()).unwrap_or(0), why));
+                }
                 return None;
             }
         }
@@ -210,11 +211,14 @@ pub struct Encoder {
     pub sysid: u8,
     pub compid: u8,
     seq: u8,
-    signing: Option<Arc<SigningData>>,
+    signing: Option<Signer>,
 }
 
 impl Encoder {
-    pub fn new(sysid: u8, compid: u8, signing: Option<Arc<SigningData>>) -> Encoder {
+    /// With a key, every frame is signed (link id 0; timestamps from the system clock, never
+    /// going back).
+    pub fn new(sysid: u8, compid: u8, key: Option<&SigningKey>) -> Encoder {
+        let signing = key.map(|k| Signer::new(k.clone(), 0, mav_signing::timestamp_now()));
         Encoder { sysid, compid, seq: 0, signing }
     }
 
@@ -222,14 +226,13 @@ impl Encoder {
         let header = MavHeader { system_id: self.sysid as u32, component_id: self.compid, sequence: self.seq };
         self.seq = self.seq.wrapping_add(1);
         let mut out = Vec::with_capacity(64);
-        let _ = mavlink::write_v2_msg_signed(&mut out, header, msg, self.signing.as_deref());
+        let _ = mavlink::write_v2_msg(&mut out, header, msg);
+        if let Some(signer) = &mut self.signing {
+            signer.observe_clock(mav_signing::timestamp_now());
+            signer.sign(&mut out, MavMessage::extra_crc(msg.message_id()));
+        }
         out
     }
-}
-
-/// Signing data for a key: sign everything we send, accept only signed input.
-pub fn signing_data(key: &SigningKey, link_id: u8) -> Arc<SigningData> {
-    Arc::new(SigningData::from_config(SigningConfig::new(key.0, link_id, true, false)))
 }
 
 // ---- Messages a GCS sends ----
@@ -371,7 +374,7 @@ mod tests {
             }
             let mut out = Vec::new();
             Decoder::new(None).push(&data, false, &mut out);
-            let mut stream = Decoder::new(Some(signing_data(&SigningKey([1; 32]), 0)));
+            let mut stream = Decoder::new(Some(&SigningKey([1; 32])));
             let cut = cut.min(data.len());
             stream.push(&data[..cut], true, &mut out);
             stream.push(&data[cut..], true, &mut out);
@@ -379,16 +382,35 @@ mod tests {
     }
 
     #[test]
-    fn with_signing_unsigned_frames_are_dropped_and_counted() {
+    fn with_signing_frames_are_dropped_and_counted_by_reason() {
         let key = SigningKey([7u8; 32]);
-        let mut signed = Encoder::new(1, 1, Some(signing_data(&key, 0)));
+        let mut signed = Encoder::new(1, 1, Some(&key));
+        let mut other_key = Encoder::new(1, 1, Some(&SigningKey([8u8; 32])));
         let mut plain = Encoder::new(1, 1, None);
+        let first = signed.encode(&gcs_heartbeat());
         let mut data = plain.encode(&gcs_heartbeat());
-        data.extend(signed.encode(&gcs_heartbeat()));
-        let mut dec = Decoder::new(Some(signing_data(&key, 1)));
+        data.extend(other_key.encode(&gcs_heartbeat()));
+        data.extend(&first);
+        data.extend(&first); // replayed
+        let mut dec = Decoder::new(Some(&key));
         let mut out = Vec::new();
         dec.push(&data, false, &mut out);
         assert_eq!(out.len(), 1);
-        assert_eq!(dec.rejected_unsigned, 1);
+        assert_eq!(out[0].raw, first);
+        assert_eq!(dec.rejected[Rejection::Unsigned.index()], 1);
+        assert_eq!(dec.rejected[Rejection::BadSignature.index()], 1);
+        assert_eq!(dec.rejected[Rejection::Replayed.index()], 1);
+        assert_eq!(dec.rejected_total(), 3);
+    }
+
+    #[test]
+    fn signed_frames_are_what_the_mavlink_crate_verifies() {
+        // The crate's own verifier is the reference for the signature's bytes.
+        let key = SigningKey([3u8; 32]);
+        let frame = Encoder::new(255, 190, Some(&key)).encode(&gcs_heartbeat());
+        let mut reader = mavlink::MavlinkReader::with_capacity(MAX_FRAME + 8, &frame[..]);
+        let Ok(MAVLinkMessageRaw::V2(raw)) = reader.read_any_raw_message::<MavMessage>() else { panic!("not a v2 frame") };
+        let reference = mavlink::SigningData::from_config(mavlink::SigningConfig::new(key.0, 0, false, false));
+        assert!(reference.verify_signature(&raw));
     }
 }

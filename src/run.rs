@@ -98,7 +98,7 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
     };
     let key = match &opts.signing_key {
         None => None,
-        Some(p) => match SigningKey::load(p) {
+        Some(p) => match mav::load_signing_key(p) {
             Ok(k) => Some(k),
             Err(e) => {
                 return Err(Failure::Invalid(format!("swarmctl: {e}")));
@@ -150,7 +150,7 @@ async fn run_async(
     key: Option<SigningKey>,
     faults: crate::sim::Faults,
 ) -> Result<(), Failure> {
-    let signing = key.as_ref().map(|k| mav::signing_data(k, 0));
+    let signing = key.clone();
     let (events_tx, events_rx) = tokio::sync::mpsc::channel(8192);
     let mut links: Vec<LinkTx> = Vec::new();
     let mut by_name: HashMap<String, usize> = HashMap::new();
@@ -395,8 +395,9 @@ fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {
     if r.fallbacks > 0 {
         println!("fallback decisions: {} {:?}", r.fallbacks, r.fallbacks_by_reason);
     }
-    if r.rejected_unsigned > 0 {
-        println!("unsigned or badly signed frames dropped: {}", r.rejected_unsigned);
+    if r.rejected_signing > 0 {
+        let reasons: Vec<String> = r.rejected_signing_by_reason.iter().filter(|(_, n)| **n > 0).map(|(why, n)| format!("{n} {why}")).collect();
+        println!("frames refused by signing: {} ({})", r.rejected_signing, reasons.join(", "));
     }
     if let Some(why) = &r.failure {
         println!("FAILED: {why}");

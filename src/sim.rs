@@ -63,7 +63,7 @@ pub async fn start(
     speedup: f64,
     faults: Faults,
     id: usize,
-    signing: Option<Arc<mavlink::SigningData>>,
+    signing: Option<crate::mav::SigningKey>,
     events: mpsc::Sender<LinkEvent>,
 ) -> Result<(LinkTx, Running), Failure> {
     #[cfg(feature = "sim")]
@@ -75,6 +75,8 @@ pub async fn start(
         let mut cfg = swarm_sitl::mission::config_from_mission(mission, mission.target_seed);
         cfg.speedup = speedup;
         cfg.faults = faults;
+        // The same key on both sides: the vehicles sign and verify as the controller does.
+        cfg.signing_key = signing.clone();
         // As a field operator would: if the controller vanishes, the copters return home.
         cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
         cfg.endpoints = swarm_sitl::config::Endpoints {

@@ -49,7 +49,7 @@ fn corpus() -> &'static [Vec<u8>] {
         assert!(frames.len() > 100, "the SITL sent {} frames", frames.len());
         // What a GCS sends, unsigned and signed.
         let mut plain = Encoder::new(255, 190, None);
-        let mut signed = Encoder::new(255, 190, Some(mav::signing_data(&KEY, 1)));
+        let mut signed = Encoder::new(255, 190, Some(&KEY));
         for msg in [
             mav::gcs_heartbeat(),
             mav::command_long(2, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, 0, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]),
@@ -191,7 +191,7 @@ fn mutated_frames_never_panic_and_every_frame_yielded_is_crc_valid() {
         }
         data.truncate(data.len() - cut % (data.len() / 4 + 1));
         // As one datagram, with and without signing enforced.
-        for signing in [None, Some(mav::signing_data(&KEY, 0))] {
+        for signing in [None, Some(&KEY)] {
             let enforce = signing.is_some();
             let mut dec = Decoder::new(signing);
             let mut out = Vec::new();
@@ -225,7 +225,7 @@ fn random_bytes_never_panic() {
     run("random bytes", 2000, (proptest::collection::vec(any::<u8>(), 0..2000), 1usize..64), |(data, piece)| {
         let mut out = Vec::new();
         Decoder::new(None).push(&data, false, &mut out);
-        let mut dec = Decoder::new(Some(mav::signing_data(&KEY, 0)));
+        let mut dec = Decoder::new(Some(&KEY));
         for p in data.chunks(piece) {
             dec.push(p, true, &mut out);
         }

@@ -388,6 +388,44 @@ mod sim {
         assert!(a2["left_swarm"].as_str().unwrap().contains("LOITER"), "{a2}");
     }
 
+    /// (system id, signed?) of every frame in a `.tlog` (8-byte timestamp, then the frame).
+    fn tlog_frames(bytes: &[u8]) -> Vec<(u8, bool)> {
+        let mut out = Vec::new();
+        let mut at = 0;
+        while at + 8 < bytes.len() {
+            let f = &bytes[at + 8..];
+            let (len, sysid, signed) = match f[0] {
+                0xFD if f.len() >= 10 => (10 + f[1] as usize + 2 + if f[2] & 1 != 0 { 13 } else { 0 }, f[5], f[2] & 1 != 0),
+                0xFE if f.len() >= 6 => (6 + f[1] as usize + 2, f[3], false),
+                other => panic!("not a frame at tlog offset {at}: {other:#x}"),
+            };
+            out.push((sysid, signed));
+            at += 8 + len;
+        }
+        out
+    }
+
+    #[test]
+    fn with_a_signing_key_the_sitl_and_the_controller_sign_everything_and_refuse_nothing() {
+        let dir = scratch("signed-key");
+        std::fs::create_dir_all(&dir).unwrap();
+        let key = dir.join("swarm.key");
+        std::fs::write(&key, "5a".repeat(32)).unwrap();
+        let (out, v, run) = sim_json(&["--signing-key", key.to_str().unwrap(), "--max-duration", "60"], "signed");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(v["decisions"].as_u64().unwrap() > 0, "nothing flew");
+        assert_eq!(v["rejected_signing"], 0, "{}", v["rejected_signing_by_reason"]);
+        for (role, phase) in phases(&v) {
+            if role.starts_with("agent") {
+                assert_eq!(phase, "landed", "{role}");
+            }
+        }
+        let frames = tlog_frames(&std::fs::read(run.join("traffic.tlog")).unwrap());
+        assert!(frames.len() > 100, "{} frames logged", frames.len());
+        let unsigned: Vec<_> = frames.iter().filter(|(_, signed)| !signed).collect();
+        assert!(unsigned.is_empty(), "{} of {} frames unsigned, e.g. from sysid {}", unsigned.len(), frames.len(), unsigned[0].0);
+    }
+
     #[test]
     fn a_missing_policy_stops_the_run_before_anything_flies() {
         let (out, _, run) = sim_json(&["--policy", "/nonexistent/bundle"], "no-policy");

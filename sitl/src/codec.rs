@@ -3,9 +3,11 @@
 //! This module is the only place that looks at raw MAVLink bytes. [`FrameReader`] scans a
 //! byte stream (a TCP connection, or one UDP datagram at a time) for MAVLink 1 and 2 frames,
 //! checks each frame's CRC with the dialect's CRC_EXTRA and decodes the payload; anything
-//! else (noise, wrong CRCs, truncated frames, unknown message ids, signed frames, values the
-//! dialect cannot represent) is skipped and counted, never an error and never a panic.
-//! [`encode`] writes MAVLink 2 frames.
+//! else (noise, wrong CRCs, truncated frames, unknown message ids, unknown incompatibility
+//! flags, values the dialect cannot represent) is skipped and counted, never an error and
+//! never a panic. A signed frame is decoded like any other and keeps its bytes
+//! ([`Frame::signed`]) for the signature check, which is the transports' ([`crate::link`],
+//! with the vehicle's key). [`encode`] writes MAVLink 2 frames; [`sign`] signs one.
 //!
 //! `COMMAND_LONG` and `COMMAND_INT` are decoded here by hand into [`Command`], and
 //! `COMMAND_ACK` is encoded by hand, because the generated `MavCmd` enum cannot hold a
@@ -68,6 +70,9 @@ pub struct Frame {
     pub component_id: u8,
     pub message_id: u32,
     pub payload: Payload,
+    /// The whole frame as it came, when it was signed (what the signature check needs);
+    /// `None` for an unsigned frame.
+    pub signed: Option<Box<[u8]>>,
 }
 
 impl Frame {
@@ -90,7 +95,7 @@ pub struct Discards {
     pub bad_crc: u64,
     /// Frames with a valid CRC whose payload the dialect refused (e.g. an invalid enum).
     pub undecodable: u64,
-    /// Signed frames (we do not hold keys) and frames with unknown incompatibility flags.
+    /// Frames with incompatibility flags other than "signed" (e.g. 32-bit system ids).
     pub unsupported: u64,
 }
 
@@ -224,9 +229,6 @@ fn parse_frame(buf: &[u8]) -> Scan {
     if crc != got {
         return Scan::Skip(Reject::Crc);
     }
-    if signed {
-        return Scan::Frame(Err(Reject::Unsupported), total);
-    }
     let version = if v2 { MavlinkVersion::V2 } else { MavlinkVersion::V1 };
     let body = &buf[header..header + len];
     let payload = match msgid {
@@ -242,7 +244,15 @@ fn parse_frame(buf: &[u8]) -> Scan {
         },
     };
     Scan::Frame(
-        Ok(Frame { version, sequence: seq, system_id: sys, component_id: comp, message_id: msgid, payload }),
+        Ok(Frame {
+            version,
+            sequence: seq,
+            system_id: sys,
+            component_id: comp,
+            message_id: msgid,
+            payload,
+            signed: signed.then(|| buf[..total].into()),
+        }),
         total,
     )
 }
@@ -301,6 +311,19 @@ fn decode_command_int(body: &[u8]) -> Command {
         target_component: p[31],
         params: [f32_at(&p, 0), f32_at(&p, 4), f32_at(&p, 8), f32_at(&p, 12), x as f32, y as f32, f32_at(&p, 24)],
         int_xy: Some((x, y, p[32])),
+    }
+}
+
+/// Signs the unsigned MAVLink 2 frame `frame` (as [`encode`] writes it) with `signer`.
+/// Returns false, leaving the frame as it is, for a frame that is not one.
+pub fn sign(frame: &mut Vec<u8>, signer: &mut mav_signing::Signer) -> bool {
+    if frame.len() < V2_HEADER + 2 || frame[0] != STX_V2 {
+        return false;
+    }
+    let msgid = u32::from_le_bytes([frame[7], frame[8], frame[9], 0]);
+    match extra_crc(msgid) {
+        Some(extra) => signer.sign(frame, extra),
+        None => false,
     }
 }
 

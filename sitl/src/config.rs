@@ -112,6 +112,10 @@ pub struct SitlConfig {
     /// port per network, like Skybrush), or every network to the same addresses (false: a
     /// controller that tells networks apart by the vehicles' source addresses).
     pub out_port_per_network: bool,
+    /// MAVLink 2 signing key every vehicle holds from boot, as an ArduPilot that was given
+    /// one by SETUP_SIGNING keeps it in storage: with it, vehicles sign what they send and
+    /// refuse unsigned, wrongly signed and replayed frames ([`crate::link`] says how).
+    pub signing_key: Option<mav_signing::Key>,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -194,6 +198,7 @@ impl SitlConfig {
             ekf_ready_s: DEFAULT_EKF_READY_S,
             physics_step_ms: 10,
             out_port_per_network: true,
+            signing_key: None,
         }
     }
 

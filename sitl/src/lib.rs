@@ -65,5 +65,6 @@ pub use fault::FaultConfig;
 pub use link::VehicleEndpoint;
 pub use sitl::{Sitl, SitlError, SitlHandle, StopHandle};
 pub use swarm_mission::{Geo, VehicleId};
+pub use mav_signing;
 pub use vehicle::{BatteryLevel, Failure, VehicleKind};
 pub use world::World;

@@ -9,8 +9,21 @@
 //! into datagrams of at most [`MAX_DATAGRAM`] bytes. All sockets are non-blocking;
 //! [`Transports::wait`] sleeps in `poll(2)` until one is readable or a deadline passes.
 //! Nothing here panics on network input, and a failing peer is dropped, never fatal.
+//!
+//! MAVLink 2 signing is done here too, per vehicle, as ArduPilot does it
+//! (`GCS_Signing.cpp`): a vehicle with a key (from [`crate::config::SitlConfig::signing_key`],
+//! or set at run time by SETUP_SIGNING) signs every frame it sends (link id
+//! [`SIGNING_LINK_ID`], timestamps from the wall clock, as ArduPilot's from GPS time) and
+//! accepts only frames correctly signed with that key and newer than the last of their
+//! stream ([`mav_signing`]), except unsigned RADIO_STATUS and RADIO, which a telemetry radio
+//! injects itself. Refusals are counted by reason ([`Transports::signing_refusals`]). An
+//! all-zero key in SETUP_SIGNING turns signing off. Unlike ArduPilot, no channel is exempt
+//! (ArduPilot trusts its USB port, channel 0, unsigned); a reboot forgets the streams, not
+//! the key.
 
-use crate::codec::FrameReader;
+use crate::codec::{self, Frame, FrameReader, Payload};
+use mav_signing::{Key, Rejection, Signer};
+use mavlink::dialects::ardupilotmega::MavMessage;
 use crate::config::Endpoints;
 use crate::world::World;
 use std::io::{ErrorKind, Read, Write};
@@ -26,6 +39,12 @@ const MAX_UDP_PEERS: usize = 8;
 const UDP_PEER_TIMEOUT_US: u64 = 30_000_000;
 /// Unsent bytes kept per TCP client before the oldest output is dropped.
 const MAX_TCP_BACKLOG: usize = 256 * 1024;
+/// The link id a signing vehicle puts in its signatures (ArduPilot: the channel number;
+/// 1 is a first telemetry port, SERIAL1).
+pub const SIGNING_LINK_ID: u8 = 1;
+/// Message ids a signing ArduPilot accepts unsigned: RADIO_STATUS and RADIO, which a
+/// telemetry radio inserts into the stream itself.
+const UNSIGNED_ACCEPTED: [u32; 2] = [109, 166];
 
 /// The addresses a vehicle actually serves.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -59,6 +78,65 @@ struct VehicleSockets {
     out: Vec<SocketAddr>,
     tcp: Option<TcpListener>,
     clients: Vec<TcpClient>,
+    signing: VehicleSigning,
+}
+
+/// One vehicle's signing: its key's state, and what it refused.
+#[derive(Default)]
+struct VehicleSigning {
+    /// `None` while the vehicle has no key.
+    signer: Option<Signer>,
+    /// Frames refused, by [`Rejection::index`].
+    refused: [u64; Rejection::ALL.len()],
+}
+
+impl VehicleSigning {
+    /// Whether a received frame gets to the vehicle, by the signing rules above. Takes a
+    /// SETUP_SIGNING addressed to the vehicle (`sysid`) into account, and returns `false`
+    /// for it (the message is the transports' business, not the flight code's).
+    fn admit(&mut self, frame: &Frame, sysid: u8) -> bool {
+        if let Some(signer) = &mut self.signer {
+            signer.observe_clock(mav_signing::timestamp_now());
+            let verdict = match &frame.signed {
+                Some(bytes) => signer.verify(bytes),
+                None if UNSIGNED_ACCEPTED.contains(&frame.message_id) => Ok(()),
+                None => Err(Rejection::Unsigned),
+            };
+            if let Err(why) = verdict {
+                self.refused[why.index()] += 1;
+                return false;
+            }
+        }
+        if let Payload::Message(MavMessage::SETUP_SIGNING(s)) = &frame.payload {
+            if s.target_system == sysid || s.target_system == 0 {
+                let key = Key(s.secret_key);
+                self.signer = if key.is_zero() && s.initial_timestamp == 0 {
+                    tracing::info!(sysid, "SETUP_SIGNING: signing off");
+                    None
+                } else {
+                    tracing::info!(sysid, "SETUP_SIGNING: signing on");
+                    Some(Signer::new(key, SIGNING_LINK_ID, s.initial_timestamp.max(mav_signing::timestamp_now())))
+                };
+            }
+            return false;
+        }
+        true
+    }
+
+    /// Signs every frame of `out` in place, when the vehicle has a key.
+    fn sign(&mut self, out: &mut crate::vehicle::Outbox, scratch: &mut Vec<u8>) {
+        let Some(signer) = &mut self.signer else { return };
+        signer.observe_clock(mav_signing::timestamp_now());
+        let mut signed = crate::vehicle::Outbox::default();
+        for f in out.frames() {
+            scratch.clear();
+            scratch.extend_from_slice(f);
+            codec::sign(scratch, signer);
+            signed.bytes.extend_from_slice(scratch);
+            signed.ends.push(signed.bytes.len());
+        }
+        *out = signed;
+    }
 }
 
 pub struct Transports {
@@ -77,7 +155,7 @@ fn bind_err(place: usize, what: &'static str, addr: SocketAddr) -> impl FnOnce(s
 
 impl Transports {
     /// Binds every vehicle's sockets.
-    pub fn bind(ep: &Endpoints, out_port_per_network: bool, world: &World) -> Result<Transports, LinkError> {
+    pub fn bind(ep: &Endpoints, out_port_per_network: bool, signing_key: Option<&Key>, world: &World) -> Result<Transports, LinkError> {
         let mut vehicles = Vec::with_capacity(world.len());
         let mut endpoints = Vec::with_capacity(world.len());
         for place in 0..world.len() {
@@ -124,7 +202,9 @@ impl Transports {
                 udp: udp.as_ref().and_then(|s| s.local_addr().ok()),
                 out: out.clone(),
             });
-            vehicles.push(VehicleSockets { udp, peers: Vec::new(), out, tcp, clients: Vec::new() });
+            let signer = signing_key.map(|k| Signer::new(k.clone(), SIGNING_LINK_ID, mav_signing::timestamp_now()));
+            let signing = VehicleSigning { signer, ..VehicleSigning::default() };
+            vehicles.push(VehicleSockets { udp, peers: Vec::new(), out, tcp, clients: Vec::new(), signing });
         }
         Ok(Transports {
             vehicles,
@@ -140,6 +220,22 @@ impl Transports {
         &self.endpoints
     }
 
+    /// Frames refused by signing on every vehicle, by reason ([`Rejection::ALL`] order).
+    pub fn signing_refusals(&self) -> [u64; Rejection::ALL.len()] {
+        let mut all = [0; Rejection::ALL.len()];
+        for v in &self.vehicles {
+            for (a, n) in all.iter_mut().zip(v.signing.refused) {
+                *a += n;
+            }
+        }
+        all
+    }
+
+    /// Whether the vehicle at `place` signs (has a key).
+    pub fn signs(&self, place: usize) -> bool {
+        self.vehicles.get(place).is_some_and(|v| v.signing.signer.is_some())
+    }
+
     /// The autopilot at `place` rebooted: its TCP clients are disconnected (they reconnect
     /// to the same listener, as to a restarted ArduPilot SITL) and its UDP peer table is
     /// forgotten (a GCS is learned again when it next writes; `--out` addresses stay).
@@ -150,6 +246,10 @@ impl Transports {
             }
             v.clients.clear();
             v.peers.clear();
+            // The key is in storage; the streams were in RAM.
+            if let Some(s) = &v.signing.signer {
+                v.signing.signer = Some(Signer::new(s.key().clone(), SIGNING_LINK_ID, s.timestamp()));
+            }
         }
     }
 
@@ -245,9 +345,12 @@ impl Transports {
             };
             self.scratch.push(&buf[..n]);
             let mut any = false;
+            let sysid = self.endpoints[place].id.sysid;
             self.scratch.finish_datagram(|frame| {
-                any = true;
-                world.deliver(place, frame);
+                if v.signing.admit(&frame, sysid) {
+                    any = true;
+                    world.deliver(place, frame);
+                }
             });
             if any {
                 match v.peers.iter_mut().find(|(a, _)| *a == from) {
@@ -286,7 +389,9 @@ impl Transports {
 
     /// Returns false when the client is gone.
     fn receive_tcp(&mut self, place: usize, k: usize, world: &mut World) -> bool {
-        let Some(c) = self.vehicles[place].clients.get_mut(k) else { return true };
+        let sysid = self.endpoints[place].id.sysid;
+        let v = &mut self.vehicles[place];
+        let Some(c) = v.clients.get_mut(k) else { return true };
         let mut buf = [0u8; 4096];
         for _ in 0..64 {
             match c.stream.read(&mut buf) {
@@ -294,7 +399,9 @@ impl Transports {
                 Ok(n) => {
                     c.reader.push(&buf[..n]);
                     while let Some(frame) = c.reader.next_frame() {
-                        world.deliver(place, frame);
+                        if v.signing.admit(&frame, sysid) {
+                            world.deliver(place, frame);
+                        }
                     }
                 }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => return true,
@@ -309,9 +416,11 @@ impl Transports {
     pub fn send(&mut self, world: &mut World) {
         let now = world.now_us();
         let places: Vec<usize> = world.places_with_output().collect();
+        let mut scratch = Vec::with_capacity(codec::MAX_FRAME);
         for place in places {
             let out = world.take_output(place);
             let v = &mut self.vehicles[place];
+            v.signing.sign(out, &mut scratch);
             v.peers.retain(|(_, seen)| now.saturating_sub(*seen) < UDP_PEER_TIMEOUT_US);
             if let Some(sock) = &v.udp {
                 if !v.peers.is_empty() || !v.out.is_empty() {

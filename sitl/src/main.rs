@@ -124,6 +124,10 @@ struct RunArgs {
     /// Stop after this many wall-clock seconds.
     #[arg(long)]
     duration: Option<f64>,
+    /// MAVLink 2 signing key file (32 raw bytes or 64 hex digits), as swarmctl's: every
+    /// vehicle signs what it sends and refuses unsigned or wrongly signed frames.
+    #[arg(long, value_name = "FILE")]
+    signing_key: Option<std::path::PathBuf>,
 }
 
 fn parse_geo(s: &str) -> Result<Geo, String> {
@@ -178,6 +182,11 @@ fn build_config(a: &RunArgs) -> Result<SitlConfig> {
         let (name, value) = p.split_once('=').with_context(|| format!("--param {p}: expected NAME=VALUE"))?;
         let value: f32 = value.trim().parse().with_context(|| format!("--param {p}: `{value}` is not a number"))?;
         cfg.params.push((name.trim().to_string(), value));
+    }
+    if let Some(path) = &a.signing_key {
+        let bytes = std::fs::read(path).with_context(|| format!("--signing-key {}", path.display()))?;
+        let key = swarm_sitl::mav_signing::Key::from_file_bytes(&bytes).map_err(|e| anyhow::anyhow!("--signing-key {}: {e}", path.display()))?;
+        cfg.signing_key = Some(key);
     }
     if let Some(path) = &a.faults {
         cfg.faults = swarm_sitl::FaultConfig::load(path)?;

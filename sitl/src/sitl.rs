@@ -83,7 +83,7 @@ impl SitlHandle {
 impl Sitl {
     pub fn bind(config: SitlConfig) -> Result<Sitl, SitlError> {
         let world = World::new(&config)?;
-        let transports = Transports::bind(&config.endpoints, config.out_port_per_network, &world)?;
+        let transports = Transports::bind(&config.endpoints, config.out_port_per_network, config.signing_key.as_ref(), &world)?;
         Ok(Sitl { world, transports, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
     }
 
@@ -98,6 +98,17 @@ impl Sitl {
 
     pub fn world_mut(&mut self) -> &mut World {
         &mut self.world
+    }
+
+    /// Frames the vehicles refused by signing, by reason (`mav_signing::Rejection::ALL`
+    /// order).
+    pub fn signing_refusals(&self) -> [u64; mav_signing::Rejection::ALL.len()] {
+        self.transports.signing_refusals()
+    }
+
+    /// Whether the vehicle at `place` signs what it sends.
+    pub fn signs(&self, place: usize) -> bool {
+        self.transports.signs(place)
     }
 
     /// Stepped mode: reads queued input, advances the world by `dt`, sends the output.

@@ -73,21 +73,35 @@ fn corpus() -> &'static [Vec<u8>] {
         let mut b = Vec::new();
         codec::encode_ack(&mut b, Sender { system_id: 1, component_id: 1 }, 9, &codec::Ack { command: 400, result: 0, target_system: 255, target_component: 190 });
         frames.push(b);
+        // Signed copies of a few (signed frames are decoded; the key check is the link's).
+        let mut signer = swarm_sitl::mav_signing::Signer::new(swarm_sitl::mav_signing::Key([9; 32]), 1, 1);
+        let signed: Vec<Vec<u8>> = frames
+            .iter()
+            .filter(|f| f[0] == 0xFD)
+            .take(8)
+            .map(|f| {
+                let mut f = f.clone();
+                assert!(codec::sign(&mut f, &mut signer));
+                f
+            })
+            .collect();
+        frames.extend(signed);
         frames
     })
 }
 
-/// The length of the unsigned, CRC-valid frame (of a message id the dialect knows) that
-/// starts at `at`, if one does: an independent oracle for what the reader may yield.
+/// The length of the CRC-valid frame (of a message id the dialect knows, unsigned or
+/// signed) that starts at `at`, if one does: an independent oracle for what the reader may
+/// yield.
 fn valid_at(data: &[u8], at: usize) -> Option<usize> {
     let b = &data[at..];
-    let (header, msgid) = match *b.first()? {
-        0xFE if b.len() >= 6 => (6, b[5] as u32),
-        0xFD if b.len() >= 10 && b[2] == 0 => (10, u32::from_le_bytes([b[7], b[8], b[9], 0])),
+    let (header, msgid, signature) = match *b.first()? {
+        0xFE if b.len() >= 6 => (6, b[5] as u32, 0),
+        0xFD if b.len() >= 10 && b[2] <= 1 => (10, u32::from_le_bytes([b[7], b[8], b[9], 0]), 13 * b[2] as usize),
         _ => return None,
     };
     let len = b[1] as usize;
-    let total = header + len + 2;
+    let total = header + len + 2 + signature;
     if b.len() < total || MavMessage::default_message_from_id(msgid).is_none() {
         return None;
     }

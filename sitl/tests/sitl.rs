@@ -984,6 +984,136 @@ mod loopback {
     }
 }
 
+mod signing {
+    //! MAVLink 2 signing as a signing ArduPilot does it, over loopback UDP in stepped mode.
+    use super::gcs::*;
+    use mavlink::dialects::ardupilotmega::*;
+    use std::net::UdpSocket;
+    use swarm_sitl::mav_signing::{self, Key, Rejection, Signer};
+    use std::time::{Duration, Instant};
+    use swarm_sitl::codec::{self, Frame, FrameReader};
+    use swarm_sitl::{Endpoints, Sitl, SitlConfig, CMAC};
+
+    const KEY: Key = Key([0x42; 32]);
+
+    fn sitl(key: Option<Key>) -> (Sitl, UdpSocket, std::net::SocketAddr) {
+        let mut cfg = SitlConfig::swarm(1, false, CMAC, 0);
+        cfg.endpoints = Endpoints::loopback_any();
+        cfg.signing_key = key;
+        let sitl = Sitl::bind(cfg).unwrap();
+        let addr = sitl.endpoints()[0].udp.unwrap();
+        let gcs = UdpSocket::bind("127.0.0.1:0").unwrap();
+        gcs.set_read_timeout(Some(Duration::from_millis(10))).unwrap();
+        (sitl, gcs, addr)
+    }
+
+    fn signed(signer: &mut Signer, mut frame: Vec<u8>) -> Vec<u8> {
+        assert!(codec::sign(&mut frame, signer));
+        frame
+    }
+
+    /// Steps the SITL `steps` times by 50 ms, returning every frame the GCS socket got.
+    fn step_and_read(sitl: &mut Sitl, gcs: &UdpSocket, steps: usize) -> Vec<Frame> {
+        let mut reader = FrameReader::new();
+        let mut buf = [0u8; 2048];
+        let mut seen = Vec::new();
+        for _ in 0..steps {
+            sitl.step(Duration::from_millis(50));
+            while let Ok((n, _)) = gcs.recv_from(&mut buf) {
+                reader.push(&buf[..n]);
+                reader.finish_datagram(|f| seen.push(f));
+            }
+        }
+        seen
+    }
+
+    /// Steps until a COMMAND_ACK arrives (10 s wall-clock limit).
+    fn until_ack(sitl: &mut Sitl, gcs: &UdpSocket) -> Vec<Frame> {
+        let deadline = Instant::now() + Duration::from_secs(10);
+        let mut seen = Vec::new();
+        while Instant::now() < deadline {
+            seen.extend(step_and_read(sitl, gcs, 1));
+            if !acks(&seen).is_empty() {
+                return seen;
+            }
+        }
+        panic!("no COMMAND_ACK within 10 s; saw {} frames", seen.len());
+    }
+
+    fn refused(sitl: &Sitl, why: Rejection) -> u64 {
+        sitl.signing_refusals()[why.index()]
+    }
+
+    #[test]
+    fn a_signing_vehicle_answers_only_frames_signed_with_its_key_and_only_once() {
+        let (mut sitl, gcs, addr) = sitl(Some(KEY));
+        let mut ours = Signer::new(KEY, 0, mav_signing::timestamp_now());
+        let mut theirs = Signer::new(Key([0x43; 32]), 0, mav_signing::timestamp_now());
+        // Unknown command 31999: answered MAV_RESULT_UNSUPPORTED (3) when accepted at all.
+        gcs.send_to(&command_long_bytes(1, 31_999, [0.0; 7]), addr).unwrap();
+        gcs.send_to(&signed(&mut theirs, command_long_bytes(1, 31_999, [0.0; 7])), addr).unwrap();
+        let seen = step_and_read(&mut sitl, &gcs, 10);
+        assert!(acks(&seen).is_empty(), "an unsigned or wrongly signed command was answered");
+        assert_eq!((refused(&sitl, Rejection::Unsigned), refused(&sitl, Rejection::BadSignature)), (1, 1));
+
+        let good = signed(&mut ours, command_long_bytes(1, 31_999, [0.0; 7]));
+        gcs.send_to(&good, addr).unwrap();
+        let seen = until_ack(&mut sitl, &gcs);
+        assert_eq!(acks(&seen), vec![(31_999, 3)]);
+        // Everything the vehicle sends is signed with the key, and verifies in order.
+        let mut check = Signer::new(KEY, 0, mav_signing::timestamp_now());
+        assert!(!seen.is_empty());
+        for f in &seen {
+            let bytes = f.signed.as_ref().expect("an unsigned frame from a signing vehicle");
+            assert_eq!(check.verify(bytes), Ok(()), "message {}", f.message_id);
+        }
+
+        gcs.send_to(&good, addr).unwrap();
+        let seen = step_and_read(&mut sitl, &gcs, 10);
+        assert!(acks(&seen).is_empty(), "a replayed command was answered");
+        assert_eq!(refused(&sitl, Rejection::Replayed), 1);
+    }
+
+    #[test]
+    fn unsigned_radio_status_is_accepted_as_ardupilot_accepts_it() {
+        let (mut sitl, gcs, addr) = sitl(Some(KEY));
+        let radio = MavMessage::RADIO_STATUS(RADIO_STATUS_DATA { rssi: 200, remrssi: 190, txbuf: 90, ..Default::default() });
+        gcs.send_to(&bytes(&radio), addr).unwrap();
+        step_and_read(&mut sitl, &gcs, 4);
+        assert_eq!(sitl.signing_refusals().iter().sum::<u64>(), 0);
+    }
+
+    #[test]
+    fn setup_signing_turns_signing_on_and_an_all_zero_key_turns_it_off() {
+        let (mut sitl, gcs, addr) = sitl(None);
+        assert!(!sitl.signs(0));
+        let setup = |key: [u8; 32], ts: u64| {
+            bytes(&MavMessage::SETUP_SIGNING(SETUP_SIGNING_DATA { initial_timestamp: ts, target_system: 1, target_component: 1, secret_key: key }))
+        };
+        gcs.send_to(&setup(KEY.0, mav_signing::timestamp_now()), addr).unwrap();
+        step_and_read(&mut sitl, &gcs, 2);
+        assert!(sitl.signs(0), "SETUP_SIGNING did not turn signing on");
+        gcs.send_to(&command_long_bytes(1, 31_999, [0.0; 7]), addr).unwrap();
+        assert!(acks(&step_and_read(&mut sitl, &gcs, 6)).is_empty());
+        assert_eq!(refused(&sitl, Rejection::Unsigned), 1);
+
+        let mut ours = Signer::new(KEY, 0, mav_signing::timestamp_now());
+        gcs.send_to(&signed(&mut ours, command_long_bytes(1, 31_999, [0.0; 7])), addr).unwrap();
+        let seen = until_ack(&mut sitl, &gcs);
+        assert!(seen.iter().all(|f| f.signed.is_some()));
+
+        // Turning it off needs a signed SETUP_SIGNING now.
+        gcs.send_to(&setup([0; 32], 0), addr).unwrap();
+        step_and_read(&mut sitl, &gcs, 2);
+        assert!(sitl.signs(0), "an unsigned SETUP_SIGNING turned signing off");
+        gcs.send_to(&signed(&mut ours, setup([0; 32], 0)), addr).unwrap();
+        step_and_read(&mut sitl, &gcs, 2);
+        assert!(!sitl.signs(0));
+        gcs.send_to(&command_long_bytes(1, 31_999, [0.0; 7]), addr).unwrap();
+        assert_eq!(acks(&until_ack(&mut sitl, &gcs)), vec![(31_999, 3)]);
+    }
+}
+
 mod mission {
     use std::path::Path;
     use swarm_sitl::{VehicleId, VehicleKind};

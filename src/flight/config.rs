@@ -8,7 +8,6 @@ use crate::link::LinkTx;
 use crate::tlog::Tlog;
 use bridging::Policy;
 use std::io::Write;
-use std::sync::Arc;
 use std::time::Duration;
 use swarm_mission::Mission;
 
@@ -88,7 +87,7 @@ pub struct FlightConfig {
     pub max_duration: Option<Duration>,
     pub allow_missing: bool,
     pub timing: Timing,
-    pub signing: Option<Arc<mavlink::SigningData>>,
+    pub signing: Option<crate::mav::SigningKey>,
     pub tlog: Tlog,
     /// Where decisions are logged, one JSON object per line.
     pub decisions: Option<Box<dyn Write + Send>>,

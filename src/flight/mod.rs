@@ -43,7 +43,8 @@ use bridging::Policy;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::Message;
 use record::{AgentLine, Counters, DecisionLine};
-use std::collections::HashMap;
+use mav_signing::Rejection;
+use std::collections::{BTreeMap, HashMap};
 use std::future::Future;
 use std::io::Write;
 use std::sync::atomic::Ordering::Relaxed;
@@ -318,8 +319,35 @@ impl Hub {
         self.vehicles
             .iter()
             .filter(|v| v.phase != Phase::Ready)
-            .map(|v| format!("{} ({})", v.id, cx.not_ready(v).unwrap_or_else(|| "not ready".into())))
+            .map(|v| {
+                let mut why = cx.not_ready(v).unwrap_or_else(|| "not ready".into());
+                let refused = self.cfg.links.get(v.link).map_or(0, |l| l.stats.rejected_signing_by_sysid[v.id.sysid as usize].load(Relaxed));
+                if v.tel.heard.is_none() && refused > 0 {
+                    why = format!("never heard: {refused} frames claiming it refused by signing ({})", self.signing_reasons(v.link));
+                }
+                format!("{} ({why})", v.id)
+            })
             .collect()
+    }
+
+    /// The signing refusals of link `link`, as "N unsigned, M bad_signature" (wrong key?).
+    fn signing_reasons(&self, link: usize) -> String {
+        let Some(l) = self.cfg.links.get(link) else { return String::new() };
+        let parts: Vec<String> = Rejection::ALL
+            .iter()
+            .filter_map(|r| {
+                let n = l.stats.rejected_signing[r.index()].load(Relaxed);
+                (n > 0).then(|| format!("{n} {}", r.name()))
+            })
+            .collect();
+        let hint = if l.stats.rejected_signing[Rejection::BadSignature.index()].load(Relaxed) > 0 {
+            ": a bad signature means another key"
+        } else if l.stats.rejected_signing[Rejection::Unsigned.index()].load(Relaxed) > 0 {
+            ": is signing set up on the vehicle?"
+        } else {
+            ""
+        };
+        format!("on {}: {}{hint}", l.name, parts.join(", "))
     }
 
     /// Agents whose GCS failsafe would not see this controller (first), and agents that did
@@ -427,7 +455,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
     let fallback = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
     let mut policy = WithFallback::new(primary, fallback);
     policy.reset(mission.target_seed);
-    let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.clone());
+    let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.as_ref());
     let mut report = FlightReport {
         mission: mission.name.clone(),
         policy: policy.primary.name(),
@@ -444,7 +472,8 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         unconfirmed_landings: Vec::new(),
         vehicles: Vec::new(),
         links: Vec::new(),
-        rejected_unsigned: 0,
+        rejected_signing: 0,
+        rejected_signing_by_reason: BTreeMap::new(),
         frames_logged: 0,
         trajectory: Vec::new(),
     };
@@ -652,12 +681,17 @@ fn finish(mut hub: Hub, policy: WithFallback, mut report: FlightReport) -> Fligh
         .map(|l| LinkReport {
             name: l.name.clone(),
             dropped_outbound: l.stats.dropped_outbound.load(Relaxed),
-            rejected_unsigned: l.stats.rejected_unsigned.load(Relaxed),
+            rejected_signing: Rejection::ALL.iter().map(|r| (r.name().to_string(), l.stats.rejected_signing[r.index()].load(Relaxed))).collect(),
             rejected_spoofed: l.stats.rejected_spoofed.load(Relaxed),
             reconnects: l.stats.reconnects.load(Relaxed),
         })
         .collect();
-    report.rejected_unsigned = report.links.iter().map(|l| l.rejected_unsigned).sum();
+    for l in &report.links {
+        for (why, n) in &l.rejected_signing {
+            *report.rejected_signing_by_reason.entry(why.clone()).or_insert(0) += n;
+        }
+    }
+    report.rejected_signing = report.rejected_signing_by_reason.values().sum();
     hub.cfg.tlog.flush();
     report.frames_logged = hub.cfg.tlog.frames;
     if let Some(w) = hub.cfg.decisions.as_mut() {

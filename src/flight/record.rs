@@ -5,7 +5,7 @@
 use super::vehicle::{Phase, Release, StatusText, Vehicle};
 use bridging::Point;
 use serde::Serialize;
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 
 /// What a flight did, for the JSON report and the summary.
 #[derive(Debug, Clone, Serialize)]
@@ -30,7 +30,11 @@ pub struct FlightReport {
     pub unconfirmed_landings: Vec<String>,
     pub vehicles: Vec<VehicleReport>,
     pub links: Vec<LinkReport>,
-    pub rejected_unsigned: u64,
+    /// Frames refused by signing on every link, all reasons together.
+    pub rejected_signing: u64,
+    /// The same, by reason: `unsigned`, `bad_signature` (another key or a damaged frame),
+    /// `replayed`, `too_old`, `too_many_streams`.
+    pub rejected_signing_by_reason: BTreeMap<String, u64>,
     pub frames_logged: u64,
     /// Agents' and targets' map positions per decision, for the trajectory figure.
     #[serde(skip)]
@@ -66,7 +70,9 @@ pub struct LinkReport {
     pub name: String,
     /// Outbound frames dropped because the link's queue was full or it was down.
     pub dropped_outbound: u64,
-    pub rejected_unsigned: u64,
+    /// Frames refused by signing, by reason (the names of
+    /// [`FlightReport::rejected_signing_by_reason`]).
+    pub rejected_signing: BTreeMap<String, u64>,
     /// Frames refused because they claimed a vehicle that speaks from another address.
     pub rejected_spoofed: u64,
     pub reconnects: u64,

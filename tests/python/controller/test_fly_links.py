@@ -120,7 +120,7 @@ def test_with_a_signing_key_every_frame_is_signed_and_a_signed_swarm_flies(swarm
     try:
         run, rc, report = fly(swarmctl_bin, tmp_path, agents, targets, "--signing-key", str(key_file), episode_steps=4)
         assert rc == 0, run.stderr
-        assert report["rejected_unsigned"] == 0
+        assert report["rejected_signing"] == 0
         for v in agents + targets:
             got = v.received()
             # pymavlink checked every signature with the key: nothing unsigned or badly signed came.
@@ -139,8 +139,11 @@ def test_with_a_signing_key_an_unsigned_vehicle_is_never_heard(swarmctl_bin, tmp
     try:
         run, rc, report = fly(swarmctl_bin, tmp_path, agents, targets, "--signing-key", str(key_file), "--preflight-timeout", "2")
         assert rc == 4, run.stderr
-        assert "sysid 3 (never heard)" in run.stderr, run.stderr
-        assert report["rejected_unsigned"] > 0
+        # Heard, and refused: the message says so, and why.
+        assert "sysid 3 (never heard: " in run.stderr and "refused by signing" in run.stderr, run.stderr
+        assert "unsigned: is signing set up on the vehicle?" in run.stderr, run.stderr
+        assert report["rejected_signing"] > 0
+        assert report["rejected_signing_by_reason"]["unsigned"] == report["rejected_signing"]
         assert not agents[2].commands(mavlink.MAV_CMD_DO_SET_MODE)
     finally:
         for v in agents + targets:

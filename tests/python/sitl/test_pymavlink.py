@@ -215,3 +215,29 @@ def test_a_mission_file_places_its_sim_vehicles_with_their_sysids(sitl_factory):
     assert [v["kind"] for v in s.vehicles] == ["copter"] * 3 + ["target"] * 2
     m = s.connect(3)
     assert wait(m, "HEARTBEAT", lambda h: h.get_srcSystem() == 101).type == mav.MAV_TYPE_GROUND_ROVER
+
+
+def test_with_a_signing_key_the_vehicle_signs_and_obeys_only_signed_commands(sitl_factory, tmp_path):
+    # pymavlink is the reference implementation of MAVLink 2 signing here: it checks every
+    # signature the SITL makes, and the SITL must accept pymavlink's.
+    key = bytes(range(32))
+    key_file = tmp_path / "swarm.key"
+    key_file.write_text(key.hex())
+    s = sitl_factory("--vehicles", "1", "--gps-lock", "0", "--ekf-ready", "0", "--speedup", "5", "--signing-key", str(key_file))
+
+    plain = s.connect(0)
+    plain.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_SERVO, 0, 1, 1500, 0, 0, 0, 0, 0)
+    assert plain.recv_match(type="COMMAND_ACK", blocking=True, timeout=3) is None, "an unsigned command was answered"
+    plain.close()
+
+    signed = s.connect(0)
+    signed.setup_signing(key, sign_outgoing=True)
+    assert command(signed, mav.MAV_CMD_DO_SET_SERVO, 1, 1500) == mav.MAV_RESULT_UNSUPPORTED
+    hb = wait(signed, "HEARTBEAT")
+    assert hb._signed, "the vehicle's heartbeat is not signed"
+    assert signed.mav.signing.badsig_count == 0 and signed.mav.signing.unsigned_count == 0
+
+    wrong = s.connect(0)
+    wrong.setup_signing(bytes(32 * [7]), sign_outgoing=True, allow_unsigned_callback=lambda mav, msgid: True)
+    wrong.mav.command_long_send(1, 1, mav.MAV_CMD_DO_SET_SERVO, 0, 1, 1500, 0, 0, 0, 0, 0)
+    assert wrong.recv_match(type="COMMAND_ACK", blocking=True, timeout=3) is None, "a command signed with another key was answered"
