@@ -404,6 +404,23 @@ mod tests {
     }
 
     #[test]
+    fn refusals_kept_for_the_link_are_bounded_while_the_counts_go_on() {
+        let key = SigningKey([7u8; 32]);
+        let mut dec = Decoder::new(Some(&key));
+        let frame = Encoder::new(9, 1, None).encode(&gcs_heartbeat());
+        let mut data = Vec::new();
+        for _ in 0..MAX_REFUSED_KEPT + 50 {
+            data.extend_from_slice(&frame);
+        }
+        let mut out = Vec::new();
+        dec.push(&data, false, &mut out);
+        assert!(out.is_empty());
+        assert_eq!(dec.rejected_total(), (MAX_REFUSED_KEPT + 50) as u64);
+        assert_eq!(dec.take_refused().len(), MAX_REFUSED_KEPT);
+        assert_eq!(dec.take_refused().len(), 0);
+    }
+
+    #[test]
     fn signed_frames_are_what_the_mavlink_crate_verifies() {
         // The crate's own verifier is the reference for the signature's bytes.
         let key = SigningKey([3u8; 32]);
