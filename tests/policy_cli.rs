@@ -26,6 +26,29 @@ fn policy_dgn_is_the_shipped_bundle_from_any_working_directory() {
 }
 
 #[test]
+fn a_model_that_makes_tract_panic_is_refused_with_exit_3_and_no_panic_report() {
+    // tests/fuzz_bundle.rs found it: a Transpose `perm` naming axis 101 panics tract's
+    // shape inference. The bundle is refused like any damaged one.
+    let dir = std::env::temp_dir().join(format!("swarmctl-perm-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/dgn");
+    for f in ["manifest.json", "encoder.onnx", "agent.onnx"] {
+        std::fs::copy(shipped.join(f), dir.join(f)).unwrap();
+    }
+    let mut model = std::fs::read(dir.join("agent.onnx")).unwrap();
+    let at = model.windows(5).position(|w| w == b"perm@").expect("a Transpose with a perm") + 5;
+    model[at + 2] = 101;
+    std::fs::write(dir.join("agent.onnx"), &model).unwrap();
+    let out = swarmctl(&["eval", "--episodes", "1", "--policy", dir.to_str().unwrap()]);
+    let _ = std::fs::remove_dir_all(&dir);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(3), "{err}");
+    assert!(err.contains("agent.onnx") && err.contains("damaged"), "{err}");
+    assert!(!err.contains("panicked"), "a panic report reached the user: {err}");
+}
+
+#[test]
 fn a_missing_shipped_bundle_is_a_clear_exit_3() {
     let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
         .args(["eval", "--episodes", "1", "--policy", "dgn"])

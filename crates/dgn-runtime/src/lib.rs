@@ -22,6 +22,7 @@
 //! ```
 
 pub mod bundle;
+mod guard;
 
 pub use bundle::{BundleError, Manifest};
 
@@ -40,8 +41,10 @@ impl Plan {
     fn new(plan: Arc<TypedRunnableModel>) -> TractResult<Plan> {
         Ok(Plan { state: std::cell::RefCell::new(plan.spawn()?) })
     }
+    /// One run; a panic inside tract (a model that loaded but is not sound) is an error, so
+    /// the agent falls back instead of the controller crashing.
     fn run(&self, inputs: TVec<TValue>) -> TractResult<TVec<TValue>> {
-        self.state.borrow_mut().run(inputs)
+        guard::contain(|| self.state.borrow_mut().run(inputs)).unwrap_or_else(|panic| Err(TractError::msg(format!("tract failed running the model ({panic})"))))
     }
 }
 
@@ -81,8 +84,16 @@ impl std::fmt::Debug for DgnPolicy {
 fn load_model(dir: &Path, spec: &bundle::ModelSpec, what: &'static str) -> Result<Plan, BundleError> {
     let path = dir.join(&spec.file);
     let bytes = bundle::read_bounded(&path, what, bundle::MAX_MODEL_BYTES)?;
+    // tract may panic on a damaged file (see `guard`): that is a bad model, not a crash.
+    guard::contain(|| build_plan(&path, &bytes, spec)).unwrap_or_else(|panic| {
+        Err(BundleError::Model { path: path.clone(), message: format!("the model is damaged: tract failed reading it ({panic})") })
+    })
+}
+
+fn build_plan(path: &Path, bytes: &[u8], spec: &bundle::ModelSpec) -> Result<Plan, BundleError> {
+    let path = path.to_path_buf();
     let err = |e: TractError| BundleError::Model { path: path.clone(), message: format!("{e:#}") };
-    let mut model = tract_onnx::onnx().model_for_read(&mut bytes.as_slice()).map_err(err)?;
+    let mut model = tract_onnx::onnx().model_for_read(&mut &bytes[..]).map_err(err)?;
     // The ONNX file's own declared inputs and outputs must be the manifest's, in order.
     let names = |outlets: &[OutletId], model: &InferenceModel| -> Vec<String> {
         outlets.iter().map(|o| model.node(o.node).name.clone()).collect()

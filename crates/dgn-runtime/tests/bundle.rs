@@ -376,6 +376,23 @@ fn a_directory_as_model_file_is_not_missing_either() {
 }
 
 #[test]
+fn a_transpose_naming_an_axis_out_of_range_is_a_model_error_not_a_panic() {
+    // Found by tests/fuzz_bundle.rs (one byte of agent.onnx flipped): tract's shape inference
+    // indexed out of bounds on a Transpose whose `perm` names axis 101 of a 4-axis tensor.
+    let s = Scratch::copy("perm");
+    let path = s.0.join("agent.onnx");
+    let mut bytes = std::fs::read(&path).unwrap();
+    // An ONNX attribute `perm` (ints, protobuf field 8: tag 0x40 per value) of four axes.
+    let at = bytes.windows(5).position(|w| w == b"perm@").expect("a Transpose with a perm attribute") + 5;
+    assert_eq!(bytes[at + 1], 0x40, "perm is a list of ints");
+    bytes[at + 2] = 101;
+    std::fs::write(&path, &bytes).unwrap();
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(matches!(e, BundleError::Model { .. }), "{e}");
+    assert!(e.to_string().contains("agent.onnx") && e.to_string().contains("damaged"), "{e}");
+}
+
+#[test]
 fn corrupt_onnx_file_is_a_model_error() {
     let s = Scratch::copy("corrupt");
     std::fs::write(s.0.join("encoder.onnx"), b"not a model").unwrap();
