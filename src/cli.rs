@@ -36,6 +36,43 @@ pub enum Command {
     Fly(FlyArgs),
     /// Fly a mission against the bundled SITL, in-process over loopback MAVLink.
     Sim(SimArgs),
+    /// Play a recorded run directory in the live view (--serve), or draw its figure again (--svg).
+    Replay(ReplayArgs),
+    /// Stream a synthetic swarm of any size to the live view (its benchmark and large-swarm demo).
+    ViewDemo(ViewDemoArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct ReplayArgs {
+    /// A run directory (runs/MISSION-...) with report.json, decisions.jsonl and traffic.tlog.
+    pub run_dir: PathBuf,
+    /// Serve the replay in the live view at ADDR (HOST:PORT; port 0 picks a free one).
+    #[arg(long, value_name = "ADDR")]
+    pub serve: Option<String>,
+    /// Mission seconds played per second (default: as the run was flown, its speedup).
+    #[arg(long, value_name = "X")]
+    pub speed: Option<f64>,
+    /// Draw the run's trajectory.svg again from its record.
+    #[arg(long)]
+    pub svg: bool,
+    /// The mission the run flew: needed for runs whose report does not record the map.
+    #[arg(long, value_name = "FILE")]
+    pub mission: Option<PathBuf>,
+}
+
+#[derive(Args, Debug)]
+pub struct ViewDemoArgs {
+    /// Vehicles in the synthetic swarm, two of them targets.
+    #[arg(long, default_value_t = 1000)]
+    pub vehicles: usize,
+    /// Serve the live view at ADDR (HOST:PORT; port 0 picks a free one).
+    #[arg(long, value_name = "ADDR")]
+    pub serve: String,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Stop after this many seconds (default: at Ctrl-C).
+    #[arg(long, value_name = "SECS")]
+    pub seconds: Option<f64>,
 }
 
 /// The default mission of `swarmctl sim`.
@@ -79,6 +116,14 @@ pub struct FlightArgs {
     /// validated on (refused with exit 3 otherwise).
     #[arg(long)]
     pub allow_untrained_size: bool,
+    /// Serve a live view of the flight to a browser at ADDR (HOST:PORT, e.g. 127.0.0.1:8080;
+    /// port 0 picks a free one): read-only, every asset in the binary.
+    #[arg(long, value_name = "ADDR")]
+    pub serve: Option<String>,
+    /// Add one action to the live view: End mission (every vehicle gets its end action, as
+    /// with Ctrl-C), behind a two-step confirmation.
+    #[arg(long, requires = "serve")]
+    pub serve_control: bool,
 }
 
 #[derive(Args, Debug)]
@@ -127,6 +172,7 @@ fn run_options(mission: PathBuf, f: FlightArgs) -> Result<crate::run::RunOptions
         signing_key: f.signing_key,
         preflight_timeout: secs(f.preflight_timeout, "preflight-timeout")?,
         forwards: f.forwards.iter().map(|a| crate::run::parse_forward(a)).collect::<Result<_, _>>()?,
+        serve: f.serve.map(|addr| crate::view::ServeOptions { addr, control: f.serve_control }),
     })
 }
 
@@ -204,10 +250,32 @@ pub fn run(cli: Cli) -> u8 {
         Command::Eval(a) => a.allow_untrained_size,
         Command::Fly(a) => a.flight.allow_untrained_size,
         Command::Sim(a) => a.flight.allow_untrained_size,
-        Command::Mission(_) => false,
+        Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
     });
     match cli.command {
         Command::Eval(args) => eval_cmd(args),
+        Command::Replay(a) => {
+            if let Some(x) = a.speed.filter(|x| !(x.is_finite() && *x > 0.0 && *x <= 10_000.0)) {
+                eprintln!("swarmctl replay: --speed {x}: expected a number in (0, 10000]");
+                return EXIT_INVALID;
+            }
+            if a.serve.is_none() && !a.svg {
+                eprintln!("swarmctl replay: nothing to do: give --serve ADDR (play it in the live view), --svg (draw its figure again), or both");
+                return EXIT_INVALID;
+            }
+            crate::exit::report(crate::view::replay_command(crate::view::ReplayOptions { run_dir: a.run_dir, serve: a.serve, speed: a.speed, svg: a.svg, mission: a.mission }))
+        }
+        Command::ViewDemo(a) => {
+            if !(3..=100_000).contains(&a.vehicles) {
+                eprintln!("swarmctl view-demo: --vehicles {}: expected 3..=100000", a.vehicles);
+                return EXIT_INVALID;
+            }
+            if let Some(s) = a.seconds.filter(|s| !(s.is_finite() && *s > 0.0 && *s < 1e7)) {
+                eprintln!("swarmctl view-demo: --seconds {s}: expected a positive number of seconds");
+                return EXIT_INVALID;
+            }
+            crate::exit::report(crate::view::demo_command(a.vehicles, a.seed, &a.serve, a.seconds.map(std::time::Duration::from_secs_f64)))
+        }
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
         Command::Fly(a) => match run_options(a.mission, a.flight) {
             Ok(o) => crate::exit::report(crate::run::run(o, None)),

@@ -13,6 +13,7 @@
 //! * [`logging`]: the stderr log setup (filter, colours only on a terminal, component per line).
 //! * [`run`]: `fly` and `sim`: validation, links, the record; [`flight`]: the controller
 //!   itself; [`link`], [`mav`], [`tlog`]: MAVLink on the wire and on disk.
+//! * [`view`]: the live view in a browser (`--serve`), `replay` and `view-demo`.
 //! * [`exit`]: every failure and its exit code, in one place.
 
 pub mod cli;
@@ -28,3 +29,4 @@ pub mod progress;
 pub mod run;
 pub mod sim;
 pub mod tlog;
+pub mod view;

@@ -178,7 +178,7 @@ pub const MAX_FRAME: usize = 280;
 pub const MAX_PENDING: usize = 4096;
 
 /// The length of the frame whose marker is `data[0]`, once its header is there.
-fn frame_len(data: &[u8]) -> Option<usize> {
+pub fn frame_len(data: &[u8]) -> Option<usize> {
     match *data.first()? {
         STX_V1 => Some(6 + *data.get(1)? as usize + 2),
         STX_V2 => {

@@ -37,6 +37,8 @@ pub struct RunOptions {
     pub preflight_timeout: Option<Duration>,
     /// Ground stations to relay the vehicles' traffic to and from (`--forward`).
     pub forwards: Vec<Link>,
+    /// The live view in a browser (`--serve`, `--serve-control`).
+    pub serve: Option<crate::view::ServeOptions>,
 }
 
 /// Parses a `--forward` address as MAVProxy's `--out` does: `udp:HOST:PORT` (or
@@ -151,6 +153,16 @@ async fn run_async(
     faults: crate::sim::Faults,
 ) -> Result<(), Failure> {
     let signing = key.as_ref().map(|k| mav::signing_data(k, 0));
+    // 1b. The live view first: an address in use fails here, before anything is started.
+    let mut view = None;
+    if let Some(serve) = &opts.serve {
+        let map = crate::view::MapInfo::of_mission(&mission, &policy_name, if sim.is_some() { "sim" } else { "fly" });
+        view = Some(crate::view::start(serve, map).await.map_err(|e| Failure::Link(format!("swarmctl: {e}")))?);
+    }
+    let (publisher, view_server) = match view {
+        Some((p, s)) => (Some(p), Some(s)),
+        None => (None, None),
+    };
     let (events_tx, events_rx) = tokio::sync::mpsc::channel(8192);
     let mut links: Vec<LinkTx> = Vec::new();
     let mut by_name: HashMap<String, usize> = HashMap::new();
@@ -270,11 +282,25 @@ async fn run_async(
         tlog,
         decisions,
         status: Some(status),
+        view: publisher,
     };
     bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"));
     bar.enable_steady_tick(Duration::from_millis(200));
+    // The live view's End mission action (`--serve-control`) takes the path of Ctrl-C.
+    let end_requested = view_server.as_ref().map(|s| s.end_requested.clone());
+    let view_end = async move {
+        match end_requested {
+            Some(n) => n.notified().await,
+            None => std::future::pending().await,
+        }
+    };
     let shutdown = async {
-        let ctrl_c = tokio::signal::ctrl_c();
+        let ctrl_c = async {
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = view_end => {}
+            }
+        };
         #[cfg(unix)]
         {
             let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
@@ -294,8 +320,12 @@ async fn run_async(
             let _ = ctrl_c.await;
         }
     };
+    let started_unix_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
     let report = flight::fly(cfg, events_rx, shutdown).await;
     bar.finish_and_clear();
+    if let Some(s) = view_server {
+        s.stop(Duration::from_secs(2)).await;
+    }
     if let Some(h) = sitl_handle {
         h.stop();
     }
@@ -308,6 +338,10 @@ async fn run_async(
         json["target_seed"] = mission.target_seed.into();
     }
     json["run_dir"] = run_dir.display().to_string().into();
+    // What `swarmctl replay` needs besides the logs: the run's clock and its map.
+    json["time_scale"] = time_scale.into();
+    json["started_unix_us"] = started_unix_us.into();
+    json["map"] = serde_json::to_value(crate::view::replay::ReportMap::of_mission(&mission)).unwrap_or_default();
     let _ = std::fs::write(run_dir.join("report.json"), serde_json::to_string_pretty(&json).unwrap_or_default());
     let _ = std::fs::write(run_dir.join("trajectory.svg"), trajectory_svg(&report, &mission));
     if opts.json {
@@ -360,29 +394,27 @@ fn eval_same_scenario(mission: &Mission, policy: &str) -> f64 {
 /// The run's trajectory figure: one position per decision, the caption's coverage exactly the
 /// report's (`linked_decisions` of `decisions`), a scale bar from the mission's map size.
 fn trajectory_svg(report: &FlightReport, mission: &Mission) -> String {
+    let title = format!("Trajectories: {} ({})", report.mission, report.policy);
+    trajectory_figure_of(&title, &report.trajectory, report.linked_decisions, report.decisions, report.coverage_pct, &mission.task, mission.frame.size_m)
+}
+
+/// A run's trajectory figure from its decisions' positions (`(agents, targets, linked)` per
+/// decision) and the report's figures: what [`trajectory_svg`] draws, for `swarmctl replay
+/// --svg`, which has the record but not the flight.
+pub fn trajectory_figure_of(title: &str, trajectory: &[(Vec<bridging::Point>, [bridging::Point; 2], bool)], linked: usize, decisions: usize, coverage_pct: f64, task: &bridging::TaskConfig, size_m: [f64; 2]) -> String {
     let mut traj = crate::eval::Trajectory { agents: Vec::new(), targets: Vec::new() };
     let mut linked_at = Vec::new();
-    for (a, t, l) in &report.trajectory {
+    for (a, t, l) in trajectory {
         traj.agents.push(a.clone());
         traj.targets.push(*t);
         linked_at.push(*l);
     }
     if traj.agents.is_empty() {
-        // No decision was made: show the bases only (the targets' positions are unknown).
-        traj.agents.push(mission.task.agent_starts.clone());
+        traj.agents.push(task.agent_starts.clone());
         linked_at.push(false);
     }
-    let panel = plot::Panel {
-        label: String::new(),
-        trajectory: &traj,
-        linked_at,
-        linked: report.linked_decisions,
-        scored: report.decisions,
-        coverage_pct: report.coverage_pct,
-        unit: "decisions",
-    };
-    let title = format!("Trajectories: {} ({})", report.mission, report.policy);
-    plot::trajectory_figure(&title, &[panel], &mission.task, Some(mission.frame.size_m))
+    let panel = plot::Panel { label: String::new(), trajectory: &traj, linked_at, linked, scored: decisions, coverage_pct, unit: "decisions" };
+    plot::trajectory_figure(title, &[panel], task, Some(size_m))
 }
 
 fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {

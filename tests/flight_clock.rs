@@ -234,6 +234,7 @@ async fn fly_scripted_with(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Opt
         tlog: Tlog::disabled(),
         decisions: None,
         status: None,
+        view: None,
         mission: m,
     };
     let shutdown = async move {

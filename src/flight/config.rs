@@ -94,4 +94,7 @@ pub struct FlightConfig {
     pub decisions: Option<Box<dyn Write + Send>>,
     /// Called with a one-line status after every supervisor tick that changed something.
     pub status: Option<StatusSink>,
+    /// The live view's publisher (`--serve`), if any: fed at each decision and at a bounded
+    /// rate between them; it never blocks (see [`crate::view`]).
+    pub view: Option<crate::view::Publisher>,
 }

@@ -353,6 +353,14 @@ impl Hub {
         }
     }
 
+    /// Hands the live view (if any) a snapshot when one is due, or now when `force`d.
+    fn publish_view(&mut self, now: Instant, force: bool) {
+        let t = self.t(now);
+        if let Some(view) = self.cfg.view.as_mut() {
+            view.publish_flight(now, force, t, self.stage.name(), &self.cfg.mission, &self.vehicles, self.cfg.time_scale, self.cfg.timing.max_position_age);
+        }
+    }
+
     /// One decision: returns whether the targets were linked through relaying agents.
     fn decide(&mut self, now: Instant, tick: usize, policy: &mut WithFallback, deadline: Duration, report: &mut FlightReport) -> bool {
         let mission = &self.cfg.mission;
@@ -363,6 +371,9 @@ impl Hub {
                 tracing::warn!(tick, "{why}");
                 let line = DecisionLine { tick, t: self.t(now), linked: false, targets: None, agents: Vec::new(), fallbacks: 0, skipped: Some(why) };
                 self.write_decision(&line);
+                if let Some(view) = self.cfg.view.as_mut() {
+                    view.on_decision(&line);
+                }
                 return false;
             }
         };
@@ -378,6 +389,7 @@ impl Hub {
             fallbacks: policy.fallbacks.len() - fallbacks_before,
             skipped: None,
         };
+        let fell_back: std::collections::HashSet<usize> = policy.fallbacks[fallbacks_before..].iter().map(|(i, _)| *i).collect();
         for (i, &v) in self.agents.iter().enumerate() {
             let wp = plan.waypoints[i];
             let veh = &mut self.vehicles[v];
@@ -395,10 +407,14 @@ impl Hub {
                 pos: [p.x, p.y],
                 action: plan.actions[i].index(),
                 waypoint: wp.map(|w| [w.x, w.y]),
+                fallback: fell_back.contains(&i),
             });
         }
         report.fallbacks = policy.fallbacks.len();
         self.write_decision(&line);
+        if let Some(view) = self.cfg.view.as_mut() {
+            view.on_decision(&line);
+        }
         report.trajectory.push((world.agents.clone(), world.targets, plan.linked));
         self.send_waypoints();
         plan.linked
@@ -588,6 +604,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 } else if now >= next_decision {
                     tick += 1;
                     let linked = hub.decide(now, tick, &mut policy, deadline, &mut report);
+                    hub.publish_view(now, true);
                     last_linked = Some(linked);
                     report.decisions = tick;
                     if linked {
@@ -619,6 +636,12 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
             }
             last_status = line;
         }
+        hub.publish_view(now, false);
+    }
+    let now = Instant::now();
+    hub.publish_view(now, true);
+    if let Some(view) = hub.cfg.view.as_mut() {
+        view.publish_end(now, &report.end_reason);
     }
     finish(hub, policy, report)
 }

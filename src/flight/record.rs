@@ -98,6 +98,9 @@ pub struct AgentLine {
     pub pos: [f64; 2],
     pub action: usize,
     pub waypoint: Option<[f64; 2]>,
+    /// This agent's decision came from the fallback policy (written only when it did).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub fallback: bool,
 }
 
 /// Per-vehicle counters kept by the hub for the report.
