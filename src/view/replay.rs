@@ -274,7 +274,7 @@ impl Run {
                     failsafe: phase == "failsafe" || s.critical,
                     fallback: false,
                     phase,
-                    mode: s.mode.map(crate::mav::copter_mode::name),
+                    mode: if kind == Kind::Agent { s.mode.map(crate::mav::copter_mode::name) } else { None },
                     armed: s.armed,
                     pos_m: map.map(|p| [p.x * w, p.y * h]),
                     alt_m: s.position.map(|(_, rel, _)| rel),

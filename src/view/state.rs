@@ -74,10 +74,13 @@ pub struct VehicleView {
     pub mode: Option<&'static str>,
     pub armed: bool,
     /// Metres east and north of the map's (0, 0) corner, if a position was ever heard.
+    #[serde(serialize_with = "centimetres_pair")]
     pub pos_m: Option<[f64; 2]>,
     /// Altitude above home, metres.
+    #[serde(serialize_with = "centimetres")]
     pub alt_m: Option<f64>,
     /// Mission seconds since anything was heard from it.
+    #[serde(serialize_with = "centimetres")]
     pub age_s: Option<f64>,
     /// In the communication graph now: an agent relaying, or a target with a fresh position.
     pub in_graph: bool,
@@ -94,10 +97,28 @@ pub struct VehicleView {
     pub map: Option<Point>,
 }
 
+/// Two decimals are all a map in metres needs: a 1000-vehicle frame is a third smaller.
+fn round2(x: f64) -> f64 {
+    (x * 100.0).round() / 100.0
+}
+
+fn centimetres<S: serde::Serializer>(v: &Option<f64>, s: S) -> Result<S::Ok, S::Error> {
+    v.map(round2).serialize(s)
+}
+
+fn centimetres_t<S: serde::Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
+    round2(*v).serialize(s)
+}
+
+fn centimetres_pair<S: serde::Serializer>(v: &Option<[f64; 2]>, s: S) -> Result<S::Ok, S::Error> {
+    v.map(|[x, y]| [round2(x), round2(y)]).serialize(s)
+}
+
 /// The whole state at one instant, as a source publishes it.
 #[derive(Debug, Clone, Serialize)]
 pub struct Snapshot {
     /// Mission seconds since the start.
+    #[serde(serialize_with = "centimetres_t")]
     pub t: f64,
     /// `preflight`, `launch`, `episode`, `ending`, then `done` once the run is over.
     pub stage: String,
