@@ -175,10 +175,11 @@ async fn end_mission(State(s): State<AppState>, headers: HeaderMap) -> Response 
 async fn render_frames(map: MapInfo, mut snapshots: watch::Receiver<Arc<Snapshot>>, frames: watch::Sender<Arc<str>>) {
     let mut seq = 0u64;
     loop {
+        let started = tokio::time::Instant::now();
         let s = snapshots.borrow_and_update().clone();
         seq += 1;
         frames.send_replace(render(seq, &map, &s).into());
-        tokio::time::sleep(MIN_FRAME_INTERVAL).await;
+        tokio::time::sleep_until(started + MIN_FRAME_INTERVAL).await;
         if snapshots.changed().await.is_err() {
             break;
         }

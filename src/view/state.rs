@@ -236,7 +236,8 @@ mod tests {
     fn a_frame_is_json_with_the_map_the_state_and_the_graph() {
         let map = MapInfo { mission: "m".into(), policy: "p".into(), source: "sim".into(), size_m: [100.0, 100.0], fence_m: [[0.0, 0.0], [100.0, 100.0]], comm_range: 0.25, comm_range_m: 25.0, episode_steps: 10 };
         let mut s = Snapshot::empty();
-        s.vehicles = vec![vehicle(1, Kind::Agent, 0.1, true), vehicle(101, Kind::Target, 0.0, true), vehicle(102, Kind::Target, 0.2, true)];
+        // T1 and T2 0.3 apart (out of range), the agent half-way: the path goes through it.
+        s.vehicles = vec![vehicle(1, Kind::Agent, 0.15, true), vehicle(101, Kind::Target, 0.0, true), vehicle(102, Kind::Target, 0.3, true)];
         s.tick = 3;
         s.coverage = "01-".into();
         let v: serde_json::Value = serde_json::from_str(&render(7, &map, &s)).unwrap();
