@@ -4,7 +4,9 @@
 //! [`plan_tick`] is the pure core (graph, policy with fallback, waypoints clamped to the
 //! geofence); [`snapshot`] builds its input from the vehicle table, taking only agents that
 //! are really relaying ([`Phase::Relaying`]: GUIDED, armed, airborne, position fresh) into
-//! the graph, so the coverage counts only what really flew.
+//! the graph, so the coverage counts only what really flew. In the controller the policy runs
+//! off the event loop ([`super::worker`]); the hub then turns its actions into waypoints with
+//! [`waypoints`], as [`plan_tick`] does in one call.
 
 use super::vehicle::{Phase, Vehicle};
 use bridging::env::apply_action;
@@ -46,21 +48,26 @@ pub fn plan_tick(
         out.fill(Err(bridging::PolicyFault::Deadline));
     }
     policy.repair(task, world, &graph, &mut out);
-    let mut actions = Vec::with_capacity(n);
-    let mut waypoints = Vec::with_capacity(n);
-    for i in 0..n {
-        let action = out[i].clone().unwrap_or(Action::HOLD);
-        actions.push(action);
-        waypoints.push(world.active[i].then(|| {
-            let measured = world.agents[i];
-            let base = match previous[i] {
-                Some(w) if w.dist(measured) < task.step / 2.0 => w,
-                _ => measured,
-            };
-            fence.clamp(apply_action(task, base, action))
-        }));
-    }
+    let actions: Vec<Action> = out.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
+    let waypoints = waypoints(task, fence, world, previous, &actions);
     TickPlan { linked, actions, waypoints }
+}
+
+/// The next waypoint of every active agent for `actions`: one step from the previous
+/// waypoint (if the agent reached it) or from where the agent is, clamped to the geofence.
+pub fn waypoints(task: &bridging::TaskConfig, fence: &swarm_mission::Geofence, world: &World, previous: &[Option<Point>], actions: &[Action]) -> Vec<Option<Point>> {
+    (0..world.agents.len())
+        .map(|i| {
+            world.active[i].then(|| {
+                let measured = world.agents[i];
+                let base = match previous[i] {
+                    Some(w) if w.dist(measured) < task.step / 2.0 => w,
+                    _ => measured,
+                };
+                fence.clamp(apply_action(task, base, actions[i]))
+            })
+        })
+        .collect()
 }
 
 /// Why a decision could not be taken.

@@ -11,10 +11,20 @@
 //!   every tick (who is really relaying, who was overridden, who must be retried);
 //! * [`command`]: commands tracked to their COMMAND_ACK, retried, timed out;
 //! * [`decision`]: positions to the task's world, the policy, waypoints;
-//! * [`record`]: the report and the decisions log; [`status`]: the live status line.
+//! * [`worker`]: the policy and its fallback computing off the event loop;
+//! * [`record`]: the report and the decisions log; [`journal`]: the thread that writes the
+//!   tlogs and the decisions log; [`latency`]: the report's latency figures;
+//!   [`status`]: the live status line.
 //!
 //! This module is the hub: it routes frames to vehicles (and to and from `--forward` ground
 //! stations), runs the stages, and turns the supervisor's requests into frames.
+//!
+//! A decision is asked, not awaited: the hub snapshots the world, hands it to the policy's
+//! worker and goes on serving frames and ticks. The answer is taken when it comes, if it
+//! comes within the deadline (half a decision period); otherwise, or when the policy faults
+//! for some agents, the fallback's worker decides for them (with the same deadline; past it
+//! they hold). A decision whose policy missed its deadline is counted
+//! ([`FlightReport::deadline_missed`]); a late answer is discarded.
 //!
 //! Time: every limit is scaled by [`FlightConfig::time_scale`] (the SITL's speedup in `sim`),
 //! and the loop uses tokio's clock only, so tests drive it with paused time. The loop ends
@@ -26,10 +36,13 @@
 pub mod command;
 pub mod config;
 pub mod decision;
+pub mod journal;
+pub mod latency;
 pub mod record;
 pub mod status;
 pub mod supervisor;
 pub mod vehicle;
+pub mod worker;
 
 pub use config::{FlightConfig, StatusSink, Timing};
 pub use decision::{plan_tick, TickPlan};
@@ -38,17 +51,18 @@ pub use vehicle::{Phase, Release, Suspension};
 
 use crate::link::LinkEvent;
 use crate::mav::{self, Encoder};
-use bridging::policy::WithFallback;
-use bridging::Policy;
+use bridging::{Action, Decision, Point, PolicyFault, World};
+use journal::Journal;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::Message;
 use record::{AgentLine, Counters, DecisionLine};
 use mav_signing::Rejection;
 use std::collections::{BTreeMap, HashMap};
 use std::future::Future;
-use std::io::Write;
 use std::sync::atomic::Ordering::Relaxed;
+use std::sync::Arc;
 use std::time::Duration;
+use worker::{Answer, Job, Worker};
 use supervisor::{Ctx, Request, GCS_PARAMS};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
@@ -108,6 +122,37 @@ fn ctx_of<'a>(now: Instant, start: Instant, stage: Stage, timing: &'a Timing, cf
     }
 }
 
+/// What woke the event loop besides a frame or the shutdown.
+enum Wake {
+    Tick(Instant),
+    Answer(Waiting, Option<Answer>),
+    Deadline,
+}
+
+/// Which worker a decision waits for.
+#[derive(PartialEq, Clone, Copy, Debug)]
+enum Waiting {
+    Primary,
+    Fallback,
+}
+
+/// A decision asked and not yet taken.
+struct Pending {
+    tick: usize,
+    /// Wall-clock time it was asked (its latency in the report).
+    asked: std::time::Instant,
+    /// When the worker it waits for is given up on.
+    deadline_at: Instant,
+    waiting: Waiting,
+    world: Arc<World>,
+    /// Every agent's waypoint when the decision was asked.
+    previous: Vec<Option<Point>>,
+    /// The primary's decisions, once it answered (or its faults).
+    decisions: Vec<Decision>,
+    graph: Option<Arc<bridging::Graph>>,
+    linked: Option<bool>,
+}
+
 struct Hub {
     cfg: FlightConfig,
     /// `cfg.timing` scaled to the run's clock.
@@ -121,6 +166,23 @@ struct Hub {
     enc: Encoder,
     start: Instant,
     stage: Stage,
+    /// The MAVLink network of each link (the network of the vehicles on it): which tlog its
+    /// frames go to.
+    link_network: Vec<u16>,
+    journal: Journal,
+    primary: Worker,
+    fallback: Worker,
+    /// How long a worker may take for one decision.
+    deadline: Duration,
+    pending: Option<Pending>,
+    /// Agent-decisions taken from the fallback (or held), by fault.
+    fallbacks: Vec<(usize, PolicyFault)>,
+    deadline_missed: usize,
+    decision_latency: Vec<Duration>,
+    /// Agents' and targets' map positions per decision (for the report's figure).
+    trajectory: Vec<(Vec<Point>, [Point; 2], bool)>,
+    /// Time from a frame's arrival at its link to its handling here.
+    lag: latency::Histogram,
 }
 
 impl Hub {
@@ -134,8 +196,12 @@ impl Hub {
 
     fn send(&mut self, link: usize, to: Option<u8>, msg: &MavMessage) {
         let bytes = self.enc.encode(msg);
-        self.cfg.tlog.record(&bytes);
+        self.journal.frame(self.network_of(link), &bytes);
         self.cfg.links[link].send(to, bytes);
+    }
+
+    fn network_of(&self, link: usize) -> u16 {
+        self.link_network.get(link).copied().unwrap_or(0)
     }
 
     /// Sends what the supervisor asked for vehicle `v`.
@@ -167,11 +233,12 @@ impl Hub {
     }
 
     fn on_event(&mut self, ev: LinkEvent) {
-        self.cfg.tlog.record(&ev.inbound.raw);
+        self.lag.record(Instant::now().saturating_duration_since(ev.at));
         if ev.link >= self.cfg.links.len() {
             self.from_forward(ev);
             return;
         }
+        self.journal.frame(self.network_of(ev.link), &ev.inbound.raw);
         let Ok(sysid) = u8::try_from(ev.inbound.header.system_id) else { return };
         let Some(&v) = self.index.get(&(ev.link, sysid)) else { return };
         for f in &self.cfg.forwards {
@@ -212,14 +279,17 @@ impl Hub {
         let target = ev.inbound.message.target_system_id().filter(|&t| t != 0);
         match target {
             Some(t) => {
-                let links: Vec<usize> = self.vehicles.iter().filter(|v| v.id.sysid == t).map(|v| v.link).collect();
+                let mut links: Vec<usize> = self.vehicles.iter().filter(|v| v.id.sysid == t).map(|v| v.link).collect();
+                links.dedup();
                 for l in links {
+                    self.journal.frame(self.network_of(l), &ev.inbound.raw);
                     self.cfg.links[l].send(Some(t), ev.inbound.raw.clone());
                 }
             }
             None => {
-                for l in &self.cfg.links {
-                    l.send(None, ev.inbound.raw.clone());
+                for l in 0..self.cfg.links.len() {
+                    self.journal.frame(self.network_of(l), &ev.inbound.raw);
+                    self.cfg.links[l].send(None, ev.inbound.raw.clone());
                 }
             }
         }
@@ -264,6 +334,10 @@ impl Hub {
     fn begin_end(&mut self, now: Instant, reason: &str, report: &mut FlightReport) {
         report.end_reason = reason.to_string();
         self.stage = Stage::End;
+        // A decision still being computed is not taken: the end action comes first.
+        if let Some(p) = self.pending.take() {
+            tracing::debug!(tick = p.tick, "the run ends while decision {} is computed: it is not taken", p.tick);
+        }
         for &v in &self.agents.clone() {
             self.with_ctx(v, now, |cx, veh, out| cx.begin_end(veh, out));
         }
@@ -373,12 +447,12 @@ impl Hub {
         (problems, unknown)
     }
 
-    fn write_decision(&mut self, line: &DecisionLine) {
-        if let Some(w) = self.cfg.decisions.as_mut() {
-            if let Ok(s) = serde_json::to_string(line) {
-                let _ = writeln!(w, "{s}");
-            }
+    /// Shows `line` to the live view and hands it to the journal.
+    fn write_decision(&mut self, line: DecisionLine) {
+        if let Some(view) = self.cfg.view.as_mut() {
+            view.on_decision(&line);
         }
+        self.journal.decision(line);
     }
 
     /// Hands the live view (if any) a snapshot when one is due, or now when `force`d.
@@ -389,63 +463,169 @@ impl Hub {
         }
     }
 
-    /// One decision: returns whether the targets were linked through relaying agents.
-    fn decide(&mut self, now: Instant, tick: usize, policy: &mut WithFallback, deadline: Duration, report: &mut FlightReport) -> bool {
+    /// Asks decision `tick`: the world is snapshot and handed to the policy's worker. Returns
+    /// the decision's `(tick, linked)` when it is taken at once (no world to decide on, or
+    /// nobody free to compute it), `None` when its answer is awaited.
+    fn begin_decision(&mut self, now: Instant, tick: usize) -> Option<(usize, bool)> {
         let mission = &self.cfg.mission;
         let world = match decision::snapshot(mission, &self.vehicles, &self.agents, self.targets, tick, now, self.timing.max_position_age) {
-            Ok(w) => w,
+            Ok(w) => Arc::new(w),
             Err(decision::NoWorld::TargetUnknown(k)) => {
                 let why = format!("target T{}'s position is unknown or too old: agents hold", k + 1);
                 tracing::warn!(tick, "{why}");
                 let line = DecisionLine { tick, t: self.t(now), linked: false, targets: None, agents: Vec::new(), fallbacks: 0, skipped: Some(why) };
-                self.write_decision(&line);
-                if let Some(view) = self.cfg.view.as_mut() {
-                    view.on_decision(&line);
-                }
-                return false;
+                self.write_decision(line);
+                return Some((tick, false));
             }
         };
-        let previous: Vec<Option<bridging::Point>> = self.agents.iter().map(|&v| self.vehicles[v].waypoint).collect();
-        let fallbacks_before = policy.fallbacks.len();
-        let plan = plan_tick(&mission.task, &mission.geofence, &world, &previous, policy, deadline);
-        let mut line = DecisionLine {
+        let previous: Vec<Option<Point>> = self.agents.iter().map(|&v| self.vehicles[v].waypoint).collect();
+        let mut p = Pending {
             tick,
+            asked: std::time::Instant::now(),
+            deadline_at: now + self.deadline,
+            waiting: Waiting::Primary,
+            world: world.clone(),
+            previous,
+            decisions: Vec::new(),
+            graph: None,
+            linked: None,
+        };
+        if self.primary.start(Job { tick, world, graph: None }) {
+            self.pending = Some(p);
+            return None;
+        }
+        let fault = match self.primary.lost() {
+            Some(why) => PolicyFault::Failed(why.to_string()),
+            None => {
+                self.deadline_missed += 1;
+                tracing::warn!(tick, "the policy is still computing an earlier decision: the fallback decides");
+                PolicyFault::Deadline
+            }
+        };
+        p.decisions = vec![Err(fault); p.world.agents.len()];
+        self.ask_fallback(p, now)
+    }
+
+    /// The fallback's turn for the agents whose decision is missing (if any is active).
+    fn ask_fallback(&mut self, mut p: Pending, now: Instant) -> Option<(usize, bool)> {
+        let needs = p.decisions.iter().enumerate().any(|(i, d)| d.is_err() && p.world.active[i]);
+        if needs && self.fallback.start(Job { tick: p.tick, world: p.world.clone(), graph: p.graph.clone() }) {
+            p.waiting = Waiting::Fallback;
+            p.deadline_at = now + self.deadline;
+            self.pending = Some(p);
+            return None;
+        }
+        if needs {
+            tracing::warn!(tick = p.tick, "the fallback is not free to decide: the agents without a decision hold");
+        }
+        Some(self.conclude(p, None, now))
+    }
+
+    /// A worker's answer (`None`: its policy panicked). Stale answers are discarded.
+    fn on_answer(&mut self, from: Waiting, answer: Option<Answer>, now: Instant) -> Option<(usize, bool)> {
+        let current = |p: &Pending| p.waiting == from && answer.as_ref().is_none_or(|a| a.tick == p.tick);
+        let Some(mut p) = self.pending.take_if(|p| current(p)) else {
+            if let Some(a) = answer {
+                tracing::debug!(tick = a.tick, "a late answer ({:?}) of decision {} discarded", from, a.tick);
+            }
+            return None;
+        };
+        match (from, answer) {
+            (Waiting::Primary, Some(a)) => {
+                p.decisions = a.decisions;
+                p.graph = Some(a.graph);
+                p.linked = Some(a.linked);
+                self.ask_fallback(p, now)
+            }
+            (Waiting::Primary, None) => {
+                let why = self.primary.lost().unwrap_or("the policy failed").to_string();
+                tracing::warn!(tick = p.tick, "{why}: the fallback decides from now on");
+                p.decisions = vec![Err(PolicyFault::Failed(why)); p.world.agents.len()];
+                self.ask_fallback(p, now)
+            }
+            (Waiting::Fallback, a) => Some(self.conclude(p, a, now)),
+        }
+    }
+
+    /// The pending decision's deadline passed.
+    fn on_deadline(&mut self, now: Instant) -> Option<(usize, bool)> {
+        let mut p = self.pending.take()?;
+        match p.waiting {
+            Waiting::Primary => {
+                self.deadline_missed += 1;
+                tracing::warn!(tick = p.tick, "the policy missed its deadline of {:.0} ms: the fallback decides", self.deadline.as_secs_f64() * 1e3);
+                p.decisions = vec![Err(PolicyFault::Deadline); p.world.agents.len()];
+                self.ask_fallback(p, now)
+            }
+            Waiting::Fallback => {
+                tracing::warn!(tick = p.tick, "the fallback missed its deadline too: the agents without a decision hold");
+                Some(self.conclude(p, None, now))
+            }
+        }
+    }
+
+    /// Takes decision `p`: the faulty agents' decisions from the fallback's answer (or hold),
+    /// waypoints, the decisions log, the view, and the position targets sent. Returns
+    /// `(tick, linked)`.
+    fn conclude(&mut self, mut p: Pending, fallback: Option<Answer>, now: Instant) -> (usize, bool) {
+        let world = p.world.clone();
+        let mut fell_back = Vec::new();
+        for (i, d) in p.decisions.iter_mut().enumerate() {
+            if let Err(fault) = d {
+                if world.active[i] {
+                    self.fallbacks.push((i, fault.clone()));
+                    fell_back.push(i);
+                }
+                *d = match fallback.as_ref().map(|a| &a.decisions[i]) {
+                    Some(Ok(a)) => Ok(*a),
+                    _ => Ok(Action::HOLD),
+                };
+            }
+        }
+        let n = world.agents.len();
+        let linked = match (p.linked, fallback.as_ref()) {
+            (Some(l), _) => l,
+            (None, Some(a)) => a.linked,
+            // Nobody built the graph in time: built here, once, so the coverage stays true.
+            (None, None) => world.graph(self.cfg.mission.task.comm_range).connected(n, n + 1),
+        };
+        let actions: Vec<Action> = p.decisions.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
+        let mission = &self.cfg.mission;
+        let waypoints = decision::waypoints(&mission.task, &mission.geofence, &world, &p.previous, &actions);
+        let mut line = DecisionLine {
+            tick: p.tick,
             t: self.t(now),
-            linked: plan.linked,
+            linked,
             targets: Some([[world.targets[0].x, world.targets[0].y], [world.targets[1].x, world.targets[1].y]]),
-            agents: Vec::with_capacity(self.agents.len()),
-            fallbacks: policy.fallbacks.len() - fallbacks_before,
+            agents: Vec::with_capacity(n),
+            fallbacks: fell_back.len(),
             skipped: None,
         };
-        let fell_back: std::collections::HashSet<usize> = policy.fallbacks[fallbacks_before..].iter().map(|(i, _)| *i).collect();
         for (i, &v) in self.agents.iter().enumerate() {
-            let wp = plan.waypoints[i];
+            let wp = waypoints[i];
             let veh = &mut self.vehicles[v];
             if let Some(next) = wp {
                 veh.waypoint = Some(next);
-                veh.last_action = plan.actions[i];
+                veh.last_action = actions[i];
                 self.counters[v].relaying_decisions += 1;
             }
-            let p = world.agents[i];
+            let pos = world.agents[i];
             line.agents.push(AgentLine {
                 sysid: veh.id.sysid,
                 network: veh.id.network,
                 active: world.active[i],
                 phase: veh.phase.clone(),
-                pos: [p.x, p.y],
-                action: plan.actions[i].index(),
+                pos: [pos.x, pos.y],
+                action: actions[i].index(),
                 waypoint: wp.map(|w| [w.x, w.y]),
-                fallback: fell_back.contains(&i),
+                fallback: fell_back.binary_search(&i).is_ok(),
             });
         }
-        report.fallbacks = policy.fallbacks.len();
-        self.write_decision(&line);
-        if let Some(view) = self.cfg.view.as_mut() {
-            view.on_decision(&line);
-        }
-        report.trajectory.push((world.agents.clone(), world.targets, plan.linked));
+        self.write_decision(line);
+        self.trajectory.push((world.agents.clone(), world.targets, linked));
         self.send_waypoints();
-        plan.linked
+        self.decision_latency.push(p.asked.elapsed());
+        (p.tick, linked)
     }
 }
 
@@ -467,14 +647,25 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         targets[k] = vehicles.len();
         vehicles.push(Vehicle::new(tn.id, cfg.target_links[k], Role::Target(k), now));
     }
-    let primary = std::mem::replace(&mut cfg.policy, Box::new(bridging::policy::Hold));
-    let fallback = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
-    let mut policy = WithFallback::new(primary, fallback);
-    policy.reset(mission.target_seed);
+    let mut primary = std::mem::replace(&mut cfg.policy, Box::new(bridging::policy::Hold));
+    let mut fallback = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
+    primary.reset(mission.target_seed);
+    fallback.reset(mission.target_seed);
+    let policy_name = primary.name();
+    let task = Arc::new(mission.task.clone());
+    // Each link's network: that of the vehicles reached on it (one network per link).
+    let mut link_network = vec![0u16; cfg.links.len()];
+    for (i, a) in mission.agents.iter().enumerate() {
+        link_network[cfg.agent_links[i]] = a.id.network;
+    }
+    for (k, t) in mission.targets.iter().enumerate() {
+        link_network[cfg.target_links[k]] = t.id.network;
+    }
+    let journal = Journal::start(std::mem::replace(&mut cfg.tlog, crate::tlog::Tlog::disabled()), cfg.decisions.take());
     let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.as_ref());
     let mut report = FlightReport {
         mission: mission.name.clone(),
-        policy: policy.primary.name(),
+        policy: policy_name,
         decisions: 0,
         episode_steps: mission.task.episode_steps,
         linked_decisions: 0,
@@ -491,15 +682,45 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         rejected_signing: 0,
         rejected_signing_by_reason: BTreeMap::new(),
         frames_logged: 0,
+        frames_dropped_from_log: 0,
+        decisions_dropped_from_log: 0,
+        deadline_missed: 0,
+        decision_latency_ms: None,
+        event_loop_lag_ms: None,
         trajectory: Vec::new(),
     };
     let timing = scaled(&cfg.timing, cfg.time_scale);
     let counters = vec![Counters::default(); vehicles.len()];
-    let mut hub = Hub { cfg, timing: timing.clone(), vehicles, index, agents, targets, counters, enc, start: now, stage: Stage::Preflight };
+    let decision_period = mission.decision_period.div_f64(cfg.time_scale.max(1e-6));
+    let mut hub = Hub {
+        cfg,
+        timing: timing.clone(),
+        vehicles,
+        index,
+        agents,
+        targets,
+        counters,
+        enc,
+        start: now,
+        stage: Stage::Preflight,
+        link_network,
+        journal,
+        primary: Worker::new(primary, task.clone()),
+        fallback: Worker::new(fallback, task),
+        deadline: decision_period / 2,
+        pending: None,
+        fallbacks: Vec::new(),
+        deadline_missed: 0,
+        decision_latency: Vec::new(),
+        trajectory: Vec::new(),
+        lag: latency::Histogram::default(),
+    };
     let mut ticker = tokio::time::interval(timing.supervisor_period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    let decision_period = mission.decision_period.div_f64(hub.cfg.time_scale.max(1e-6));
-    let deadline = decision_period / 2;
+    // The pending decision's deadline; re-armed whenever that deadline changes.
+    let deadline_timer = tokio::time::sleep_until(now);
+    tokio::pin!(deadline_timer);
+    let mut armed: Option<Instant> = None;
     let max_end = hub.cfg.max_duration.map(|d| now + d.div_f64(hub.cfg.time_scale.max(1e-6)));
     let min_agents = mission.supervision.min_agents;
     tokio::pin!(shutdown);
@@ -514,7 +735,14 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
     let mut last_status = String::new();
     let mut links_closed = false;
     loop {
-        let tick_at = tokio::select! {
+        let due = hub.pending.as_ref().map(|p| p.deadline_at);
+        if due != armed {
+            if let Some(at) = due {
+                deadline_timer.as_mut().reset(at);
+            }
+            armed = due;
+        }
+        let wake = tokio::select! {
             ev = events.recv(), if !links_closed => {
                 match ev {
                     Some(ev) => hub.on_event(ev),
@@ -537,7 +765,42 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 end_started = now;
                 continue;
             }
-            at = ticker.tick() => at,
+            answer = hub.primary.finished(), if hub.primary.is_running() => Wake::Answer(Waiting::Primary, answer),
+            answer = hub.fallback.finished(), if hub.fallback.is_running() => Wake::Answer(Waiting::Fallback, answer),
+            _ = &mut deadline_timer, if armed.is_some() => Wake::Deadline,
+            at = ticker.tick() => Wake::Tick(at),
+        };
+        // What follows a decision taken: the view, the coverage, the end of the episode.
+        macro_rules! decided {
+            ($done:expr, $now:expr) => {
+                if let Some((t, linked)) = $done {
+                    hub.publish_view($now, true);
+                    last_linked = Some(linked);
+                    report.decisions = t;
+                    if linked {
+                        report.linked_decisions += 1;
+                    }
+                    next_resend = $now + timing.resend_period;
+                    if t >= mission.task.episode_steps && hub.stage == Stage::Episode {
+                        hub.begin_end($now, "episode complete", &mut report);
+                        end_started = $now;
+                    }
+                }
+            };
+        }
+        let tick_at = match wake {
+            Wake::Tick(at) => at,
+            Wake::Answer(from, answer) => {
+                let now = Instant::now();
+                decided!(hub.on_answer(from, answer, now), now);
+                continue;
+            }
+            Wake::Deadline => {
+                armed = None;
+                let now = Instant::now();
+                decided!(hub.on_deadline(now), now);
+                continue;
+            }
         };
         // Schedule on the tick's own instant, not on when the loop got to run: periodic
         // sends then keep their period exactly, however late a tick is served.
@@ -630,21 +893,10 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                     report.failure = Some(why.clone());
                     hub.begin_end(now, &why, &mut report);
                     end_started = now;
-                } else if now >= next_decision {
+                } else if now >= next_decision && hub.pending.is_none() && tick < mission.task.episode_steps {
                     tick += 1;
-                    let linked = hub.decide(now, tick, &mut policy, deadline, &mut report);
-                    hub.publish_view(now, true);
-                    last_linked = Some(linked);
-                    report.decisions = tick;
-                    if linked {
-                        report.linked_decisions += 1;
-                    }
                     next_decision += decision_period;
-                    next_resend = now + timing.resend_period;
-                    if tick >= mission.task.episode_steps {
-                        hub.begin_end(now, "episode complete", &mut report);
-                        end_started = now;
-                    }
+                    decided!(hub.begin_decision(now, tick), now);
                 } else if now >= next_resend {
                     hub.send_waypoints();
                     next_resend = advance(next_resend, timing.resend_period, now);
@@ -672,15 +924,28 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
     if let Some(view) = hub.cfg.view.as_mut() {
         view.publish_end(now, &report.end_reason);
     }
-    finish(hub, policy, report)
+    // The journal writes what is queued and flushes, off the event loop.
+    let journal = std::mem::replace(&mut hub.journal, Journal::start(crate::tlog::Tlog::disabled(), None));
+    let written = tokio::task::spawn_blocking(move || journal.finish()).await.unwrap_or_default();
+    report.frames_logged = written.frames_logged;
+    report.frames_dropped_from_log = written.frames_dropped;
+    report.decisions_dropped_from_log = written.decisions_dropped;
+    for why in &written.tlog_failures {
+        tracing::warn!("tlog: {why}");
+    }
+    finish(hub, report)
 }
 
-fn finish(mut hub: Hub, policy: WithFallback, mut report: FlightReport) -> FlightReport {
+fn finish(mut hub: Hub, mut report: FlightReport) -> FlightReport {
     report.coverage_pct = if report.decisions > 0 { 100.0 * report.linked_decisions as f64 / report.decisions as f64 } else { 0.0 };
-    for (_, fault) in &policy.fallbacks {
+    for (_, fault) in &hub.fallbacks {
         *report.fallbacks_by_reason.entry(fault.to_string()).or_insert(0) += 1;
     }
-    report.fallbacks = policy.fallbacks.len();
+    report.fallbacks = hub.fallbacks.len();
+    report.deadline_missed = hub.deadline_missed;
+    report.decision_latency_ms = latency::exact(&hub.decision_latency);
+    report.event_loop_lag_ms = hub.lag.summary();
+    report.trajectory = std::mem::take(&mut hub.trajectory);
     // Every agent that was commanded, or flew, must be confirmed on the ground.
     for &v in &hub.agents {
         let veh = &hub.vehicles[v];
@@ -715,11 +980,6 @@ fn finish(mut hub: Hub, policy: WithFallback, mut report: FlightReport) -> Fligh
         }
     }
     report.rejected_signing = report.rejected_signing_by_reason.values().sum();
-    hub.cfg.tlog.flush();
-    report.frames_logged = hub.cfg.tlog.frames;
-    if let Some(w) = hub.cfg.decisions.as_mut() {
-        let _ = w.flush();
-    }
     report.vehicles = hub.vehicles.iter().zip(&hub.counters).map(|(v, c)| record::vehicle_report(v, c)).collect();
     report
 }

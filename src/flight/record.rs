@@ -36,6 +36,17 @@ pub struct FlightReport {
     /// `replayed`, `too_old`, `too_many_streams`.
     pub rejected_signing_by_reason: BTreeMap<String, u64>,
     pub frames_logged: u64,
+    /// Frames not logged because the journal's queue was full (the disk fell behind).
+    pub frames_dropped_from_log: u64,
+    /// Decision lines not logged for the same reason.
+    pub decisions_dropped_from_log: u64,
+    /// Decisions whose policy did not answer within the deadline (half a decision period),
+    /// or was still computing an earlier one: the fallback decided them.
+    pub deadline_missed: usize,
+    /// From asking a decision to sending its position targets, wall clock.
+    pub decision_latency_ms: Option<super::latency::LatencyMs>,
+    /// From a frame's arrival at its link to its handling by the event loop.
+    pub event_loop_lag_ms: Option<super::latency::LatencyMs>,
     /// Agents' and targets' map positions per decision, for the trajectory figure.
     #[serde(skip)]
     pub trajectory: Vec<(Vec<Point>, [Point; 2], bool)>,

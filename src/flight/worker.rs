@@ -1,0 +1,104 @@
+//! The decision worker: a policy computes its decisions off the event loop, on tokio's
+//! blocking pool, from a snapshot of the world, while the hub goes on answering ACKs and
+//! sending heartbeats and position targets.
+//!
+//! A [`Worker`] owns one policy. [`Worker::start`] moves the policy and a [`Job`] (the
+//! world of one decision, and its graph when another worker already built it) into a
+//! blocking task, which builds the neighborhood graph if needed, runs the policy and hands
+//! both back with an [`Answer`]. While a job runs the worker is busy: a second job is refused
+//! (the hub then counts the decision as late and asks the fallback). A policy that panics is
+//! lost for the rest of the run ([`Worker::lost`]): the panic stays inside its task.
+//!
+//! Deadlines are not kept here: the hub waits for [`Worker::finished`] on its own clock and
+//! goes on without the answer when the deadline passes; a late answer is discarded there.
+//! Under tokio's paused clock (tests), a running blocking task holds the clock still, so a
+//! policy that answers at once answers at the instant it was asked, on every run.
+
+use bridging::{Action, Decision, Graph, Policy, TaskConfig, World};
+use std::sync::Arc;
+use std::time::Duration;
+use tokio::task::JoinHandle;
+
+/// One decision to compute.
+pub struct Job {
+    pub tick: usize,
+    pub world: Arc<World>,
+    /// The world's neighborhood graph, if it was built already (for the fallback: the
+    /// primary's graph); built by the worker otherwise.
+    pub graph: Option<Arc<Graph>>,
+}
+
+/// What a worker computed for one [`Job`].
+pub struct Answer {
+    pub tick: usize,
+    /// One decision per agent (entries of inactive agents are ignored).
+    pub decisions: Vec<Decision>,
+    pub graph: Arc<Graph>,
+    /// Whether T1 and T2 were linked in the graph.
+    pub linked: bool,
+    /// The worker's own computing time (graph and policy), on the wall clock.
+    pub compute: Duration,
+}
+
+type Running = JoinHandle<(Box<dyn Policy>, Answer)>;
+
+pub struct Worker {
+    task: Arc<TaskConfig>,
+    /// The policy while no job runs.
+    idle: Option<Box<dyn Policy>>,
+    running: Option<Running>,
+    /// Why the policy is gone (it panicked), if it is.
+    lost: Option<String>,
+}
+
+impl Worker {
+    pub fn new(policy: Box<dyn Policy>, task: Arc<TaskConfig>) -> Worker {
+        Worker { task, idle: Some(policy), running: None, lost: None }
+    }
+
+    pub fn is_running(&self) -> bool {
+        self.running.is_some()
+    }
+
+    /// Why the policy can no longer decide (it panicked), if so.
+    pub fn lost(&self) -> Option<&str> {
+        self.lost.as_deref()
+    }
+
+    /// Starts `job`; false (nothing started) when a job is still running or the policy is lost.
+    pub fn start(&mut self, job: Job) -> bool {
+        let Some(mut policy) = self.idle.take() else { return false };
+        let task = self.task.clone();
+        self.running = Some(tokio::task::spawn_blocking(move || {
+            let started = std::time::Instant::now();
+            let n = job.world.agents.len();
+            let graph = job.graph.unwrap_or_else(|| Arc::new(job.world.graph(task.comm_range)));
+            let linked = graph.connected(n, n + 1);
+            let mut decisions: Vec<Decision> = vec![Ok(Action::HOLD); n];
+            policy.decide(&task, &job.world, &graph, &mut decisions);
+            let answer = Answer { tick: job.tick, decisions, graph, linked, compute: started.elapsed() };
+            (policy, answer)
+        }));
+        true
+    }
+
+    /// Resolves when the running job ends (never, while none runs): its answer, with the
+    /// policy back in the worker, or `None` when the policy panicked (it is lost). Safe to
+    /// cancel: a job that has not ended stays running.
+    pub async fn finished(&mut self) -> Option<Answer> {
+        let Some(running) = self.running.as_mut() else { return std::future::pending().await };
+        let ended = running.await;
+        self.running = None;
+        match ended {
+            Ok((policy, answer)) => {
+                self.idle = Some(policy);
+                Some(answer)
+            }
+            Err(e) => {
+                let why = if e.is_panic() { "the policy panicked".to_string() } else { format!("the policy's task ended: {e}") };
+                self.lost = Some(why);
+                None
+            }
+        }
+    }
+}
