@@ -48,6 +48,9 @@ struct Script {
     seen_commands: Vec<(MavCmd, u8, f32)>,
     /// When each command was seen (mission seconds).
     seen_at: Vec<f64>,
+    /// When the controller's HEARTBEATs and position targets arrived (mission seconds).
+    heartbeats_at: Vec<f64>,
+    position_targets_at: Vec<f64>,
 }
 
 struct Sim {
@@ -88,6 +91,11 @@ async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, ev
                 let mut frames = Vec::new();
                 dec.push(&out.bytes, false, &mut frames);
                 for f in frames {
+                    match &f.message {
+                        MavMessage::HEARTBEAT(_) if f.header.system_id == 255 => script.lock().unwrap().heartbeats_at.push(t),
+                        MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_) => script.lock().unwrap().position_targets_at.push(t),
+                        _ => {}
+                    }
                     let mut replies = Vec::new();
                     if let MavMessage::PARAM_REQUEST_READ(r) = &f.message {
                         let name: String = r.param_id.iter().take_while(|&&c| c != 0).map(|&c| c as char).collect();
@@ -203,8 +211,12 @@ async fn fly_scripted(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Option<D
 
 /// As [`fly_scripted`], with the mission edited first.
 async fn fly_scripted_with(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Option<Duration>, edit: impl FnOnce(&mut Mission)) -> FlightReport {
-    let mut m = mission();
-    edit(&mut m);
+    fly_scripted_cfg(scripts, shutdown_after, |c| edit(&mut c.mission)).await
+}
+
+/// As [`fly_scripted`], with the flight's configuration (mission, policies) edited first.
+async fn fly_scripted_cfg(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Option<Duration>, edit: impl FnOnce(&mut FlightConfig)) -> FlightReport {
+    let m = mission();
     let (events_tx, events_rx) = mpsc::channel(4096);
     let start = Instant::now();
     let mut links: Vec<LinkTx> = Vec::new();
@@ -219,7 +231,7 @@ async fn fly_scripted_with(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Opt
         tokio::spawn(vehicle(sim, n, rx, events_tx.clone(), scripts[n].clone(), start));
     }
     drop(events_tx);
-    let cfg = FlightConfig {
+    let mut cfg = FlightConfig {
         agent_links: vec![0, 1, 2],
         target_links: [3, 4],
         links,
@@ -237,6 +249,7 @@ async fn fly_scripted_with(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Opt
         view: None,
         mission: m,
     };
+    edit(&mut cfg);
     let shutdown = async move {
         match shutdown_after {
             Some(d) => tokio::time::sleep(d).await,
@@ -502,4 +515,95 @@ async fn a_resent_takeoff_refused_while_the_first_one_climbs_is_no_launch_failur
     assert!(v.left_swarm.is_none(), "{:?}", v.events);
     assert!(v.events.join("; ").contains("a resent takeoff was refused"), "{:?}", v.events);
     assert_eq!(v.relaying_decisions, 6);
+}
+
+/// A policy that blocks its worker for `block` of the paused clock at every decision, and
+/// says when it was asked. It waits in real time too at most 30 s (a broken test ends).
+struct Blocking {
+    block: Duration,
+    blocked: Arc<std::sync::atomic::AtomicBool>,
+    /// Told when the policy starts blocking (the test's clock moves while it blocks), and
+    /// until when it blocks.
+    blocking: Arc<tokio::sync::Notify>,
+    until: Arc<Mutex<Instant>>,
+    asked_at: Arc<Mutex<Vec<Instant>>>,
+}
+
+impl bridging::Policy for Blocking {
+    fn name(&self) -> String {
+        "blocking".into()
+    }
+    fn decide(&mut self, _: &bridging::TaskConfig, _: &bridging::World, _: &bridging::Graph, out: &mut [bridging::Decision]) {
+        let asked = Instant::now();
+        self.asked_at.lock().unwrap().push(asked);
+        *self.until.lock().unwrap() = asked + self.block;
+        self.blocked.store(true, std::sync::atomic::Ordering::SeqCst);
+        self.blocking.notify_one();
+        let real = std::time::Instant::now();
+        while Instant::now() < asked + self.block && real.elapsed() < Duration::from_secs(30) {
+            std::thread::sleep(Duration::from_micros(200));
+        }
+        self.blocked.store(false, std::sync::atomic::Ordering::SeqCst);
+        out.fill(Ok(bridging::Action::HOLD));
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_policy_that_blocks_is_replaced_by_the_fallback_at_its_deadline_while_heartbeats_and_acks_go_on() {
+    let blocked = Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let asked_at = Arc::new(Mutex::new(Vec::new()));
+    let blocking = Arc::new(tokio::sync::Notify::new());
+    let until = Arc::new(Mutex::new(Instant::now()));
+    // A blocked worker holds the paused clock still (tokio does so for every blocking task):
+    // while the policy blocks, this task moves the clock on by hand, 10 ms at a time, up to
+    // the instant the policy returns, so that every run sees the same times. It waits for the
+    // policy on a notification, not on the clock, which does not move by itself then.
+    let clock = {
+        let (blocked, blocking, until) = (blocked.clone(), blocking.clone(), until.clone());
+        tokio::spawn(async move {
+            loop {
+                blocking.notified().await;
+                while blocked.load(std::sync::atomic::Ordering::SeqCst) {
+                    let left = until.lock().unwrap().saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        tokio::task::yield_now().await;
+                    } else {
+                        tokio::time::advance(left.min(Duration::from_millis(10))).await;
+                    }
+                }
+            }
+        })
+    };
+    let s = scripts();
+    let start = Instant::now();
+    // 4 s of a 5 s decision period: past the 2.5 s deadline, free again for the next decision.
+    let policy = Blocking { block: Duration::from_secs(4), blocked: blocked.clone(), blocking, until, asked_at: asked_at.clone() };
+    let fly = fly_scripted_cfg(s.clone(), None, |c| {
+        c.policy = Box::new(policy);
+        c.fallback = Some(Box::new(Hold));
+    });
+    let report = tokio::time::timeout(Duration::from_secs(2000), fly).await.expect("flight ends");
+    clock.abort();
+    assert_eq!(report.end_reason, "episode complete", "{report:?}");
+    assert_eq!(report.decisions, 6);
+    assert_eq!(report.deadline_missed, 6, "every decision missed its deadline");
+    assert_eq!(report.fallbacks_by_reason.get("missed its deadline"), Some(&18), "{:?}", report.fallbacks_by_reason);
+    assert!(report.vehicles.iter().take(3).all(|v| v.relaying_decisions == 6 && v.final_phase == Phase::Landed), "{:?}", report.vehicles);
+    let asked: Vec<f64> = asked_at.lock().unwrap().iter().map(|a| a.duration_since(start).as_secs_f64()).collect();
+    assert_eq!(asked.len(), 6, "{asked:?}");
+    let sc = s[0].lock().unwrap();
+    // The fallback's position target goes out at the deadline, not when the policy returns.
+    let first_target = sc.position_targets_at.iter().copied().find(|&t| t >= asked[0]).expect("a position target");
+    assert!(first_target >= asked[0] + 2.5 && first_target < asked[0] + 2.6, "asked at {:.2} s, first position target at {first_target:.2} s", asked[0]);
+    // Heartbeats at 1 Hz and position targets at 2.5 Hz all along, the policy blocked or not.
+    for &a in &asked {
+        let hb = sc.heartbeats_at.iter().filter(|&&t| t >= a && t < a + 4.0).count();
+        assert!(hb >= 3, "{hb} heartbeats while the policy blocked from {a:.2} s");
+    }
+    let targets_while_blocked = sc.position_targets_at.iter().filter(|&&t| t >= asked[1] && t < asked[1] + 4.0).count();
+    assert!(targets_while_blocked >= 8, "{targets_while_blocked} position targets while the policy blocked");
+    // The end action goes out and is acknowledged while the last decision's policy still blocks.
+    let rtl_at = sc.seen_commands.iter().zip(&sc.seen_at).find(|(c, _)| c.0 == MavCmd::MAV_CMD_DO_SET_MODE && c.2 == 6.0).map(|(_, t)| *t).expect("RTL");
+    assert!(rtl_at < asked[5] + 4.0, "RTL at {rtl_at:.2} s, after the policy returned at {:.2} s", asked[5] + 4.0);
+    assert!(report.vehicles.iter().take(3).all(|v| v.end_action_acked));
 }

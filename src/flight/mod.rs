@@ -11,7 +11,7 @@
 //!   every tick (who is really relaying, who was overridden, who must be retried);
 //! * [`command`]: commands tracked to their COMMAND_ACK, retried, timed out;
 //! * [`decision`]: positions to the task's world, the policy, waypoints;
-//! * [`worker`]: the policy and its fallback computing off the event loop;
+//! * [`worker`]: the policy computing off the event loop;
 //! * [`record`]: the report and the decisions log; [`journal`]: the thread that writes the
 //!   tlogs and the decisions log; [`latency`]: the report's latency figures;
 //!   [`status`]: the live status line.
@@ -21,9 +21,10 @@
 //!
 //! A decision is asked, not awaited: the hub snapshots the world, hands it to the policy's
 //! worker and goes on serving frames and ticks. The answer is taken when it comes, if it
-//! comes within the deadline (half a decision period); otherwise, or when the policy faults
-//! for some agents, the fallback's worker decides for them (with the same deadline; past it
-//! they hold). A decision whose policy missed its deadline is counted
+//! comes within the deadline (half a decision period). Otherwise (and for the agents the
+//! policy faulted on, and while a late policy is still computing) the fallback decides, here
+//! on the event loop, as it always has: it is meant to be cheap (`hold` unless the mission
+//! names another). A decision whose policy missed its deadline is counted
 //! ([`FlightReport::deadline_missed`]); a late answer is discarded.
 //!
 //! Time: every limit is scaled by [`FlightConfig::time_scale`] (the SITL's speedup in `sim`),
@@ -125,15 +126,8 @@ fn ctx_of<'a>(now: Instant, start: Instant, stage: Stage, timing: &'a Timing, cf
 /// What woke the event loop besides a frame or the shutdown.
 enum Wake {
     Tick(Instant),
-    Answer(Waiting, Option<Answer>),
+    Answer(Option<Answer>),
     Deadline,
-}
-
-/// Which worker a decision waits for.
-#[derive(PartialEq, Clone, Copy, Debug)]
-enum Waiting {
-    Primary,
-    Fallback,
 }
 
 /// A decision asked and not yet taken.
@@ -141,9 +135,8 @@ struct Pending {
     tick: usize,
     /// Wall-clock time it was asked (its latency in the report).
     asked: std::time::Instant,
-    /// When the worker it waits for is given up on.
+    /// When the policy is given up on.
     deadline_at: Instant,
-    waiting: Waiting,
     world: Arc<World>,
     /// Every agent's waypoint when the decision was asked.
     previous: Vec<Option<Point>>,
@@ -171,8 +164,9 @@ struct Hub {
     link_network: Vec<u16>,
     journal: Journal,
     primary: Worker,
-    fallback: Worker,
-    /// How long a worker may take for one decision.
+    /// Decides for the agents the policy gave nothing usable for (on the event loop).
+    fallback: Box<dyn bridging::Policy>,
+    /// How long the policy may take for one decision.
     deadline: Duration,
     pending: Option<Pending>,
     /// Agent-decisions taken from the fallback (or held), by fault.
@@ -483,7 +477,6 @@ impl Hub {
             tick,
             asked: std::time::Instant::now(),
             deadline_at: now + self.deadline,
-            waiting: Waiting::Primary,
             world: world.clone(),
             previous,
             decisions: Vec::new(),
@@ -503,92 +496,73 @@ impl Hub {
             }
         };
         p.decisions = vec![Err(fault); p.world.agents.len()];
-        self.ask_fallback(p, now)
+        Some(self.conclude(p, now))
     }
 
-    /// The fallback's turn for the agents whose decision is missing (if any is active).
-    fn ask_fallback(&mut self, mut p: Pending, now: Instant) -> Option<(usize, bool)> {
-        let needs = p.decisions.iter().enumerate().any(|(i, d)| d.is_err() && p.world.active[i]);
-        if needs && self.fallback.start(Job { tick: p.tick, world: p.world.clone(), graph: p.graph.clone() }) {
-            p.waiting = Waiting::Fallback;
-            p.deadline_at = now + self.deadline;
-            self.pending = Some(p);
-            return None;
-        }
-        if needs {
-            tracing::warn!(tick = p.tick, "the fallback is not free to decide: the agents without a decision hold");
-        }
-        Some(self.conclude(p, None, now))
-    }
-
-    /// A worker's answer (`None`: its policy panicked). Stale answers are discarded.
-    fn on_answer(&mut self, from: Waiting, answer: Option<Answer>, now: Instant) -> Option<(usize, bool)> {
-        let current = |p: &Pending| p.waiting == from && answer.as_ref().is_none_or(|a| a.tick == p.tick);
-        let Some(mut p) = self.pending.take_if(|p| current(p)) else {
+    /// The policy's answer (`None`: it panicked). A late answer (of a decision the fallback
+    /// already took) is discarded.
+    fn on_answer(&mut self, answer: Option<Answer>, now: Instant) -> Option<(usize, bool)> {
+        let Some(mut p) = self.pending.take_if(|p| answer.as_ref().is_none_or(|a| a.tick == p.tick)) else {
             if let Some(a) = answer {
-                tracing::debug!(tick = a.tick, "a late answer ({:?}) of decision {} discarded", from, a.tick);
+                tracing::debug!(tick = a.tick, "the late answer of decision {} discarded", a.tick);
             }
             return None;
         };
-        match (from, answer) {
-            (Waiting::Primary, Some(a)) => {
+        match answer {
+            Some(a) => {
                 p.decisions = a.decisions;
                 p.graph = Some(a.graph);
                 p.linked = Some(a.linked);
-                self.ask_fallback(p, now)
             }
-            (Waiting::Primary, None) => {
+            None => {
                 let why = self.primary.lost().unwrap_or("the policy failed").to_string();
                 tracing::warn!(tick = p.tick, "{why}: the fallback decides from now on");
                 p.decisions = vec![Err(PolicyFault::Failed(why)); p.world.agents.len()];
-                self.ask_fallback(p, now)
             }
-            (Waiting::Fallback, a) => Some(self.conclude(p, a, now)),
         }
+        Some(self.conclude(p, now))
     }
 
-    /// The pending decision's deadline passed.
+    /// The pending decision's deadline passed: the fallback takes it.
     fn on_deadline(&mut self, now: Instant) -> Option<(usize, bool)> {
         let mut p = self.pending.take()?;
-        match p.waiting {
-            Waiting::Primary => {
-                self.deadline_missed += 1;
-                tracing::warn!(tick = p.tick, "the policy missed its deadline of {:.0} ms: the fallback decides", self.deadline.as_secs_f64() * 1e3);
-                p.decisions = vec![Err(PolicyFault::Deadline); p.world.agents.len()];
-                self.ask_fallback(p, now)
-            }
-            Waiting::Fallback => {
-                tracing::warn!(tick = p.tick, "the fallback missed its deadline too: the agents without a decision hold");
-                Some(self.conclude(p, None, now))
-            }
-        }
+        self.deadline_missed += 1;
+        tracing::warn!(tick = p.tick, "the policy missed its deadline of {:.0} ms: the fallback decides", self.deadline.as_secs_f64() * 1e3);
+        p.decisions = vec![Err(PolicyFault::Deadline); p.world.agents.len()];
+        Some(self.conclude(p, now))
     }
 
-    /// Takes decision `p`: the faulty agents' decisions from the fallback's answer (or hold),
-    /// waypoints, the decisions log, the view, and the position targets sent. Returns
-    /// `(tick, linked)`.
-    fn conclude(&mut self, mut p: Pending, fallback: Option<Answer>, now: Instant) -> (usize, bool) {
+    /// Takes decision `p`: the fallback's decisions for the agents without a usable one (as
+    /// [`bridging::policy::WithFallback::repair`] does), waypoints, the decisions log, the
+    /// view, and the position targets sent. Returns `(tick, linked)`.
+    fn conclude(&mut self, mut p: Pending, now: Instant) -> (usize, bool) {
         let world = p.world.clone();
+        let n = world.agents.len();
+        let needs = p.decisions.iter().enumerate().any(|(i, d)| d.is_err() && world.active[i]);
+        // Without the policy's answer the graph is built here (the degraded path only).
+        let graph = match (&p.graph, needs || p.linked.is_none()) {
+            (Some(g), _) => Some(g.clone()),
+            (None, true) => Some(Arc::new(world.graph(self.cfg.mission.task.comm_range))),
+            (None, false) => None,
+        };
+        let linked = p.linked.unwrap_or_else(|| graph.as_ref().is_some_and(|g| g.connected(n, n + 1)));
         let mut fell_back = Vec::new();
-        for (i, d) in p.decisions.iter_mut().enumerate() {
-            if let Err(fault) = d {
-                if world.active[i] {
-                    self.fallbacks.push((i, fault.clone()));
-                    fell_back.push(i);
+        if let (true, Some(graph)) = (needs, graph.as_ref()) {
+            let mut scratch: Vec<Decision> = vec![Ok(Action::HOLD); n];
+            self.fallback.decide(&self.cfg.mission.task, &world, graph, &mut scratch);
+            for (i, d) in p.decisions.iter_mut().enumerate() {
+                if let Err(fault) = d {
+                    if world.active[i] {
+                        self.fallbacks.push((i, fault.clone()));
+                        fell_back.push(i);
+                    }
+                    *d = match &scratch[i] {
+                        Ok(a) => Ok(*a),
+                        Err(_) => Ok(Action::HOLD),
+                    };
                 }
-                *d = match fallback.as_ref().map(|a| &a.decisions[i]) {
-                    Some(Ok(a)) => Ok(*a),
-                    _ => Ok(Action::HOLD),
-                };
             }
         }
-        let n = world.agents.len();
-        let linked = match (p.linked, fallback.as_ref()) {
-            (Some(l), _) => l,
-            (None, Some(a)) => a.linked,
-            // Nobody built the graph in time: built here, once, so the coverage stays true.
-            (None, None) => world.graph(self.cfg.mission.task.comm_range).connected(n, n + 1),
-        };
         let actions: Vec<Action> = p.decisions.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
         let mission = &self.cfg.mission;
         let waypoints = decision::waypoints(&mission.task, &mission.geofence, &world, &p.previous, &actions);
@@ -705,8 +679,8 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         stage: Stage::Preflight,
         link_network,
         journal,
-        primary: Worker::new(primary, task.clone()),
-        fallback: Worker::new(fallback, task),
+        primary: Worker::new(primary, task),
+        fallback,
         deadline: decision_period / 2,
         pending: None,
         fallbacks: Vec::new(),
@@ -765,8 +739,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 end_started = now;
                 continue;
             }
-            answer = hub.primary.finished(), if hub.primary.is_running() => Wake::Answer(Waiting::Primary, answer),
-            answer = hub.fallback.finished(), if hub.fallback.is_running() => Wake::Answer(Waiting::Fallback, answer),
+            answer = hub.primary.finished(), if hub.primary.is_running() => Wake::Answer(answer),
             _ = &mut deadline_timer, if armed.is_some() => Wake::Deadline,
             at = ticker.tick() => Wake::Tick(at),
         };
@@ -790,9 +763,9 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         }
         let tick_at = match wake {
             Wake::Tick(at) => at,
-            Wake::Answer(from, answer) => {
+            Wake::Answer(answer) => {
                 let now = Instant::now();
-                decided!(hub.on_answer(from, answer, now), now);
+                decided!(hub.on_answer(answer, now), now);
                 continue;
             }
             Wake::Deadline => {
