@@ -53,8 +53,17 @@ pub struct LinkTx {
     pub stats: Arc<LinkStats>,
 }
 
-/// Frames a link's outbound queue holds before it drops (and counts) new ones.
+/// Frames a link's outbound queue holds at least before it drops (and counts) new ones.
 pub const OUTBOUND_QUEUE: usize = 4096;
+/// Frames the controller may queue for one vehicle at once: its stream requests (7), the
+/// parameter reads (3), a command, a position target and the heartbeat, with room to spare.
+pub const FRAMES_PER_VEHICLE: usize = 16;
+
+/// The outbound queue of a link that serves `vehicles`: a burst to all of them at once (the
+/// stream requests of a whole network heard at the same moment) never drops.
+pub fn outbound_queue_for(vehicles: usize) -> usize {
+    OUTBOUND_QUEUE.max(vehicles.saturating_mul(FRAMES_PER_VEHICLE))
+}
 
 impl LinkTx {
     /// An in-memory link: what is sent comes out of the returned receiver (for tests and
@@ -126,17 +135,19 @@ impl LinkStats {
     }
 }
 
-/// Opens `link` as link number `id`. Frames go to `events`; the returned [`LinkTx`] sends.
+/// Opens `link` as link number `id`, with an outbound queue of `queue` frames
+/// ([`outbound_queue_for`]). Frames go to `events`; the returned [`LinkTx`] sends.
 pub async fn open(
     id: usize,
     link: &Link,
     signing: Option<SigningKey>,
     events: mpsc::Sender<LinkEvent>,
     stats: Arc<LinkStats>,
+    queue: usize,
 ) -> Result<LinkTx, OpenError> {
     let name = link.to_string();
     let err = |reason: String| OpenError { link: name.clone(), reason };
-    let (tx, rx) = mpsc::channel::<Outgoing>(OUTBOUND_QUEUE);
+    let (tx, rx) = mpsc::channel::<Outgoing>(queue.max(1));
     let out = LinkTx { id, name: name.clone(), tx, stats: stats.clone() };
     match link {
         Link::Sim => return Err(err("`sim` links are resolved by `swarmctl sim`; `fly` needs a real address".into())),
@@ -307,8 +318,9 @@ pub fn attach_udp(
     signing: Option<SigningKey>,
     events: mpsc::Sender<LinkEvent>,
     stats: Arc<LinkStats>,
+    queue: usize,
 ) -> LinkTx {
-    let (tx, rx) = mpsc::channel::<Outgoing>(OUTBOUND_QUEUE);
+    let (tx, rx) = mpsc::channel::<Outgoing>(queue.max(1));
     tokio::spawn(udp_task(id, sock, None, rx, events, signing, stats.clone()));
     LinkTx { id, name, tx, stats }
 }
@@ -494,6 +506,13 @@ mod tests {
         // The owner silent for the move limit: a vehicle that really moved is followed.
         assert!(admit_peer(&mut peers, 1, stranger, t0 + Duration::from_secs(1) + PEER_MOVE_AFTER));
         assert_eq!(peers[&1].0, stranger);
+    }
+
+    #[test]
+    fn outbound_queues_grow_with_the_vehicles_they_serve() {
+        assert_eq!(outbound_queue_for(3), OUTBOUND_QUEUE);
+        assert_eq!(outbound_queue_for(254), 254 * FRAMES_PER_VEHICLE);
+        assert!(outbound_queue_for(usize::MAX) >= OUTBOUND_QUEUE);
     }
 
     #[tokio::test(start_paused = true)]

@@ -5,9 +5,10 @@
 //! link opened, before the first byte goes to any vehicle; a failure there exits with the
 //! documented code and sends nothing. `sim` differs from `fly` only in where the `sim`
 //! vehicles come from: it binds the bundled SITL in-process on loopback, points every
-//! simulated vehicle at one shared `udpin` socket of the controller (the peer table routes
-//! commands by system id) and scales the controller's clock by the SITL's speedup. The run
-//! directory receives the `.tlog`, the decisions, the JSON report and a trajectory SVG.
+//! simulated vehicle of a MAVLink network at that network's `udpin` socket of the controller
+//! (one per network, each its own system id space; the peer table routes commands by system
+//! id) and scales the controller's clock by the SITL's speedup. The run directory receives
+//! the `.tlog`s (one per network), the decisions, the JSON report and a trajectory SVG.
 //! What is `sim`-only (the SITL) lives in [`crate::sim`].
 
 use crate::exit::Failure;
@@ -108,22 +109,6 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
         },
     };
     let faults = crate::sim::load_faults(sim.as_ref().and_then(|s| s.faults.as_deref()))?;
-    if sim.is_some() {
-        let sim_networks: std::collections::BTreeSet<u16> = mission
-            .agents
-            .iter()
-            .map(|a| (a.id, &a.link))
-            .chain(mission.targets.iter().map(|t| (t.id, &t.link)))
-            .filter(|(_, l)| l.is_sim())
-            .map(|(id, _)| id.network)
-            .collect();
-        if sim_networks.len() > 1 {
-            let why = format!(
-                "swarmctl sim: the mission's simulated vehicles span MAVLink networks {sim_networks:?}; `sim` serves one network (up to 254 vehicles) per run. Run `swarm-sitl --mission` for larger swarms and fly them with one link per network."
-            );
-            return Err(Failure::Invalid(why));
-        }
-    }
     if sim.is_none() {
         if let Some(a) = mission.agents.iter().find(|a| a.link.is_sim()) {
             let why = format!(
@@ -139,7 +124,10 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
             return Err(Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")));
         }
     };
-    runtime.block_on(run_async(opts, sim, mission, (policy_name, policy), fallback, key, faults))
+    let result = runtime.block_on(run_async(opts, sim, mission, (policy_name, policy), fallback, key, faults));
+    // A policy still computing (one that blocks) must not hold the exit: its task is left.
+    runtime.shutdown_timeout(Duration::from_secs(2));
+    result
 }
 
 #[allow(clippy::too_many_arguments)]
@@ -163,32 +151,49 @@ async fn run_async(
         Some((p, s)) => (Some(p), Some(s)),
         None => (None, None),
     };
-    let (events_tx, events_rx) = tokio::sync::mpsc::channel(8192);
+    let all_links: Vec<(Link, u16)> = mission
+        .agents
+        .iter()
+        .map(|a| (a.link.clone(), a.id.network))
+        .chain(mission.targets.iter().map(|t| (t.link.clone(), t.id.network)))
+        .collect();
+    // A simulated network's link is its own socket; a real link is opened once however many
+    // vehicles use it.
+    let link_key = |l: &Link, network: u16| if l.is_sim() { format!("sim:{network}") } else { l.to_string() };
+    let mut served: HashMap<String, usize> = HashMap::new();
+    for (l, net) in &all_links {
+        *served.entry(link_key(l, *net)).or_insert(0) += 1;
+    }
+    // The inbound queue: a few frames per vehicle (they arrive in bursts of a whole network).
+    let (events_tx, events_rx) = tokio::sync::mpsc::channel(8192usize.max(64 * all_links.len()));
     let mut links: Vec<LinkTx> = Vec::new();
     let mut by_name: HashMap<String, usize> = HashMap::new();
 
-    // 2. In `sim`, the shared loopback socket every simulated vehicle sends to, then the SITL.
+    // 2. In `sim`, one loopback socket per network of simulated vehicles, then the SITL.
     let mut sitl_handle = None;
     let time_scale = sim.as_ref().map(|s| s.speedup).unwrap_or(1.0);
     if let Some(s) = &sim {
-        let (tx, running) = crate::sim::start(&mission, s.speedup, faults, 0, signing.clone(), events_tx.clone()).await?;
-        links.push(tx);
-        by_name.insert("sim".into(), 0);
+        let largest = served.iter().filter(|(k, _)| k.starts_with("sim:")).map(|(_, n)| *n).max().unwrap_or(0);
+        let (nets, running) = crate::sim::start(&mission, s.speedup, faults, 0, signing.clone(), events_tx.clone(), link::outbound_queue_for(largest)).await?;
+        for (net, tx) in nets {
+            by_name.insert(format!("sim:{net}"), links.len());
+            links.push(tx);
+        }
         sitl_handle = Some(running);
     }
 
     // 3. Every real link, once each.
     let mut resolved: Vec<usize> = Vec::new();
-    let all_links: Vec<Link> = mission.agents.iter().map(|a| a.link.clone()).chain(mission.targets.iter().map(|t| t.link.clone())).collect();
-    for l in &all_links {
-        let key = if l.is_sim() { "sim".to_string() } else { l.to_string() };
+    for (l, net) in &all_links {
+        let key = link_key(l, *net);
         if let Some(&i) = by_name.get(&key) {
             resolved.push(i);
             continue;
         }
         let id = links.len();
         let st = Arc::new(LinkStats::default());
-        match link::open(id, l, signing.clone(), events_tx.clone(), st.clone()).await {
+        let queue = link::outbound_queue_for(served.get(&key).copied().unwrap_or(1));
+        match link::open(id, l, signing.clone(), events_tx.clone(), st.clone(), queue).await {
             Ok(tx) => {
                 links.push(tx);
                 by_name.insert(l.to_string(), id);
@@ -207,7 +212,8 @@ async fn run_async(
     let mut forwards = Vec::new();
     for (k, l) in opts.forwards.iter().enumerate() {
         let id = links.len() + k;
-        match link::open(id, l, None, events_tx.clone(), Arc::new(LinkStats::default())).await {
+        let queue = link::outbound_queue_for(all_links.len());
+        match link::open(id, l, None, events_tx.clone(), Arc::new(LinkStats::default()), queue).await {
             Ok(tx) => forwards.push(tx),
             Err(e) => {
                 let why = format!("swarmctl: --forward: {e}");
@@ -427,6 +433,14 @@ fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {
     if r.fallbacks > 0 {
         println!("fallback decisions: {} {:?}", r.fallbacks, r.fallbacks_by_reason);
     }
+    let ms = |l: &Option<flight::latency::LatencyMs>| match l {
+        Some(l) => format!("p50 {:.2} ms, p99 {:.2} ms, max {:.2} ms", l.p50, l.p99, l.max),
+        None => "-".to_string(),
+    };
+    println!("decision latency {} ({} missed the deadline); event-loop lag {}", ms(&r.decision_latency_ms), r.deadline_missed, ms(&r.event_loop_lag_ms));
+    if r.frames_dropped_from_log + r.decisions_dropped_from_log > 0 {
+        println!("not logged (the disk fell behind): {} frames, {} decision lines", r.frames_dropped_from_log, r.decisions_dropped_from_log);
+    }
     if r.rejected_signing > 0 {
         let reasons: Vec<String> = r.rejected_signing_by_reason.iter().filter(|(_, n)| **n > 0).map(|(why, n)| format!("{n} {why}")).collect();
         println!("frames refused by signing: {} ({})", r.rejected_signing, reasons.join(", "));
@@ -434,13 +448,13 @@ fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {
     if let Some(why) = &r.failure {
         println!("FAILED: {why}");
     }
-    println!("{:<8} {:<10} {:<14} {:>6} {:>7} {:>9}  events", "sysid", "role", "final", "cmds", "retries", "relaying");
+    println!("{:<8} {:<10} {:<14} {:>6} {:>7} {:>9}  events", "vehicle", "role", "final", "cmds", "retries", "relaying");
     for v in &r.vehicles {
         let events = if v.events.is_empty() { "-".to_string() } else { v.events.join("; ") };
         let relaying = if v.role.starts_with("agent") { format!("{}/{}", v.relaying_decisions, r.decisions) } else { "-".into() };
         println!(
             "{:<8} {:<10} {:<14} {:>6} {:>7} {:>9}  {}",
-            v.sysid, v.role, v.final_phase.name(), v.commands_sent, v.retries, relaying, events
+            flight::status::short_id(v.network, v.sysid), v.role, v.final_phase.name(), v.commands_sent, v.retries, relaying, events
         );
     }
     println!("run directory: {}", dir.display());

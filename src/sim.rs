@@ -1,6 +1,11 @@
 //! What `swarmctl sim` adds to `fly`: the bundled SITL, started in-process on loopback, its
 //! fault file, and nothing else (the flight itself is exactly `fly`'s code path).
 //!
+//! Every MAVLink network of the mission's simulated vehicles (254 vehicles each, numbered by
+//! the SITL as `swarm_sitl::config::id_for_place` does) gets its own `udpin` socket of the
+//! controller, so each network keeps its own system id space: the SITL sends network `k` to
+//! the base port + `k` (`out_port_per_network`), and [`start`] binds those ports.
+//!
 //! The SITL is linked only with the `sim` cargo feature (on by default): a
 //! `cargo build --no-default-features` binary flies real vehicles and does not contain the
 //! simulator at all; there, [`load_faults`] and [`start`] say so instead of running.
@@ -56,22 +61,69 @@ pub fn load_faults(path: Option<&Path>) -> Result<Faults, Failure> {
     }
 }
 
-/// Starts the SITL for the mission's `link: sim` vehicles at `speedup`, every simulated
-/// vehicle sending to one loopback `udpin` socket of the controller, served as link `id`.
+/// The MAVLink networks of the mission's `link: sim` vehicles, in order.
+pub fn sim_networks(mission: &Mission) -> Vec<u16> {
+    let nets: std::collections::BTreeSet<u16> = mission
+        .agents
+        .iter()
+        .map(|a| (a.id, &a.link))
+        .chain(mission.targets.iter().map(|t| (t.id, &t.link)))
+        .filter(|(_, l)| l.is_sim())
+        .map(|(id, _)| id.network)
+        .collect();
+    nets.into_iter().collect()
+}
+
+/// Tries for a run of free loopback ports at base + network, for every network.
+#[cfg(feature = "sim")]
+const PORT_TRIES: usize = 64;
+
+/// Binds one loopback UDP socket per network in `networks`, network `k` at `base + k` for one
+/// base (what the SITL's `out_port_per_network` sends to). Returns the base and the sockets.
+#[cfg(feature = "sim")]
+async fn bind_network_ports(networks: &[u16]) -> Result<(u16, Vec<tokio::net::UdpSocket>), String> {
+    let (Some(&low), Some(&high)) = (networks.first(), networks.last()) else { return Err("no simulated vehicles".into()) };
+    let mut last = String::new();
+    for _ in 0..PORT_TRIES {
+        let first = tokio::net::UdpSocket::bind("127.0.0.1:0").await.map_err(|e| format!("cannot bind a loopback UDP port: {e}"))?;
+        let port = first.local_addr().map_err(|e| e.to_string())?.port();
+        // The first socket serves the lowest network: base + low = port.
+        let Some(base) = port.checked_sub(low).filter(|b| b.checked_add(high).is_some()) else { continue };
+        let mut socks = vec![first];
+        for &net in &networks[1..] {
+            match tokio::net::UdpSocket::bind(("127.0.0.1", base + net)).await {
+                Ok(s) => socks.push(s),
+                Err(e) => {
+                    last = format!("port {} for network {net}: {e}", base + net);
+                    break;
+                }
+            }
+        }
+        if socks.len() == networks.len() {
+            return Ok((base, socks));
+        }
+    }
+    Err(format!("no run of free loopback ports for networks {networks:?} after {PORT_TRIES} tries (last: {last})"))
+}
+
+/// Starts the SITL for the mission's `link: sim` vehicles at `speedup`. Every network of
+/// simulated vehicles sends to its own loopback `udpin` socket of the controller, served as
+/// links `first_id`, `first_id + 1`, ... in the order of [`sim_networks`]; returns each
+/// network with its link.
 pub async fn start(
     mission: &Mission,
     speedup: f64,
     faults: Faults,
-    id: usize,
+    first_id: usize,
     signing: Option<crate::mav::SigningKey>,
     events: mpsc::Sender<LinkEvent>,
-) -> Result<(LinkTx, Running), Failure> {
+    queue: usize,
+) -> Result<(Vec<(u16, LinkTx)>, Running), Failure> {
     #[cfg(feature = "sim")]
     {
-        let sock = tokio::net::UdpSocket::bind("127.0.0.1:0")
-            .await
-            .map_err(|e| Failure::Link(format!("swarmctl sim: cannot bind a loopback UDP port: {e}")))?;
-        let local = sock.local_addr().map_err(|e| Failure::Link(format!("swarmctl sim: {e}")))?;
+        let networks = sim_networks(mission);
+        let (base, socks) = bind_network_ports(&networks).await.map_err(|e| Failure::Link(format!("swarmctl sim: {e}")))?;
+        let out = std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, base));
         let mut cfg = swarm_sitl::mission::config_from_mission(mission, mission.target_seed);
         cfg.speedup = speedup;
         cfg.faults = faults;
@@ -83,15 +135,21 @@ pub async fn start(
             bind: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
             tcp_base: None,
             udp_base: Some(0),
-            out: vec![local],
+            out: vec![out],
         };
+        cfg.out_port_per_network = true;
         let sitl = swarm_sitl::sitl::Sitl::bind(cfg).map_err(|e| Failure::Link(format!("swarmctl sim: cannot start the SITL: {e}")))?;
-        let tx = link::attach_udp(id, format!("udpin:{local}"), sock, signing, events, Arc::new(LinkStats::default()));
-        Ok((tx, Running { handle: sitl.spawn() }))
+        let mut links = Vec::with_capacity(networks.len());
+        for (k, (net, sock)) in networks.iter().zip(socks).enumerate() {
+            let name = format!("udpin:127.0.0.1:{}", base + net);
+            let tx = link::attach_udp(first_id + k, name, sock, signing.clone(), events.clone(), Arc::new(LinkStats::default()), queue);
+            links.push((*net, tx));
+        }
+        Ok((links, Running { handle: sitl.spawn() }))
     }
     #[cfg(not(feature = "sim"))]
     {
-        let _ = (mission, speedup, faults, id, signing, events);
+        let _ = (mission, speedup, faults, first_id, signing, events, queue);
         Err(no_sim())
     }
 }

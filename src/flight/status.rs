@@ -1,5 +1,6 @@
 //! The live one-line status of a flight: decision tick, link state, coverage so far, and
-//! each agent's state under the same names as the report and the summary.
+//! each agent's state under the same names as the report and the summary. A vehicle is
+//! named by [`short_id`]: its system id, prefixed by its network when that is not 0.
 
 use super::vehicle::Vehicle;
 
@@ -22,7 +23,16 @@ pub fn line(s: &Snapshot<'_>, vehicles: &[Vehicle]) -> String {
         out.push_str(&format!(" | coverage {:.0}%", 100.0 * s.covered as f64 / s.tick as f64));
     }
     for v in vehicles.iter().filter(|v| v.agent().is_some()) {
-        out.push_str(&format!(" | {}:{}", v.id.sysid, v.phase));
+        out.push_str(&format!(" | {}:{}", short_id(v.id.network, v.id.sysid), v.phase));
     }
     out
+}
+
+/// A vehicle's identity in one short word: `SYSID` on network 0, `NET.SYSID` elsewhere.
+pub fn short_id(network: u16, sysid: u8) -> String {
+    if network == 0 {
+        sysid.to_string()
+    } else {
+        format!("{network}.{sysid}")
+    }
 }
