@@ -262,6 +262,42 @@ mod sim {
     }
 
     #[test]
+    fn a_mission_over_two_networks_flies_with_one_link_each_and_the_same_sysids_in_both() {
+        let text = include_str!("../missions/paper-3-agents.yaml")
+            .replace("episode_steps: 100", "episode_steps: 8")
+            .replace("{sysid: 2, link: sim,", "{sysid: 1, network: 1, link: sim,")
+            .replace("{sysid: 3, link: sim,", "{sysid: 2, network: 1, link: sim,")
+            .replace("{sysid: 102, link: sim}", "{sysid: 101, network: 1, link: sim}");
+        let dir = scratch("two-networks");
+        let mission = dir.join("mission.yaml");
+        std::fs::write(&mission, text).unwrap();
+        let (out, v, run) = sim_json(&["--mission", mission.to_str().unwrap()], "two-networks-run");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(v["decisions"], 8);
+        let ids: Vec<(u64, u64, String)> = v["vehicles"].as_array().unwrap().iter().map(|x| (x["network"].as_u64().unwrap(), x["sysid"].as_u64().unwrap(), x["final_phase"].as_str().unwrap().to_string())).collect();
+        let want = [(0, 1), (1, 1), (1, 2), (0, 101), (1, 101)];
+        assert_eq!(ids.iter().map(|(n, s, _)| (*n, *s)).collect::<Vec<_>>(), want);
+        assert!(ids.iter().take(3).all(|(_, _, p)| p == "landed"), "{ids:?}");
+        // One controller socket per network, at consecutive ports (the SITL's base + network).
+        let links: Vec<String> = v["links"].as_array().unwrap().iter().map(|l| l["name"].as_str().unwrap().to_string()).collect();
+        let ports: Vec<u32> = links.iter().map(|n| n.rsplit(':').next().unwrap().parse().unwrap()).collect();
+        assert_eq!((links.len(), ports[1]), (2, ports[0] + 1), "{links:?}");
+        // Each network has its own tlog; every decision line names agents by (network, sysid).
+        for f in ["traffic.tlog", "traffic-net1.tlog"] {
+            assert!(run.join(f).metadata().map(|m| m.len() > 0).unwrap_or(false), "{f} missing");
+        }
+        let first = std::fs::read_to_string(run.join("decisions.jsonl")).unwrap();
+        let line: serde_json::Value = serde_json::from_str(first.lines().next().unwrap()).unwrap();
+        let agents: Vec<(u64, u64)> = line["agents"].as_array().unwrap().iter().map(|a| (a["network"].as_u64().unwrap(), a["sysid"].as_u64().unwrap())).collect();
+        assert_eq!(agents, [(0, 1), (1, 1), (1, 2)]);
+        // The report's latency figures.
+        assert_eq!(v["deadline_missed"], 0);
+        assert_eq!(v["decision_latency_ms"]["samples"], 8);
+        assert!(v["decision_latency_ms"]["p99"].as_f64().unwrap() <= v["decision_latency_ms"]["max"].as_f64().unwrap());
+        assert!(v["event_loop_lag_ms"]["samples"].as_u64().unwrap() > 100, "{}", v["event_loop_lag_ms"]);
+    }
+
+    #[test]
     fn injected_faults_are_survived_and_reported() {
         let faults = repo().join("missions/faults/lossy-with-outages.yaml");
         let (out, v, _run) = sim_json_at("15", &["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
