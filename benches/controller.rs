@@ -1,0 +1,189 @@
+//! Tick latency and event-loop lag while decisions run: `cargo bench --bench controller`.
+//!
+//! The controller's event loop reduced to what competes with a decision: telemetry frames
+//! arriving for every vehicle (GLOBAL_POSITION_INT, about 43 frames per vehicle per second, as
+//! the SITL sends them), each stamped at its arrival and handled by the loop (the lag is the
+//! time between the two), and a decision every period: the policy (the heuristic) on the
+//! world of N agents, then the waypoints and the SET_POSITION_TARGET_GLOBAL_INT frame of every
+//! agent (the tick latency runs from asking to the last frame encoded). Two ways side by side,
+//! in one run, on the same runtime as `swarmctl fly` (tokio, two worker threads):
+//!
+//! * `worker`: the policy on `flight::worker::Worker` (tokio's blocking pool), as the
+//!   controller does it; a tick whose policy is still computing the previous one is missed;
+//! * `inline`: the policy called on the event loop itself, as the controller did before.
+//!
+//! Agents stand scattered between the targets (the layout of `benches/decision.rs`).
+
+use bridging::rng::TaskRng;
+use bridging::{Action, Point, TaskConfig, World};
+use mavlink::dialects::ardupilotmega::{MavMessage, GLOBAL_POSITION_INT_DATA};
+use mavlink::MavHeader;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+use swarm_mission::{Geo, Geofence, MapFrame};
+use swarmctl::flight::decision::waypoints;
+use swarmctl::flight::latency::{self, Histogram, LatencyMs};
+use swarmctl::flight::worker::{Job, Worker};
+use swarmctl::mav::{position_target, Encoder, Inbound};
+use tokio::sync::mpsc;
+use tokio::time::Instant;
+
+/// Telemetry frames per vehicle per second (the SITL's default streams).
+const FRAMES_PER_VEHICLE_S: usize = 43;
+/// How long each configuration runs.
+const RUN: Duration = Duration::from_secs(4);
+const PERIOD: Duration = Duration::from_millis(250);
+
+#[derive(Clone, Copy, PartialEq)]
+enum Mode {
+    Worker,
+    Inline,
+}
+
+struct Figures {
+    ticks: Option<LatencyMs>,
+    lag: Option<LatencyMs>,
+    missed: usize,
+    frames: u64,
+}
+
+fn world_of(n: usize) -> World {
+    let mut rng = TaskRng::new(n as u64);
+    World {
+        agents: (0..n).map(|_| Point::new(0.2 + 0.6 * rng.unit(), 0.2 + 0.6 * rng.unit())).collect(),
+        last_actions: vec![Action::HOLD; n],
+        active: vec![true; n],
+        targets: [Point::new(0.2, 0.3), Point::new(0.8, 0.6)],
+        t: 1,
+    }
+}
+
+/// Waypoints and position-target frames for `actions`, as the hub does after a decision.
+fn send_plan(task: &TaskConfig, fence: &Geofence, frame: &MapFrame, world: &World, actions: &[Action], enc: &mut Encoder) -> usize {
+    let previous = vec![None; world.agents.len()];
+    let mut bytes = 0;
+    for (i, wp) in waypoints(task, fence, world, &previous, actions).iter().enumerate() {
+        if let Some(wp) = wp {
+            let g = frame.map_to_geo(*wp, 0.0);
+            bytes += enc.encode(&position_target((i % 254) as u8 + 1, 0, g.lat, g.lon, 20.0)).len();
+        }
+    }
+    bytes
+}
+
+async fn run(n: usize, mode: Mode) -> Figures {
+    let task = Arc::new(TaskConfig::paper(n));
+    let frame = MapFrame::new(Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 }, [300.0, 300.0]);
+    let fence = Geofence { min: Point::new(0.0, 0.0), max: Point::new(1.0, 1.0), min_altitude_m: 5.0, max_altitude_m: 60.0 };
+    let world = Arc::new(world_of(n));
+    let (tx, mut rx) = mpsc::channel::<(Instant, Inbound)>(8192usize.max(64 * n));
+    let stop = Arc::new(AtomicBool::new(false));
+    // The links: a thread that delivers every vehicle's telemetry, stamped as a link does.
+    let producer = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let mut enc = Encoder::new(1, 1, None);
+            let msg = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { lat: -353632610, lon: 1491652300, ..Default::default() });
+            let raw = enc.encode(&msg);
+            let per_ms = (n * FRAMES_PER_VEHICLE_S) as f64 / 1000.0;
+            let start = std::time::Instant::now();
+            let mut sent = 0u64;
+            while !stop.load(Ordering::Relaxed) {
+                let due = (start.elapsed().as_secs_f64() * 1e3 * per_ms) as u64;
+                while sent < due {
+                    let sysid = (sent % n as u64) as u32 % 254 + 1;
+                    let inb = Inbound { header: MavHeader { system_id: sysid, component_id: 1, sequence: 0 }, message: msg.clone(), raw: raw.clone() };
+                    if tx.blocking_send((Instant::now(), inb)).is_err() {
+                        return;
+                    }
+                    sent += 1;
+                }
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        })
+    };
+    let mut primary = Worker::new(swarmctl::policies::builtin("heuristic").expect("built-in"), task.clone());
+    let mut inline = swarmctl::policies::builtin("heuristic").expect("built-in");
+    let mut enc = Encoder::new(255, 190, None);
+    let mut lag = Histogram::default();
+    let mut ticks = Vec::new();
+    let mut missed = 0;
+    let mut asked: Option<std::time::Instant> = None;
+    let mut positions = vec![(0i32, 0i32); 255];
+    let mut ticker = tokio::time::interval(PERIOD);
+    let end = Instant::now() + RUN;
+    let mut tick = 0;
+    loop {
+        tokio::select! {
+            ev = rx.recv() => {
+                let Some((at, inb)) = ev else { break };
+                lag.record(Instant::now().saturating_duration_since(at));
+                if let MavMessage::GLOBAL_POSITION_INT(p) = &inb.message {
+                    positions[inb.header.system_id as usize % 255] = (p.lat, p.lon);
+                }
+            }
+            answer = primary.finished(), if primary.is_running() => {
+                if let (Some(a), Some(at)) = (answer, asked.take()) {
+                    let actions: Vec<Action> = a.decisions.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
+                    std::hint::black_box(send_plan(&task, &fence, &frame, &world, &actions, &mut enc));
+                    ticks.push(at.elapsed());
+                }
+            }
+            now = ticker.tick() => {
+                if now >= end {
+                    break;
+                }
+                tick += 1;
+                match mode {
+                    Mode::Worker => {
+                        if primary.start(Job { tick, world: world.clone(), graph: None }) {
+                            asked = Some(std::time::Instant::now());
+                        } else {
+                            missed += 1;
+                        }
+                    }
+                    Mode::Inline => {
+                        let at = std::time::Instant::now();
+                        let graph = world.graph(task.comm_range);
+                        let mut out = vec![Ok(Action::HOLD); n];
+                        inline.decide(&task, &world, &graph, &mut out);
+                        let actions: Vec<Action> = out.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
+                        std::hint::black_box(send_plan(&task, &fence, &frame, &world, &actions, &mut enc));
+                        ticks.push(at.elapsed());
+                    }
+                }
+            }
+        }
+    }
+    stop.store(true, Ordering::Relaxed);
+    drop(rx);
+    let _ = producer.join();
+    // A decision still computing is waited for, so the next configuration starts clean.
+    if primary.is_running() {
+        let _ = primary.finished().await;
+    }
+    std::hint::black_box(&positions);
+    Figures { ticks: latency::exact(&ticks), lag: lag.summary(), missed, frames: lag.len() }
+}
+
+fn fmt(l: &Option<LatencyMs>) -> String {
+    match l {
+        Some(l) => format!("{:>9.3} {:>9.3} {:>9.3}", l.p50, l.p99, l.max),
+        None => format!("{:>9} {:>9} {:>9}", "-", "-", "-"),
+    }
+}
+
+fn main() {
+    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
+    println!("controller tick latency and event-loop lag, heuristic, a decision every {} ms, {} s per row", PERIOD.as_millis(), RUN.as_secs());
+    println!("{:>6} {:<7} {:>6} {:>7} | {:>9} {:>9} {:>9} | {:>9} {:>9} {:>9} | {:>8}", "agents", "mode", "ticks", "missed", "tick p50", "p99", "max ms", "lag p50", "p99", "max ms", "frames/s");
+    for n in [3usize, 30, 300, 1000] {
+        for mode in [Mode::Worker, Mode::Inline] {
+            let f = rt.block_on(run(n, mode));
+            let name = if mode == Mode::Worker { "worker" } else { "inline" };
+            let count = f.ticks.map_or(0, |t| t.samples);
+            println!("{n:>6} {name:<7} {count:>6} {:>7} | {} | {} | {:>8.0}", f.missed, fmt(&f.ticks), fmt(&f.lag), f.frames as f64 / RUN.as_secs_f64());
+        }
+    }
+}
