@@ -388,6 +388,26 @@ mod sim {
         assert!(a2["left_swarm"].as_str().unwrap().contains("LOITER"), "{a2}");
     }
 
+    #[test]
+    fn under_30_percent_loss_the_gcs_heartbeat_speeds_up_and_no_agent_is_sent_home() {
+        // At 1 Hz, five GCS heartbeats in a row are lost about once in 500 s per copter at
+        // this loss, and FS_GCS_ENABLE=1 sends it home (the fault matrix saw every agent go).
+        let dir = scratch("loss30-faults");
+        std::fs::create_dir_all(&dir).unwrap();
+        let faults = dir.join("faults.yaml");
+        std::fs::write(&faults, "faults:\n  links:\n    - {vehicles: all, loss_pct: 30}\n").unwrap();
+        let (out, v, _) = sim_json(&["--faults", faults.to_str().unwrap()], "loss30");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(v["end_reason"], "episode complete");
+        let hz = v["fastest_heartbeat_hz"].as_f64().unwrap();
+        assert!(hz > 1.5, "the heartbeat stayed at {hz} Hz");
+        for veh in v["vehicles"].as_array().unwrap().iter().filter(|x| x["role"].as_str().unwrap().starts_with("agent")) {
+            assert!(veh["left_swarm"].is_null(), "{}: {}", veh["role"], veh["left_swarm"]);
+            let loss = veh["downlink_loss_pct"].as_f64().unwrap();
+            assert!((15.0..50.0).contains(&loss), "{}: downlink loss estimated at {loss} %", veh["role"]);
+        }
+    }
+
     /// (system id, signed?) of every frame in a `.tlog` (8-byte timestamp, then the frame).
     fn tlog_frames(bytes: &[u8]) -> Vec<(u8, bool)> {
         let mut out = Vec::new();

@@ -182,6 +182,9 @@ impl Hub {
         let gcs = (self.cfg.mission.gcs_sysid, self.cfg.mission.gcs_compid);
         let in_progress_wait = self.timing.ack_timeout * 3;
         let veh = &mut self.vehicles[v];
+        if ev.inbound.header.component_id == 1 {
+            veh.tel.downlink.observe(ev.inbound.header.sequence);
+        }
         match &ev.inbound.message {
             MavMessage::COMMAND_ACK(ack) if ev.inbound.header.component_id == 1 => {
                 if !veh.cmd.on_ack(ack, gcs, now, in_progress_wait) {
@@ -285,6 +288,19 @@ impl Hub {
                 self.with_ctx(v, now, |cx, veh, out| cx.end_step(veh, out));
             }
         }
+    }
+
+    /// The GCS heartbeat period now (mission time): faster while an agent's link is lossy, so
+    /// that loss alone does not trip its GCS failsafe ([`supervisor::heartbeat_period`]).
+    fn heartbeat_period(&self) -> Duration {
+        let worst = self
+            .agents
+            .iter()
+            .map(|&v| &self.vehicles[v])
+            .filter(|v| !matches!(v.phase, Phase::Released(_) | Phase::Landed))
+            .map(|v| v.tel.downlink.loss)
+            .fold(0.0, f64::max);
+        supervisor::heartbeat_period(self.cfg.timing.heartbeat_period, worst, supervisor::FS_GCS_TIMEOUT_DEFAULT)
     }
 
     fn gcs_heartbeat(&mut self) {
@@ -489,6 +505,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         vehicles: Vec::new(),
         links: Vec::new(),
         rejected_signing: 0,
+        fastest_heartbeat_hz: 0.0,
         rejected_signing_by_reason: BTreeMap::new(),
         frames_logged: 0,
         trajectory: Vec::new(),
@@ -544,7 +561,9 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         let now = tick_at;
         if now >= next_heartbeat {
             hub.gcs_heartbeat();
-            next_heartbeat = advance(next_heartbeat, timing.heartbeat_period, now);
+            let period = hub.heartbeat_period();
+            report.fastest_heartbeat_hz = report.fastest_heartbeat_hz.max(1.0 / period.as_secs_f64());
+            next_heartbeat = advance(next_heartbeat, period.div_f64(hub.cfg.time_scale), now);
         }
         hub.pump_commands(now);
         hub.supervise(now);

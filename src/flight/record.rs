@@ -36,6 +36,9 @@ pub struct FlightReport {
     /// `replayed`, `too_old`, `too_many_streams`.
     pub rejected_signing_by_reason: BTreeMap<String, u64>,
     pub frames_logged: u64,
+    /// The fastest GCS heartbeat rate the run used (mission time): 1 Hz on clean links, more
+    /// while an agent's downlink was losing frames (`supervisor::heartbeat_period`).
+    pub fastest_heartbeat_hz: f64,
     /// Agents' and targets' map positions per decision, for the trajectory figure.
     #[serde(skip)]
     pub trajectory: Vec<(Vec<Point>, [Point; 2], bool)>,
@@ -63,6 +66,8 @@ pub struct VehicleReport {
     pub implausible_positions: u64,
     /// The GCS-failsafe parameters it reported (FS_GCS_ENABLE, MAV_GCS_SYSID / SYSID_MYGCS).
     pub gcs_params: HashMap<String, f32>,
+    /// Its downlink's loss at the end, percent (from the gaps in its sequence numbers).
+    pub downlink_loss_pct: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -141,6 +146,7 @@ pub fn vehicle_report(v: &Vehicle, c: &Counters) -> VehicleReport {
         statustexts: v.statustexts.iter().cloned().collect(),
         gcs_params: v.tel.params.clone(),
         implausible_positions: v.implausible_positions,
+        downlink_loss_pct: v.tel.downlink.loss * 100.0,
     }
 }
 

@@ -31,6 +31,7 @@ use super::vehicle::{Phase, Release, Role, Suspension, Vehicle};
 use crate::mav::copter_mode;
 use mavlink::dialects::ardupilotmega::{MavCmd, MavLandedState};
 use swarm_mission::{Mission, Supervision};
+use std::time::Duration;
 use tokio::time::Instant;
 
 /// What the supervisor asks the hub to send to a vehicle.
@@ -515,5 +516,53 @@ impl Ctx<'_> {
             out.push(set_mode(v.end_mode));
         }
         false
+    }
+}
+
+/// The GCS heartbeat period for a downlink losing `loss` of its frames: MAVLink's 1 Hz on a
+/// clean link; on a lossy one, often enough that losing every heartbeat for
+/// `fs_gcs_timeout` (ArduPilot's FS_GCS_TIMEOUT, 5 s by default, after which a copter with
+/// FS_GCS_ENABLE goes home) stays below [`HEARTBEAT_ALL_LOST`] per window, assuming the uplink
+/// loses what the downlink does; never faster than [`FASTEST_HEARTBEAT`]. At 30 % loss a 1 Hz
+/// heartbeat leaves about a 0.2 % chance every second that five in a row are lost.
+pub fn heartbeat_period(base: Duration, loss: f64, fs_gcs_timeout: Duration) -> Duration {
+    if !(loss > 0.0) {
+        return base;
+    }
+    let per_window = (HEARTBEAT_ALL_LOST.ln() / loss.min(0.95).ln()).ceil().max(1.0);
+    let period = fs_gcs_timeout.as_secs_f64() / per_window;
+    Duration::from_secs_f64(period.clamp(FASTEST_HEARTBEAT.as_secs_f64(), base.as_secs_f64()))
+}
+
+/// The chance, per FS_GCS_TIMEOUT window, that loss alone keeps every heartbeat from a vehicle.
+pub const HEARTBEAT_ALL_LOST: f64 = 1e-6;
+/// The fastest GCS heartbeat (mission time): 5 Hz.
+pub const FASTEST_HEARTBEAT: Duration = Duration::from_millis(200);
+/// ArduPilot's default FS_GCS_TIMEOUT.
+pub const FS_GCS_TIMEOUT_DEFAULT: Duration = Duration::from_secs(5);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const BASE: Duration = Duration::from_secs(1);
+
+    #[test]
+    fn a_clean_link_keeps_mavlinks_1_hz_heartbeat() {
+        assert_eq!(heartbeat_period(BASE, 0.0, FS_GCS_TIMEOUT_DEFAULT), BASE);
+        assert_eq!(heartbeat_period(BASE, f64::NAN, FS_GCS_TIMEOUT_DEFAULT), BASE);
+        // 5 % loss: five heartbeats per 5 s already make 0.05^5 < 1e-6.
+        assert_eq!(heartbeat_period(BASE, 0.05, FS_GCS_TIMEOUT_DEFAULT), BASE);
+    }
+
+    #[test]
+    fn a_lossy_link_gets_heartbeats_often_enough_to_keep_the_gcs_failsafe_away() {
+        let p = heartbeat_period(BASE, 0.3, FS_GCS_TIMEOUT_DEFAULT);
+        // 0.3^12 < 1e-6 <= 0.3^11: twelve heartbeats per 5 s window.
+        assert!((p.as_secs_f64() - 5.0 / 12.0).abs() < 1e-9, "{p:?}");
+        let per_window = FS_GCS_TIMEOUT_DEFAULT.as_secs_f64() / p.as_secs_f64();
+        assert!(0.3f64.powf(per_window.round()) <= HEARTBEAT_ALL_LOST);
+        assert_eq!(heartbeat_period(BASE, 0.9, FS_GCS_TIMEOUT_DEFAULT), FASTEST_HEARTBEAT);
+        assert_eq!(heartbeat_period(BASE, 1.0, FS_GCS_TIMEOUT_DEFAULT), FASTEST_HEARTBEAT);
     }
 }

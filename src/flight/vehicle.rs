@@ -176,6 +176,40 @@ pub struct Telemetry {
     pub boot_ms: Option<u32>,
     /// Parameters read back (PARAM_VALUE).
     pub params: HashMap<String, f32>,
+    /// The downlink's loss, from the autopilot's sequence numbers.
+    pub downlink: LinkQuality,
+}
+
+/// A gap in the sequence numbers larger than this is a reboot, a reordering or a second
+/// sender, not loss.
+pub const MAX_SEQ_GAP: u8 = 64;
+
+/// The share of the autopilot's frames lost on the way, estimated from the gaps in their
+/// MAVLink sequence numbers: an exponential average over about the last
+/// 1 / [`LinkQuality::SMOOTHING`] frames (a few seconds of telemetry).
+#[derive(Debug, Clone, Default)]
+pub struct LinkQuality {
+    last_seq: Option<u8>,
+    /// 0 (every frame came) to 1 (none did).
+    pub loss: f64,
+}
+
+impl LinkQuality {
+    pub const SMOOTHING: f64 = 0.02;
+
+    /// A frame with sequence number `seq` came from the autopilot.
+    pub fn observe(&mut self, seq: u8) {
+        if let Some(last) = self.last_seq {
+            let gap = seq.wrapping_sub(last).wrapping_sub(1);
+            if gap <= MAX_SEQ_GAP {
+                // `gap` frames missed, then this one received.
+                let keep = (1.0 - Self::SMOOTHING).powi(gap as i32);
+                self.loss = 1.0 - (1.0 - self.loss) * keep;
+                self.loss *= 1.0 - Self::SMOOTHING;
+            }
+        }
+        self.last_seq = Some(seq);
+    }
 }
 
 impl Telemetry {
@@ -422,5 +456,29 @@ mod tests {
         // 5 m in 1 s is flying.
         v.ingest(1, &pos(-35.000045, 149.0, 11_000), now, 1.0);
         assert!((v.tel.position.unwrap().0.lat + 35.000045).abs() < 1e-9);
+    }
+
+    #[test]
+    fn downlink_loss_is_estimated_from_sequence_gaps_and_a_restart_is_not_loss() {
+        let mut q = LinkQuality::default();
+        let mut seq = 0u8;
+        for i in 0..2000u32 {
+            // Every third frame lost.
+            if i % 3 != 2 {
+                q.observe(seq);
+            }
+            seq = seq.wrapping_add(1);
+        }
+        assert!((q.loss - 1.0 / 3.0).abs() < 0.05, "{}", q.loss);
+        let mut clean = LinkQuality::default();
+        for s in 0..=255u8 {
+            clean.observe(s);
+        }
+        // A jump of more than MAX_SEQ_GAP (a reboot restarting the count, another sender) is
+        // not loss: 255 -> 150 -> 151 -> 40.
+        clean.observe(150);
+        clean.observe(151);
+        clean.observe(40);
+        assert!(clean.loss < 1e-9, "{}", clean.loss);
     }
 }
