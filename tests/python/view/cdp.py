@@ -152,11 +152,14 @@ class Browser:
         last = None
         while time.monotonic() < deadline:
             try:
-                last = self.evaluate(expression)
+                value = self.evaluate(expression)
             except CdpError as e:
+                # Not yet evaluable (the page is still loading): an error is not "true".
                 last = str(e)
-            if last:
-                return last
+            else:
+                last = value
+                if value:
+                    return value
             time.sleep(interval)
         raise AssertionError(f"{what or expression}: not true within {timeout} s (last value {last!r})")
 

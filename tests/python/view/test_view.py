@@ -86,9 +86,11 @@ def only_from(b, url):
     assert not others, f"the page requested more than its own swarmctl: {others}"
 
 
+# The sims here run at speedup 10, not 20: the browser draws beside them on the same cores, and
+# at 20 a 0.3 s stall of the machine is 6 s of mission time, past FS_GCS_TIMEOUT.
 def test_a_sim_run_is_shown_live_from_the_binary_alone_then_greys_when_it_ends(browser, tmp_path):
     run_dir = tmp_path / "run"
-    s = Served("sim", "--speedup", "20", "--quiet", "--run-dir", str(run_dir), "--serve", "127.0.0.1:0")
+    s = Served("sim", "--speedup", "10", "--quiet", "--run-dir", str(run_dir), "--serve", "127.0.0.1:0")
     try:
         browser.navigate(s.url)
         browser.wait_for("window.swarmView && swarmView.vehicles === 5", 30, "five vehicles shown")
@@ -134,7 +136,7 @@ def test_a_sim_run_is_shown_live_from_the_binary_alone_then_greys_when_it_ends(b
 
 def test_end_mission_from_the_page_needs_two_clicks_and_brings_every_agent_down(browser, tmp_path):
     run_dir = tmp_path / "run"
-    s = Served("sim", "--speedup", "20", "--quiet", "--run-dir", str(run_dir), "--serve", "127.0.0.1:0", "--serve-control")
+    s = Served("sim", "--speedup", "10", "--quiet", "--run-dir", str(run_dir), "--serve", "127.0.0.1:0", "--serve-control")
     try:
         browser.navigate(s.url)
         browser.wait_for("swarmView.control && !document.getElementById('end').hidden", 30, "the End mission button")
