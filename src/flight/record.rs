@@ -47,6 +47,9 @@ pub struct FlightReport {
     pub decision_latency_ms: Option<super::latency::LatencyMs>,
     /// From a frame's arrival at its link to its handling by the event loop.
     pub event_loop_lag_ms: Option<super::latency::LatencyMs>,
+    /// The fastest GCS heartbeat rate the run used (mission time): 1 Hz on clean links, more
+    /// while an agent's downlink was losing frames (`supervisor::heartbeat_period`).
+    pub fastest_heartbeat_hz: f64,
     /// Agents' and targets' map positions per decision, for the trajectory figure.
     #[serde(skip)]
     pub trajectory: Vec<(Vec<Point>, [Point; 2], bool)>,
@@ -74,6 +77,8 @@ pub struct VehicleReport {
     pub implausible_positions: u64,
     /// The GCS-failsafe parameters it reported (FS_GCS_ENABLE, MAV_GCS_SYSID / SYSID_MYGCS).
     pub gcs_params: HashMap<String, f32>,
+    /// Its downlink's loss at the end, percent (from the gaps in its sequence numbers).
+    pub downlink_loss_pct: f64,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -152,6 +157,7 @@ pub fn vehicle_report(v: &Vehicle, c: &Counters) -> VehicleReport {
         statustexts: v.statustexts.iter().cloned().collect(),
         gcs_params: v.tel.params.clone(),
         implausible_positions: v.implausible_positions,
+        downlink_loss_pct: v.tel.downlink.loss * 100.0,
     }
 }
 
