@@ -112,6 +112,8 @@ async fn run(n: usize, mode: Mode) -> Figures {
     let mut asked: Option<std::time::Instant> = None;
     let mut positions = vec![(0i32, 0i32); 255];
     let mut ticker = tokio::time::interval(PERIOD);
+    // An inline decision longer than the period skips the ticks it covered (no burst after).
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Skip);
     let end = Instant::now() + RUN;
     let mut tick = 0;
     loop {
@@ -130,8 +132,8 @@ async fn run(n: usize, mode: Mode) -> Figures {
                     ticks.push(at.elapsed());
                 }
             }
-            now = ticker.tick() => {
-                if now >= end {
+            _ = ticker.tick() => {
+                if Instant::now() >= end {
                     break;
                 }
                 tick += 1;
