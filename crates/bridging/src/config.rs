@@ -31,11 +31,18 @@ pub struct TaskConfig {
     pub step: f64,
     /// Decisions per episode (paper: 100).
     pub episode_steps: usize,
-    /// Targets are kept between these two distances apart (paper: 0.5 and 0.7).
+    /// How many targets K must be joined (paper: 2, T1 and T2). Written `target_count` in
+    /// configs; absent means 2.
+    #[serde(default = "two_targets", skip_serializing_if = "is_two")]
+    pub target_count: usize,
+    /// Targets are kept between these two distances apart (paper: 0.5 and 0.7). With K > 2
+    /// targets, no two targets come closer than `target_min_sep` and each target stays
+    /// within `target_max_sep` of its partner, the target before it (see [`crate::targets`]).
     pub target_min_sep: f64,
     pub target_max_sep: f64,
     pub diagonal: DiagonalMode,
-    /// The bonus awarded on every step with a T1-T2 path (paper: 100).
+    /// The bonus awarded on every step with a T1-T2 path (paper: 100); with K targets, on
+    /// every step at which all targets are connected (see [`crate::reward`]).
     pub path_bonus: f64,
     /// `U_T`, how the targets move.
     pub target_motion: TargetMotionSpec,
@@ -59,6 +66,19 @@ impl std::fmt::Display for ConfigError {
 
 impl std::error::Error for ConfigError {}
 
+/// Most targets a task may have.
+pub const MAX_TARGETS: usize = 256;
+
+fn two_targets() -> usize {
+    2
+}
+
+// K = 2 is left out of the serialized form, so that the paper's configs (and every manifest
+// or report that embeds one) read exactly as before K existed.
+fn is_two(k: &usize) -> bool {
+    *k == 2
+}
+
 fn invalid(field: &'static str, message: impl Into<String>) -> ConfigError {
     ConfigError::Invalid { field, message: message.into() }
 }
@@ -68,6 +88,7 @@ impl TaskConfig {
     pub fn paper(n: usize) -> TaskConfig {
         TaskConfig {
             agent_starts: default_starts(n),
+            target_count: 2,
             comm_range: 0.25,
             step: 0.05,
             episode_steps: 100,
@@ -83,6 +104,11 @@ impl TaskConfig {
         self.agent_starts.len()
     }
 
+    /// The paper's setup for `n` agents and `k` targets.
+    pub fn paper_with_targets(n: usize, k: usize) -> TaskConfig {
+        TaskConfig { target_count: k, ..TaskConfig::paper(n) }
+    }
+
     /// Checks every field; a config that passes can run episodes without further checks.
     pub fn validate(&self) -> Result<(), ConfigError> {
         if self.agent_starts.is_empty() {
@@ -95,6 +121,9 @@ impl TaskConfig {
             if !p.is_finite() || !p.in_unit_square() {
                 return Err(invalid("agent_starts", format!("({}, {}) is outside the map [0,1]^2", p.x, p.y)));
             }
+        }
+        if !(2..=MAX_TARGETS).contains(&self.target_count) {
+            return Err(invalid("target_count", format!("{} targets: expected 2..={MAX_TARGETS}", self.target_count)));
         }
         if !(self.comm_range.is_finite() && self.comm_range > 0.0 && self.comm_range <= 1.5) {
             return Err(invalid("comm_range", format!("{} is not in (0, 1.5]", self.comm_range)));
@@ -115,7 +144,8 @@ impl TaskConfig {
         if !self.path_bonus.is_finite() {
             return Err(invalid("path_bonus", "must be a finite number"));
         }
-        self.target_motion.validate()
+        self.target_motion.validate()?;
+        self.target_motion.validate_count(self.target_count)
     }
 
     /// The displacement of `action` for an agent (or a target moving on the same grid).

@@ -10,8 +10,8 @@
 //! ([`Action`]), the neighborhood graph ([`Graph`]), the target motion `U_T`
 //! ([`targets`]), per-node observations ([`observation`]), the reward and its components
 //! ([`reward`]), the environment that steps all of it ([`Env`]), the policy interface shared
-//! by every decision maker ([`Policy`]), the non-learning baselines ([`heuristic`]) and the
-//! oracle upper bound on coverage ([`oracle`]).
+//! by every decision maker ([`Policy`]), the non-learning baselines ([`heuristic`], and for K
+//! targets [`relay_tree`]) and the oracle upper bound on coverage ([`oracle`]).
 //!
 //! What does not: sockets, async, clocks, files, MAVLink, neural networks. The controller
 //! (`swarmctl`), the SITL and the Python bindings all call into this crate; it calls nothing
@@ -33,16 +33,17 @@ pub mod interpretation;
 pub mod observation;
 pub mod oracle;
 pub mod policy;
+pub mod relay_tree;
 pub mod reward;
 pub mod rng;
 pub mod targets;
 
 pub use action::{Action, ACTION_COUNT};
 pub use config::{ConfigError, DiagonalMode, TaskConfig};
-pub use env::{Env, StepOutcome, World};
+pub use env::{Env, EnvK, StepOutcome, World, WorldK};
 pub use geometry::Point;
 pub use graph::Graph;
 pub use observation::{Neighborhood, NodeFeatures, NODE_FEATURES};
 pub use policy::{Decision, Policy, PolicyFault};
 pub use reward::Reward;
-pub use targets::{TargetMotion, TargetMotionSpec};
+pub use targets::{TargetMotion, TargetMotionK, TargetMotionSpec};

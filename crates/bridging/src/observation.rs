@@ -27,6 +27,7 @@
 //!   or T2's.
 
 use crate::env::World;
+use crate::geometry::Point;
 use crate::graph::Graph;
 
 pub const NODE_FEATURES: usize = 9;
@@ -103,7 +104,7 @@ impl Neighborhood {
     /// slot count): itself, then its `k - 1` nearest neighbors (ties by lower node index),
     /// listed in ascending node order. Training (the Python bindings) and flight (the policy
     /// runtime) both use this rule, so they always agree on what a node sees.
-    pub fn bounded(world: &World, graph: &Graph, v: usize, k: usize) -> Neighborhood {
+    pub fn bounded<T: AsRef<[Point]>>(world: &World<T>, graph: &Graph, v: usize, k: usize) -> Neighborhood {
         let mut members = Neighborhood::of(graph, v).members;
         if members.len() > k {
             let pos = world.node_positions();
@@ -118,15 +119,27 @@ impl Neighborhood {
     }
 }
 
-/// The feature vector of node `v` (agents `0..n`, then T1, T2).
-pub fn node_features(world: &World, v: usize) -> NodeFeatures {
+/// The two targets whose positions fill columns 5-8 for a node at `at` (module docs).
+fn observed_targets(targets: &[Point], at: Point) -> (Point, Point) {
+    if targets.len() <= 2 {
+        return (targets[0], targets[targets.len() - 1]);
+    }
+    let mut order: Vec<usize> = (0..targets.len()).collect();
+    order.sort_by(|&a, &b| at.dist(targets[a]).total_cmp(&at.dist(targets[b])).then(a.cmp(&b)));
+    let (a, b) = (order[0].min(order[1]), order[0].max(order[1]));
+    (targets[a], targets[b])
+}
+
+/// The feature vector of node `v` (agents `0..n`, then T1, T2, ...).
+pub fn node_features<T: AsRef<[Point]>>(world: &World<T>, v: usize) -> NodeFeatures {
     let n = world.agents.len();
-    let [t1, t2] = world.targets;
+    let targets = world.target_positions();
     let (kind, pos, action) = if v < n {
         (0.0, world.agents[v], world.last_actions[v].index() as f32)
     } else {
-        (1.0, world.targets[v - n], 0.0)
+        (1.0, targets[v - n], 0.0)
     };
+    let (t1, t2) = observed_targets(targets, pos);
     [
         kind,
         (v + 1) as f32,
@@ -141,13 +154,13 @@ pub fn node_features(world: &World, v: usize) -> NodeFeatures {
 }
 
 /// Features of every node, in node order.
-pub fn all_node_features(world: &World) -> Vec<NodeFeatures> {
+pub fn all_node_features<T: AsRef<[Point]>>(world: &World<T>) -> Vec<NodeFeatures> {
     (0..world.node_count()).map(|v| node_features(world, v)).collect()
 }
 
 /// The feature vector of node `v` in layout `version` (`graph` is the world's graph: v2
 /// reads the node's degree from it).
-pub fn node_features_versioned(world: &World, graph: &Graph, v: usize, version: ObservationVersion) -> NodeFeatures {
+pub fn node_features_versioned<T: AsRef<[Point]>>(world: &World<T>, graph: &Graph, v: usize, version: ObservationVersion) -> NodeFeatures {
     let mut f = node_features(world, v);
     if version == ObservationVersion::V2 {
         f[1] = graph.neighbors(v).len().min(DEGREE_CAP) as f32;
@@ -176,6 +189,26 @@ mod tests {
         let a = node_features(&world, 0);
         assert_eq!(&a[..5], &[0.0, 1.0, 0.1, 0.2, 2.0]);
         assert_eq!(&a[5..], &[0.7, 0.8, 0.9, 1.0]);
+    }
+
+    #[test]
+    fn with_k_targets_ids_run_on_and_a_node_sees_its_two_nearest_targets() {
+        let world = World {
+            agents: vec![Point::new(0.1, 0.1)],
+            last_actions: vec![Action::HOLD],
+            active: vec![true],
+            targets: vec![Point::new(0.9, 0.9), Point::new(0.2, 0.1), Point::new(0.1, 0.3)],
+            t: 0,
+        };
+        let a = node_features(&world, 0);
+        // Nearest: target 1 (0.1 away), then target 2 (0.2 away); listed by index.
+        assert_eq!(&a[5..], &[0.2, 0.1, 0.1, 0.3]);
+        let t3 = node_features(&world, 3);
+        assert_eq!((t3[0], t3[1]), (1.0, 4.0));
+        assert_eq!(&t3[5..], &[0.2, 0.1, 0.1, 0.3]);
+        let pair = World { agents: world.agents.clone(), last_actions: vec![Action::HOLD], active: vec![true], targets: [Point::new(0.9, 0.9), Point::new(0.2, 0.1)], t: 0 };
+        assert_eq!(node_features(&pair, 0), node_features(&pair.to_k(), 0));
+        assert_eq!(&node_features(&pair, 0)[5..], &[0.9, 0.9, 0.2, 0.1]);
     }
 
     fn line_world(n: usize, spacing: f64) -> World {

@@ -22,6 +22,30 @@
 //! Chains are enumerated by depth-first search over the "box graph" (two agents can be
 //! adjacent only if their boxes are within range), which also gives a quick exact refusal
 //! when T2 is not reachable from T1 at all.
+//!
+//! **K targets** ([`coverage_bound_k`]; K = 2 is [`coverage_bound`] itself). A step counts
+//! only if three necessary conditions of "all K targets connected" hold, each sound on its
+//! own (every condition is implied by any real placement that connects the targets):
+//!
+//! 1. *Reach*: all targets lie in one component of the box graph (targets as points, each
+//!    agent as its box `B_i(t)`, an edge when the two are within range). A real network's
+//!    every edge is an edge of the box graph, since each agent stands in its box.
+//! 2. *Enough relays*: a connected network of the K targets and `m` relays whose links are
+//!    at most `r` long contains a spanning tree of `K + m` nodes, so `K + m - 1` links of
+//!    total length at most `(K + m - 1) r`; that tree is a network joining the targets, so
+//!    it is at least as long as their Steiner minimal tree `L_S`. Hence
+//!    `m >= L_S / r - K + 1`, where `m` counts only agents of the targets' box-graph
+//!    component. `L_S` is bounded below by the largest distance between two targets (a path
+//!    joins them) and by `0.824 L_MST` (Chung and Graham, "A new bound for Euclidean Steiner
+//!    minimal trees", Ann. N.Y. Acad. Sci. 440, 1985: the Steiner ratio is at least 0.824;
+//!    the constant used is 0.82).
+//! 3. *Every pair linkable* (swarms of at most [`PAIRWISE_MAX_AGENTS`] agents): each pair of
+//!    targets passes the exact two-target test above, with the agents' boxes and the other
+//!    targets as relays too (a box of one point each: a pair may well be joined through a
+//!    third target); connecting all targets connects each pair.
+//!
+//! The result is an upper bound, not the exact optimum: condition 3 lets different pairs use
+//! the same agent at different places, and condition 2 ignores where the relays can be.
 
 use crate::config::TaskConfig;
 use crate::geometry::{Point, Rect};
@@ -76,6 +100,117 @@ pub fn coverage_bound(cfg: &TaskConfig, targets: &[[Point; 2]]) -> Bound {
         }
     }
     bound
+}
+
+/// Swarms up to this size also get the per-pair exact test (condition 3 of the module docs).
+pub const PAIRWISE_MAX_AGENTS: usize = 12;
+
+/// A lower bound on the Steiner ratio (Chung and Graham 1985 proved 0.824; module docs).
+const STEINER_RATIO_LOWER: f64 = 0.82;
+
+/// The coverage bound with K targets (`targets[t]` holds the K positions at step `t`, as
+/// [`crate::env::target_trajectory_k`] returns them); module docs. With two targets it is
+/// exactly [`coverage_bound`].
+pub fn coverage_bound_k(cfg: &TaskConfig, targets: &[Vec<Point>]) -> Bound {
+    if targets.first().is_some_and(|t| t.len() == 2) {
+        let pairs: Vec<[Point; 2]> = targets.iter().map(|t| [t[0], t[1]]).collect();
+        return coverage_bound(cfg, &pairs);
+    }
+    let steps = cfg.episode_steps.min(targets.len().saturating_sub(1));
+    let mut bound = Bound { steps, feasible_steps: 0, first_feasible: None, undecided: 0 };
+    for (t, ts) in targets.iter().enumerate().take(steps + 1).skip(1) {
+        let half = t as f64 * cfg.step;
+        let boxes: Vec<Rect> = cfg.agent_starts.iter().map(|&s| Rect::around_clipped(s, half)).collect();
+        match join_feasible(ts, &cfg.agent_starts, half, &boxes, cfg.comm_range) {
+            Verdict::Infeasible => {}
+            v => {
+                bound.feasible_steps += 1;
+                bound.first_feasible.get_or_insert(t);
+                if v == Verdict::Undecided {
+                    bound.undecided += 1;
+                }
+            }
+        }
+    }
+    bound
+}
+
+/// Whether agents in `boxes` (box `i` is `centres[i]` grown by `half`, clipped to the map)
+/// can possibly connect all of `targets` at range `r`: the three conditions of the module
+/// docs. `Feasible` means none of them rules the placement out.
+pub fn join_feasible(targets: &[Point], centres: &[Point], half: f64, boxes: &[Rect], r: f64) -> Verdict {
+    let (k, n) = (targets.len(), boxes.len());
+    if k < 2 {
+        return Verdict::Feasible;
+    }
+    // 1. Reach: union-find over targets (0..k) and boxes (k..k + n).
+    let mut parent: Vec<usize> = (0..k + n).collect();
+    fn find(parent: &mut [usize], mut v: usize) -> usize {
+        while parent[v] != v {
+            parent[v] = parent[parent[v]];
+            v = parent[v];
+        }
+        v
+    }
+    let union = |parent: &mut Vec<usize>, a: usize, b: usize| {
+        let (ra, rb) = (find(parent, a), find(parent, b));
+        if ra != rb {
+            parent[ra.max(rb)] = ra.min(rb);
+        }
+    };
+    for i in 0..k {
+        for j in (i + 1)..k {
+            if targets[i].dist(targets[j]) <= r {
+                union(&mut parent, i, j);
+            }
+        }
+        for b in 0..n {
+            if boxes[b].dist_point(targets[i]) <= r {
+                union(&mut parent, i, k + b);
+            }
+        }
+    }
+    // Two boxes within range have centres within r + 2 * half of each other on each axis.
+    let members: Vec<u32> = (0..n as u32).filter(|&b| centres[b as usize].is_finite()).collect();
+    crate::graph::near_pairs(centres, &members, r + 2.0 * half, |a, b| {
+        if boxes[a].dist_rect(&boxes[b]) <= r {
+            union(&mut parent, k + a, k + b);
+        }
+    });
+    let root = find(&mut parent, 0);
+    if (1..k).any(|i| find(&mut parent, i) != root) {
+        return Verdict::Infeasible;
+    }
+    // 2. Enough relays among the agents that can reach the targets' component.
+    let reachable = (0..n).filter(|&b| find(&mut parent, k + b) == root).count();
+    let mst: f64 = crate::relay_tree::minimum_spanning_tree(targets).iter().map(|&(a, b)| targets[a].dist(targets[b])).sum();
+    let mut farthest: f64 = 0.0;
+    for i in 0..k {
+        for j in (i + 1)..k {
+            farthest = farthest.max(targets[i].dist(targets[j]));
+        }
+    }
+    let steiner = farthest.max(STEINER_RATIO_LOWER * mst);
+    // A hair of slack for rounding: the bound must never refuse a step a placement links.
+    if (reachable as f64) < steiner / r - (k as f64 - 1.0) - 1e-9 {
+        return Verdict::Infeasible;
+    }
+    // 3. Every pair linkable, for small swarms.
+    let mut verdict = Verdict::Feasible;
+    if n <= PAIRWISE_MAX_AGENTS {
+        for i in 0..k {
+            for j in (i + 1)..k {
+                let mut relays = boxes.to_vec();
+                relays.extend(targets.iter().enumerate().filter(|&(m, _)| m != i && m != j).map(|(_, &p)| Rect { lo: p, hi: p }));
+                match link_feasible(targets[i], targets[j], &relays, r) {
+                    Verdict::Infeasible => return Verdict::Infeasible,
+                    Verdict::Undecided => verdict = Verdict::Undecided,
+                    Verdict::Feasible => {}
+                }
+            }
+        }
+    }
+    verdict
 }
 
 /// Whether agents placed anywhere in `boxes` can link `t1` and `t2` at range `r`.
@@ -342,6 +477,22 @@ mod tests {
         let b = r(0.0, 0.0, 1.0, 1.0);
         let v = link_feasible(Point::new(0.2, 0.5), Point::new(0.8, 0.5), &[b, b], 0.25);
         assert_eq!(v, Verdict::Feasible);
+    }
+
+    #[test]
+    fn three_targets_need_as_many_relays_as_their_tree_is_long() {
+        // Targets on a line 0.45 apart at range 0.25: the Steiner tree is the segment, 0.9
+        // long, so at least 0.9 / 0.25 - 2 = 1.6, i.e. 2 relays. One agent anywhere cannot.
+        let t = [Point::new(0.05, 0.5), Point::new(0.5, 0.5), Point::new(0.95, 0.5)];
+        let everywhere = r(0.0, 0.0, 1.0, 1.0);
+        let c = [Point::new(0.5, 0.5)];
+        assert_eq!(join_feasible(&t, &c, 1.0, &[everywhere], 0.25), Verdict::Infeasible);
+        let c2 = [Point::new(0.5, 0.5); 2];
+        assert_ne!(join_feasible(&t, &c2, 1.0, &[everywhere, everywhere], 0.25), Verdict::Infeasible);
+        // Two agents stuck far away cannot reach.
+        let far = [r(0.0, 0.0, 0.05, 0.05), r(0.0, 0.0, 0.05, 0.05)];
+        let fc = [Point::new(0.025, 0.025); 2];
+        assert_eq!(join_feasible(&t, &fc, 0.025, &far, 0.25), Verdict::Infeasible);
     }
 
     #[test]

@@ -6,10 +6,17 @@
 //! `Result` so that a policy can fail for one agent (a non-finite Q-value, a missed
 //! deadline) without failing the others: the controller then takes that agent's action from
 //! its fallback policy.
+//!
+//! A policy decides for two targets ([`Policy::decide`], the paper's task, what the
+//! controller calls) and may decide for K targets ([`Policy::decide_k`]). The default
+//! `decide_k` hands a two-target world to `decide` and refuses more targets with a
+//! [`PolicyFault::Failed`] per agent, so every existing policy keeps working at K = 2 and
+//! says so at K > 2; the baselines here and the K-target heuristic
+//! ([`crate::heuristic::TreeRelayHeuristic`]) decide for any K.
 
 use crate::action::{Action, ACTION_COUNT};
 use crate::config::TaskConfig;
-use crate::env::World;
+use crate::env::{World, WorldK};
 use crate::graph::Graph;
 use crate::rng::{derive_seed, purpose, TaskRng};
 
@@ -48,6 +55,17 @@ pub trait Policy: Send {
     /// Decides for every agent: `out.len() == world.agents.len()`. Entries of inactive
     /// agents are ignored.
     fn decide(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]);
+
+    /// Decides with any number of targets (module docs). `out.len() == world.agents.len()`.
+    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
+        match world.to_pair() {
+            Some(pair) => self.decide(cfg, &pair, graph, out),
+            None => {
+                let fault = PolicyFault::Failed(format!("{} decides for two targets only, not {}", self.name(), world.target_count()));
+                out.fill(Err(fault));
+            }
+        }
+    }
 }
 
 /// Every agent holds its position.
@@ -59,6 +77,9 @@ impl Policy for Hold {
         "hold".into()
     }
     fn decide(&mut self, _: &TaskConfig, _: &World, _: &Graph, out: &mut [Decision]) {
+        out.fill(Ok(Action::HOLD));
+    }
+    fn decide_k(&mut self, _: &TaskConfig, _: &WorldK, _: &Graph, out: &mut [Decision]) {
         out.fill(Ok(Action::HOLD));
     }
 }
@@ -83,6 +104,15 @@ impl Policy for Random {
         self.rng = TaskRng::new(derive_seed(seed, 0, purpose::POLICY));
     }
     fn decide(&mut self, _: &TaskConfig, _: &World, _: &Graph, out: &mut [Decision]) {
+        self.draw(out);
+    }
+    fn decide_k(&mut self, _: &TaskConfig, _: &WorldK, _: &Graph, out: &mut [Decision]) {
+        self.draw(out);
+    }
+}
+
+impl Random {
+    fn draw(&mut self, out: &mut [Decision]) {
         for d in out.iter_mut() {
             *d = Ok(Action::from_index(self.rng.below(ACTION_COUNT as u32) as usize).expect("index < 9"));
         }
@@ -106,16 +136,34 @@ impl WithFallback {
 
     /// Replaces every `Err` in `out` (for active agents) by the fallback's decision.
     pub fn repair(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]) {
-        let needs = out.iter().enumerate().any(|(i, d)| d.is_err() && world.active[i]);
-        if !needs {
-            return;
+        if self.prepare(&world.active, out) {
+            self.fallback.decide(cfg, world, graph, &mut self.scratch);
+            self.apply(&world.active, out);
         }
-        self.scratch.clear();
-        self.scratch.resize(out.len(), Ok(Action::HOLD));
-        self.fallback.decide(cfg, world, graph, &mut self.scratch);
+    }
+
+    /// [`WithFallback::repair`] with K targets.
+    pub fn repair_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
+        if self.prepare(&world.active, out) {
+            self.fallback.decide_k(cfg, world, graph, &mut self.scratch);
+            self.apply(&world.active, out);
+        }
+    }
+
+    /// Whether the fallback must run (some active agent's decision failed); clears its slots.
+    fn prepare(&mut self, active: &[bool], out: &[Decision]) -> bool {
+        let needs = out.iter().enumerate().any(|(i, d)| d.is_err() && active[i]);
+        if needs {
+            self.scratch.clear();
+            self.scratch.resize(out.len(), Ok(Action::HOLD));
+        }
+        needs
+    }
+
+    fn apply(&mut self, active: &[bool], out: &mut [Decision]) {
         for (i, d) in out.iter_mut().enumerate() {
             if let Err(fault) = d {
-                if world.active[i] {
+                if active[i] {
                     self.fallbacks.push((i, fault.clone()));
                 }
                 *d = match &self.scratch[i] {
@@ -139,6 +187,10 @@ impl Policy for WithFallback {
     fn decide(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]) {
         self.primary.decide(cfg, world, graph, out);
         self.repair(cfg, world, graph, out);
+    }
+    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
+        self.primary.decide_k(cfg, world, graph, out);
+        self.repair_k(cfg, world, graph, out);
     }
 }
 

@@ -12,6 +12,20 @@
 //! (the only reading that is a distance between two things). Only active agents count in the
 //! agents' centroid; `|V|` counts every node, lost vehicles included, since they are still
 //! entities of the task.
+//!
+//! **K targets** (interpretation 12): "linked" means every target is connected to every
+//! other (all in one component), and the unlinked case adds a share of the bonus for the
+//! pairs of targets already connected:
+//!
+//! ```text
+//! R = B_path                                       if all K targets are connected
+//!   = B_path * pairs(s) + R_base(s) - P_cent(s)    otherwise
+//! pairs   = connected pairs of targets / (K (K - 1) / 2)
+//! P_cent  = || centroid(agents) - centroid(targets) ||
+//! ```
+//!
+//! With K = 2, `pairs` is 0 whenever the targets are not linked, so this is the paper's
+//! reward exactly (and computed with the same operations, so bit for bit).
 
 use crate::env::World;
 use crate::graph::Graph;
@@ -27,30 +41,39 @@ pub struct Reward {
     pub centroid_penalty: f64,
     /// `B_path` if linked, else 0.
     pub path_bonus: f64,
-    /// Whether a T1-T2 path exists.
+    /// Whether a T1-T2 path exists (with K targets: whether all are connected).
     pub linked: bool,
+    /// The share of pairs of targets that are connected (K = 2: 1 if linked, else 0).
+    pub pairs_linked: f64,
     /// The overall reward.
     pub total: f64,
 }
 
-pub fn reward(world: &World, graph: &Graph, path_bonus: f64) -> Reward {
+pub fn reward<T: AsRef<[Point]>>(world: &World<T>, graph: &Graph, path_bonus: f64) -> Reward {
     let n = world.agents.len();
-    let linked = graph.connected(n, n + 1);
+    let (linked, pairs_linked) = graph.targets_joined(n, world.target_count());
     let base = graph.largest_component() as f64 / graph.node_count() as f64;
-    let centroid_penalty = agents_centroid(world)
-        .map(|c| c.dist(world.targets[0].lerp(world.targets[1], 0.5)))
-        .unwrap_or(0.0);
+    let centroid_penalty = agents_centroid(world).map(|c| c.dist(targets_centroid(world.target_positions()))).unwrap_or(0.0);
     let bonus = if linked { path_bonus } else { 0.0 };
-    Reward {
-        base,
-        centroid_penalty,
-        path_bonus: bonus,
-        linked,
-        total: if linked { bonus } else { base - centroid_penalty },
+    let total = if linked {
+        bonus
+    } else if pairs_linked > 0.0 {
+        path_bonus * pairs_linked + (base - centroid_penalty)
+    } else {
+        base - centroid_penalty
+    };
+    Reward { base, centroid_penalty, path_bonus: bonus, linked, pairs_linked, total }
+}
+
+/// The targets' centroid; for two, the midpoint as the paper's reward always computed it.
+pub fn targets_centroid(targets: &[Point]) -> Point {
+    match targets {
+        [a, b] => a.lerp(*b, 0.5),
+        _ => targets.iter().fold(Point::default(), |s, p| s + *p) * (1.0 / targets.len().max(1) as f64),
     }
 }
 
-fn agents_centroid(world: &World) -> Option<Point> {
+fn agents_centroid<T>(world: &World<T>) -> Option<Point> {
     let mut sum = Point::default();
     let mut k = 0usize;
     for (p, &on) in world.agents.iter().zip(&world.active) {
@@ -80,6 +103,25 @@ mod tests {
         assert!(r.linked);
         assert_eq!(r.total, 100.0);
         assert_eq!(r.base, 1.0);
+    }
+
+    #[test]
+    fn with_three_targets_the_connected_pairs_earn_their_share_of_the_bonus() {
+        // T1-T2 joined through the agent at 0.5; T3 far away: 1 of 3 pairs.
+        let w = World {
+            agents: vec![Point::new(0.5, 0.5)],
+            last_actions: vec![Action::HOLD],
+            active: vec![true],
+            targets: vec![Point::new(0.3, 0.5), Point::new(0.7, 0.5), Point::new(0.5, 0.0)],
+            t: 0,
+        };
+        let g = w.graph(0.25);
+        let r = reward(&w, &g, 100.0);
+        assert!(!r.linked);
+        assert!((r.pairs_linked - 1.0 / 3.0).abs() < 1e-12);
+        let centroid = Point::new(0.5, 1.0 / 3.0);
+        assert!((r.centroid_penalty - Point::new(0.5, 0.5).dist(centroid)).abs() < 1e-12);
+        assert!((r.total - (100.0 / 3.0 + 0.75 - r.centroid_penalty)).abs() < 1e-9);
     }
 
     #[test]
