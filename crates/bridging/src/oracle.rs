@@ -41,7 +41,7 @@
 //!    the constant used is 0.82).
 //! 3. *Every pair linkable* (swarms of at most [`PAIRWISE_MAX_AGENTS`] agents): each pair of
 //!    targets passes the exact two-target test above, with the agents' boxes and the other
-//!    targets as relays too (a box of one point each: a pair may well be joined through a
+//!    targets as relays too (a box of a point, a hair wide, each: a pair may well be joined through a
 //!    third target); connecting all targets connects each pair.
 //!
 //! The result is an upper bound, not the exact optimum: condition 3 lets different pairs use
@@ -201,7 +201,9 @@ pub fn join_feasible(targets: &[Point], centres: &[Point], half: f64, boxes: &[R
         for i in 0..k {
             for j in (i + 1)..k {
                 let mut relays = boxes.to_vec();
-                relays.extend(targets.iter().enumerate().filter(|&(m, _)| m != i && m != j).map(|(_, &p)| Rect { lo: p, hi: p }));
+                // A hair wider than a point, so that the inner polygon test can certify chains
+                // through it (a larger box only relaxes the test).
+                relays.extend(targets.iter().enumerate().filter(|&(m, _)| m != i && m != j).map(|(_, &p)| Rect::around_clipped(p, 1e-9)));
                 match link_feasible(targets[i], targets[j], &relays, r) {
                     Verdict::Infeasible => return Verdict::Infeasible,
                     Verdict::Undecided => verdict = Verdict::Undecided,
