@@ -33,3 +33,36 @@
 //!     ([`crate::config::default_starts`]).
 //! 11. **Lost agents.** An inactive agent has no edges and does not move; it still counts in
 //!     `|V|` but not in the agents' centroid.
+//!
+//! **K >= 2 targets** (the paper's future work; `TaskConfig::target_count`, default 2, where
+//! every item above holds unchanged):
+//!
+//! 12. **Objective and coverage.** The targets must form one network through the agents (or
+//!     directly): a step is *linked* when every target is connected to every other, i.e.
+//!     all K are in one component of `G(t)`. Time-step coverage is the share of linked
+//!     steps; the smoother *pairs* figure is the share of the `K (K - 1) / 2` target pairs
+//!     that are connected, averaged over steps.
+//! 13. **Reward.** `B_path` when linked; otherwise `B_path * pairs + R_base - P_cent`, with
+//!     `P_cent` measured to the centroid of all K targets ([`crate::reward`]). Each pair
+//!     joined earns its share of the bonus, so partial progress is rewarded on the bonus'
+//!     scale, which the paper's `R_base - P_cent` (within [-1.5, 1]) cannot express; at
+//!     K = 2 `pairs` is 0 whenever unlinked and this is the paper's reward exactly.
+//! 14. **Target motion.** Per pair of targets: no two closer than `target_min_sep`, and
+//!     each target `k >= 1` within `target_max_sep` of its partner `k - 1` (a chain, so the
+//!     group stays together without asking every pair to be within 0.7, which more than a
+//!     few targets could not satisfy). Targets move in index order, each against the
+//!     others' latest positions. Initial positions: T1, T2 as in item 5, then each further
+//!     target by rejection against those before it (a hard cap keeps an unsatisfiable
+//!     choice of separations from looping; the last draw is kept). Orbits space K targets
+//!     evenly on the circle; scripted and static motions give one path or position per
+//!     target ([`crate::targets`]).
+//! 15. **Node ids and observed targets.** Target `k` has id `N + 1 + k`; a node's features
+//!     carry the positions of its two nearest targets, lower index first (T1 and T2 at
+//!     K = 2) ([`crate::observation`]).
+//! 16. **The K-target heuristic** places relays along the targets' minimum spanning tree
+//!     and assigns agents with an exact method up to 64 agents and a sparse greedy with
+//!     repair above ([`crate::relay_tree`]); at K = 2 and up to 64 agents it is `heuristic`.
+//! 17. **The K-target bound** counts a step only if all targets are reachable in the box
+//!     graph, the reachable agents are enough relays for the targets' Steiner tree, and (up
+//!     to 12 agents) every pair passes the exact two-target test ([`crate::oracle`]). At
+//!     K = 2 it is the two-target bound.

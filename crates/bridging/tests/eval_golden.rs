@@ -11,7 +11,8 @@ use bridging::heuristic::{PaperHeuristic, PaperReading, RelayHeuristic};
 use bridging::oracle::coverage_bound;
 use bridging::policy::{Hold, Random};
 use bridging::rng::derive_seed;
-use bridging::{Action, Decision, Env, Policy, TaskConfig};
+use bridging::relay_tree::TreeRelayHeuristic;
+use bridging::{Action, Decision, Env, EnvK, Policy, TaskConfig};
 
 struct Row {
     covered: usize,
@@ -26,18 +27,25 @@ fn stat(xs: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
-fn evaluate(policy: &mut dyn Policy, cfg: &TaskConfig) -> Row {
+/// The protocol through the two-target `Env` (`k = false`) or the K-target `EnvK` and
+/// `decide_k` (`k = true`).
+fn evaluate_with(policy: &mut dyn Policy, cfg: &TaskConfig, k: bool) -> Row {
     let (mut cov, mut ret, mut covered) = (Vec::new(), Vec::new(), 0);
     for i in 0..100u64 {
         let seed = derive_seed(0, i, 0);
-        let mut env = Env::new(cfg.clone(), seed).unwrap();
+        let (mut pair, mut many) = (Env::new(cfg.clone(), seed).unwrap(), EnvK::new(cfg.clone(), seed).unwrap());
         policy.reset(seed);
         let mut out: Vec<Decision> = vec![Ok(Action::HOLD); cfg.n_agents()];
         let (mut linked, mut total) = (0usize, 0.0);
-        while !env.is_done() {
-            policy.decide(cfg, env.world(), env.graph(), &mut out);
+        while !pair.is_done() {
+            if k {
+                policy.decide_k(cfg, many.world(), many.graph(), &mut out);
+            } else {
+                policy.decide(cfg, pair.world(), pair.graph(), &mut out);
+            }
             let acts: Vec<Action> = out.iter().map(|d| *d.as_ref().unwrap_or(&Action::HOLD)).collect();
-            let r = env.step(&acts).reward;
+            let (a, b) = (pair.step(&acts).reward, many.step(&acts).reward);
+            let r = if k { b } else { a };
             linked += r.linked as usize;
             total += r.total;
         }
@@ -48,6 +56,10 @@ fn evaluate(policy: &mut dyn Policy, cfg: &TaskConfig) -> Row {
     let (c, cs) = stat(&cov);
     let (r, rs) = stat(&ret);
     Row { covered, coverage: format!("{c:.2} ± {cs:.2}"), ret: format!("{r:.1} ± {rs:.1}") }
+}
+
+fn evaluate(policy: &mut dyn Policy, cfg: &TaskConfig) -> Row {
+    evaluate_with(policy, cfg, false)
 }
 
 /// The README's table (seed 0, 3 agents), with the linked steps over all 100 scenarios.
@@ -87,4 +99,16 @@ fn the_two_target_eval_table_of_the_readme_is_reproduced_exactly() {
     let (bm, bs) = stat(&b);
     let (fm, fs) = stat(&f);
     assert_eq!((feas, format!("{bm:.2} ± {bs:.2}"), format!("{fm:.1} ± {fs:.1}")), (9355, "93.55 ± 3.48".into(), "7.5 ± 3.5".into()));
+}
+
+#[test]
+fn the_k_target_path_at_k_two_gives_the_same_table_and_heuristic_tree_the_heuristics_row() {
+    let cfg = TaskConfig::paper(3);
+    for (mut p, (name, covered, coverage, ret)) in builtin_policies().into_iter().zip(GOLDEN) {
+        let r = evaluate_with(p.as_mut(), &cfg, true);
+        assert_eq!((r.covered, r.coverage.as_str(), r.ret.as_str()), (covered, coverage, ret), "{name} through EnvK");
+    }
+    let r = evaluate_with(&mut TreeRelayHeuristic, &cfg, true);
+    let (_, covered, coverage, ret) = GOLDEN[0];
+    assert_eq!((r.covered, r.coverage.as_str(), r.ret.as_str()), (covered, coverage, ret));
 }
