@@ -2,7 +2,8 @@
 //!
 //! Built-ins: `heuristic` (the strongest centralized baseline, [`RelayHeuristic`]),
 //! `heuristic-paper` (Algorithm 1, interior reading), `heuristic-paper-literal` (Algorithm 1
-//! as written), `hold` and `random`. `dgn` (the name the eval table prints for it) is the
+//! as written), `heuristic-tree` (relays along the targets' minimum spanning tree, for any
+//! number of targets: [`TreeRelayHeuristic`]), `hold` and `random`. `dgn` (the name the eval table prints for it) is the
 //! shipped learned policy, the bundle `policies/dgn` found by [`shipped_bundle`]. Anything
 //! else must be a policy bundle directory, loaded with the tract-onnx runtime of
 //! `dgn-runtime` (see `training/README.md`).
@@ -13,6 +14,7 @@
 
 use bridging::heuristic::{PaperHeuristic, PaperReading, RelayHeuristic};
 use bridging::policy::{Hold, Random};
+use bridging::relay_tree::TreeRelayHeuristic;
 use bridging::{Policy, TaskConfig};
 use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -80,6 +82,7 @@ pub fn builtin(name: &str) -> Option<Box<dyn Policy>> {
         "heuristic" => Box::new(RelayHeuristic),
         "heuristic-paper" => Box::new(PaperHeuristic::new(PaperReading::Interior)),
         "heuristic-paper-literal" => Box::new(PaperHeuristic::new(PaperReading::Literal)),
+        "heuristic-tree" => Box::new(TreeRelayHeuristic),
         "hold" => Box::new(Hold),
         "random" => Box::new(Random::default()),
         _ => return None,

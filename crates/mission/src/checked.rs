@@ -3,7 +3,7 @@
 use crate::frame::{Geo, MapFrame};
 use crate::link::Link;
 use crate::locate::{Locations, Pos};
-use crate::raw::RawMission;
+use crate::raw::{RawAgentEntry, RawGrid, RawMission};
 use bridging::{Point, TargetMotionSpec, TaskConfig};
 use std::collections::HashMap;
 use std::io::Read;
@@ -36,11 +36,17 @@ pub const MIN_MAP_FRACTION: f64 = 1e-3;
 /// Largest accepted `geofence.layer_separation_m`, metres (the highest accepted fence).
 pub const MAX_LAYER_SEPARATION_M: f64 = 10_000.0;
 
+/// Most targets a mission may have (the task model's own limit).
+pub const MAX_TARGETS: usize = bridging::config::MAX_TARGETS;
+
+/// Accepted `bands.min_horizontal_separation_m`, metres.
+pub const HORIZONTAL_SEPARATION_RANGE_M: (f64, f64) = (0.1, 10_000.0);
+
 /// Error messages echo parts of the file (unknown keys, names); longer ones are cut.
 const MAX_MESSAGE_CHARS: usize = 1000;
 
 /// The policies built into swarmctl, by name.
-pub const BUILTIN_POLICIES: [&str; 5] = ["heuristic", "heuristic-paper", "heuristic-paper-literal", "hold", "random"];
+pub const BUILTIN_POLICIES: [&str; 6] = ["heuristic", "heuristic-paper", "heuristic-paper-literal", "heuristic-tree", "hold", "random"];
 
 /// A mission that cannot be flown: where and why. Displays as `FILE:LINE:COLUMN: message`.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -144,7 +150,45 @@ pub struct Agent {
     pub id: VehicleId,
     pub link: Link,
     pub base: Point,
+    /// Flight altitude: its own layer's, or its band's.
     pub altitude_m: f64,
+    /// Its band (an index into [`Mission::bands`]), when the mission has bands.
+    pub band: Option<usize>,
+}
+
+/// Altitude bands: layers shared by agents that keep a horizontal distance (mission `bands:`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Bands {
+    pub altitudes_m: Vec<f64>,
+    /// Agents of one band are kept at least this far apart horizontally, metres.
+    pub min_horizontal_separation_m: f64,
+    /// At most this many agents fit in one band inside the geofence at that separation
+    /// (Oler's bound, see [`band_capacity`]).
+    pub capacity: usize,
+}
+
+/// How an entry of `agents:` expanded: agents `first..first + count` of [`Mission::agents`].
+#[derive(Debug, Clone, PartialEq)]
+pub struct AgentGroup {
+    /// `agents[i]`.
+    pub path: String,
+    pub first: usize,
+    pub count: usize,
+    /// Made by a `grid:` generator (else one agent written out).
+    pub generated: bool,
+}
+
+/// The most points at least `sep` apart in a `w` x `h` rectangle (metres): Oler's inequality
+/// for a convex region of area A and perimeter P, `N <= 2 A / (sqrt(3) sep^2) + P / (2 sep)
+/// + 1` (N. Oler, "An inequality in the geometry of numbers", Acta Math. 105, 1961). A band
+/// holding more agents than this cannot keep them apart, wherever they go.
+pub fn band_capacity(w: f64, h: f64, sep: f64) -> usize {
+    let n = 2.0 * w * h / (3f64.sqrt() * sep * sep) + (w + h) / sep + 1.0;
+    if n >= MAX_AGENTS as f64 {
+        MAX_AGENTS
+    } else {
+        n.floor() as usize
+    }
 }
 
 #[derive(Debug, Clone, PartialEq)]
@@ -224,7 +268,11 @@ pub struct Mission {
     pub task: TaskConfig,
     pub decision_period: Duration,
     pub agents: Vec<Agent>,
-    pub targets: [TargetNode; 2],
+    /// How `agents:` was written: one group per entry.
+    pub agent_groups: Vec<AgentGroup>,
+    /// T1, T2, ... (2..=[`MAX_TARGETS`]).
+    pub targets: Vec<TargetNode>,
+    pub bands: Option<Bands>,
     pub target_seed: u64,
     pub policy: PolicyRef,
     pub fallback: Option<PolicyRef>,
@@ -417,83 +465,214 @@ impl Mission {
         }
         let geofence = Geofence { min: gmin, max: gmax, min_altitude_m: g.min_altitude_m, max_altitude_m: g.max_altitude_m };
 
-        if raw.agents.is_empty() {
+        let total = raw.agents.iter().fold(0usize, |n, e| n.saturating_add(match e {
+            RawAgentEntry::One(_) => 1,
+            RawAgentEntry::Grid(g) => g.count,
+        }));
+        if total == 0 {
             return fail("agents", "no agents: a mission needs at least one agent".into());
         }
-        if raw.agents.len() > MAX_AGENTS {
-            return fail("agents", format!("{} agents: at most {MAX_AGENTS} are supported", raw.agents.len()));
+        if total > MAX_AGENTS {
+            return fail("agents", format!("{total} agents: at most {MAX_AGENTS} are supported"));
         }
+        let (east_m, north_m) = (east, north);
+        let bands = match &raw.bands {
+            None => None,
+            Some(b) => {
+                if b.altitudes_m.is_empty() {
+                    return fail("bands.altitudes_m", "no bands: expected at least one altitude in metres".into());
+                }
+                let (lo, hi) = HORIZONTAL_SEPARATION_RANGE_M;
+                let sep = b.min_horizontal_separation_m;
+                if !(sep.is_finite() && (lo..=hi).contains(&sep)) {
+                    return fail("bands.min_horizontal_separation_m", format!("{} m is not in {lo}..={hi} m", N(sep)));
+                }
+                for (i, &alt) in b.altitudes_m.iter().enumerate() {
+                    if !(alt.is_finite() && alt >= geofence.min_altitude_m && alt <= geofence.max_altitude_m) {
+                        return fail(
+                            &format!("bands.altitudes_m[{i}]"),
+                            format!("altitude {} m is outside the geofence's {}..={} m", N(alt), N(geofence.min_altitude_m), N(geofence.max_altitude_m)),
+                        );
+                    }
+                    for (j, &other) in b.altitudes_m[..i].iter().enumerate() {
+                        if g.layer_separation_m > 0.0 && (alt - other).abs() < g.layer_separation_m {
+                            return fail(
+                                &format!("bands.altitudes_m[{i}]"),
+                                format!(
+                                    "band at {} m is within {} m of band {j} ({} m); bands must be separated by geofence.layer_separation_m",
+                                    N(alt),
+                                    N(g.layer_separation_m),
+                                    N(other)
+                                ),
+                            );
+                        }
+                    }
+                }
+                let (w, h) = ((geofence.max.x - geofence.min.x) * east_m, (geofence.max.y - geofence.min.y) * north_m);
+                let capacity = band_capacity(w, h, sep);
+                if total > capacity.saturating_mul(b.altitudes_m.len()) {
+                    return fail(
+                        "bands",
+                        format!(
+                            "{total} agents cannot fit: {} band(s) hold at most {capacity} agents each {} m apart inside the {:.0} m x {:.0} m geofence; add bands or lower min_horizontal_separation_m",
+                            b.altitudes_m.len(),
+                            N(sep),
+                            w,
+                            h
+                        ),
+                    );
+                }
+                Some(Bands { altitudes_m: b.altitudes_m.clone(), min_horizontal_separation_m: sep, capacity })
+            }
+        };
         let mut seen: HashMap<VehicleId, String> = HashMap::new();
-        let mut vehicle_id = |path: String, sysid: u32, network: u32| -> Result<VehicleId, (String, String)> {
+        // `at` is the path errors point at, `who` names the vehicle in messages.
+        let mut vehicle_id = |at: String, who: String, sysid: u32, network: u32| -> Result<VehicleId, (String, String)> {
             if !(1..=254).contains(&sysid) {
-                return Err((format!("{path}.sysid"), format!("sysid {sysid} is not in 1..=254 (0 is broadcast, 255 the GCS)")));
+                return Err((format!("{at}.sysid"), format!("sysid {sysid} is not in 1..=254 (0 is broadcast, 255 the GCS)")));
             }
             if network > u16::MAX as u32 {
-                return Err((format!("{path}.network"), format!("network {network} is not in 0..=65535")));
+                return Err((format!("{at}.network"), format!("network {network} is not in 0..=65535")));
             }
             let id = VehicleId { network: network as u16, sysid: sysid as u8 };
-            if let Some(first) = seen.insert(id, path.clone()) {
-                return Err((format!("{path}.sysid"), format!("duplicate {id}: {first} already uses it; every vehicle needs its own sysid in a network")));
+            if let Some(first) = seen.insert(id, who.clone()) {
+                let whose = if who == at { String::new() } else { format!("{who}: ") };
+                return Err((format!("{at}.sysid"), format!("{whose}duplicate {id}: {first} already uses it; every vehicle needs its own sysid in a network")));
             }
             Ok(id)
         };
-        let mut agents = Vec::with_capacity(raw.agents.len());
-        for (i, a) in raw.agents.iter().enumerate() {
+        let outside = |base: Point| {
+            format!(
+                "base ({}, {}) is outside the geofence [{}, {}] x [{}, {}]",
+                N(base.x),
+                N(base.y),
+                N(geofence.min.x),
+                N(geofence.max.x),
+                N(geofence.min.y),
+                N(geofence.max.y)
+            )
+        };
+        let mut agents = Vec::with_capacity(total);
+        let mut agent_groups = Vec::with_capacity(raw.agents.len());
+        // Explicit band choices, checked once every agent is known.
+        let mut chosen_band: Vec<Option<usize>> = Vec::with_capacity(total);
+        for (i, entry) in raw.agents.iter().enumerate() {
             let path = format!("agents[{i}]");
-            let id = vehicle_id(path.clone(), a.sysid, a.network)?;
-            let link = Link::parse(&a.link).map_err(|e| (format!("{path}.link"), e.to_string()))?;
-            let base: Point = a.base.into();
-            if !base.is_finite() || !geofence.contains(base) {
-                return Err((
-                    format!("{path}.base"),
-                    format!(
-                        "base ({}, {}) is outside the geofence [{}, {}] x [{}, {}]",
-                        N(base.x),
-                        N(base.y),
-                        N(geofence.min.x),
-                        N(geofence.max.x),
-                        N(geofence.min.y),
-                        N(geofence.max.y)
-                    ),
-                ));
-            }
-            if !(a.altitude_m.is_finite() && a.altitude_m >= geofence.min_altitude_m && a.altitude_m <= geofence.max_altitude_m) {
-                return Err((
-                    format!("{path}.altitude_m"),
-                    format!("altitude {} m is outside the geofence's {}..={} m", N(a.altitude_m), N(geofence.min_altitude_m), N(geofence.max_altitude_m)),
-                ));
-            }
-            agents.push(Agent { id, link, base, altitude_m: a.altitude_m });
-        }
-        if g.layer_separation_m > 0.0 {
-            for i in 0..agents.len() {
-                for j in 0..i {
-                    if (agents[i].altitude_m - agents[j].altitude_m).abs() < g.layer_separation_m {
-                        return Err((
-                            format!("agents[{i}].altitude_m"),
-                            format!(
-                                "altitude {} m is within {} m of agents[{j}] ({} m); flight layers must be separated by geofence.layer_separation_m",
-                                N(agents[i].altitude_m),
-                                N(g.layer_separation_m),
-                                N(agents[j].altitude_m)
-                            ),
-                        ));
+            let first = agents.len();
+            match entry {
+                RawAgentEntry::One(a) => {
+                    let id = vehicle_id(path.clone(), path.clone(), a.sysid, a.network)?;
+                    let link = Link::parse(&a.link).map_err(|e| (format!("{path}.link"), e.to_string()))?;
+                    let base: Point = a.base.into();
+                    if !base.is_finite() || !geofence.contains(base) {
+                        return Err((format!("{path}.base"), outside(base)));
+                    }
+                    let altitude_m = match (&bands, a.altitude_m) {
+                        (None, None) => return fail(&path, "missing field `altitude_m`: an agent needs its flight altitude in metres (or the mission's `bands`)".into()),
+                        (Some(_), Some(_)) => {
+                            return fail(
+                                &format!("{path}.altitude_m"),
+                                "with `bands` an agent flies at its band's altitude: remove altitude_m (or give `band: N`)".into(),
+                            )
+                        }
+                        (Some(_), None) => f64::NAN, // set by the band assignment below
+                        (None, Some(alt)) => {
+                            if !(alt.is_finite() && alt >= geofence.min_altitude_m && alt <= geofence.max_altitude_m) {
+                                return Err((
+                                    format!("{path}.altitude_m"),
+                                    format!("altitude {} m is outside the geofence's {}..={} m", N(alt), N(geofence.min_altitude_m), N(geofence.max_altitude_m)),
+                                ));
+                            }
+                            alt
+                        }
+                    };
+                    match (&bands, a.band) {
+                        (None, Some(_)) => return fail(&format!("{path}.band"), "`band` needs the mission's `bands`; without them give altitude_m".into()),
+                        (Some(b), Some(k)) if k >= b.altitudes_m.len() => {
+                            return fail(&format!("{path}.band"), format!("band {k} does not exist: expected 0..={}", b.altitudes_m.len() - 1))
+                        }
+                        _ => {}
+                    }
+                    chosen_band.push(a.band);
+                    agents.push(Agent { id, link, base, altitude_m, band: None });
+                }
+                RawAgentEntry::Grid(grid) => {
+                    if bands.is_none() {
+                        return fail(
+                            &format!("{path}.grid"),
+                            "a grid of agents flies in the mission's altitude bands: add `bands: {altitudes_m: [..], min_horizontal_separation_m: ..}`".into(),
+                        );
+                    }
+                    for (j, (id, base)) in expand_grid(grid, &format!("{path}.grid"))?.into_iter().enumerate() {
+                        let who = format!("{path}.grid agent {j}");
+                        let id = vehicle_id(format!("{path}.grid.first_sysid"), who.clone(), id.sysid as u32, id.network as u32)?;
+                        if !base.is_finite() || !geofence.contains(base) {
+                            return Err((format!("{path}.grid"), format!("{who} (column {}, row {}): {}; expected first_base + spacing x (columns - 1, rows - 1) inside it", j % grid.columns, j / grid.columns, outside(base))));
+                        }
+                        chosen_band.push(None);
+                        agents.push(Agent { id, link: Link::parse(&grid.link).map_err(|e| (format!("{path}.grid.link"), e.to_string()))?, base, altitude_m: f64::NAN, band: None });
                     }
                 }
             }
+            agent_groups.push(AgentGroup { path, first, count: agents.len() - first, generated: matches!(entry, RawAgentEntry::Grid(_)) });
+        }
+        let group_path = |a: usize| {
+            let g = agent_groups.iter().find(|g| (g.first..g.first + g.count).contains(&a)).expect("every agent is in a group");
+            if g.generated {
+                (format!("{}.grid", g.path), format!("{}.grid agent {}", g.path, a - g.first))
+            } else {
+                (g.path.clone(), g.path.clone())
+            }
+        };
+        match &bands {
+            Some(b) => assign_bands(&mut agents, &chosen_band, b, [east_m, north_m]).map_err(|(a, other, band)| {
+                let (at, who) = group_path(a);
+                let message = match other {
+                    Some(o) => format!(
+                        "{who}: its base is within {} m of {} in band {band} ({} m); agents of a band keep bands.min_horizontal_separation_m apart",
+                        N(b.min_horizontal_separation_m),
+                        group_path(o).1,
+                        N(b.altitudes_m[band])
+                    ),
+                    None => format!(
+                        "{who}: no band can take it: its base is within {} m of an agent in each of the {} bands; add bands, space the bases further apart or lower bands.min_horizontal_separation_m",
+                        N(b.min_horizontal_separation_m),
+                        b.altitudes_m.len()
+                    ),
+                };
+                (at, message)
+            })?,
+            None if g.layer_separation_m > 0.0 => {
+                for i in 0..agents.len() {
+                    for j in 0..i {
+                        if (agents[i].altitude_m - agents[j].altitude_m).abs() < g.layer_separation_m {
+                            return Err((
+                                format!("agents[{i}].altitude_m"),
+                                format!(
+                                    "altitude {} m is within {} m of agents[{j}] ({} m); flight layers must be separated by geofence.layer_separation_m",
+                                    N(agents[i].altitude_m),
+                                    N(g.layer_separation_m),
+                                    N(agents[j].altitude_m)
+                                ),
+                            ));
+                        }
+                    }
+                }
+            }
+            None => {}
         }
 
-        if raw.targets.nodes.len() != 2 {
-            return fail("targets.nodes", format!("{} targets given: exactly two (T1, T2) are needed", raw.targets.nodes.len()));
+        let k = raw.targets.nodes.len();
+        if !(2..=MAX_TARGETS).contains(&k) {
+            return fail("targets.nodes", format!("{k} targets given: expected 2..={MAX_TARGETS} (T1, T2, ...)"));
         }
-        let mut targets = Vec::with_capacity(2);
+        let mut targets = Vec::with_capacity(k);
         for (i, tn) in raw.targets.nodes.iter().enumerate() {
             let path = format!("targets.nodes[{i}]");
-            let id = vehicle_id(path.clone(), tn.sysid, tn.network)?;
+            let id = vehicle_id(path.clone(), path.clone(), tn.sysid, tn.network)?;
             let link = Link::parse(&tn.link).map_err(|e| (format!("{path}.link"), e.to_string()))?;
             targets.push(TargetNode { id, link });
         }
-        let targets: [TargetNode; 2] = targets.try_into().expect("two targets");
         let motion: TargetMotionSpec = raw.targets.motion.clone().into();
         motion.validate().map_err(|e| ("targets.motion".to_string(), e.to_string()))?;
         if let TargetMotionSpec::Orbit { radius, .. } = motion {
@@ -506,6 +685,7 @@ impl Mission {
         }
 
         let mut task = TaskConfig::paper(agents.len());
+        task.target_count = targets.len();
         task.agent_starts = agents.iter().map(|a| a.base).collect();
         task.comm_range = t.comm_range;
         task.step = t.step;
@@ -521,6 +701,7 @@ impl Mission {
                 "episode_steps" => "task.episode_steps",
                 "target_separation" => "task.target_separation",
                 "target_motion" => "targets.motion",
+                "target_count" => "targets.nodes",
                 _ => "agents",
             };
             return fail(path, message);
@@ -568,7 +749,9 @@ impl Mission {
             task,
             decision_period: Duration::from_secs_f64(t.decision_period_s),
             agents,
+            agent_groups,
             targets,
+            bands,
             target_seed: raw.targets.seed,
             policy,
             fallback,
@@ -585,10 +768,133 @@ impl Mission {
         &self.task.target_motion
     }
 
+    /// What `mission check` shows: how the agents were declared and what they expanded to,
+    /// the networks, the bands and the targets, one line each.
+    pub fn summary(&self) -> Vec<String> {
+        let mut lines = Vec::new();
+        for g in &self.agent_groups {
+            let a = &self.agents[g.first..g.first + g.count];
+            if g.generated {
+                let (lo, hi) = a.iter().fold((a[0].base, a[0].base), |(lo, hi), x| {
+                    (Point::new(lo.x.min(x.base.x), lo.y.min(x.base.y)), Point::new(hi.x.max(x.base.x), hi.y.max(x.base.y)))
+                });
+                lines.push(format!(
+                    "{}: grid of {} agents, {} to {}, bases ({:.5}, {:.5}) to ({:.5}, {:.5})",
+                    g.path,
+                    g.count,
+                    a[0].id,
+                    a[a.len() - 1].id,
+                    lo.x,
+                    lo.y,
+                    hi.x,
+                    hi.y
+                ));
+            } else {
+                lines.push(format!("{}: agent {} at ({}, {}), {} m", g.path, a[0].id, N(a[0].base.x), N(a[0].base.y), N(a[0].altitude_m)));
+            }
+        }
+        let mut networks: Vec<u16> = self.agents.iter().map(|a| a.id.network).chain(self.targets.iter().map(|t| t.id.network)).collect();
+        networks.sort_unstable();
+        networks.dedup();
+        lines.push(format!("{} agents, {} targets, {} MAVLink network(s)", self.agents.len(), self.targets.len(), networks.len()));
+        if let Some(b) = &self.bands {
+            let mut per = vec![0usize; b.altitudes_m.len()];
+            for a in &self.agents {
+                per[a.band.expect("agents of a banded mission have a band")] += 1;
+            }
+            let each: Vec<String> = b.altitudes_m.iter().zip(&per).map(|(alt, n)| format!("{} m: {n}", N(*alt))).collect();
+            lines.push(format!(
+                "bands ({} m apart horizontally, at most {} agents a band): {}",
+                N(b.min_horizontal_separation_m),
+                b.capacity,
+                each.join(", ")
+            ));
+        }
+        lines
+    }
+
     /// WGS84 position of agent `i`'s base at ground level (its home).
     pub fn home_of(&self, i: usize) -> Geo {
         self.frame.map_to_geo(self.agents[i].base, 0.0)
     }
+}
+
+/// The `(id, base)` of every agent of `grid` (errors at `path`'s fields).
+fn expand_grid(grid: &RawGrid, path: &str) -> Result<Vec<(VehicleId, Point)>, (String, String)> {
+    let fail = |field: &str, msg: String| Err((format!("{path}.{field}"), msg));
+    if grid.count == 0 || grid.count > MAX_AGENTS {
+        return fail("count", format!("{}: a grid makes 1..={MAX_AGENTS} agents", grid.count));
+    }
+    if grid.columns == 0 {
+        return fail("columns", "0: expected at least one base a row".into());
+    }
+    let (b, d) = (grid.first_base, grid.spacing);
+    if !(b.x.is_finite() && b.y.is_finite()) {
+        return fail("first_base", format!("({}, {}) is not a point of the map", N(b.x), N(b.y)));
+    }
+    if !(d.x.is_finite() && d.y.is_finite() && d.x >= 0.0 && d.y >= 0.0 && d.x <= 1.0 && d.y <= 1.0) {
+        return fail("spacing", format!("[{}, {}]: expected [dx, dy] with each in 0..=1 (normalized map units)", N(d.x), N(d.y)));
+    }
+    if !(1..=254).contains(&grid.first_sysid) {
+        return fail("first_sysid", format!("{} is not in 1..=254", grid.first_sysid));
+    }
+    let room = 255 - grid.first_sysid;
+    let per = grid.per_network.unwrap_or(room);
+    if per == 0 || per > room {
+        return fail("per_network", format!("{per}: expected 1..={room} (system ids {}..=254 in each network)", grid.first_sysid));
+    }
+    let last_network = grid.first_network as u64 + (grid.count as u64 - 1) / per as u64;
+    if last_network > u16::MAX as u64 {
+        return fail("first_network", format!("the grid would need networks up to {last_network}: expected at most 65535"));
+    }
+    Ok((0..grid.count)
+        .map(|j| {
+            let id = VehicleId { network: (grid.first_network as u64 + (j as u64) / per as u64) as u16, sysid: (grid.first_sysid + (j as u32) % per) as u8 };
+            let base = Point::new(b.x + (j % grid.columns) as f64 * d.x, b.y + (j / grid.columns) as f64 * d.y);
+            (id, base)
+        })
+        .collect())
+}
+
+/// Puts every agent in a band: its chosen one, or the first where its base is at least the
+/// separation from every agent already there. Err `(agent, Some(other), band)` when a chosen
+/// band is too close to `other`, `(agent, None, 0)` when no band can take it. Linear in the
+/// agents (a hash grid of cells of the separation per band).
+fn assign_bands(agents: &mut [Agent], chosen: &[Option<usize>], bands: &Bands, size_m: [f64; 2]) -> Result<(), (usize, Option<usize>, usize)> {
+    let sep = bands.min_horizontal_separation_m;
+    let metres = |p: Point| (p.x * size_m[0], p.y * size_m[1]);
+    let cell = |(x, y): (f64, f64)| ((x / sep).floor() as i64, (y / sep).floor() as i64);
+    let mut occupied: Vec<HashMap<(i64, i64), Vec<usize>>> = vec![HashMap::new(); bands.altitudes_m.len()];
+    let too_close = |occupied: &HashMap<(i64, i64), Vec<usize>>, agents: &[Agent], at: (f64, f64)| -> Option<usize> {
+        let (cx, cy) = cell(at);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for &o in occupied.get(&(cx + dx, cy + dy)).map(Vec::as_slice).unwrap_or(&[]) {
+                    let (ox, oy) = metres(agents[o].base);
+                    if (ox - at.0).hypot(oy - at.1) < sep {
+                        return Some(o);
+                    }
+                }
+            }
+        }
+        None
+    };
+    for a in 0..agents.len() {
+        let at = metres(agents[a].base);
+        let band = match chosen[a] {
+            Some(k) => {
+                if let Some(o) = too_close(&occupied[k], agents, at) {
+                    return Err((a, Some(o), k));
+                }
+                k
+            }
+            None => (0..bands.altitudes_m.len()).find(|&k| too_close(&occupied[k], agents, at).is_none()).ok_or((a, None, 0))?,
+        };
+        occupied[band].entry(cell(at)).or_default().push(a);
+        agents[a].band = Some(band);
+        agents[a].altitude_m = bands.altitudes_m[band];
+    }
+    Ok(())
 }
 
 #[cfg(test)]

@@ -17,8 +17,13 @@ pub struct RawMission {
     pub map: RawMap,
     #[serde(default)]
     pub task: RawTask,
-    pub agents: Vec<RawAgent>,
+    /// Agents one by one, or many at once with a generator (`- grid: {...}`).
+    pub agents: Vec<RawAgentEntry>,
     pub targets: RawTargets,
+    /// Altitude bands shared by agents that stay horizontally apart; without it every agent
+    /// gives its own `altitude_m` in its own layer.
+    #[serde(default)]
+    pub bands: Option<RawBands>,
     /// `heuristic`, `heuristic-paper`, `hold`, `random`, or a policy bundle directory
     /// (relative to the mission file).
     #[serde(default = "default_policy")]
@@ -104,14 +109,98 @@ pub struct RawAgent {
     pub link: String,
     /// Start ("base station") on the normalized map; also where RTL brings it back.
     pub base: RawPoint,
-    /// Flight altitude above the origin, metres.
-    pub altitude_m: f64,
+    /// Flight altitude above the origin, metres: required without `bands`, refused with
+    /// them (the band gives the altitude).
+    #[serde(default)]
+    pub altitude_m: Option<f64>,
+    /// With `bands`: the index of this agent's band (default: the first band where its base
+    /// keeps the separation from the agents already in it).
+    #[serde(default)]
+    pub band: Option<usize>,
+}
+
+/// One entry of `agents:`: an agent, or a generator of many.
+#[derive(Debug, Clone)]
+pub enum RawAgentEntry {
+    One(RawAgent),
+    Grid(RawGrid),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGridEntry {
+    grid: RawGrid,
+}
+
+/// `- grid: {...}`: `count` agents with bases on a grid, row by row (`columns` bases a row,
+/// `spacing` apart), system ids counted from `first_sysid` in each network and networks
+/// from `first_network`, `per_network` agents a network. Needs the mission's `bands`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawGrid {
+    /// Agents the grid makes: 1..=4096 (with the mission's other agents, at most 4096).
+    pub count: usize,
+    /// Bases per row: at least 1.
+    pub columns: usize,
+    /// The first base (the row's first column, the first row), normalized map.
+    pub first_base: RawPoint,
+    /// `[dx, dy]` between columns and between rows, normalized map units, each >= 0.
+    pub spacing: RawPoint,
+    /// `sim` or a link address, the same for every agent of the grid.
+    pub link: String,
+    #[serde(default = "first_sysid")]
+    pub first_sysid: u32,
+    #[serde(default)]
+    pub first_network: u32,
+    /// Agents per network before the next network starts (default: as many as system ids
+    /// fit from `first_sysid` to 254).
+    #[serde(default)]
+    pub per_network: Option<u32>,
+}
+
+fn first_sysid() -> u32 {
+    1
+}
+
+impl<'de> Deserialize<'de> for RawAgentEntry {
+    /// Through a YAML value, as `targets.motion` is read: a mapping with a `grid` key is a
+    /// generator, anything else one agent; each with its own unknown-field refusals.
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<RawAgentEntry, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = RawAgentEntry;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("an agent {sysid: .., link: .., base: [x, y], altitude_m: ..} or a generator {grid: {..}}")
+            }
+            fn visit_map<A: MapAccess<'de>>(self, map: A) -> Result<RawAgentEntry, A::Error> {
+                let value = serde_yaml::Value::deserialize(de::value::MapAccessDeserializer::new(map))?;
+                if value.get("grid").is_some() {
+                    RawGridEntry::deserialize(value).map(|g| RawAgentEntry::Grid(g.grid)).map_err(de::Error::custom)
+                } else {
+                    RawAgent::deserialize(value).map(RawAgentEntry::One).map_err(de::Error::custom)
+                }
+            }
+        }
+        d.deserialize_map(V)
+    }
+}
+
+/// `bands:`: flight altitudes that agents share when horizontally apart.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RawBands {
+    /// The bands' altitudes above the origin, metres, inside the geofence's altitudes and at
+    /// least `geofence.layer_separation_m` apart.
+    pub altitudes_m: Vec<f64>,
+    /// Agents of one band keep at least this horizontal distance, metres (0.1..=10000): at
+    /// their bases (checked here) and in flight (the controller holds a waypoint back).
+    pub min_horizontal_separation_m: f64,
 }
 
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct RawTargets {
-    /// Exactly two: T1 then T2.
+    /// T1, T2, ...: 2..=256 targets.
     pub nodes: Vec<RawTargetNode>,
     /// How simulated targets move (`U_T`); default the paper's random walk.
     #[serde(default, deserialize_with = "motion_at_its_mapping")]
@@ -131,19 +220,24 @@ pub struct RawTargets {
 pub enum RawMotion {
     /// The paper's seeded random walk (`target_separation` applies).
     RandomWalk {},
-    /// Targets that stay put: at `positions`, or drawn as for the random walk.
+    /// Targets that stay put: at `positions` (one per target), or drawn as for the random
+    /// walk.
     Static {
         #[serde(default)]
-        positions: Option<[RawPoint; 2]>,
+        positions: Option<Vec<RawPoint>>,
     },
     /// Waypoint lists flown at one step per decision; `repeat` starts over at the end.
+    /// `more` lists the paths of T3, T4, ... (with more than two targets).
     Scripted {
         t1: Vec<RawPoint>,
         t2: Vec<RawPoint>,
         #[serde(default)]
+        more: Vec<Vec<RawPoint>>,
+        #[serde(default)]
         repeat: bool,
     },
-    /// T1 and T2 opposite on a circle, one revolution per `period_steps` decisions.
+    /// The targets evenly spaced on a circle (T1 and T2 opposite), one revolution per
+    /// `period_steps` decisions.
     Orbit { centre: RawPoint, radius: f64, period_steps: usize },
 }
 
@@ -177,8 +271,10 @@ impl From<RawMotion> for TargetMotionSpec {
         let pts = |v: Vec<RawPoint>| v.into_iter().map(Point::from).collect();
         match m {
             RawMotion::RandomWalk {} => TargetMotionSpec::RandomWalk,
-            RawMotion::Static { positions } => TargetMotionSpec::Static { positions: positions.map(|[a, b]| [a.into(), b.into()]) },
-            RawMotion::Scripted { t1, t2, repeat } => TargetMotionSpec::Scripted { t1: pts(t1), t2: pts(t2), repeat },
+            RawMotion::Static { positions } => TargetMotionSpec::Static { positions: positions.map(pts) },
+            RawMotion::Scripted { t1, t2, more, repeat } => {
+                TargetMotionSpec::Scripted { t1: pts(t1), t2: pts(t2), more: more.into_iter().map(pts).collect(), repeat }
+            }
             RawMotion::Orbit { centre, radius, period_steps } => TargetMotionSpec::Orbit { centre: centre.into(), radius, period_steps },
         }
     }
@@ -322,8 +418,9 @@ mod tests {
         let all = [
             TargetMotionSpec::RandomWalk,
             TargetMotionSpec::Static { positions: None },
-            TargetMotionSpec::Static { positions: Some([p(0.2, 0.3), p(0.7, 0.8)]) },
-            TargetMotionSpec::Scripted { t1: vec![p(0.1, 0.1), p(0.2, 0.2)], t2: vec![p(0.9, 0.9)], repeat: true },
+            TargetMotionSpec::Static { positions: Some(vec![p(0.2, 0.3), p(0.7, 0.8)]) },
+            TargetMotionSpec::Scripted { t1: vec![p(0.1, 0.1), p(0.2, 0.2)], t2: vec![p(0.9, 0.9)], more: Vec::new(), repeat: true },
+            TargetMotionSpec::Scripted { t1: vec![p(0.1, 0.1)], t2: vec![p(0.9, 0.9)], more: vec![vec![p(0.5, 0.5)]], repeat: false },
             TargetMotionSpec::Orbit { centre: p(0.5, 0.5), radius: 0.25, period_steps: 40 },
         ];
         for spec in all {
