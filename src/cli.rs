@@ -154,11 +154,16 @@ pub const SHIPPED_POLICY: &str = "policies/dgn";
 /// Policies `swarmctl eval` compares when none is named (plus [`SHIPPED_POLICY`]).
 pub const DEFAULT_EVAL_POLICIES: [&str; 5] = ["heuristic", "heuristic-paper", "heuristic-paper-literal", "random", "hold"];
 
+/// Policies `swarmctl eval --targets K` compares for K > 2 when none is named: those that
+/// decide for any number of targets.
+pub const DEFAULT_EVAL_POLICIES_K: [&str; 3] = ["heuristic-tree", "random", "hold"];
+
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// A built-in policy (heuristic, heuristic-paper, heuristic-paper-literal, random, hold)
-    /// or a policy bundle directory; repeat to compare. Default: every built-in, and the
-    /// shipped learned policy policies/dgn when run from the repository.
+    /// A built-in policy (heuristic, heuristic-paper, heuristic-paper-literal, heuristic-tree,
+    /// random, hold) or a policy bundle directory; repeat to compare. Default: every built-in
+    /// but heuristic-tree, and the shipped learned policy policies/dgn when run from the
+    /// repository; with more than two targets, heuristic-tree, random and hold.
     #[arg(long = "policy", value_name = "NAME_OR_BUNDLE")]
     pub policies: Vec<String>,
     /// Per-agent fallback for decisions a policy cannot make (default: hold).
@@ -172,8 +177,13 @@ pub struct EvalArgs {
     /// Number of agents (the paper: 3).
     #[arg(long, default_value_t = 3)]
     pub agents: usize,
-    /// Take the task (agents' bases, range, step, episode length, target motion) from a mission file.
-    #[arg(long, value_name = "FILE", conflicts_with = "agents")]
+    /// Number of targets K to join (the paper: 2). With more, coverage is the share of steps
+    /// at which all targets are connected, and the table adds the share of connected pairs.
+    #[arg(long, default_value_t = 2)]
+    pub targets: usize,
+    /// Take the task (agents' bases, range, step, episode length, targets and their motion)
+    /// from a mission file.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["agents", "targets"])]
     pub mission: Option<PathBuf>,
     /// Print the results as JSON on stdout.
     #[arg(long)]
@@ -244,7 +254,7 @@ fn mission_check(files: &[PathBuf]) -> u8 {
             continue;
         }
         match Mission::load(f) {
-            Ok(m) => println!(
+            Ok(m) if m.targets.len() == 2 && m.agent_groups.iter().all(|g| !g.generated) && m.bands.is_none() => println!(
                 "{}: ok: mission ({} agents, targets {} and {}, policy {})",
                 f.display(),
                 m.agents.len(),
@@ -252,6 +262,16 @@ fn mission_check(files: &[PathBuf]) -> u8 {
                 m.targets[1].id,
                 m.policy
             ),
+            Ok(m) => {
+                let (first, last) = (&m.targets[0].id, &m.targets[m.targets.len() - 1].id);
+                println!("{}: ok: mission ({} agents, {} targets {first} to {last}, policy {})", f.display(), m.agents.len(), m.targets.len(), m.policy);
+                for line in m.summary() {
+                    println!("  {line}");
+                }
+                if m.targets.len() != 2 {
+                    println!("  note: `sim` and `fly` fly two targets only; `swarmctl eval --mission {}` evaluates it", f.display());
+                }
+            }
             Err(e) => {
                 eprintln!("{e}");
                 code = EXIT_INVALID;
@@ -307,14 +327,20 @@ fn eval_cmd(args: EvalArgs) -> u8 {
                 eprintln!("swarmctl eval: --agents {} is not in 1..=4096", args.agents);
                 return EXIT_INVALID;
             }
-            TaskConfig::paper(args.agents)
+            if !(2..=bridging::config::MAX_TARGETS).contains(&args.targets) {
+                eprintln!("swarmctl eval: --targets {} is not in 2..={}", args.targets, bridging::config::MAX_TARGETS);
+                return EXIT_INVALID;
+            }
+            TaskConfig::paper_with_targets(args.agents, args.targets)
         }
     };
     if let Err(e) = task.validate() {
         eprintln!("swarmctl eval: invalid task: {e}");
         return EXIT_INVALID;
     }
-    let names: Vec<String> = if args.policies.is_empty() {
+    let names: Vec<String> = if args.policies.is_empty() && task.target_count != 2 {
+        DEFAULT_EVAL_POLICIES_K.iter().map(|s| s.to_string()).collect()
+    } else if args.policies.is_empty() {
         let mut v: Vec<String> = DEFAULT_EVAL_POLICIES.iter().map(|s| s.to_string()).collect();
         if Path::new(SHIPPED_POLICY).join("manifest.json").is_file() {
             // Compared by default only on the swarm sizes it was trained for (naming it with
@@ -334,13 +360,17 @@ fn eval_cmd(args: EvalArgs) -> u8 {
     };
     let mut loaded = Vec::new();
     for name in &names {
-        let primary = match policies::load(name, &task) {
+        let mut primary = match policies::load(name, &task) {
             Ok(p) => p,
             Err(e) => {
                 eprintln!("swarmctl eval: {e}");
                 return EXIT_POLICY;
             }
         };
+        if let Some(why) = refuses_k_targets(primary.as_mut(), &task) {
+            eprintln!("swarmctl eval: {why}; with {} targets use {}", task.target_count, DEFAULT_EVAL_POLICIES_K.join(", "));
+            return EXIT_INVALID;
+        }
         loaded.push(match &args.fallback {
             None => primary,
             Some(f) => match policies::load(f, &task) {
@@ -378,6 +408,21 @@ fn eval_cmd(args: EvalArgs) -> u8 {
         }
     }
     EXIT_OK
+}
+
+/// Why `policy` cannot decide on `task`'s K targets, if it cannot: it faults for every agent
+/// on the first state of scenario 0 (the two-target policies' answer to K > 2).
+fn refuses_k_targets(policy: &mut dyn bridging::Policy, task: &TaskConfig) -> Option<String> {
+    if task.target_count == 2 {
+        return None;
+    }
+    let env = bridging::EnvK::new(task.clone(), eval::scenario_seed(0, 0)).ok()?;
+    let mut out = vec![Ok(bridging::Action::HOLD); task.n_agents()];
+    policy.decide_k(task, env.world(), env.graph(), &mut out);
+    match out.first() {
+        Some(Err(fault)) if out.iter().all(Result::is_err) => Some(fault.to_string()),
+        _ => None,
+    }
 }
 
 fn file_name_of(policy: &str) -> String {

@@ -6,12 +6,19 @@
 //! scenario the oracle ([`bridging::oracle`]) bounds the coverage any policy could reach.
 //! Statistics are the mean and the population standard deviation over scenarios.
 //!
+//! With K targets (`TaskConfig::target_count`) episodes run on [`EnvK`] through
+//! [`Policy::decide_k`], the coverage counts the steps at which all targets are connected,
+//! the *pairs* figure the share of connected target pairs, and the bound is
+//! [`coverage_bound_k`]. K = 2 runs the very same path: `EnvK` with two targets replays the
+//! two-target environment and `decide_k` hands it to `decide` (the bridging crate's tests
+//! check both, and pin the README's table).
+//!
 //! Pure computation: no files, no terminal. The CLI prints, plots and shows progress.
 
-use bridging::env::target_trajectory;
-use bridging::oracle::{coverage_bound, Bound};
+use bridging::env::target_trajectory_k;
+use bridging::oracle::{coverage_bound_k, Bound};
 use bridging::rng::derive_seed;
-use bridging::{Action, Decision, Env, Point, Policy, TaskConfig};
+use bridging::{Action, Decision, EnvK, Point, Policy, TaskConfig};
 use serde::Serialize;
 
 /// Mean and population standard deviation.
@@ -43,8 +50,10 @@ pub fn scenario_seed(seed: u64, index: usize) -> u64 {
 pub struct Episode {
     pub coverage_pct: f64,
     pub total_return: f64,
-    /// Per scored step (t = 1..=T): was there a T1-T2 path?
+    /// Per scored step (t = 1..=T): was there a T1-T2 path (all targets connected)?
     pub linked: Vec<bool>,
+    /// The share of target pairs connected, averaged over the scored steps, in percent.
+    pub pairs_pct: f64,
     /// Agent-decisions the policy could not make (faults), which held instead.
     pub faults: usize,
     /// Positions at t = 0..=T, if recorded.
@@ -55,26 +64,27 @@ pub struct Episode {
 pub struct Trajectory {
     /// `agents[t][i]`.
     pub agents: Vec<Vec<Point>>,
-    /// `targets[t]`.
-    pub targets: Vec<[Point; 2]>,
+    /// `targets[t][k]`.
+    pub targets: Vec<Vec<Point>>,
 }
 
 /// Runs one episode of `policy` on scenario `seed`.
 pub fn run_episode(policy: &mut dyn Policy, task: &TaskConfig, seed: u64, record: bool) -> Episode {
-    let mut env = Env::new(task.clone(), seed).expect("the evaluation validated the task");
+    let mut env = EnvK::new(task.clone(), seed).expect("the evaluation validated the task");
     policy.reset(seed);
     let n = task.n_agents();
     let mut decisions: Vec<Decision> = vec![Ok(Action::HOLD); n];
     let mut actions = vec![Action::HOLD; n];
     let mut linked = Vec::with_capacity(task.episode_steps);
     let mut total_return = 0.0;
+    let mut pairs = 0.0;
     let mut faults = 0;
     let mut traj = record.then(|| Trajectory {
         agents: vec![env.world().agents.clone()],
-        targets: vec![env.world().targets],
+        targets: vec![env.world().targets.clone()],
     });
     while !env.is_done() {
-        policy.decide(task, env.world(), env.graph(), &mut decisions);
+        policy.decide_k(task, env.world(), env.graph(), &mut decisions);
         for (a, d) in actions.iter_mut().zip(&decisions) {
             *a = match d {
                 Ok(a) => *a,
@@ -86,16 +96,18 @@ pub fn run_episode(policy: &mut dyn Policy, task: &TaskConfig, seed: u64, record
         }
         let out = env.step(&actions);
         total_return += out.reward.total;
+        pairs += out.reward.pairs_linked;
         linked.push(out.reward.linked);
         if let Some(t) = traj.as_mut() {
             t.agents.push(env.world().agents.clone());
-            t.targets.push(env.world().targets);
+            t.targets.push(env.world().targets.clone());
         }
     }
     let covered = linked.iter().filter(|&&l| l).count();
     Episode {
         coverage_pct: 100.0 * covered as f64 / linked.len() as f64,
         total_return,
+        pairs_pct: 100.0 * pairs / linked.len() as f64,
         linked,
         faults,
         trajectory: traj,
@@ -107,6 +119,8 @@ pub fn run_episode(policy: &mut dyn Policy, task: &TaskConfig, seed: u64, record
 pub struct PolicyResult {
     pub policy: String,
     pub coverage_pct: Stat,
+    /// The share of target pairs connected (equal to the coverage with two targets).
+    pub pairs_pct: Stat,
     #[serde(rename = "return")]
     pub total_return: Stat,
     /// Agent-decisions that faulted (and held) over all episodes.
@@ -122,6 +136,7 @@ pub struct Report {
     pub episodes: usize,
     pub seed: u64,
     pub agents: usize,
+    pub targets: usize,
     pub oracle_bound_pct: Stat,
     /// Mean earliest step at which a link is physically possible.
     pub oracle_first_feasible_step: Stat,
@@ -147,7 +162,7 @@ pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMu
     let seeds: Vec<u64> = (0..plan.episodes).map(|i| scenario_seed(plan.seed, i)).collect();
     let bounds: Vec<Bound> = seeds
         .iter()
-        .map(|&s| coverage_bound(&plan.task, &target_trajectory(&plan.task, s)))
+        .map(|&s| coverage_bound_k(&plan.task, &target_trajectory_k(&plan.task, s)))
         .collect();
     let bound_pct: Vec<f64> = bounds.iter().map(Bound::coverage_pct).collect();
     let oracle = Stat::of(&bound_pct);
@@ -162,10 +177,12 @@ pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMu
         }
         let cov: Vec<f64> = episodes.iter().map(|e| e.coverage_pct).collect();
         let ret: Vec<f64> = episodes.iter().map(|e| e.total_return).collect();
+        let pairs: Vec<f64> = episodes.iter().map(|e| e.pairs_pct).collect();
         let coverage = Stat::of(&cov);
         results.push(PolicyResult {
             policy: name,
             coverage_pct: coverage,
+            pairs_pct: Stat::of(&pairs),
             total_return: Stat::of(&ret),
             faults: episodes.iter().map(|e| e.faults).sum(),
             share_of_bound: if oracle.mean > 0.0 { coverage.mean / oracle.mean } else { f64::NAN },
@@ -176,6 +193,7 @@ pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMu
         episodes: plan.episodes,
         seed: plan.seed,
         agents: plan.task.n_agents(),
+        targets: plan.task.target_count,
         oracle_bound_pct: oracle,
         oracle_first_feasible_step: Stat::of(&first),
         oracle_undecided_steps: bounds.iter().map(|b| b.undecided).sum(),
@@ -184,8 +202,12 @@ pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMu
     }
 }
 
-/// The report as the table `swarmctl eval` prints.
+/// The report as the table `swarmctl eval` prints: the paper's columns with two targets, and
+/// the pairs-connected share beside the coverage with more.
 pub fn format_table(report: &Report, task: &TaskConfig) -> String {
+    if report.targets != 2 {
+        return format_table_k(report, task);
+    }
     use std::fmt::Write;
     let mut s = String::new();
     let _ = writeln!(
@@ -209,6 +231,46 @@ pub fn format_table(report: &Report, task: &TaskConfig) -> String {
     let _ = writeln!(
         s,
         "{:<26} {:>10.2} ± {:<5.2}   (earliest possible link: step {:.1} ± {:.1})",
+        "oracle upper bound",
+        report.oracle_bound_pct.mean,
+        report.oracle_bound_pct.std,
+        report.oracle_first_feasible_step.mean,
+        report.oracle_first_feasible_step.std
+    );
+    if report.oracle_undecided_steps > 0 {
+        let _ = writeln!(s, "note: {} oracle steps were undecided and counted as feasible", report.oracle_undecided_steps);
+    }
+    s
+}
+
+/// [`format_table`] for K > 2 targets: coverage is the share of steps with all targets
+/// connected, `pairs` the share of target pairs connected.
+fn format_table_k(report: &Report, task: &TaskConfig) -> String {
+    use std::fmt::Write;
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "{} scenarios, seed {}, {} agents, {} targets (range {}, step {}, {} decisions per episode)\n",
+        report.episodes, report.seed, report.agents, report.targets, task.comm_range, task.step, task.episode_steps
+    );
+    let _ = writeln!(s, "{:<26} {:>18} {:>18} {:>22} {:>9}", "policy", "all joined % (±std)", "pairs % (±std)", "return (±std)", "of bound");
+    for r in &report.results {
+        let _ = writeln!(
+            s,
+            "{:<26} {:>10.2} ± {:<5.2} {:>10.2} ± {:<5.2} {:>11.1} ± {:<8.1} {:>8.1}%",
+            r.policy,
+            r.coverage_pct.mean,
+            r.coverage_pct.std,
+            r.pairs_pct.mean,
+            r.pairs_pct.std,
+            r.total_return.mean,
+            r.total_return.std,
+            100.0 * r.share_of_bound
+        );
+    }
+    let _ = writeln!(
+        s,
+        "{:<26} {:>10.2} ± {:<5.2}   (earliest possible join: step {:.1} ± {:.1})",
         "oracle upper bound",
         report.oracle_bound_pct.mean,
         report.oracle_bound_pct.std,

@@ -129,8 +129,10 @@ pub fn trajectory_figure(title: &str, panels: &[Panel], task: &TaskConfig, size_
         let _ = writeln!(s, r#"<clipPath id="map{k}"><rect x="{ox}" y="{oy}" width="{panel_w}" height="{panel_h}"/></clipPath><g clip-path="url(#map{k})">"#);
         let mut labels: Vec<(f64, f64, &str, String)> = Vec::new();
         // Targets: full path in grey, the steps that end linked in colour.
-        let n_targets = if traj.targets.is_empty() { 0 } else { T_COLORS.len() };
-        for (j, color) in T_COLORS.iter().enumerate().take(n_targets) {
+        // With K > 2 targets the two colours alternate (T1 green, T2 red, T3 green, ...).
+        let n_targets = traj.targets.first().map_or(0, Vec::len);
+        for j in 0..n_targets {
+            let color = &T_COLORS[j % T_COLORS.len()];
             let pts: Vec<(f64, f64)> = traj.targets.iter().map(|t| map(t[j])).collect();
             polyline(&mut s, &pts, "#bbbbbb", 1.5, None);
             for (t, &l) in p.linked_at.iter().enumerate().take(pts.len()) {
@@ -336,7 +338,7 @@ mod tests {
             let f = k as f64 / (n - 1) as f64;
             t.agents.push(vec![Point { x: 0.1 + 0.3 * f, y: 0.42 }, Point { x: 0.1 + 0.4 * f, y: 0.52 }, Point { x: 0.1 + 0.5 * f, y: 0.99 }]);
             let lerp = |a: f64, b: f64| a + (b - a) * f;
-            t.targets.push([
+            t.targets.push(vec![
                 Point { x: lerp(0.2, targets_end[0].x), y: lerp(0.3, targets_end[0].y) },
                 Point { x: lerp(0.8, targets_end[1].x), y: lerp(0.7, targets_end[1].y) },
             ]);

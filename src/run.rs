@@ -78,6 +78,16 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
             return Err(Failure::Invalid(e.to_string()));
         }
     };
+    if mission.targets.len() != 2 {
+        // The task model, the mission and `eval` take K targets; the controller still holds
+        // exactly two (flight::FlightConfig::target_links).
+        return Err(Failure::Invalid(format!(
+            "{}: {} targets: the controller flies two targets (T1, T2) only; `swarmctl eval --mission {}` evaluates this mission in the task model",
+            opts.mission.display(),
+            mission.targets.len(),
+            opts.mission.display()
+        )));
+    }
     if let Some(s) = sim.as_ref().and_then(|s| s.seed) {
         mission.target_seed = s;
     }
@@ -364,7 +374,7 @@ fn trajectory_svg(report: &FlightReport, mission: &Mission) -> String {
     let mut linked_at = Vec::new();
     for (a, t, l) in &report.trajectory {
         traj.agents.push(a.clone());
-        traj.targets.push(*t);
+        traj.targets.push(t.to_vec());
         linked_at.push(*l);
     }
     if traj.agents.is_empty() {

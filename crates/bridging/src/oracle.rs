@@ -29,7 +29,10 @@
 //!
 //! 1. *Reach*: all targets lie in one component of the box graph (targets as points, each
 //!    agent as its box `B_i(t)`, an edge when the two are within range). A real network's
-//!    every edge is an edge of the box graph, since each agent stands in its box.
+//!    every edge is an edge of the box graph, since each agent stands in its box. Once boxes
+//!    are more than 1.5 ranges wide (late in an episode), boxes whose centres share or
+//!    neighbour a grid cell are joined without the exact test: extra edges only, so still
+//!    necessary, in O(N).
 //! 2. *Enough relays*: a connected network of the K targets and `m` relays whose links are
 //!    at most `r` long contains a spanning tree of `K + m` nodes, so `K + m - 1` links of
 //!    total length at most `(K + m - 1) r`; that tree is a network joining the targets, so
@@ -172,11 +175,37 @@ pub fn join_feasible(targets: &[Point], centres: &[Point], half: f64, boxes: &[R
     }
     // Two boxes within range have centres within r + 2 * half of each other on each axis.
     let members: Vec<u32> = (0..n as u32).filter(|&b| centres[b as usize].is_finite()).collect();
-    crate::graph::near_pairs(centres, &members, r + 2.0 * half, |a, b| {
-        if boxes[a].dist_rect(&boxes[b]) <= r {
-            union(&mut parent, k + a, k + b);
+    let reach = r + 2.0 * half;
+    if half <= 1.5 * r {
+        crate::graph::near_pairs(centres, &members, reach, |a, b| {
+            if boxes[a].dist_rect(&boxes[b]) <= r {
+                union(&mut parent, k + a, k + b);
+            }
+        });
+    } else {
+        // Boxes much wider than the range: every pair in the same or adjacent cells of side
+        // `reach` is joined without the exact test. That only adds edges to the box graph
+        // (every real edge is among them), so the condition stays necessary, and it costs
+        // O(N) where the exact pairs would be nearly all N^2 of them.
+        let cell = |p: Point| ((p.x / reach).floor() as i64, (p.y / reach).floor() as i64);
+        let mut first_in: std::collections::BTreeMap<(i64, i64), usize> = std::collections::BTreeMap::new();
+        for &b in &members {
+            let b = b as usize;
+            match first_in.get(&cell(centres[b])) {
+                Some(&f) => union(&mut parent, k + f, k + b),
+                None => {
+                    first_in.insert(cell(centres[b]), b);
+                }
+            }
         }
-    });
+        for (&(cx, cy), &f) in &first_in {
+            for (dx, dy) in [(0i64, 1i64), (1, -1), (1, 0), (1, 1)] {
+                if let Some(&g) = first_in.get(&(cx + dx, cy + dy)) {
+                    union(&mut parent, k + f, k + g);
+                }
+            }
+        }
+    }
     let root = find(&mut parent, 0);
     if (1..k).any(|i| find(&mut parent, i) != root) {
         return Verdict::Infeasible;
