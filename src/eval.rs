@@ -253,11 +253,11 @@ fn format_table_k(report: &Report, task: &TaskConfig) -> String {
         "{} scenarios, seed {}, {} agents, {} targets (range {}, step {}, {} decisions per episode)\n",
         report.episodes, report.seed, report.agents, report.targets, task.comm_range, task.step, task.episode_steps
     );
-    let _ = writeln!(s, "{:<26} {:>18} {:>18} {:>22} {:>9}", "policy", "all joined % (±std)", "pairs % (±std)", "return (±std)", "of bound");
+    let _ = writeln!(s, "{:<26} {:>19} {:>18} {:>22} {:>9}", "policy", "all joined % (±std)", "pairs % (±std)", "return (±std)", "of bound");
     for r in &report.results {
         let _ = writeln!(
             s,
-            "{:<26} {:>10.2} ± {:<5.2} {:>10.2} ± {:<5.2} {:>11.1} ± {:<8.1} {:>8.1}%",
+            "{:<26} {:>11.2} ± {:<5.2} {:>10.2} ± {:<5.2} {:>11.1} ± {:<8.1} {:>8.1}%",
             r.policy,
             r.coverage_pct.mean,
             r.coverage_pct.std,
@@ -270,7 +270,7 @@ fn format_table_k(report: &Report, task: &TaskConfig) -> String {
     }
     let _ = writeln!(
         s,
-        "{:<26} {:>10.2} ± {:<5.2}   (earliest possible join: step {:.1} ± {:.1})",
+        "{:<26} {:>11.2} ± {:<5.2}   (earliest possible join: step {:.1} ± {:.1})",
         "oracle upper bound",
         report.oracle_bound_pct.mean,
         report.oracle_bound_pct.std,

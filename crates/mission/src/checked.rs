@@ -803,12 +803,8 @@ impl Mission {
                 per[a.band.expect("agents of a banded mission have a band")] += 1;
             }
             let each: Vec<String> = b.altitudes_m.iter().zip(&per).map(|(alt, n)| format!("{} m: {n}", N(*alt))).collect();
-            lines.push(format!(
-                "bands ({} m apart horizontally, at most {} agents a band): {}",
-                N(b.min_horizontal_separation_m),
-                b.capacity,
-                each.join(", ")
-            ));
+            let room = if b.capacity < MAX_AGENTS { format!("; room for at most {} agents a band", b.capacity) } else { String::new() };
+            lines.push(format!("bands ({} m apart horizontally{room}): {}", N(b.min_horizontal_separation_m), each.join(", ")));
         }
         lines
     }
