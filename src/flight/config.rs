@@ -8,7 +8,6 @@ use crate::link::LinkTx;
 use crate::tlog::Tlog;
 use bridging::Policy;
 use std::io::Write;
-use std::sync::Arc;
 use std::time::Duration;
 use swarm_mission::Mission;
 
@@ -88,10 +87,13 @@ pub struct FlightConfig {
     pub max_duration: Option<Duration>,
     pub allow_missing: bool,
     pub timing: Timing,
-    pub signing: Option<Arc<mavlink::SigningData>>,
+    pub signing: Option<crate::mav::SigningKey>,
     pub tlog: Tlog,
     /// Where decisions are logged, one JSON object per line.
     pub decisions: Option<Box<dyn Write + Send>>,
     /// Called with a one-line status after every supervisor tick that changed something.
     pub status: Option<StatusSink>,
+    /// The live view's publisher (`--serve`), if any: fed at each decision and at a bounded
+    /// rate between them; it never blocks (see [`crate::view`]).
+    pub view: Option<crate::view::Publisher>,
 }

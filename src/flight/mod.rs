@@ -43,7 +43,8 @@ use bridging::Policy;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::Message;
 use record::{AgentLine, Counters, DecisionLine};
-use std::collections::HashMap;
+use mav_signing::Rejection;
+use std::collections::{BTreeMap, HashMap};
 use std::future::Future;
 use std::io::Write;
 use std::sync::atomic::Ordering::Relaxed;
@@ -318,8 +319,35 @@ impl Hub {
         self.vehicles
             .iter()
             .filter(|v| v.phase != Phase::Ready)
-            .map(|v| format!("{} ({})", v.id, cx.not_ready(v).unwrap_or_else(|| "not ready".into())))
+            .map(|v| {
+                let mut why = cx.not_ready(v).unwrap_or_else(|| "not ready".into());
+                let refused = self.cfg.links.get(v.link).map_or(0, |l| l.stats.rejected_signing_by_sysid[v.id.sysid as usize].load(Relaxed));
+                if v.tel.heard.is_none() && refused > 0 {
+                    why = format!("never heard: {refused} frames claiming it refused by signing ({})", self.signing_reasons(v.link));
+                }
+                format!("{} ({why})", v.id)
+            })
             .collect()
+    }
+
+    /// The signing refusals of link `link`, as "N unsigned, M bad_signature" (wrong key?).
+    fn signing_reasons(&self, link: usize) -> String {
+        let Some(l) = self.cfg.links.get(link) else { return String::new() };
+        let parts: Vec<String> = Rejection::ALL
+            .iter()
+            .filter_map(|r| {
+                let n = l.stats.rejected_signing[r.index()].load(Relaxed);
+                (n > 0).then(|| format!("{n} {}", r.name()))
+            })
+            .collect();
+        let hint = if l.stats.rejected_signing[Rejection::BadSignature.index()].load(Relaxed) > 0 {
+            ": a bad signature means another key"
+        } else if l.stats.rejected_signing[Rejection::Unsigned.index()].load(Relaxed) > 0 {
+            ": is signing set up on the vehicle?"
+        } else {
+            ""
+        };
+        format!("on {}: {}{hint}", l.name, parts.join(", "))
     }
 
     /// Agents whose GCS failsafe would not see this controller (first), and agents that did
@@ -353,6 +381,14 @@ impl Hub {
         }
     }
 
+    /// Hands the live view (if any) a snapshot when one is due, or now when `force`d.
+    fn publish_view(&mut self, now: Instant, force: bool) {
+        let t = self.t(now);
+        if let Some(view) = self.cfg.view.as_mut() {
+            view.publish_flight(now, force, t, self.stage.name(), &self.cfg.mission, &self.vehicles, self.cfg.time_scale, self.cfg.timing.max_position_age);
+        }
+    }
+
     /// One decision: returns whether the targets were linked through relaying agents.
     fn decide(&mut self, now: Instant, tick: usize, policy: &mut WithFallback, deadline: Duration, report: &mut FlightReport) -> bool {
         let mission = &self.cfg.mission;
@@ -363,6 +399,9 @@ impl Hub {
                 tracing::warn!(tick, "{why}");
                 let line = DecisionLine { tick, t: self.t(now), linked: false, targets: None, agents: Vec::new(), fallbacks: 0, skipped: Some(why) };
                 self.write_decision(&line);
+                if let Some(view) = self.cfg.view.as_mut() {
+                    view.on_decision(&line);
+                }
                 return false;
             }
         };
@@ -378,6 +417,7 @@ impl Hub {
             fallbacks: policy.fallbacks.len() - fallbacks_before,
             skipped: None,
         };
+        let fell_back: std::collections::HashSet<usize> = policy.fallbacks[fallbacks_before..].iter().map(|(i, _)| *i).collect();
         for (i, &v) in self.agents.iter().enumerate() {
             let wp = plan.waypoints[i];
             let veh = &mut self.vehicles[v];
@@ -395,10 +435,14 @@ impl Hub {
                 pos: [p.x, p.y],
                 action: plan.actions[i].index(),
                 waypoint: wp.map(|w| [w.x, w.y]),
+                fallback: fell_back.contains(&i),
             });
         }
         report.fallbacks = policy.fallbacks.len();
         self.write_decision(&line);
+        if let Some(view) = self.cfg.view.as_mut() {
+            view.on_decision(&line);
+        }
         report.trajectory.push((world.agents.clone(), world.targets, plan.linked));
         self.send_waypoints();
         plan.linked
@@ -427,7 +471,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
     let fallback = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
     let mut policy = WithFallback::new(primary, fallback);
     policy.reset(mission.target_seed);
-    let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.clone());
+    let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.as_ref());
     let mut report = FlightReport {
         mission: mission.name.clone(),
         policy: policy.primary.name(),
@@ -444,7 +488,8 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         unconfirmed_landings: Vec::new(),
         vehicles: Vec::new(),
         links: Vec::new(),
-        rejected_unsigned: 0,
+        rejected_signing: 0,
+        rejected_signing_by_reason: BTreeMap::new(),
         frames_logged: 0,
         trajectory: Vec::new(),
     };
@@ -588,6 +633,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 } else if now >= next_decision {
                     tick += 1;
                     let linked = hub.decide(now, tick, &mut policy, deadline, &mut report);
+                    hub.publish_view(now, true);
                     last_linked = Some(linked);
                     report.decisions = tick;
                     if linked {
@@ -619,6 +665,12 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
             }
             last_status = line;
         }
+        hub.publish_view(now, false);
+    }
+    let now = Instant::now();
+    hub.publish_view(now, true);
+    if let Some(view) = hub.cfg.view.as_mut() {
+        view.publish_end(now, &report.end_reason);
     }
     finish(hub, policy, report)
 }
@@ -652,12 +704,17 @@ fn finish(mut hub: Hub, policy: WithFallback, mut report: FlightReport) -> Fligh
         .map(|l| LinkReport {
             name: l.name.clone(),
             dropped_outbound: l.stats.dropped_outbound.load(Relaxed),
-            rejected_unsigned: l.stats.rejected_unsigned.load(Relaxed),
+            rejected_signing: Rejection::ALL.iter().map(|r| (r.name().to_string(), l.stats.rejected_signing[r.index()].load(Relaxed))).collect(),
             rejected_spoofed: l.stats.rejected_spoofed.load(Relaxed),
             reconnects: l.stats.reconnects.load(Relaxed),
         })
         .collect();
-    report.rejected_unsigned = report.links.iter().map(|l| l.rejected_unsigned).sum();
+    for l in &report.links {
+        for (why, n) in &l.rejected_signing {
+            *report.rejected_signing_by_reason.entry(why.clone()).or_insert(0) += n;
+        }
+    }
+    report.rejected_signing = report.rejected_signing_by_reason.values().sum();
     hub.cfg.tlog.flush();
     report.frames_logged = hub.cfg.tlog.frames;
     if let Some(w) = hub.cfg.decisions.as_mut() {
