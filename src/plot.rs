@@ -383,7 +383,7 @@ mod tests {
     fn eval_panels_caption_each_scenario_with_the_episode_counts() {
         let traj = one_flight([Point { x: 0.5, y: 0.5 }, Point { x: 0.6, y: 0.6 }]);
         let linked: Vec<bool> = (0..99).map(|t| t % 3 != 0).collect();
-        let ep = Episode { coverage_pct: 100.0 * 66.0 / 99.0, total_return: 0.0, linked, faults: 0, trajectory: Some(traj) };
+        let ep = Episode { coverage_pct: 100.0 * 66.0 / 99.0, total_return: 0.0, pairs_pct: 100.0 * 66.0 / 99.0, linked, faults: 0, trajectory: Some(traj) };
         let svg = trajectories("heuristic & co", &[(0, &ep), (1, &ep), (2, &ep)], &TaskConfig::paper(3));
         assert!(svg.contains("scenario 2: linked 66 of 99 steps (66.7%)"), "{svg}");
         assert!(svg.contains("heuristic &amp; co"));
