@@ -15,7 +15,7 @@
 //! Agents stand scattered between the targets (the layout of `benches/decision.rs`).
 
 use bridging::rng::TaskRng;
-use bridging::{Action, Point, TaskConfig, World};
+use bridging::{Action, Point, TaskConfig, WorldK};
 use mavlink::dialects::ardupilotmega::{MavMessage, GLOBAL_POSITION_INT_DATA};
 use mavlink::MavHeader;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -48,19 +48,19 @@ struct Figures {
     frames: u64,
 }
 
-fn world_of(n: usize) -> World {
+fn world_of(n: usize) -> WorldK {
     let mut rng = TaskRng::new(n as u64);
-    World {
+    WorldK {
         agents: (0..n).map(|_| Point::new(0.2 + 0.6 * rng.unit(), 0.2 + 0.6 * rng.unit())).collect(),
         last_actions: vec![Action::HOLD; n],
         active: vec![true; n],
-        targets: [Point::new(0.2, 0.3), Point::new(0.8, 0.6)],
+        targets: vec![Point::new(0.2, 0.3), Point::new(0.8, 0.6)],
         t: 1,
     }
 }
 
 /// Waypoints and position-target frames for `actions`, as the hub does after a decision.
-fn send_plan(task: &TaskConfig, fence: &Geofence, frame: &MapFrame, world: &World, actions: &[Action], enc: &mut Encoder) -> usize {
+fn send_plan(task: &TaskConfig, fence: &Geofence, frame: &MapFrame, world: &WorldK, actions: &[Action], enc: &mut Encoder) -> usize {
     let previous = vec![None; world.agents.len()];
     let mut bytes = 0;
     for (i, wp) in waypoints(task, fence, world, &previous, actions).iter().enumerate() {
@@ -149,7 +149,7 @@ async fn run(n: usize, mode: Mode) -> Figures {
                         let at = std::time::Instant::now();
                         let graph = world.graph(task.comm_range);
                         let mut out = vec![Ok(Action::HOLD); n];
-                        inline.decide(&task, &world, &graph, &mut out);
+                        inline.decide_k(&task, &world, &graph, &mut out);
                         let actions: Vec<Action> = out.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
                         std::hint::black_box(send_plan(&task, &fence, &frame, &world, &actions, &mut enc));
                         ticks.push(at.elapsed());

@@ -9,7 +9,7 @@
 
 use bridging::policy::{Hold, WithFallback};
 use bridging::rng::TaskRng;
-use bridging::{Action, Point, TaskConfig, World};
+use bridging::{Action, Point, TaskConfig, WorldK};
 use std::time::{Duration, Instant};
 use swarm_mission::{Geo, Geofence, MapFrame};
 use swarmctl::flight::plan_tick;
@@ -23,11 +23,11 @@ fn main() {
         let task = TaskConfig::paper(n);
         let mut rng = TaskRng::new(n as u64);
         let agents: Vec<Point> = (0..n).map(|_| Point::new(0.2 + 0.6 * rng.unit(), 0.2 + 0.6 * rng.unit())).collect();
-        let world = World {
+        let world = WorldK {
             agents,
             last_actions: vec![Action::HOLD; n],
             active: vec![true; n],
-            targets: [Point::new(0.2, 0.3), Point::new(0.8, 0.6)],
+            targets: vec![Point::new(0.2, 0.3), Point::new(0.8, 0.6)],
             t: 1,
         };
         let previous = vec![None; n];

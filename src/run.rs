@@ -81,16 +81,6 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
             return Err(Failure::Invalid(e.to_string()));
         }
     };
-    if mission.targets.len() != 2 {
-        // The task model, the mission and `eval` take K targets; the controller still holds
-        // exactly two (flight::FlightConfig::target_links).
-        return Err(Failure::Invalid(format!(
-            "{}: {} targets: the controller flies two targets (T1, T2) only; `swarmctl eval --mission {}` evaluates this mission in the task model",
-            opts.mission.display(),
-            mission.targets.len(),
-            opts.mission.display()
-        )));
-    }
     if let Some(s) = sim.as_ref().and_then(|s| s.seed) {
         mission.target_seed = s;
     }
@@ -285,7 +275,7 @@ async fn run_async(
     let cfg = FlightConfig {
         mission: mission.clone(),
         agent_links: resolved[..n].to_vec(),
-        target_links: [resolved[n], resolved[n + 1]],
+        target_links: resolved[n..].to_vec(),
         links,
         forwards,
         policy,
@@ -417,12 +407,12 @@ fn trajectory_svg(report: &FlightReport, mission: &Mission) -> String {
 /// A run's trajectory figure from its decisions' positions (`(agents, targets, linked)` per
 /// decision) and the report's figures: what [`trajectory_svg`] draws, for `swarmctl replay
 /// --svg`, which has the record but not the flight.
-pub fn trajectory_figure_of(title: &str, trajectory: &[(Vec<bridging::Point>, [bridging::Point; 2], bool)], linked: usize, decisions: usize, coverage_pct: f64, task: &bridging::TaskConfig, size_m: [f64; 2]) -> String {
+pub fn trajectory_figure_of(title: &str, trajectory: &[(Vec<bridging::Point>, Vec<bridging::Point>, bool)], linked: usize, decisions: usize, coverage_pct: f64, task: &bridging::TaskConfig, size_m: [f64; 2]) -> String {
     let mut traj = crate::eval::Trajectory { agents: Vec::new(), targets: Vec::new() };
     let mut linked_at = Vec::new();
     for (a, t, l) in trajectory {
         traj.agents.push(a.clone());
-        traj.targets.push(t.to_vec());
+        traj.targets.push(t.clone());
         linked_at.push(*l);
     }
     if traj.agents.is_empty() {
@@ -440,6 +430,12 @@ fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {
         print!("; the task model on the same scenario: {e:.1}%");
     }
     println!();
+    if r.targets > 2 {
+        println!("{} targets: coverage counts decisions with all of them joined; target pairs connected {:.1}% on average", r.targets, r.target_pairs_connected_pct);
+    }
+    if r.waypoints_held_back > 0 {
+        println!("waypoints held back to keep the bands' horizontal separation: {}", r.waypoints_held_back);
+    }
     if r.fallbacks > 0 {
         println!("fallback decisions: {} {:?}", r.fallbacks, r.fallbacks_by_reason);
     }

@@ -233,7 +233,7 @@ async fn fly_scripted_cfg(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Opti
     drop(events_tx);
     let mut cfg = FlightConfig {
         agent_links: vec![0, 1, 2],
-        target_links: [3, 4],
+        target_links: vec![3, 4],
         links,
         forwards: Vec::new(),
         policy: Box::new(Hold),

@@ -334,7 +334,7 @@ fn fly_against((shots, tempers): (Vec<Shot>, Vec<Temper>)) -> Result<(), TestCas
         let timing = Timing { preflight_timeout: Duration::from_secs(20), ..Timing::default() };
         let cfg = FlightConfig {
             agent_links: vec![0, 1, 2],
-            target_links: [3, 4],
+            target_links: vec![3, 4],
             links,
             forwards: Vec::new(),
             policy: Box::new(Hold),

@@ -35,8 +35,9 @@ pub struct VehicleSpec {
 /// The simulated ground targets: which vehicles they are and how `U_T` moves them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TargetsSpec {
-    /// `(slot, id)`: vehicle `id` drives target T1 (slot 0) or T2 (slot 1). A mission whose
-    /// other target is a real radio simulates only one.
+    /// `(slot, id)`: vehicle `id` drives target T1 (slot 0), T2 (slot 1), ... of the
+    /// `task.target_count` targets `motion` moves. A mission whose other targets are real
+    /// radios simulates only some.
     pub nodes: Vec<(usize, VehicleId)>,
     pub motion: TargetMotionSpec,
     pub seed: u64,

@@ -1,7 +1,7 @@
 //! A mission file as a SITL run: the `sim` vehicles of a [`Mission`] become a
 //! [`SitlConfig`]. Agents start on the ground at their base (the mission's `home_of`);
-//! simulated targets start where `U_T` puts them and move by it, one decision per
-//! `decision_period_s`. Vehicles whose link is real (serial, UDP, TCP) are not simulated.
+//! simulated targets (any number of them: the mission's K) start where `U_T` puts them and
+//! move by it, one decision per `decision_period_s`. Vehicles whose link is real (serial, UDP, TCP) are not simulated.
 //! Places follow the mission's order: agents first, then targets.
 
 use crate::config::{SitlConfig, TargetsSpec, VehicleSpec};
@@ -22,8 +22,9 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
     let start = track.normalized_at(0);
     let mut nodes = Vec::new();
     for (slot, t) in m.targets.iter().enumerate() {
-        if t.link.is_sim() {
-            vehicles.push(VehicleSpec { id: t.id, kind: VehicleKind::Target, home: m.frame.map_to_geo(start[slot], 0.0) });
+        // The track places `m.task.target_count` targets, one per mission target.
+        if let (true, Some(&at)) = (t.link.is_sim(), start.get(slot)) {
+            vehicles.push(VehicleSpec { id: t.id, kind: VehicleKind::Target, home: m.frame.map_to_geo(at, 0.0) });
             nodes.push((slot, t.id));
         }
     }

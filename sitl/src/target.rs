@@ -1,6 +1,10 @@
 //! The ground targets' trajectory: the task model's `U_T`, advanced once per decision
 //! period, scaled onto the mission's map and interpolated in between.
 //!
+//! K targets (`task.target_count`, two in the paper's task): the model is
+//! [`TargetMotionSpec::build_k`], which with two targets draws exactly the numbers the
+//! two-target model draws, so a K = 2 run sends the same bytes as before.
+//!
 //! At decision `k` (time `k * period`) the targets are at the model's `P_k`; between two
 //! decisions they drive in a straight line from `P_k` to `P_{k+1}` at constant speed, so
 //! that telemetry at 10 Hz shows smooth motion while the decision-level positions are
@@ -8,17 +12,18 @@
 //! `y * size_north` metres north of the map origin (its south-west corner), then to WGS84
 //! through [`MapFrame`]. Called by [`crate::world`].
 
-use bridging::{Point, TargetMotion, TargetMotionSpec, TaskConfig};
+use bridging::{Point, TargetMotionK, TargetMotionSpec, TaskConfig};
 use swarm_mission::{Geo, MapFrame};
 
 pub struct TargetTrack {
-    motion: Box<dyn TargetMotion>,
+    motion: Box<dyn TargetMotionK>,
     map: MapFrame,
     period_us: u64,
     /// Index of the decision the targets last passed.
     k: usize,
-    at_k: [Point; 2],
-    at_next: [Point; 2],
+    /// Every target's `P_k`, T1 first.
+    at_k: Vec<Point>,
+    at_next: Vec<Point>,
 }
 
 impl std::fmt::Debug for TargetTrack {
@@ -29,43 +34,50 @@ impl std::fmt::Debug for TargetTrack {
 
 impl TargetTrack {
     pub fn new(spec: &TargetMotionSpec, task: &TaskConfig, seed: u64, map: MapFrame, period_us: u64) -> TargetTrack {
-        let mut motion = spec.build(task, seed);
+        let mut motion = spec.build_k(task, seed);
         let at_k = motion.initial();
-        let at_next = motion.advance(0, at_k);
+        let at_next = motion.advance(0, &at_k);
         TargetTrack { motion, map, period_us: period_us.max(1), k: 0, at_k, at_next }
     }
 
     /// The decision-level positions `P_k` of the decision last passed at `now_us`.
-    pub fn decision_positions(&mut self, now_us: u64) -> (usize, [Point; 2]) {
+    pub fn decision_positions(&mut self, now_us: u64) -> (usize, Vec<Point>) {
         self.catch_up(now_us);
-        (self.k, self.at_k)
+        (self.k, self.at_k.clone())
+    }
+
+    /// K, the number of targets the track drives.
+    pub fn target_count(&self) -> usize {
+        self.at_k.len()
     }
 
     fn catch_up(&mut self, now_us: u64) {
         while now_us >= (self.k as u64 + 1) * self.period_us {
             self.k += 1;
-            self.at_k = self.at_next;
-            self.at_next = self.motion.advance(self.k, self.at_k);
+            let next = self.motion.advance(self.k, &self.at_next);
+            self.at_k = std::mem::replace(&mut self.at_next, next);
         }
     }
 
     /// Interpolated normalized positions at `now_us`.
-    pub fn normalized_at(&mut self, now_us: u64) -> [Point; 2] {
+    pub fn normalized_at(&mut self, now_us: u64) -> Vec<Point> {
         self.catch_up(now_us);
         let f = (now_us - self.k as u64 * self.period_us) as f64 / self.period_us as f64;
-        [self.at_k[0].lerp(self.at_next[0], f), self.at_k[1].lerp(self.at_next[1], f)]
+        self.at_k.iter().zip(&self.at_next).map(|(a, b)| a.lerp(*b, f)).collect()
     }
 
     /// WGS84 positions (at the map origin's altitude) and NED velocities at `now_us`.
-    pub fn at(&mut self, now_us: u64) -> [(Geo, [f64; 3]); 2] {
+    pub fn at(&mut self, now_us: u64) -> Vec<(Geo, [f64; 3])> {
         let p = self.normalized_at(now_us);
         let period_s = self.period_us as f64 * 1e-6;
         let [e, n] = self.map.size_m;
-        let vel = |k: usize| {
-            let d = self.at_next[k] - self.at_k[k];
-            [d.y * n / period_s, d.x * e / period_s, 0.0]
-        };
-        [(self.map.map_to_geo(p[0], 0.0), vel(0)), (self.map.map_to_geo(p[1], 0.0), vel(1))]
+        p.iter()
+            .zip(self.at_k.iter().zip(&self.at_next))
+            .map(|(&at, (&from, &to))| {
+                let d = to - from;
+                (self.map.map_to_geo(at, 0.0), [d.y * n / period_s, d.x * e / period_s, 0.0])
+            })
+            .collect()
     }
 }
 
@@ -81,11 +93,31 @@ mod tests {
         let mut p = reference.initial();
         let mut track = TargetTrack::new(&TargetMotionSpec::RandomWalk, &task, 7, map, 3_000_000);
         for k in 0..5usize {
-            assert_eq!(track.normalized_at(k as u64 * 3_000_000), p);
+            assert_eq!(track.normalized_at(k as u64 * 3_000_000), p.to_vec());
             let half = track.normalized_at(k as u64 * 3_000_000 + 1_500_000);
             let next = reference.advance(k, p);
             assert!((half[0].x - (p[0].x + next[0].x) / 2.0).abs() < 1e-12);
             p = next;
+        }
+    }
+}
+
+#[cfg(test)]
+mod k_targets {
+    use super::*;
+
+    #[test]
+    fn a_track_of_k_targets_passes_through_every_targets_model_position() {
+        let task = TaskConfig::paper_with_targets(6, 4);
+        let map = MapFrame::new(Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 }, [300.0, 300.0]);
+        let mut reference = TargetMotionSpec::RandomWalk.build_k(&task, 3);
+        let mut p = reference.initial();
+        let mut track = TargetTrack::new(&TargetMotionSpec::RandomWalk, &task, 3, map, 1_000_000);
+        assert_eq!(track.target_count(), 4);
+        for k in 0..5usize {
+            assert_eq!(track.decision_positions(k as u64 * 1_000_000), (k, p.clone()));
+            assert_eq!(track.at(k as u64 * 1_000_000).len(), 4);
+            p = reference.advance(k, &p);
         }
     }
 }

@@ -152,7 +152,7 @@ impl World {
 
     /// The targets' decision index and normalized positions `P_k` (what the controller's
     /// task model sees at each decision).
-    pub fn target_decision(&mut self) -> Option<(usize, [bridging::Point; 2])> {
+    pub fn target_decision(&mut self) -> Option<(usize, Vec<bridging::Point>)> {
         let now = self.now_us;
         self.targets.as_mut().map(|(t, _)| t.decision_positions(now))
     }
@@ -198,8 +198,9 @@ impl World {
         if let Some((track, nodes)) = &mut self.targets {
             let at = track.at(now);
             for &(slot, place) in nodes.iter() {
-                let (g, v) = at[slot];
-                self.places[place].vehicle.place(g, v);
+                if let Some(&(g, v)) = at.get(slot) {
+                    self.places[place].vehicle.place(g, v);
+                }
             }
         }
     }

@@ -1131,6 +1131,24 @@ mod mission {
         assert_eq!(cfg.targets.unwrap().decision_period_s, m.decision_period.as_secs_f64());
         assert_eq!(cfg.ekf_ready_s, 40.0, "ArduCopter's EKF delay");
     }
+
+    #[test]
+    fn the_swarm_mission_simulates_its_twenty_targets_where_the_k_target_model_puts_them() {
+        let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("../missions/swarm-1000.yaml");
+        let m = swarm_mission::Mission::load(&path).unwrap();
+        let cfg = swarm_sitl::mission::config_from_mission(&m, 0);
+        cfg.validate().unwrap();
+        let targets: Vec<_> = cfg.vehicles.iter().filter(|v| v.kind == VehicleKind::Target).collect();
+        assert_eq!(targets.len(), 20);
+        assert_eq!(cfg.targets.as_ref().unwrap().nodes.len(), 20);
+        let start = m.target_motion().build_k(&m.task, m.target_seed).initial();
+        assert_eq!(start.len(), 20);
+        for (k, t) in targets.iter().enumerate() {
+            let want = m.frame.map_to_geo(start[k], 0.0);
+            let e = m.frame.geo_to_enu(t.home) - m.frame.geo_to_enu(want);
+            assert!(e.norm() < 1e-6, "target T{} starts {} m off the model's position", k + 1, e.norm());
+        }
+    }
 }
 
 mod arming {

@@ -74,8 +74,9 @@ pub struct FlightConfig {
     pub mission: Mission,
     /// For every agent, the index of the link it is reached on.
     pub agent_links: Vec<usize>,
-    /// For both targets, the index of the link their telemetry arrives on.
-    pub target_links: [usize; 2],
+    /// For every target (T1, T2, ...: one per mission target), the index of the link its
+    /// telemetry arrives on.
+    pub target_links: Vec<usize>,
     /// The links, each with its counters ([`crate::link::LinkStats`]).
     pub links: Vec<LinkTx>,
     /// Links to other ground stations (`--forward`): every vehicle frame is copied to them,

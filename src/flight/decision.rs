@@ -6,12 +6,19 @@
 //! are really relaying ([`Phase::Relaying`]: GUIDED, armed, airborne, position fresh) into
 //! the graph, so the coverage counts only what really flew. In the controller the policy runs
 //! off the event loop ([`super::worker`]); the hub then turns its actions into waypoints with
-//! [`waypoints`], as [`plan_tick`] does in one call.
+//! [`waypoints`], as [`plan_tick`] does in one call, and holds back the waypoints that would
+//! break a band's horizontal separation ([`super::separation`]).
+//!
+//! The world always has the mission's K targets ([`WorldK`]; K = 2 is the paper's task) and
+//! the policy decides with [`bridging::Policy::decide_k`]: every policy hands a two-target
+//! world to its `decide`, so K = 2 decides exactly as before. "Linked" means every target
+//! joined to every other through relaying agents ([`bridging::Graph::targets_joined`]; at
+//! K = 2 the T1-T2 path).
 
 use super::vehicle::{Phase, Vehicle};
 use bridging::env::apply_action;
 use bridging::policy::WithFallback;
-use bridging::{Action, Decision, Point, World};
+use bridging::{Action, Decision, Graph, Point, WorldK};
 use std::time::Duration;
 use swarm_mission::Mission;
 use tokio::time::Instant;
@@ -19,8 +26,10 @@ use tokio::time::Instant;
 /// One decision, as pure computation: what the policy chose and where each agent goes.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TickPlan {
-    /// Whether T1 and T2 were linked on the positions the decision used.
+    /// Whether every target was joined to every other on the positions the decision used.
     pub linked: bool,
+    /// The share of target pairs connected (1 or 0 with two targets).
+    pub pairs_connected: f64,
     pub actions: Vec<Action>,
     /// The next waypoint of each active agent (map coordinates, inside the geofence).
     pub waypoints: Vec<Option<Point>>,
@@ -33,29 +42,35 @@ pub struct TickPlan {
 pub fn plan_tick(
     task: &bridging::TaskConfig,
     fence: &swarm_mission::Geofence,
-    world: &World,
+    world: &WorldK,
     previous: &[Option<Point>],
     policy: &mut WithFallback,
     deadline: Duration,
 ) -> TickPlan {
     let n = world.agents.len();
     let graph = world.graph(task.comm_range);
-    let linked = graph.connected(n, n + 1);
+    let (linked, pairs_connected) = joined(&graph, world);
     let mut out: Vec<Decision> = vec![Ok(Action::HOLD); n];
     let started = std::time::Instant::now();
-    policy.primary.decide(task, world, &graph, &mut out);
+    policy.primary.decide_k(task, world, &graph, &mut out);
     if started.elapsed() > deadline {
         out.fill(Err(bridging::PolicyFault::Deadline));
     }
-    policy.repair(task, world, &graph, &mut out);
+    policy.repair_k(task, world, &graph, &mut out);
     let actions: Vec<Action> = out.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
     let waypoints = waypoints(task, fence, world, previous, &actions);
-    TickPlan { linked, actions, waypoints }
+    TickPlan { linked, pairs_connected, actions, waypoints }
+}
+
+/// Whether every target of `world` is joined to every other in `graph`, and the share of
+/// target pairs that are (the coverage's smoother twin).
+pub fn joined<T: AsRef<[Point]>>(graph: &Graph, world: &bridging::World<T>) -> (bool, f64) {
+    graph.targets_joined(world.agents.len(), world.target_count())
 }
 
 /// The next waypoint of every active agent for `actions`: one step from the previous
 /// waypoint (if the agent reached it) or from where the agent is, clamped to the geofence.
-pub fn waypoints(task: &bridging::TaskConfig, fence: &swarm_mission::Geofence, world: &World, previous: &[Option<Point>], actions: &[Action]) -> Vec<Option<Point>> {
+pub fn waypoints<T>(task: &bridging::TaskConfig, fence: &swarm_mission::Geofence, world: &bridging::World<T>, previous: &[Option<Point>], actions: &[Action]) -> Vec<Option<Point>> {
     (0..world.agents.len())
         .map(|i| {
             world.active[i].then(|| {
@@ -77,19 +92,20 @@ pub enum NoWorld {
     TargetUnknown(usize),
 }
 
-/// The world the policy sees at `now`: agent `i` is the vehicle with role `Agent(i)`.
-/// Agents not relaying are inactive (out of the graph) and placed at their start.
-pub fn snapshot(mission: &Mission, vehicles: &[Vehicle], agents: &[usize], targets: [usize; 2], tick: usize, now: Instant, max_age: Duration) -> Result<World, NoWorld> {
+/// The world the policy sees at `now`: agent `i` is the vehicle with role `Agent(i)`, target
+/// `k` the vehicle `targets[k]`. Agents not relaying are inactive (out of the graph) and
+/// placed at their start.
+pub fn snapshot(mission: &Mission, vehicles: &[Vehicle], agents: &[usize], targets: &[usize], tick: usize, now: Instant, max_age: Duration) -> Result<WorldK, NoWorld> {
     let fresh = |v: &Vehicle| -> Option<Point> {
         let (g, _, at) = v.tel.position?;
         (now.duration_since(at) <= max_age).then(|| mission.frame.geo_to_map(g).clamp_unit())
     };
     let n = agents.len();
-    let mut world = World {
+    let mut world = WorldK {
         agents: Vec::with_capacity(n),
         last_actions: Vec::with_capacity(n),
         active: Vec::with_capacity(n),
-        targets: [Point::default(); 2],
+        targets: Vec::with_capacity(targets.len()),
         t: tick,
     };
     for (i, &v) in agents.iter().enumerate() {
@@ -100,7 +116,7 @@ pub fn snapshot(mission: &Mission, vehicles: &[Vehicle], agents: &[usize], targe
         world.last_actions.push(veh.last_action);
     }
     for (k, &v) in targets.iter().enumerate() {
-        world.targets[k] = fresh(&vehicles[v]).ok_or(NoWorld::TargetUnknown(k))?;
+        world.targets.push(fresh(&vehicles[v]).ok_or(NoWorld::TargetUnknown(k))?);
     }
     Ok(world)
 }

@@ -125,7 +125,7 @@ mod tests {
     }
 
     fn line(tick: usize) -> DecisionLine {
-        DecisionLine { tick, t: tick as f64, linked: true, targets: None, agents: Vec::new(), fallbacks: 0, skipped: None }
+        DecisionLine { tick, t: tick as f64, linked: true, pairs_connected: 1.0, targets: None, agents: Vec::new(), fallbacks: 0, held_back: 0, skipped: None }
     }
 
     #[test]

@@ -11,6 +11,7 @@
 //!   every tick (who is really relaying, who was overridden, who must be retried);
 //! * [`command`]: commands tracked to their COMMAND_ACK, retried, timed out;
 //! * [`decision`]: positions to the task's world, the policy, waypoints;
+//! * [`separation`]: waypoints held back to keep an altitude band's horizontal separation;
 //! * [`worker`]: the policy computing off the event loop;
 //! * [`record`]: the report and the decisions log; [`journal`]: the thread that writes the
 //!   tlogs and the decisions log; [`latency`]: the report's latency figures;
@@ -40,6 +41,7 @@ pub mod decision;
 pub mod journal;
 pub mod latency;
 pub mod record;
+pub mod separation;
 pub mod status;
 pub mod supervisor;
 pub mod vehicle;
@@ -52,7 +54,7 @@ pub use vehicle::{Phase, Release, Suspension};
 
 use crate::link::LinkEvent;
 use crate::mav::{self, Encoder};
-use bridging::{Action, Decision, Point, PolicyFault, World};
+use bridging::{Action, Decision, Point, PolicyFault, WorldK};
 use journal::Journal;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::Message;
@@ -137,13 +139,24 @@ struct Pending {
     asked: std::time::Instant,
     /// When the policy is given up on.
     deadline_at: Instant,
-    world: Arc<World>,
+    world: Arc<WorldK>,
     /// Every agent's waypoint when the decision was asked.
     previous: Vec<Option<Point>>,
     /// The primary's decisions, once it answered (or its faults).
     decisions: Vec<Decision>,
     graph: Option<Arc<bridging::Graph>>,
-    linked: Option<bool>,
+    /// Whether every target was joined, and the share of target pairs connected, once known.
+    linked: Option<(bool, f64)>,
+}
+
+/// A decision taken: what the loop records of it.
+#[derive(Debug, Clone, Copy)]
+struct Taken {
+    tick: usize,
+    /// Every target joined to every other through relaying agents.
+    linked: bool,
+    /// The share of target pairs connected.
+    pairs_connected: f64,
 }
 
 struct Hub {
@@ -154,7 +167,11 @@ struct Hub {
     index: HashMap<(usize, u8), usize>,
     /// Vehicle index of agent `i`, of target `k`.
     agents: Vec<usize>,
-    targets: [usize; 2],
+    targets: Vec<usize>,
+    /// The bands' horizontal separation, when the mission has bands.
+    separation: Option<separation::Separation>,
+    /// Waypoints held back to keep the separation.
+    held_back: usize,
     counters: Vec<Counters>,
     enc: Encoder,
     start: Instant,
@@ -174,7 +191,7 @@ struct Hub {
     deadline_missed: usize,
     decision_latency: Vec<Duration>,
     /// Agents' and targets' map positions per decision (for the report's figure).
-    trajectory: Vec<(Vec<Point>, [Point; 2], bool)>,
+    trajectory: Vec<(Vec<Point>, Vec<Point>, bool)>,
     /// Time from a frame's arrival at its link to its handling here.
     lag: latency::Histogram,
 }
@@ -474,18 +491,18 @@ impl Hub {
     }
 
     /// Asks decision `tick`: the world is snapshot and handed to the policy's worker. Returns
-    /// the decision's `(tick, linked)` when it is taken at once (no world to decide on, or
-    /// nobody free to compute it), `None` when its answer is awaited.
-    fn begin_decision(&mut self, now: Instant, tick: usize) -> Option<(usize, bool)> {
+    /// the decision when it is taken at once (no world to decide on, or nobody free to compute
+    /// it), `None` when its answer is awaited.
+    fn begin_decision(&mut self, now: Instant, tick: usize) -> Option<Taken> {
         let mission = &self.cfg.mission;
-        let world = match decision::snapshot(mission, &self.vehicles, &self.agents, self.targets, tick, now, self.timing.max_position_age) {
+        let world = match decision::snapshot(mission, &self.vehicles, &self.agents, &self.targets, tick, now, self.timing.max_position_age) {
             Ok(w) => Arc::new(w),
             Err(decision::NoWorld::TargetUnknown(k)) => {
                 let why = format!("target T{}'s position is unknown or too old: agents hold", k + 1);
                 tracing::warn!(tick, "{why}");
-                let line = DecisionLine { tick, t: self.t(now), linked: false, targets: None, agents: Vec::new(), fallbacks: 0, skipped: Some(why) };
+                let line = DecisionLine { tick, t: self.t(now), linked: false, pairs_connected: 0.0, targets: None, agents: Vec::new(), fallbacks: 0, held_back: 0, skipped: Some(why) };
                 self.write_decision(line);
-                return Some((tick, false));
+                return Some(Taken { tick, linked: false, pairs_connected: 0.0 });
             }
         };
         let previous: Vec<Option<Point>> = self.agents.iter().map(|&v| self.vehicles[v].waypoint).collect();
@@ -517,7 +534,7 @@ impl Hub {
 
     /// The policy's answer (`None`: it panicked). A late answer (of a decision the fallback
     /// already took) is discarded.
-    fn on_answer(&mut self, answer: Option<Answer>, now: Instant) -> Option<(usize, bool)> {
+    fn on_answer(&mut self, answer: Option<Answer>, now: Instant) -> Option<Taken> {
         let Some(mut p) = self.pending.take_if(|p| answer.as_ref().is_none_or(|a| a.tick == p.tick)) else {
             if let Some(a) = answer {
                 tracing::debug!(tick = a.tick, "the late answer of decision {} discarded", a.tick);
@@ -528,7 +545,7 @@ impl Hub {
             Some(a) => {
                 p.decisions = a.decisions;
                 p.graph = Some(a.graph);
-                p.linked = Some(a.linked);
+                p.linked = Some((a.linked, a.pairs_connected));
             }
             None => {
                 let why = self.primary.lost().unwrap_or("the policy failed").to_string();
@@ -540,7 +557,7 @@ impl Hub {
     }
 
     /// The pending decision's deadline passed: the fallback takes it.
-    fn on_deadline(&mut self, now: Instant) -> Option<(usize, bool)> {
+    fn on_deadline(&mut self, now: Instant) -> Option<Taken> {
         let mut p = self.pending.take()?;
         self.deadline_missed += 1;
         tracing::warn!(tick = p.tick, "the policy missed its deadline of {:.0} ms: the fallback decides", self.deadline.as_secs_f64() * 1e3);
@@ -550,8 +567,9 @@ impl Hub {
 
     /// Takes decision `p`: the fallback's decisions for the agents without a usable one (as
     /// [`bridging::policy::WithFallback::repair`] does), waypoints, the decisions log, the
-    /// view, and the position targets sent. Returns `(tick, linked)`.
-    fn conclude(&mut self, mut p: Pending, now: Instant) -> (usize, bool) {
+    /// view, and the position targets sent; waypoints that would break a band's separation
+    /// are held back ([`separation`]).
+    fn conclude(&mut self, mut p: Pending, now: Instant) -> Taken {
         let world = p.world.clone();
         let n = world.agents.len();
         let needs = p.decisions.iter().enumerate().any(|(i, d)| d.is_err() && world.active[i]);
@@ -561,11 +579,11 @@ impl Hub {
             (None, true) => Some(Arc::new(world.graph(self.cfg.mission.task.comm_range))),
             (None, false) => None,
         };
-        let linked = p.linked.unwrap_or_else(|| graph.as_ref().is_some_and(|g| g.connected(n, n + 1)));
+        let (linked, pairs_connected) = p.linked.unwrap_or_else(|| graph.as_ref().map_or((false, 0.0), |g| decision::joined(g, &world)));
         let mut fell_back = Vec::new();
         if let (true, Some(graph)) = (needs, graph.as_ref()) {
             let mut scratch: Vec<Decision> = vec![Ok(Action::HOLD); n];
-            self.fallback.decide(&self.cfg.mission.task, &world, graph, &mut scratch);
+            self.fallback.decide_k(&self.cfg.mission.task, &world, graph, &mut scratch);
             for (i, d) in p.decisions.iter_mut().enumerate() {
                 if let Err(fault) = d {
                     if world.active[i] {
@@ -579,16 +597,33 @@ impl Hub {
                 }
             }
         }
-        let actions: Vec<Action> = p.decisions.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
+        let mut actions: Vec<Action> = p.decisions.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
         let mission = &self.cfg.mission;
-        let waypoints = decision::waypoints(&mission.task, &mission.geofence, &world, &p.previous, &actions);
+        let mut waypoints = decision::waypoints(&mission.task, &mission.geofence, &world, &p.previous, &actions);
+        let held = match &self.separation {
+            Some(sep) => {
+                let holds = decision::waypoints(&mission.task, &mission.geofence, &world, &p.previous, &vec![Action::HOLD; n]);
+                sep.hold_back(&holds, &mut waypoints)
+            }
+            None => Vec::new(),
+        };
+        for &i in &held {
+            // The agent holds: that is the action it flies, and the one its neighbours see.
+            actions[i] = Action::HOLD;
+        }
+        if !held.is_empty() {
+            tracing::debug!(tick = p.tick, held = held.len(), "waypoints held back to keep the bands' horizontal separation");
+        }
+        self.held_back += held.len();
         let mut line = DecisionLine {
             tick: p.tick,
             t: self.t(now),
             linked,
-            targets: Some([[world.targets[0].x, world.targets[0].y], [world.targets[1].x, world.targets[1].y]]),
+            pairs_connected,
+            targets: Some(world.targets.iter().map(|t| [t.x, t.y]).collect()),
             agents: Vec::with_capacity(n),
             fallbacks: fell_back.len(),
+            held_back: held.len(),
             skipped: None,
         };
         for (i, &v) in self.agents.iter().enumerate() {
@@ -609,13 +644,14 @@ impl Hub {
                 action: actions[i].index(),
                 waypoint: wp.map(|w| [w.x, w.y]),
                 fallback: fell_back.binary_search(&i).is_ok(),
+                held_back: held.binary_search(&i).is_ok(),
             });
         }
         self.write_decision(line);
-        self.trajectory.push((world.agents.clone(), world.targets, linked));
+        self.trajectory.push((world.agents.clone(), world.targets.clone(), linked));
         self.send_waypoints();
         self.decision_latency.push(p.asked.elapsed());
-        (p.tick, linked)
+        Taken { tick: p.tick, linked, pairs_connected }
     }
 }
 
@@ -631,11 +667,14 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         agents.push(vehicles.len());
         vehicles.push(Vehicle::new(a.id, cfg.agent_links[i], Role::Agent(i), now));
     }
-    let mut targets = [0usize; 2];
+    let mut targets = Vec::with_capacity(mission.targets.len());
     for (k, tn) in mission.targets.iter().enumerate() {
-        index.insert((cfg.target_links[k], tn.id.sysid), vehicles.len());
-        targets[k] = vehicles.len();
-        vehicles.push(Vehicle::new(tn.id, cfg.target_links[k], Role::Target(k), now));
+        // A config without a link for a target reaches it on the first one (the caller's
+        // mistake, which then shows as that target never heard).
+        let link = cfg.target_links.get(k).copied().unwrap_or(0);
+        index.insert((link, tn.id.sysid), vehicles.len());
+        targets.push(vehicles.len());
+        vehicles.push(Vehicle::new(tn.id, link, Role::Target(k), now));
     }
     let mut primary = std::mem::replace(&mut cfg.policy, Box::new(bridging::policy::Hold));
     let mut fallback = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
@@ -649,7 +688,9 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         link_network[cfg.agent_links[i]] = a.id.network;
     }
     for (k, t) in mission.targets.iter().enumerate() {
-        link_network[cfg.target_links[k]] = t.id.network;
+        if let Some(l) = cfg.target_links.get(k).and_then(|&l| link_network.get_mut(l)) {
+            *l = t.id.network;
+        }
     }
     let journal = Journal::start(std::mem::replace(&mut cfg.tlog, crate::tlog::Tlog::disabled()), cfg.decisions.take());
     let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.as_ref());
@@ -660,6 +701,9 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         episode_steps: mission.task.episode_steps,
         linked_decisions: 0,
         coverage_pct: 0.0,
+        targets: mission.targets.len(),
+        target_pairs_connected_pct: 0.0,
+        waypoints_held_back: 0,
         fallbacks: 0,
         fallbacks_by_reason: HashMap::new(),
         interrupted: false,
@@ -690,6 +734,8 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         index,
         agents,
         targets,
+        separation: separation::Separation::of(&mission),
+        held_back: 0,
         counters,
         enc,
         start: now,
@@ -721,6 +767,8 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
     let mut next_decision = now;
     let mut tick = 0usize;
     let mut last_linked = None;
+    // The sum over decisions of the share of target pairs connected.
+    let mut pairs_connected = 0.0f64;
     let mut end_started = now;
     let mut launch_started = now;
     let mut last_status = String::new();
@@ -763,13 +811,14 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         // What follows a decision taken: the view, the coverage, the end of the episode.
         macro_rules! decided {
             ($done:expr, $now:expr) => {
-                if let Some((t, linked)) = $done {
+                if let Some(Taken { tick: t, linked, pairs_connected: share }) = $done {
                     hub.publish_view($now, true);
                     last_linked = Some(linked);
                     report.decisions = t;
                     if linked {
                         report.linked_decisions += 1;
                     }
+                    pairs_connected += share;
                     next_resend = $now + timing.resend_period;
                     if t >= mission.task.episode_steps && hub.stage == Stage::Episode {
                         hub.begin_end($now, "episode complete", &mut report);
@@ -817,7 +866,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 if !go && now.duration_since(hub.start) > timing.preflight_timeout {
                     let agents_ok = hub.count(|p| *p == Phase::Ready);
                     let targets_ok = hub.targets.iter().filter(|&&v| hub.vehicles[v].phase == Phase::Ready).count();
-                    if hub.cfg.allow_missing && agents_ok > 0 && targets_ok == 2 {
+                    if hub.cfg.allow_missing && agents_ok > 0 && targets_ok == hub.targets.len() {
                         tracing::warn!("flying without: {}", gaps.join(", "));
                         go = true;
                     } else {
@@ -925,11 +974,15 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
     for why in &written.tlog_failures {
         tracing::warn!("tlog: {why}");
     }
-    finish(hub, report)
+    finish(hub, report, pairs_connected)
 }
 
-fn finish(mut hub: Hub, mut report: FlightReport) -> FlightReport {
+/// The report's figures at the end; `pairs_connected` is the sum over decisions of the share
+/// of target pairs connected.
+fn finish(mut hub: Hub, mut report: FlightReport, pairs_connected: f64) -> FlightReport {
     report.coverage_pct = if report.decisions > 0 { 100.0 * report.linked_decisions as f64 / report.decisions as f64 } else { 0.0 };
+    report.target_pairs_connected_pct = if report.decisions > 0 { 100.0 * pairs_connected / report.decisions as f64 } else { 0.0 };
+    report.waypoints_held_back = hub.held_back;
     for (_, fault) in &hub.fallbacks {
         *report.fallbacks_by_reason.entry(fault.to_string()).or_insert(0) += 1;
     }

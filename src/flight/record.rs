@@ -14,9 +14,19 @@ pub struct FlightReport {
     pub policy: String,
     pub decisions: usize,
     pub episode_steps: usize,
-    /// Decisions at which T1 and T2 were linked through agents that were really relaying.
+    /// Decisions at which every target was joined to every other (T1 and T2 linked, with two)
+    /// through agents that were really relaying.
     pub linked_decisions: usize,
     pub coverage_pct: f64,
+    /// K, the mission's number of targets.
+    pub targets: usize,
+    /// The share of target pairs connected, averaged over the decisions, percent (the
+    /// coverage itself with two targets; a smoother figure with more).
+    pub target_pairs_connected_pct: f64,
+    /// Waypoints not sent because they would have brought two agents of one altitude band
+    /// closer than the band's horizontal separation: the agent held instead
+    /// ([`super::separation`]).
+    pub waypoints_held_back: usize,
     pub fallbacks: usize,
     pub fallbacks_by_reason: HashMap<String, usize>,
     pub interrupted: bool,
@@ -52,7 +62,7 @@ pub struct FlightReport {
     pub fastest_heartbeat_hz: f64,
     /// Agents' and targets' map positions per decision, for the trajectory figure.
     #[serde(skip)]
-    pub trajectory: Vec<(Vec<Point>, [Point; 2], bool)>,
+    pub trajectory: Vec<(Vec<Point>, Vec<Point>, bool)>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -100,11 +110,18 @@ pub struct DecisionLine {
     pub tick: usize,
     /// Mission seconds since the start.
     pub t: f64,
+    /// Every target joined to every other.
     pub linked: bool,
-    /// T1's and T2's map positions; `null` when a decision could not be taken.
-    pub targets: Option<[[f64; 2]; 2]>,
+    /// The share of target pairs connected (1 or 0 with two targets).
+    pub pairs_connected: f64,
+    /// The targets' map positions, T1 first (K of them); `null` when a decision could not be
+    /// taken.
+    pub targets: Option<Vec<[f64; 2]>>,
     pub agents: Vec<AgentLine>,
     pub fallbacks: usize,
+    /// Agents whose waypoint was held back to keep their band's separation.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub held_back: usize,
     /// Why no decision was taken at this tick (agents held their waypoints), if none was.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub skipped: Option<String>,
@@ -123,6 +140,14 @@ pub struct AgentLine {
     /// This agent's decision came from the fallback policy (written only when it did).
     #[serde(default, skip_serializing_if = "std::ops::Not::not")]
     pub fallback: bool,
+    /// Its waypoint was held back to keep its band's separation: it held (written only when
+    /// it was).
+    #[serde(default, skip_serializing_if = "std::ops::Not::not")]
+    pub held_back: bool,
+}
+
+fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// Per-vehicle counters kept by the hub for the report.

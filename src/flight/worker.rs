@@ -14,7 +14,7 @@
 //! Under tokio's paused clock (tests), a running blocking task holds the clock still, so a
 //! policy that answers at once answers at the instant it was asked, on every run.
 
-use bridging::{Action, Decision, Graph, Policy, TaskConfig, World};
+use bridging::{Action, Decision, Graph, Policy, TaskConfig, WorldK};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::task::JoinHandle;
@@ -22,7 +22,8 @@ use tokio::task::JoinHandle;
 /// One decision to compute.
 pub struct Job {
     pub tick: usize,
-    pub world: Arc<World>,
+    /// The world with the mission's K targets (the policy decides with `decide_k`).
+    pub world: Arc<WorldK>,
     /// The world's neighborhood graph, if it was built already (for the fallback: the
     /// primary's graph); built by the worker otherwise.
     pub graph: Option<Arc<Graph>>,
@@ -34,8 +35,10 @@ pub struct Answer {
     /// One decision per agent (entries of inactive agents are ignored).
     pub decisions: Vec<Decision>,
     pub graph: Arc<Graph>,
-    /// Whether T1 and T2 were linked in the graph.
+    /// Whether every target was joined to every other in the graph.
     pub linked: bool,
+    /// The share of target pairs connected in the graph.
+    pub pairs_connected: f64,
     /// The worker's own computing time (graph and policy), on the wall clock.
     pub compute: Duration,
 }
@@ -73,10 +76,10 @@ impl Worker {
             let started = std::time::Instant::now();
             let n = job.world.agents.len();
             let graph = job.graph.unwrap_or_else(|| Arc::new(job.world.graph(task.comm_range)));
-            let linked = graph.connected(n, n + 1);
+            let (linked, pairs_connected) = super::decision::joined(&graph, &job.world);
             let mut decisions: Vec<Decision> = vec![Ok(Action::HOLD); n];
-            policy.decide(&task, &job.world, &graph, &mut decisions);
-            let answer = Answer { tick: job.tick, decisions, graph, linked, compute: started.elapsed() };
+            policy.decide_k(&task, &job.world, &graph, &mut decisions);
+            let answer = Answer { tick: job.tick, decisions, graph, linked, pairs_connected, compute: started.elapsed() };
             (policy, answer)
         }));
         true

@@ -100,7 +100,8 @@ pub struct Decision {
     pub tick: usize,
     pub t: f64,
     pub linked: bool,
-    pub targets: Option<[[f64; 2]; 2]>,
+    /// The targets' positions, T1 first (two in the paper's task, K in general).
+    pub targets: Option<Vec<[f64; 2]>>,
     pub agents: Vec<DecisionAgent>,
     #[serde(default)]
     pub skipped: Option<String>,
@@ -291,9 +292,9 @@ impl Run {
     pub fn trajectory_svg(&self) -> String {
         let mut trajectory = Vec::new();
         for d in self.decisions.iter().filter(|d| d.skipped.is_none()) {
-            let Some([t1, t2]) = d.targets else { continue };
+            let Some(targets) = d.targets.as_ref().filter(|t| t.len() >= 2) else { continue };
             let agents = d.agents.iter().map(|a| Point::new(a.pos[0], a.pos[1])).collect();
-            trajectory.push((agents, [Point::new(t1[0], t1[1]), Point::new(t2[0], t2[1])], d.linked));
+            trajectory.push((agents, targets.iter().map(|t| Point::new(t[0], t[1])).collect(), d.linked));
         }
         let starts: Vec<Point> = self.map.agent_starts.iter().map(|p| Point::new(p[0], p[1])).collect();
         let n = starts.len().max(1);
