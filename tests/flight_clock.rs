@@ -607,3 +607,50 @@ async fn a_policy_that_blocks_is_replaced_by_the_fallback_at_its_deadline_while_
     assert!(rtl_at < asked[5] + 4.0, "RTL at {rtl_at:.2} s, after the policy returned at {:.2} s", asked[5] + 4.0);
     assert!(report.vehicles.iter().take(3).all(|v| v.end_action_acked));
 }
+
+/// Sends agent 1 (index 0) one step north, towards agent 2, every decision; the others hold.
+struct TowardsAgentTwo;
+
+impl bridging::Policy for TowardsAgentTwo {
+    fn name(&self) -> String {
+        "towards-agent-2".into()
+    }
+    fn decide(&mut self, _: &bridging::TaskConfig, _: &bridging::World, _: &bridging::Graph, out: &mut [bridging::Decision]) {
+        out.fill(Ok(bridging::Action::HOLD));
+        out[0] = Ok(bridging::Action::from_signs(0, 1));
+    }
+}
+
+/// The paper's mission with its three agents (30 m apart) in one altitude band that keeps
+/// them `sep_m` apart, or in their own layers (`None`).
+fn banded(sep_m: Option<f64>) -> impl FnOnce(&mut FlightConfig) {
+    move |c| {
+        if let Some(sep) = sep_m {
+            let text = include_str!("../missions/paper-3-agents.yaml")
+                .replace("episode_steps: 100", "episode_steps: 6")
+                .replace("altitude_m: 20}", "band: 0}")
+                .replace("altitude_m: 25}", "band: 0}")
+                .replace("altitude_m: 30}", "band: 0}")
+                .replace("targets:\n", &format!("bands: {{altitudes_m: [20, 40], min_horizontal_separation_m: {sep}}}\n\ntargets:\n"));
+            c.mission = Mission::parse(&text, std::path::Path::new("missions/paper-3-agents.yaml")).unwrap();
+            assert!(c.mission.agents.iter().all(|a| a.band == Some(0) && a.altitude_m == 20.0));
+        }
+        c.policy = Box::new(TowardsAgentTwo);
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_waypoint_that_would_break_a_bands_separation_is_held_back_and_counted() {
+    // One step north is 15 m: agent 1 would come 15 m from agent 2, inside the band's 25 m.
+    let report = fly_scripted_cfg(scripts(), None, banded(Some(25.0))).await;
+    assert_eq!(report.end_reason, "episode complete", "{report:?}");
+    assert_eq!(report.decisions, 6);
+    assert_eq!(report.waypoints_held_back, 6, "agent 1 is held back at every decision");
+    assert!(report.vehicles.iter().take(3).all(|v| v.final_phase == Phase::Landed), "{:?}", report.vehicles);
+    // A separation the step keeps (15 m from agent 2 is more than 10 m): nothing held back.
+    let report = fly_scripted_cfg(scripts(), None, banded(Some(10.0))).await;
+    assert_eq!((report.decisions, report.waypoints_held_back), (6, 0));
+    // Own layers, no bands: nothing to keep.
+    let report = fly_scripted_cfg(scripts(), None, banded(None)).await;
+    assert_eq!((report.decisions, report.waypoints_held_back), (6, 0));
+}
