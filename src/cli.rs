@@ -336,9 +336,6 @@ fn mission_check(files: &[PathBuf]) -> u8 {
                 for line in m.summary() {
                     println!("  {line}");
                 }
-                if m.targets.len() != 2 {
-                    println!("  note: `sim` and `fly` fly two targets only; `swarmctl eval --mission {}` evaluates it", f.display());
-                }
             }
             Err(e) => {
                 eprintln!("{e}");
@@ -435,7 +432,7 @@ fn eval_cmd(args: EvalArgs) -> u8 {
                 return EXIT_POLICY;
             }
         };
-        if let Some(why) = refuses_k_targets(primary.as_mut(), &task) {
+        if let Some(why) = policies::refuses_k_targets(primary.as_mut(), &task, eval::scenario_seed(0, 0)) {
             eprintln!("swarmctl eval: {why}; with {} targets use {}", task.target_count, DEFAULT_EVAL_POLICIES_K.join(", "));
             return EXIT_INVALID;
         }
@@ -476,21 +473,6 @@ fn eval_cmd(args: EvalArgs) -> u8 {
         }
     }
     EXIT_OK
-}
-
-/// Why `policy` cannot decide on `task`'s K targets, if it cannot: it faults for every agent
-/// on the first state of scenario 0 (the two-target policies' answer to K > 2).
-fn refuses_k_targets(policy: &mut dyn bridging::Policy, task: &TaskConfig) -> Option<String> {
-    if task.target_count == 2 {
-        return None;
-    }
-    let env = bridging::EnvK::new(task.clone(), eval::scenario_seed(0, 0)).ok()?;
-    let mut out = vec![Ok(bridging::Action::HOLD); task.n_agents()];
-    policy.decide_k(task, env.world(), env.graph(), &mut out);
-    match out.first() {
-        Some(Err(fault)) if out.iter().all(Result::is_err) => Some(fault.to_string()),
-        _ => None,
-    }
 }
 
 fn file_name_of(policy: &str) -> String {

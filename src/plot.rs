@@ -105,7 +105,12 @@ pub fn trajectory_figure(title: &str, panels: &[Panel], task: &TaskConfig, size_
         Some([e, n]) if e > 0.0 && n > 0.0 => (panel_w * n / e).clamp(120.0, 720.0),
         _ => panel_w,
     };
-    let legend = "grey: target paths; green (T1), red (T2): linked";
+    let k_targets = panels.iter().filter_map(|p| p.trajectory.targets.first().map(Vec::len)).max().unwrap_or(2);
+    let legend = if k_targets > 2 {
+        "grey: target paths; green (T1, T3, ...), red (T2, T4, ...): all targets joined"
+    } else {
+        "grey: target paths; green (T1), red (T2): linked"
+    };
     let legend2 = "○ start, ● end, dashed: comm range at the end";
     let captions: Vec<String> = panels.iter().map(Panel::caption).collect();
     let slot = captions.iter().map(|c| text_width(c, 12.0)).fold(panel_w, f64::max);

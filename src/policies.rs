@@ -112,6 +112,22 @@ fn load_bundle(path: &Path, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadEr
         .map_err(|e| LoadError::Bundle { path: path.to_path_buf(), message: e.to_string() })
 }
 
+/// Why `policy` cannot decide on `task`'s K targets, if it cannot: it faults for every agent
+/// on the first state of scenario `seed` (the two-target policies' answer to K > 2). `None`
+/// with two targets, where every policy decides.
+pub fn refuses_k_targets(policy: &mut dyn Policy, task: &TaskConfig, seed: u64) -> Option<String> {
+    if task.target_count == 2 {
+        return None;
+    }
+    let env = bridging::EnvK::new(task.clone(), seed).ok()?;
+    let mut out = vec![Ok(bridging::Action::HOLD); task.n_agents()];
+    policy.decide_k(task, env.world(), env.graph(), &mut out);
+    match out.first() {
+        Some(Err(fault)) if out.iter().all(Result::is_err) => Some(fault.to_string()),
+        _ => None,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

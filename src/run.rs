@@ -99,6 +99,20 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
             return Err(Failure::Policy(format!("swarmctl: fallback: {e}")));
         }
     };
+    // With more than two targets only the K-target policies decide; a two-target one would
+    // fault for every agent at every decision, so it is refused before anything flies.
+    let mut policy = policy;
+    let mut fallback = fallback;
+    let k_refusals = [("", Some(&mut policy)), ("fallback ", fallback.as_mut())];
+    for (what, p) in k_refusals {
+        if let Some(why) = p.and_then(|p| policies::refuses_k_targets(p.as_mut(), &mission.task, mission.target_seed)) {
+            return Err(Failure::Invalid(format!(
+                "swarmctl: {}: {what}{why}; with {} targets use heuristic-tree, random or hold",
+                opts.mission.display(),
+                mission.targets.len()
+            )));
+        }
+    }
     let key = match &opts.signing_key {
         None => None,
         Some(p) => match mav::load_signing_key(p) {

@@ -298,6 +298,55 @@ mod sim {
     }
 
     #[test]
+    fn a_mission_of_three_targets_is_flown_with_the_tree_heuristic_and_every_agent_lands() {
+        let text = include_str!("../missions/three-targets-6-agents.yaml").replace("episode_steps: 100", "episode_steps: 25");
+        let dir = scratch("three-targets");
+        let mission = dir.join("mission.yaml");
+        std::fs::write(&mission, text).unwrap();
+        let (out, v, run) = sim_json(&["--mission", mission.to_str().unwrap(), "--policy", "heuristic-tree"], "three-targets-run");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!((v["end_reason"].as_str(), v["decisions"].as_u64(), v["targets"].as_u64()), (Some("episode complete"), Some(25), Some(3)));
+        assert_eq!(v["policy"], "heuristic-tree");
+        assert_eq!(v["fallbacks"], 0, "heuristic-tree decided for every agent: {}", v["fallbacks_by_reason"]);
+        let phases = phases(&v);
+        assert_eq!(phases.iter().filter(|(r, _)| r.starts_with("target")).count(), 3);
+        for (role, phase) in phases.iter().filter(|(r, _)| r.starts_with("agent")) {
+            assert_eq!(phase, "landed", "{role}");
+        }
+        // The relays join all three targets for part of the episode; the pairs' share is never
+        // below the all-joined coverage.
+        let (cov, pairs) = (v["coverage_pct"].as_f64().unwrap(), v["target_pairs_connected_pct"].as_f64().unwrap());
+        assert!(v["linked_decisions"].as_u64().unwrap() > 0, "the three targets were never joined: {v}");
+        assert!(pairs >= cov && pairs <= 100.0, "pairs {pairs}% against coverage {cov}%");
+        assert!(v["waypoints_held_back"].is_u64());
+        // Every decision line holds the three targets and its pairs' share.
+        let lines = std::fs::read_to_string(run.join("decisions.jsonl")).unwrap();
+        let mut held = 0;
+        for l in lines.lines() {
+            let d: serde_json::Value = serde_json::from_str(l).unwrap();
+            assert_eq!(d["targets"].as_array().map(Vec::len), Some(3), "{l}");
+            let share = d["pairs_connected"].as_f64().unwrap();
+            assert!(if d["linked"] == true { share == 1.0 } else { share < 1.0 }, "{l}");
+            held += d["held_back"].as_u64().unwrap_or(0);
+        }
+        assert_eq!(Some(held), v["waypoints_held_back"].as_u64());
+        // The figure draws the three targets, and a replay reads the record again.
+        let svg = std::fs::read_to_string(run.join("trajectory.svg")).unwrap();
+        assert!(svg.contains(">T3<"), "T3 not drawn");
+        let again = swarmctl(&["replay", run.to_str().unwrap(), "--svg"]);
+        assert!(again.status.success(), "{}", String::from_utf8_lossy(&again.stderr));
+    }
+
+    #[test]
+    fn a_two_target_policy_is_refused_for_a_mission_of_three_targets() {
+        let mission = repo().join("missions/three-targets-6-agents.yaml");
+        let out = swarmctl(&["sim", "--mission", mission.to_str().unwrap(), "--policy", "heuristic", "--quiet"]);
+        assert_eq!(out.status.code(), Some(2), "{}", String::from_utf8_lossy(&out.stderr));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("two targets only") && err.contains("heuristic-tree"), "{err}");
+    }
+
+    #[test]
     fn injected_faults_are_survived_and_reported() {
         let faults = repo().join("missions/faults/lossy-with-outages.yaml");
         let (out, v, _run) = sim_json_at("15", &["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
