@@ -5,8 +5,8 @@
 # not fit in four networks of 254 system ids), and four altitude bands shared by agents that
 # stay horizontally apart. `swarmctl mission check missions/swarm-1000.yaml` shows what the
 # generators expand to and how the bands hold the agents; `swarmctl eval --agents 1000
-# --targets 20` runs the task model at this size. The controller flies two targets only for
-# now: `swarmctl sim`/`fly` refuse this mission (exit 2).
+# --targets 20` runs the task model at this size; `swarmctl sim --mission
+# missions/swarm-1000.yaml` flies it against the bundled SITL (BENCHMARKS.md says how fast).
 name: swarm-1000
 
 map:

@@ -950,7 +950,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 }
             }
         }
-        let snap = status::Snapshot { tick, episode_steps: mission.task.episode_steps, linked: last_linked, covered: report.linked_decisions, stage: hub.stage.name() };
+        let snap = status::Snapshot { tick, episode_steps: mission.task.episode_steps, linked: last_linked, covered: report.linked_decisions, targets: hub.targets.len(), stage: hub.stage.name() };
         let line = status::line(&snap, &hub.vehicles);
         if line != last_status {
             if let Some(f) = hub.cfg.status.as_mut() {

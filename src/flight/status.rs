@@ -7,17 +7,29 @@ use super::vehicle::Vehicle;
 pub struct Snapshot<'a> {
     pub tick: usize,
     pub episode_steps: usize,
+    /// Every target joined to every other at the last decision (T1 and T2 linked, with two).
     pub linked: Option<bool>,
     pub covered: usize,
+    /// K, the number of targets.
+    pub targets: usize,
     pub stage: &'a str,
 }
 
 pub fn line(s: &Snapshot<'_>, vehicles: &[Vehicle]) -> String {
     let mut out = format!("{} | tick {}/{}", s.stage, s.tick, s.episode_steps);
-    match s.linked {
-        Some(true) => out.push_str(" | T1-T2 linked  "),
-        Some(false) => out.push_str(" | T1-T2 unlinked"),
-        None => out.push_str(" | T1-T2 --      "),
+    if s.targets > 2 {
+        let k = s.targets;
+        match s.linked {
+            Some(true) => out.push_str(&format!(" | T1-T{k} joined  ")),
+            Some(false) => out.push_str(&format!(" | T1-T{k} unjoined")),
+            None => out.push_str(&format!(" | T1-T{k} --      ")),
+        }
+    } else {
+        match s.linked {
+            Some(true) => out.push_str(" | T1-T2 linked  "),
+            Some(false) => out.push_str(" | T1-T2 unlinked"),
+            None => out.push_str(" | T1-T2 --      "),
+        }
     }
     if s.tick > 0 {
         out.push_str(&format!(" | coverage {:.0}%", 100.0 * s.covered as f64 / s.tick as f64));
