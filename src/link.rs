@@ -62,8 +62,12 @@ pub const FRAMES_PER_VEHICLE: usize = 16;
 /// The outbound queue of a link that serves `vehicles`: a burst to all of them at once (the
 /// stream requests of a whole network heard at the same moment) never drops.
 pub fn outbound_queue_for(vehicles: usize) -> usize {
-    OUTBOUND_QUEUE.max(vehicles.saturating_mul(FRAMES_PER_VEHICLE))
+    vehicles.saturating_mul(FRAMES_PER_VEHICLE).clamp(OUTBOUND_QUEUE, MAX_OUTBOUND_QUEUE)
 }
+
+/// The largest outbound queue (65 536 vehicles' worth): a bound on memory whatever a mission
+/// declares, and far below what tokio's channels accept.
+pub const MAX_OUTBOUND_QUEUE: usize = 1 << 20;
 
 impl LinkTx {
     /// An in-memory link: what is sent comes out of the returned receiver (for tests and
@@ -511,8 +515,9 @@ mod tests {
     #[test]
     fn outbound_queues_grow_with_the_vehicles_they_serve() {
         assert_eq!(outbound_queue_for(3), OUTBOUND_QUEUE);
-        assert_eq!(outbound_queue_for(254), 254 * FRAMES_PER_VEHICLE);
-        assert!(outbound_queue_for(usize::MAX) >= OUTBOUND_QUEUE);
+        assert_eq!(outbound_queue_for(254), OUTBOUND_QUEUE, "one network fits the minimum");
+        assert_eq!(outbound_queue_for(1000), 1000 * FRAMES_PER_VEHICLE);
+        assert_eq!(outbound_queue_for(usize::MAX), MAX_OUTBOUND_QUEUE);
     }
 
     #[tokio::test(start_paused = true)]
