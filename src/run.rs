@@ -286,6 +286,7 @@ async fn run_async(
     if let Some(p) = opts.preflight_timeout {
         timing.preflight_timeout = p;
     }
+    timing.landing_timeout = timing.landing_timeout.max(flight::landing_time_for(&mission));
     let cfg = FlightConfig {
         mission: mission.clone(),
         agent_links: resolved[..n].to_vec(),

@@ -98,3 +98,39 @@ pub struct FlightConfig {
     /// rate between them; it never blocks (see [`crate::view`]).
     pub view: Option<crate::view::Publisher>,
 }
+
+/// How long an RTL from anywhere in the mission's map may take, as ArduCopter flies it (the
+/// landing limit is at least this): climb and fly home at `WPNAV_SPEED`'s default 5 m/s across
+/// the map's diagonal, descend from the geofence's ceiling at `WPNAV_SPEED_DN`'s 1.5 m/s to 10 m
+/// and at `LAND_SPEED`'s 0.5 m/s from there, plus [`LANDING_MARGIN`] (the loiter over home,
+/// `RTL_LOIT_TIME`, and the disarm). The paper's 300 m map needs about 170 s, under the
+/// 180 s default; a 4 km map about 20 minutes.
+pub fn landing_time_for(mission: &Mission) -> Duration {
+    let [east, north] = mission.frame.size_m;
+    let across = (east * east + north * north).sqrt() / 5.0;
+    let ceiling = mission.geofence.max_altitude_m.max(10.0);
+    let down = (ceiling - 10.0) / 1.5 + 10.0 / 0.5;
+    Duration::from_secs_f64(across + down) + LANDING_MARGIN
+}
+
+/// Time beyond the flight itself in [`landing_time_for`].
+pub const LANDING_MARGIN: Duration = Duration::from_secs(30);
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn mission(text: &str, name: &str) -> Mission {
+        Mission::parse(text, std::path::Path::new(name)).unwrap()
+    }
+
+    #[test]
+    fn the_landing_limit_grows_with_the_map_and_keeps_its_default_on_the_papers() {
+        let paper = mission(include_str!("../../missions/paper-3-agents.yaml"), "missions/paper-3-agents.yaml");
+        assert!(landing_time_for(&paper) < Timing::default().landing_timeout, "{:?}", landing_time_for(&paper));
+        let big = mission(include_str!("../../missions/swarm-1000.yaml"), "missions/swarm-1000.yaml");
+        // 5657 m at 5 m/s, 60 m down, the margin.
+        let t = landing_time_for(&big).as_secs_f64();
+        assert!((1150.0..1250.0).contains(&t), "{t}");
+    }
+}

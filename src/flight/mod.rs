@@ -47,7 +47,7 @@ pub mod supervisor;
 pub mod vehicle;
 pub mod worker;
 
-pub use config::{FlightConfig, StatusSink, Timing};
+pub use config::{landing_time_for, FlightConfig, StatusSink, Timing};
 pub use decision::{plan_tick, TickPlan};
 pub use record::{FlightReport, LinkReport, VehicleReport};
 pub use vehicle::{Phase, Release, Suspension};
