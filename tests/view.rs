@@ -298,11 +298,18 @@ mod replay {
 
     /// A run directory as `swarmctl sim` writes one: two decisions, telemetry of every vehicle.
     fn run_dir(name: &str) -> (PathBuf, Mission) {
+        run_dir_with_agent_3(name, (3, 0))
+    }
+
+    /// The same, with agent 3 as system `id.0` of network `id.1` (its frames in that
+    /// network's tlog).
+    fn run_dir_with_agent_3(name: &str, id: (u8, u16)) -> (PathBuf, Mission) {
         let dir = scratch(name);
         let mission = Mission::load(repo().join("missions/paper-3-agents.yaml")).unwrap();
-        let vehicles: Vec<serde_json::Value> = [(1, "agent 1"), (2, "agent 2"), (3, "agent 3"), (101, "target T1"), (102, "target T2")]
+        let ids = [(1u8, 0u16, "agent 1"), (2, 0, "agent 2"), (id.0, id.1, "agent 3"), (101, 0, "target T1"), (102, 0, "target T2")];
+        let vehicles: Vec<serde_json::Value> = ids
             .iter()
-            .map(|(sysid, role)| serde_json::json!({"sysid": sysid, "network": 0, "role": role, "history": [[0.0, "waiting"], [1.0, "relaying"], [9.0, "landed"]]}))
+            .map(|(sysid, network, role)| serde_json::json!({"sysid": sysid, "network": network, "role": role, "history": [[0.0, "waiting"], [1.0, "relaying"], [9.0, "landed"]]}))
             .collect();
         let report = serde_json::json!({
             "mission": "paper-3-agents", "policy": "heuristic", "decisions": 2, "linked_decisions": 1,
@@ -314,15 +321,16 @@ mod replay {
         let agents = |x: f64| serde_json::json!([
             {"sysid": 1, "network": 0, "active": true, "phase": "relaying", "pos": [x, 0.42], "action": 4, "waypoint": null},
             {"sysid": 2, "network": 0, "active": true, "phase": "relaying", "pos": [x, 0.52], "action": 4, "waypoint": null, "fallback": true},
-            {"sysid": 3, "network": 0, "active": true, "phase": "relaying", "pos": [x, 0.62], "action": 4, "waypoint": null}]);
+            {"sysid": id.0, "network": id.1, "active": true, "phase": "relaying", "pos": [x, 0.62], "action": 4, "waypoint": null}]);
         let lines = [
             serde_json::json!({"tick": 1, "t": 2.0, "linked": false, "targets": [[0.3, 0.5], [0.8, 0.5]], "agents": agents(0.1), "fallbacks": 0}),
             serde_json::json!({"tick": 2, "t": 4.0, "linked": true, "targets": [[0.3, 0.5], [0.7, 0.5]], "agents": agents(0.5), "fallbacks": 1}),
         ];
         std::fs::write(dir.join("decisions.jsonl"), lines.iter().map(|l| format!("{l}\n")).collect::<String>()).unwrap();
         // Telemetry every 0.1 mission seconds (10 ms of wall time at time_scale 10).
-        let mut tlog = Vec::new();
-        for (k, sysid) in [1u8, 2, 3, 101, 102].into_iter().enumerate() {
+        let mut tlogs: std::collections::BTreeMap<u16, Vec<u8>> = std::collections::BTreeMap::new();
+        for (k, (sysid, network, _)) in ids.into_iter().enumerate() {
+            let tlog = tlogs.entry(network).or_default();
             let mut enc = swarmctl::mav::Encoder::new(sysid, 1, None);
             for step in 0..60u64 {
                 let p = bridging::Point::new(0.1 + 0.005 * step as f64, 0.42 + 0.1 * k as f64);
@@ -338,7 +346,9 @@ mod replay {
                 tlog.extend_from_slice(&enc.encode(&msg));
             }
         }
-        std::fs::write(dir.join("traffic.tlog"), tlog).unwrap();
+        for (network, tlog) in tlogs {
+            std::fs::write(swarmctl::tlog::path_for_network(&dir.join("traffic.tlog"), network), tlog).unwrap();
+        }
         (dir, mission)
     }
 
@@ -355,9 +365,8 @@ mod replay {
         assert!(svg.starts_with("<svg") && svg.contains("linked 1 of 2 decisions (50.0%)"), "{}", &svg[..svg.len().min(400)]);
     }
 
-    #[test]
-    fn a_replay_serves_the_recorded_positions_decisions_and_end() {
-        let (dir, mission) = run_dir("serve");
+    /// Replays `dir` at speed 20 and returns the last frame of state it served.
+    fn last_frame_served(dir: &Path) -> serde_json::Value {
         let mut child = swarmctl()
             .args(["replay", dir.to_str().unwrap(), "--serve", "127.0.0.1:0", "--speed", "20"])
             .stderr(Stdio::piped())
@@ -388,6 +397,13 @@ mod replay {
         });
         let _ = child.kill();
         let _ = child.wait();
+        last
+    }
+
+    #[test]
+    fn a_replay_serves_the_recorded_positions_decisions_and_end() {
+        let (dir, mission) = run_dir("serve");
+        let last = last_frame_served(&dir);
         assert_eq!(last["tick"], 2);
         assert_eq!(last["covered"], 1);
         assert_eq!(last["coverage"], "01");
@@ -400,6 +416,21 @@ mod replay {
         let x = vs[0]["pos_m"][0].as_f64().unwrap();
         let want = (0.1 + 0.005 * 59.0) * mission.frame.size_m[0];
         assert!((x - want).abs() < 0.5, "x {x} m, recorded {want} m");
+    }
+
+    #[test]
+    fn a_replay_tells_apart_two_networks_that_reuse_a_system_id() {
+        // Agent 3 is system 1 of network 1, like agent 1 of network 0: its frames are in
+        // traffic-net1.tlog, and it must keep its own position (0.1 * 2 north of agent 1).
+        let (dir, mission) = run_dir_with_agent_3("two-nets", (1, 1));
+        assert!(dir.join("traffic-net1.tlog").exists());
+        let last = last_frame_served(&dir);
+        let vs = last["vehicles"].as_array().unwrap();
+        assert_eq!(vs.len(), 5);
+        let y = |i: usize| vs[i]["pos_m"][1].as_f64().unwrap_or(f64::NAN);
+        let h = mission.frame.size_m[1];
+        assert!((y(0) - 0.42 * h).abs() < 0.5, "agent 1 at {} m", y(0));
+        assert!((y(2) - 0.62 * h).abs() < 0.5, "agent 3 (network 1) at {} m", y(2));
     }
 
     #[test]

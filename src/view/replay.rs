@@ -13,8 +13,9 @@
 //!
 //! Runs recorded before the report held its map and clock need `--mission FILE`; their clock
 //! is then estimated (the tlog's span against the last state change) and a warning says so.
-//! The tlog merges every link: vehicles are told apart by system id only, so a run whose
-//! vehicles share a sysid across networks replays the first of them.
+//! Each MAVLink network has its own tlog (`traffic.tlog` for network 0, `traffic-netK.tlog`
+//! for network K: [`crate::tlog::path_for_network`]); a frame is the vehicle's of that
+//! network with its system id, so networks that reuse system ids replay apart.
 
 use super::publish::Publisher;
 use super::state::{Kind, MapInfo, Snapshot, VehicleView};
@@ -165,7 +166,16 @@ impl Run {
         }
         let decisions = read_decisions(&dir.join("decisions.jsonl"))?;
         let tlog_path = dir.join("traffic.tlog");
-        let frames = crate::tlog::read(&read(&tlog_path)?, &tlog_path)?;
+        let mut frames = Vec::new();
+        for network in report.vehicles.iter().map(|v| v.network).collect::<std::collections::BTreeSet<u16>>() {
+            let path = crate::tlog::path_for_network(&tlog_path, network);
+            // Network 0's tlog is always written; another network's only once it sent a frame.
+            if network != 0 && !path.exists() {
+                continue;
+            }
+            frames.extend(crate::tlog::read(&read(&path)?, &path)?.into_iter().map(|(us, inb)| (us, network, inb)));
+        }
+        frames.sort_by_key(|f| f.0);
 
         let mut warnings = Vec::new();
         let last_change = report.vehicles.iter().flat_map(|v| v.history.iter().map(|(t, _)| *t)).fold(0.0f64, f64::max);
@@ -181,8 +191,8 @@ impl Run {
             }
         };
         let mut telemetry = Vec::new();
-        for (us, inb) in &frames {
-            let Some(v) = vehicle_of(&report.vehicles, inb) else { continue };
+        for (us, network, inb) in &frames {
+            let Some(v) = vehicle_of(&report.vehicles, *network, inb) else { continue };
             let t = (*us as f64 - started as f64) * 1e-6 * time_scale;
             let what = telemetry_of(&inb.message);
             if !matches!(what, Telemetry::Other) {
@@ -364,7 +374,7 @@ impl Cursor {
 }
 
 /// The index of the vehicle a frame came from: its autopilot (component 1), by system id.
-fn vehicle_of(vehicles: &[ReportVehicle], inb: &Inbound) -> Option<usize> {
+fn vehicle_of(vehicles: &[ReportVehicle], network: u16, inb: &Inbound) -> Option<usize> {
     if inb.header.component_id != 1 {
         return None;
     }
@@ -374,7 +384,7 @@ fn vehicle_of(vehicles: &[ReportVehicle], inb: &Inbound) -> Option<usize> {
         }
     }
     let sysid = u8::try_from(inb.header.system_id).ok()?;
-    vehicles.iter().position(|v| v.sysid == sysid)
+    vehicles.iter().position(|v| v.sysid == sysid && v.network == network)
 }
 
 fn telemetry_of(m: &MavMessage) -> Telemetry {
