@@ -228,9 +228,17 @@ pub fn format_table(report: &Report, task: &TaskConfig) -> String {
             100.0 * r.share_of_bound
         );
     }
+    oracle_footer(&mut s, report, 10, "link");
+    s
+}
+
+/// The tables' last lines: the oracle's bound (its figure `width` wide, as the policies'
+/// coverage column), the earliest step it could `event` ("link", "join"), undecided steps.
+fn oracle_footer(s: &mut String, report: &Report, width: usize, event: &str) {
+    use std::fmt::Write;
     let _ = writeln!(
         s,
-        "{:<26} {:>10.2} ± {:<5.2}   (earliest possible link: step {:.1} ± {:.1})",
+        "{:<26} {:>width$.2} ± {:<5.2}   (earliest possible {event}: step {:.1} ± {:.1})",
         "oracle upper bound",
         report.oracle_bound_pct.mean,
         report.oracle_bound_pct.std,
@@ -240,7 +248,6 @@ pub fn format_table(report: &Report, task: &TaskConfig) -> String {
     if report.oracle_undecided_steps > 0 {
         let _ = writeln!(s, "note: {} oracle steps were undecided and counted as feasible", report.oracle_undecided_steps);
     }
-    s
 }
 
 /// [`format_table`] for K > 2 targets: coverage is the share of steps with all targets
@@ -268,17 +275,6 @@ fn format_table_k(report: &Report, task: &TaskConfig) -> String {
             100.0 * r.share_of_bound
         );
     }
-    let _ = writeln!(
-        s,
-        "{:<26} {:>11.2} ± {:<5.2}   (earliest possible join: step {:.1} ± {:.1})",
-        "oracle upper bound",
-        report.oracle_bound_pct.mean,
-        report.oracle_bound_pct.std,
-        report.oracle_first_feasible_step.mean,
-        report.oracle_first_feasible_step.std
-    );
-    if report.oracle_undecided_steps > 0 {
-        let _ = writeln!(s, "note: {} oracle steps were undecided and counted as feasible", report.oracle_undecided_steps);
-    }
+    oracle_footer(&mut s, report, 11, "join");
     s
 }
