@@ -11,21 +11,11 @@ cd "$(dirname "$0")/../.."
 . scripts/lib.sh
 swarmctl_env
 
-pip_install_pinned "$SWARMCTL_CACHE/venv-sitl" tests/python/sitl/requirements.txt
-VENV="$SWARMCTL_CACHE/venv-sitl"
+swarmctl_venv sitl
 
 # The workspace build's binary (with -p, cargo would resolve other features and recompile).
 cargo_reusing "sitl: cargo build --workspace --bins" build --locked --workspace --bins
 export SWARM_SITL_BIN="$SWARMCTL_TARGET/debug/swarm-sitl"
 [ -x "$SWARM_SITL_BIN" ] || { echo "no swarm-sitl binary at $SWARM_SITL_BIN" >&2; exit 1; }
 
-echo "-- pytest tests/python/sitl"
-set +e
-"$VENV/bin/python" -m pytest -q tests/python/sitl
-rc=$?
-set -e
-if [ "$rc" -eq 5 ]; then
-  echo "20-sitl: pytest collected no tests; that is a failure" >&2
-  exit 1
-fi
-exit "$rc"
+run_pytest sitl -q tests/python/sitl

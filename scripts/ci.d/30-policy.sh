@@ -18,9 +18,8 @@ cd "$(dirname "$0")/../.."
 # shellcheck source=scripts/lib.sh
 . scripts/lib.sh
 swarmctl_env
-VENV="$SWARMCTL_CACHE/venv-train"
-# Reinstall only when the pins change (torch's wheels are large: pip shows what it downloads).
-pip_install_pinned "$VENV" training/requirements.txt
+# Reinstalled only when the pins change (torch's wheels are large: pip shows what it downloads).
+swarmctl_venv train
 
 echo "-- building the bindings (maturin, dev profile)"
 wheels="$SWARMCTL_CACHE/wheels-policy"
@@ -33,16 +32,7 @@ check_reused "policy: maturin build" "$log" bridging-py
 rm -f "$log"
 "$VENV/bin/pip" install --disable-pip-version-check --force-reinstall --no-deps "$wheels"/bridging_py-*.whl
 
-echo "-- pytest tests/python/policy"
-set +e
-"$VENV/bin/python" -m pytest -q tests/python/policy
-rc=$?
-set -e
-if [ "$rc" -ne 0 ]; then
-  # 5 = no tests collected: a suite that ran nothing has failed too.
-  echo "pytest failed (exit $rc)" >&2
-  exit 1
-fi
+run_pytest policy -q tests/python/policy
 
 echo "-- training smoke run + export"
 tmp="$(mktemp -d)"

@@ -11,23 +11,12 @@ cd "$(dirname "$0")/../.."
 . scripts/lib.sh
 swarmctl_env
 
-VENV="$SWARMCTL_CACHE/venv-controller"
-pip_install_pinned "$VENV" tests/python/controller/requirements.txt
+swarmctl_venv controller
 
 # The workspace build's binary (with -p, cargo would resolve other features and recompile).
 cargo_reusing "controller: cargo build --workspace --bins" build --locked --workspace --bins
 export SWARMCTL_BIN="$SWARMCTL_TARGET/debug/swarmctl"
 [ -x "$SWARMCTL_BIN" ] || { echo "no swarmctl binary at $SWARMCTL_BIN" >&2; exit 1; }
 
-echo "-- pytest tests/python/controller"
-set +e
 # Every test has its own waits with timeouts; pytest-timeout is the backstop for a hung one.
-"$VENV/bin/python" -m pytest -q -p no:cacheprovider --timeout 300 -rxX tests/python/controller
-rc=$?
-set -e
-if [ "$rc" -ne 0 ]; then
-  # 5 = no tests collected: a suite that ran nothing has failed too.
-  echo "controller suite failed (pytest exit $rc)" >&2
-  exit 1
-fi
-echo "controller suite passed"
+run_pytest controller -q -p no:cacheprovider --timeout 300 -rxX tests/python/controller

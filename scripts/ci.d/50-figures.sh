@@ -12,8 +12,7 @@ cd "$(dirname "$0")/../.."
 . scripts/lib.sh
 swarmctl_env
 
-VENV="$SWARMCTL_CACHE/venv-figures"
-pip_install_pinned "$VENV" tests/python/figures/requirements.txt
+swarmctl_venv figures
 if ! "$VENV/bin/python" -c 'import cairosvg' 2>/dev/null; then
   echo "50-figures: CairoSVG cannot load the system's Cairo library (Debian: apt-get install libcairo2)" >&2
   exit 1
@@ -22,14 +21,4 @@ fi
 cargo_reusing "figures: cargo build --workspace --bins" build --locked --workspace --bins
 export SWARMCTL_BIN="$SWARMCTL_TARGET/debug/swarmctl"
 
-echo "-- pytest tests/python/figures"
-set +e
-"$VENV/bin/python" -m pytest -q -p no:cacheprovider tests/python/figures
-rc=$?
-set -e
-if [ "$rc" -ne 0 ]; then
-  # 5 = no tests collected: a suite that ran nothing has failed too.
-  echo "figures suite failed (pytest exit $rc)" >&2
-  exit 1
-fi
-echo "figures suite passed"
+run_pytest figures -q -p no:cacheprovider tests/python/figures
