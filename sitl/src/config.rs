@@ -117,6 +117,10 @@ pub struct SitlConfig {
     /// one by SETUP_SIGNING keeps it in storage: with it, vehicles sign what they send and
     /// refuse unsigned, wrongly signed and replayed frames ([`crate::link`] says how).
     pub signing_key: Option<mav_signing::Key>,
+    /// The mesh radio between the copters' companion computers and the ground radios
+    /// (`swarmctl sim --onboard`), emulated on sockets bound on `endpoints.bind`; `None`: no
+    /// mesh.
+    pub mesh: Option<crate::mesh::MeshSpec>,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -200,6 +204,7 @@ impl SitlConfig {
             physics_step_ms: 10,
             out_port_per_network: true,
             signing_key: None,
+            mesh: None,
         }
     }
 

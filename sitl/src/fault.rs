@@ -308,6 +308,13 @@ pub struct FaultConfig {
     pub reboots: Vec<Reboot>,
     #[serde(default)]
     pub telemetry_stops: Vec<TelemetryStop>,
+    /// Loss, latency and jitter on the mesh radio, per receiving vehicle (`swarmctl sim
+    /// --onboard`: [`crate::mesh`]).
+    #[serde(default)]
+    pub mesh: Vec<LinkFault>,
+    /// Mesh radio outages of the selected vehicles (they hear nothing meanwhile).
+    #[serde(default)]
+    pub mesh_cuts: Vec<LinkCut>,
 }
 
 /// A fault file that cannot be used: where and why. Displays as
@@ -443,8 +450,8 @@ impl FaultConfig {
             }
             Ok(())
         }
-        for (i, l) in self.links.iter().enumerate() {
-            let p = format!("links[{i}]");
+        let links = self.links.iter().enumerate().map(|(i, l)| (format!("links[{i}]"), l));
+        for (p, l) in links.chain(self.mesh.iter().enumerate().map(|(i, l)| (format!("mesh[{i}]"), l))) {
             if !(0.0..=100.0).contains(&l.loss_pct) {
                 return Err((format!("{p}.loss_pct"), format!("`{}` is not a percentage; expected a loss in [0, 100]", l.loss_pct)));
             }
@@ -456,6 +463,9 @@ impl FaultConfig {
         }
         for (i, c) in self.cuts.iter().enumerate() {
             window(&format!("cuts[{i}]"), c.at_s, c.restore_s)?;
+        }
+        for (i, c) in self.mesh_cuts.iter().enumerate() {
+            window(&format!("mesh_cuts[{i}]"), c.at_s, c.restore_s)?;
         }
         for (i, f) in self.failures.iter().enumerate() {
             at(&format!("failures[{i}]"), f.at_s)?;
@@ -503,6 +513,12 @@ impl FaultConfig {
         for (i, c) in self.cuts.iter().enumerate() {
             sel(&c.vehicles).into_iter().for_each(|r| note(format!("cuts[{i}].vehicles"), r));
         }
+        for (i, l) in self.mesh.iter().enumerate() {
+            sel(&l.vehicles).into_iter().for_each(|r| note(format!("mesh[{i}].vehicles"), r));
+        }
+        for (i, c) in self.mesh_cuts.iter().enumerate() {
+            sel(&c.vehicles).into_iter().for_each(|r| note(format!("mesh_cuts[{i}].vehicles"), r));
+        }
         for (i, g) in self.gps_loss.iter().enumerate() {
             sel(&g.vehicles).into_iter().for_each(|r| note(format!("gps_loss[{i}].vehicles"), r));
         }
@@ -533,6 +549,8 @@ impl FaultConfig {
             && self.battery.is_empty()
             && self.reboots.is_empty()
             && self.telemetry_stops.is_empty()
+            && self.mesh.is_empty()
+            && self.mesh_cuts.is_empty()
     }
 
     /// One line saying what the file holds, e.g. `2 links, 1 cut, 1 reboot`.
@@ -546,6 +564,8 @@ impl FaultConfig {
             (self.battery.len(), "battery fault", "battery faults"),
             (self.reboots.len(), "reboot", "reboots"),
             (self.telemetry_stops.len(), "telemetry stop", "telemetry stops"),
+            (self.mesh.len(), "mesh fault", "mesh faults"),
+            (self.mesh_cuts.len(), "mesh cut", "mesh cuts"),
         ]
         .iter()
         .filter(|(n, _, _)| *n > 0)

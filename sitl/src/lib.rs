@@ -21,6 +21,8 @@
 //! * [`config`]: [`SitlConfig`], what a run simulates; [`mission`]: built from a mission.
 //! * [`world`]: all of the above on a simulated clock, no I/O: the deterministic core.
 //! * [`link`]: the sockets (per-vehicle TCP and UDP, `--out` GCS addresses, peer table).
+//! * [`mesh`]: the mesh radio between the agents' companion computers and the ground
+//!   radios, delivering by range from the simulated positions, with the mesh faults.
 //! * [`sitl`]: [`Sitl`], the world behind the sockets, real time or stepped.
 //! * [`bench`](mod@bench): the scale benchmark (`swarm-sitl bench`).
 //!
@@ -51,6 +53,7 @@ pub mod codec;
 pub mod config;
 pub mod fault;
 pub mod link;
+pub mod mesh;
 pub mod mission;
 pub mod mode;
 pub mod params;

@@ -16,6 +16,7 @@
 
 use crate::config::{ConfigError, SitlConfig};
 use crate::link::{LinkError, Transports, VehicleEndpoint};
+use crate::mesh::{MeshEndpoint, MeshRadio};
 use crate::world::World;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -28,6 +29,8 @@ pub enum SitlError {
     Config(#[from] ConfigError),
     #[error(transparent)]
     Link(#[from] LinkError),
+    #[error("cannot bind the mesh radios: {0}")]
+    Mesh(std::io::Error),
 }
 
 /// A lag of simulated time behind the wall clock beyond which the SITL drops the lost time
@@ -54,6 +57,8 @@ impl StopHandle {
 pub struct Sitl {
     world: World,
     transports: Transports,
+    /// The emulated mesh radio, when the config asks for one.
+    mesh: Option<MeshRadio>,
     speedup: f64,
     step_us: u64,
 }
@@ -84,12 +89,26 @@ impl Sitl {
     pub fn bind(config: SitlConfig) -> Result<Sitl, SitlError> {
         let world = World::new(&config)?;
         let transports = Transports::bind(&config.endpoints, config.out_port_per_network, config.signing_key.as_ref(), &world)?;
-        Ok(Sitl { world, transports, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
+        let mesh = match &config.mesh {
+            Some(spec) => Some(MeshRadio::bind(spec, config.endpoints.bind, &world, &config.faults, config.seed).map_err(SitlError::Mesh)?),
+            None => None,
+        };
+        Ok(Sitl { world, transports, mesh, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
     }
 
     /// The actual addresses of every vehicle, in place order.
     pub fn endpoints(&self) -> &[VehicleEndpoint] {
         self.transports.endpoints()
+    }
+
+    /// The copters' mesh radios (empty without a mesh).
+    pub fn mesh_endpoints(&self) -> &[MeshEndpoint] {
+        self.mesh.as_ref().map(|m| m.endpoints()).unwrap_or(&[])
+    }
+
+    /// The mesh's counters, when there is one.
+    pub fn mesh_stats(&self) -> Option<&crate::mesh::MeshStats> {
+        self.mesh.as_ref().map(|m| m.stats())
     }
 
     pub fn world(&self) -> &World {
@@ -118,6 +137,9 @@ impl Sitl {
         // What a rebooting vehicle sent before it went down still leaves; then its links drop.
         self.transports.send(&mut self.world);
         self.transports.apply_link_resets(&mut self.world);
+        if let Some(m) = &mut self.mesh {
+            m.pump(&self.world);
+        }
     }
 
     /// Stepped mode: like [`step`](Self::step) up to simulated time `t` since start.
@@ -157,6 +179,9 @@ impl Sitl {
                 self.world.step(whole);
                 self.transports.send(&mut self.world);
                 self.transports.apply_link_resets(&mut self.world);
+                if let Some(m) = &mut self.mesh {
+                    m.pump(&self.world);
+                }
                 // Even a run that is behind reads its input, without waiting.
                 if self.transports.wait(Duration::ZERO)? {
                     self.transports.receive(&mut self.world, false);
@@ -167,6 +192,11 @@ impl Sitl {
             let timeout = Duration::from_secs_f64(wait_s.min(0.1)).max(Duration::from_millis(1));
             if self.transports.wait(timeout)? {
                 self.transports.receive(&mut self.world, false);
+            }
+            // The mesh sockets are not in the poll set: what an agent sent waits at most one
+            // physics step (the radio's own slot time, in effect).
+            if let Some(m) = &mut self.mesh {
+                m.pump(&self.world);
             }
         }
         Ok(())

@@ -17,9 +17,10 @@ use crate::vehicle::{Outbox, Vehicle, VehicleInit, VehicleKind};
 use std::collections::VecDeque;
 use swarm_mission::VehicleId;
 
-/// Frames delayed on a link, ordered by release time (then arrival order).
+/// Frames delayed on a link, ordered by release time (then arrival order). Also the mesh
+/// radios' inboxes ([`crate::mesh::air`]).
 #[derive(Debug)]
-struct DelayLine<T> {
+pub(crate) struct DelayLine<T> {
     items: VecDeque<(u64, T)>,
 }
 
@@ -30,13 +31,13 @@ impl<T> Default for DelayLine<T> {
 }
 
 impl<T> DelayLine<T> {
-    fn push(&mut self, release: u64, item: T) {
+    pub(crate) fn push(&mut self, release: u64, item: T) {
         // Usually appended at the back; jitter may need an earlier slot.
         let at = self.items.iter().rposition(|(r, _)| *r <= release).map(|i| i + 1).unwrap_or(0);
         self.items.insert(at, (release, item));
     }
 
-    fn pop_due(&mut self, now: u64) -> Option<T> {
+    pub(crate) fn pop_due(&mut self, now: u64) -> Option<T> {
         if self.items.front().is_some_and(|(r, _)| *r <= now) {
             self.items.pop_front().map(|(_, t)| t)
         } else {

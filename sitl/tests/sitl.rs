@@ -15,6 +15,7 @@
 //! * `gcs_identity`: only heartbeats from MAV_GCS_SYSID / SYSID_MYGCS count.
 //! * `new_faults`: pilot mode switch, battery failsafe, reboot, telemetry stop.
 //! * `reboot_links`: a reboot drops the TCP connections.
+//! * `mesh` (tests/sitl/mesh.rs): the mesh radio, by range, with its faults and beacons.
 
 // REQUEST_DATA_STREAM is deprecated in the dialect but ArduPilot honours it; so do the tests.
 #![allow(deprecated)]
@@ -1570,3 +1571,6 @@ mod reboot_links {
         assert!(sitl.world().vehicle(0).boot_time_us() >= 1_500_000);
     }
 }
+
+#[path = "sitl/mesh.rs"]
+mod mesh;

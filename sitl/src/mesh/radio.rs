@@ -1,0 +1,120 @@
+//! The mesh radios' sockets: one UDP socket per copter's radio, the companion computer's
+//! side of it (what `swarmctl agent --mesh` talks to), with [`MeshAir`] behind them.
+//!
+//! A datagram written to a radio's socket is transmitted from that vehicle's position; what
+//! reaches the radio is sent to every address that wrote to its socket (at most
+//! [`MAX_LISTENERS`], the most recent kept), as a radio's Ethernet port would. Sockets are
+//! non-blocking; [`MeshRadio::pump`] reads everything queued, lets the ground radios beacon
+//! and sends what is due, and is called by [`crate::Sitl`] after every step. A socket error
+//! drops that datagram, never the run.
+
+use super::{MeshAir, MeshSpec};
+use crate::world::World;
+use bridging::Point;
+use std::io::ErrorKind;
+use std::net::{IpAddr, SocketAddr, UdpSocket};
+use swarm_mission::{MapFrame, VehicleId};
+
+/// Addresses a radio's socket delivers to.
+pub const MAX_LISTENERS: usize = 4;
+/// The largest datagram read from a companion computer.
+const MAX_DATAGRAM: usize = 2048;
+
+/// A copter's mesh radio, as bound.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MeshEndpoint {
+    pub id: VehicleId,
+    pub place: usize,
+    pub addr: SocketAddr,
+}
+
+struct Port {
+    socket: UdpSocket,
+    listeners: Vec<SocketAddr>,
+}
+
+pub struct MeshRadio {
+    air: MeshAir,
+    map: MapFrame,
+    ports: Vec<Option<Port>>,
+    endpoints: Vec<MeshEndpoint>,
+    buf: Vec<u8>,
+}
+
+impl MeshRadio {
+    /// Binds a socket on `bind` (port 0: OS-chosen) for every copter of `world`.
+    pub fn bind(spec: &MeshSpec, bind: IpAddr, world: &World, faults: &crate::FaultConfig, seed: u64) -> std::io::Result<MeshRadio> {
+        let mut ports = Vec::with_capacity(world.len());
+        let mut endpoints = Vec::new();
+        let mut radios = Vec::with_capacity(world.len());
+        let mut beacons = Vec::new();
+        for place in 0..world.len() {
+            let v = world.vehicle(place);
+            let ground = spec.ground_radios.iter().find(|(_, id)| *id == v.id);
+            if let Some(&(target, _)) = ground {
+                radios.push(Some((v.id, false)));
+                beacons.push((place, target));
+                ports.push(None);
+            } else if v.kind == crate::VehicleKind::Copter {
+                let socket = UdpSocket::bind(SocketAddr::new(bind, 0))?;
+                socket.set_nonblocking(true)?;
+                endpoints.push(MeshEndpoint { id: v.id, place, addr: socket.local_addr()? });
+                radios.push(Some((v.id, true)));
+                ports.push(Some(Port { socket, listeners: Vec::new() }));
+            } else {
+                radios.push(None);
+                ports.push(None);
+            }
+        }
+        let air = MeshAir::new(spec.range, &radios, &beacons, (spec.beacon_period_s * 1e6) as u64, faults, seed);
+        Ok(MeshRadio { air, map: spec.map(), ports, endpoints, buf: vec![0; MAX_DATAGRAM] })
+    }
+
+    /// Every copter's radio address, in place order.
+    pub fn endpoints(&self) -> &[MeshEndpoint] {
+        &self.endpoints
+    }
+
+    pub fn stats(&self) -> &super::MeshStats {
+        &self.air.stats
+    }
+
+    /// Reads what the companion computers sent, beacons, delivers what is due.
+    pub fn pump(&mut self, world: &World) {
+        let now = world.now_us();
+        let geo: Vec<(i32, i32)> = world.vehicles().map(|v| {
+            let g = v.geo();
+            ((g.lat * 1e7).round() as i32, (g.lon * 1e7).round() as i32)
+        }).collect();
+        let positions: Vec<Option<Point>> = world.vehicles().map(|v| Some(self.map.geo_to_map(v.geo()))).collect();
+        for place in 0..self.ports.len() {
+            let Some(port) = &mut self.ports[place] else { continue };
+            loop {
+                match port.socket.recv_from(&mut self.buf) {
+                    Ok((n, from)) => {
+                        if !port.listeners.contains(&from) {
+                            if port.listeners.len() == MAX_LISTENERS {
+                                port.listeners.remove(0);
+                            }
+                            port.listeners.push(from);
+                        }
+                        self.air.transmit(now, place, &self.buf[..n], &positions);
+                    }
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                    // ICMP port unreachable from a listener that went away, and the like.
+                    Err(_) => break,
+                }
+            }
+        }
+        self.air.beacon(now, &geo, &positions);
+        for place in 0..self.ports.len() {
+            let due = self.air.take_due(now, place);
+            let Some(port) = &self.ports[place] else { continue };
+            for d in &due {
+                for l in &port.listeners {
+                    let _ = port.socket.send_to(d, l);
+                }
+            }
+        }
+    }
+}
