@@ -19,11 +19,13 @@
       <field type="uint32_t" name="decision">Decision index: periods since the episode started (the same on every agent: the mission's clock).</field>
       <field type="int32_t" name="lat" units="degE7">Latitude (WGS84) of the agent, as its flight controller reported it.</field>
       <field type="int32_t" name="lon" units="degE7">Longitude (WGS84) of the agent.</field>
-      <field type="int32_t" name="relative_alt" units="mm">Altitude above home.</field>
+      <field type="int32_t" name="alt" units="mm">Altitude (MSL) of the agent, as GLOBAL_POSITION_INT.alt (the map projection uses it).</field>
       <field type="int32_t" name="t1_lat" units="degE7">Latitude of the first target this node observes (node feature 5-6).</field>
       <field type="int32_t" name="t1_lon" units="degE7">Longitude of that target.</field>
+      <field type="int32_t" name="t1_alt" units="mm">Altitude (MSL) of that target.</field>
       <field type="int32_t" name="t2_lat" units="degE7">Latitude of the second target this node observes (node features 7-8).</field>
       <field type="int32_t" name="t2_lon" units="degE7">Longitude of that target.</field>
+      <field type="int32_t" name="t2_alt" units="mm">Altitude (MSL) of that target.</field>
       <field type="float" name="latent_scale">Quantization step of latent: value = latent[i] * latent_scale. 0 in phase 1.</field>
       <field type="uint8_t" name="phase">1: features, 2: features and latent.</field>
       <field type="uint8_t" name="last_action">The agent's last action, 0..8 (4: hold).</field>
@@ -36,6 +38,7 @@
       <field type="uint32_t" name="age_ms" units="ms">Age of this position when this copy was sent.</field>
       <field type="int32_t" name="lat" units="degE7">Latitude (WGS84) of the target.</field>
       <field type="int32_t" name="lon" units="degE7">Longitude (WGS84) of the target.</field>
+      <field type="int32_t" name="alt" units="mm">Altitude (MSL) of the target.</field>
       <field type="uint8_t" name="target">The target's index in the mission (0: T1).</field>
       <field type="uint8_t" name="hops">Relays this copy went through (0: from the ground radio itself).</field>
     </message>

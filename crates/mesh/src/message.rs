@@ -14,13 +14,13 @@ pub const NODE_ID: u32 = 44000;
 /// SWARM_MESH_TARGET's message id.
 pub const TARGET_ID: u32 = 44001;
 /// CRC_EXTRA of SWARM_MESH_NODE (checked against the XML by `tests/dialect.rs`).
-pub const NODE_CRC_EXTRA: u8 = 27;
+pub const NODE_CRC_EXTRA: u8 = 92;
 /// CRC_EXTRA of SWARM_MESH_TARGET.
-pub const TARGET_CRC_EXTRA: u8 = 20;
+pub const TARGET_CRC_EXTRA: u8 = 52;
 /// SWARM_MESH_NODE's full payload length.
-pub const NODE_LEN: usize = 36 + 4 + MAX_LATENT;
+pub const NODE_LEN: usize = 44 + 4 + MAX_LATENT;
 /// SWARM_MESH_TARGET's full payload length.
-pub const TARGET_LEN: usize = 14;
+pub const TARGET_LEN: usize = 18;
 /// The longest latent a node message carries.
 pub const MAX_LATENT: usize = 64;
 /// The component id the mesh messages are sent from (MAV_COMP_ID_ONBOARD_COMPUTER).
@@ -67,9 +67,10 @@ pub struct NodeState {
     pub decision: u32,
     pub lat: i32,
     pub lon: i32,
-    pub relative_alt: i32,
-    /// The two targets the node observes (node features 5-8), degE7 `[lat, lon]`.
-    pub targets: [[i32; 2]; 2],
+    /// MSL, mm.
+    pub alt: i32,
+    /// The two targets the node observes (node features 5-8): `[lat, lon]` degE7, `alt` mm.
+    pub targets: [[i32; 3]; 2],
     pub phase: Phase,
     pub last_action: u8,
     pub degree: u8,
@@ -83,6 +84,8 @@ pub struct TargetPosition {
     pub age_ms: u32,
     pub lat: i32,
     pub lon: i32,
+    /// MSL, mm.
+    pub alt: i32,
     pub target: u8,
     pub hops: u8,
 }
@@ -121,7 +124,7 @@ impl MeshMessage {
             MeshMessage::Node(n) => {
                 let mut p = Vec::with_capacity(NODE_LEN);
                 p.extend_from_slice(&n.decision.to_le_bytes());
-                for v in [n.lat, n.lon, n.relative_alt, n.targets[0][0], n.targets[0][1], n.targets[1][0], n.targets[1][1]] {
+                for v in [n.lat, n.lon, n.alt, n.targets[0][0], n.targets[0][1], n.targets[0][2], n.targets[1][0], n.targets[1][1], n.targets[1][2]] {
                     p.extend_from_slice(&v.to_le_bytes());
                 }
                 p.extend_from_slice(&n.latent.scale.to_le_bytes());
@@ -136,6 +139,7 @@ impl MeshMessage {
                 p.extend_from_slice(&t.age_ms.to_le_bytes());
                 p.extend_from_slice(&t.lat.to_le_bytes());
                 p.extend_from_slice(&t.lon.to_le_bytes());
+                p.extend_from_slice(&t.alt.to_le_bytes());
                 p.extend_from_slice(&[t.target, t.hops]);
                 p
             }
@@ -153,13 +157,13 @@ impl MeshMessage {
         let p = &frame.payload;
         match frame.msg_id {
             NODE_ID if p.len() == NODE_LEN => {
-                let phase = match p[36] {
+                let phase = match p[44] {
                     1 => Phase::Features,
                     2 => Phase::Latent,
                     _ => return Err(Reject::BadField),
                 };
-                let (last_action, degree, len) = (p[37], p[38], p[39] as usize);
-                let scale = f32::from_le_bytes([p[32], p[33], p[34], p[35]]);
+                let (last_action, degree, len) = (p[45], p[46], p[47] as usize);
+                let scale = f32::from_le_bytes([p[40], p[41], p[42], p[43]]);
                 if last_action > 8 || len > MAX_LATENT || !scale.is_finite() || scale < 0.0 || (phase == Phase::Features && len != 0) {
                     return Err(Reject::BadField);
                 }
@@ -167,20 +171,21 @@ impl MeshMessage {
                     decision: u32::from_le_bytes([p[0], p[1], p[2], p[3]]),
                     lat: i32_at(p, 4),
                     lon: i32_at(p, 8),
-                    relative_alt: i32_at(p, 12),
-                    targets: [[i32_at(p, 16), i32_at(p, 20)], [i32_at(p, 24), i32_at(p, 28)]],
+                    alt: i32_at(p, 12),
+                    targets: [[i32_at(p, 16), i32_at(p, 20), i32_at(p, 24)], [i32_at(p, 28), i32_at(p, 32), i32_at(p, 36)]],
                     phase,
                     last_action,
                     degree,
-                    latent: QuantizedLatent { scale, values: p[40..40 + len].iter().map(|&b| b as i8).collect() },
+                    latent: QuantizedLatent { scale, values: p[48..48 + len].iter().map(|&b| b as i8).collect() },
                 }))
             }
             TARGET_ID if p.len() == TARGET_LEN => Ok(MeshMessage::Target(TargetPosition {
                 age_ms: u32::from_le_bytes([p[0], p[1], p[2], p[3]]),
                 lat: i32_at(p, 4),
                 lon: i32_at(p, 8),
-                target: p[12],
-                hops: p[13],
+                alt: i32_at(p, 12),
+                target: p[16],
+                hops: p[17],
             })),
             _ => Err(Reject::UnknownMessage),
         }

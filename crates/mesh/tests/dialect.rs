@@ -78,8 +78,8 @@ fn node(phase: Phase, latent: &[f32]) -> NodeState {
         decision: 0x0102_0304,
         lat: -353_632_610,
         lon: 1_491_652_300,
-        relative_alt: 30_000,
-        targets: [[-353_600_000, 1_491_600_000], [-353_700_000, 1_491_700_000]],
+        alt: 614_000,
+        targets: [[-353_600_000, 1_491_600_000, 584_000], [-353_700_000, 1_491_700_000, 584_500]],
         phase,
         last_action: 7,
         degree: 3,
@@ -105,14 +105,14 @@ fn the_xml_and_the_code_agree_on_ids_checksums_and_layout() {
     let len: usize = fields.iter().map(|f| type_size(&f.ty) * f.array.unwrap_or(1)).sum();
     assert_eq!(len, message::NODE_LEN);
     let order: Vec<&str> = wire_order(fields).iter().map(|f| f.name.as_str()).collect();
-    assert_eq!(order, ["decision", "lat", "lon", "relative_alt", "t1_lat", "t1_lon", "t2_lat", "t2_lon", "latent_scale", "phase", "last_action", "degree", "latent_len", "latent"]);
+    assert_eq!(order, ["decision", "lat", "lon", "alt", "t1_lat", "t1_lon", "t1_alt", "t2_lat", "t2_lon", "t2_alt", "latent_scale", "phase", "last_action", "degree", "latent_len", "latent"]);
     let (id, name, fields) = &msgs[1];
     assert_eq!((*id, name.as_str()), (message::TARGET_ID, "SWARM_MESH_TARGET"));
     assert_eq!(crc_extra(name, fields), message::TARGET_CRC_EXTRA, "SWARM_MESH_TARGET CRC_EXTRA");
     let len: usize = fields.iter().map(|f| type_size(&f.ty) * f.array.unwrap_or(1)).sum();
     assert_eq!(len, message::TARGET_LEN);
     let order: Vec<&str> = wire_order(fields).iter().map(|f| f.name.as_str()).collect();
-    assert_eq!(order, ["age_ms", "lat", "lon", "target", "hops"]);
+    assert_eq!(order, ["age_ms", "lat", "lon", "alt", "target", "hops"]);
 }
 
 #[test]
@@ -133,14 +133,14 @@ fn node_messages_round_trip_and_lose_trailing_zeros_on_the_wire() {
         assert_eq!(out, vec![(HEADER, msg.clone())]);
     }
     let phase1 = MeshMessage::Node(node(Phase::Features, &[])).encode(HEADER);
-    assert!(phase1.len() <= 10 + 40 + 2, "phase 1 carries no latent bytes");
+    assert!(phase1.len() <= 10 + 48 + 2, "phase 1 carries no latent bytes");
     let phase2 = MeshMessage::Node(node(Phase::Latent, &latent)).encode(HEADER);
-    assert!(phase2.len() <= 10 + 40 + 32 + 2);
+    assert!(phase2.len() <= 10 + 48 + 32 + 2);
 }
 
 #[test]
 fn target_messages_round_trip() {
-    let msg = MeshMessage::Target(TargetPosition { age_ms: 1500, lat: 1, lon: -2, target: 1, hops: 2 });
+    let msg = MeshMessage::Target(TargetPosition { age_ms: 1500, lat: 1, lon: -2, alt: 3, target: 1, hops: 2 });
     let (out, rejected) = decode_one(&msg.encode(HEADER));
     assert_eq!((out, rejected), (vec![(HEADER, msg)], [0; 6]));
 }
@@ -160,7 +160,7 @@ fn quantization_error_is_at_most_half_a_step() {
 
 #[test]
 fn hostile_frames_are_rejected_for_their_reason() {
-    let good = MeshMessage::Target(TargetPosition { age_ms: 1, lat: 2, lon: 3, target: 0, hops: 0 }).encode(HEADER);
+    let good = MeshMessage::Target(TargetPosition { age_ms: 1, lat: 2, lon: 3, alt: 4, target: 0, hops: 0 }).encode(HEADER);
     let count = |bytes: &[u8], why: Reject| {
         let (out, rejected) = decode_one(bytes);
         assert!(out.is_empty(), "{why:?}: accepted");
@@ -173,8 +173,8 @@ fn hostile_frames_are_rejected_for_their_reason() {
     // Another dialect's message id.
     let hb = frame::encode(HEADER, 0, 50, &[0, 0, 0, 0, 6, 8, 0, 0, 3]);
     count(&hb, Reject::UnknownMessage);
-    // A payload longer than SWARM_MESH_TARGET's 14 bytes, with a correct checksum.
-    let long = frame::encode(HEADER, message::TARGET_ID, message::TARGET_CRC_EXTRA, &[1; 20]);
+    // A payload longer than SWARM_MESH_TARGET's 18 bytes, with a correct checksum.
+    let long = frame::encode(HEADER, message::TARGET_ID, message::TARGET_CRC_EXTRA, &[1; 24]);
     count(&long, Reject::Oversize);
     // Signed: flag set, 13 signature bytes, checksum right.
     let mut signed = good.clone();
@@ -187,17 +187,17 @@ fn hostile_frames_are_rejected_for_their_reason() {
     count(&signed, Reject::UnsupportedFlags);
     // An action of 9 in a node message.
     let mut p = MeshMessage::Node(node(Phase::Features, &[])).payload();
-    p[37] = 9;
+    p[45] = 9;
     count(&frame::encode(HEADER, message::NODE_ID, message::NODE_CRC_EXTRA, &p), Reject::BadField);
     // A latent length above 64.
     let mut p = MeshMessage::Node(node(Phase::Latent, &[1.0])).payload();
-    p[39] = 65;
+    p[47] = 65;
     count(&frame::encode(HEADER, message::NODE_ID, message::NODE_CRC_EXTRA, &p), Reject::BadField);
 }
 
 #[test]
 fn a_valid_frame_after_garbage_and_a_stray_marker_is_found() {
-    let good = MeshMessage::Target(TargetPosition { age_ms: 1, lat: 2, lon: 3, target: 1, hops: 4 }).encode(HEADER);
+    let good = MeshMessage::Target(TargetPosition { age_ms: 1, lat: 2, lon: 3, alt: 4, target: 1, hops: 4 }).encode(HEADER);
     let mut bytes = vec![0x00, 0xFD, 0x05, 0xFD, 0xFF, 0x13];
     bytes.extend_from_slice(&good);
     bytes.extend_from_slice(&good[..7]);

@@ -107,8 +107,8 @@ impl MeshAir {
     }
 
     /// The ground radios whose beacon is due transmit their position (`geo[place]`, the
-    /// vehicle's true position, degE7) as SWARM_MESH_TARGET, first-hand: age 0, hops 0.
-    pub fn beacon(&mut self, now_us: u64, geo: &[(i32, i32)], positions: &[Option<Point>]) {
+    /// vehicle's true position: degE7, MSL mm) as SWARM_MESH_TARGET, first-hand: age 0, hops 0.
+    pub fn beacon(&mut self, now_us: u64, geo: &[(i32, i32, i32)], positions: &[Option<Point>]) {
         let mut due = Vec::new();
         for b in self.beacons.iter_mut() {
             if now_us >= b.next_us {
@@ -118,9 +118,9 @@ impl MeshAir {
             }
         }
         for (place, target, sequence) in due {
-            let (Some(Some(radio)), Some(&(lat, lon))) = (self.radios.get(place), geo.get(place)) else { continue };
+            let (Some(Some(radio)), Some(&(lat, lon, alt))) = (self.radios.get(place), geo.get(place)) else { continue };
             let header = Header { sequence, system_id: radio.id.sysid, component_id: MESH_COMPONENT };
-            let bytes = MeshMessage::Target(TargetPosition { age_ms: 0, lat, lon, target, hops: 0 }).encode(header);
+            let bytes = MeshMessage::Target(TargetPosition { age_ms: 0, lat, lon, alt, target, hops: 0 }).encode(header);
             self.transmit(now_us, place, &bytes, positions);
         }
     }

@@ -82,10 +82,14 @@ impl MeshRadio {
     /// Reads what the companion computers sent, beacons, delivers what is due.
     pub fn pump(&mut self, world: &World) {
         let now = world.now_us();
-        let geo: Vec<(i32, i32)> = world.vehicles().map(|v| {
-            let g = v.geo();
-            ((g.lat * 1e7).round() as i32, (g.lon * 1e7).round() as i32)
-        }).collect();
+        // As GLOBAL_POSITION_INT reports them (the ground station's view of a target).
+        let geo: Vec<(i32, i32, i32)> = world
+            .vehicles()
+            .map(|v| {
+                let g = v.geo();
+                ((g.lat * 1e7).round() as i32, (g.lon * 1e7).round() as i32, (g.alt * 1e3).round() as i32)
+            })
+            .collect();
         let positions: Vec<Option<Point>> = world.vehicles().map(|v| Some(self.map.geo_to_map(v.geo()))).collect();
         for place in 0..self.ports.len() {
             let Some(port) = &mut self.ports[place] else { continue };

@@ -42,7 +42,7 @@ fn a_broadcast_reaches_only_the_radios_in_range_of_the_sender() {
 #[test]
 fn ground_radios_beacon_their_position_once_per_period() {
     let mut a = air(&FaultConfig::default());
-    let geo = [(0, 0), (0, 0), (0, 0), (-353_600_000, 1_491_600_000)];
+    let geo = [(0, 0, 0), (0, 0, 0), (0, 0, 0), (-353_600_000, 1_491_600_000, 584_000)];
     a.beacon(0, &geo, &line());
     a.beacon(500_000, &geo, &line());
     a.beacon(1_000_000, &geo, &line());
@@ -52,7 +52,7 @@ fn ground_radios_beacon_their_position_once_per_period() {
     let msgs = swarm_mesh::decode(&got[0], &mut rejected);
     assert_eq!(msgs.len(), 1);
     assert_eq!(msgs[0].0.system_id, 4);
-    assert_eq!(msgs[0].1, MeshMessage::Target(TargetPosition { age_ms: 0, lat: -353_600_000, lon: 1_491_600_000, target: 0, hops: 0 }));
+    assert_eq!(msgs[0].1, MeshMessage::Target(TargetPosition { age_ms: 0, lat: -353_600_000, lon: 1_491_600_000, alt: 584_000, target: 0, hops: 0 }));
     assert!(a.take_due(1_000_000, 1).is_empty(), "0.26 away from the ground radio: out of range");
 }
 
