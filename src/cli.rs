@@ -36,6 +36,9 @@ pub enum Command {
     Fly(FlyArgs),
     /// Fly a mission against the bundled SITL, in-process over loopback MAVLink.
     Sim(SimArgs),
+    /// Fly one UAV onboard (its companion computer): its own flight controller over --fc,
+    /// the other agents heard over the mesh radio (--mesh); no ground station.
+    Agent(AgentArgs),
     /// Play a recorded run directory in the live view (--serve), or draw its figure again (--svg).
     Replay(ReplayArgs),
     /// Stream a synthetic swarm of any size to the live view (its benchmark and large-swarm demo).
@@ -148,8 +151,50 @@ pub struct SimArgs {
     /// Seed of the simulated targets' motion (default: the mission's).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// Distributed: one onboard agent per simulated UAV (each with only its own FC link and
+    /// the SITL's emulated mesh radio), no ground station; coverage from the SITL's ground
+    /// truth. Takes --policy, --max-duration, --preflight-timeout, --json, --quiet.
+    #[arg(long)]
+    pub onboard: bool,
     #[command(flatten)]
     pub flight: FlightArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct AgentArgs {
+    /// The mission file (the same on every UAV).
+    #[arg(long)]
+    pub mission: PathBuf,
+    /// This UAV's system id (one of the mission's agents).
+    #[arg(long)]
+    pub sysid: u8,
+    /// The flight controller's link: serial:/dev/ttyAMA0:921600, udpin:0.0.0.0:14550, tcp:HOST:PORT, ...
+    #[arg(long, value_name = "LINK")]
+    pub fc: String,
+    /// The mesh radio's network: udpbcast:ADDR:PORT (broadcast on the mesh LAN) or udpout:HOST:PORT.
+    #[arg(long, value_name = "LINK")]
+    pub mesh: String,
+    /// DGN bundle directory, or `dgn` for the shipped one (default: the mission's policy).
+    #[arg(long)]
+    pub policy: Option<String>,
+    /// Stop (with the end action) after this many seconds.
+    #[arg(long, value_name = "SECS")]
+    pub max_duration: Option<f64>,
+    /// Seconds to wait for the flight controller to be present and ready (default 120).
+    #[arg(long, value_name = "SECS")]
+    pub preflight_timeout: Option<f64>,
+    /// MAVLink 2 signing key file for the FC link.
+    #[arg(long, value_name = "FILE")]
+    pub signing_key: Option<PathBuf>,
+    /// Write the FC link's traffic to this .tlog.
+    #[arg(long, value_name = "FILE")]
+    pub tlog: Option<PathBuf>,
+    /// Print the JSON report on stdout.
+    #[arg(long)]
+    pub json: bool,
+    /// Fly a learned policy on a swarm size outside the range its manifest was trained on.
+    #[arg(long)]
+    pub allow_untrained_size: bool,
 }
 
 fn run_options(mission: PathBuf, f: FlightArgs) -> Result<crate::run::RunOptions, String> {
@@ -260,6 +305,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Eval(a) => a.allow_untrained_size,
         Command::Fly(a) => a.flight.allow_untrained_size,
         Command::Sim(a) => a.flight.allow_untrained_size,
+        Command::Agent(a) => a.allow_untrained_size,
         Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
     });
     match cli.command {
@@ -287,6 +333,7 @@ pub fn run(cli: Cli) -> u8 {
             crate::exit::report(crate::view::demo_command(a.vehicles, a.seed, &a.serve, a.seconds.map(std::time::Duration::from_secs_f64)))
         }
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
+        Command::Agent(a) => agent_cmd(a),
         Command::Fly(a) => match run_options(a.mission, a.flight) {
             Ok(o) => crate::exit::report(crate::run::run(o, None)),
             Err(e) => {
@@ -300,6 +347,9 @@ pub fn run(cli: Cli) -> u8 {
                 return EXIT_INVALID;
             }
             let mission = a.mission.unwrap_or_else(default_mission);
+            if a.onboard {
+                return onboard_cmd(mission, a.speedup, a.faults, a.seed, a.flight);
+            }
             match run_options(mission, a.flight) {
                 Ok(o) => crate::exit::report(crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed }))),
                 Err(e) => {
@@ -309,6 +359,95 @@ pub fn run(cli: Cli) -> u8 {
             }
         }
     }
+}
+
+fn secs_arg(v: Option<f64>, what: &str) -> Result<Option<std::time::Duration>, String> {
+    match v {
+        None => Ok(None),
+        Some(s) if s.is_finite() && s > 0.0 && s < 1e7 => Ok(Some(std::time::Duration::from_secs_f64(s))),
+        Some(s) => Err(format!("--{what} {s}: expected a positive number of seconds")),
+    }
+}
+
+fn agent_cmd(a: AgentArgs) -> u8 {
+    let (max_duration, preflight_timeout) = match (secs_arg(a.max_duration, "max-duration"), secs_arg(a.preflight_timeout, "preflight-timeout")) {
+        (Ok(m), Ok(p)) => (m, p),
+        (Err(e), _) | (_, Err(e)) => {
+            eprintln!("swarmctl agent: {e}");
+            return EXIT_INVALID;
+        }
+    };
+    let opts = crate::agent::command::AgentOptions {
+        mission: a.mission,
+        sysid: a.sysid,
+        fc: a.fc,
+        mesh: a.mesh,
+        policy: a.policy,
+        max_duration,
+        preflight_timeout,
+        signing_key: a.signing_key,
+        tlog: a.tlog,
+    };
+    let json = a.json;
+    crate::exit::report(crate::agent::command::run(opts).map(|(flight, mesh)| {
+        if json {
+            println!("{}", serde_json::json!({ "flight": flight, "mesh": mesh }));
+        } else {
+            eprintln!(
+                "swarmctl agent: {}: {} decisions ({} by DGN from the mesh, {} fallbacks), {} mesh bytes sent, {} late, {} neighbours dropped",
+                flight.end_reason, flight.decisions, mesh.dgn_decisions, flight.fallbacks, mesh.bytes_sent, mesh.late, mesh.dropped_members
+            );
+        }
+    }))
+}
+
+#[cfg(feature = "sim")]
+fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Option<u64>, f: FlightArgs) -> u8 {
+    if f.fallback.is_some() || f.serve.is_some() || !f.forwards.is_empty() || f.signing_key.is_some() || f.allow_missing || f.run_dir.is_some() {
+        eprintln!("swarmctl sim --onboard: --fallback, --serve, --forward, --signing-key, --allow-missing and --run-dir are not supported onboard (the fallback is the agents' local one)");
+        return EXIT_INVALID;
+    }
+    let (max_duration, preflight_timeout) = match (secs_arg(f.max_duration, "max-duration"), secs_arg(f.preflight_timeout, "preflight-timeout")) {
+        (Ok(m), Ok(p)) => (m, p),
+        (Err(e), _) | (_, Err(e)) => {
+            eprintln!("swarmctl sim --onboard: {e}");
+            return EXIT_INVALID;
+        }
+    };
+    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy: f.policy, speedup, faults, seed, max_duration, preflight_timeout };
+    let (json, quiet) = (f.json, f.quiet);
+    crate::exit::report(crate::agent::onboard_sim::run(opts).map(|r| {
+        if json {
+            println!("{}", serde_json::to_string(&r).unwrap_or_default());
+        }
+        if !quiet {
+            eprintln!("swarmctl sim --onboard: {}: coverage {:.1} % ({} of {} ground-truth samples with every agent relaying were linked)", r.mission, r.coverage_pct, r.linked, r.samples);
+            for a in &r.agents {
+                let p50 = percentile(&a.mesh.compute_ms, 0.5);
+                eprintln!(
+                    "  agent {}: {}; {} decisions, {} by DGN from the mesh, {} fallbacks; mesh {:.0} B/s sent, {} late, {} neighbours dropped, {} relayed; compute p50 {:.2} ms",
+                    a.sysid, a.end_reason, a.flight_decisions, a.mesh.dgn_decisions, a.fallbacks, a.mesh_bytes_per_s, a.mesh.late, a.mesh.dropped_members, a.mesh.relayed, p50
+                );
+            }
+            eprintln!("  mesh: {} datagrams sent, {} lost to mesh faults", r.mesh_datagrams, r.mesh_dropped);
+        }
+    }))
+}
+
+#[cfg(not(feature = "sim"))]
+fn onboard_cmd(_: PathBuf, _: f64, _: Option<PathBuf>, _: Option<u64>, _: FlightArgs) -> u8 {
+    eprintln!("swarmctl sim --onboard: this swarmctl was built without the `sim` feature (the bundled SITL)");
+    EXIT_INVALID
+}
+
+/// The `q`-quantile of `v` (nearest rank), 0 for none.
+pub fn percentile(v: &[f64], q: f64) -> f64 {
+    if v.is_empty() {
+        return 0.0;
+    }
+    let mut s = v.to_vec();
+    s.sort_by(|a, b| a.total_cmp(b));
+    s[((s.len() - 1) as f64 * q).round() as usize]
 }
 
 fn mission_check(files: &[PathBuf]) -> u8 {

@@ -14,8 +14,11 @@
 //! * [`run`]: `fly` and `sim`: validation, links, the record; [`flight`]: the controller
 //!   itself; [`link`], [`mav`], [`tlog`]: MAVLink on the wire and on disk.
 //! * [`view`]: the live view in a browser (`--serve`), `replay` and `view-demo`.
+//! * [`agent`]: the onboard mode (`swarmctl agent`, `sim --onboard`): one agent per UAV,
+//!   deciding from its FC link and the mesh only.
 //! * [`exit`]: every failure and its exit code, in one place.
 
+pub mod agent;
 pub mod cli;
 pub mod eval;
 pub mod exit;

@@ -23,6 +23,7 @@
 //! * [`link`]: the sockets (per-vehicle TCP and UDP, `--out` GCS addresses, peer table).
 //! * [`mesh`]: the mesh radio between the agents' companion computers and the ground
 //!   radios, delivering by range from the simulated positions, with the mesh faults.
+//! * [`truth`]: ground truth sampled on the simulated clock (coverage without a GCS).
 //! * [`sitl`]: [`Sitl`], the world behind the sockets, real time or stepped.
 //! * [`bench`](mod@bench): the scale benchmark (`swarm-sitl bench`).
 //!
@@ -60,6 +61,7 @@ pub mod params;
 pub mod sitl;
 pub mod target;
 pub mod telemetry;
+pub mod truth;
 pub mod vehicle;
 pub mod world;
 

@@ -17,6 +17,7 @@
 use crate::config::{ConfigError, SitlConfig};
 use crate::link::{LinkError, Transports, VehicleEndpoint};
 use crate::mesh::{MeshEndpoint, MeshRadio};
+use crate::truth::{TruthRecorder, TruthSample};
 use crate::world::World;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -59,6 +60,8 @@ pub struct Sitl {
     transports: Transports,
     /// The emulated mesh radio, when the config asks for one.
     mesh: Option<MeshRadio>,
+    /// Ground truth, when asked for ([`Sitl::record_truth`]).
+    truth: Option<TruthRecorder>,
     speedup: f64,
     step_us: u64,
 }
@@ -93,12 +96,23 @@ impl Sitl {
             Some(spec) => Some(MeshRadio::bind(spec, config.endpoints.bind, &world, &config.faults, config.seed).map_err(SitlError::Mesh)?),
             None => None,
         };
-        Ok(Sitl { world, transports, mesh, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
+        Ok(Sitl { world, transports, mesh, truth: None, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
     }
 
     /// The actual addresses of every vehicle, in place order.
     pub fn endpoints(&self) -> &[VehicleEndpoint] {
         self.transports.endpoints()
+    }
+
+    /// Samples every vehicle's true position every `period` of simulated time from now on
+    /// ([`crate::truth`]).
+    pub fn record_truth(&mut self, period: Duration) {
+        self.truth = Some(TruthRecorder::new(period.as_micros() as u64));
+    }
+
+    /// The ground truth recorded so far.
+    pub fn truth(&self) -> &[TruthSample] {
+        self.truth.as_ref().map(|t| t.samples.as_slice()).unwrap_or(&[])
     }
 
     /// The copters' mesh radios (empty without a mesh).
@@ -139,6 +153,9 @@ impl Sitl {
         self.transports.apply_link_resets(&mut self.world);
         if let Some(m) = &mut self.mesh {
             m.pump(&self.world);
+        }
+        if let Some(t) = &mut self.truth {
+            t.observe(&self.world);
         }
     }
 
@@ -181,6 +198,9 @@ impl Sitl {
                 self.transports.apply_link_resets(&mut self.world);
                 if let Some(m) = &mut self.mesh {
                     m.pump(&self.world);
+                }
+                if let Some(t) = &mut self.truth {
+                    t.observe(&self.world);
                 }
                 // Even a run that is behind reads its input, without waiting.
                 if self.transports.wait(Duration::ZERO)? {

@@ -4,7 +4,8 @@
 //! (`message_definitions/swarmctl.xml`, ids 44000-44009): SWARM_MESH_NODE, one agent's
 //! features and first-layer latent per decision period (DGN's two rounds), and
 //! SWARM_MESH_TARGET, a ground radio's position, relayed by agents with its age and hop
-//! count. MAVLink's guidance prefers such a dedicated message to TUNNEL.
+//! count. MAVLink's guidance prefers such a dedicated message to TUNNEL. An agent also sends
+//! common.xml's HEARTBEAT on the mesh, as every MAVLink component does.
 //!
 //! * [`frame`]: MAVLink 2 framing and checksums, datagram scanning; hostile input is a
 //!   counted [`Reject`], never a panic.

@@ -25,6 +25,14 @@ pub const TARGET_LEN: usize = 18;
 pub const MAX_LATENT: usize = 64;
 /// The component id the mesh messages are sent from (MAV_COMP_ID_ONBOARD_COMPUTER).
 pub const MESH_COMPONENT: u8 = 191;
+/// common.xml's HEARTBEAT: every MAVLink component sends one at 1 Hz, and an agent does so on
+/// the mesh too (MAV_TYPE_ONBOARD_CONTROLLER), which also tells a radio that keeps a peer
+/// table (the bundled SITL's) where to deliver before the agent has anything else to say.
+pub const HEARTBEAT_ID: u32 = 0;
+pub const HEARTBEAT_CRC_EXTRA: u8 = 50;
+pub const HEARTBEAT_LEN: usize = 9;
+/// MAV_TYPE_ONBOARD_CONTROLLER, MAV_AUTOPILOT_INVALID, MAV_STATE_ACTIVE.
+const HEARTBEAT_PAYLOAD: [u8; HEARTBEAT_LEN] = [0, 0, 0, 0, 18, 8, 0, 4, 3];
 
 /// Which of DGN's two rounds a node message belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -95,6 +103,8 @@ pub struct TargetPosition {
 pub enum MeshMessage {
     Node(NodeState),
     Target(TargetPosition),
+    /// A HEARTBEAT: who is on the mesh (its fields are not kept).
+    Heartbeat,
 }
 
 /// `(crc_extra, encoded_len)` of a message id of this dialect.
@@ -102,6 +112,7 @@ pub fn lookup(msg_id: u32) -> Option<(u8, usize)> {
     match msg_id {
         NODE_ID => Some((NODE_CRC_EXTRA, NODE_LEN)),
         TARGET_ID => Some((TARGET_CRC_EXTRA, TARGET_LEN)),
+        HEARTBEAT_ID => Some((HEARTBEAT_CRC_EXTRA, HEARTBEAT_LEN)),
         _ => None,
     }
 }
@@ -115,6 +126,7 @@ impl MeshMessage {
         match self {
             MeshMessage::Node(_) => NODE_ID,
             MeshMessage::Target(_) => TARGET_ID,
+            MeshMessage::Heartbeat => HEARTBEAT_ID,
         }
     }
 
@@ -143,6 +155,7 @@ impl MeshMessage {
                 p.extend_from_slice(&[t.target, t.hops]);
                 p
             }
+            MeshMessage::Heartbeat => HEARTBEAT_PAYLOAD.to_vec(),
         }
     }
 
@@ -187,6 +200,7 @@ impl MeshMessage {
                 target: p[16],
                 hops: p[17],
             })),
+            HEARTBEAT_ID if p.len() == HEARTBEAT_LEN => Ok(MeshMessage::Heartbeat),
             _ => Err(Reject::UnknownMessage),
         }
     }

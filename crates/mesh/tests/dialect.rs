@@ -139,6 +139,16 @@ fn node_messages_round_trip_and_lose_trailing_zeros_on_the_wire() {
 }
 
 #[test]
+fn heartbeats_round_trip_as_mavlinks_heartbeat() {
+    let bytes = MeshMessage::Heartbeat.encode(HEADER);
+    // common.xml's HEARTBEAT: id 0, CRC_EXTRA 50, MAV_TYPE_ONBOARD_CONTROLLER (18).
+    assert_eq!(&bytes[7..10], &[0, 0, 0]);
+    assert_eq!(bytes[14], 18);
+    let (out, rejected) = decode_one(&bytes);
+    assert_eq!((out, rejected), (vec![(HEADER, MeshMessage::Heartbeat)], [0; 6]));
+}
+
+#[test]
 fn target_messages_round_trip() {
     let msg = MeshMessage::Target(TargetPosition { age_ms: 1500, lat: 1, lon: -2, alt: 3, target: 1, hops: 2 });
     let (out, rejected) = decode_one(&msg.encode(HEADER));
@@ -170,9 +180,9 @@ fn hostile_frames_are_rejected_for_their_reason() {
     let mut bad_crc = good.clone();
     bad_crc[12] ^= 0x40;
     count(&bad_crc, Reject::BadCrc);
-    // Another dialect's message id.
-    let hb = frame::encode(HEADER, 0, 50, &[0, 0, 0, 0, 6, 8, 0, 0, 3]);
-    count(&hb, Reject::UnknownMessage);
+    // Another dialect's message id (SYS_STATUS).
+    let other = frame::encode(HEADER, 1, 124, &[1; 31]);
+    count(&other, Reject::UnknownMessage);
     // A payload longer than SWARM_MESH_TARGET's 18 bytes, with a correct checksum.
     let long = frame::encode(HEADER, message::TARGET_ID, message::TARGET_CRC_EXTRA, &[1; 24]);
     count(&long, Reject::Oversize);

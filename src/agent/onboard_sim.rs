@@ -1,0 +1,268 @@
+//! `swarmctl sim --onboard`: the bundled SITL with its mesh radio, and one onboard agent per
+//! simulated UAV, as tasks of one process.
+//!
+//! Each agent is [`super::fly_agent`] with its own FC link (UDP to its vehicle's SITL socket,
+//! the companion computer's serial in the field) and its own mesh link (UDP to its vehicle's
+//! mesh radio, [`swarm_sitl::mesh`]); nothing else is shared between them but the decision
+//! clock's epoch (a GPS clock in the field). There is no ground station: coverage is scored
+//! from the SITL's ground truth ([`swarm_sitl::truth`]), one sample per decision period,
+//! over the samples in which every agent is relaying (GUIDED, armed, airborne): linked when
+//! a path of relaying agents joins the targets within the radio range.
+
+use super::{fly_agent, mesh_link::MeshLink, AgentSetup};
+use crate::exit::Failure;
+use crate::tlog::Tlog;
+use bridging::{Action, WorldK};
+use std::path::PathBuf;
+use std::time::Duration;
+use swarm_mission::{Link, Mission};
+
+/// What `sim --onboard` was asked.
+pub struct OnboardOptions {
+    pub mission: PathBuf,
+    pub policy: Option<String>,
+    pub speedup: f64,
+    pub faults: Option<PathBuf>,
+    pub seed: Option<u64>,
+    pub max_duration: Option<Duration>,
+    pub preflight_timeout: Option<Duration>,
+}
+
+/// One agent's part of the report.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct AgentSummary {
+    pub sysid: u8,
+    pub end_reason: String,
+    pub flight_decisions: usize,
+    pub fallbacks: usize,
+    pub mesh: super::runtime::MeshReport,
+    /// Mesh bytes this agent sent per second of mission time while deciding.
+    pub mesh_bytes_per_s: f64,
+}
+
+/// The report of an onboard run.
+#[derive(Debug, Clone, serde::Serialize)]
+pub struct OnboardReport {
+    pub mission: String,
+    pub policy: String,
+    /// Ground-truth samples in which every agent was relaying, and how many were linked.
+    pub samples: usize,
+    pub linked: usize,
+    pub coverage_pct: f64,
+    pub agents: Vec<AgentSummary>,
+    /// Datagrams the SITL's radios carried (sent) and lost to the mesh faults.
+    pub mesh_datagrams: u64,
+    pub mesh_dropped: u64,
+}
+
+/// Coverage from ground truth: `(window samples, linked samples)`. `agents` and `targets` are
+/// the places of the mission's agents and targets in the samples.
+pub fn truth_coverage(
+    m: &Mission,
+    samples: &[swarm_sitl::truth::TruthSample],
+    agents: &[usize],
+    targets: &[usize],
+) -> (usize, usize) {
+    let mut window = 0;
+    let mut linked = 0;
+    for s in samples {
+        if !agents
+            .iter()
+            .all(|&p| s.vehicles.get(p).is_some_and(|v| v.relaying))
+        {
+            continue;
+        }
+        window += 1;
+        let at = |p: usize| m.frame.geo_to_map(s.vehicles[p].geo).clamp_unit();
+        let world = WorldK {
+            agents: agents.iter().map(|&p| at(p)).collect(),
+            last_actions: vec![Action::HOLD; agents.len()],
+            active: vec![true; agents.len()],
+            targets: targets.iter().map(|&p| at(p)).collect(),
+            t: 0,
+        };
+        let graph = world.graph(m.task.comm_range);
+        if graph.targets_joined(agents.len(), targets.len()).0 {
+            linked += 1;
+        }
+    }
+    (window, linked)
+}
+
+/// Runs it: everything validated first, then the SITL, then the agents; returns when every
+/// agent's flight has ended (and the SITL is stopped).
+pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
+    let mut mission = Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
+    if let Some(s) = opts.seed {
+        mission.target_seed = s;
+    }
+    super::check_mission(&mission)
+        .map_err(|e| Failure::Invalid(format!("swarmctl sim --onboard: {e}")))?;
+    if let Some(a) = mission.agents.iter().find(|a| !a.link.is_sim()) {
+        return Err(Failure::Invalid(format!("swarmctl sim --onboard: {} has a real link ({}); onboard simulation flies simulated vehicles only", a.id, a.link)));
+    }
+    if let Some(t) = mission.targets.iter().find(|t| !t.link.is_sim()) {
+        return Err(Failure::Invalid(format!("swarmctl sim --onboard: target {} has a real link ({}); its ground radio is not simulated", t.id, t.link)));
+    }
+    let bundle = super::bundle_of(opts.policy.as_deref(), &mission)?;
+    // One policy per agent (each has its own recurrent state), all checked before anything starts.
+    let mut policies = Vec::with_capacity(mission.agents.len());
+    for _ in &mission.agents {
+        let p = dgn_runtime::DgnPolicy::load_for_task_with(
+            &bundle,
+            &mission.task,
+            crate::policies::allow_untrained_size(),
+        )
+        .map_err(|e| {
+            Failure::Policy(format!("swarmctl sim --onboard: {}: {e}", bundle.display()))
+        })?;
+        policies.push(p);
+    }
+    let faults = crate::sim::load_faults(opts.faults.as_deref())?;
+    let mut cfg = swarm_sitl::mission::config_from_mission(&mission, mission.target_seed);
+    cfg.speedup = opts.speedup;
+    cfg.faults = faults;
+    // Each agent is its vehicle's controller: if it vanishes, the copter returns home.
+    cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
+    cfg.endpoints = swarm_sitl::config::Endpoints {
+        bind: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
+        tcp_base: None,
+        udp_base: Some(0),
+        out: Vec::new(),
+    };
+    cfg.mesh = Some(swarm_sitl::mission::mesh_from_mission(&mission));
+    let mut sitl = swarm_sitl::sitl::Sitl::bind(cfg).map_err(|e| {
+        Failure::Link(format!(
+            "swarmctl sim --onboard: cannot start the SITL: {e}"
+        ))
+    })?;
+    sitl.record_truth(mission.decision_period);
+    let place_of = |id| {
+        sitl.endpoints()
+            .iter()
+            .find(|e| e.id == id)
+            .map(|e| e.place)
+    };
+    let agent_places: Vec<usize> = mission
+        .agents
+        .iter()
+        .filter_map(|a| place_of(a.id))
+        .collect();
+    let target_places: Vec<usize> = mission
+        .targets
+        .iter()
+        .filter_map(|t| place_of(t.id))
+        .collect();
+    let mut links = Vec::new();
+    for a in &mission.agents {
+        let fc = sitl
+            .endpoints()
+            .iter()
+            .find(|e| e.id == a.id)
+            .and_then(|e| e.udp);
+        let radio = sitl
+            .mesh_endpoints()
+            .iter()
+            .find(|e| e.id == a.id)
+            .map(|e| e.addr);
+        let (Some(fc), Some(radio)) = (fc, radio) else {
+            return Err(Failure::Runtime(format!(
+                "swarmctl sim --onboard: the SITL has no sockets for {}",
+                a.id
+            )));
+        };
+        links.push((
+            Link::UdpOut {
+                host: fc.ip().to_string(),
+                port: fc.port(),
+            },
+            MeshLink::UdpOut(radio),
+        ));
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
+    let running = sitl.spawn();
+    let results = runtime.block_on(async {
+        let epoch = tokio::time::Instant::now();
+        let mut tasks = Vec::new();
+        for (i, (policy, (fc, mesh))) in policies.into_iter().zip(links).enumerate() {
+            let setup = AgentSetup {
+                mission: mission.clone(),
+                me: i,
+                policy,
+                fc,
+                mesh,
+                time_scale: opts.speedup,
+                epoch,
+                index_offset: 0,
+                max_duration: opts.max_duration,
+                preflight_timeout: opts.preflight_timeout,
+                signing: None,
+                tlog: Tlog::disabled(),
+            };
+            let shutdown = async {
+                let _ = tokio::signal::ctrl_c().await;
+            };
+            tasks.push(tokio::spawn(fly_agent(setup, shutdown)));
+        }
+        let mut out = Vec::new();
+        for t in tasks {
+            out.push(t.await);
+        }
+        out
+    });
+    runtime.shutdown_timeout(Duration::from_secs(2));
+    let sitl = running
+        .shutdown()
+        .map_err(|e| Failure::Runtime(format!("swarmctl sim --onboard: the SITL failed: {e}")))?;
+    let mut agents = Vec::new();
+    for (i, r) in results.into_iter().enumerate() {
+        let run = match r {
+            Ok(Ok(run)) => run,
+            Ok(Err(e)) => {
+                return Err(Failure::Link(format!(
+                    "swarmctl sim --onboard: agent {}: {e}",
+                    mission.agents[i].id
+                )))
+            }
+            Err(e) => {
+                return Err(Failure::Runtime(format!(
+                    "swarmctl sim --onboard: agent {} stopped: {e}",
+                    mission.agents[i].id
+                )))
+            }
+        };
+        let bytes_per_s = if run.mesh.active_s > 0.0 {
+            run.mesh.bytes_sent as f64 / run.mesh.active_s
+        } else {
+            0.0
+        };
+        agents.push(AgentSummary {
+            sysid: mission.agents[i].id.sysid,
+            end_reason: run.flight.end_reason.clone(),
+            flight_decisions: run.flight.decisions,
+            fallbacks: run.flight.fallbacks,
+            mesh_bytes_per_s: bytes_per_s,
+            mesh: run.mesh,
+        });
+    }
+    let (samples, linked) = truth_coverage(&mission, sitl.truth(), &agent_places, &target_places);
+    let stats = sitl.mesh_stats().cloned().unwrap_or_default();
+    Ok(OnboardReport {
+        mission: mission.name.clone(),
+        policy: format!("{} (onboard)", bundle.display()),
+        samples,
+        linked,
+        coverage_pct: if samples > 0 {
+            100.0 * linked as f64 / samples as f64
+        } else {
+            0.0
+        },
+        agents,
+        mesh_datagrams: stats.sent.iter().sum(),
+        mesh_dropped: stats.dropped.iter().sum(),
+    })
+}

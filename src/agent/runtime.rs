@@ -1,0 +1,384 @@
+//! The onboard runtime: one agent's two DGN rounds per decision period on the mesh, and the
+//! policy adapters through which `fly`'s controller flies that agent's flight controller.
+//!
+//! [`run_mesh`] is the mesh task. Its only inputs are the agent's mesh socket and its own
+//! state ([`OwnState`]: the position its flight controller reported, the action it last flew,
+//! whether it is relaying); its only output is the decision it publishes. Periods are aligned
+//! on a shared clock (`epoch + k * period`: the wall clock's epoch on a companion computer,
+//! whose clock GPS or NTP keeps; the process start in `sim --onboard`), and split in three:
+//!
+//! * at `t0`: broadcast SWARM_MESH_NODE phase 1 (own features);
+//! * at `t0 + period/4`: take the phase-1 broadcasts of this decision heard so far (later ones
+//!   are late: counted, not used), compute the latent ([`super::dgn::Round::latent`]) and
+//!   broadcast phase 2;
+//! * at `t0 + period/2`: take the latents that arrived, decide ([`super::dgn::decide`]); a
+//!   member whose latent did not arrive is dropped from this decision and counted.
+//!
+//! An agent that knows both targets' positions and its own takes part; otherwise (or when the
+//! policy errs) it publishes a fault and the controller flies the local fallback
+//! ([`super::fallback`]) from the same view. Target beacons and their relays are handled as
+//! they arrive ([`super::view`]).
+//!
+//! [`OnboardPolicy`] and [`LocalFallback`] are what the controller (`crate::flight`, the very
+//! code `fly` runs, on a one-agent mission) calls at each of its decisions: the first returns
+//! the mesh task's decision of the current period, the second the local fallback. Neither
+//! reads the world the controller passes in beyond the agent's own last action and whether it
+//! relays: an onboard decision uses nothing but the FC link and the mesh.
+
+use super::dgn::{self, Geometry, Memory, Round};
+use super::fallback::{local_fallback, Search};
+use super::mesh_link::MeshSocket;
+use super::view::MeshView;
+use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World, WorldK};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+use swarm_mesh::{Header, MeshMessage, NodeState, Phase, QuantizedLatent, MESH_COMPONENT};
+use tokio::sync::watch;
+use tokio::time::Instant;
+
+/// The agent's own state, as its flight controller and its controller report it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct OwnState {
+    /// degE7 latitude, longitude and MSL mm, from GLOBAL_POSITION_INT.
+    pub position: Option<[i32; 3]>,
+    pub last_action: u8,
+    /// Whether the controller is flying the episode with this agent relaying.
+    pub relaying: bool,
+    /// When the controller last asked for a decision: an agent it no longer asks (the episode
+    /// ended, it is landing) stops broadcasting.
+    pub asked: Option<Instant>,
+}
+
+/// Counters of one agent's mesh task.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
+pub struct MeshReport {
+    pub decisions: u64,
+    /// Decisions taken by the DGN from the mesh.
+    pub dgn_decisions: u64,
+    /// Periods the agent could not decide by DGN (no targets known, no position, a fault).
+    pub faults: u64,
+    /// Members dropped from a decision because their latent did not arrive.
+    pub dropped_members: u64,
+    /// Mesh messages late for their round.
+    pub late: u64,
+    pub relayed: u64,
+    /// Datagrams refused by the mesh decoder (any reason).
+    pub rejected: u64,
+    pub bytes_sent: u64,
+    pub datagrams_sent: u64,
+    pub bytes_received: u64,
+    /// Seconds (of the mesh task's clock, unscaled) from its first decision to its last.
+    pub active_s: f64,
+    /// Wall-clock compute time of the two rounds (encoder, agent model), per decision.
+    pub compute_ms: Vec<f64>,
+}
+
+/// What the mesh task publishes after each decision.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Published {
+    pub decision: u32,
+    pub at: Instant,
+    pub action: Result<Action, PolicyFault>,
+    /// What the local fallback needs: own position, the agents heard, the targets believed
+    /// (map coordinates).
+    pub me: Option<bridging::Point>,
+    pub heard: Vec<bridging::Point>,
+    pub targets: [Option<bridging::Point>; 2],
+}
+
+/// How the mesh task runs.
+pub struct MeshConfig {
+    pub geometry: Geometry,
+    /// The mission's agents' system ids, in mission order, and this agent's index.
+    pub sysids: Vec<u8>,
+    pub me: usize,
+    /// The decision period on the runtime's clock (the mission's, divided by the time scale).
+    pub period: Duration,
+    /// Time scale (SITL speedup; 1 in the field): message ages are in mission time.
+    pub time_scale: f64,
+    pub epoch: Instant,
+    /// Decision `k` after `epoch` has index `index_offset + k` on the mesh (in the field the
+    /// periods since the UNIX epoch, so that every agent numbers them alike).
+    pub index_offset: u64,
+}
+
+/// The task state shared with the controller's policy adapters.
+#[derive(Default)]
+pub struct Shared {
+    pub own: OwnState,
+    pub published: Option<Published>,
+}
+
+pub type SharedState = Arc<Mutex<Shared>>;
+
+fn lock(s: &SharedState) -> std::sync::MutexGuard<'_, Shared> {
+    s.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// The mesh task: runs until `shutdown` resolves. `position` carries the flight controller's
+/// reports of the agent's position.
+pub async fn run_mesh(
+    cfg: MeshConfig,
+    policy: dgn_runtime::DgnPolicy,
+    mesh: MeshSocket,
+    mut position: watch::Receiver<Option<[i32; 3]>>,
+    shared: SharedState,
+    shutdown: impl std::future::Future<Output = ()>,
+) -> MeshReport {
+    tokio::pin!(shutdown);
+    let mut report = MeshReport::default();
+    let mut view = MeshView::new(&cfg.sysids, cfg.me, 2);
+    let mut memory = Memory::zeros(&policy);
+    let sysid = cfg.sysids[cfg.me];
+    let mut sequence = 0u8;
+    let mut buf = vec![0u8; 2048];
+    let p = cfg.period;
+    let since = |t: Instant| t.saturating_duration_since(cfg.epoch);
+    // Mission-time "now" for the view's ages.
+    let mission_now = |t: Instant| since(t).mul_f64(cfg.time_scale);
+    let first_k = (since(Instant::now()).as_nanos() / p.as_nanos().max(1)) as u64 + 1;
+    let mut k = first_k;
+    let mut stage = 0u8; // 0: phase 1 due, 1: latent due, 2: decision due
+    let mut nb: Option<dgn::Neighborhood> = None;
+    let mut own_state: Option<NodeState> = None;
+    let mut degree = 0u8;
+    let mut first_decision: Option<Instant> = None;
+    let mut last_decision: Option<Instant> = None;
+    let mut rejected = [0u64; 6];
+    let mut compute = Duration::ZERO;
+    // A HEARTBEAT a second (mission time), the first at once.
+    let mut heartbeat =
+        tokio::time::interval(Duration::from_secs(1).div_f64(cfg.time_scale.max(1e-6)));
+    heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    loop {
+        let t0 = cfg.epoch + p * k as u32;
+        let due = match stage {
+            0 => t0,
+            1 => t0 + p / 4,
+            _ => t0 + p / 2,
+        };
+        tokio::select! {
+            _ = &mut shutdown => break,
+            _ = heartbeat.tick() => {
+                sequence = sequence.wrapping_add(1);
+                let bytes = MeshMessage::Heartbeat.encode(Header { sequence, system_id: sysid, component_id: MESH_COMPONENT });
+                report.bytes_sent += bytes.len() as u64;
+                report.datagrams_sent += 1;
+                let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
+            }
+            _ = position.changed() => {
+                let pos = *position.borrow_and_update();
+                lock(&shared).own.position = pos;
+            }
+            r = mesh.socket.recv_from(&mut buf) => {
+                let Ok((n, _)) = r else { continue };
+                report.bytes_received += n as u64;
+                let now = Instant::now();
+                for (header, msg) in swarm_mesh::decode(&buf[..n], &mut rejected) {
+                    if let Some(relay) = view.receive(mission_now(now), header, msg) {
+                        sequence = sequence.wrapping_add(1);
+                        let h = Header { sequence, system_id: sysid, component_id: MESH_COMPONENT };
+                        let bytes = MeshMessage::Target(relay).encode(h);
+                        report.bytes_sent += bytes.len() as u64;
+                        report.datagrams_sent += 1;
+                        let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
+                    }
+                }
+            }
+            _ = tokio::time::sleep_until(due) => {
+                let now = Instant::now();
+                let decision = (cfg.index_offset + k) as u32;
+                let own = lock(&shared).own;
+                match stage {
+                    0 => {
+                        // Phase 1: own features, if the agent relays and knows what it needs.
+                        own_state = None;
+                        let targets = [view.target(0), view.target(1)];
+                        let asked = own.asked.is_some_and(|t| now.saturating_duration_since(t) <= p * 2);
+                        if let (true, Some([lat, lon, alt]), [Some(t1), Some(t2)]) = (own.relaying && asked, own.position, targets) {
+                            let s = NodeState {
+                                decision, lat, lon, alt, targets: [t1.at, t2.at], phase: Phase::Features,
+                                last_action: own.last_action.min(8), degree, latent: QuantizedLatent { scale: 0.0, values: Vec::new() },
+                            };
+                            sequence = sequence.wrapping_add(1);
+                            let bytes = MeshMessage::Node(s.clone()).encode(Header { sequence, system_id: sysid, component_id: MESH_COMPONENT });
+                            report.bytes_sent += bytes.len() as u64;
+                            report.datagrams_sent += 1;
+                            let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
+                            own_state = Some(s);
+                        }
+                        stage = 1;
+                    }
+                    1 => {
+                        let heard = view.take_features(decision);
+                        let targets_heard = view.targets_heard(mission_now(now), cfg.period.mul_f64(cfg.time_scale));
+                        degree = (heard.len() + targets_heard.len()).min(255) as u8;
+                        nb = None;
+                        if let Some(s) = &own_state {
+                            let started = std::time::Instant::now();
+                            let round = Round { geometry: &cfg.geometry, me: cfg.me, own: s, heard: &heard, targets_heard: &targets_heard, targets_known: s.targets };
+                            match round.latent(&policy) {
+                                Ok(n) => {
+                                    let mut s2 = s.clone();
+                                    s2.phase = Phase::Latent;
+                                    s2.latent = QuantizedLatent::quantize(&n.own_latent);
+                                    sequence = sequence.wrapping_add(1);
+                                    let bytes = MeshMessage::Node(s2).encode(Header { sequence, system_id: sysid, component_id: MESH_COMPONENT });
+                                    report.bytes_sent += bytes.len() as u64;
+                                    report.datagrams_sent += 1;
+                                    let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
+                                    nb = Some(n);
+                                }
+                                Err(e) => tracing::debug!(decision, error = %e, "the encoder failed: local fallback this period"),
+                            }
+                            compute = started.elapsed();
+                        }
+                        let pos = |st: &NodeState| dgn::to_map(&cfg.geometry.frame, [st.lat, st.lon, st.alt]);
+                        let believed = |k: usize| view.target(k).map(|b| dgn::to_map(&cfg.geometry.frame, b.at));
+                        let mut l = lock(&shared);
+                        // What the fallback needs, fresh for this period.
+                        l.published = Some(Published {
+                            decision: decision.wrapping_sub(1),
+                            at: l.published.as_ref().map(|p| p.at).unwrap_or(now),
+                            action: l.published.as_ref().map(|p| p.action.clone()).unwrap_or(Err(PolicyFault::Failed("no decision yet".into()))),
+                            me: own.position.map(|at| dgn::to_map(&cfg.geometry.frame, at)),
+                            heard: heard.iter().map(|h| pos(&h.state)).collect(),
+                            targets: [believed(0), believed(1)],
+                        });
+                        stage = 2;
+                    }
+                    _ => {
+                        let latents = view.take_latents(decision);
+                        let action = match &nb {
+                            Some(n) => {
+                                let started = std::time::Instant::now();
+                                let r = dgn::decide(&policy, n, cfg.me, &latents, &mut memory);
+                                compute += started.elapsed();
+                                match r {
+                                    Ok(d) => {
+                                        report.dropped_members += d.dropped.len() as u64;
+                                        if !d.dropped.is_empty() {
+                                            tracing::debug!(decision, dropped = ?d.dropped, "neighbours whose latent did not arrive: dropped from this decision");
+                                        }
+                                        report.dgn_decisions += 1;
+                                        report.compute_ms.push(compute.as_secs_f64() * 1e3);
+                                        Ok(d.action)
+                                    }
+                                    Err(e) => Err(e),
+                                }
+                            }
+                            None => Err(PolicyFault::Failed("no DGN decision this period (not relaying, position or targets unknown, or the encoder failed)".into())),
+                        };
+                        if own_state.is_some() {
+                            report.decisions += 1;
+                            if action.is_err() {
+                                report.faults += 1;
+                            }
+                            first_decision.get_or_insert(now);
+                            last_decision = Some(now);
+                        }
+                        let mut l = lock(&shared);
+                        if let Some(p) = l.published.as_mut() {
+                            p.decision = decision;
+                            p.at = now;
+                            p.action = action;
+                        }
+                        stage = 0;
+                        k += 1;
+                    }
+                }
+            }
+        }
+    }
+    report.late = view.counters.late;
+    report.relayed = view.counters.relayed;
+    report.rejected = rejected.iter().sum();
+    if let (Some(a), Some(b)) = (first_decision, last_decision) {
+        report.active_s = (b - a).as_secs_f64() * cfg.time_scale;
+    }
+    report
+}
+
+/// The controller's primary policy in onboard mode: the mesh task's decision of this period.
+pub struct OnboardPolicy {
+    pub shared: SharedState,
+    /// A decision older than this is not used (the mesh task stalled).
+    pub max_age: Duration,
+}
+
+impl OnboardPolicy {
+    fn note_own(&self, world_last: Option<Action>, active: bool) {
+        let mut l = lock(&self.shared);
+        if let Some(a) = world_last {
+            l.own.last_action = a.index() as u8;
+        }
+        l.own.relaying = active;
+        l.own.asked = Some(Instant::now());
+    }
+}
+
+impl Policy for OnboardPolicy {
+    fn name(&self) -> String {
+        "dgn-onboard".into()
+    }
+    fn decide(&mut self, _: &TaskConfig, world: &World, _: &Graph, out: &mut [Decision]) {
+        self.note_own(
+            world.last_actions.first().copied(),
+            world.active.first().copied().unwrap_or(false),
+        );
+        let l = lock(&self.shared);
+        let d = match &l.published {
+            Some(p) if p.at.elapsed() <= self.max_age => p.action.clone(),
+            Some(_) => Err(PolicyFault::Deadline),
+            None => Err(PolicyFault::Failed(
+                "the mesh task has not decided yet".into(),
+            )),
+        };
+        out.fill(d);
+    }
+    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
+        // The one-agent world has no targets (they are known from the mesh only).
+        let pair = World {
+            agents: world.agents.clone(),
+            last_actions: world.last_actions.clone(),
+            active: world.active.clone(),
+            targets: [bridging::Point::new(0.0, 0.0); 2],
+            t: world.t,
+        };
+        self.decide(cfg, &pair, graph, out);
+    }
+}
+
+/// The controller's fallback in onboard mode: [`local_fallback`] from the mesh view.
+pub struct LocalFallback {
+    pub shared: SharedState,
+    pub step: f64,
+    pub search: Search,
+}
+
+impl Policy for LocalFallback {
+    fn name(&self) -> String {
+        "local-fallback".into()
+    }
+    fn decide(&mut self, _: &TaskConfig, world: &World, _: &Graph, out: &mut [Decision]) {
+        let l = lock(&self.shared);
+        let a = match &l.published {
+            Some(p) => match p.me.or_else(|| world.agents.first().copied()) {
+                Some(me) => local_fallback(me, &p.heard, p.targets, self.step, &mut self.search),
+                None => Action::HOLD,
+            },
+            None => Action::HOLD,
+        };
+        out.fill(Ok(a));
+    }
+    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
+        let pair = World {
+            agents: world.agents.clone(),
+            last_actions: world.last_actions.clone(),
+            active: world.active.clone(),
+            targets: [bridging::Point::new(0.0, 0.0); 2],
+            t: world.t,
+        };
+        self.decide(cfg, &pair, graph, out);
+    }
+}
