@@ -5,8 +5,8 @@
 //!
 //! 1. [`Round::latent`]: the agent's one-hop neighborhood is who it heard this period (the
 //!    SWARM_MESH_NODE phase-1 broadcasts of this decision, and the ground radios heard
-//!    first-hand), bounded to the bundle's K slots by the task model's rule (itself, then its
-//!    K-1 nearest, listed in node order); `encoder.onnx` over those members' own features
+//!    first-hand), bounded to the bundle's K slots by the task model's rule (itself first,
+//!    then its K-1 nearest in node order); `encoder.onnx` over those members' own features
 //!    gives the latent it broadcasts in phase 2.
 //! 2. [`Round::decide`]: `agent.onnx` over the members' latents (the phase-2 broadcasts that
 //!    arrived; a member whose latent did not is masked out, as DGN masks an absent slot) and
@@ -89,7 +89,8 @@ pub struct Round<'a> {
 /// (its own, and the heard targets').
 #[derive(Debug, Clone)]
 pub struct Neighborhood {
-    /// Node indices, ascending (the agent itself among them).
+    /// Node indices: the agent itself, then its members in ascending order (the slots of
+    /// both models).
     pub members: Vec<usize>,
     /// The agent's own latent (what it broadcasts).
     pub own_latent: Vec<f32>,
@@ -150,25 +151,22 @@ impl Round<'_> {
         }
     }
 
-    /// `center` first, then up to K-1 of `others` nearest to it (ties: lower index), the
-    /// whole listed in ascending node order: [`bridging::observation::Neighborhood::bounded`].
+    /// `center` first, then up to K-1 of `others` nearest to it (ties: lower index) in
+    /// ascending node order: [`bridging::observation::Neighborhood::bounded`].
     fn bounded(&self, center: Node, mut others: Vec<Node>) -> Vec<Node> {
         others.sort_by_key(|n| n.index);
         others.dedup_by_key(|n| n.index);
+        others.retain(|n| n.index != center.index);
         let k = self.geometry.k;
         if others.len() + 1 > k {
-            others.sort_by(|a, b| {
-                center
-                    .pos
-                    .dist(a.pos)
-                    .total_cmp(&center.pos.dist(b.pos))
-                    .then(a.index.cmp(&b.index))
-            });
+            others.sort_by(|a, b| center.pos.dist(a.pos).total_cmp(&center.pos.dist(b.pos)).then(a.index.cmp(&b.index)));
             others.truncate(k.saturating_sub(1));
+            others.sort_by_key(|n| n.index);
         }
-        others.push(center);
-        others.sort_by_key(|n| n.index);
-        others
+        let mut members = Vec::with_capacity(others.len() + 1);
+        members.push(center);
+        members.extend(others);
+        members
     }
 
     fn encode(
