@@ -156,3 +156,180 @@ mod parity {
         assert!(equal_exact * 100 >= exact * 95, "int8 latents with a per-message scale keep at least 95 % of decisions: {equal_exact}/{exact}");
     }
 }
+
+mod construction {
+    //! The mesh task's inputs are its arguments and nothing else: the mission's geometry, the
+    //! policy, its mesh socket, its own position (from its FC link) and what its controller
+    //! says of it (last action, relaying). The test holds every one of them: it plays the
+    //! whole mesh on a loopback socket and the FC on a channel, and the decision the task
+    //! publishes is exactly the pure computation over those inputs, Q-values and all; with
+    //! nothing on the mesh it decides nothing (the local fallback flies). Paused clock: the
+    //! phases fire at their simulated instants; datagrams are in the socket before the clock
+    //! moves on (loopback).
+    use super::*;
+    use std::sync::{Arc, Mutex};
+    use std::time::Duration;
+    use swarm_mesh::{Header, MeshMessage, TargetPosition, MESH_COMPONENT};
+    use swarmctl::agent::mesh_link::MeshSocket;
+    use swarmctl::agent::runtime::{run_mesh, MeshConfig, Shared};
+    use tokio::time::Instant;
+
+    const PERIOD: Duration = Duration::from_secs(5);
+
+    struct Mesh {
+        test: tokio::net::UdpSocket,
+        agent: std::net::SocketAddr,
+        shared: Arc<Mutex<Shared>>,
+        position: tokio::sync::watch::Sender<Option<[i32; 3]>>,
+        stop: tokio::sync::oneshot::Sender<()>,
+        task: tokio::task::JoinHandle<swarmctl::agent::runtime::MeshReport>,
+        epoch: Instant,
+    }
+
+    async fn start(geometry: Geometry, sysids: Vec<u8>) -> Mesh {
+        let test = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let agent = socket.local_addr().unwrap();
+        let mesh = MeshSocket { socket, dest: test.local_addr().unwrap() };
+        let shared = Arc::new(Mutex::new(Shared::default()));
+        let (position, rx) = tokio::sync::watch::channel(None);
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let epoch = Instant::now();
+        let cfg = MeshConfig { geometry, sysids, me: 0, period: PERIOD, time_scale: 1.0, epoch, index_offset: 0 };
+        let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
+        let task = tokio::spawn(run_mesh(cfg, policy, mesh, rx, shared.clone(), async move {
+            let _ = stop_rx.await;
+        }));
+        Mesh { test, agent, shared, position, stop, task, epoch }
+    }
+
+    impl Mesh {
+        async fn send(&self, sysid: u8, msg: MeshMessage) {
+            let bytes = msg.encode(Header { sequence: 0, system_id: sysid, component_id: MESH_COMPONENT });
+            self.test.send_to(&bytes, self.agent).await.unwrap();
+        }
+        /// What the controller tells the task at each of its decisions: relaying, last action hold.
+        fn controller_asks(&self) {
+            let mut s = self.shared.lock().unwrap();
+            s.own.relaying = true;
+            s.own.last_action = 4;
+            s.own.asked = Some(Instant::now());
+        }
+        async fn at(&self, t: Duration) {
+            tokio::time::sleep_until(self.epoch + t).await;
+            // Let the task take what is in its socket.
+            for _ in 0..10 {
+                tokio::task::yield_now().await;
+            }
+        }
+        /// Every node message the agent broadcast so far.
+        fn broadcasts(&self) -> Vec<NodeState> {
+            let mut buf = [0u8; 2048];
+            let mut out = Vec::new();
+            while let Ok((n, _)) = self.test.try_recv_from(&mut buf) {
+                let mut rejected = [0; 6];
+                for (_, m) in swarm_mesh::decode(&buf[..n], &mut rejected) {
+                    if let MeshMessage::Node(s) = m {
+                        out.push(s);
+                    }
+                }
+            }
+            out
+        }
+    }
+
+    fn geometry() -> Geometry {
+        let m = mission();
+        Geometry { frame: m.frame.clone(), n_agents: 3, range: 0.25, k: 5, observation: bridging::observation::ObservationVersion::V1 }
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn an_agent_decides_from_its_fc_position_and_the_mesh_and_nothing_else() {
+        let g = geometry();
+        let f = &g.frame;
+        let (me, other) = (report(f, Point::new(0.3, 0.5), 20.0), report(f, Point::new(0.45, 0.5), 25.0));
+        let (t1, t2) = (report(f, Point::new(0.1, 0.5), 0.0), report(f, Point::new(0.7, 0.5), 0.0));
+        let mesh = start(g.clone(), vec![1, 2, 3]).await;
+        mesh.position.send(Some(me)).unwrap();
+        mesh.controller_asks();
+        // Before decision 1 (t0 = 5 s): T1's ground radio is heard first-hand; T2's position
+        // arrives relayed by agent 2 (one hop).
+        mesh.at(Duration::from_secs(4)).await;
+        mesh.send(101, MeshMessage::Target(TargetPosition { age_ms: 0, lat: t1[0], lon: t1[1], alt: t1[2], target: 0, hops: 0 })).await;
+        mesh.send(2, MeshMessage::Target(TargetPosition { age_ms: 300, lat: t2[0], lon: t2[1], alt: t2[2], target: 1, hops: 1 })).await;
+        // Phase 1 of decision 1: agent 2's features.
+        mesh.at(Duration::from_millis(5_100)).await;
+        let agent2 = NodeState { decision: 1, lat: other[0], lon: other[1], alt: other[2], targets: [t1, t2], phase: Phase::Features, last_action: 7, degree: 2, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
+        mesh.send(2, MeshMessage::Node(agent2.clone())).await;
+        // Phase 2: agent 2's latent (any latent: the agent must use the one it heard).
+        mesh.at(Duration::from_millis(6_400)).await;
+        let l2: Vec<f32> = (0..32).map(|i| ((i * 7 % 11) as f32 - 5.0) / 3.0).collect();
+        let q2 = QuantizedLatent::quantize(&l2);
+        mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: q2.clone(), ..agent2.clone() })).await;
+        mesh.at(Duration::from_millis(7_600)).await;
+        // The pure computation over exactly those inputs.
+        let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
+        let own = NodeState { decision: 1, lat: me[0], lon: me[1], alt: me[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 0, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
+        let heard = [HeardAgent { node: 1, state: agent2.clone() }];
+        let round = Round { geometry: &g, me: 0, own: &own, heard: &heard, targets_heard: &[(0, t1)], targets_known: [t1, t2] };
+        let nb = round.latent(&policy).unwrap();
+        assert_eq!(nb.members, vec![0, 1, 3], "itself, agent 2, and T1 (heard first-hand); T2 is out of range");
+        let expected = dgn::decide(&policy, &nb, 0, &[(1, q2.dequantize())], &mut Memory::zeros(&policy)).unwrap();
+        let published = mesh.shared.lock().unwrap().published.clone().expect("decision 1 published");
+        assert_eq!(published.decision, 1);
+        assert_eq!(published.action, Ok(expected.action));
+        // What it broadcast: its features, then the latent it computed, int8.
+        let sent = mesh.broadcasts();
+        assert_eq!(sent.len(), 2, "{sent:?}");
+        assert_eq!((sent[0].phase, sent[0].lat, sent[0].targets), (Phase::Features, me[0], [t1, t2]));
+        assert_eq!(sent[1].latent, QuantizedLatent::quantize(&nb.own_latent));
+        let _ = mesh.stop.send(());
+        let report = mesh.task.await.unwrap();
+        assert_eq!((report.dgn_decisions, report.dropped_members, report.late), (1, 0, 0));
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn with_a_silent_mesh_an_agent_takes_no_dgn_decision() {
+        let g = geometry();
+        let me = report(&g.frame, Point::new(0.3, 0.5), 20.0);
+        let mesh = start(g, vec![1, 2, 3]).await;
+        mesh.position.send(Some(me)).unwrap();
+        for k in 1..4u64 {
+            mesh.controller_asks();
+            mesh.at(PERIOD * k as u32 + Duration::from_millis(2_600)).await;
+            let p = mesh.shared.lock().unwrap().published.clone().unwrap();
+            assert!(p.action.is_err(), "decision {k}: no target known, no DGN decision: {:?}", p.action);
+            assert_eq!((p.me.is_some(), p.heard.len(), p.targets), (true, 0, [None, None]), "the fallback's view: its own position only");
+        }
+        assert!(mesh.broadcasts().is_empty(), "an agent that knows no target does not broadcast features");
+        let _ = mesh.stop.send(());
+        let report = mesh.task.await.unwrap();
+        assert_eq!(report.dgn_decisions, 0);
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn a_neighbour_whose_latent_arrives_late_is_dropped_and_counted() {
+        let g = geometry();
+        let f = &g.frame;
+        let (me, other) = (report(f, Point::new(0.3, 0.5), 20.0), report(f, Point::new(0.45, 0.5), 25.0));
+        let (t1, t2) = (report(f, Point::new(0.1, 0.5), 0.0), report(f, Point::new(0.7, 0.5), 0.0));
+        let mesh = start(g, vec![1, 2, 3]).await;
+        mesh.position.send(Some(me)).unwrap();
+        mesh.controller_asks();
+        mesh.at(Duration::from_secs(4)).await;
+        mesh.send(101, MeshMessage::Target(TargetPosition { age_ms: 0, lat: t1[0], lon: t1[1], alt: t1[2], target: 0, hops: 0 })).await;
+        mesh.send(2, MeshMessage::Target(TargetPosition { age_ms: 0, lat: t2[0], lon: t2[1], alt: t2[2], target: 1, hops: 1 })).await;
+        mesh.at(Duration::from_millis(5_100)).await;
+        let agent2 = NodeState { decision: 1, lat: other[0], lon: other[1], alt: other[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 2, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
+        mesh.send(2, MeshMessage::Node(agent2.clone())).await;
+        // Its latent comes after the decision (t0 + period/2).
+        mesh.at(Duration::from_millis(7_600)).await;
+        mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: QuantizedLatent::quantize(&[1.0; 32]), ..agent2 })).await;
+        mesh.at(Duration::from_millis(7_700)).await;
+        let p = mesh.shared.lock().unwrap().published.clone().unwrap();
+        assert!(p.action.is_ok(), "it still decides, without that neighbour");
+        let _ = mesh.stop.send(());
+        let report = mesh.task.await.unwrap();
+        assert_eq!((report.dgn_decisions, report.dropped_members, report.late), (1, 1, 1));
+    }
+}
