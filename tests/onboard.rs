@@ -333,3 +333,33 @@ mod construction {
         assert_eq!((report.dgn_decisions, report.dropped_members, report.late), (1, 1, 1));
     }
 }
+
+mod e2e {
+    //! `swarmctl sim --onboard`, the binary, on the paper's 3-agent mission: the SITL in
+    //! real time at 20x, three agents each with its own FC link and mesh radio.
+    use std::process::Command;
+
+    #[test]
+    fn sim_onboard_flies_the_three_agent_mission_with_decisions_taken_from_the_mesh() {
+        let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["sim", "--onboard", "--mission", "missions/paper-3-agents.yaml", "--policy", "dgn", "--speedup", "20", "--max-duration", "300", "--json", "--quiet"])
+            .output()
+            .expect("swarmctl runs");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "exit {:?}: {stderr}", out.status.code());
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the JSON report");
+        let agents = r["agents"].as_array().unwrap();
+        assert_eq!(agents.len(), 3);
+        for a in agents {
+            assert_eq!(a["end_reason"], "max duration reached", "{a}");
+            assert_eq!(a["landed"], true, "each agent's controller sent its end action and saw it land: {a}");
+            assert!(a["flight_decisions"].as_u64().unwrap() >= 40, "every agent flew its episode's decisions: {a}");
+            assert!(a["mesh"]["bytes_sent"].as_u64().unwrap() > 0 && a["mesh"]["bytes_received"].as_u64().unwrap() > 0, "{a}");
+        }
+        let dgn: u64 = agents.iter().map(|a| a["mesh"]["dgn_decisions"].as_u64().unwrap()).sum();
+        assert!(dgn > 0, "some decisions were the DGN's, from what the agents heard: {r}");
+        assert!(r["samples"].as_u64().unwrap() >= 40, "coverage from the SITL's ground truth, one sample per period with every agent relaying: {r}");
+        assert!(r["mesh_datagrams"].as_u64().unwrap() > 0);
+    }
+}

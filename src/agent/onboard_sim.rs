@@ -33,10 +33,12 @@ pub struct OnboardOptions {
 pub struct AgentSummary {
     pub sysid: u8,
     pub end_reason: String,
+    /// Whether the agent's controller saw its vehicle land (RTL or LAND, disarmed).
+    pub landed: bool,
     pub flight_decisions: usize,
     pub fallbacks: usize,
     pub mesh: super::runtime::MeshReport,
-    /// Mesh bytes this agent sent per second of mission time while deciding.
+    /// Mesh bytes this agent sent per second of mission time (heartbeats, both rounds, relays).
     pub mesh_bytes_per_s: f64,
 }
 
@@ -235,14 +237,15 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
                 )))
             }
         };
-        let bytes_per_s = if run.mesh.active_s > 0.0 {
-            run.mesh.bytes_sent as f64 / run.mesh.active_s
+        let bytes_per_s = if run.mesh.running_s > 0.0 {
+            run.mesh.bytes_sent as f64 / run.mesh.running_s
         } else {
             0.0
         };
         agents.push(AgentSummary {
             sysid: mission.agents[i].id.sysid,
             end_reason: run.flight.end_reason.clone(),
+            landed: run.flight.unconfirmed_landings.is_empty() && run.flight.failure.is_none(),
             flight_decisions: run.flight.decisions,
             fallbacks: run.flight.fallbacks,
             mesh_bytes_per_s: bytes_per_s,

@@ -67,8 +67,10 @@ pub struct MeshReport {
     pub bytes_sent: u64,
     pub datagrams_sent: u64,
     pub bytes_received: u64,
-    /// Seconds (of the mesh task's clock, unscaled) from its first decision to its last.
+    /// Mission seconds from the agent's first decision with its own features to its last.
     pub active_s: f64,
+    /// Mission seconds the mesh task ran (what `bytes_sent` is counted over).
+    pub running_s: f64,
     /// Wall-clock compute time of the two rounds (encoder, agent model), per decision.
     pub compute_ms: Vec<f64>,
 }
@@ -126,6 +128,7 @@ pub async fn run_mesh(
     shutdown: impl std::future::Future<Output = ()>,
 ) -> MeshReport {
     tokio::pin!(shutdown);
+    let started = Instant::now();
     let mut report = MeshReport::default();
     let mut view = MeshView::new(&cfg.sysids, cfg.me, 2);
     let mut memory = Memory::zeros(&policy);
@@ -290,6 +293,7 @@ pub async fn run_mesh(
             }
         }
     }
+    report.running_s = started.elapsed().as_secs_f64() * cfg.time_scale;
     report.late = view.counters.late;
     report.relayed = view.counters.relayed;
     report.rejected = rejected.iter().sum();
