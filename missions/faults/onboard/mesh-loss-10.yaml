@@ -1,0 +1,5 @@
+# `swarmctl sim --onboard --faults missions/faults/onboard/mesh-loss-10.yaml`: every agent's
+# mesh radio loses 10 % of what reaches it (each datagram, independently, per receiver).
+faults:
+  mesh:
+    - {vehicles: all, loss_pct: 10}
