@@ -39,6 +39,9 @@ pub enum Command {
     /// Fly one UAV onboard (its companion computer): its own flight controller over --fc,
     /// the other agents heard over the mesh radio (--mesh); no ground station.
     Agent(AgentArgs),
+    /// Broadcast a ground radio's (target's) position on the mesh, from its MAVLink
+    /// GLOBAL_POSITION_INT: what the onboard agents need to know where the targets are.
+    Beacon(BeaconArgs),
     /// Play a recorded run directory in the live view (--serve), or draw its figure again (--svg).
     Replay(ReplayArgs),
     /// Stream a synthetic swarm of any size to the live view (its benchmark and large-swarm demo).
@@ -158,6 +161,22 @@ pub struct SimArgs {
     pub onboard: bool,
     #[command(flatten)]
     pub flight: FlightArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct BeaconArgs {
+    /// The mission file (the same as the agents').
+    #[arg(long)]
+    pub mission: PathBuf,
+    /// The target's system id (one of the mission's targets).
+    #[arg(long)]
+    pub sysid: u8,
+    /// Where the target's MAVLink arrives (default: the mission's link for it).
+    #[arg(long, value_name = "LINK")]
+    pub from: Option<String>,
+    /// The mesh radio's network, as for `swarmctl agent`.
+    #[arg(long, value_name = "LINK")]
+    pub mesh: String,
 }
 
 #[derive(Args, Debug)]
@@ -306,6 +325,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Fly(a) => a.flight.allow_untrained_size,
         Command::Sim(a) => a.flight.allow_untrained_size,
         Command::Agent(a) => a.allow_untrained_size,
+        Command::Beacon(_) => false,
         Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
     });
     match cli.command {
@@ -334,6 +354,10 @@ pub fn run(cli: Cli) -> u8 {
         }
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
         Command::Agent(a) => agent_cmd(a),
+        Command::Beacon(a) => crate::exit::report(
+            crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh })
+                .map(|r| eprintln!("swarmctl beacon: {} positions heard, {} beacons sent, {} skipped (no fresh position)", r.positions_heard, r.beacons_sent, r.skipped)),
+        ),
         Command::Fly(a) => match run_options(a.mission, a.flight) {
             Ok(o) => crate::exit::report(crate::run::run(o, None)),
             Err(e) => {

@@ -363,3 +363,89 @@ mod e2e {
         assert!(r["mesh_datagrams"].as_u64().unwrap() > 0);
     }
 }
+
+mod beacon {
+    //! `swarmctl beacon`'s core: a target's GLOBAL_POSITION_INT, from its link, on the mesh
+    //! as SWARM_MESH_TARGET with its age; nothing without a fresh position. Paused clock.
+    use mavlink::dialects::ardupilotmega::{MavMessage, GLOBAL_POSITION_INT_DATA};
+    use std::time::Duration;
+    use swarm_mesh::{MeshMessage, TargetPosition};
+    use swarmctl::agent::beacon::{run_beacon, MAX_AGE};
+    use swarmctl::agent::mesh_link::MeshSocket;
+    use swarmctl::link::LinkEvent;
+    use swarmctl::mav::Inbound;
+    use tokio::time::Instant;
+
+    fn position(sysid: u8, lat: i32, lon: i32, alt: i32) -> LinkEvent {
+        let message = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { lat, lon, alt, ..Default::default() });
+        let header = mavlink::MavHeader { system_id: sysid as _, component_id: 1, sequence: 0 };
+        LinkEvent { link: 0, at: Instant::now(), inbound: Inbound { header, message, raw: Vec::new() } }
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn a_beacon_broadcasts_its_targets_fresh_position_with_its_age() {
+        let test = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let mesh = MeshSocket { socket, dest: test.local_addr().unwrap() };
+        let (tx, rx) = tokio::sync::mpsc::channel(16);
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(run_beacon(201, 0, rx, mesh, Duration::from_millis(2500), 1.0, async move {
+            let _ = stop_rx.await;
+        }));
+        // Another system's position, then none of its own yet: nothing is beaconed.
+        tx.send(position(7, 1, 2, 3)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        tx.send(position(201, -353_600_000, 1_491_600_000, 584_000)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(2_500)).await;
+        let mut buf = [0u8; 256];
+        let (n, _) = tokio::time::timeout(Duration::from_secs(1), test.recv_from(&mut buf)).await.expect("a beacon").unwrap();
+        let mut rejected = [0; 6];
+        let got = swarm_mesh::decode(&buf[..n], &mut rejected);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].0.system_id, 201);
+        let MeshMessage::Target(t) = got[0].1 else { panic!("{:?}", got[0].1) };
+        assert_eq!((t.lat, t.lon, t.alt, t.target, t.hops), (-353_600_000, 1_491_600_000, 584_000, 0, 0));
+        assert!((2_400..=2_500).contains(&t.age_ms), "the position's age: {}", t.age_ms);
+        // The position goes stale: no more beacons.
+        tokio::time::sleep(MAX_AGE + Duration::from_secs(3)).await;
+        while test.try_recv_from(&mut buf).is_ok() {}
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        assert!(test.try_recv_from(&mut buf).is_err(), "no beacon from a stale position");
+        let _ = stop.send(());
+        let r = task.await.unwrap();
+        assert_eq!(r.positions_heard, 1);
+        assert!(r.skipped >= 2 && r.beacons_sent >= 1, "{r:?}");
+        let _ = TargetPosition { age_ms: 0, lat: 0, lon: 0, alt: 0, target: 0, hops: 0 };
+    }
+}
+
+mod cli {
+    //! `swarmctl agent` and `swarmctl beacon` refuse what they cannot fly, before opening
+    //! anything (exit 2 for arguments, 3 for a policy).
+    use std::process::Command;
+
+    fn run(args: &[&str]) -> (i32, String) {
+        let out = Command::new(env!("CARGO_BIN_EXE_swarmctl")).current_dir(env!("CARGO_MANIFEST_DIR")).args(args).output().expect("swarmctl runs");
+        (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
+    }
+
+    #[test]
+    fn agent_and_beacon_refuse_bad_arguments_with_what_would_be_accepted() {
+        let m = "missions/paper-3-agents.yaml";
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "9", "--fc", "udpin:127.0.0.1:14550", "--mesh", "udpout:127.0.0.1:9"]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("its agents' system ids: 1, 2, 3"), "{err}");
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "1", "--fc", "sim", "--mesh", "udpout:127.0.0.1:9"]);
+        assert_eq!(code, 2, "{err}");
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "1", "--fc", "udpin:127.0.0.1:14550", "--mesh", "multicast:1.2.3.4:5"]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("expected udpout:HOST:PORT or udpbcast:ADDR:PORT"), "{err}");
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "1", "--fc", "udpin:127.0.0.1:14550", "--mesh", "udpout:127.0.0.1:9", "--policy", "heuristic"]);
+        assert_eq!(code, 3, "onboard mode runs a DGN bundle: {err}");
+        let (code, err) = run(&["beacon", "--mission", m, "--sysid", "5", "--mesh", "udpout:127.0.0.1:9"]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("its targets: 101, 102"), "{err}");
+        let (code, err) = run(&["sim", "--onboard", "--fallback", "hold"]);
+        assert_eq!(code, 2, "{err}");
+    }
+}

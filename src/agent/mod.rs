@@ -11,6 +11,7 @@
 //!   adapters the controller calls.
 //! * [`mesh_link`]: the mesh socket (`udpout:` to a radio, `udpbcast:` on a mesh LAN).
 //! * [`command`]: `swarmctl agent` in the field (the wall clock aligns the periods).
+//! * [`beacon`]: `swarmctl beacon`, a ground radio's position on the mesh in the field.
 //! * [`onboard_sim`]: `swarmctl sim --onboard`: the SITL with its mesh radio and one agent
 //!   per simulated UAV, coverage from the SITL's ground truth.
 //!
@@ -22,6 +23,7 @@
 //! What the controller hands its policy (a one-agent world: the agent's own position and last
 //! action) is the FC link's; everything about the others comes from the mesh task.
 
+pub mod beacon;
 pub mod command;
 pub mod dgn;
 pub mod fallback;
