@@ -217,13 +217,7 @@ pub struct AgentArgs {
 }
 
 fn run_options(mission: PathBuf, f: FlightArgs) -> Result<crate::run::RunOptions, String> {
-    let secs = |v: Option<f64>, what: &str| -> Result<Option<std::time::Duration>, String> {
-        match v {
-            None => Ok(None),
-            Some(s) if s.is_finite() && s > 0.0 && s < 1e7 => Ok(Some(std::time::Duration::from_secs_f64(s))),
-            Some(s) => Err(format!("--{what} {s}: expected a positive number of seconds")),
-        }
-    };
+    let secs = secs_arg;
     Ok(crate::run::RunOptions {
         mission,
         policy: f.policy,
@@ -385,6 +379,7 @@ pub fn run(cli: Cli) -> u8 {
     }
 }
 
+/// A `--NAME SECS` flag: a positive number of seconds, below 1e7.
 fn secs_arg(v: Option<f64>, what: &str) -> Result<Option<std::time::Duration>, String> {
     match v {
         None => Ok(None),

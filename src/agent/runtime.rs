@@ -303,6 +303,12 @@ pub async fn run_mesh(
     report
 }
 
+/// The controller's one-agent world as a two-target one: it has no targets (the agent knows
+/// them from the mesh only), so theirs are placeholders that neither adapter reads.
+fn own_world(world: &WorldK) -> World {
+    World { agents: world.agents.clone(), last_actions: world.last_actions.clone(), active: world.active.clone(), targets: [bridging::Point::new(0.0, 0.0); 2], t: world.t }
+}
+
 /// The controller's primary policy in onboard mode: the mesh task's decision of this period.
 pub struct OnboardPolicy {
     pub shared: SharedState,
@@ -341,15 +347,7 @@ impl Policy for OnboardPolicy {
         out.fill(d);
     }
     fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
-        // The one-agent world has no targets (they are known from the mesh only).
-        let pair = World {
-            agents: world.agents.clone(),
-            last_actions: world.last_actions.clone(),
-            active: world.active.clone(),
-            targets: [bridging::Point::new(0.0, 0.0); 2],
-            t: world.t,
-        };
-        self.decide(cfg, &pair, graph, out);
+        self.decide(cfg, &own_world(world), graph, out);
     }
 }
 
@@ -376,13 +374,6 @@ impl Policy for LocalFallback {
         out.fill(Ok(a));
     }
     fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
-        let pair = World {
-            agents: world.agents.clone(),
-            last_actions: world.last_actions.clone(),
-            active: world.active.clone(),
-            targets: [bridging::Point::new(0.0, 0.0); 2],
-            t: world.t,
-        };
-        self.decide(cfg, &pair, graph, out);
+        self.decide(cfg, &own_world(world), graph, out);
     }
 }
