@@ -16,6 +16,8 @@
 
 use crate::config::{ConfigError, SitlConfig};
 use crate::link::{LinkError, Transports, VehicleEndpoint};
+use crate::mesh::{MeshEndpoint, MeshRadio};
+use crate::truth::{TruthRecorder, TruthSample};
 use crate::world::World;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -28,6 +30,8 @@ pub enum SitlError {
     Config(#[from] ConfigError),
     #[error(transparent)]
     Link(#[from] LinkError),
+    #[error("cannot bind the mesh radios: {0}")]
+    Mesh(std::io::Error),
 }
 
 /// A lag of simulated time behind the wall clock beyond which the SITL drops the lost time
@@ -54,6 +58,10 @@ impl StopHandle {
 pub struct Sitl {
     world: World,
     transports: Transports,
+    /// The emulated mesh radio, when the config asks for one.
+    mesh: Option<MeshRadio>,
+    /// Ground truth, when asked for ([`Sitl::record_truth`]).
+    truth: Option<TruthRecorder>,
     speedup: f64,
     step_us: u64,
 }
@@ -84,12 +92,37 @@ impl Sitl {
     pub fn bind(config: SitlConfig) -> Result<Sitl, SitlError> {
         let world = World::new(&config)?;
         let transports = Transports::bind(&config.endpoints, config.out_port_per_network, config.signing_key.as_ref(), &world)?;
-        Ok(Sitl { world, transports, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
+        let mesh = match &config.mesh {
+            Some(spec) => Some(MeshRadio::bind(spec, config.endpoints.bind, &world, &config.faults, config.seed).map_err(SitlError::Mesh)?),
+            None => None,
+        };
+        Ok(Sitl { world, transports, mesh, truth: None, speedup: config.speedup, step_us: config.physics_step_ms as u64 * 1000 })
     }
 
     /// The actual addresses of every vehicle, in place order.
     pub fn endpoints(&self) -> &[VehicleEndpoint] {
         self.transports.endpoints()
+    }
+
+    /// Samples every vehicle's true position every `period` of simulated time from now on
+    /// ([`crate::truth`]).
+    pub fn record_truth(&mut self, period: Duration) {
+        self.truth = Some(TruthRecorder::new(period.as_micros() as u64));
+    }
+
+    /// The ground truth recorded so far.
+    pub fn truth(&self) -> &[TruthSample] {
+        self.truth.as_ref().map(|t| t.samples.as_slice()).unwrap_or(&[])
+    }
+
+    /// The copters' mesh radios (empty without a mesh).
+    pub fn mesh_endpoints(&self) -> &[MeshEndpoint] {
+        self.mesh.as_ref().map(|m| m.endpoints()).unwrap_or(&[])
+    }
+
+    /// The mesh's counters, when there is one.
+    pub fn mesh_stats(&self) -> Option<&crate::mesh::MeshStats> {
+        self.mesh.as_ref().map(|m| m.stats())
     }
 
     pub fn world(&self) -> &World {
@@ -118,6 +151,12 @@ impl Sitl {
         // What a rebooting vehicle sent before it went down still leaves; then its links drop.
         self.transports.send(&mut self.world);
         self.transports.apply_link_resets(&mut self.world);
+        if let Some(m) = &mut self.mesh {
+            m.pump(&self.world);
+        }
+        if let Some(t) = &mut self.truth {
+            t.observe(&self.world);
+        }
     }
 
     /// Stepped mode: like [`step`](Self::step) up to simulated time `t` since start.
@@ -157,6 +196,12 @@ impl Sitl {
                 self.world.step(whole);
                 self.transports.send(&mut self.world);
                 self.transports.apply_link_resets(&mut self.world);
+                if let Some(m) = &mut self.mesh {
+                    m.pump(&self.world);
+                }
+                if let Some(t) = &mut self.truth {
+                    t.observe(&self.world);
+                }
                 // Even a run that is behind reads its input, without waiting.
                 if self.transports.wait(Duration::ZERO)? {
                     self.transports.receive(&mut self.world, false);
@@ -167,6 +212,11 @@ impl Sitl {
             let timeout = Duration::from_secs_f64(wait_s.min(0.1)).max(Duration::from_millis(1));
             if self.transports.wait(timeout)? {
                 self.transports.receive(&mut self.world, false);
+            }
+            // The mesh sockets are not in the poll set: what an agent sent waits at most one
+            // physics step (the radio's own slot time, in effect).
+            if let Some(m) = &mut self.mesh {
+                m.pump(&self.world);
             }
         }
         Ok(())

@@ -1,0 +1,451 @@
+//! The onboard mode (issue 11), one binary. Modules:
+//!
+//! * `parity`: with a perfect mesh, an agent's onboard DGN decision equals the ground
+//!   station's per-agent DGN decision on the same positions, tick by tick; and what the int8
+//!   latents of the mesh change.
+//! * `construction`: an agent's decisions use nothing but its FC link and the mesh.
+//! * `e2e`: `swarmctl sim --onboard` flies the 3-agent mission to its end.
+
+use bridging::{Action, Env, Graph, Point, Policy, TaskConfig, World, ACTION_COUNT};
+use std::path::Path;
+use swarm_mesh::{NodeState, Phase, QuantizedLatent};
+use swarmctl::agent::dgn::{self, Geometry, HeardAgent, Memory, Round};
+use swarm_mission::{MapFrame, Mission};
+
+fn bundle() -> &'static Path {
+    Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/policies/dgn"))
+}
+
+fn mission() -> Mission {
+    Mission::load(concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents.yaml")).unwrap()
+}
+
+/// A map point as a flight controller reports it: degE7, degE7, MSL mm.
+fn report(frame: &MapFrame, p: Point, up: f64) -> [i32; 3] {
+    let g = frame.map_to_geo(p, up);
+    [(g.lat * 1e7).round() as i32, (g.lon * 1e7).round() as i32, (g.alt * 1e3).round() as i32]
+}
+
+mod parity {
+    use super::*;
+
+    /// One tick seen both ways: the ground station's world (positions as it maps the
+    /// reports) and every agent's perfect-mesh view of it.
+    struct Tick {
+        world: World,
+        graph: Graph,
+        reports: Vec<[i32; 3]>,
+    }
+
+    fn tick(frame: &MapFrame, env_world: &World, range: f64) -> Tick {
+        let n = env_world.agents.len();
+        let mut reports = Vec::new();
+        for (i, p) in env_world.agents.iter().enumerate() {
+            reports.push(report(frame, *p, 20.0 + 5.0 * i as f64));
+        }
+        for t in env_world.targets.iter() {
+            reports.push(report(frame, *t, 0.0));
+        }
+        let at: Vec<Point> = reports.iter().map(|r| dgn::to_map(frame, *r)).collect();
+        let world = World { agents: at[..n].to_vec(), last_actions: env_world.last_actions.clone(), active: env_world.active.clone(), targets: [at[n], at[n + 1]], t: env_world.t };
+        let graph = world.graph(range);
+        Tick { world, graph, reports }
+    }
+
+    fn state(t: &Tick, i: usize, n: usize) -> NodeState {
+        let r = t.reports[i];
+        NodeState {
+            decision: t.world.t as u32,
+            lat: r[0],
+            lon: r[1],
+            alt: r[2],
+            targets: [t.reports[n], t.reports[n + 1]],
+            phase: Phase::Features,
+            last_action: t.world.last_actions[i].index() as u8,
+            degree: t.graph.neighbors(i).len() as u8,
+            latent: QuantizedLatent { scale: 0.0, values: Vec::new() },
+        }
+    }
+
+    /// Whether every agent in range of each target in `i`'s neighbourhood is also in range of
+    /// `i` (then the agent's own computation of those targets' latents is the ground
+    /// station's: module docs of `swarmctl::agent::dgn`).
+    fn proxies_exact(t: &Tick, i: usize, n: usize) -> bool {
+        t.graph.neighbors(i).iter().map(|&u| u as usize).filter(|&u| u >= n).all(|target| {
+            t.graph.neighbors(target).iter().map(|&u| u as usize).all(|a| a == i || t.graph.neighbors(i).iter().any(|&v| v as usize == a))
+        })
+    }
+
+    /// Runs `scenarios` episodes of the paper's task with the ground station's DGN deciding
+    /// (and the environment moving by its actions); at every tick every agent also decides
+    /// onboard from a perfect mesh (it hears exactly its graph neighbours). Returns
+    /// `(decisions, equal, decisions with exact target proxies, equal among those)`.
+    fn compare(scenarios: u64, quantized: bool) -> (usize, usize, usize, usize) {
+        let m = mission();
+        let cfg = TaskConfig::paper(3);
+        let n = 3;
+        let mut gcs = dgn_runtime::DgnPolicy::load_for_task(bundle(), &cfg).unwrap();
+        let agents: Vec<dgn_runtime::DgnPolicy> = (0..n).map(|_| dgn_runtime::DgnPolicy::load_for_task(bundle(), &cfg).unwrap()).collect();
+        let geometry = Geometry { frame: m.frame.clone(), n_agents: n, range: cfg.comm_range, k: gcs.neighborhood_size(), observation: gcs.observation() };
+        let (mut total, mut equal, mut exact, mut equal_exact) = (0, 0, 0, 0);
+        for seed in 0..scenarios {
+            let mut env = Env::new(cfg.clone(), seed).unwrap();
+            gcs.reset(seed);
+            let mut memories: Vec<Memory> = agents.iter().map(Memory::zeros).collect();
+            while !env.is_done() {
+                let t = tick(&m.frame, env.world(), cfg.comm_range);
+                let mut out = vec![Ok(Action::HOLD); n];
+                gcs.decide(&cfg, &t.world, &t.graph, &mut out);
+                let ground: Vec<Action> = out.iter().map(|d| d.clone().unwrap()).collect();
+                // Phase 1 on a perfect mesh: each agent hears its graph neighbours.
+                let states: Vec<NodeState> = (0..n).map(|i| state(&t, i, n)).collect();
+                let mut rounds = Vec::new();
+                for i in 0..n {
+                    let heard: Vec<HeardAgent> = t.graph.neighbors(i).iter().map(|&u| u as usize).filter(|&u| u < n).map(|u| HeardAgent { node: u, state: states[u].clone() }).collect();
+                    let targets_heard: Vec<(usize, [i32; 3])> = t.graph.neighbors(i).iter().map(|&u| u as usize).filter(|&u| u >= n).map(|u| (u - n, t.reports[u])).collect();
+                    let round = Round { geometry: &geometry, me: i, own: &states[i], heard: &heard, targets_heard: &targets_heard, targets_known: [t.reports[n], t.reports[n + 1]] };
+                    rounds.push(round.latent(&agents[i]).unwrap());
+                }
+                // Phase 2: each agent's latent reaches its neighbours (int8 on the wire, or exact).
+                for i in 0..n {
+                    let latents: Vec<(usize, Vec<f32>)> = t
+                        .graph
+                        .neighbors(i)
+                        .iter()
+                        .map(|&u| u as usize)
+                        .filter(|&u| u < n)
+                        .map(|u| {
+                            let l = &rounds[u].own_latent;
+                            (u, if quantized { QuantizedLatent::quantize(l).dequantize() } else { l.clone() })
+                        })
+                        .collect();
+                    let d = dgn::decide(&agents[i], &rounds[i], i, &latents, &mut memories[i]).unwrap();
+                    assert!(d.dropped.is_empty(), "a perfect mesh drops no neighbour");
+                    total += 1;
+                    let same = d.action == ground[i];
+                    equal += same as usize;
+                    if proxies_exact(&t, i, n) {
+                        exact += 1;
+                        equal_exact += same as usize;
+                        if !quantized {
+                            // Not only the argmax: the very Q-values.
+                            let q: [f32; ACTION_COUNT] = gcs.last_q_values()[i].unwrap();
+                            assert_eq!(d.q, q, "seed {seed} tick {} agent {i}: onboard Q-values differ from the ground station's", t.world.t);
+                        }
+                    }
+                }
+                env.step(&ground);
+            }
+        }
+        (total, equal, exact, equal_exact)
+    }
+
+    #[test]
+    fn with_a_perfect_mesh_onboard_decisions_equal_the_ground_stations_tick_by_tick() {
+        let (total, equal, exact, equal_exact) = compare(10, false);
+        eprintln!("parity, exact latents: {equal}/{total} decisions equal; {equal_exact}/{exact} where every target's neighbours are heard");
+        assert_eq!(total, 10 * 100 * 3);
+        assert_eq!(equal_exact, exact, "where the target proxies are exact, every decision is the ground station's");
+        assert!(exact * 10 >= total * 9, "the target proxies are exact for most decisions on the paper's task: {exact}/{total}");
+    }
+
+    #[test]
+    fn int8_latents_on_the_mesh_change_few_decisions() {
+        let (total, equal, exact, equal_exact) = compare(10, true);
+        eprintln!("parity, int8 latents: {equal}/{total} decisions equal; {equal_exact}/{exact} where the target proxies are exact");
+        assert!(equal_exact * 100 >= exact * 95, "int8 latents with a per-message scale keep at least 95 % of decisions: {equal_exact}/{exact}");
+    }
+}
+
+mod construction {
+    //! The mesh task's inputs are its arguments and nothing else: the mission's geometry, the
+    //! policy, its mesh socket, its own position (from its FC link) and what its controller
+    //! says of it (last action, relaying). The test holds every one of them: it plays the
+    //! whole mesh on a loopback socket and the FC on a channel, and the decision the task
+    //! publishes is exactly the pure computation over those inputs, Q-values and all; with
+    //! nothing on the mesh it decides nothing (the local fallback flies). Paused clock: the
+    //! phases fire at their simulated instants; datagrams are in the socket before the clock
+    //! moves on (loopback).
+    use super::*;
+    use std::sync::{Arc, Mutex};
+    use std::time::Duration;
+    use swarm_mesh::{Header, MeshMessage, TargetPosition, MESH_COMPONENT};
+    use swarmctl::agent::mesh_link::MeshSocket;
+    use swarmctl::agent::runtime::{run_mesh, MeshConfig, Shared};
+    use tokio::time::Instant;
+
+    const PERIOD: Duration = Duration::from_secs(5);
+
+    struct Mesh {
+        test: tokio::net::UdpSocket,
+        agent: std::net::SocketAddr,
+        shared: Arc<Mutex<Shared>>,
+        position: tokio::sync::watch::Sender<Option<[i32; 3]>>,
+        stop: tokio::sync::oneshot::Sender<()>,
+        task: tokio::task::JoinHandle<swarmctl::agent::runtime::MeshReport>,
+        epoch: Instant,
+    }
+
+    async fn start(geometry: Geometry, sysids: Vec<u8>) -> Mesh {
+        let test = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let agent = socket.local_addr().unwrap();
+        let mesh = MeshSocket { socket, dest: test.local_addr().unwrap() };
+        let shared = Arc::new(Mutex::new(Shared::default()));
+        let (position, rx) = tokio::sync::watch::channel(None);
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let epoch = Instant::now();
+        let cfg = MeshConfig { geometry, sysids, me: 0, period: PERIOD, time_scale: 1.0, epoch, index_offset: 0 };
+        let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
+        let task = tokio::spawn(run_mesh(cfg, policy, mesh, rx, shared.clone(), async move {
+            let _ = stop_rx.await;
+        }));
+        Mesh { test, agent, shared, position, stop, task, epoch }
+    }
+
+    impl Mesh {
+        async fn send(&self, sysid: u8, msg: MeshMessage) {
+            let bytes = msg.encode(Header { sequence: 0, system_id: sysid, component_id: MESH_COMPONENT });
+            self.test.send_to(&bytes, self.agent).await.unwrap();
+        }
+        /// What the controller tells the task at each of its decisions: relaying, last action hold.
+        fn controller_asks(&self) {
+            let mut s = self.shared.lock().unwrap();
+            s.own.relaying = true;
+            s.own.last_action = 4;
+            s.own.asked = Some(Instant::now());
+        }
+        async fn at(&self, t: Duration) {
+            tokio::time::sleep_until(self.epoch + t).await;
+            // Let the task take what is in its socket.
+            for _ in 0..10 {
+                tokio::task::yield_now().await;
+            }
+        }
+        /// Every node message the agent broadcast so far.
+        fn broadcasts(&self) -> Vec<NodeState> {
+            let mut buf = [0u8; 2048];
+            let mut out = Vec::new();
+            while let Ok((n, _)) = self.test.try_recv_from(&mut buf) {
+                let mut rejected = [0; 6];
+                for (_, m) in swarm_mesh::decode(&buf[..n], &mut rejected) {
+                    if let MeshMessage::Node(s) = m {
+                        out.push(s);
+                    }
+                }
+            }
+            out
+        }
+    }
+
+    fn geometry() -> Geometry {
+        let m = mission();
+        Geometry { frame: m.frame.clone(), n_agents: 3, range: 0.25, k: 5, observation: bridging::observation::ObservationVersion::V1 }
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn an_agent_decides_from_its_fc_position_and_the_mesh_and_nothing_else() {
+        let g = geometry();
+        let f = &g.frame;
+        let (me, other) = (report(f, Point::new(0.3, 0.5), 20.0), report(f, Point::new(0.45, 0.5), 25.0));
+        let (t1, t2) = (report(f, Point::new(0.1, 0.5), 0.0), report(f, Point::new(0.7, 0.5), 0.0));
+        let mesh = start(g.clone(), vec![1, 2, 3]).await;
+        mesh.position.send(Some(me)).unwrap();
+        mesh.controller_asks();
+        // Before decision 1 (t0 = 5 s): T1's ground radio is heard first-hand; T2's position
+        // arrives relayed by agent 2 (one hop).
+        mesh.at(Duration::from_secs(4)).await;
+        mesh.send(101, MeshMessage::Target(TargetPosition { age_ms: 0, lat: t1[0], lon: t1[1], alt: t1[2], target: 0, hops: 0 })).await;
+        mesh.send(2, MeshMessage::Target(TargetPosition { age_ms: 300, lat: t2[0], lon: t2[1], alt: t2[2], target: 1, hops: 1 })).await;
+        // Phase 1 of decision 1: agent 2's features.
+        mesh.at(Duration::from_millis(5_100)).await;
+        let agent2 = NodeState { decision: 1, lat: other[0], lon: other[1], alt: other[2], targets: [t1, t2], phase: Phase::Features, last_action: 7, degree: 2, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
+        mesh.send(2, MeshMessage::Node(agent2.clone())).await;
+        // Phase 2: agent 2's latent (any latent: the agent must use the one it heard).
+        mesh.at(Duration::from_millis(6_400)).await;
+        let l2: Vec<f32> = (0..32).map(|i| ((i * 7 % 11) as f32 - 5.0) / 3.0).collect();
+        let q2 = QuantizedLatent::quantize(&l2);
+        mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: q2.clone(), ..agent2.clone() })).await;
+        mesh.at(Duration::from_millis(7_600)).await;
+        // The pure computation over exactly those inputs.
+        let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
+        let own = NodeState { decision: 1, lat: me[0], lon: me[1], alt: me[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 0, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
+        let heard = [HeardAgent { node: 1, state: agent2.clone() }];
+        let round = Round { geometry: &g, me: 0, own: &own, heard: &heard, targets_heard: &[(0, t1)], targets_known: [t1, t2] };
+        let nb = round.latent(&policy).unwrap();
+        assert_eq!(nb.members, vec![0, 1, 3], "itself, agent 2, and T1 (heard first-hand); T2 is out of range");
+        let expected = dgn::decide(&policy, &nb, 0, &[(1, q2.dequantize())], &mut Memory::zeros(&policy)).unwrap();
+        let published = mesh.shared.lock().unwrap().published.clone().expect("decision 1 published");
+        assert_eq!(published.decision, 1);
+        assert_eq!(published.action, Ok(expected.action));
+        // What it broadcast: its features, then the latent it computed, int8.
+        let sent = mesh.broadcasts();
+        assert_eq!(sent.len(), 2, "{sent:?}");
+        assert_eq!((sent[0].phase, sent[0].lat, sent[0].targets), (Phase::Features, me[0], [t1, t2]));
+        assert_eq!(sent[1].latent, QuantizedLatent::quantize(&nb.own_latent));
+        let _ = mesh.stop.send(());
+        let report = mesh.task.await.unwrap();
+        assert_eq!((report.dgn_decisions, report.dropped_members, report.late), (1, 0, 0));
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn with_a_silent_mesh_an_agent_takes_no_dgn_decision() {
+        let g = geometry();
+        let me = report(&g.frame, Point::new(0.3, 0.5), 20.0);
+        let mesh = start(g, vec![1, 2, 3]).await;
+        mesh.position.send(Some(me)).unwrap();
+        for k in 1..4u64 {
+            mesh.controller_asks();
+            mesh.at(PERIOD * k as u32 + Duration::from_millis(2_600)).await;
+            let p = mesh.shared.lock().unwrap().published.clone().unwrap();
+            assert!(p.action.is_err(), "decision {k}: no target known, no DGN decision: {:?}", p.action);
+            assert_eq!((p.me.is_some(), p.heard.len(), p.targets), (true, 0, [None, None]), "the fallback's view: its own position only");
+        }
+        assert!(mesh.broadcasts().is_empty(), "an agent that knows no target does not broadcast features");
+        let _ = mesh.stop.send(());
+        let report = mesh.task.await.unwrap();
+        assert_eq!(report.dgn_decisions, 0);
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn a_neighbour_whose_latent_arrives_late_is_dropped_and_counted() {
+        let g = geometry();
+        let f = &g.frame;
+        let (me, other) = (report(f, Point::new(0.3, 0.5), 20.0), report(f, Point::new(0.45, 0.5), 25.0));
+        let (t1, t2) = (report(f, Point::new(0.1, 0.5), 0.0), report(f, Point::new(0.7, 0.5), 0.0));
+        let mesh = start(g, vec![1, 2, 3]).await;
+        mesh.position.send(Some(me)).unwrap();
+        mesh.controller_asks();
+        mesh.at(Duration::from_secs(4)).await;
+        mesh.send(101, MeshMessage::Target(TargetPosition { age_ms: 0, lat: t1[0], lon: t1[1], alt: t1[2], target: 0, hops: 0 })).await;
+        mesh.send(2, MeshMessage::Target(TargetPosition { age_ms: 0, lat: t2[0], lon: t2[1], alt: t2[2], target: 1, hops: 1 })).await;
+        mesh.at(Duration::from_millis(5_100)).await;
+        let agent2 = NodeState { decision: 1, lat: other[0], lon: other[1], alt: other[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 2, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
+        mesh.send(2, MeshMessage::Node(agent2.clone())).await;
+        // Its latent comes after the decision (t0 + period/2).
+        mesh.at(Duration::from_millis(7_600)).await;
+        mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: QuantizedLatent::quantize(&[1.0; 32]), ..agent2 })).await;
+        mesh.at(Duration::from_millis(7_700)).await;
+        let p = mesh.shared.lock().unwrap().published.clone().unwrap();
+        assert!(p.action.is_ok(), "it still decides, without that neighbour");
+        let _ = mesh.stop.send(());
+        let report = mesh.task.await.unwrap();
+        assert_eq!((report.dgn_decisions, report.dropped_members, report.late), (1, 1, 1));
+    }
+}
+
+mod e2e {
+    //! `swarmctl sim --onboard`, the binary, on the paper's 3-agent mission: the SITL in
+    //! real time at 20x, three agents each with its own FC link and mesh radio.
+    use std::process::Command;
+
+    #[test]
+    fn sim_onboard_flies_the_three_agent_mission_with_decisions_taken_from_the_mesh() {
+        let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(["sim", "--onboard", "--mission", "missions/paper-3-agents.yaml", "--policy", "dgn", "--speedup", "20", "--max-duration", "300", "--json", "--quiet"])
+            .output()
+            .expect("swarmctl runs");
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "exit {:?}: {stderr}", out.status.code());
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the JSON report");
+        let agents = r["agents"].as_array().unwrap();
+        assert_eq!(agents.len(), 3);
+        for a in agents {
+            assert_eq!(a["end_reason"], "max duration reached", "{a}");
+            assert_eq!(a["landed"], true, "each agent's controller sent its end action and saw it land: {a}");
+            assert!(a["flight_decisions"].as_u64().unwrap() >= 40, "every agent flew its episode's decisions: {a}");
+            assert!(a["mesh"]["bytes_sent"].as_u64().unwrap() > 0 && a["mesh"]["bytes_received"].as_u64().unwrap() > 0, "{a}");
+        }
+        let dgn: u64 = agents.iter().map(|a| a["mesh"]["dgn_decisions"].as_u64().unwrap()).sum();
+        assert!(dgn > 0, "some decisions were the DGN's, from what the agents heard: {r}");
+        assert!(r["samples"].as_u64().unwrap() >= 40, "coverage from the SITL's ground truth, one sample per period with every agent relaying: {r}");
+        assert!(r["mesh_datagrams"].as_u64().unwrap() > 0);
+    }
+}
+
+mod beacon {
+    //! `swarmctl beacon`'s core: a target's GLOBAL_POSITION_INT, from its link, on the mesh
+    //! as SWARM_MESH_TARGET with its age; nothing without a fresh position. Paused clock.
+    use mavlink::dialects::ardupilotmega::{MavMessage, GLOBAL_POSITION_INT_DATA};
+    use std::time::Duration;
+    use swarm_mesh::{MeshMessage, TargetPosition};
+    use swarmctl::agent::beacon::{run_beacon, MAX_AGE};
+    use swarmctl::agent::mesh_link::MeshSocket;
+    use swarmctl::link::LinkEvent;
+    use swarmctl::mav::Inbound;
+    use tokio::time::Instant;
+
+    fn position(sysid: u8, lat: i32, lon: i32, alt: i32) -> LinkEvent {
+        let message = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { lat, lon, alt, ..Default::default() });
+        let header = mavlink::MavHeader { system_id: sysid as _, component_id: 1, sequence: 0 };
+        LinkEvent { link: 0, at: Instant::now(), inbound: Inbound { header, message, raw: Vec::new() } }
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn a_beacon_broadcasts_its_targets_fresh_position_with_its_age() {
+        let test = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
+        let mesh = MeshSocket { socket, dest: test.local_addr().unwrap() };
+        let (tx, rx) = tokio::sync::mpsc::channel(16);
+        let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
+        let task = tokio::spawn(run_beacon(201, 0, rx, mesh, Duration::from_millis(2500), 1.0, async move {
+            let _ = stop_rx.await;
+        }));
+        // Another system's position, then none of its own yet: nothing is beaconed.
+        tx.send(position(7, 1, 2, 3)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(100)).await;
+        tx.send(position(201, -353_600_000, 1_491_600_000, 584_000)).await.unwrap();
+        tokio::time::sleep(Duration::from_millis(2_500)).await;
+        let mut buf = [0u8; 256];
+        let (n, _) = tokio::time::timeout(Duration::from_secs(1), test.recv_from(&mut buf)).await.expect("a beacon").unwrap();
+        let mut rejected = [0; 6];
+        let got = swarm_mesh::decode(&buf[..n], &mut rejected);
+        assert_eq!(got.len(), 1);
+        assert_eq!(got[0].0.system_id, 201);
+        let MeshMessage::Target(t) = got[0].1 else { panic!("{:?}", got[0].1) };
+        assert_eq!((t.lat, t.lon, t.alt, t.target, t.hops), (-353_600_000, 1_491_600_000, 584_000, 0, 0));
+        assert!((2_400..=2_500).contains(&t.age_ms), "the position's age: {}", t.age_ms);
+        // The position goes stale: no more beacons.
+        tokio::time::sleep(MAX_AGE + Duration::from_secs(3)).await;
+        while test.try_recv_from(&mut buf).is_ok() {}
+        tokio::time::sleep(Duration::from_secs(5)).await;
+        assert!(test.try_recv_from(&mut buf).is_err(), "no beacon from a stale position");
+        let _ = stop.send(());
+        let r = task.await.unwrap();
+        assert_eq!(r.positions_heard, 1);
+        assert!(r.skipped >= 2 && r.beacons_sent >= 1, "{r:?}");
+        let _ = TargetPosition { age_ms: 0, lat: 0, lon: 0, alt: 0, target: 0, hops: 0 };
+    }
+}
+
+mod cli {
+    //! `swarmctl agent` and `swarmctl beacon` refuse what they cannot fly, before opening
+    //! anything (exit 2 for arguments, 3 for a policy).
+    use std::process::Command;
+
+    fn run(args: &[&str]) -> (i32, String) {
+        let out = Command::new(env!("CARGO_BIN_EXE_swarmctl")).current_dir(env!("CARGO_MANIFEST_DIR")).args(args).output().expect("swarmctl runs");
+        (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
+    }
+
+    #[test]
+    fn agent_and_beacon_refuse_bad_arguments_with_what_would_be_accepted() {
+        let m = "missions/paper-3-agents.yaml";
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "9", "--fc", "udpin:127.0.0.1:14550", "--mesh", "udpout:127.0.0.1:9"]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("its agents' system ids: 1, 2, 3"), "{err}");
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "1", "--fc", "sim", "--mesh", "udpout:127.0.0.1:9"]);
+        assert_eq!(code, 2, "{err}");
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "1", "--fc", "udpin:127.0.0.1:14550", "--mesh", "multicast:1.2.3.4:5"]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("expected udpout:HOST:PORT or udpbcast:ADDR:PORT"), "{err}");
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "1", "--fc", "udpin:127.0.0.1:14550", "--mesh", "udpout:127.0.0.1:9", "--policy", "heuristic"]);
+        assert_eq!(code, 3, "onboard mode runs a DGN bundle: {err}");
+        let (code, err) = run(&["beacon", "--mission", m, "--sysid", "5", "--mesh", "udpout:127.0.0.1:9"]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("its targets: 101, 102"), "{err}");
+        let (code, err) = run(&["sim", "--onboard", "--fallback", "hold"]);
+        assert_eq!(code, 2, "{err}");
+    }
+}
