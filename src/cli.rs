@@ -116,6 +116,10 @@ pub struct FlightArgs {
     /// validated on (refused with exit 3 otherwise).
     #[arg(long)]
     pub allow_untrained_size: bool,
+    /// Run a learned policy's models once per node and once per agent, batch 1, as separate
+    /// vehicles would, instead of once per decision for the whole swarm (the same decisions).
+    #[arg(long)]
+    pub per_agent_runs: bool,
     /// Serve a live view of the flight to a browser at ADDR (HOST:PORT, e.g. 127.0.0.1:8080;
     /// port 0 picks a free one): read-only, every asset in the binary.
     #[arg(long, value_name = "ADDR")]
@@ -241,6 +245,10 @@ pub struct EvalArgs {
     /// and validated on (refused with exit 3 otherwise).
     #[arg(long)]
     pub allow_untrained_size: bool,
+    /// Run a learned policy's models once per node and once per agent, batch 1, as separate
+    /// vehicles would, instead of once per decision for the whole swarm (the same decisions).
+    #[arg(long)]
+    pub per_agent_runs: bool,
 }
 
 pub fn main() -> u8 {
@@ -260,6 +268,12 @@ pub fn run(cli: Cli) -> u8 {
         Command::Eval(a) => a.allow_untrained_size,
         Command::Fly(a) => a.flight.allow_untrained_size,
         Command::Sim(a) => a.flight.allow_untrained_size,
+        Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
+    });
+    policies::set_per_agent_runs(match &cli.command {
+        Command::Eval(a) => a.per_agent_runs,
+        Command::Fly(a) => a.flight.per_agent_runs,
+        Command::Sim(a) => a.flight.per_agent_runs,
         Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
     });
     match cli.command {

@@ -11,6 +11,10 @@
 //! A bundle is refused (exit 3) on a task with more or fewer agents than its manifest says
 //! it was trained and validated on, unless the operator passed `--allow-untrained-size`
 //! ([`set_allow_untrained_size`]).
+//!
+//! A bundle's models run batched, once per decision for the whole swarm
+//! ([`dgn_runtime::Execution::Batched`]), unless the operator passed `--per-agent-runs`
+//! ([`set_per_agent_runs`]): the same decisions either way.
 
 use bridging::heuristic::{PaperHeuristic, PaperReading, RelayHeuristic};
 use bridging::policy::{Hold, Random};
@@ -37,6 +41,23 @@ pub fn set_allow_untrained_size(allow: bool) {
 
 pub fn allow_untrained_size() -> bool {
     ALLOW_UNTRAINED_SIZE.load(Ordering::Relaxed)
+}
+
+static PER_AGENT_RUNS: AtomicBool = AtomicBool::new(false);
+
+/// The operator's `--per-agent-runs`: bundles run their models per node and per agent
+/// (batch 1) rather than batched over the swarm (for this process).
+pub fn set_per_agent_runs(per_agent: bool) {
+    PER_AGENT_RUNS.store(per_agent, Ordering::Relaxed);
+}
+
+/// How bundles loaded now run their models.
+pub fn execution() -> dgn_runtime::Execution {
+    if PER_AGENT_RUNS.load(Ordering::Relaxed) {
+        dgn_runtime::Execution::PerAgent
+    } else {
+        dgn_runtime::Execution::Batched
+    }
 }
 
 /// Where `--policy dgn` may be, in the order tried: `policies/dgn` under the working
@@ -108,7 +129,10 @@ pub fn load(spec: &str, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError>
 /// for are all checked here, before anything flies.
 fn load_bundle(path: &Path, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError> {
     dgn_runtime::DgnPolicy::load_for_task_with(path, task, allow_untrained_size())
-        .map(|p| Box::new(p) as Box<dyn Policy>)
+        .map(|mut p| {
+            p.set_execution(execution());
+            Box::new(p) as Box<dyn Policy>
+        })
         .map_err(|e| LoadError::Bundle { path: path.to_path_buf(), message: e.to_string() })
 }
 

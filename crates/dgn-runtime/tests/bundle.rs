@@ -399,3 +399,86 @@ fn corrupt_onnx_file_is_a_model_error() {
     let e = DgnPolicy::load(&s.0).unwrap_err();
     assert!(matches!(e, BundleError::Model { .. }), "{e}");
 }
+
+// Batched execution: one encoder run and one agent run per decision for the whole swarm.
+
+#[test]
+fn batched_runs_reproduce_the_golden_vectors() {
+    let mut p = DgnPolicy::load(&bundle_dir()).unwrap();
+    let g = golden();
+    let cases = g["encoder"].as_array().unwrap();
+    let mut raw = Vec::new();
+    let mut mask = Vec::new();
+    for case in cases {
+        raw.extend(case["raw_features"].as_array().unwrap().iter().map(|r| -> [f32; 9] { floats(r).try_into().unwrap() }));
+        mask.extend(floats(&case["mask"]).iter().map(|&m| m > 0.5));
+    }
+    let latents = p.encode_batch(&raw, &mask).unwrap();
+    assert_eq!(latents.len(), cases.len());
+    for (i, (case, latent)) in cases.iter().zip(&latents).enumerate() {
+        let d = max_abs_diff(latent.as_ref().unwrap(), &floats(&case["latent"]));
+        assert!(d <= TOLERANCE, "encoder case {i} in a batch of {}: max abs diff {d}", cases.len());
+    }
+    let cases = g["agent"].as_array().unwrap();
+    let (mut lat, mut mask, mut h, mut c) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    for case in cases {
+        lat.extend(floats(&case["latents"]));
+        mask.extend(floats(&case["mask"]).iter().map(|&m| m > 0.5));
+        h.extend(floats(&case["h"]));
+        c.extend(floats(&case["c"]));
+    }
+    let rows = p.agent_step_batch(&lat, &mask, &h, &c).unwrap();
+    assert_eq!(rows.len(), cases.len());
+    for (i, (case, row)) in cases.iter().zip(rows).enumerate() {
+        let (q, h, c) = row.unwrap();
+        for (name, got) in [("q", &q), ("h_out", &h), ("c_out", &c)] {
+            let d = max_abs_diff(got, &floats(&case[name]));
+            assert!(d <= TOLERANCE, "agent case {i} in a batch, {name}: max abs diff {d}");
+        }
+    }
+}
+
+/// Runs a per-agent and a batched policy side by side over an episode of `n` agents (the
+/// per-agent actions flown), with agent 1 inactive from step 3 on; asserts the same
+/// decision for every agent at every step, and Q-values equal within 1e-5.
+fn batched_matches_per_agent(n: usize, seed: u64) {
+    let cfg = TaskConfig::paper(n);
+    let mut per_agent = DgnPolicy::load_for_task_with(&bundle_dir(), &cfg, true).unwrap();
+    let mut batched = DgnPolicy::load_for_task_with(&bundle_dir(), &cfg, true).unwrap();
+    batched.set_execution(dgn_runtime::Execution::Batched);
+    per_agent.reset(0);
+    batched.reset(0);
+    let mut env = Env::new(cfg.clone(), seed).unwrap();
+    let (mut a, mut b) = (vec![Ok(Action::HOLD); n], vec![Ok(Action::HOLD); n]);
+    let mut t = 0;
+    while !env.is_done() {
+        if t == 3 {
+            env.set_active(1, false);
+        }
+        per_agent.decide(&cfg, env.world(), env.graph(), &mut a);
+        batched.decide(&cfg, env.world(), env.graph(), &mut b);
+        assert_eq!(a, b, "{n} agents, step {t}");
+        for i in 0..n {
+            match (per_agent.last_q_values()[i], batched.last_q_values()[i]) {
+                (Some(x), Some(y)) => assert!(max_abs_diff(&x, &y) <= 1e-5, "{n} agents, step {t}, agent {i}: {x:?} vs {y:?}"),
+                (x, y) => assert_eq!(x.is_some(), y.is_some(), "{n} agents, step {t}, agent {i}"),
+            }
+        }
+        let acts: Vec<Action> = a.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
+        env.step(&acts);
+        t += 1;
+    }
+    assert!(t >= 10);
+}
+
+#[test]
+fn batched_decisions_are_the_per_agent_ones_over_the_golden_episode() {
+    let g = golden();
+    let ep = &g["episode"];
+    batched_matches_per_agent(ep["n_agents"].as_u64().unwrap() as usize, ep["env_seed"].as_u64().unwrap());
+}
+
+#[test]
+fn batched_decisions_are_the_per_agent_ones_over_a_30_agent_episode() {
+    batched_matches_per_agent(30, 11);
+}
