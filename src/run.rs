@@ -459,6 +459,9 @@ fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {
         None => "-".to_string(),
     };
     println!("decision latency {} ({} missed the deadline); event-loop lag {}", ms(&r.decision_latency_ms), r.deadline_missed, ms(&r.event_loop_lag_ms));
+    if let Some(b) = &r.event_loop_busy_ms {
+        println!("event loop held by: frame batches {}; ticks {}; decisions taken {}; position targets sent {}", ms(&b.frames), ms(&b.ticks), ms(&b.decisions), ms(&b.sends));
+    }
     if r.frames_dropped_from_log + r.decisions_dropped_from_log > 0 {
         println!("not logged (the disk fell behind): {} frames, {} decision lines", r.frames_dropped_from_log, r.decisions_dropped_from_log);
     }

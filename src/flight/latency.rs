@@ -95,6 +95,40 @@ impl Histogram {
     }
 }
 
+/// How long the event loop's handlers held it, by what woke it. While a handler runs, frames
+/// wait: the lag's tail is what these hold the loop for.
+#[derive(Debug, Clone, Default)]
+pub struct Busy {
+    /// Handling one batch of frames (at most [`super::FRAME_BATCH`]).
+    pub frames: Histogram,
+    /// A supervisor tick: commands, supervision, heartbeats, the status line, and a decision
+    /// asked (the world's snapshot).
+    pub ticks: Histogram,
+    /// Taking a decision's answer, or its deadline: waypoints, the decisions log, the
+    /// position targets queued.
+    pub decisions: Histogram,
+    /// Encoding and queuing a slice of the position targets (at most
+    /// [`super::POSITION_TARGETS_PER_WAKE`]).
+    pub sends: Histogram,
+}
+
+/// [`Busy`] as `report.json` records it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct BusyMs {
+    pub frames: Option<LatencyMs>,
+    pub ticks: Option<LatencyMs>,
+    pub decisions: Option<LatencyMs>,
+    pub sends: Option<LatencyMs>,
+}
+
+impl Busy {
+    /// `None` when the loop handled nothing.
+    pub fn summary(&self) -> Option<BusyMs> {
+        let s = BusyMs { frames: self.frames.summary(), ticks: self.ticks.summary(), decisions: self.decisions.summary(), sends: self.sends.summary() };
+        (s.frames.is_some() || s.ticks.is_some() || s.decisions.is_some() || s.sends.is_some()).then_some(s)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -23,10 +23,20 @@
 //! A decision is asked, not awaited: the hub snapshots the world, hands it to the policy's
 //! worker and goes on serving frames and ticks. The answer is taken when it comes, if it
 //! comes within the deadline (half a decision period). Otherwise (and for the agents the
-//! policy faulted on, and while a late policy is still computing) the fallback decides, here
-//! on the event loop, as it always has: it is meant to be cheap (`hold` unless the mission
-//! names another). A decision whose policy missed its deadline is counted
-//! ([`FlightReport::deadline_missed`]); a late answer is discarded.
+//! policy faulted on, and while a late policy is still computing) the fallback decides. The
+//! fallback computes on a worker of its own, asked at the same time as the policy and on
+//! the same snapshot, so that its answer is there when the policy's deadline passes; one
+//! still computing then is waited for another half period, after which the agents it was
+//! to decide for hold (as they do when the fallback's worker is still busy with an earlier
+//! decision, or lost). Nothing of a decision's
+//! computing (graph, policy, fallback) runs on the event loop, which must keep handling
+//! about 43 frames per vehicle per second. A decision whose policy missed its deadline is
+//! counted ([`FlightReport::deadline_missed`]); a late answer is discarded.
+//!
+//! Frames are handled in batches: a wake of the loop handles what the links queued, up to
+//! [`FRAME_BATCH`] frames, before it looks at the timers again. The report keeps how long
+//! the loop's handlers held it ([`FlightReport::event_loop_busy_ms`]), which tells what the
+//! lag comes from.
 //!
 //! Time: every limit is scaled by [`FlightConfig::time_scale`] (the SITL's speedup in `sim`),
 //! and the loop uses tokio's clock only, so tests drive it with paused time. The loop ends
@@ -125,11 +135,28 @@ fn ctx_of<'a>(now: Instant, start: Instant, stage: Stage, timing: &'a Timing, cf
     }
 }
 
+/// The most frames one wake of the event loop handles before it looks at its timers again:
+/// at 43 frames per vehicle per second, 1000 vehicles queue about 43 frames a millisecond.
+pub const FRAME_BATCH: usize = 256;
+
+/// The most position targets one wake of the event loop encodes and queues.
+pub const POSITION_TARGETS_PER_WAKE: usize = 32;
+
 /// What woke the event loop besides a frame or the shutdown.
 enum Wake {
     Tick(Instant),
     Answer(Option<Answer>),
+    FallbackAnswer(Option<Answer>),
     Deadline,
+}
+
+/// Whom a pending decision waits for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Awaiting {
+    Policy,
+    /// The policy's answer is in (or given up on) and some agents have no usable decision:
+    /// the fallback's answer is awaited for them.
+    Fallback,
 }
 
 /// A decision asked and not yet taken.
@@ -137,8 +164,9 @@ struct Pending {
     tick: usize,
     /// Wall-clock time it was asked (its latency in the report).
     asked: std::time::Instant,
-    /// When the policy is given up on.
+    /// When the policy (or the fallback) is given up on.
     deadline_at: Instant,
+    awaiting: Awaiting,
     world: Arc<WorldK>,
     /// Every agent's waypoint when the decision was asked.
     previous: Vec<Option<Point>>,
@@ -147,6 +175,10 @@ struct Pending {
     graph: Option<Arc<bridging::Graph>>,
     /// Whether every target was joined, and the share of target pairs connected, once known.
     linked: Option<(bool, f64)>,
+    /// Whether the fallback's worker computes this decision too (it was free when asked).
+    fallback_asked: bool,
+    /// The fallback's answer, once in.
+    fallback: Option<Answer>,
 }
 
 /// A decision taken: what the loop records of it.
@@ -181,9 +213,9 @@ struct Hub {
     link_network: Vec<u16>,
     journal: Journal,
     primary: Worker,
-    /// Decides for the agents the policy gave nothing usable for (on the event loop).
-    fallback: Box<dyn bridging::Policy>,
-    /// How long the policy may take for one decision.
+    /// Decides for the agents the policy gave nothing usable for (off the event loop too).
+    fallback: Worker,
+    /// How long the policy may take for one decision (and the fallback, after it).
     deadline: Duration,
     pending: Option<Pending>,
     /// Agent-decisions taken from the fallback (or held), by fault.
@@ -194,6 +226,10 @@ struct Hub {
     trajectory: Vec<(Vec<Point>, Vec<Point>, bool)>,
     /// Time from a frame's arrival at its link to its handling here.
     lag: latency::Histogram,
+    /// How long the loop's handlers held it, by what woke it.
+    busy: latency::Busy,
+    /// Agents (vehicle indices) whose position target is still to be sent.
+    outbox: std::collections::VecDeque<usize>,
 }
 
 impl Hub {
@@ -394,9 +430,21 @@ impl Hub {
         }
     }
 
+    /// Queues every relaying agent's position target (a resend supersedes what is still
+    /// queued). They go out [`POSITION_TARGETS_PER_WAKE`] at a time between the loop's other
+    /// wakes ([`Hub::send_queued_waypoints`]): encoding a thousand frames at once would hold
+    /// the loop for milliseconds.
     fn send_waypoints(&mut self) {
+        self.outbox.clear();
+        self.outbox.extend(self.agents.iter().copied().filter(|&v| self.vehicles[v].phase == Phase::Relaying && self.vehicles[v].waypoint.is_some()));
+    }
+
+    /// Sends up to `at_most` of the queued position targets, each with its agent's waypoint
+    /// as it is now (an agent no longer relaying is skipped).
+    fn send_queued_waypoints(&mut self, at_most: usize) {
         let ms = self.start.elapsed().as_millis() as u32;
-        for &v in &self.agents.clone() {
+        for _ in 0..at_most {
+            let Some(v) = self.outbox.pop_front() else { break };
             let veh = &self.vehicles[v];
             if veh.phase != Phase::Relaying {
                 continue;
@@ -510,12 +558,19 @@ impl Hub {
             tick,
             asked: std::time::Instant::now(),
             deadline_at: now + self.deadline,
+            awaiting: Awaiting::Policy,
             world: world.clone(),
             previous,
             decisions: Vec::new(),
             graph: None,
             linked: None,
+            fallback_asked: false,
+            fallback: None,
         };
+        p.fallback_asked = self.fallback.start(Job { tick, world: world.clone(), graph: None });
+        if !p.fallback_asked {
+            tracing::debug!(tick, "the fallback is still computing an earlier decision: not asked for this one");
+        }
         if self.primary.start(Job { tick, world, graph: None }) {
             self.pending = Some(p);
             return None;
@@ -529,13 +584,13 @@ impl Hub {
             }
         };
         p.decisions = vec![Err(fault); p.world.agents.len()];
-        Some(self.conclude(p, now))
+        self.fall_back(p, now)
     }
 
     /// The policy's answer (`None`: it panicked). A late answer (of a decision the fallback
     /// already took) is discarded.
     fn on_answer(&mut self, answer: Option<Answer>, now: Instant) -> Option<Taken> {
-        let Some(mut p) = self.pending.take_if(|p| answer.as_ref().is_none_or(|a| a.tick == p.tick)) else {
+        let Some(mut p) = self.pending.take_if(|p| p.awaiting == Awaiting::Policy && answer.as_ref().is_none_or(|a| a.tick == p.tick)) else {
             if let Some(a) = answer {
                 tracing::debug!(tick = a.tick, "the late answer of decision {} discarded", a.tick);
             }
@@ -553,48 +608,99 @@ impl Hub {
                 p.decisions = vec![Err(PolicyFault::Failed(why)); p.world.agents.len()];
             }
         }
-        Some(self.conclude(p, now))
+        self.fall_back(p, now)
     }
 
-    /// The pending decision's deadline passed: the fallback takes it.
+    /// The pending decision's deadline passed: the policy's goes to the fallback; when the
+    /// fallback's passes too, the agents it was computing for hold.
     fn on_deadline(&mut self, now: Instant) -> Option<Taken> {
         let mut p = self.pending.take()?;
-        self.deadline_missed += 1;
-        tracing::warn!(tick = p.tick, "the policy missed its deadline of {:.0} ms: the fallback decides", self.deadline.as_secs_f64() * 1e3);
-        p.decisions = vec![Err(PolicyFault::Deadline); p.world.agents.len()];
+        match p.awaiting {
+            Awaiting::Policy => {
+                self.deadline_missed += 1;
+                tracing::warn!(tick = p.tick, "the policy missed its deadline of {:.0} ms: the fallback decides", self.deadline.as_secs_f64() * 1e3);
+                p.decisions = vec![Err(PolicyFault::Deadline); p.world.agents.len()];
+                self.fall_back(p, now)
+            }
+            Awaiting::Fallback => {
+                tracing::warn!(tick = p.tick, "the fallback missed its deadline too: the agents it decides for hold");
+                Some(self.conclude(p, now))
+            }
+        }
+    }
+
+    /// Decision `p` with the policy's decisions in: taken at once when every active agent
+    /// has a usable one or the fallback's answer is in; otherwise the fallback's answer is
+    /// awaited (another half period at most), or, when the fallback is not computing this
+    /// decision, the agents without a decision hold.
+    fn fall_back(&mut self, mut p: Pending, now: Instant) -> Option<Taken> {
+        let needs = p.decisions.iter().enumerate().any(|(i, d)| d.is_err() && p.world.active[i]);
+        if !needs || p.fallback.is_some() {
+            return Some(self.conclude(p, now));
+        }
+        if p.fallback_asked {
+            p.awaiting = Awaiting::Fallback;
+            p.deadline_at = now + self.deadline;
+            self.pending = Some(p);
+            return None;
+        }
+        let why = self.fallback.lost().unwrap_or("it was still computing an earlier decision");
+        tracing::warn!(tick = p.tick, "the fallback has no answer ({why}): the agents without a decision hold");
         Some(self.conclude(p, now))
     }
 
-    /// Takes decision `p`: the fallback's decisions for the agents without a usable one (as
-    /// [`bridging::policy::WithFallback::repair`] does), waypoints, the decisions log, the
-    /// view, and the position targets sent; waypoints that would break a band's separation
-    /// are held back ([`separation`]).
+    /// The fallback's answer (`None`: it panicked). Kept with its decision until the
+    /// policy's answer (or deadline) says whether it is needed; taken at once when it was
+    /// awaited. One for no decision pending (already taken) is discarded.
+    fn on_fallback_answer(&mut self, answer: Option<Answer>, now: Instant) -> Option<Taken> {
+        let Some(p) = self.pending.as_mut().filter(|p| p.fallback_asked && answer.as_ref().is_none_or(|a| a.tick == p.tick)) else {
+            if let Some(a) = answer {
+                tracing::debug!(tick = a.tick, "the fallback's answer of decision {}, taken already, discarded", a.tick);
+            }
+            return None;
+        };
+        match answer {
+            Some(a) => p.fallback = Some(a),
+            None => {
+                tracing::warn!(tick = p.tick, "the fallback panicked: agents without a decision hold from now on");
+                p.fallback_asked = false;
+            }
+        }
+        if p.awaiting == Awaiting::Fallback {
+            let p = self.pending.take().expect("pending");
+            return Some(self.conclude(p, now));
+        }
+        None
+    }
+
+    /// Takes decision `p`: the fallback's decisions for the agents without a usable one
+    /// (holding when it gave none, as [`bridging::policy::WithFallback::repair`] does),
+    /// waypoints, the decisions log, the view, and the position targets sent; waypoints that
+    /// would break a band's separation are held back ([`separation`]).
     fn conclude(&mut self, mut p: Pending, now: Instant) -> Taken {
         let world = p.world.clone();
         let n = world.agents.len();
-        let needs = p.decisions.iter().enumerate().any(|(i, d)| d.is_err() && world.active[i]);
-        // Without the policy's answer the graph is built here (the degraded path only).
-        let graph = match (&p.graph, needs || p.linked.is_none()) {
-            (Some(g), _) => Some(g.clone()),
-            (None, true) => Some(Arc::new(world.graph(self.cfg.mission.task.comm_range))),
-            (None, false) => None,
-        };
-        let (linked, pairs_connected) = p.linked.unwrap_or_else(|| graph.as_ref().map_or((false, 0.0), |g| decision::joined(g, &world)));
+        let mut scratch = None;
+        if let Some(a) = p.fallback.take() {
+            if p.graph.is_none() {
+                p.linked = Some((a.linked, a.pairs_connected));
+                p.graph = Some(a.graph);
+            }
+            scratch = Some(a.decisions);
+        }
+        // Neither worker answered: the graph was never built, and it is not built here.
+        let (linked, pairs_connected) = p.linked.unwrap_or((false, 0.0));
         let mut fell_back = Vec::new();
-        if let (true, Some(graph)) = (needs, graph.as_ref()) {
-            let mut scratch: Vec<Decision> = vec![Ok(Action::HOLD); n];
-            self.fallback.decide_k(&self.cfg.mission.task, &world, graph, &mut scratch);
-            for (i, d) in p.decisions.iter_mut().enumerate() {
-                if let Err(fault) = d {
-                    if world.active[i] {
-                        self.fallbacks.push((i, fault.clone()));
-                        fell_back.push(i);
-                    }
-                    *d = match &scratch[i] {
-                        Ok(a) => Ok(*a),
-                        Err(_) => Ok(Action::HOLD),
-                    };
+        for (i, d) in p.decisions.iter_mut().enumerate() {
+            if let Err(fault) = d {
+                if world.active[i] {
+                    self.fallbacks.push((i, fault.clone()));
+                    fell_back.push(i);
                 }
+                *d = match scratch.as_ref().and_then(|s| s.get(i)) {
+                    Some(Ok(a)) => Ok(*a),
+                    _ => Ok(Action::HOLD),
+                };
             }
         }
         let mut actions: Vec<Action> = p.decisions.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
@@ -677,7 +783,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         vehicles.push(Vehicle::new(tn.id, link, Role::Target(k), now));
     }
     let mut primary = std::mem::replace(&mut cfg.policy, Box::new(bridging::policy::Hold));
-    let mut fallback = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
+    let mut fallback: Box<dyn bridging::Policy> = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
     primary.reset(mission.target_seed);
     fallback.reset(mission.target_seed);
     let policy_name = primary.name();
@@ -722,6 +828,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         deadline_missed: 0,
         decision_latency_ms: None,
         event_loop_lag_ms: None,
+        event_loop_busy_ms: None,
         trajectory: Vec::new(),
     };
     let timing = scaled(&cfg.timing, cfg.time_scale);
@@ -742,8 +849,8 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         stage: Stage::Preflight,
         link_network,
         journal,
-        primary: Worker::new(primary, task),
-        fallback,
+        primary: Worker::new(primary, task.clone()),
+        fallback: Worker::new(fallback, task),
         deadline: decision_period / 2,
         pending: None,
         fallbacks: Vec::new(),
@@ -751,6 +858,8 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         decision_latency: Vec::new(),
         trajectory: Vec::new(),
         lag: latency::Histogram::default(),
+        busy: latency::Busy::default(),
+        outbox: std::collections::VecDeque::new(),
     };
     let mut ticker = tokio::time::interval(timing.supervisor_period);
     ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
@@ -783,8 +892,18 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         }
         let wake = tokio::select! {
             ev = events.recv(), if !links_closed => {
+                let started = std::time::Instant::now();
                 match ev {
-                    Some(ev) => hub.on_event(ev),
+                    Some(ev) => {
+                        hub.on_event(ev);
+                        // What the links queued meanwhile, in the same wake (bounded, so
+                        // that ticks are not held off).
+                        for _ in 1..FRAME_BATCH {
+                            let Ok(ev) = events.try_recv() else { break };
+                            hub.on_event(ev);
+                        }
+                        hub.busy.frames.record(started.elapsed());
+                    }
                     None => {
                         links_closed = true;
                         if hub.stage != Stage::End {
@@ -804,7 +923,14 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 end_started = now;
                 continue;
             }
+            _ = std::future::ready(()), if !hub.outbox.is_empty() => {
+                let started = std::time::Instant::now();
+                hub.send_queued_waypoints(POSITION_TARGETS_PER_WAKE);
+                hub.busy.sends.record(started.elapsed());
+                continue;
+            }
             answer = hub.primary.finished(), if hub.primary.is_running() => Wake::Answer(answer),
+            answer = hub.fallback.finished(), if hub.fallback.is_running() => Wake::FallbackAnswer(answer),
             _ = &mut deadline_timer, if armed.is_some() => Wake::Deadline,
             at = ticker.tick() => Wake::Tick(at),
         };
@@ -827,17 +953,26 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 }
             };
         }
+        let started = std::time::Instant::now();
         let tick_at = match wake {
             Wake::Tick(at) => at,
             Wake::Answer(answer) => {
                 let now = Instant::now();
                 decided!(hub.on_answer(answer, now), now);
+                hub.busy.decisions.record(started.elapsed());
+                continue;
+            }
+            Wake::FallbackAnswer(answer) => {
+                let now = Instant::now();
+                decided!(hub.on_fallback_answer(answer, now), now);
+                hub.busy.decisions.record(started.elapsed());
                 continue;
             }
             Wake::Deadline => {
                 armed = None;
                 let now = Instant::now();
                 decided!(hub.on_deadline(now), now);
+                hub.busy.decisions.record(started.elapsed());
                 continue;
             }
         };
@@ -861,9 +996,11 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         }
         match hub.stage {
             Stage::Preflight => {
-                let gaps = hub.preflight_gaps(now);
-                let mut go = gaps.is_empty();
+                // Only the vehicles' phases on every tick: what is missing is worded (a string
+                // per vehicle) only when the preflight times out.
+                let mut go = hub.vehicles.iter().all(|v| v.phase == Phase::Ready);
                 if !go && now.duration_since(hub.start) > timing.preflight_timeout {
+                    let gaps = hub.preflight_gaps(now);
                     let agents_ok = hub.count(|p| *p == Phase::Ready);
                     let targets_ok = hub.targets.iter().filter(|&&v| hub.vehicles[v].phase == Phase::Ready).count();
                     if hub.cfg.allow_missing && agents_ok > 0 && targets_ok == hub.targets.len() {
@@ -959,6 +1096,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
             last_status = line;
         }
         hub.publish_view(now, false);
+        hub.busy.ticks.record(started.elapsed());
     }
     let now = Instant::now();
     hub.publish_view(now, true);
@@ -990,6 +1128,7 @@ fn finish(mut hub: Hub, mut report: FlightReport, pairs_connected: f64) -> Fligh
     report.deadline_missed = hub.deadline_missed;
     report.decision_latency_ms = latency::exact(&hub.decision_latency);
     report.event_loop_lag_ms = hub.lag.summary();
+    report.event_loop_busy_ms = hub.busy.summary();
     report.trajectory = std::mem::take(&mut hub.trajectory);
     // Every agent that was commanded, or flew, must be confirmed on the ground.
     for &v in &hub.agents {

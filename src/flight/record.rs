@@ -57,6 +57,8 @@ pub struct FlightReport {
     pub decision_latency_ms: Option<super::latency::LatencyMs>,
     /// From a frame's arrival at its link to its handling by the event loop.
     pub event_loop_lag_ms: Option<super::latency::LatencyMs>,
+    /// How long the event loop's handlers held it (frame batches, ticks, decisions taken).
+    pub event_loop_busy_ms: Option<super::latency::BusyMs>,
     /// The fastest GCS heartbeat rate the run used (mission time): 1 Hz on clean links, more
     /// while an agent's downlink was losing frames (`supervisor::heartbeat_period`).
     pub fastest_heartbeat_hz: f64,
