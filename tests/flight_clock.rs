@@ -654,3 +654,43 @@ async fn a_waypoint_that_would_break_a_bands_separation_is_held_back_and_counted
     let report = fly_scripted_cfg(scripts(), None, banded(None)).await;
     assert_eq!((report.decisions, report.waypoints_held_back), (6, 0));
 }
+
+/// Faults for every agent at every decision (a policy with nothing usable to say).
+struct AlwaysFaults;
+
+impl bridging::Policy for AlwaysFaults {
+    fn name(&self) -> String {
+        "always-faults".into()
+    }
+    fn decide(&mut self, _: &bridging::TaskConfig, _: &bridging::World, _: &bridging::Graph, out: &mut [bridging::Decision]) {
+        out.fill(Err(bridging::PolicyFault::NonFinite));
+    }
+}
+
+/// A fallback that panics whenever it is asked.
+struct PanickingFallback;
+
+impl bridging::Policy for PanickingFallback {
+    fn name(&self) -> String {
+        "panics".into()
+    }
+    fn decide(&mut self, _: &bridging::TaskConfig, _: &bridging::World, _: &bridging::Graph, _: &mut [bridging::Decision]) {
+        panic!("the fallback broke");
+    }
+}
+
+#[tokio::test(start_paused = true)]
+async fn a_fallback_that_panics_stays_off_the_event_loop_and_its_agents_hold() {
+    // The fallback computes on a worker of its own: its panic is that worker's, the flight
+    // goes on, and every agent the policy had nothing for holds, counted as a fallback.
+    let report = fly_scripted_cfg(scripts(), None, |c| {
+        c.policy = Box::new(AlwaysFaults);
+        c.fallback = Some(Box::new(PanickingFallback));
+    })
+    .await;
+    assert_eq!(report.end_reason, "episode complete", "{report:?}");
+    assert_eq!(report.decisions, 6);
+    assert_eq!(report.deadline_missed, 0);
+    assert_eq!(report.fallbacks, 18, "{:?}", report.fallbacks_by_reason);
+    assert!(report.vehicles.iter().take(3).all(|v| v.relaying_decisions == 6 && v.final_phase == Phase::Landed), "{:?}", report.vehicles);
+}
