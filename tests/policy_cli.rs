@@ -85,3 +85,21 @@ fn sim_outside_the_trained_swarm_sizes_exits_3_before_anything_flies() {
     assert_eq!(out.status.code(), Some(3), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stderr).contains("--allow-untrained-size"));
 }
+
+#[test]
+fn eval_gives_the_same_table_with_batched_and_per_agent_runs() {
+    // Bundles run batched by default; --per-agent-runs runs each node's and agent's model
+    // alone. The decisions, so the figures, are the same; 10 agents (past the bundle's 3,
+    // with --allow-untrained-size) so that batches hold many rows.
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec!["eval", "--agents", "10", "--episodes", "3", "--policy", "dgn", "--allow-untrained-size", "--json"];
+        args.extend_from_slice(extra);
+        let out = swarmctl(&args);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let batched = run(&[]);
+    let per_agent = run(&["--per-agent-runs"]);
+    assert_eq!(batched["results"][0]["policy"], "dgn");
+    assert_eq!(batched["results"], per_agent["results"]);
+}
