@@ -42,6 +42,9 @@ pub enum Command {
     /// Broadcast a ground radio's (target's) position on the mesh, from its MAVLink
     /// GLOBAL_POSITION_INT: what the onboard agents need to know where the targets are.
     Beacon(BeaconArgs),
+    /// Watch an onboard swarm from the ground: the vehicles' telemetry links and the mesh,
+    /// coverage as heard; commands nothing (the end action only with --end-on-exit).
+    Monitor(MonitorArgs),
     /// Play a recorded run directory in the live view (--serve), or draw its figure again (--svg).
     Replay(ReplayArgs),
     /// Stream a synthetic swarm of any size to the live view (its benchmark and large-swarm demo).
@@ -161,6 +164,28 @@ pub struct SimArgs {
     pub onboard: bool,
     #[command(flatten)]
     pub flight: FlightArgs,
+}
+
+#[derive(Args, Debug)]
+pub struct MonitorArgs {
+    /// The mission file (the same as the agents'); its links are the vehicles' telemetry.
+    #[arg(long)]
+    pub mission: PathBuf,
+    /// A mesh link to listen on, passively: udpbcast:ADDR:PORT (binds PORT).
+    #[arg(long, value_name = "LINK")]
+    pub mesh: Option<String>,
+    /// On exit (Ctrl-C or --max-duration), send every agent the mission's end action
+    /// (RTL or LAND). Without it, stopping the monitor only stops listening.
+    #[arg(long)]
+    pub end_on_exit: bool,
+    /// Stop after this many seconds.
+    #[arg(long, value_name = "SECS")]
+    pub max_duration: Option<f64>,
+    /// Print the report as one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    #[arg(long, short)]
+    pub quiet: bool,
 }
 
 #[derive(Args, Debug)]
@@ -319,7 +344,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Fly(a) => a.flight.allow_untrained_size,
         Command::Sim(a) => a.flight.allow_untrained_size,
         Command::Agent(a) => a.allow_untrained_size,
-        Command::Beacon(_) => false,
+        Command::Beacon(_) | Command::Monitor(_) => false,
         Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
     });
     match cli.command {
@@ -348,6 +373,15 @@ pub fn run(cli: Cli) -> u8 {
         }
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
         Command::Agent(a) => agent_cmd(a),
+        Command::Monitor(a) => match secs_arg(a.max_duration, "max-duration") {
+            Ok(max_duration) => crate::exit::report(
+                crate::agent::monitor::run(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, json: a.json, quiet: a.quiet }).map(|_| ()),
+            ),
+            Err(e) => {
+                eprintln!("swarmctl monitor: {e}");
+                EXIT_INVALID
+            }
+        },
         Command::Beacon(a) => crate::exit::report(
             crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh })
                 .map(|r| eprintln!("swarmctl beacon: {} positions heard, {} beacons sent, {} skipped (no fresh position)", r.positions_heard, r.beacons_sent, r.skipped)),

@@ -171,9 +171,6 @@ async fn run_async(
         .map(|a| (a.link.clone(), a.id.network))
         .chain(mission.targets.iter().map(|t| (t.link.clone(), t.id.network)))
         .collect();
-    // A simulated network's link is its own socket; a real link is opened once however many
-    // vehicles use it.
-    let link_key = |l: &Link, network: u16| if l.is_sim() { format!("sim:{network}") } else { l.to_string() };
     let mut served: HashMap<String, usize> = HashMap::new();
     for (l, net) in &all_links {
         *served.entry(link_key(l, *net)).or_insert(0) += 1;
@@ -197,31 +194,15 @@ async fn run_async(
     }
 
     // 3. Every real link, once each.
-    let mut resolved: Vec<usize> = Vec::new();
-    for (l, net) in &all_links {
-        let key = link_key(l, *net);
-        if let Some(&i) = by_name.get(&key) {
-            resolved.push(i);
-            continue;
-        }
-        let id = links.len();
-        let st = Arc::new(LinkStats::default());
-        let queue = link::outbound_queue_for(served.get(&key).copied().unwrap_or(1));
-        match link::open(id, l, signing.clone(), events_tx.clone(), st.clone(), queue).await {
-            Ok(tx) => {
-                links.push(tx);
-                by_name.insert(l.to_string(), id);
-                resolved.push(id);
+    let resolved = match open_links(&all_links, &served, &mut links, &mut by_name, signing.clone(), &events_tx).await {
+        Ok(r) => r,
+        Err(e) => {
+            if let Some(h) = sitl_handle {
+                h.stop();
             }
-            Err(e) => {
-                let why = format!("swarmctl: {e}");
-                if let Some(h) = sitl_handle {
-                    h.stop();
-                }
-                return Err(Failure::Link(why));
-            }
+            return Err(e);
         }
-    }
+    };
     // 3b. Ground stations beside it (`--forward`), after the vehicles' links.
     let mut forwards = Vec::new();
     for (k, l) in opts.forwards.iter().enumerate() {
@@ -256,32 +237,7 @@ async fn run_async(
         .ok()
         .map(|f| Box::new(std::io::BufWriter::new(f)) as Box<dyn std::io::Write + Send>);
 
-    // On a terminal, a live status line; elsewhere (a file, a pipe, CI) a plain line every
-    // 10 s and at every stage change, as cargo and pip print.
-    use std::io::IsTerminal;
-    let tty = std::io::stderr().is_terminal();
-    let show = !(opts.quiet || opts.json);
-    let bar = indicatif::ProgressBar::with_draw_target(None, if show && tty { indicatif::ProgressDrawTarget::stderr() } else { indicatif::ProgressDrawTarget::hidden() });
-    let status_bar = bar.clone();
-    let mut last_plain: Option<(std::time::Instant, String)> = None;
-    let status: flight::StatusSink = Box::new(move |line: &str| {
-        if tty {
-            status_bar.set_message(line.to_string());
-            return;
-        }
-        if !show {
-            return;
-        }
-        let stage = line.split(" |").next().unwrap_or("").to_string();
-        let due = match &last_plain {
-            None => true,
-            Some((at, st)) => at.elapsed() >= Duration::from_secs(10) || *st != stage,
-        };
-        if due {
-            eprintln!("swarmctl: {line}");
-            last_plain = Some((std::time::Instant::now(), stage));
-        }
-    });
+    let (bar, status) = status_sink(opts.quiet, opts.json);
     let mut timing = Timing::default();
     if let Some(p) = opts.preflight_timeout {
         timing.preflight_timeout = p;
@@ -305,8 +261,6 @@ async fn run_async(
         status: Some(status),
         view: publisher,
     };
-    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"));
-    bar.enable_steady_tick(Duration::from_millis(200));
     // The live view's End mission action (`--serve-control`) takes the path of Ctrl-C.
     let end_requested = view_server.as_ref().map(|s| s.end_requested.clone());
     let view_end = async move {
@@ -380,6 +334,79 @@ async fn run_async(
         return Err(Failure::Runtime(format!("swarmctl: the run failed: {why}")));
     }
     Ok(())
+}
+
+/// The live status: on a terminal, a status line redrawn in place; elsewhere (a file, a
+/// pipe, CI) a plain line every 10 s and at every stage change, as cargo and pip print.
+/// Nothing with `quiet` or `json`. `fly`, `sim` and `monitor` show their status through it.
+pub fn status_sink(quiet: bool, json: bool) -> (indicatif::ProgressBar, flight::StatusSink) {
+    use std::io::IsTerminal;
+    let tty = std::io::stderr().is_terminal();
+    let show = !(quiet || json);
+    let bar = indicatif::ProgressBar::with_draw_target(None, if show && tty { indicatif::ProgressDrawTarget::stderr() } else { indicatif::ProgressDrawTarget::hidden() });
+    let status_bar = bar.clone();
+    let mut last_plain: Option<(std::time::Instant, String)> = None;
+    let status: flight::StatusSink = Box::new(move |line: &str| {
+        if tty {
+            status_bar.set_message(line.to_string());
+            return;
+        }
+        if !show {
+            return;
+        }
+        let stage = line.split(" |").next().unwrap_or("").to_string();
+        let due = match &last_plain {
+            None => true,
+            Some((at, st)) => at.elapsed() >= Duration::from_secs(10) || *st != stage,
+        };
+        if due {
+            eprintln!("swarmctl: {line}");
+            last_plain = Some((std::time::Instant::now(), stage));
+        }
+    });
+    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"));
+    bar.enable_steady_tick(Duration::from_millis(200));
+    (bar, status)
+}
+
+/// A simulated network's link is its own socket; a real link is opened once however many
+/// vehicles use it.
+pub fn link_key(l: &Link, network: u16) -> String {
+    if l.is_sim() {
+        format!("sim:{network}")
+    } else {
+        l.to_string()
+    }
+}
+
+/// Opens every vehicle's link once (`all_links`: each vehicle's link and network, `served`:
+/// how many vehicles each [`link_key`] serves); links already in `by_name` (the SITL's) are
+/// reused. Returns each vehicle's index into `links`. `fly`, `sim` and `monitor` open their
+/// links through it.
+pub async fn open_links(
+    all_links: &[(Link, u16)],
+    served: &HashMap<String, usize>,
+    links: &mut Vec<LinkTx>,
+    by_name: &mut HashMap<String, usize>,
+    signing: Option<SigningKey>,
+    events_tx: &tokio::sync::mpsc::Sender<link::LinkEvent>,
+) -> Result<Vec<usize>, Failure> {
+    let mut resolved: Vec<usize> = Vec::new();
+    for (l, net) in all_links {
+        let key = link_key(l, *net);
+        if let Some(&i) = by_name.get(&key) {
+            resolved.push(i);
+            continue;
+        }
+        let id = links.len();
+        let st = Arc::new(LinkStats::default());
+        let queue = link::outbound_queue_for(served.get(&key).copied().unwrap_or(1));
+        let tx = link::open(id, l, signing.clone(), events_tx.clone(), st, queue).await.map_err(|e| Failure::Link(format!("swarmctl: {e}")))?;
+        links.push(tx);
+        by_name.insert(l.to_string(), id);
+        resolved.push(id);
+    }
+    Ok(resolved)
 }
 
 /// `runs/MISSION-YYYYMMDD-HHMMSSZ` (UTC): sorts by time and reads as a date.

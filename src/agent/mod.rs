@@ -12,6 +12,8 @@
 //! * [`mesh_link`]: the mesh socket (`udpout:` to a radio, `udpbcast:` on a mesh LAN).
 //! * [`command`]: `swarmctl agent` in the field (the wall clock aligns the periods).
 //! * [`beacon`]: `swarmctl beacon`, a ground radio's position on the mesh in the field.
+//! * [`monitor`]: `swarmctl monitor`, the ground station as a listener (vehicles' telemetry
+//!   and the mesh), coverage as heard, the end action only when asked.
 //! * [`onboard_sim`]: `swarmctl sim --onboard`: the SITL with its mesh radio and one agent
 //!   per simulated UAV, coverage from the SITL's ground truth.
 //!
@@ -28,6 +30,7 @@ pub mod command;
 pub mod dgn;
 pub mod fallback;
 pub mod mesh_link;
+pub mod monitor;
 #[cfg(feature = "sim")]
 pub mod onboard_sim;
 pub mod runtime;

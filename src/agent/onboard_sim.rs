@@ -12,7 +12,6 @@
 use super::{fly_agent, mesh_link::MeshLink, AgentSetup};
 use crate::exit::Failure;
 use crate::tlog::Tlog;
-use bridging::{Action, WorldK};
 use std::path::PathBuf;
 use std::time::Duration;
 use swarm_mission::{Link, Mission};
@@ -75,16 +74,8 @@ pub fn truth_coverage(
             continue;
         }
         window += 1;
-        let at = |p: usize| m.frame.geo_to_map(s.vehicles[p].geo).clamp_unit();
-        let world = WorldK {
-            agents: agents.iter().map(|&p| at(p)).collect(),
-            last_actions: vec![Action::HOLD; agents.len()],
-            active: vec![true; agents.len()],
-            targets: targets.iter().map(|&p| at(p)).collect(),
-            t: 0,
-        };
-        let graph = world.graph(m.task.comm_range);
-        if graph.targets_joined(agents.len(), targets.len()).0 {
+        let geo = |ps: &[usize]| ps.iter().map(|&p| s.vehicles[p].geo).collect::<Vec<_>>();
+        if super::monitor::linked(m, &geo(agents), &geo(targets)) {
             linked += 1;
         }
     }
