@@ -171,10 +171,16 @@ mod construction {
     use std::time::Duration;
     use swarm_mesh::{Header, MeshMessage, TargetPosition, MESH_COMPONENT};
     use swarmctl::agent::mesh_link::MeshSocket;
-    use swarmctl::agent::runtime::{run_mesh, MeshConfig, Shared};
+    use swarmctl::agent::runtime::{run_mesh, MeshConfig, Shared, DECIDE_AT, LATENT_AT};
     use tokio::time::Instant;
 
     const PERIOD: Duration = Duration::from_secs(5);
+
+    /// Decision 1's `t0` plus `frac` of a period plus `ms` (the rounds fall at the runtime's
+    /// `LATENT_AT` and `DECIDE_AT`).
+    fn in_decision_1(frac: f64, ms: u64) -> Duration {
+        PERIOD + PERIOD.mul_f64(frac) + Duration::from_millis(ms)
+    }
 
     struct Mesh {
         test: tokio::net::UdpSocket,
@@ -262,11 +268,11 @@ mod construction {
         let agent2 = NodeState { decision: 1, lat: other[0], lon: other[1], alt: other[2], targets: [t1, t2], phase: Phase::Features, last_action: 7, degree: 2, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
         mesh.send(2, MeshMessage::Node(agent2.clone())).await;
         // Phase 2: agent 2's latent (any latent: the agent must use the one it heard).
-        mesh.at(Duration::from_millis(6_400)).await;
+        mesh.at(in_decision_1((LATENT_AT + DECIDE_AT) / 2.0, 0)).await;
         let l2: Vec<f32> = (0..32).map(|i| ((i * 7 % 11) as f32 - 5.0) / 3.0).collect();
         let q2 = QuantizedLatent::quantize(&l2);
         mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: q2.clone(), ..agent2.clone() })).await;
-        mesh.at(Duration::from_millis(7_600)).await;
+        mesh.at(in_decision_1(DECIDE_AT, 100)).await;
         // The pure computation over exactly those inputs.
         let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
         let own = NodeState { decision: 1, lat: me[0], lon: me[1], alt: me[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 0, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
@@ -296,7 +302,7 @@ mod construction {
         mesh.position.send(Some(me)).unwrap();
         for k in 1..4u64 {
             mesh.controller_asks();
-            mesh.at(PERIOD * k as u32 + Duration::from_millis(2_600)).await;
+            mesh.at(PERIOD * k as u32 + PERIOD.mul_f64(DECIDE_AT) + Duration::from_millis(100)).await;
             let p = mesh.shared.lock().unwrap().published.clone().unwrap();
             assert!(p.action.is_err(), "decision {k}: no target known, no DGN decision: {:?}", p.action);
             assert_eq!((p.me.is_some(), p.heard.len(), p.targets), (true, 0, [None, None]), "the fallback's view: its own position only");
@@ -322,10 +328,10 @@ mod construction {
         mesh.at(Duration::from_millis(5_100)).await;
         let agent2 = NodeState { decision: 1, lat: other[0], lon: other[1], alt: other[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 2, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
         mesh.send(2, MeshMessage::Node(agent2.clone())).await;
-        // Its latent comes after the decision (t0 + period/2).
-        mesh.at(Duration::from_millis(7_600)).await;
+        // Its latent comes after the decision (t0 + DECIDE_AT of a period).
+        mesh.at(in_decision_1(DECIDE_AT, 100)).await;
         mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: QuantizedLatent::quantize(&[1.0; 32]), ..agent2 })).await;
-        mesh.at(Duration::from_millis(7_700)).await;
+        mesh.at(in_decision_1(DECIDE_AT, 200)).await;
         let p = mesh.shared.lock().unwrap().published.clone().unwrap();
         assert!(p.action.is_ok(), "it still decides, without that neighbour");
         let _ = mesh.stop.send(());

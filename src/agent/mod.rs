@@ -220,6 +220,8 @@ pub async fn fly_agent(
         timing.preflight_timeout = p;
     }
     timing.landing_timeout = timing.landing_timeout.max(flight::landing_time_for(m));
+    // The controller decides on the mesh's grid, just after the mesh task has decided.
+    timing.decision_grid = Some((setup.epoch, period.mul_f64(runtime::FLY_AT)));
     let cfg = FlightConfig {
         mission: one_agent_mission(m, me),
         agent_links: vec![0],

@@ -36,6 +36,8 @@ pub struct AgentSummary {
     pub landed: bool,
     pub flight_decisions: usize,
     pub fallbacks: usize,
+    /// Why the controller flew the local fallback, by reason (the policy's fault).
+    pub fallbacks_by_reason: std::collections::BTreeMap<String, usize>,
     pub mesh: super::runtime::MeshReport,
     /// Mesh bytes this agent sent per second of mission time (heartbeats, both rounds, relays).
     pub mesh_bytes_per_s: f64,
@@ -239,6 +241,7 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
             landed: run.flight.unconfirmed_landings.is_empty() && run.flight.failure.is_none(),
             flight_decisions: run.flight.decisions,
             fallbacks: run.flight.fallbacks,
+            fallbacks_by_reason: run.flight.fallbacks_by_reason.iter().map(|(k, v)| (k.clone(), *v)).collect(),
             mesh_bytes_per_s: bytes_per_s,
             mesh: run.mesh,
         });

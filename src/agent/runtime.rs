@@ -8,11 +8,17 @@
 //! whose clock GPS or NTP keeps; the process start in `sim --onboard`), and split in three:
 //!
 //! * at `t0`: broadcast SWARM_MESH_NODE phase 1 (own features);
-//! * at `t0 + period/4`: take the phase-1 broadcasts of this decision heard so far (later ones
+//! * at `t0 + period/8` ([`LATENT_AT`]): take the phase-1 broadcasts of this decision heard so far (later ones
 //!   are late: counted, not used), compute the latent ([`super::dgn::Round::latent`]) and
 //!   broadcast phase 2;
-//! * at `t0 + period/2`: take the latents that arrived, decide ([`super::dgn::decide`]); a
+//! * at `t0 + period/4` ([`DECIDE_AT`]): take the latents that arrived, decide ([`super::dgn::decide`]); a
 //!   member whose latent did not arrive is dropped from this decision and counted.
+//!
+//! The controller takes the decision at `t0 + 5 period/16` ([`FLY_AT`], its decision grid):
+//! it flies at once, on positions a third of a period old, and the vehicle has most of the
+//! period to fly its step before the next phase 1 reads where it is. (Rounds at `period/4`
+//! and `period/2` with the controller deciding on its own clock flew decisions half a period
+//! to a period and a half after their positions: BENCHMARKS.md's onboard table has both.)
 //!
 //! An agent that knows both targets' positions and its own takes part; otherwise (or when the
 //! policy errs) it publishes a fault and the controller flies the local fallback
@@ -35,6 +41,15 @@ use std::time::Duration;
 use swarm_mesh::{Header, MeshMessage, NodeState, Phase, QuantizedLatent, MESH_COMPONENT};
 use tokio::sync::watch;
 use tokio::time::Instant;
+
+/// Where the rounds fall in a period (fractions of it from `t0`): phase 2 (the latent) and
+/// the decision; phase 1 is at `t0`.
+pub const LATENT_AT: f64 = 0.125;
+pub const DECIDE_AT: f64 = 0.25;
+/// Where the controller takes the decision ([`crate::flight::Timing::decision_grid`]): just
+/// after the mesh task publishes it, so a decision flies as soon as it is made, on the
+/// positions of this period's phase 1.
+pub const FLY_AT: f64 = DECIDE_AT + 0.0625;
 
 /// The agent's own state, as its flight controller and its controller report it.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -157,8 +172,8 @@ pub async fn run_mesh(
         let t0 = cfg.epoch + p * k as u32;
         let due = match stage {
             0 => t0,
-            1 => t0 + p / 4,
-            _ => t0 + p / 2,
+            1 => t0 + p.mul_f64(LATENT_AT),
+            _ => t0 + p.mul_f64(DECIDE_AT),
         };
         tokio::select! {
             _ = &mut shutdown => break,

@@ -41,6 +41,11 @@ pub struct Timing {
     pub landing_timeout: Duration,
     /// A failsafe STATUSTEXT this recent explains a mode change the controller did not ask.
     pub failsafe_text_window: Duration,
+    /// Decisions on a shared grid instead of from the episode's start: `Some((epoch,
+    /// offset))`, on the runtime's clock (not scaled), puts each decision at the first
+    /// `epoch + offset + k * period` from the episode's start on. The onboard mode aligns its
+    /// controller's decisions just after the mesh task's (see `crate::agent`).
+    pub decision_grid: Option<(tokio::time::Instant, Duration)>,
 }
 
 impl Default for Timing {
@@ -63,6 +68,7 @@ impl Default for Timing {
             launch_timeout: Duration::from_secs(240),
             landing_timeout: Duration::from_secs(180),
             failsafe_text_window: Duration::from_secs(3),
+            decision_grid: None,
         }
     }
 }

@@ -110,7 +110,19 @@ fn scaled(t: &Timing, scale: f64) -> Timing {
         launch_timeout: s(t.launch_timeout),
         landing_timeout: s(t.landing_timeout),
         failsafe_text_window: s(t.failsafe_text_window),
+        decision_grid: t.decision_grid,
     }
+}
+
+/// The first decision time at or after `now`: `now` itself, or the next point of the
+/// decision grid ([`Timing::decision_grid`]).
+fn first_decision(now: Instant, grid: Option<(Instant, Duration)>, period: Duration) -> Instant {
+    let Some((epoch, offset)) = grid else { return now };
+    let p = period.as_nanos().max(1);
+    let start = epoch + offset;
+    let since = now.saturating_duration_since(start).as_nanos();
+    let k = since.div_ceil(p);
+    start + Duration::from_nanos((k * p).min(u64::MAX as u128) as u64)
 }
 
 /// The supervisor's view of the run at `now`.
@@ -919,7 +931,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 } else if launching == 0 && flying >= min_agents {
                     tracing::info!(flying, "swarm airborne: episode starts");
                     hub.stage = Stage::Episode;
-                    next_decision = now;
+                    next_decision = first_decision(now, timing.decision_grid, decision_period);
                 } else if launching == 0 {
                     let why = if flying == 0 { "no agent reached the swarm".to_string() } else { format!("too few agents reached the swarm ({flying} < supervision.min_agents {min_agents})") };
                     report.failure = Some(why.clone());
@@ -1037,5 +1049,25 @@ fn advance(due: Instant, period: Duration, now: Instant) -> Instant {
         now + period
     } else {
         next
+    }
+}
+
+#[cfg(test)]
+mod decision_grid_tests {
+    use super::first_decision;
+    use std::time::Duration;
+    use tokio::time::Instant;
+
+    #[test]
+    fn without_a_grid_the_first_decision_is_now_and_with_one_the_next_grid_point() {
+        let epoch = Instant::now();
+        let p = Duration::from_secs(5);
+        let off = Duration::from_millis(1_250);
+        let now = epoch + Duration::from_millis(7_000);
+        assert_eq!(first_decision(now, None, p), now);
+        assert_eq!(first_decision(now, Some((epoch, off)), p), epoch + Duration::from_millis(11_250));
+        // On a grid point: that point; before the grid starts: its first point.
+        assert_eq!(first_decision(epoch + Duration::from_millis(6_250), Some((epoch, off)), p), epoch + Duration::from_millis(6_250));
+        assert_eq!(first_decision(epoch, Some((epoch, off)), p), epoch + off);
     }
 }
