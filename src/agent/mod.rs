@@ -12,6 +12,8 @@
 //! * [`mesh_link`]: the mesh socket (`udpout:` to a radio, `udpbcast:` on a mesh LAN).
 //! * [`command`]: `swarmctl agent` in the field (the wall clock aligns the periods).
 //! * [`beacon`]: `swarmctl beacon`, a ground radio's position on the mesh in the field.
+//! * [`monitor`]: `swarmctl monitor`, the ground station as a listener (vehicles' telemetry
+//!   and the mesh), coverage as heard, the end action only when asked.
 //! * [`onboard_sim`]: `swarmctl sim --onboard`: the SITL with its mesh radio and one agent
 //!   per simulated UAV, coverage from the SITL's ground truth.
 //!
@@ -28,6 +30,7 @@ pub mod command;
 pub mod dgn;
 pub mod fallback;
 pub mod mesh_link;
+pub mod monitor;
 #[cfg(feature = "sim")]
 pub mod onboard_sim;
 pub mod runtime;
@@ -217,6 +220,8 @@ pub async fn fly_agent(
         timing.preflight_timeout = p;
     }
     timing.landing_timeout = timing.landing_timeout.max(flight::landing_time_for(m));
+    // The controller decides on the mesh's grid, just after the mesh task has decided.
+    timing.decision_grid = Some((setup.epoch, period.mul_f64(runtime::FLY_AT)));
     let cfg = FlightConfig {
         mission: one_agent_mission(m, me),
         agent_links: vec![0],

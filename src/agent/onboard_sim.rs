@@ -12,7 +12,6 @@
 use super::{fly_agent, mesh_link::MeshLink, AgentSetup};
 use crate::exit::Failure;
 use crate::tlog::Tlog;
-use bridging::{Action, WorldK};
 use std::path::PathBuf;
 use std::time::Duration;
 use swarm_mission::{Link, Mission};
@@ -37,6 +36,8 @@ pub struct AgentSummary {
     pub landed: bool,
     pub flight_decisions: usize,
     pub fallbacks: usize,
+    /// Why the controller flew the local fallback, by reason (the policy's fault).
+    pub fallbacks_by_reason: std::collections::BTreeMap<String, usize>,
     pub mesh: super::runtime::MeshReport,
     /// Mesh bytes this agent sent per second of mission time (heartbeats, both rounds, relays).
     pub mesh_bytes_per_s: f64,
@@ -75,16 +76,8 @@ pub fn truth_coverage(
             continue;
         }
         window += 1;
-        let at = |p: usize| m.frame.geo_to_map(s.vehicles[p].geo).clamp_unit();
-        let world = WorldK {
-            agents: agents.iter().map(|&p| at(p)).collect(),
-            last_actions: vec![Action::HOLD; agents.len()],
-            active: vec![true; agents.len()],
-            targets: targets.iter().map(|&p| at(p)).collect(),
-            t: 0,
-        };
-        let graph = world.graph(m.task.comm_range);
-        if graph.targets_joined(agents.len(), targets.len()).0 {
+        let geo = |ps: &[usize]| ps.iter().map(|&p| s.vehicles[p].geo).collect::<Vec<_>>();
+        if super::monitor::linked(m, &geo(agents), &geo(targets)) {
             linked += 1;
         }
     }
@@ -248,6 +241,7 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
             landed: run.flight.unconfirmed_landings.is_empty() && run.flight.failure.is_none(),
             flight_decisions: run.flight.decisions,
             fallbacks: run.flight.fallbacks,
+            fallbacks_by_reason: run.flight.fallbacks_by_reason.iter().map(|(k, v)| (k.clone(), *v)).collect(),
             mesh_bytes_per_s: bytes_per_s,
             mesh: run.mesh,
         });
