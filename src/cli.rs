@@ -359,6 +359,8 @@ pub fn run(cli: Cli) -> u8 {
         Command::Eval(a) => a.per_agent_runs,
         Command::Fly(a) => a.flight.per_agent_runs,
         Command::Sim(a) => a.flight.per_agent_runs,
+        // An onboard agent runs its own models, batch 1, whatever this says.
+        Command::Agent(_) | Command::Beacon(_) | Command::Monitor(_) => false,
         Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
     });
     match cli.command {
