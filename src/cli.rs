@@ -334,6 +334,8 @@ pub fn run(cli: Cli) -> u8 {
         Command::Eval(a) => a.per_agent_runs,
         Command::Fly(a) => a.flight.per_agent_runs,
         Command::Sim(a) => a.flight.per_agent_runs,
+        // An onboard agent decides for itself alone: one row, batched or not.
+        Command::Agent(_) | Command::Beacon(_) => false,
         Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
     });
     match cli.command {
