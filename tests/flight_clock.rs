@@ -43,6 +43,10 @@ struct Script {
     mode_switch: Option<(f64, u32, Option<&'static str>)>,
     /// From this time on only HEARTBEATs go out, until the streams are asked for again.
     telemetry_stops: Option<f64>,
+    /// At this time the autopilot reboots, as ArduCopter does: on the ground, disarmed, in
+    /// STABILIZE, its boot clock from zero, HEARTBEATs first and its streams only once asked
+    /// for again; so the controller hears the mode change before the boot clock going back.
+    reboot_at: Option<f64>,
     /// PARAM_VALUEs it answers with.
     params: Vec<(&'static str, f32)>,
     seen_commands: Vec<(MavCmd, u8, f32)>,
@@ -64,6 +68,8 @@ struct Sim {
     is_target: bool,
     switched: bool,
     streaming: bool,
+    /// Mission time of the last boot (seconds; the boot clock counts from it).
+    booted_at: f64,
 }
 
 fn msg(sim: &Sim, m: MavMessage, enc: &mut Encoder) -> Inbound {
@@ -161,6 +167,14 @@ async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, ev
                             if let Some(w) = why { extra.push(text(w)); }
                         }
                     }
+                    if s.reboot_at.is_some_and(|at| t >= at && sim.booted_at < at) {
+                        sim.booted_at = t;
+                        sim.mode = 0;
+                        sim.armed = false;
+                        sim.rel_alt = 0.0;
+                        sim.target_alt = 0.0;
+                        sim.streaming = false;
+                    }
                     (t >= s.prearm_ok_after, s.telemetry_stops)
                 };
                 if let Some(at) = stops {
@@ -177,7 +191,7 @@ async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, ev
                 let mut out = vec![hb];
                 if sim.streaming {
                     let gps = MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA { fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX, satellites_visible: 12, ..Default::default() });
-                    let pos = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { time_boot_ms: (t * 1000.0) as u32 + 60_000, lat: (sim.lat * 1e7) as i32, lon: (sim.lon * 1e7) as i32, alt: 584_000 + (sim.rel_alt * 1000.0) as i32, relative_alt: (sim.rel_alt * 1000.0) as i32, ..Default::default() });
+                    let pos = MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA { time_boot_ms: ((t - sim.booted_at) * 1000.0) as u32 + 60_000, lat: (sim.lat * 1e7) as i32, lon: (sim.lon * 1e7) as i32, alt: 584_000 + (sim.rel_alt * 1000.0) as i32, relative_alt: (sim.rel_alt * 1000.0) as i32, ..Default::default() });
                     let landed = if sim.rel_alt < 0.1 { MavLandedState::MAV_LANDED_STATE_ON_GROUND } else { MavLandedState::MAV_LANDED_STATE_IN_AIR };
                     let ext = MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA { landed_state: landed, ..Default::default() });
                     let bit = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
@@ -227,7 +241,7 @@ async fn fly_scripted_cfg(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Opti
         links.push(tx);
         let p = if is_target { bridging::Point::new(0.3 + 0.4 * idx as f64, 0.5) } else { m.agents[idx].base };
         let g = m.frame.map_to_geo(p, 0.0);
-        let sim = Sim { sysid, lat: g.lat, lon: g.lon, rel_alt: 0.0, mode: if is_target { 10 } else { 0 }, armed: false, target_alt: 0.0, is_target, switched: false, streaming: true };
+        let sim = Sim { sysid, lat: g.lat, lon: g.lon, rel_alt: 0.0, mode: if is_target { 10 } else { 0 }, armed: false, target_alt: 0.0, is_target, switched: false, streaming: true, booted_at: 0.0 };
         tokio::spawn(vehicle(sim, n, rx, events_tx.clone(), scripts[n].clone(), start));
     }
     drop(events_tx);
@@ -409,6 +423,25 @@ async fn a_pilots_mode_change_takes_the_agent_out_of_the_graph_and_is_never_foug
     assert!(after.iter().all(|c| c.0 == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL), "commanded after the pilot took it: {after:?}");
     // Not a failure of the run: the pilot holds it.
     assert_eq!(report.failure, None);
+}
+
+/// The HEARTBEAT in STABILIZE that a rebooted autopilot sends first reads as a pilot's switch;
+/// the boot clock going back a moment later says it was a reboot (the run goes on and ends).
+#[tokio::test(start_paused = true)]
+async fn a_reboot_heard_as_a_mode_change_first_is_still_a_reboot() {
+    let s = scripts();
+    s[2].lock().unwrap().reboot_at = Some(12.0);
+    let report = fly_to_end(&s).await;
+    let v = &report.vehicles[2];
+    assert!(v.events.iter().any(|e| e.contains("its autopilot rebooted; out of the swarm")), "{:?}", v.events);
+    // On the ground after its reboot: confirmed there, as any agent at the end.
+    assert_eq!(v.final_phase, Phase::Landed, "{:?}", v.events);
+    // Not taken back into the swarm (no GUIDED, arming or takeoff): only its streams asked for
+    // again and, unlike a pilot's vehicle, the mission's end action (RTL) at the end.
+    let after = commands_after(&s[2], 12.5);
+    let modes: Vec<f32> = after.iter().filter(|c| c.0 == MavCmd::MAV_CMD_DO_SET_MODE).map(|c| c.2).collect();
+    assert_eq!(modes, vec![6.0], "{after:?}");
+    assert!(after.iter().all(|c| matches!(c.0, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL | MavCmd::MAV_CMD_DO_SET_MODE)), "commanded after its reboot: {after:?}");
 }
 
 #[tokio::test(start_paused = true)]

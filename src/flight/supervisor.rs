@@ -151,7 +151,13 @@ impl Ctx<'_> {
             out.push(Request::ReadParams);
         }
         let silent = self.silent(v);
-        if std::mem::take(&mut v.rebooted) && (v.phase.in_swarm() || v.phase.launching()) {
+        // A rebooted ArduCopter sends HEARTBEATs (STABILIZE, disarmed) before any message with
+        // its boot clock, so the controller may have just read its reboot as a pilot's mode
+        // switch; the clock going back soon after (within the time it takes to ask for its
+        // streams again and hear them) says what it was.
+        let misread_reboot = matches!(v.phase, Phase::Released(Release::PilotOverride { .. }))
+            && self.now.duration_since(v.phase_since) <= 2 * self.timing.lost_after;
+        if std::mem::take(&mut v.rebooted) && (v.phase.in_swarm() || v.phase.launching() || misread_reboot) {
             let msg = format!("t={:.1}s: its autopilot rebooted; out of the swarm", self.t);
             tracing::warn!(vehicle = %v.id, "{msg}");
             v.event(msg);
