@@ -32,7 +32,7 @@ check_reused "policy: maturin build" "$log" bridging-py
 rm -f "$log"
 "$VENV/bin/pip" install --disable-pip-version-check --force-reinstall --no-deps "$wheels"/bridging_py-*.whl
 
-run_pytest policy -q tests/python/policy
+run_pytest "policy (tests/python/policy)" -q tests/python/policy
 
 echo "-- training smoke run + export"
 tmp="$(mktemp -d)"
