@@ -318,6 +318,11 @@ pub struct EvalArgs {
     /// from a mission file.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["agents", "targets"])]
     pub mission: Option<PathBuf>,
+    /// Evaluate only the scenario that `swarmctl sim` (or `fly` against `swarm-sitl`) flies for
+    /// the mission, the one of its targets' seed: the task model's figure for that run
+    /// (`sim --json` reports it as `eval_coverage_pct_same_seed`).
+    #[arg(long, requires = "mission", conflicts_with_all = ["episodes", "seed"])]
+    pub mission_scenario: bool,
     /// Print the results as JSON on stdout.
     #[arg(long)]
     pub json: bool,
@@ -587,9 +592,13 @@ fn eval_cmd(args: EvalArgs) -> u8 {
         eprintln!("swarmctl eval: --episodes must be at least 1");
         return EXIT_INVALID;
     }
+    let mut mission_seed = None;
     let task = match &args.mission {
         Some(path) => match Mission::load(path) {
-            Ok(m) => m.task,
+            Ok(m) => {
+                mission_seed = Some(m.target_seed);
+                m.task
+            }
             Err(e) => {
                 eprintln!("{e}");
                 return EXIT_INVALID;
@@ -655,7 +664,12 @@ fn eval_cmd(args: EvalArgs) -> u8 {
             },
         });
     }
-    let plan = Plan { task: task.clone(), episodes: args.episodes, seed: args.seed, record: if args.plots.is_some() { 3 } else { 0 } };
+    let mut plan = Plan::protocol(task.clone(), args.episodes, args.seed, if args.plots.is_some() { 3 } else { 0 });
+    if args.mission_scenario {
+        // `--mission` is required with it (clap): the scenario its `sim` flies.
+        plan.only_scenario = mission_seed;
+        plan.episodes = 1;
+    }
     let mut progress = crate::progress::EvalProgress::stderr(loaded.len(), plan.episodes);
     let report = eval::evaluate(&plan, loaded, |policy, done| progress.tick(policy, done));
     progress.finish();

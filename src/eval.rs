@@ -154,12 +154,30 @@ pub struct Plan {
     pub seed: u64,
     /// Episodes (from the first) whose trajectories are kept for plots.
     pub record: usize,
+    /// Instead of the protocol's scenarios: the one scenario of this seed (`episodes` is 1).
+    /// What `swarmctl sim` flies for a mission is the scenario of its targets' seed.
+    pub only_scenario: Option<u64>,
+}
+
+impl Plan {
+    /// The protocol's `episodes` scenarios of `seed`.
+    pub fn protocol(task: TaskConfig, episodes: usize, seed: u64, record: usize) -> Plan {
+        Plan { task, episodes, seed, record, only_scenario: None }
+    }
+
+    /// The scenario seeds, in order.
+    pub fn scenario_seeds(&self) -> Vec<u64> {
+        match self.only_scenario {
+            Some(s) => vec![s],
+            None => (0..self.episodes).map(|i| scenario_seed(self.seed, i)).collect(),
+        }
+    }
 }
 
 /// Runs `policies` over the plan's scenarios; `tick(policy, done)` is called after every
 /// episode, with the policy's name and how many of its episodes are done.
 pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMut(&str, usize)) -> Report {
-    let seeds: Vec<u64> = (0..plan.episodes).map(|i| scenario_seed(plan.seed, i)).collect();
+    let seeds = plan.scenario_seeds();
     let bounds: Vec<Bound> = seeds
         .iter()
         .map(|&s| coverage_bound_k(&plan.task, &target_trajectory_k(&plan.task, s)))
@@ -170,7 +188,7 @@ pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMu
     let mut results = Vec::new();
     for mut policy in policies {
         let name = policy.name();
-        let mut episodes = Vec::with_capacity(plan.episodes);
+        let mut episodes = Vec::with_capacity(seeds.len());
         for (i, &s) in seeds.iter().enumerate() {
             episodes.push(run_episode(policy.as_mut(), &plan.task, s, i < plan.record));
             tick(&name, i + 1);
@@ -190,8 +208,8 @@ pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMu
         });
     }
     Report {
-        episodes: plan.episodes,
-        seed: plan.seed,
+        episodes: seeds.len(),
+        seed: plan.only_scenario.unwrap_or(plan.seed),
         agents: plan.task.n_agents(),
         targets: plan.task.target_count,
         oracle_bound_pct: oracle,

@@ -259,6 +259,14 @@ mod sim {
         }
         let decisions = std::fs::read_to_string(run.join("decisions.jsonl")).unwrap();
         assert_eq!(decisions.lines().count(), 100);
+        // `eval --mission-scenario` evaluates the scenario this run flew: the report's figure.
+        let mission = repo().join("missions/paper-3-agents.yaml");
+        let policy = v["policy"].as_str().unwrap();
+        let out = swarmctl(&["eval", "--mission", mission.to_str().unwrap(), "--mission-scenario", "--policy", policy, "--json"]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(e["episodes"], 1);
+        assert_eq!(e["results"][0]["coverage_pct"]["mean"], v["eval_coverage_pct_same_seed"], "{e}");
     }
 
     #[test]
@@ -493,21 +501,39 @@ mod sim {
         }
     }
 
-    /// (system id, signed?) of every frame in a `.tlog` (8-byte timestamp, then the frame).
-    fn tlog_frames(bytes: &[u8]) -> Vec<(u8, bool)> {
+    /// (system id, signed?, message id) of every frame in a `.tlog` (8-byte timestamp, then
+    /// the frame).
+    fn tlog_frames(bytes: &[u8]) -> Vec<(u8, bool, u32)> {
         let mut out = Vec::new();
         let mut at = 0;
         while at + 8 < bytes.len() {
             let f = &bytes[at + 8..];
-            let (len, sysid, signed) = match f[0] {
-                0xFD if f.len() >= 10 => (10 + f[1] as usize + 2 + if f[2] & 1 != 0 { 13 } else { 0 }, f[5], f[2] & 1 != 0),
-                0xFE if f.len() >= 6 => (6 + f[1] as usize + 2, f[3], false),
+            let (len, sysid, signed, msgid) = match f[0] {
+                0xFD if f.len() >= 10 => (10 + f[1] as usize + 2 + if f[2] & 1 != 0 { 13 } else { 0 }, f[5], f[2] & 1 != 0, u32::from_le_bytes([f[7], f[8], f[9], 0])),
+                0xFE if f.len() >= 6 => (6 + f[1] as usize + 2, f[3], false, f[5] as u32),
                 other => panic!("not a frame at tlog offset {at}: {other:#x}"),
             };
-            out.push((sysid, signed));
+            out.push((sysid, signed, msgid));
             at += 8 + len;
         }
         out
+    }
+
+    #[test]
+    fn vehicles_stop_the_streams_the_controller_does_not_read_and_keep_the_ones_it_does() {
+        // 50 s: the preflight (ArduCopter's 40 s EKF delay) and the launch.
+        let (out, _, run) = sim_json(&["--max-duration", "50"], "streams");
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let frames = tlog_frames(&std::fs::read(run.join("traffic.tlog")).unwrap());
+        // The second half of the run: long after every vehicle was asked for its streams.
+        let late = &frames[frames.len() / 2..];
+        let from_vehicles = |id: u32| late.iter().filter(|(sysid, _, m)| *sysid != 255 && *m == id).count();
+        for (id, name) in [(30, "ATTITUDE"), (32, "LOCAL_POSITION_NED"), (74, "VFR_HUD")] {
+            assert_eq!(from_vehicles(id), 0, "{name} still streamed");
+        }
+        for (id, name) in [(33, "GLOBAL_POSITION_INT"), (24, "GPS_RAW_INT"), (245, "EXTENDED_SYS_STATE"), (193, "EKF_STATUS_REPORT"), (0, "HEARTBEAT")] {
+            assert!(from_vehicles(id) > 0, "no {name}");
+        }
     }
 
     #[test]
@@ -527,7 +553,7 @@ mod sim {
         }
         let frames = tlog_frames(&std::fs::read(run.join("traffic.tlog")).unwrap());
         assert!(frames.len() > 100, "{} frames logged", frames.len());
-        let unsigned: Vec<_> = frames.iter().filter(|(_, signed)| !signed).collect();
+        let unsigned: Vec<_> = frames.iter().filter(|(_, signed, _)| !signed).collect();
         assert!(unsigned.is_empty(), "{} of {} frames unsigned, e.g. from sysid {}", unsigned.len(), frames.len(), unsigned[0].0);
     }
 

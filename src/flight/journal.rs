@@ -13,8 +13,9 @@ use std::io::Write;
 use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::thread::JoinHandle;
 
-/// Records the journal queue holds before new ones are dropped: about 1.5 s of the traffic
-/// of 1000 vehicles (about 43 frames per vehicle per second in, a few out), a few MB.
+/// Records the journal queue holds before new ones are dropped: the traffic of 1000 vehicles
+/// for about 4 s at the 17 frames a second each sends with the streams the controller asks
+/// for (1.5 s at ArduCopter's default 43), a few MB.
 pub const JOURNAL_QUEUE: usize = 65_536;
 
 enum Entry {

@@ -2,7 +2,7 @@
 //! waited between its arrival at a link and its handling by the hub (the event loop's lag).
 //!
 //! Decisions are few (one per period), so their latencies are kept exactly. Frames are many
-//! (about 43 per vehicle per second), so their lags go into a [`Histogram`] of fixed size with
+//! (about 17 per vehicle per second), so their lags go into a [`Histogram`] of fixed size with
 //! logarithmic buckets (under 2.4 % wide): a quantile read from it is the upper edge of its
 //! bucket, never below the true value. The maximum is kept exactly in both.
 

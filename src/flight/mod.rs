@@ -30,7 +30,7 @@
 //! to decide for hold (as they do when the fallback's worker is still busy with an earlier
 //! decision, or lost). Nothing of a decision's
 //! computing (graph, policy, fallback) runs on the event loop, which must keep handling
-//! about 43 frames per vehicle per second. A decision whose policy missed its deadline is
+//! about 17 frames per vehicle per second ([`supervisor::STREAMS_READ`]). A decision whose policy missed its deadline is
 //! counted ([`FlightReport::deadline_missed`]); a late answer is discarded.
 //!
 //! Frames are handled in batches: a wake of the loop handles what the links queued, up to
@@ -148,7 +148,8 @@ fn ctx_of<'a>(now: Instant, start: Instant, stage: Stage, timing: &'a Timing, cf
 }
 
 /// The most frames one wake of the event loop handles before it looks at its timers again:
-/// at 43 frames per vehicle per second, 1000 vehicles queue about 43 frames a millisecond.
+/// at 17 frames per vehicle per second, 1000 vehicles queue about 17 frames a millisecond
+/// (43 at ArduCopter's default rates).
 pub const FRAME_BATCH: usize = 256;
 
 /// The most position targets one wake of the event loop encodes and queues.
@@ -273,14 +274,19 @@ impl Hub {
                     self.send(link, Some(sysid), &mav::command_long(sysid, s.command, s.confirmation, s.params));
                 }
                 Request::Streams => {
-                    // SET_MESSAGE_INTERVAL for what the controller reads, and REQUEST_DATA_STREAM
-                    // as the fallback older firmware understands; ArduPilot honours whichever it knows.
-                    for (msg_id, hz) in [(33u32, 10.0f32), (24, 2.0), (245, 2.0), (1, 1.0), (193, 1.0)] {
-                        let m = mav::command_long(sysid, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 0, [msg_id as f32, 1e6 / hz, 0.0, 0.0, 0.0, 0.0, 0.0]);
-                        self.send(link, Some(sysid), &m);
-                    }
+                    // REQUEST_DATA_STREAM first, for older firmware that knows only it; then
+                    // SET_MESSAGE_INTERVAL per message, which ArduPilot applies over the
+                    // stream's rate (the last request for a message wins): the rates the
+                    // controller reads at, and the streams it never reads stopped (-1), unless
+                    // a `--forward` ground station may be showing them.
                     self.send(link, Some(sysid), &mav::request_data_stream(sysid, MavDataStream::MAV_DATA_STREAM_POSITION, 10));
                     self.send(link, Some(sysid), &mav::request_data_stream(sysid, MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS, 2));
+                    let stopped: &[u32] = if self.cfg.forwards.is_empty() { &supervisor::STREAMS_UNREAD } else { &[] };
+                    let intervals = supervisor::STREAMS_READ.iter().map(|&(id, hz)| (id, 1e6 / hz)).chain(stopped.iter().map(|&id| (id, -1.0)));
+                    for (msg_id, interval_us) in intervals.collect::<Vec<_>>() {
+                        let m = mav::command_long(sysid, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 0, [msg_id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0]);
+                        self.send(link, Some(sysid), &m);
+                    }
                 }
                 Request::ReadParams => {
                     for name in GCS_PARAMS {
