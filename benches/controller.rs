@@ -1,21 +1,31 @@
-//! Tick latency and event-loop lag while decisions run: `cargo bench --bench controller`.
+//! Tick latency and event-loop lag while decisions run: `cargo bench --bench controller`
+//! (`--profile dev` for the dev profile).
 //!
 //! The controller's event loop reduced to what competes with a decision: telemetry frames
-//! arriving for every vehicle (GLOBAL_POSITION_INT, about 43 frames per vehicle per second, as
-//! the SITL sends them), each stamped at its arrival and handled by the loop (the lag is the
-//! time between the two), and a decision every period: the policy (the heuristic) on the
-//! world of N agents, then the waypoints and the SET_POSITION_TARGET_GLOBAL_INT frame of every
-//! agent (the tick latency runs from asking to the last frame encoded). Two ways side by side,
-//! in one run, on the same runtime as `swarmctl fly` (tokio, two worker threads):
+//! arriving for every vehicle (GLOBAL_POSITION_INT, 17 frames per vehicle per second: what a
+//! vehicle sends with the streams the controller asks for), each stamped at its arrival and
+//! handled by the loop (the lag is the time between the two), and a decision every period: the
+//! policy on the world of N agents, then the waypoints and the SET_POSITION_TARGET_GLOBAL_INT
+//! frame of every agent (the tick latency runs from asking to the last frame encoded). On the
+//! same runtime as `swarmctl fly` (tokio, two worker threads), in one run:
 //!
 //! * `worker`: the policy on `flight::worker::Worker` (tokio's blocking pool), as the
 //!   controller does it; a tick whose policy is still computing the previous one is missed;
-//! * `inline`: the policy called on the event loop itself, as the controller did before.
+//! * `inline`: the policy called on the event loop itself, as the controller did before
+//!   (the heuristic only, to show what the worker spares the loop).
 //!
-//! Agents stand scattered between the targets (the layout of `benches/decision.rs`).
+//! Policies: `heuristic` (the paper's two targets; its exact assignment is O(n^3) past 8
+//! agents, so it stops at 1000), `heuristic-tree` (the K-target relay heuristic), and the
+//! shipped learned bundle `policies/dgn` (or `DGN_BUNDLE`), batched (one encoder and one agent
+//! run per tick, what `fly` runs) and per agent (batch-1 runs, as separate vehicles), loaded
+//! past its 3-agent size check on purpose: these are the runtime's figures, not the policy's
+//! quality. The task is `missions/swarm-1000.yaml`'s map (range 0.05, step 0.005), agents
+//! uniform over it, two targets. `CONTROLLER_BENCH_SIZES=3,30` picks sizes.
 
 use bridging::rng::TaskRng;
-use bridging::{Action, Point, TaskConfig, WorldK};
+use bridging::{Action, Point, Policy, TaskConfig, WorldK};
+use dgn_runtime::{DgnPolicy, Execution};
+use std::path::{Path, PathBuf};
 use mavlink::dialects::ardupilotmega::{MavMessage, GLOBAL_POSITION_INT_DATA};
 use mavlink::MavHeader;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -29,8 +39,9 @@ use swarmctl::mav::{position_target, Encoder, Inbound};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
-/// Telemetry frames per vehicle per second (the SITL's default streams).
-const FRAMES_PER_VEHICLE_S: usize = 43;
+/// Telemetry frames per vehicle per second: what a vehicle sends with the streams the
+/// controller asks for (`flight::supervisor::STREAMS_READ`, HEARTBEAT and HOME_POSITION).
+const FRAMES_PER_VEHICLE_S: usize = 17;
 /// How long each configuration runs.
 const RUN: Duration = Duration::from_secs(4);
 const PERIOD: Duration = Duration::from_millis(250);
@@ -39,6 +50,40 @@ const PERIOD: Duration = Duration::from_millis(250);
 enum Mode {
     Worker,
     Inline,
+}
+
+#[derive(Clone, Copy, PartialEq)]
+enum Side {
+    Heuristic,
+    Tree,
+    DgnBatched,
+    DgnPerAgent,
+}
+
+impl Side {
+    fn name(self) -> &'static str {
+        match self {
+            Side::Heuristic => "heuristic",
+            Side::Tree => "heuristic-tree",
+            Side::DgnBatched => "dgn batched",
+            Side::DgnPerAgent => "dgn per agent",
+        }
+    }
+
+    fn policy(self, task: &TaskConfig) -> Box<dyn Policy> {
+        let dgn = |execution| {
+            let dir = std::env::var_os("DGN_BUNDLE").map(PathBuf::from).unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/dgn"));
+            let mut p = DgnPolicy::load_for_task_with(&dir, task, true).expect("the learned bundle");
+            p.set_execution(execution);
+            Box::new(p) as Box<dyn Policy>
+        };
+        match self {
+            Side::Heuristic => swarmctl::policies::builtin("heuristic").expect("built-in"),
+            Side::Tree => swarmctl::policies::builtin("heuristic-tree").expect("built-in"),
+            Side::DgnBatched => dgn(Execution::Batched),
+            Side::DgnPerAgent => dgn(Execution::PerAgent),
+        }
+    }
 }
 
 struct Figures {
@@ -51,7 +96,7 @@ struct Figures {
 fn world_of(n: usize) -> WorldK {
     let mut rng = TaskRng::new(n as u64);
     WorldK {
-        agents: (0..n).map(|_| Point::new(0.2 + 0.6 * rng.unit(), 0.2 + 0.6 * rng.unit())).collect(),
+        agents: (0..n).map(|_| Point::new(rng.unit(), rng.unit())).collect(),
         last_actions: vec![Action::HOLD; n],
         active: vec![true; n],
         targets: vec![Point::new(0.2, 0.3), Point::new(0.8, 0.6)],
@@ -72,11 +117,16 @@ fn send_plan(task: &TaskConfig, fence: &Geofence, frame: &MapFrame, world: &Worl
     bytes
 }
 
-async fn run(n: usize, mode: Mode) -> Figures {
-    let task = Arc::new(TaskConfig::paper(n));
-    let frame = MapFrame::new(Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 }, [300.0, 300.0]);
-    let fence = Geofence { min: Point::new(0.0, 0.0), max: Point::new(1.0, 1.0), min_altitude_m: 5.0, max_altitude_m: 60.0 };
+/// `missions/swarm-1000.yaml`'s task with `n` agents and two targets.
+fn task_of(n: usize, world: &WorldK) -> TaskConfig {
+    TaskConfig { agent_starts: world.agents.clone(), comm_range: 0.05, step: 0.005, target_min_sep: 0.08, target_max_sep: 0.3, ..TaskConfig::paper(n) }
+}
+
+async fn run(n: usize, mode: Mode, side: Side) -> Figures {
     let world = Arc::new(world_of(n));
+    let task = Arc::new(task_of(n, &world));
+    let frame = MapFrame::new(Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 }, [4000.0, 4000.0]);
+    let fence = Geofence { min: Point::new(0.0, 0.0), max: Point::new(1.0, 1.0), min_altitude_m: 5.0, max_altitude_m: 60.0 };
     let (tx, mut rx) = mpsc::channel::<(Instant, Inbound)>(8192usize.max(64 * n));
     let stop = Arc::new(AtomicBool::new(false));
     // The links: a thread that delivers every vehicle's telemetry, stamped as a link does.
@@ -103,8 +153,15 @@ async fn run(n: usize, mode: Mode) -> Figures {
             }
         })
     };
-    let mut primary = Worker::new(swarmctl::policies::builtin("heuristic").expect("built-in"), task.clone());
-    let mut inline = swarmctl::policies::builtin("heuristic").expect("built-in");
+    // A learned policy builds its plans for the batch size on its first decision: not timed.
+    let warmed = |mut p: Box<dyn Policy>| {
+        let graph = world.graph(task.comm_range);
+        let mut out = vec![Ok(Action::HOLD); n];
+        p.decide_k(&task, &world, &graph, &mut out);
+        p
+    };
+    let mut primary = Worker::new(warmed(side.policy(&task)), task.clone());
+    let mut inline = warmed(side.policy(&task));
     let mut enc = Encoder::new(255, 190, None);
     let mut lag = Histogram::default();
     let mut ticks = Vec::new();
@@ -171,21 +228,31 @@ async fn run(n: usize, mode: Mode) -> Figures {
 
 fn fmt(l: &Option<LatencyMs>) -> String {
     match l {
-        Some(l) => format!("{:>9.3} {:>9.3} {:>9.3}", l.p50, l.p99, l.max),
-        None => format!("{:>9} {:>9} {:>9}", "-", "-", "-"),
+        Some(l) => format!("{:.3} | {:.3} | {:.3}", l.p50, l.p99, l.max),
+        None => "- | - | -".to_string(),
     }
 }
 
 fn main() {
     let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
-    println!("controller tick latency and event-loop lag, heuristic, a decision every {} ms, {} s per row", PERIOD.as_millis(), RUN.as_secs());
-    println!("{:>6} {:<7} {:>6} {:>7} | {:>9} {:>9} {:>9} | {:>9} {:>9} {:>9} | {:>8}", "agents", "mode", "ticks", "missed", "tick p50", "p99", "max ms", "lag p50", "p99", "max ms", "frames/s");
-    for n in [3usize, 30, 300, 1000] {
-        for mode in [Mode::Worker, Mode::Inline] {
-            let f = rt.block_on(run(n, mode));
+    let sizes: Vec<usize> = std::env::var("CONTROLLER_BENCH_SIZES")
+        .ok()
+        .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
+        .unwrap_or_else(|| vec![3, 30, 300, 1000, 3000]);
+    println!("controller tick latency and event-loop lag, a decision every {} ms, {} s per row, {FRAMES_PER_VEHICLE_S} frames per vehicle per second", PERIOD.as_millis(), RUN.as_secs());
+    println!("| agents | policy | mode | ticks | missed | tick p50 | tick p99 | tick max | lag p50 | lag p99 | lag max | frames/s |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    for &n in &sizes {
+        let mut rows = vec![(Side::Tree, Mode::Worker), (Side::DgnBatched, Mode::Worker), (Side::DgnPerAgent, Mode::Worker)];
+        if n <= 1000 {
+            rows.insert(0, (Side::Heuristic, Mode::Inline));
+            rows.insert(0, (Side::Heuristic, Mode::Worker));
+        }
+        for (side, mode) in rows {
+            let f = rt.block_on(run(n, mode, side));
             let name = if mode == Mode::Worker { "worker" } else { "inline" };
             let count = f.ticks.map_or(0, |t| t.samples);
-            println!("{n:>6} {name:<7} {count:>6} {:>7} | {} | {} | {:>8.0}", f.missed, fmt(&f.ticks), fmt(&f.lag), f.frames as f64 / RUN.as_secs_f64());
+            println!("| {n} | {} | {name} | {count} | {} | {} | {} | {:.0} |", side.name(), f.missed, fmt(&f.ticks), fmt(&f.lag), f.frames as f64 / RUN.as_secs_f64());
         }
     }
 }

@@ -202,7 +202,7 @@ mod http {
         assert_eq!(v["vehicles"].as_array().unwrap().len(), 3);
         assert_eq!(v["linked"], true);
         assert_eq!(v["coverage"], "1");
-        assert_eq!(v["path"], serde_json::json!([1, 0, 2]));
+        assert_eq!(v["paths"], serde_json::json!([[1, 0, 2]]));
         assert_eq!(v["map"]["mission"], "test");
     }
 

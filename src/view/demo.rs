@@ -139,9 +139,9 @@ pub async fn run(vehicles: usize, seed: u64, publisher: &mut Publisher, duration
         if t >= next_decision {
             tick += 1;
             next_decision += 1.0;
-            let (_, _, path) = graph_of(&s, range);
+            let (_, _, paths) = graph_of(&s, range);
             let fallback: Vec<(u16, u8)> = (0..agents).filter(|i| (i + tick) % 97 == 0).map(|i| ((i / 250) as u16, (i % 250 + 1) as u8)).collect();
-            publisher.record_decision(tick, Some(path.is_some()), fallback);
+            publisher.record_decision(tick, Some(!paths.is_empty()), fallback);
         }
         publisher.publish(at, s);
     }

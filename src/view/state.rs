@@ -153,12 +153,15 @@ struct Frame<'a> {
     links: Vec<[u32; 2]>,
     /// How many edges the graph has (more than `links` holds when it hit [`MAX_LINKS`]).
     links_total: usize,
-    /// Indices into `vehicles` of a shortest T1-T2 path, when one exists now.
-    path: Option<Vec<u32>>,
+    /// Shortest paths through the graph now, as indices into `vehicles`: one from each
+    /// target to the first target (in the mission's order) of its connected component, so
+    /// with two targets the T1-T2 path when they are joined, and with K targets the paths
+    /// that join them (K - 1 of them when all are joined).
+    paths: Vec<Vec<u32>>,
 }
 
-/// The graph of the vehicles in it, on their normalized positions: `(links, total, path)`.
-pub fn graph_of(s: &Snapshot, range: f64) -> (Vec<[u32; 2]>, usize, Option<Vec<u32>>) {
+/// The graph of the vehicles in it, on their normalized positions: `(links, total, paths)`.
+pub fn graph_of(s: &Snapshot, range: f64) -> (Vec<[u32; 2]>, usize, Vec<Vec<u32>>) {
     let positions: Vec<Point> = s.vehicles.iter().map(|v| v.map.unwrap_or(Point::new(f64::NAN, f64::NAN))).collect();
     let active: Vec<bool> = s.vehicles.iter().map(|v| v.in_graph && v.map.is_some_and(|p| p.x.is_finite() && p.y.is_finite())).collect();
     let g = Graph::build(&positions, &active, range);
@@ -174,18 +177,24 @@ pub fn graph_of(s: &Snapshot, range: f64) -> (Vec<[u32; 2]>, usize, Option<Vec<u
             }
         }
     }
-    let mut ends = s.vehicles.iter().enumerate().filter(|(_, v)| v.kind == Kind::Target).map(|(i, _)| i);
-    let path = match (ends.next(), ends.next()) {
-        (Some(a), Some(b)) if active[a] && active[b] => g.shortest_path(a, b).map(|p| p.into_iter().map(|i| i as u32).collect()),
-        _ => None,
-    };
-    (links, total, path)
+    let targets: Vec<usize> = s.vehicles.iter().enumerate().filter(|(i, v)| v.kind == Kind::Target && active[*i]).map(|(i, _)| i).collect();
+    let label = g.component_labels();
+    let mut paths = Vec::new();
+    for (j, &b) in targets.iter().enumerate() {
+        // The first target before it in the same component, if any: one path per join.
+        if let Some(&a) = targets[..j].iter().find(|&&a| label[a] == label[b]) {
+            if let Some(p) = g.shortest_path(a, b) {
+                paths.push(p.into_iter().map(|i| i as u32).collect());
+            }
+        }
+    }
+    (links, total, paths)
 }
 
 /// The JSON frame of `s`, numbered `seq`.
 pub fn render(seq: u64, map: &MapInfo, s: &Snapshot) -> String {
-    let (links, links_total, path) = graph_of(s, map.comm_range);
-    let frame = Frame { seq, map, snapshot: s, links, links_total, path };
+    let (links, links_total, paths) = graph_of(s, map.comm_range);
+    let frame = Frame { seq, map, snapshot: s, links, links_total, paths };
     // Plain data (strings, finite or null numbers): serialization cannot fail; a frame that
     // somehow did would show as a gap, never as a panic.
     serde_json::to_string(&frame).unwrap_or_else(|_| "null".into())
@@ -221,15 +230,32 @@ mod tests {
         let mut s = Snapshot::empty();
         // T1 at 0.0, relays at 0.2 and 0.4, T2 at 0.6; range 0.25.
         s.vehicles = vec![vehicle(1, Kind::Agent, 0.2, true), vehicle(2, Kind::Agent, 0.4, true), vehicle(101, Kind::Target, 0.0, true), vehicle(102, Kind::Target, 0.6, true)];
-        let (links, total, path) = graph_of(&s, 0.25);
+        let (links, total, paths) = graph_of(&s, 0.25);
         assert_eq!(total, 3);
         assert_eq!(links.len(), 3);
-        assert_eq!(path, Some(vec![2, 0, 1, 3]));
+        assert_eq!(paths, vec![vec![2, 0, 1, 3]]);
         // A relay out of the graph (lost, released) breaks the path and loses its links.
         s.vehicles[1].in_graph = false;
-        let (links, _, path) = graph_of(&s, 0.25);
+        let (links, _, paths) = graph_of(&s, 0.25);
         assert_eq!(links, vec![[0, 2]]);
-        assert_eq!(path, None);
+        assert!(paths.is_empty());
+    }
+
+    #[test]
+    fn with_k_targets_each_joined_target_has_a_path_to_the_first_of_its_component() {
+        let mut s = Snapshot::empty();
+        // Range 0.25. T1 0.0 -- relay 0.2 -- T2 0.4; T3 at 0.6 joined to T2 directly; T4 at
+        // 0.9 out of everyone's range but T5's at 1.0: two components, three paths.
+        s.vehicles = vec![
+            vehicle(1, Kind::Agent, 0.2, true),
+            vehicle(101, Kind::Target, 0.0, true),
+            vehicle(102, Kind::Target, 0.4, true),
+            vehicle(103, Kind::Target, 0.6, true),
+            vehicle(104, Kind::Target, 0.9, true),
+            vehicle(105, Kind::Target, 1.0, true),
+        ];
+        let (_, _, paths) = graph_of(&s, 0.25);
+        assert_eq!(paths, vec![vec![1, 0, 2], vec![1, 0, 2, 3], vec![4, 5]]);
     }
 
     #[test]
@@ -247,7 +273,7 @@ mod tests {
         assert_eq!(v["vehicles"].as_array().unwrap().len(), 3);
         assert_eq!(v["vehicles"][1]["kind"], "target");
         assert!(v["vehicles"][0].get("map").is_none(), "the normalized position stays server-side");
-        assert_eq!(v["path"], serde_json::json!([1, 0, 2]));
+        assert_eq!(v["paths"], serde_json::json!([[1, 0, 2]]));
         assert_eq!(v["links_total"], 2);
     }
 
@@ -258,8 +284,8 @@ mod tests {
         silent.map = None;
         silent.pos_m = None;
         s.vehicles = vec![silent, vehicle(101, Kind::Target, 0.0, true), vehicle(102, Kind::Target, 0.1, true)];
-        let (links, _, path) = graph_of(&s, 0.25);
+        let (links, _, paths) = graph_of(&s, 0.25);
         assert_eq!(links, vec![[1, 2]]);
-        assert_eq!(path, Some(vec![1, 2]));
+        assert_eq!(paths, vec![vec![1, 2]]);
     }
 }

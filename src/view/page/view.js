@@ -63,7 +63,7 @@
     }
     Object.assign(view, {
       vehicles: f.vehicles.length, agents, targets, inGraph, stale,
-      linked: f.linked, pathNow: !!f.path, tick: f.tick, stage: f.stage, endReason: f.end_reason,
+      linked: f.linked, pathNow: !!(f.paths && f.paths.length), tick: f.tick, stage: f.stage, endReason: f.end_reason,
     });
     updateHeader(f);
     const c = $("counts");
@@ -249,16 +249,20 @@
       ctx.lineTo(X(q[0]), Y(q[1]));
     }
     ctx.stroke();
-    // the T1-T2 path
-    if (frame.path && frame.path.length > 1) {
+    // the paths joining the targets (T1-T2 with two; with K, each joined target's path to
+    // the first target of its component)
+    const paths = (frame.paths || []).filter((p) => p.length > 1);
+    if (paths.length) {
       ctx.strokeStyle = grey ? "#999" : "#2ca02c";
       ctx.lineWidth = 4 * dpr;
       ctx.lineJoin = "round";
       ctx.beginPath();
-      frame.path.forEach((i, k) => {
-        const p = vs[i].pos_m;
-        if (p) k === 0 ? ctx.moveTo(X(p[0]), Y(p[1])) : ctx.lineTo(X(p[0]), Y(p[1]));
-      });
+      for (const path of paths) {
+        path.forEach((i, k) => {
+          const p = vs[i].pos_m;
+          if (p) k === 0 ? ctx.moveTo(X(p[0]), Y(p[1])) : ctx.lineTo(X(p[0]), Y(p[1]));
+        });
+      }
       ctx.stroke();
     }
 
