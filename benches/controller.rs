@@ -19,8 +19,11 @@
 //! shipped learned bundle `policies/dgn` (or `DGN_BUNDLE`), batched (one encoder and one agent
 //! run per tick, what `fly` runs) and per agent (batch-1 runs, as separate vehicles), loaded
 //! past its 3-agent size check on purpose: these are the runtime's figures, not the policy's
-//! quality. The task is `missions/swarm-1000.yaml`'s map (range 0.05, step 0.005), agents
-//! uniform over it, two targets. `CONTROLLER_BENCH_SIZES=3,30` picks sizes.
+//! quality. Agents uniform over the map, two targets; the heuristics on the task of
+//! `missions/swarm-1000.yaml` (range 0.05, step 0.005: a neighbourhood about as large at every
+//! size), the learned bundle on the paper's (range 0.25, the task it was trained on: at 1000
+//! agents every agent has about 200 neighbours to rank). `CONTROLLER_BENCH_SIZES=3,30` picks
+//! sizes.
 
 use bridging::rng::TaskRng;
 use bridging::{Action, Point, Policy, TaskConfig, WorldK};
@@ -117,16 +120,32 @@ fn send_plan(task: &TaskConfig, fence: &Geofence, frame: &MapFrame, world: &Worl
     bytes
 }
 
-/// `missions/swarm-1000.yaml`'s task with `n` agents and two targets.
-fn task_of(n: usize, world: &WorldK) -> TaskConfig {
-    TaskConfig { agent_starts: world.agents.clone(), comm_range: 0.05, step: 0.005, target_min_sep: 0.08, target_max_sep: 0.3, ..TaskConfig::paper(n) }
+/// The task of `n` agents and two targets: `missions/swarm-1000.yaml`'s map for the
+/// heuristics; the paper's for the learned bundle, the task it was trained on (a bundle
+/// refuses another range or step).
+fn task_of(n: usize, world: &WorldK, side: Side) -> TaskConfig {
+    let paper = TaskConfig { agent_starts: world.agents.clone(), ..TaskConfig::paper(n) };
+    match side {
+        Side::DgnBatched | Side::DgnPerAgent => paper,
+        Side::Heuristic | Side::Tree => TaskConfig { comm_range: 0.05, step: 0.005, target_min_sep: 0.08, target_max_sep: 0.3, ..paper },
+    }
 }
 
 async fn run(n: usize, mode: Mode, side: Side) -> Figures {
     let world = Arc::new(world_of(n));
-    let task = Arc::new(task_of(n, &world));
+    let task = Arc::new(task_of(n, &world, side));
     let frame = MapFrame::new(Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 }, [4000.0, 4000.0]);
     let fence = Geofence { min: Point::new(0.0, 0.0), max: Point::new(1.0, 1.0), min_altitude_m: 5.0, max_altitude_m: 60.0 };
+    // A learned policy builds its plans for the batch size on its first decision: that, and
+    // the policies' loading, happen before any frame is sent (not timed, no lag).
+    let warmed = |mut p: Box<dyn Policy>| {
+        let graph = world.graph(task.comm_range);
+        let mut out = vec![Ok(Action::HOLD); n];
+        p.decide_k(&task, &world, &graph, &mut out);
+        p
+    };
+    let mut primary = Worker::new(warmed(side.policy(&task)), task.clone());
+    let mut inline = warmed(side.policy(&task));
     let (tx, mut rx) = mpsc::channel::<(Instant, Inbound)>(8192usize.max(64 * n));
     let stop = Arc::new(AtomicBool::new(false));
     // The links: a thread that delivers every vehicle's telemetry, stamped as a link does.
@@ -153,15 +172,6 @@ async fn run(n: usize, mode: Mode, side: Side) -> Figures {
             }
         })
     };
-    // A learned policy builds its plans for the batch size on its first decision: not timed.
-    let warmed = |mut p: Box<dyn Policy>| {
-        let graph = world.graph(task.comm_range);
-        let mut out = vec![Ok(Action::HOLD); n];
-        p.decide_k(&task, &world, &graph, &mut out);
-        p
-    };
-    let mut primary = Worker::new(warmed(side.policy(&task)), task.clone());
-    let mut inline = warmed(side.policy(&task));
     let mut enc = Encoder::new(255, 190, None);
     let mut lag = Histogram::default();
     let mut ticks = Vec::new();

@@ -102,6 +102,16 @@ impl<T: AsRef<[Point]>> World<T> {
         self.agents.len() + self.target_count()
     }
 
+    /// Node `v`'s position (agents `0..n`, then the targets), without building the list.
+    pub fn node_position(&self, v: usize) -> Point {
+        let n = self.agents.len();
+        if v < n {
+            self.agents[v]
+        } else {
+            self.targets.as_ref()[v - n]
+        }
+    }
+
     pub fn node_positions(&self) -> Vec<Point> {
         let mut p = Vec::with_capacity(self.node_count());
         p.extend_from_slice(&self.agents);

@@ -106,14 +106,22 @@ impl Neighborhood {
     /// runtime) both use this rule, so they always agree on what a node sees.
     pub fn bounded<T: AsRef<[Point]>>(world: &World<T>, graph: &Graph, v: usize, k: usize) -> Neighborhood {
         let mut members = Neighborhood::of(graph, v).members;
+        let keep = k.saturating_sub(1);
         if members.len() > k {
-            let pos = world.node_positions();
-            let mut others: Vec<usize> = members[1..].to_vec();
-            others.sort_by(|&a, &b| pos[v].dist(pos[a]).total_cmp(&pos[v].dist(pos[b])).then(a.cmp(&b)));
-            others.truncate(k.saturating_sub(1));
-            others.sort_unstable();
+            // Each distance computed once; (distance, index) is a strict order, so selecting
+            // the `keep` smallest gives exactly the first `keep` of the sorted list, in
+            // O(degree) rather than O(degree log degree) distance computations: at 1000
+            // agents on the paper's map a node has about 200 neighbours.
+            let at = world.node_position(v);
+            let mut others: Vec<(f64, usize)> = members[1..].iter().map(|&u| (at.dist(world.node_position(u)), u)).collect();
+            let order = |a: &(f64, usize), b: &(f64, usize)| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1));
+            if keep > 0 {
+                others.select_nth_unstable_by(keep - 1, order);
+            }
+            others.truncate(keep);
             members.truncate(1);
-            members.extend(others);
+            members.extend(others.iter().map(|&(_, u)| u));
+            members[1..].sort_unstable();
         }
         Neighborhood { members }
     }

@@ -8,6 +8,8 @@
 //! - `env`: agents stay in the map whatever they do; same seed, same episode.
 //! - `oracle`: any linking placement found by sampling is accepted by the oracle; no policy
 //!   beats the bound.
+//! - `neighborhood`: a bounded neighborhood is the node and its k - 1 nearest, by the
+//!   definition (a full sort by distance, ties by index), ties included.
 
 use bridging::env::{apply_action, target_trajectory};
 use bridging::geometry::Rect;
@@ -184,3 +186,38 @@ fn scenario_seeds_are_pinned_across_machines_and_versions() {
 }
 
 const GOLDEN_T0: &str = "0.882989,0.327421 0.656347,0.818706";
+
+/// Points on a coarse lattice, so that equal distances (ties) are common.
+fn lattice_point() -> impl Strategy<Value = Point> {
+    (0..6u32, 0..6u32).prop_map(|(x, y)| Point::new(x as f64 * 0.05, y as f64 * 0.05))
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(300))]
+
+    #[test]
+    fn a_bounded_neighborhood_is_the_node_and_its_nearest_by_the_definition(
+        agents in prop::collection::vec(lattice_point(), 1..40),
+        t1 in lattice_point(),
+        t2 in lattice_point(),
+        k in 0usize..10,
+    ) {
+        let n = agents.len();
+        let world = World { agents, last_actions: vec![Action::HOLD; n], active: vec![true; n], targets: [t1, t2], t: 0 };
+        let g = world.graph(0.12);
+        let pos = world.node_positions();
+        for v in 0..world.node_count() {
+            let all = bridging::observation::Neighborhood::of(&g, v).members;
+            let want = if all.len() > k {
+                let mut others = all[1..].to_vec();
+                others.sort_by(|&a, &b| pos[v].dist(pos[a]).total_cmp(&pos[v].dist(pos[b])).then(a.cmp(&b)));
+                others.truncate(k.saturating_sub(1));
+                others.sort_unstable();
+                std::iter::once(v).chain(others).collect()
+            } else {
+                all
+            };
+            prop_assert_eq!(bridging::observation::Neighborhood::bounded(&world, &g, v, k).members, want);
+        }
+    }
+}

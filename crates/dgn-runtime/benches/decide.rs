@@ -12,12 +12,6 @@
 //! same states. The shipped bundle states exactly 3 agents: this bench loads it past that
 //! check on purpose (`load_for_task_with(.., true)`), the figures are of the runtime, not of
 //! the policy's quality. `DGN_SCALE_SIZES=3,30` picks the sizes.
-//!
-//! The table is printed for two maps: the paper's (range 0.25 on the unit square, where at
-//! 1000 agents every agent has hundreds of neighbours to rank) and the map of
-//! `missions/swarm-1000.yaml` (range 0.05, step 0.005, agents' bases uniform over it, as in
-//! `cargo bench -p bridging --bench scale`), where a neighbourhood stays about as large at
-//! every size. `DGN_SCALE_MAP=paper` or `swarm` prints one.
 
 use bridging::heuristic::RelayHeuristic;
 use bridging::{Action, Decision, Env, Policy, TaskConfig};
@@ -93,33 +87,7 @@ fn fmt_ms(s: f64) -> String {
     }
 }
 
-/// The task of `missions/swarm-1000.yaml` with two targets (the bundle's), `n` agents with
-/// bases uniform over the map: `crates/bridging/benches/scale.rs`'s.
-fn swarm_task(n: usize) -> TaskConfig {
-    let mut rng = bridging::rng::TaskRng::new(n as u64);
-    TaskConfig {
-        agent_starts: (0..n).map(|_| bridging::Point::new(rng.unit(), rng.unit())).collect(),
-        comm_range: 0.05,
-        step: 0.005,
-        target_min_sep: 0.08,
-        target_max_sep: 0.3,
-        ..TaskConfig::paper(n)
-    }
-}
-
-fn scale_tables() {
-    let map = std::env::var("DGN_SCALE_MAP").unwrap_or_default();
-    if map != "swarm" {
-        println!("\nThe paper's map (range 0.25 on the unit square):");
-        scale_table(TaskConfig::paper);
-    }
-    if map != "paper" {
-        println!("\nThe map of missions/swarm-1000.yaml (range 0.05, step 0.005, bases uniform):");
-        scale_table(swarm_task);
-    }
-}
-
-fn scale_table(task: fn(usize) -> TaskConfig) {
+fn scale_table() {
     let sizes: Vec<usize> = std::env::var("DGN_SCALE_SIZES")
         .ok()
         .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())
@@ -128,7 +96,7 @@ fn scale_table(task: fn(usize) -> TaskConfig) {
     println!("| agents | execution | p50 | p99 | max | ticks | per-agent p50 / batched p50 |");
     println!("|---|---|---|---|---|---|---|");
     for n in sizes {
-        let cfg = task(n);
+        let cfg = TaskConfig::paper(n);
         let budget = 4.0;
         let mut per = DgnPolicy::load_for_task_with(&bundle_dir(), &cfg, true).expect("bundle");
         let mut bat = DgnPolicy::load_for_task_with(&bundle_dir(), &cfg, true).expect("bundle");
@@ -149,7 +117,7 @@ fn scale_table(task: fn(usize) -> TaskConfig) {
 
 fn main() {
     if std::env::var_os("DGN_SCALE_ONLY").is_some() {
-        scale_tables();
+        scale_table();
         return;
     }
     let cfg = TaskConfig::paper(3);
@@ -181,5 +149,5 @@ fn main() {
     println!("  encoder.onnx call {enc:7.2} us   (every node, agents and targets, once per decision)");
     println!("  agent.onnx call   {agent:7.2} us   (every agent, once per decision)");
     println!("heuristic (relay)  {heur:8.2} us per agent per decision (centralized, for scale)");
-    scale_tables();
+    scale_table();
 }
