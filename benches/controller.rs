@@ -7,7 +7,8 @@
 //! handled by the loop (the lag is the time between the two), and a decision every period: the
 //! policy on the world of N agents, then the waypoints and the SET_POSITION_TARGET_GLOBAL_INT
 //! frame of every agent (the tick latency runs from asking to the last frame encoded). On the
-//! same runtime as `swarmctl fly` (tokio, two worker threads), in one run:
+//! same runtime as `swarmctl fly` (tokio, one thread; the policy on its blocking pool), in
+//! one run:
 //!
 //! * `worker`: the policy on `flight::worker::Worker` (tokio's blocking pool), as the
 //!   controller does it; a tick whose policy is still computing the previous one is missed;
@@ -244,7 +245,7 @@ fn fmt(l: &Option<LatencyMs>) -> String {
 }
 
 fn main() {
-    let rt = tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build().expect("runtime");
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().expect("runtime");
     let sizes: Vec<usize> = std::env::var("CONTROLLER_BENCH_SIZES")
         .ok()
         .map(|s| s.split(',').filter_map(|x| x.trim().parse().ok()).collect())

@@ -337,6 +337,10 @@ fn addr(host: &str, port: u16) -> String {
     }
 }
 
+/// Datagrams a UDP link reads before it yields to the other tasks (the hub among them, on
+/// the controller's one thread).
+pub const RECV_BURST: usize = 16;
+
 /// How long a peer may stay silent before the table forgets its address.
 pub const PEER_EXPIRY: Duration = Duration::from_secs(60);
 /// How long a vehicle's address must have been silent before a frame from another address
@@ -359,10 +363,18 @@ async fn udp_task(
     let mut peers: HashMap<u8, (SocketAddr, Instant)> = HashMap::new();
     let mut buf = vec![0u8; 65_536];
     let mut frames = Vec::new();
+    let mut since_yield = 0;
     loop {
         tokio::select! {
             r = sock.recv_from(&mut buf) => {
                 let Ok((n, from)) = r else { continue };
+                since_yield += 1;
+                if since_yield == RECV_BURST {
+                    // Let the hub take what this socket queued before reading on: a burst read
+                    // to the end would hold every frame of it behind the last.
+                    since_yield = 0;
+                    tokio::task::yield_now().await;
+                }
                 frames.clear();
                 decoder.push(&buf[..n], false, &mut frames);
                 stats.count_rejections(&mut decoder);

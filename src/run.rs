@@ -132,7 +132,11 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
             return Err(Failure::Invalid(why));
         }
     }
-    let runtime = match tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build() {
+    // One thread for the hub and every link: a frame is received, parsed and handled on the
+    // thread that owns the vehicles, with no wake-up of another thread in between (the
+    // decision computes on the blocking pool, the journal writes on its own thread). At 1000
+    // vehicles the controller needs about a tenth of one core (BENCHMARKS.md).
+    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
         Ok(r) => r,
         Err(e) => {
             return Err(Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")));

@@ -178,7 +178,11 @@ async fn render_frames(map: MapInfo, mut snapshots: watch::Receiver<Arc<Snapshot
         let started = tokio::time::Instant::now();
         let s = snapshots.borrow_and_update().clone();
         seq += 1;
-        frames.send_replace(render(seq, &map, &s).into());
+        // Off the runtime's thread, which in `fly` and `sim` is the controller's event loop:
+        // a 1000-vehicle frame (graph, paths, JSON) takes milliseconds.
+        let m = map.clone();
+        let Ok(text) = tokio::task::spawn_blocking(move || render(seq, &m, &s)).await else { break };
+        frames.send_replace(text.into());
         tokio::time::sleep_until(started + MIN_FRAME_INTERVAL).await;
         if snapshots.changed().await.is_err() {
             break;
