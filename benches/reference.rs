@@ -106,6 +106,11 @@ async fn swarmctl_side(n: usize, secs: f64, execution: dgn_runtime::Execution) -
         t: 0,
     };
     let mut latest: Vec<Option<(i32, i32)>> = vec![None; n];
+    // Batched, the plans for the swarm's size are built on the first decision: once, before
+    // the clock starts, as the reference's sessions are run on the golden vectors before it.
+    let mut out = vec![Ok(Action::HOLD); n];
+    policy.decide(&task, &world, &world.graph(task.comm_range), &mut out);
+    policy.reset(0);
     let stop = Arc::new(AtomicBool::new(false));
     let gen = generator(n, to, stop.clone());
     let mut dec = Decoder::new(None);
@@ -117,7 +122,6 @@ async fn swarmctl_side(n: usize, secs: f64, execution: dgn_runtime::Execution) -
     let start = Instant::now();
     let mut frames = 0u64;
     let mut ticks = Vec::new();
-    let mut out = vec![Ok(Action::HOLD); n];
     // Position targets go back where the telemetry came from (the generator, which drops them).
     let mut reply_to = None;
     let previous = vec![None; n];
