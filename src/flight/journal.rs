@@ -15,7 +15,7 @@ use std::thread::JoinHandle;
 
 /// Records the journal queue holds before new ones are dropped: the traffic of 1000 vehicles
 /// for about 4 s at the 17 frames a second each sends with the streams the controller asks
-/// for (1.5 s at ArduCopter's default 43), a few MB.
+/// for (1.5 s at the bundled SITL's default 43), a few MB.
 pub const JOURNAL_QUEUE: usize = 65_536;
 
 enum Entry {

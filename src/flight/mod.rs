@@ -149,7 +149,7 @@ fn ctx_of<'a>(now: Instant, start: Instant, stage: Stage, timing: &'a Timing, cf
 
 /// The most frames one wake of the event loop handles before it looks at its timers again:
 /// at 17 frames per vehicle per second, 1000 vehicles queue about 17 frames a millisecond
-/// (43 at ArduCopter's default rates).
+/// (43 at the bundled SITL's default rates).
 pub const FRAME_BATCH: usize = 256;
 
 /// The most position targets one wake of the event loop encodes and queues.
@@ -283,7 +283,7 @@ impl Hub {
                     self.send(link, Some(sysid), &mav::request_data_stream(sysid, MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS, 2));
                     let stopped: &[u32] = if self.cfg.forwards.is_empty() { &supervisor::STREAMS_UNREAD } else { &[] };
                     let intervals = supervisor::STREAMS_READ.iter().map(|&(id, hz)| (id, 1e6 / hz)).chain(stopped.iter().map(|&id| (id, -1.0)));
-                    for (msg_id, interval_us) in intervals.collect::<Vec<_>>() {
+                    for (msg_id, interval_us) in intervals {
                         let m = mav::command_long(sysid, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 0, [msg_id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0]);
                         self.send(link, Some(sysid), &m);
                     }

@@ -50,10 +50,10 @@ pub enum Request {
 /// unasked).
 pub const STREAMS_READ: [(u32, f32); 5] = [(33, 10.0), (24, 2.0), (245, 2.0), (1, 1.0), (193, 1.0)];
 
-/// What ArduCopter streams to a ground station by default that the controller never reads:
-/// ATTITUDE, LOCAL_POSITION_NED and VFR_HUD (10, 10 and 4 Hz in the stream groups a GCS asks
-/// for). The controller stops them (SET_MESSAGE_INTERVAL -1) when no `--forward` ground station
-/// is attached: 24 of the 42 frames a vehicle would send each second, which on a radio shared
+/// What an autopilot streams in the groups a GCS asks for that the controller never reads:
+/// ATTITUDE, LOCAL_POSITION_NED and VFR_HUD (10, 10 and 4 Hz at the bundled SITL's defaults).
+/// The controller stops them (SET_MESSAGE_INTERVAL -1) when no `--forward` ground station is
+/// attached: 24 of the 42 frames a SITL vehicle would send each second, which on a radio shared
 /// by a swarm (and on the controller's one event loop at 1000 vehicles) is most of the load.
 pub const STREAMS_UNREAD: [u32; 3] = [30, 32, 74];
 
