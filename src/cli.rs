@@ -206,6 +206,13 @@ pub struct BeaconArgs {
     /// The mesh radio's network, as for `swarmctl agent`.
     #[arg(long, value_name = "LINK")]
     pub mesh: String,
+    /// Stop after this many seconds (of mission time; default: until Ctrl-C).
+    #[arg(long, value_name = "SECS")]
+    pub max_duration: Option<f64>,
+    /// Simulated seconds per second, for a SITL run faster than real time (swarm-sitl
+    /// --speedup X): every agent and beacon of the swarm must be given the same X. 1 in the field.
+    #[arg(long, value_name = "X", default_value_t = 1.0)]
+    pub speedup: f64,
 }
 
 #[derive(Args, Debug)]
@@ -243,6 +250,10 @@ pub struct AgentArgs {
     /// Fly a learned policy on a swarm size outside the range its manifest was trained on.
     #[arg(long)]
     pub allow_untrained_size: bool,
+    /// Simulated seconds per second, for a SITL run faster than real time (swarm-sitl
+    /// --speedup X): every agent and beacon of the swarm must be given the same X. 1 in the field.
+    #[arg(long, value_name = "X", default_value_t = 1.0)]
+    pub speedup: f64,
 }
 
 fn run_options(mission: PathBuf, f: FlightArgs) -> Result<crate::run::RunOptions, String> {
@@ -403,10 +414,19 @@ pub fn run(cli: Cli) -> u8 {
                 EXIT_INVALID
             }
         },
-        Command::Beacon(a) => crate::exit::report(
-            crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh })
-                .map(|r| eprintln!("swarmctl beacon: {} positions heard, {} beacons sent, {} skipped (no fresh position)", r.positions_heard, r.beacons_sent, r.skipped)),
-        ),
+        Command::Beacon(a) => {
+            let max_duration = match (secs_arg(a.max_duration, "max-duration"), speedup_arg(a.speedup)) {
+                (Ok(m), Ok(())) => m,
+                (Err(e), _) | (_, Err(e)) => {
+                    eprintln!("swarmctl beacon: {e}");
+                    return EXIT_INVALID;
+                }
+            };
+            crate::exit::report(
+                crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh, max_duration, speedup: a.speedup })
+                    .map(|r| eprintln!("swarmctl beacon: {} positions heard, {} beacons sent, {} skipped (no fresh position)", r.positions_heard, r.beacons_sent, r.skipped)),
+            )
+        }
         Command::Fly(a) => match run_options(a.mission, a.flight) {
             Ok(o) => crate::exit::report(crate::run::run(o, None)),
             Err(e) => {
@@ -415,8 +435,8 @@ pub fn run(cli: Cli) -> u8 {
             }
         },
         Command::Sim(a) => {
-            if !(a.speedup.is_finite() && a.speedup > 0.0 && a.speedup <= 1000.0) {
-                eprintln!("swarmctl sim: --speedup {}: expected a number in (0, 1000]", a.speedup);
+            if let Err(e) = speedup_arg(a.speedup) {
+                eprintln!("swarmctl sim: {e}");
                 return EXIT_INVALID;
             }
             let mission = a.mission.unwrap_or_else(default_mission);
@@ -443,10 +463,19 @@ fn secs_arg(v: Option<f64>, what: &str) -> Result<Option<std::time::Duration>, S
     }
 }
 
+/// `--speedup X`: simulated seconds per second, in (0, 1000].
+fn speedup_arg(x: f64) -> Result<(), String> {
+    if x.is_finite() && x > 0.0 && x <= 1000.0 {
+        Ok(())
+    } else {
+        Err(format!("--speedup {x}: expected a number in (0, 1000]"))
+    }
+}
+
 fn agent_cmd(a: AgentArgs) -> u8 {
-    let (max_duration, preflight_timeout) = match (secs_arg(a.max_duration, "max-duration"), secs_arg(a.preflight_timeout, "preflight-timeout")) {
-        (Ok(m), Ok(p)) => (m, p),
-        (Err(e), _) | (_, Err(e)) => {
+    let (max_duration, preflight_timeout) = match (secs_arg(a.max_duration, "max-duration"), secs_arg(a.preflight_timeout, "preflight-timeout"), speedup_arg(a.speedup)) {
+        (Ok(m), Ok(p), Ok(())) => (m, p),
+        (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => {
             eprintln!("swarmctl agent: {e}");
             return EXIT_INVALID;
         }
@@ -461,6 +490,7 @@ fn agent_cmd(a: AgentArgs) -> u8 {
         preflight_timeout,
         signing_key: a.signing_key,
         tlog: a.tlog,
+        speedup: a.speedup,
     };
     let json = a.json;
     crate::exit::report(crate::agent::command::run(opts).map(|(flight, mesh)| {

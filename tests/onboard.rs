@@ -5,6 +5,8 @@
 //!   latents of the mesh change.
 //! * `construction`: an agent's decisions use nothing but its FC link and the mesh.
 //! * `e2e`: `swarmctl sim --onboard` flies the 3-agent mission to its end.
+//! * `field`: the field arrangement as processes: one `swarmctl agent` per UAV and one
+//!   `swarmctl beacon` per ground radio, each with only its own links, against the SITL.
 
 use bridging::{Action, Env, Graph, Point, Policy, TaskConfig, World, ACTION_COUNT};
 use std::path::Path;
@@ -367,6 +369,124 @@ mod e2e {
         assert!(dgn > 0, "some decisions were the DGN's, from what the agents heard: {r}");
         assert!(r["samples"].as_u64().unwrap() >= 40, "coverage from the SITL's ground truth, one sample per period with every agent relaying: {r}");
         assert!(r["mesh_datagrams"].as_u64().unwrap() > 0);
+    }
+}
+
+mod field {
+    //! The field arrangement, each part its own process as on the aircraft and the ground
+    //! radios: the SITL (in this test's process, standing in for the hardware: the flight
+    //! controllers, the targets' GPS and the mesh radio between them), one `swarmctl agent`
+    //! per UAV with `--fc` to its flight controller and `--mesh` to its radio, and one
+    //! `swarmctl beacon` per target reading the target's GPS over MAVLink and writing its
+    //! beacons to the target's ground radio. The SITL's ground radios beacon nothing
+    //! themselves, so whatever an agent knows of a target came from a beacon process through
+    //! the air, and its DGN decisions are taken from the mesh.
+    use std::process::{Child, Command, Stdio};
+    use std::time::{Duration, Instant};
+    use swarm_mission::Mission;
+
+    const SPEEDUP: &str = "20";
+
+    fn swarmctl(args: &[String], out: Stdio) -> Child {
+        Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+            .current_dir(env!("CARGO_MANIFEST_DIR"))
+            .args(args)
+            .stdout(out)
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("swarmctl runs")
+    }
+
+    /// Waits for `child` until `deadline`; kills it and fails past it.
+    fn finish(name: &str, mut child: Child, deadline: Instant) -> (i32, String, String) {
+        loop {
+            match child.try_wait().expect("wait") {
+                Some(_) => break,
+                None if Instant::now() > deadline => {
+                    let _ = child.kill();
+                    let out = child.wait_with_output().unwrap();
+                    panic!("{name} still running at its deadline: {}", String::from_utf8_lossy(&out.stderr));
+                }
+                None => std::thread::sleep(Duration::from_millis(100)),
+            }
+        }
+        let out = child.wait_with_output().unwrap();
+        (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
+    }
+
+    #[test]
+    fn agents_and_beacons_as_processes_bridge_on_what_the_mesh_carries_and_land() {
+        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents.yaml");
+        let mission = Mission::load(path).unwrap();
+        let mut cfg = swarm_sitl::mission::config_from_mission(&mission, mission.target_seed);
+        cfg.speedup = SPEEDUP.parse().unwrap();
+        cfg.ekf_ready_s = 2.0;
+        cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
+        cfg.endpoints = swarm_sitl::Endpoints { tcp_base: None, ..swarm_sitl::Endpoints::loopback_any() };
+        let mut mesh = swarm_sitl::mission::mesh_from_mission(&mission);
+        mesh.sitl_beacons = false;
+        cfg.mesh = Some(mesh);
+        let mut sitl = swarm_sitl::Sitl::bind(cfg).expect("the SITL binds loopback ports");
+        sitl.record_truth(mission.decision_period);
+        let fc = |sysid: u8| sitl.endpoints().iter().find(|e| e.id.sysid == sysid).and_then(|e| e.udp).unwrap();
+        let radio = |sysid: u8| sitl.mesh_endpoints().iter().find(|e| e.id.sysid == sysid).unwrap().addr;
+        let place = |sysid: u8| sitl.endpoints().iter().find(|e| e.id.sysid == sysid).unwrap().place;
+        let s = |x: &str| x.to_string();
+        let beacons: Vec<(u8, Child)> = mission
+            .targets
+            .iter()
+            .map(|t| {
+                let sysid = t.id.sysid;
+                let args = [s("beacon"), s("--mission"), s(path), s("--sysid"), sysid.to_string(), s("--from"), format!("udpout:{}", fc(sysid)), s("--mesh"), format!("udpout:{}", radio(sysid)), s("--speedup"), s(SPEEDUP), s("--max-duration"), s("400")];
+                (sysid, swarmctl(&args, Stdio::null()))
+            })
+            .collect();
+        let agents: Vec<(u8, Child)> = mission
+            .agents
+            .iter()
+            .map(|a| {
+                let sysid = a.id.sysid;
+                let args = [s("agent"), s("--mission"), s(path), s("--sysid"), sysid.to_string(), s("--fc"), format!("udpout:{}", fc(sysid)), s("--mesh"), format!("udpout:{}", radio(sysid)), s("--policy"), s("dgn"), s("--speedup"), s(SPEEDUP), s("--max-duration"), s("150"), s("--preflight-timeout"), s("60"), s("--json")];
+                (sysid, swarmctl(&args, Stdio::piped()))
+            })
+            .collect();
+        let agent_places: Vec<usize> = mission.agents.iter().map(|a| place(a.id.sysid)).collect();
+        let target_places: Vec<usize> = mission.targets.iter().map(|t| place(t.id.sysid)).collect();
+        let ground_places = target_places.clone();
+        let running = sitl.spawn();
+        // 150 s of mission at 20x, with takeoff and the landing after it: well under a minute.
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let mut dgn = 0;
+        for (sysid, child) in agents {
+            let (code, stdout, stderr) = finish(&format!("agent {sysid}"), child, deadline);
+            assert_eq!(code, 0, "agent {sysid}: {stderr}");
+            let r: serde_json::Value = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("agent {sysid}'s JSON report ({e}): {stdout}"));
+            let (f, m) = (&r["flight"], &r["mesh"]);
+            assert_eq!(f["end_reason"], "max duration reached", "agent {sysid}: {f}");
+            assert!(f["failure"].is_null() && f["unconfirmed_landings"].as_array().is_some_and(|u| u.is_empty()), "agent {sysid} saw its vehicle land: {f}");
+            assert!(f["decisions"].as_u64().unwrap() >= 20, "agent {sysid} flew its decisions: {f}");
+            assert!(m["bytes_received"].as_u64().unwrap() > 0 && m["bytes_sent"].as_u64().unwrap() > 0, "agent {sysid}: {m}");
+            eprintln!("agent {sysid}: {} decisions, {} by DGN from the mesh, {} relayed", f["decisions"], m["dgn_decisions"], m["relayed"]);
+            dgn += m["dgn_decisions"].as_u64().unwrap();
+        }
+        for (sysid, child) in beacons {
+            let (code, _, stderr) = finish(&format!("beacon {sysid}"), child, deadline);
+            assert_eq!(code, 0, "beacon {sysid}: {stderr}");
+            assert!(!stderr.contains(" 0 beacons sent"), "beacon {sysid} beaconed: {stderr}");
+        }
+        let sitl = running.shutdown().expect("the SITL ran");
+        assert!(dgn > 0, "the agents took DGN decisions, which need both targets known: known only from the beacon processes, through the air");
+        let stats = sitl.mesh_stats().unwrap();
+        for &p in &ground_places {
+            assert!(stats.sent[p] > 0, "the ground radio at place {p} carried its beacon process's beacons: {stats:?}");
+        }
+        for &p in &agent_places {
+            let v = sitl.world().vehicle(p);
+            assert!(!v.is_armed() && v.is_landed(), "the copter at place {p} is on the ground, disarmed");
+        }
+        let (samples, linked) = swarmctl::agent::onboard_sim::truth_coverage(&mission, sitl.truth(), &agent_places, &target_places);
+        eprintln!("ground truth: {linked} of {samples} samples with every agent relaying were linked; {dgn} DGN decisions");
+        assert!(samples > 0, "the agents relayed together");
     }
 }
 

@@ -2,8 +2,9 @@
 //!
 //! Arguments are parsed in two stages: clap reads the raw flags, [`build_config`] turns
 //! them (and a mission file, and a faults file) into a checked [`SitlConfig`]. At start the
-//! binary prints one JSON line per vehicle with its actual ports, then `READY`, so that a
-//! harness using OS-chosen ports (`--tcp-base 0 --udp-base 0`) knows where to connect.
+//! binary prints one JSON line per vehicle with its actual ports (and, with `--mesh`, its
+//! mesh radio's), then `READY`, so that a harness using OS-chosen ports (`--tcp-base 0
+//! --udp-base 0`) knows where to connect.
 //!
 //! Logs (mode changes, status texts, failsafes, scheduled faults) go to stderr through
 //! `tracing`; `RUST_LOG=swarm_sitl=debug` adds every command answered and every new peer.
@@ -128,6 +129,16 @@ struct RunArgs {
     /// vehicle signs what it sends and refuses unsigned or wrongly signed frames.
     #[arg(long, value_name = "FILE")]
     signing_key: Option<std::path::PathBuf>,
+    /// Emulate the mesh radio of the onboard mode (needs --mission: its comm_range is the
+    /// radio's range): one UDP socket per copter's radio and per target's ground radio, each
+    /// vehicle's line giving it as "mesh" (`swarmctl agent --mesh udpout:ADDR`).
+    #[arg(long)]
+    mesh: bool,
+    /// With --mesh: the ground radios send only what is written to their sockets (run a
+    /// `swarmctl beacon` per target, as in the field) instead of beaconing the targets
+    /// themselves.
+    #[arg(long, requires = "mesh")]
+    external_beacons: bool,
 }
 
 fn parse_geo(s: &str) -> Result<Geo, String> {
@@ -159,11 +170,12 @@ fn parse_window(flag: &str, s: &str) -> Result<(VehicleRef, f64, Option<f64>)> {
 }
 
 fn build_config(a: &RunArgs) -> Result<SitlConfig> {
-    let mut cfg = match &a.mission {
-        Some(path) => {
-            let m = swarm_mission::Mission::load(path).map_err(|e| anyhow::anyhow!("{e}"))?;
-            swarm_sitl::mission::config_from_mission(&m, a.seed)
-        }
+    let mission = match &a.mission {
+        Some(path) => Some(swarm_mission::Mission::load(path).map_err(|e| anyhow::anyhow!("{e}"))?),
+        None => None,
+    };
+    let mut cfg = match &mission {
+        Some(m) => swarm_sitl::mission::config_from_mission(m, a.seed),
         None => {
             if a.targets != 0 && a.targets != 2 {
                 bail!("--targets {}: the task has two targets; use 0 or 2", a.targets);
@@ -171,6 +183,12 @@ fn build_config(a: &RunArgs) -> Result<SitlConfig> {
             SitlConfig::swarm(a.vehicles, a.targets == 2, a.origin.unwrap_or(CMAC), a.seed)
         }
     };
+    if a.mesh {
+        let Some(m) = &mission else { bail!("--mesh needs --mission: the mesh radio's range is the mission's comm_range") };
+        let mut spec = swarm_sitl::mission::mesh_from_mission(m);
+        spec.sitl_beacons = !a.external_beacons;
+        cfg.mesh = Some(spec);
+    }
     cfg.speedup = a.speedup;
     cfg.gps_lock_s = a.gps_lock;
     cfg.ekf_ready_s = a.ekf_ready;
@@ -264,6 +282,7 @@ fn run(a: &RunArgs) -> Result<()> {
             "tcp": ep.tcp.map(|a| a.to_string()),
             "udp": ep.udp.map(|a| a.to_string()),
             "out": ep.out.iter().map(|a| a.to_string()).collect::<Vec<_>>(),
+            "mesh": sitl.mesh_endpoints().iter().find(|m| m.place == ep.place).map(|m| m.addr.to_string()),
         });
         println!("{line}");
     }

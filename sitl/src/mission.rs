@@ -51,5 +51,6 @@ pub fn mesh_from_mission(m: &Mission) -> crate::mesh::MeshSpec {
         map_size_m: m.frame.size_m,
         ground_radios: m.targets.iter().enumerate().filter(|(_, t)| t.link.is_sim()).map(|(k, t)| (k as u8, t.id)).collect(),
         beacon_period_s: m.decision_period.as_secs_f64() / 2.0,
+        sitl_beacons: true,
     }
 }

@@ -83,9 +83,13 @@ pub struct BeaconOptions {
     /// Where the target's MAVLink arrives (default: the mission's link for it).
     pub from: Option<String>,
     pub mesh: String,
+    /// Mission time after which it stops (none: until Ctrl-C).
+    pub max_duration: Option<std::time::Duration>,
+    /// Simulated seconds per second (a SITL's speedup; 1 in the field).
+    pub speedup: f64,
 }
 
-/// Runs a beacon until Ctrl-C.
+/// Runs a beacon until Ctrl-C or `max_duration`.
 pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
     use crate::exit::Failure;
     let mission = swarm_mission::Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
@@ -101,15 +105,35 @@ pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
         return Err(Failure::Invalid("swarmctl beacon: the target's link is `sim`: give --from LINK (simulated targets beacon from the SITL)".into()));
     }
     let mesh_link: super::mesh_link::MeshLink = opts.mesh.parse().map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh {e}")))?;
-    let period = mission.decision_period / 2;
+    let period = (mission.decision_period / 2).div_f64(opts.speedup);
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
     runtime.block_on(async {
         let mesh = mesh_link.open().await.map_err(|e| Failure::Link(format!("swarmctl beacon: --mesh {mesh_link}: {e}")))?;
         let (tx, rx) = mpsc::channel(256);
-        let _link = crate::link::open(0, &link, None, tx, std::sync::Arc::new(crate::link::LinkStats::default()), 16).await.map_err(|e| Failure::Link(format!("swarmctl beacon: {e}")))?;
-        let shutdown = async {
-            let _ = tokio::signal::ctrl_c().await;
+        let link = crate::link::open(0, &link, None, tx, std::sync::Arc::new(crate::link::LinkStats::default()), 16).await.map_err(|e| Failure::Link(format!("swarmctl beacon: {e}")))?;
+        // A GCS heartbeat every second, as MAVProxy sends, so that a UDP endpoint learns
+        // where to send the target's telemetry; from the monitor's system id, which no
+        // vehicle's GCS failsafe watches.
+        let mut enc = crate::mav::Encoder::new(super::monitor::monitor_sysid(&mission), mission.gcs_compid, None);
+        let beat = Duration::from_secs(1).div_f64(opts.speedup);
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(beat);
+            loop {
+                tick.tick().await;
+                link.send(None, enc.encode(&crate::mav::gcs_heartbeat()));
+            }
+        });
+        let limit = opts.max_duration.map(|d| d.div_f64(opts.speedup));
+        let shutdown = async move {
+            match limit {
+                Some(d) => {
+                    let _ = tokio::time::timeout(d, tokio::signal::ctrl_c()).await;
+                }
+                None => {
+                    let _ = tokio::signal::ctrl_c().await;
+                }
+            }
         };
-        Ok(run_beacon(opts.sysid, k as u8, rx, mesh, period, 1.0, shutdown).await)
+        Ok(run_beacon(opts.sysid, k as u8, rx, mesh, period, opts.speedup, shutdown).await)
     })
 }

@@ -3,6 +3,8 @@
 //! The decision clock is the wall clock (which GPS or NTP keeps alike on every companion
 //! computer): decision `k` starts at `k * period` after the UNIX epoch, and that `k` is its
 //! index on the mesh, so agents started at different times agree on which period is which.
+//! Against a SITL run faster than real time (`--speedup X`), the period is `period / X` of
+//! the wall clock, the same on every agent given the same X.
 
 use super::{bundle_of, check_mission, fly_agent, mesh_link::MeshLink, AgentSetup};
 use crate::exit::Failure;
@@ -23,6 +25,9 @@ pub struct AgentOptions {
     pub signing_key: Option<PathBuf>,
     /// Where the FC link's tlog goes (none: no tlog).
     pub tlog: Option<PathBuf>,
+    /// Simulated seconds per second (a SITL's speedup; 1 in the field): the periods are
+    /// `decision_period / speedup` of the wall clock.
+    pub speedup: f64,
 }
 
 /// Runs one agent until its flight ends; the report of its mesh and flight.
@@ -86,7 +91,10 @@ pub fn run(
         .build()
         .map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
     let result = runtime.block_on(async {
-        let period = mission.decision_period.max(Duration::from_millis(1));
+        let period = mission
+            .decision_period
+            .div_f64(opts.speedup)
+            .max(Duration::from_millis(1));
         let unix = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .unwrap_or_default();
@@ -100,7 +108,7 @@ pub fn run(
             policy,
             fc,
             mesh,
-            time_scale: 1.0,
+            time_scale: opts.speedup,
             epoch,
             index_offset: k0,
             max_duration: opts.max_duration,

@@ -224,6 +224,8 @@ pub async fn run_mesh(
                             report.datagrams_sent += 1;
                             let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
                             own_state = Some(s);
+                        } else {
+                            tracing::debug!(decision, relaying = own.relaying, asked, position = own.position.is_some(), t1 = targets[0].is_some(), t2 = targets[1].is_some(), "no phase 1 this period");
                         }
                         stage = 1;
                     }

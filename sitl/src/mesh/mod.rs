@@ -12,8 +12,9 @@
 //! agents' decoder refuses it). The ground radios only transmit.
 //!
 //! * [`air`]: who hears whom, the faults, the beacons, on the simulated clock, no sockets.
-//! * [`radio`]: one UDP socket per copter's radio (the companion computer's side of it),
-//!   with the air behind it; driven by [`crate::Sitl`] after every step.
+//! * [`radio`]: one UDP socket per radio (a copter's companion computer's side of it, a
+//!   ground radio's Ethernet port), with the air behind it; driven by [`crate::Sitl`] after
+//!   every step.
 
 pub mod air;
 pub mod radio;
@@ -35,6 +36,11 @@ pub struct MeshSpec {
     pub ground_radios: Vec<(u8, VehicleId)>,
     /// Simulated seconds between two beacons of a ground radio.
     pub beacon_period_s: f64,
+    /// Whether the ground radios beacon their target's true position themselves
+    /// (SWARM_MESH_TARGET every `beacon_period_s`, what `swarmctl sim --onboard` relies on);
+    /// `false`: they transmit only what is written to their sockets, as in the field, where a
+    /// `swarmctl beacon` per target reads the target's GPS and writes its beacons.
+    pub sitl_beacons: bool,
 }
 
 impl MeshSpec {

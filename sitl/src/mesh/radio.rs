@@ -1,12 +1,14 @@
-//! The mesh radios' sockets: one UDP socket per copter's radio, the companion computer's
-//! side of it (what `swarmctl agent --mesh` talks to), with [`MeshAir`] behind them.
+//! The mesh radios' sockets: one UDP socket per radio, with [`MeshAir`] behind them. A
+//! copter's socket is its companion computer's side of the radio (what `swarmctl agent
+//! --mesh` talks to); a ground radio's is the target's (what `swarmctl beacon --mesh` writes
+//! to, and `swarmctl monitor --mesh` may listen on).
 //!
 //! A datagram written to a radio's socket is transmitted from that vehicle's position; what
 //! reaches the radio is sent to every address that wrote to its socket (at most
 //! [`MAX_LISTENERS`], the most recent kept), as a radio's Ethernet port would. Sockets are
 //! non-blocking; [`MeshRadio::pump`] reads everything queued, lets the ground radios beacon
-//! and sends what is due, and is called by [`crate::Sitl`] after every step. A socket error
-//! drops that datagram, never the run.
+//! (when [`MeshSpec::sitl_beacons`]) and sends what is due, and is called by [`crate::Sitl`]
+//! after every step. A socket error drops that datagram, never the run.
 
 use super::{MeshAir, MeshSpec};
 use crate::world::World;
@@ -20,12 +22,14 @@ pub const MAX_LISTENERS: usize = 4;
 /// The largest datagram read from a companion computer.
 const MAX_DATAGRAM: usize = 2048;
 
-/// A copter's mesh radio, as bound.
+/// A mesh radio, as bound.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct MeshEndpoint {
     pub id: VehicleId,
     pub place: usize,
     pub addr: SocketAddr,
+    /// A ground radio (a target's), not a copter's.
+    pub ground: bool,
 }
 
 struct Port {
@@ -42,7 +46,8 @@ pub struct MeshRadio {
 }
 
 impl MeshRadio {
-    /// Binds a socket on `bind` (port 0: OS-chosen) for every copter of `world`.
+    /// Binds a socket on `bind` (port 0: OS-chosen) for every copter of `world` and every
+    /// ground radio of `spec`.
     pub fn bind(spec: &MeshSpec, bind: IpAddr, world: &World, faults: &crate::FaultConfig, seed: u64) -> std::io::Result<MeshRadio> {
         let mut ports = Vec::with_capacity(world.len());
         let mut endpoints = Vec::new();
@@ -51,26 +56,25 @@ impl MeshRadio {
         for place in 0..world.len() {
             let v = world.vehicle(place);
             let ground = spec.ground_radios.iter().find(|(_, id)| *id == v.id);
-            if let Some(&(target, _)) = ground {
-                radios.push(Some((v.id, false)));
-                beacons.push((place, target));
-                ports.push(None);
-            } else if v.kind == crate::VehicleKind::Copter {
-                let socket = UdpSocket::bind(SocketAddr::new(bind, 0))?;
-                socket.set_nonblocking(true)?;
-                endpoints.push(MeshEndpoint { id: v.id, place, addr: socket.local_addr()? });
-                radios.push(Some((v.id, true)));
-                ports.push(Some(Port { socket, listeners: Vec::new() }));
-            } else {
+            if ground.is_none() && v.kind != crate::VehicleKind::Copter {
                 radios.push(None);
                 ports.push(None);
+                continue;
             }
+            if let (Some(&(target, _)), true) = (ground, spec.sitl_beacons) {
+                beacons.push((place, target));
+            }
+            let socket = UdpSocket::bind(SocketAddr::new(bind, 0))?;
+            socket.set_nonblocking(true)?;
+            endpoints.push(MeshEndpoint { id: v.id, place, addr: socket.local_addr()?, ground: ground.is_some() });
+            radios.push(Some((v.id, true)));
+            ports.push(Some(Port { socket, listeners: Vec::new() }));
         }
         let air = MeshAir::new(spec.range, &radios, &beacons, (spec.beacon_period_s * 1e6) as u64, faults, seed);
         Ok(MeshRadio { air, map: spec.map(), ports, endpoints, buf: vec![0; MAX_DATAGRAM] })
     }
 
-    /// Every copter's radio address, in place order.
+    /// Every radio's address (copters' and ground radios'), in place order.
     pub fn endpoints(&self) -> &[MeshEndpoint] {
         &self.endpoints
     }

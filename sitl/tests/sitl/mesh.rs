@@ -100,10 +100,12 @@ fn the_sitl_carries_the_mesh_on_loopback_sockets_by_range() {
         map_size_m: t.map_size_m,
         ground_radios: t.nodes.iter().map(|&(slot, id)| (slot as u8, id)).collect(),
         beacon_period_s: 1.0,
+        sitl_beacons: true,
     });
     let mut sitl = Sitl::bind(cfg).unwrap();
-    let radios = sitl.mesh_endpoints().to_vec();
+    let (radios, ground): (Vec<&swarm_sitl::mesh::MeshEndpoint>, Vec<_>) = sitl.mesh_endpoints().iter().partition(|r| !r.ground);
     assert_eq!(radios.len(), 3, "one radio per copter");
+    assert_eq!(ground.iter().map(|r| r.id.sysid).collect::<Vec<_>>(), [4, 5], "and one per target's ground radio");
     let companions: Vec<UdpSocket> = radios
         .iter()
         .map(|r| {
@@ -136,4 +138,102 @@ fn the_sitl_carries_the_mesh_on_loopback_sockets_by_range() {
     let stats = sitl.mesh_stats().unwrap();
     assert_eq!(stats.sent[..3], [1, 1, 1]);
     assert!(stats.sent[3] == 1 && stats.sent[4] == 1, "each ground radio beaconed once: {stats:?}");
+}
+
+/// As in the field: the SITL's ground radios beacon nothing themselves; what a beacon process
+/// writes to a ground radio's socket is transmitted from the target's position.
+#[test]
+fn with_external_beacons_a_ground_radio_transmits_what_is_written_to_it() {
+    let mut cfg = SitlConfig::swarm(3, true, CMAC, 0);
+    cfg.endpoints = swarm_sitl::Endpoints::loopback_any();
+    let t = cfg.targets.as_ref().unwrap();
+    cfg.mesh = Some(MeshSpec {
+        range: 2.0,
+        map_origin: t.map_origin,
+        map_size_m: t.map_size_m,
+        ground_radios: t.nodes.iter().map(|&(slot, id)| (slot as u8, id)).collect(),
+        beacon_period_s: 1.0,
+        sitl_beacons: false,
+    });
+    let mut sitl = Sitl::bind(cfg).unwrap();
+    let open = |addr| {
+        let s = UdpSocket::bind("127.0.0.1:0").unwrap();
+        s.connect(addr).unwrap();
+        s.set_nonblocking(true).unwrap();
+        s
+    };
+    let (copters, ground): (Vec<swarm_sitl::mesh::MeshEndpoint>, Vec<_>) = sitl.mesh_endpoints().iter().copied().partition(|r| !r.ground);
+    let companions: Vec<UdpSocket> = copters.iter().map(|r| open(r.addr)).collect();
+    for c in &companions {
+        c.send(b"hello").unwrap();
+    }
+    let beacon = open(ground[0].addr);
+    sitl.step(Duration::from_millis(10));
+    let stats = sitl.mesh_stats().unwrap().clone();
+    assert_eq!(stats.sent[ground[0].place] + stats.sent[ground[1].place], 0, "no beacon of the SITL's own: {stats:?}");
+    for c in &companions {
+        let mut buf = [0u8; 64];
+        while c.recv(&mut buf).is_ok() {}
+    }
+    beacon.send(b"where the target is").unwrap();
+    sitl.step(Duration::from_millis(10));
+    for (i, c) in companions.iter().enumerate() {
+        let mut buf = [0u8; 64];
+        let mut got = Vec::new();
+        while let Ok(n) = c.recv(&mut buf) {
+            got.push(buf[..n].to_vec());
+        }
+        assert!(got.contains(&b"where the target is".to_vec()), "copter {i} hears the ground radio: {got:?}");
+    }
+    assert_eq!(sitl.mesh_stats().unwrap().sent[ground[0].place], 1);
+}
+
+/// `swarm-sitl --mesh`: each vehicle's line gives its radio's address; the flags refuse what
+/// they cannot do.
+#[test]
+fn swarm_sitl_prints_each_vehicles_mesh_radio_and_refuses_a_mesh_without_a_mission() {
+    use std::io::BufRead;
+    use std::process::{Command, Stdio};
+    let mission = concat!(env!("CARGO_MANIFEST_DIR"), "/../missions/paper-3-agents.yaml");
+    let mut child = Command::new(env!("CARGO_BIN_EXE_swarm-sitl"))
+        .args(["--mission", mission, "--mesh", "--external-beacons", "--no-tcp", "--udp-base", "0", "--duration", "20"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .expect("swarm-sitl runs");
+    let (tx, rx) = std::sync::mpsc::channel();
+    let stdout = child.stdout.take().unwrap();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(stdout).lines().map_while(Result::ok) {
+            let ready = line == "READY";
+            let _ = tx.send(line);
+            if ready {
+                break;
+            }
+        }
+    });
+    let mut lines = Vec::new();
+    loop {
+        let line = rx.recv_timeout(Duration::from_secs(30)).expect("swarm-sitl prints its endpoints and READY within 30 s");
+        if line == "READY" {
+            break;
+        }
+        lines.push(serde_json::from_str::<serde_json::Value>(&line).unwrap());
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+    assert_eq!(lines.len(), 5, "three copters and two targets: {lines:?}");
+    for l in &lines {
+        let mesh = l["mesh"].as_str().unwrap_or_else(|| panic!("no mesh radio: {l}"));
+        assert!(mesh.parse::<std::net::SocketAddr>().is_ok_and(|a| a.port() != 0), "{l}");
+    }
+    let refused = |args: &[&str]| {
+        let out = Command::new(env!("CARGO_BIN_EXE_swarm-sitl")).args(args).output().unwrap();
+        (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned())
+    };
+    let (code, err) = refused(&["--mesh", "--duration", "0"]);
+    assert_eq!(code, Some(2), "{err}");
+    assert!(err.contains("--mesh needs --mission"), "{err}");
+    let (code, err) = refused(&["--external-beacons", "--duration", "0"]);
+    assert_eq!(code, Some(2), "{err}");
 }
