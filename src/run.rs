@@ -305,12 +305,13 @@ async fn run_async(
     if let Some(s) = view_server {
         s.stop(Duration::from_secs(2)).await;
     }
-    if let Some(h) = sitl_handle {
-        h.stop();
-    }
+    let truth = sitl_handle.and_then(|h| h.stop_scoring(&mission));
 
     // 5. The record and the summary.
     let mut json = serde_json::to_value(&report).unwrap_or_default();
+    if let Some(t) = &truth {
+        json["truth"] = serde_json::to_value(t).unwrap_or_default();
+    }
     if sim.is_some() {
         let eval_cov = eval_same_scenario(&mission, &policy_name);
         json["eval_coverage_pct_same_seed"] = eval_cov.into();
@@ -327,6 +328,9 @@ async fn run_async(
         println!("{json}");
     } else if !opts.quiet {
         print_summary(&report, &run_dir, json.get("eval_coverage_pct_same_seed").and_then(|v| v.as_f64()));
+        if let Some(t) = &truth {
+            println!("ground truth: coverage {:.1}% ({} of {} samples, one per period with every agent relaying, linked at the vehicles' true positions)", t.coverage_pct, t.linked, t.samples);
+        }
     }
     if let Some(why) = &report.preflight_error {
         return Err(Failure::Preflight(format!("swarmctl: preflight refused: {why}")));

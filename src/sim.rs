@@ -36,6 +36,62 @@ impl Running {
         #[cfg(feature = "sim")]
         let _ = self.handle.shutdown();
     }
+
+    /// Stops it and scores `mission`'s coverage from the SITL's ground truth (`None` when
+    /// some agent or target of the mission is not simulated, or the SITL failed).
+    pub fn stop_scoring(self, mission: &Mission) -> Option<TruthCoverage> {
+        #[cfg(feature = "sim")]
+        {
+            let sitl = self.handle.shutdown().ok()?;
+            let place = |id| sitl.world().vehicles().position(|v| v.id == id);
+            let agents: Vec<usize> = mission.agents.iter().map(|a| place(a.id)).collect::<Option<_>>()?;
+            let targets: Vec<usize> = mission.targets.iter().map(|t| place(t.id)).collect::<Option<_>>()?;
+            let (samples, linked) = truth_coverage(mission, sitl.truth(), &agents, &targets);
+            Some(TruthCoverage::new(samples, linked))
+        }
+        #[cfg(not(feature = "sim"))]
+        {
+            let _ = mission;
+            None
+        }
+    }
+}
+
+/// Coverage scored from the SITL's ground truth, not from what the controller was told: one
+/// sample per decision period of simulated time, counted when every agent is relaying (a
+/// copter in GUIDED, armed, off the ground: `swarm_sitl::truth`), linked when a path of
+/// agents joins the targets within the mission's radio range at their true positions.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct TruthCoverage {
+    pub samples: usize,
+    pub linked: usize,
+    pub coverage_pct: f64,
+}
+
+impl TruthCoverage {
+    pub fn new(samples: usize, linked: usize) -> TruthCoverage {
+        let coverage_pct = if samples > 0 { 100.0 * linked as f64 / samples as f64 } else { 0.0 };
+        TruthCoverage { samples, linked, coverage_pct }
+    }
+}
+
+/// Coverage from ground truth: `(window samples, linked samples)`. `agents` and `targets` are
+/// the places of the mission's agents and targets in the samples.
+#[cfg(feature = "sim")]
+pub fn truth_coverage(m: &Mission, samples: &[swarm_sitl::truth::TruthSample], agents: &[usize], targets: &[usize]) -> (usize, usize) {
+    let mut window = 0;
+    let mut linked = 0;
+    for s in samples {
+        if !agents.iter().all(|&p| s.vehicles.get(p).is_some_and(|v| v.relaying)) {
+            continue;
+        }
+        window += 1;
+        let geo = |ps: &[usize]| ps.iter().filter_map(|&p| s.vehicles.get(p).map(|v| v.geo)).collect::<Vec<_>>();
+        if crate::agent::monitor::linked(m, &geo(agents), &geo(targets)) {
+            linked += 1;
+        }
+    }
+    (window, linked)
 }
 
 #[cfg(not(feature = "sim"))]
@@ -138,7 +194,8 @@ pub async fn start(
             out: vec![out],
         };
         cfg.out_port_per_network = true;
-        let sitl = swarm_sitl::sitl::Sitl::bind(cfg).map_err(|e| Failure::Link(format!("swarmctl sim: cannot start the SITL: {e}")))?;
+        let mut sitl = swarm_sitl::sitl::Sitl::bind(cfg).map_err(|e| Failure::Link(format!("swarmctl sim: cannot start the SITL: {e}")))?;
+        sitl.record_truth(mission.decision_period);
         let mut links = Vec::with_capacity(networks.len());
         for (k, (net, sock)) in networks.iter().zip(socks).enumerate() {
             let name = format!("udpin:127.0.0.1:{}", base + net);

@@ -173,15 +173,15 @@ mod construction {
     use std::time::Duration;
     use swarm_mesh::{Header, MeshMessage, TargetPosition, MESH_COMPONENT};
     use swarmctl::agent::mesh_link::MeshSocket;
-    use swarmctl::agent::runtime::{run_mesh, MeshConfig, Shared, DECIDE_AT, LATENT_AT};
+    use swarmctl::agent::runtime::{decide_at, latent_at, run_mesh, MeshConfig, Shared};
     use tokio::time::Instant;
 
     const PERIOD: Duration = Duration::from_secs(5);
 
-    /// Decision 1's `t0` plus `frac` of a period plus `ms` (the rounds fall at the runtime's
-    /// `LATENT_AT` and `DECIDE_AT`).
-    fn in_decision_1(frac: f64, ms: u64) -> Duration {
-        PERIOD + PERIOD.mul_f64(frac) + Duration::from_millis(ms)
+    /// Decision 1's `t0` plus `offset` plus `ms` (the rounds fall at the runtime's
+    /// `latent_at` and `decide_at`).
+    fn in_decision_1(offset: Duration, ms: u64) -> Duration {
+        PERIOD + offset + Duration::from_millis(ms)
     }
 
     struct Mesh {
@@ -270,11 +270,11 @@ mod construction {
         let agent2 = NodeState { decision: 1, lat: other[0], lon: other[1], alt: other[2], targets: [t1, t2], phase: Phase::Features, last_action: 7, degree: 2, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
         mesh.send(2, MeshMessage::Node(agent2.clone())).await;
         // Phase 2: agent 2's latent (any latent: the agent must use the one it heard).
-        mesh.at(in_decision_1((LATENT_AT + DECIDE_AT) / 2.0, 0)).await;
+        mesh.at(in_decision_1((latent_at(PERIOD) + decide_at(PERIOD)) / 2, 0)).await;
         let l2: Vec<f32> = (0..32).map(|i| ((i * 7 % 11) as f32 - 5.0) / 3.0).collect();
         let q2 = QuantizedLatent::quantize(&l2);
         mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: q2.clone(), ..agent2.clone() })).await;
-        mesh.at(in_decision_1(DECIDE_AT, 100)).await;
+        mesh.at(in_decision_1(decide_at(PERIOD), 100)).await;
         // The pure computation over exactly those inputs.
         let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
         let own = NodeState { decision: 1, lat: me[0], lon: me[1], alt: me[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 0, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
@@ -304,7 +304,7 @@ mod construction {
         mesh.position.send(Some(me)).unwrap();
         for k in 1..4u64 {
             mesh.controller_asks();
-            mesh.at(PERIOD * k as u32 + PERIOD.mul_f64(DECIDE_AT) + Duration::from_millis(100)).await;
+            mesh.at(PERIOD * k as u32 + decide_at(PERIOD) + Duration::from_millis(100)).await;
             let p = mesh.shared.lock().unwrap().published.clone().unwrap();
             assert!(p.action.is_err(), "decision {k}: no target known, no DGN decision: {:?}", p.action);
             assert_eq!((p.me.is_some(), p.heard.len(), p.targets), (true, 0, [None, None]), "the fallback's view: its own position only");
@@ -330,10 +330,10 @@ mod construction {
         mesh.at(Duration::from_millis(5_100)).await;
         let agent2 = NodeState { decision: 1, lat: other[0], lon: other[1], alt: other[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 2, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
         mesh.send(2, MeshMessage::Node(agent2.clone())).await;
-        // Its latent comes after the decision (t0 + DECIDE_AT of a period).
-        mesh.at(in_decision_1(DECIDE_AT, 100)).await;
+        // Its latent comes after the decision (`decide_at` into the period).
+        mesh.at(in_decision_1(decide_at(PERIOD), 100)).await;
         mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: QuantizedLatent::quantize(&[1.0; 32]), ..agent2 })).await;
-        mesh.at(in_decision_1(DECIDE_AT, 200)).await;
+        mesh.at(in_decision_1(decide_at(PERIOD), 200)).await;
         let p = mesh.shared.lock().unwrap().published.clone().unwrap();
         assert!(p.action.is_ok(), "it still decides, without that neighbour");
         let _ = mesh.stop.send(());
@@ -484,7 +484,7 @@ mod field {
             let v = sitl.world().vehicle(p);
             assert!(!v.is_armed() && v.is_landed(), "the copter at place {p} is on the ground, disarmed");
         }
-        let (samples, linked) = swarmctl::agent::onboard_sim::truth_coverage(&mission, sitl.truth(), &agent_places, &target_places);
+        let (samples, linked) = swarmctl::sim::truth_coverage(&mission, sitl.truth(), &agent_places, &target_places);
         eprintln!("ground truth: {linked} of {samples} samples with every agent relaying were linked; {dgn} DGN decisions");
         assert!(samples > 0, "the agents relayed together");
     }

@@ -221,7 +221,7 @@ pub async fn fly_agent(
     }
     timing.landing_timeout = timing.landing_timeout.max(flight::landing_time_for(m));
     // The controller decides on the mesh's grid, just after the mesh task has decided.
-    timing.decision_grid = Some((setup.epoch, period.mul_f64(runtime::FLY_AT)));
+    timing.decision_grid = Some((setup.epoch, runtime::fly_at(period)));
     let cfg = FlightConfig {
         mission: one_agent_mission(m, me),
         agent_links: vec![0],
@@ -235,7 +235,7 @@ pub async fn fly_agent(
         fallback: Some(Box::new(LocalFallback {
             shared: shared.clone(),
             step: m.task.step,
-            search: fallback::Search::new(me, m.agents.len()),
+            search: fallback::Search::formation(&m.task.agent_starts, me),
         })),
         time_scale: setup.time_scale,
         max_duration: setup.max_duration,

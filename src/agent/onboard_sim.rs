@@ -58,31 +58,7 @@ pub struct OnboardReport {
     pub mesh_dropped: u64,
 }
 
-/// Coverage from ground truth: `(window samples, linked samples)`. `agents` and `targets` are
-/// the places of the mission's agents and targets in the samples.
-pub fn truth_coverage(
-    m: &Mission,
-    samples: &[swarm_sitl::truth::TruthSample],
-    agents: &[usize],
-    targets: &[usize],
-) -> (usize, usize) {
-    let mut window = 0;
-    let mut linked = 0;
-    for s in samples {
-        if !agents
-            .iter()
-            .all(|&p| s.vehicles.get(p).is_some_and(|v| v.relaying))
-        {
-            continue;
-        }
-        window += 1;
-        let geo = |ps: &[usize]| ps.iter().map(|&p| s.vehicles[p].geo).collect::<Vec<_>>();
-        if super::monitor::linked(m, &geo(agents), &geo(targets)) {
-            linked += 1;
-        }
-    }
-    (window, linked)
-}
+pub use crate::sim::truth_coverage;
 
 /// Runs it: everything validated first, then the SITL, then the agents; returns when every
 /// agent's flight has ended (and the SITL is stopped).

@@ -8,17 +8,21 @@
 //! whose clock GPS or NTP keeps; the process start in `sim --onboard`), and split in three:
 //!
 //! * at `t0`: broadcast SWARM_MESH_NODE phase 1 (own features);
-//! * at `t0 + period/8` ([`LATENT_AT`]): take the phase-1 broadcasts of this decision heard so far (later ones
-//!   are late: counted, not used), compute the latent ([`super::dgn::Round::latent`]) and
+//! * a round later ([`latent_at`]: [`round_length`], a 32nd of the period, at least
+//!   [`ROUND_MIN`]): take the phase-1 broadcasts of this decision heard so far (later ones are
+//!   late: counted, not used), compute the latent ([`super::dgn::Round::latent`]) and
 //!   broadcast phase 2;
-//! * at `t0 + period/4` ([`DECIDE_AT`]): take the latents that arrived, decide ([`super::dgn::decide`]); a
-//!   member whose latent did not arrive is dropped from this decision and counted.
+//! * two rounds after `t0` ([`decide_at`]): take the latents that arrived, decide
+//!   ([`super::dgn::decide`]); a member whose latent did not arrive is dropped from this
+//!   decision and counted.
 //!
-//! The controller takes the decision at `t0 + 5 period/16` ([`FLY_AT`], its decision grid):
-//! it flies at once, on positions a third of a period old, and the vehicle has most of the
-//! period to fly its step before the next phase 1 reads where it is. (Rounds at `period/4`
-//! and `period/2` with the controller deciding on its own clock flew decisions half a period
-//! to a period and a half after their positions: BENCHMARKS.md's onboard table has both.)
+//! The controller takes the decision three rounds after `t0` ([`fly_at`], its decision grid):
+//! it flies at once, on positions under a tenth of a period old, and the vehicle has nine
+//! tenths of the period to fly its step before the next phase 1 reads where it is. (Rounds
+//! at `period/8` and `period/4`, flown at `5 period/16`, left the vehicle two thirds of the
+//! period, short of the step it was sent on when the next phase 1 read its position; rounds at
+//! `period/4` and `period/2` with the controller on its own clock flew decisions up to a
+//! period and a half after their positions: BENCHMARKS.md's onboard tables have all three.)
 //!
 //! An agent that knows both targets' positions and its own takes part; otherwise (or when the
 //! policy errs) it publishes a fault and the controller flies the local fallback
@@ -42,14 +46,38 @@ use swarm_mesh::{Header, MeshMessage, NodeState, Phase, QuantizedLatent, MESH_CO
 use tokio::sync::watch;
 use tokio::time::Instant;
 
-/// Where the rounds fall in a period (fractions of it from `t0`): phase 2 (the latent) and
-/// the decision; phase 1 is at `t0`.
-pub const LATENT_AT: f64 = 0.125;
-pub const DECIDE_AT: f64 = 0.25;
-/// Where the controller takes the decision ([`crate::flight::Timing::decision_grid`]): just
-/// after the mesh task publishes it, so a decision flies as soon as it is made, on the
-/// positions of this period's phase 1.
-pub const FLY_AT: f64 = DECIDE_AT + 0.0625;
+/// The rounds' length: this fraction of the period (156 ms of a 5 s one: a mesh radio's
+/// latency with room to spare), ...
+pub const ROUND_FRACTION: f64 = 1.0 / 32.0;
+/// ... and at least this long on the clock the rounds run on, at most an 8th of the period.
+/// A SITL run faster than real time shortens the rounds with the period (7.8 ms of the wall
+/// clock at 20x), not the scheduling delays of a loaded machine: a message that misses its
+/// round there is late, counted, and the decision is taken without it. A longer floor would
+/// fly each decision later in the period and leave the vehicle short of its step when the
+/// next phase 1 reads its position, which costs more (BENCHMARKS.md).
+pub const ROUND_MIN: Duration = Duration::from_millis(5);
+
+/// How long each round lasts in a period of `period` (on the runtime's clock).
+pub fn round_length(period: Duration) -> Duration {
+    period.mul_f64(ROUND_FRACTION).max(ROUND_MIN).min(period / 8)
+}
+
+/// From `t0`: when the phase-1 broadcasts are taken and the latent is computed and sent.
+pub fn latent_at(period: Duration) -> Duration {
+    round_length(period)
+}
+
+/// From `t0`: when the latents are taken and the decision is made.
+pub fn decide_at(period: Duration) -> Duration {
+    round_length(period) * 2
+}
+
+/// From `t0`: where the controller takes the decision ([`crate::flight::Timing::decision_grid`]),
+/// a round after it is made, so that it flies as soon as it is made, on the positions of
+/// this period's phase 1, and the vehicle has the rest of the period to fly its step.
+pub fn fly_at(period: Duration) -> Duration {
+    round_length(period) * 3
+}
 
 /// The agent's own state, as its flight controller and its controller report it.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
@@ -172,8 +200,8 @@ pub async fn run_mesh(
         let t0 = cfg.epoch + p * k as u32;
         let due = match stage {
             0 => t0,
-            1 => t0 + p.mul_f64(LATENT_AT),
-            _ => t0 + p.mul_f64(DECIDE_AT),
+            1 => t0 + latent_at(p),
+            _ => t0 + decide_at(p),
         };
         tokio::select! {
             _ = &mut shutdown => break,
