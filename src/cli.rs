@@ -182,7 +182,7 @@ pub struct MonitorArgs {
     /// (RTL or LAND). Without it, stopping the monitor only stops listening.
     #[arg(long)]
     pub end_on_exit: bool,
-    /// Stop after this many seconds.
+    /// Stop after this many seconds (of mission time).
     #[arg(long, value_name = "SECS")]
     pub max_duration: Option<f64>,
     /// Print the report as one JSON object.
@@ -190,6 +190,9 @@ pub struct MonitorArgs {
     pub json: bool,
     #[arg(long, short)]
     pub quiet: bool,
+    /// Simulated seconds per second, for a SITL run faster than real time (as the agents').
+    #[arg(long, value_name = "X", default_value_t = 1.0)]
+    pub speedup: f64,
 }
 
 #[derive(Args, Debug)]
@@ -405,9 +408,9 @@ pub fn run(cli: Cli) -> u8 {
         }
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
         Command::Agent(a) => agent_cmd(a),
-        Command::Monitor(a) => match secs_arg(a.max_duration, "max-duration") {
+        Command::Monitor(a) => match secs_arg(a.max_duration, "max-duration").and_then(|m| speedup_arg(a.speedup).map(|()| m)) {
             Ok(max_duration) => crate::exit::report(
-                crate::agent::monitor::run(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, json: a.json, quiet: a.quiet }).map(|_| ()),
+                crate::agent::monitor::run(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, speedup: a.speedup, json: a.json, quiet: a.quiet }).map(|_| ()),
             ),
             Err(e) => {
                 eprintln!("swarmctl monitor: {e}");

@@ -450,6 +450,22 @@ mod field {
                 (sysid, swarmctl(&args, Stdio::piped()))
             })
             .collect();
+        // A ground station as a monitor only: the same mission with the vehicles' telemetry
+        // links (their SITL sockets, beside the agents' and beacons' own), listening; the swarm
+        // does not depend on it.
+        let text = std::fs::read_to_string(path).unwrap();
+        let monitored: String = text
+            .lines()
+            .map(|l| match l.split_once("{sysid: ").and_then(|(_, r)| r.split_once(", link: sim")) {
+                Some((id, _)) => l.replacen("link: sim", &format!("link: \"udpout:{}\"", fc(id.parse().unwrap())), 1),
+                None => l.to_string(),
+            })
+            .collect::<Vec<_>>()
+            .join("\n");
+        let monitor_mission = std::env::temp_dir().join(format!("swarmctl-field-monitor-{}.yaml", std::process::id()));
+        std::fs::write(&monitor_mission, monitored).unwrap();
+        let args = [s("monitor"), s("--mission"), monitor_mission.display().to_string(), s("--speedup"), s(SPEEDUP), s("--max-duration"), s("150"), s("--json"), s("--quiet")];
+        let monitor = swarmctl(&args, Stdio::piped());
         let agent_places: Vec<usize> = mission.agents.iter().map(|a| place(a.id.sysid)).collect();
         let target_places: Vec<usize> = mission.targets.iter().map(|t| place(t.id.sysid)).collect();
         let ground_places = target_places.clone();
@@ -474,6 +490,16 @@ mod field {
             assert_eq!(code, 0, "beacon {sysid}: {stderr}");
             assert!(!stderr.contains(" 0 beacons sent"), "beacon {sysid} beaconed: {stderr}");
         }
+        let (code, stdout, stderr) = finish("monitor", monitor, deadline);
+        let _ = std::fs::remove_file(&monitor_mission);
+        assert_eq!(code, 0, "monitor: {stderr}");
+        let r: serde_json::Value = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("the monitor's JSON report ({e}): {stdout}"));
+        assert!(r["telemetry_frames"].as_u64().unwrap() > 0 && r["samples"].as_u64().unwrap() > 0, "the monitor heard the swarm and scored it: {r}");
+        for v in r["vehicles"].as_array().unwrap() {
+            assert_eq!(v["source"], "telemetry", "every vehicle heard by its telemetry: {v}");
+        }
+        assert_eq!(r["end_action_sent"], false, "a monitor without --end-on-exit commands nothing");
+        eprintln!("monitor: coverage as heard {:.1} % ({} of {} samples)", r["coverage_pct"].as_f64().unwrap(), r["linked"], r["samples"]);
         let sitl = running.shutdown().expect("the SITL ran");
         assert!(dgn > 0, "the agents took DGN decisions, which need both targets known: known only from the beacon processes, through the air");
         let stats = sitl.mesh_stats().unwrap();

@@ -362,7 +362,10 @@ pub struct MonitorOptions {
     /// monitor sends nothing on the mesh).
     pub mesh: Option<String>,
     pub end_on_exit: bool,
+    /// Mission time after which it stops.
     pub max_duration: Option<Duration>,
+    /// Simulated seconds per second (a SITL's speedup; 1 in the field).
+    pub speedup: f64,
     pub json: bool,
     pub quiet: bool,
 }
@@ -399,9 +402,9 @@ pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> 
         let resolved = crate::run::open_links(&all, &served, &mut links, &mut Default::default(), None, &tx).await?;
         drop(tx);
         let n = mission.agents.len();
-        let cfg = MonitorConfig { mission: mission.clone(), agent_links: resolved[..n].to_vec(), target_links: resolved[n..].to_vec(), time_scale: 1.0, end_on_exit: opts.end_on_exit };
+        let cfg = MonitorConfig { mission: mission.clone(), agent_links: resolved[..n].to_vec(), target_links: resolved[n..].to_vec(), time_scale: opts.speedup, end_on_exit: opts.end_on_exit };
         let (bar, sink) = crate::run::status_sink(opts.quiet, opts.json);
-        let max = opts.max_duration;
+        let max = opts.max_duration.map(|d| d.div_f64(opts.speedup));
         let stop = async move {
             tokio::select! {
                 _ = tokio::signal::ctrl_c() => {}

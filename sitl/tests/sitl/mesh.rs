@@ -84,6 +84,11 @@ fn mesh_faults_are_checked_like_link_faults() {
     assert_eq!(f.summary(), "1 mesh fault, 1 mesh cut");
 }
 
+/// The mesh of `t`'s map and ground radios, beaconing every simulated second or not at all.
+fn spec(t: &swarm_sitl::TargetsSpec, range: f64, sitl_beacons: bool) -> MeshSpec {
+    MeshSpec { range, map_origin: t.map_origin, map_size_m: t.map_size_m, ground_radios: t.nodes.iter().map(|&(slot, id)| (slot as u8, id)).collect(), beacon_period_s: 1.0, sitl_beacons }
+}
+
 #[test]
 fn the_sitl_carries_the_mesh_on_loopback_sockets_by_range() {
     let mut cfg = SitlConfig::swarm(3, true, CMAC, 0);
@@ -94,14 +99,7 @@ fn the_sitl_carries_the_mesh_on_loopback_sockets_by_range() {
     // A range that includes agent 1 but not agent 2, seen from agent 0.
     let (d1, d2) = (places[0].dist(places[1]), places[0].dist(places[2]));
     assert!(d1 < d2, "the paper's layout: {places:?}");
-    cfg.mesh = Some(MeshSpec {
-        range: (d1 + d2) / 2.0,
-        map_origin: t.map_origin,
-        map_size_m: t.map_size_m,
-        ground_radios: t.nodes.iter().map(|&(slot, id)| (slot as u8, id)).collect(),
-        beacon_period_s: 1.0,
-        sitl_beacons: true,
-    });
+    cfg.mesh = Some(spec(t, (d1 + d2) / 2.0, true));
     let mut sitl = Sitl::bind(cfg).unwrap();
     let (radios, ground): (Vec<&swarm_sitl::mesh::MeshEndpoint>, Vec<_>) = sitl.mesh_endpoints().iter().partition(|r| !r.ground);
     assert_eq!(radios.len(), 3, "one radio per copter");
@@ -147,14 +145,7 @@ fn with_external_beacons_a_ground_radio_transmits_what_is_written_to_it() {
     let mut cfg = SitlConfig::swarm(3, true, CMAC, 0);
     cfg.endpoints = swarm_sitl::Endpoints::loopback_any();
     let t = cfg.targets.as_ref().unwrap();
-    cfg.mesh = Some(MeshSpec {
-        range: 2.0,
-        map_origin: t.map_origin,
-        map_size_m: t.map_size_m,
-        ground_radios: t.nodes.iter().map(|&(slot, id)| (slot as u8, id)).collect(),
-        beacon_period_s: 1.0,
-        sitl_beacons: false,
-    });
+    cfg.mesh = Some(spec(t, 2.0, false));
     let mut sitl = Sitl::bind(cfg).unwrap();
     let open = |addr| {
         let s = UdpSocket::bind("127.0.0.1:0").unwrap();
