@@ -496,7 +496,8 @@ fn agent_cmd(a: AgentArgs) -> u8 {
         speedup: a.speedup,
     };
     let json = a.json;
-    crate::exit::report(crate::agent::command::run(opts).map(|(flight, mesh)| {
+    // The report first (whatever the outcome), then the exit code `fly`'s would be.
+    crate::exit::report(crate::agent::command::run(opts).and_then(|(flight, mesh)| {
         if json {
             println!("{}", serde_json::json!({ "flight": flight, "mesh": mesh }));
         } else {
@@ -505,6 +506,7 @@ fn agent_cmd(a: AgentArgs) -> u8 {
                 flight.end_reason, flight.decisions, mesh.dgn_decisions, flight.fallbacks, mesh.bytes_sent, mesh.late, mesh.dropped_members
             );
         }
+        crate::run::outcome(&flight, "swarmctl agent")
     }))
 }
 
@@ -523,7 +525,7 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
     };
     let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy: f.policy, speedup, faults, seed, max_duration, preflight_timeout };
     let (json, quiet) = (f.json, f.quiet);
-    crate::exit::report(crate::agent::onboard_sim::run(opts).map(|r| {
+    crate::exit::report(crate::agent::onboard_sim::run(opts).and_then(|r| {
         if json {
             println!("{}", serde_json::to_string(&r).unwrap_or_default());
         }
@@ -537,6 +539,15 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
                 );
             }
             eprintln!("  mesh: {} datagrams sent, {} lost to mesh faults", r.mesh_datagrams, r.mesh_dropped);
+        }
+        // The run's exit code is its worst agent's, as `fly`'s would be: a preflight refusal
+        // first, then an interruption, then a failed flight.
+        let worst = [4u8, 130, 1].into_iter().find_map(|code| r.agents.iter().filter_map(|a| a.outcome.clone()).find(|f| f.code() == code));
+        match worst {
+            None => Ok(()),
+            Some(crate::exit::Failure::Preflight(why)) => Err(crate::exit::Failure::Preflight(format!("swarmctl sim --onboard: {why}"))),
+            Some(crate::exit::Failure::Runtime(why)) => Err(crate::exit::Failure::Runtime(format!("swarmctl sim --onboard: {why}"))),
+            Some(f) => Err(f),
         }
     }))
 }

@@ -332,14 +332,21 @@ async fn run_async(
             println!("ground truth: coverage {:.1}% ({} of {} samples, one per period with every agent relaying, linked at the vehicles' true positions)", t.coverage_pct, t.linked, t.samples);
         }
     }
+    outcome(&report, "swarmctl")
+}
+
+/// How a flight ended, as the exit-code contract has it: a preflight refusal (4), an
+/// interruption after the end action (130), a run that failed (1), or success. `who` names
+/// the command in the message (`swarmctl`, `swarmctl agent`).
+pub fn outcome(report: &FlightReport, who: &str) -> Result<(), Failure> {
     if let Some(why) = &report.preflight_error {
-        return Err(Failure::Preflight(format!("swarmctl: preflight refused: {why}")));
+        return Err(Failure::Preflight(format!("{who}: preflight refused: {why}")));
     }
     if report.interrupted {
         return Err(Failure::Interrupted);
     }
     if let Some(why) = &report.failure {
-        return Err(Failure::Runtime(format!("swarmctl: the run failed: {why}")));
+        return Err(Failure::Runtime(format!("{who}: the run failed: {why}")));
     }
     Ok(())
 }

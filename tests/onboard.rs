@@ -376,16 +376,19 @@ mod field {
     //! The field arrangement, each part its own process as on the aircraft and the ground
     //! radios: the SITL (in this test's process, standing in for the hardware: the flight
     //! controllers, the targets' GPS and the mesh radio between them), one `swarmctl agent`
-    //! per UAV with `--fc` to its flight controller and `--mesh` to its radio, and one
-    //! `swarmctl beacon` per target reading the target's GPS over MAVLink and writing its
-    //! beacons to the target's ground radio. The SITL's ground radios beacon nothing
-    //! themselves, so whatever an agent knows of a target came from a beacon process through
-    //! the air, and its DGN decisions are taken from the mesh.
+    //! per UAV with `--fc` to its flight controller and `--mesh` to its radio, one `swarmctl
+    //! beacon` per target reading the target's GPS over MAVLink and writing its beacons to the
+    //! target's ground radio, and a `swarmctl monitor` on the vehicles' telemetry. The SITL's
+    //! ground radios beacon nothing themselves, so whatever an agent knows of a target came
+    //! from a beacon process through the air, and its DGN decisions are taken from the mesh.
+    use std::net::SocketAddr;
+    use std::path::PathBuf;
     use std::process::{Child, Command, Stdio};
     use std::time::{Duration, Instant};
     use swarm_mission::Mission;
 
     const SPEEDUP: &str = "20";
+    const MISSION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents.yaml");
 
     fn swarmctl(args: &[String], out: Stdio) -> Child {
         Command::new(env!("CARGO_BIN_EXE_swarmctl"))
@@ -395,6 +398,10 @@ mod field {
             .stderr(Stdio::piped())
             .spawn()
             .expect("swarmctl runs")
+    }
+
+    fn strings(args: &[&str]) -> Vec<String> {
+        args.iter().map(|a| a.to_string()).collect()
     }
 
     /// Waits for `child` until `deadline`; kills it and fails past it.
@@ -414,62 +421,103 @@ mod field {
         (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
     }
 
+    /// The SITL of the 3-agent mission at 20x, external beacons, ground truth recorded.
+    struct Field {
+        mission: Mission,
+        sitl: swarm_sitl::Sitl,
+    }
+
+    impl Field {
+        fn new() -> Field {
+            let mission = Mission::load(MISSION).unwrap();
+            let mut cfg = swarm_sitl::mission::config_from_mission(&mission, mission.target_seed);
+            cfg.speedup = SPEEDUP.parse().unwrap();
+            cfg.ekf_ready_s = 2.0;
+            cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
+            cfg.endpoints = swarm_sitl::Endpoints { tcp_base: None, ..swarm_sitl::Endpoints::loopback_any() };
+            let mut mesh = swarm_sitl::mission::mesh_from_mission(&mission);
+            mesh.sitl_beacons = false;
+            cfg.mesh = Some(mesh);
+            let mut sitl = swarm_sitl::Sitl::bind(cfg).expect("the SITL binds loopback ports");
+            sitl.record_truth(mission.decision_period);
+            Field { mission, sitl }
+        }
+
+        fn fc(&self, sysid: u8) -> SocketAddr {
+            self.sitl.endpoints().iter().find(|e| e.id.sysid == sysid).and_then(|e| e.udp).unwrap()
+        }
+
+        fn radio(&self, sysid: u8) -> SocketAddr {
+            self.sitl.mesh_endpoints().iter().find(|e| e.id.sysid == sysid).unwrap().addr
+        }
+
+        fn places(&self, sysids: impl Iterator<Item = u8>) -> Vec<usize> {
+            sysids.map(|id| self.sitl.endpoints().iter().find(|e| e.id.sysid == id).unwrap().place).collect()
+        }
+
+        /// One agent process per UAV, flying `max_duration` mission seconds.
+        fn agents(&self, max_duration: &str) -> Vec<(u8, Child)> {
+            let ids: Vec<u8> = self.mission.agents.iter().map(|a| a.id.sysid).collect();
+            ids.into_iter()
+                .map(|sysid| {
+                    let (fc, radio) = (format!("udpout:{}", self.fc(sysid)), format!("udpout:{}", self.radio(sysid)));
+                    let args = strings(&["agent", "--mission", MISSION, "--sysid", &sysid.to_string(), "--fc", &fc, "--mesh", &radio, "--policy", "dgn", "--speedup", SPEEDUP, "--max-duration", max_duration, "--preflight-timeout", "60", "--json"]);
+                    (sysid, swarmctl(&args, Stdio::piped()))
+                })
+                .collect()
+        }
+
+        /// One beacon process per target.
+        fn beacons(&self) -> Vec<(u8, Child)> {
+            let ids: Vec<u8> = self.mission.targets.iter().map(|t| t.id.sysid).collect();
+            ids.into_iter()
+                .map(|sysid| {
+                    let (from, radio) = (format!("udpout:{}", self.fc(sysid)), format!("udpout:{}", self.radio(sysid)));
+                    let args = strings(&["beacon", "--mission", MISSION, "--sysid", &sysid.to_string(), "--from", &from, "--mesh", &radio, "--speedup", SPEEDUP, "--max-duration", "400"]);
+                    (sysid, swarmctl(&args, Stdio::null()))
+                })
+                .collect()
+        }
+
+        /// A monitor on the vehicles' telemetry: the mission with their links (their SITL
+        /// sockets, beside the agents' and beacons' own). Its mission file is removed by the
+        /// caller.
+        fn monitor(&self, extra: &[&str]) -> (Child, PathBuf) {
+            let text = std::fs::read_to_string(MISSION).unwrap();
+            let monitored: String = text
+                .lines()
+                .map(|l| match l.split_once("{sysid: ").and_then(|(_, r)| r.split_once(", link: sim")) {
+                    Some((id, _)) => l.replacen("link: sim", &format!("link: \"udpout:{}\"", self.fc(id.parse().unwrap())), 1),
+                    None => l.to_string(),
+                })
+                .collect::<Vec<_>>()
+                .join("\n");
+            let file = std::env::temp_dir().join(format!("swarmctl-field-monitor-{}-{}.yaml", std::process::id(), extra.len()));
+            std::fs::write(&file, monitored).unwrap();
+            let mut args = strings(&["monitor", "--mission", &file.display().to_string(), "--speedup", SPEEDUP, "--json", "--quiet"]);
+            args.extend(strings(extra));
+            (swarmctl(&args, Stdio::piped()), file)
+        }
+    }
+
+    /// Every copter of `agents` (places) is on the ground, disarmed.
+    fn all_down(sitl: &swarm_sitl::Sitl, agents: &[usize]) {
+        for &p in agents {
+            let v = sitl.world().vehicle(p);
+            assert!(!v.is_armed() && v.is_landed(), "the copter at place {p} is on the ground, disarmed");
+        }
+    }
+
     #[test]
     fn agents_and_beacons_as_processes_bridge_on_what_the_mesh_carries_and_land() {
-        let path = concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents.yaml");
-        let mission = Mission::load(path).unwrap();
-        let mut cfg = swarm_sitl::mission::config_from_mission(&mission, mission.target_seed);
-        cfg.speedup = SPEEDUP.parse().unwrap();
-        cfg.ekf_ready_s = 2.0;
-        cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
-        cfg.endpoints = swarm_sitl::Endpoints { tcp_base: None, ..swarm_sitl::Endpoints::loopback_any() };
-        let mut mesh = swarm_sitl::mission::mesh_from_mission(&mission);
-        mesh.sitl_beacons = false;
-        cfg.mesh = Some(mesh);
-        let mut sitl = swarm_sitl::Sitl::bind(cfg).expect("the SITL binds loopback ports");
-        sitl.record_truth(mission.decision_period);
-        let fc = |sysid: u8| sitl.endpoints().iter().find(|e| e.id.sysid == sysid).and_then(|e| e.udp).unwrap();
-        let radio = |sysid: u8| sitl.mesh_endpoints().iter().find(|e| e.id.sysid == sysid).unwrap().addr;
-        let place = |sysid: u8| sitl.endpoints().iter().find(|e| e.id.sysid == sysid).unwrap().place;
-        let s = |x: &str| x.to_string();
-        let beacons: Vec<(u8, Child)> = mission
-            .targets
-            .iter()
-            .map(|t| {
-                let sysid = t.id.sysid;
-                let args = [s("beacon"), s("--mission"), s(path), s("--sysid"), sysid.to_string(), s("--from"), format!("udpout:{}", fc(sysid)), s("--mesh"), format!("udpout:{}", radio(sysid)), s("--speedup"), s(SPEEDUP), s("--max-duration"), s("400")];
-                (sysid, swarmctl(&args, Stdio::null()))
-            })
-            .collect();
-        let agents: Vec<(u8, Child)> = mission
-            .agents
-            .iter()
-            .map(|a| {
-                let sysid = a.id.sysid;
-                let args = [s("agent"), s("--mission"), s(path), s("--sysid"), sysid.to_string(), s("--fc"), format!("udpout:{}", fc(sysid)), s("--mesh"), format!("udpout:{}", radio(sysid)), s("--policy"), s("dgn"), s("--speedup"), s(SPEEDUP), s("--max-duration"), s("150"), s("--preflight-timeout"), s("60"), s("--json")];
-                (sysid, swarmctl(&args, Stdio::piped()))
-            })
-            .collect();
-        // A ground station as a monitor only: the same mission with the vehicles' telemetry
-        // links (their SITL sockets, beside the agents' and beacons' own), listening; the swarm
-        // does not depend on it.
-        let text = std::fs::read_to_string(path).unwrap();
-        let monitored: String = text
-            .lines()
-            .map(|l| match l.split_once("{sysid: ").and_then(|(_, r)| r.split_once(", link: sim")) {
-                Some((id, _)) => l.replacen("link: sim", &format!("link: \"udpout:{}\"", fc(id.parse().unwrap())), 1),
-                None => l.to_string(),
-            })
-            .collect::<Vec<_>>()
-            .join("\n");
-        let monitor_mission = std::env::temp_dir().join(format!("swarmctl-field-monitor-{}.yaml", std::process::id()));
-        std::fs::write(&monitor_mission, monitored).unwrap();
-        let args = [s("monitor"), s("--mission"), monitor_mission.display().to_string(), s("--speedup"), s(SPEEDUP), s("--max-duration"), s("150"), s("--json"), s("--quiet")];
-        let monitor = swarmctl(&args, Stdio::piped());
-        let agent_places: Vec<usize> = mission.agents.iter().map(|a| place(a.id.sysid)).collect();
-        let target_places: Vec<usize> = mission.targets.iter().map(|t| place(t.id.sysid)).collect();
-        let ground_places = target_places.clone();
-        let running = sitl.spawn();
+        let field = Field::new();
+        let beacons = field.beacons();
+        let agents = field.agents("150");
+        // The monitor only listens: the swarm does not depend on it.
+        let (monitor, monitor_mission) = field.monitor(&["--max-duration", "150"]);
+        let (mission, agent_places) = (field.mission.clone(), field.places(field.mission.agents.iter().map(|a| a.id.sysid)));
+        let target_places = field.places(mission.targets.iter().map(|t| t.id.sysid));
+        let running = field.sitl.spawn();
         // 150 s of mission at 20x, with takeoff and the landing after it: well under a minute.
         let deadline = Instant::now() + Duration::from_secs(120);
         let mut dgn = 0;
@@ -503,16 +551,43 @@ mod field {
         let sitl = running.shutdown().expect("the SITL ran");
         assert!(dgn > 0, "the agents took DGN decisions, which need both targets known: known only from the beacon processes, through the air");
         let stats = sitl.mesh_stats().unwrap();
-        for &p in &ground_places {
+        for &p in &target_places {
             assert!(stats.sent[p] > 0, "the ground radio at place {p} carried its beacon process's beacons: {stats:?}");
         }
-        for &p in &agent_places {
-            let v = sitl.world().vehicle(p);
-            assert!(!v.is_armed() && v.is_landed(), "the copter at place {p} is on the ground, disarmed");
-        }
+        all_down(&sitl, &agent_places);
         let (samples, linked) = swarmctl::sim::truth_coverage(&mission, sitl.truth(), &agent_places, &target_places);
         eprintln!("ground truth: {linked} of {samples} samples with every agent relaying were linked; {dgn} DGN decisions");
         assert!(samples > 0, "the agents relayed together");
+    }
+
+    /// The ground station's one command: `monitor --end-on-exit` sends every agent's vehicle
+    /// the end action; each agent sees a mode it did not ask for, releases its vehicle (a
+    /// pilot's override is never fought), waits for it to land and exits 1: its mission was
+    /// not flown to its end.
+    #[test]
+    fn the_monitors_end_action_lands_an_onboard_swarm_and_the_agents_let_it() {
+        let field = Field::new();
+        let agents = field.agents("400");
+        let (monitor, monitor_mission) = field.monitor(&["--max-duration", "120", "--end-on-exit"]);
+        let agent_places = field.places(field.mission.agents.iter().map(|a| a.id.sysid));
+        let running = field.sitl.spawn();
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let (code, stdout, stderr) = finish("monitor", monitor, deadline);
+        let _ = std::fs::remove_file(&monitor_mission);
+        assert_eq!(code, 0, "monitor: {stderr}");
+        let r: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+        assert_eq!(r["end_action_sent"], true, "{r}");
+        for v in r["vehicles"].as_array().unwrap().iter().filter(|v| v["role"].as_str().is_some_and(|r| r.starts_with("agent"))) {
+            assert_eq!(v["end_action"], "RTL accepted", "{v}");
+        }
+        for (sysid, child) in agents {
+            let (code, stdout, stderr) = finish(&format!("agent {sysid}"), child, deadline);
+            assert_eq!(code, 1, "agent {sysid}: {stderr}");
+            assert!(stderr.contains("too few agents left in the swarm"), "agent {sysid}: {stderr}");
+            let r: serde_json::Value = serde_json::from_str(&stdout).unwrap();
+            assert!(r["flight"]["unconfirmed_landings"].as_array().is_some_and(|u| u.is_empty()), "agent {sysid} waited for its vehicle to land: {r}");
+        }
+        all_down(&running.shutdown().expect("the SITL ran"), &agent_places);
     }
 }
 
@@ -599,5 +674,19 @@ mod cli {
         assert!(err.contains("its targets: 101, 102"), "{err}");
         let (code, err) = run(&["sim", "--onboard", "--fallback", "hold"]);
         assert_eq!(code, 2, "{err}");
+        let (code, err) = run(&["agent", "--mission", m, "--sysid", "1", "--fc", "udpout:127.0.0.1:9", "--mesh", "udpout:127.0.0.1:9", "--speedup", "0"]);
+        assert_eq!(code, 2, "{err}");
+        assert!(err.contains("--speedup 0: expected a number in (0, 1000]"), "{err}");
+    }
+
+    /// An agent whose flight controller never answers is refused by preflight and says so in
+    /// its exit code (4, as `fly`), not 0.
+    #[test]
+    fn an_agent_whose_flight_controller_never_answers_exits_4() {
+        let silent = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        let fc = format!("udpout:{}", silent.local_addr().unwrap());
+        let (code, err) = run(&["agent", "--mission", "missions/paper-3-agents.yaml", "--sysid", "1", "--fc", &fc, "--mesh", "udpout:127.0.0.1:9", "--policy", "dgn", "--preflight-timeout", "1"]);
+        assert_eq!(code, 4, "{err}");
+        assert!(err.contains("swarmctl agent: preflight refused"), "{err}");
     }
 }

@@ -41,6 +41,11 @@ pub struct AgentSummary {
     pub mesh: super::runtime::MeshReport,
     /// Mesh bytes this agent sent per second of mission time (heartbeats, both rounds, relays).
     pub mesh_bytes_per_s: f64,
+    /// Why its flight did not succeed (a preflight refusal, a failed run), as `fly` says it.
+    pub failure: Option<String>,
+    /// That failure, with its exit code.
+    #[serde(skip)]
+    pub outcome: Option<crate::exit::Failure>,
 }
 
 /// The report of an onboard run.
@@ -211,7 +216,10 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
         } else {
             0.0
         };
+        let outcome = crate::run::outcome(&run.flight, &format!("agent {}", mission.agents[i].id)).err();
         agents.push(AgentSummary {
+            failure: outcome.as_ref().map(|f| f.to_string()),
+            outcome: outcome.clone(),
             sysid: mission.agents[i].id.sysid,
             end_reason: run.flight.end_reason.clone(),
             landed: run.flight.unconfirmed_landings.is_empty() && run.flight.failure.is_none(),
