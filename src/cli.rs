@@ -193,6 +193,11 @@ pub struct MonitorArgs {
     /// Simulated seconds per second, for a SITL run faster than real time (as the agents').
     #[arg(long, value_name = "X", default_value_t = 1.0)]
     pub speedup: f64,
+    /// MAVLink 2 signing key file for the mesh (32 raw bytes or 64 hex digits; the same on
+    /// every agent, beacon and monitor of the swarm): what is sent is signed, what is unsigned
+    /// or wrongly signed is refused.
+    #[arg(long, value_name = "FILE")]
+    pub mesh_signing_key: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -212,6 +217,11 @@ pub struct BeaconArgs {
     /// Stop after this many seconds (of mission time; default: until Ctrl-C).
     #[arg(long, value_name = "SECS")]
     pub max_duration: Option<f64>,
+    /// MAVLink 2 signing key file for the mesh (32 raw bytes or 64 hex digits; the same on
+    /// every agent, beacon and monitor of the swarm): what is sent is signed, what is unsigned
+    /// or wrongly signed is refused.
+    #[arg(long, value_name = "FILE")]
+    pub mesh_signing_key: Option<PathBuf>,
     /// Simulated seconds per second, for a SITL run faster than real time (swarm-sitl
     /// --speedup X): every agent and beacon of the swarm must be given the same X. 1 in the field.
     #[arg(long, value_name = "X", default_value_t = 1.0)]
@@ -244,6 +254,11 @@ pub struct AgentArgs {
     /// MAVLink 2 signing key file for the FC link.
     #[arg(long, value_name = "FILE")]
     pub signing_key: Option<PathBuf>,
+    /// MAVLink 2 signing key file for the mesh (32 raw bytes or 64 hex digits; the same on
+    /// every agent, beacon and monitor of the swarm): what is sent is signed, what is unsigned
+    /// or wrongly signed is refused.
+    #[arg(long, value_name = "FILE")]
+    pub mesh_signing_key: Option<PathBuf>,
     /// Write the FC link's traffic to this .tlog.
     #[arg(long, value_name = "FILE")]
     pub tlog: Option<PathBuf>,
@@ -410,7 +425,7 @@ pub fn run(cli: Cli) -> u8 {
         Command::Agent(a) => agent_cmd(a),
         Command::Monitor(a) => match secs_arg(a.max_duration, "max-duration").and_then(|m| speedup_arg(a.speedup).map(|()| m)) {
             Ok(max_duration) => crate::exit::report(
-                crate::agent::monitor::run(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, speedup: a.speedup, json: a.json, quiet: a.quiet }).map(|_| ()),
+                crate::agent::monitor::run(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key, json: a.json, quiet: a.quiet }).map(|_| ()),
             ),
             Err(e) => {
                 eprintln!("swarmctl monitor: {e}");
@@ -426,7 +441,7 @@ pub fn run(cli: Cli) -> u8 {
                 }
             };
             crate::exit::report(
-                crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh, max_duration, speedup: a.speedup })
+                crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key })
                     .map(|r| eprintln!("swarmctl beacon: {} positions heard, {} beacons sent, {} skipped (no fresh position)", r.positions_heard, r.beacons_sent, r.skipped)),
             )
         }
@@ -494,6 +509,7 @@ fn agent_cmd(a: AgentArgs) -> u8 {
         signing_key: a.signing_key,
         tlog: a.tlog,
         speedup: a.speedup,
+        mesh_signing_key: a.mesh_signing_key,
     };
     let json = a.json;
     // The report first (whatever the outcome), then the exit code `fly`'s would be.

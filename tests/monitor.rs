@@ -103,7 +103,7 @@ async fn fly(agents: [[f64; 2]; 3], end_on_exit: bool) -> Run {
     let mut links = Vec::new();
     let resolved = swarmctl::run::open_links(&all, &served, &mut links, &mut Default::default(), None, &tx).await.unwrap();
     drop(tx);
-    let cfg = MonitorConfig { mission: m.clone(), agent_links: resolved[..3].to_vec(), target_links: resolved[3..].to_vec(), time_scale: 50.0, end_on_exit };
+    let cfg = MonitorConfig { mission: m.clone(), agent_links: resolved[..3].to_vec(), target_links: resolved[3..].to_vec(), time_scale: 50.0, end_on_exit, mesh_signing: None };
     let run = run_monitor(cfg, links, rx, Some(mesh), None, tokio::time::sleep(Duration::from_millis(1000)));
     let report = tokio::time::timeout(Duration::from_secs(20), run).await.expect("the monitor ends within its limits");
     Run { report, commands: commands.iter().map(|c| c.lock().unwrap().clone()).collect(), frames: frames.iter().map(|f| *f.lock().unwrap()).collect(), placed }

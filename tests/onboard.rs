@@ -203,7 +203,7 @@ mod construction {
         let (position, rx) = tokio::sync::watch::channel(None);
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let epoch = Instant::now();
-        let cfg = MeshConfig { geometry, sysids, me: 0, period: PERIOD, time_scale: 1.0, epoch, index_offset: 0 };
+        let cfg = MeshConfig { geometry, sysids, me: 0, period: PERIOD, time_scale: 1.0, epoch, index_offset: 0, signing: None };
         let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
         let task = tokio::spawn(run_mesh(cfg, policy, mesh, rx, shared.clone(), async move {
             let _ = stop_rx.await;
@@ -381,6 +381,7 @@ mod field {
     //! target's ground radio, and a `swarmctl monitor` on the vehicles' telemetry. The SITL's
     //! ground radios beacon nothing themselves, so whatever an agent knows of a target came
     //! from a beacon process through the air, and its DGN decisions are taken from the mesh.
+    //! The mesh is signed (`--mesh-signing-key`), and a stranger's unsigned beacons are refused.
     use std::net::SocketAddr;
     use std::path::PathBuf;
     use std::process::{Child, Command, Stdio};
@@ -421,10 +422,21 @@ mod field {
         (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stdout).into_owned(), String::from_utf8_lossy(&out.stderr).into_owned())
     }
 
-    /// The SITL of the 3-agent mission at 20x, external beacons, ground truth recorded.
+    /// The SITL of the 3-agent mission at 20x, external beacons, ground truth recorded; and
+    /// the mesh signing key every agent and beacon is given.
     struct Field {
         mission: Mission,
         sitl: swarm_sitl::Sitl,
+        key: TempFile,
+    }
+
+    /// A file removed when it goes out of scope.
+    struct TempFile(PathBuf);
+
+    impl Drop for TempFile {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_file(&self.0);
+        }
     }
 
     impl Field {
@@ -440,7 +452,9 @@ mod field {
             cfg.mesh = Some(mesh);
             let mut sitl = swarm_sitl::Sitl::bind(cfg).expect("the SITL binds loopback ports");
             sitl.record_truth(mission.decision_period);
-            Field { mission, sitl }
+            let key = std::env::temp_dir().join(format!("swarmctl-field-mesh-{}-{}.key", std::process::id(), sitl.endpoints()[0].udp.map(|a| a.port()).unwrap_or(0)));
+            std::fs::write(&key, "6d657368206b6579206f66207468652066696c65642074657374206e6f6e6521\n").unwrap();
+            Field { mission, sitl, key: TempFile(key) }
         }
 
         fn fc(&self, sysid: u8) -> SocketAddr {
@@ -461,7 +475,7 @@ mod field {
             ids.into_iter()
                 .map(|sysid| {
                     let (fc, radio) = (format!("udpout:{}", self.fc(sysid)), format!("udpout:{}", self.radio(sysid)));
-                    let args = strings(&["agent", "--mission", MISSION, "--sysid", &sysid.to_string(), "--fc", &fc, "--mesh", &radio, "--policy", "dgn", "--speedup", SPEEDUP, "--max-duration", max_duration, "--preflight-timeout", "60", "--json"]);
+                    let args = strings(&["agent", "--mission", MISSION, "--sysid", &sysid.to_string(), "--fc", &fc, "--mesh", &radio, "--policy", "dgn", "--speedup", SPEEDUP, "--max-duration", max_duration, "--preflight-timeout", "60", "--json", "--mesh-signing-key", &self.key.0.display().to_string()]);
                     (sysid, swarmctl(&args, Stdio::piped()))
                 })
                 .collect()
@@ -473,7 +487,7 @@ mod field {
             ids.into_iter()
                 .map(|sysid| {
                     let (from, radio) = (format!("udpout:{}", self.fc(sysid)), format!("udpout:{}", self.radio(sysid)));
-                    let args = strings(&["beacon", "--mission", MISSION, "--sysid", &sysid.to_string(), "--from", &from, "--mesh", &radio, "--speedup", SPEEDUP, "--max-duration", "400"]);
+                    let args = strings(&["beacon", "--mission", MISSION, "--sysid", &sysid.to_string(), "--from", &from, "--mesh", &radio, "--speedup", SPEEDUP, "--max-duration", "400", "--mesh-signing-key", &self.key.0.display().to_string()]);
                     (sysid, swarmctl(&args, Stdio::null()))
                 })
                 .collect()
@@ -517,10 +531,27 @@ mod field {
         let (monitor, monitor_mission) = field.monitor(&["--max-duration", "150"]);
         let (mission, agent_places) = (field.mission.clone(), field.places(field.mission.agents.iter().map(|a| a.id.sysid)));
         let target_places = field.places(mission.targets.iter().map(|t| t.id.sysid));
+        // A stranger on the mesh, beside agent 1's radio: unsigned beacons spoofing the first
+        // ground radio at a false position, five a second. Every agent refuses them.
+        let forger = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
+        forger.connect(field.radio(mission.agents[0].id.sysid)).unwrap();
+        let forging = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(true));
+        let forge = {
+            let forging = forging.clone();
+            std::thread::spawn(move || {
+                let mut k = 0u8;
+                while forging.load(std::sync::atomic::Ordering::Relaxed) {
+                    k = k.wrapping_add(1);
+                    let lie = swarm_mesh::MeshMessage::Target(swarm_mesh::TargetPosition { age_ms: 0, lat: -353_700_000, lon: 1_491_700_000, alt: 584_000, target: 0, hops: 0 });
+                    let _ = forger.send(&lie.encode(swarm_mesh::Header { sequence: k, system_id: 101, component_id: swarm_mesh::MESH_COMPONENT }));
+                    std::thread::sleep(Duration::from_millis(200));
+                }
+            })
+        };
         let running = field.sitl.spawn();
         // 150 s of mission at 20x, with takeoff and the landing after it: well under a minute.
         let deadline = Instant::now() + Duration::from_secs(120);
-        let mut dgn = 0;
+        let (mut dgn, mut refused) = (0, 0);
         for (sysid, child) in agents {
             let (code, stdout, stderr) = finish(&format!("agent {sysid}"), child, deadline);
             assert_eq!(code, 0, "agent {sysid}: {stderr}");
@@ -532,7 +563,11 @@ mod field {
             assert!(m["bytes_received"].as_u64().unwrap() > 0 && m["bytes_sent"].as_u64().unwrap() > 0, "agent {sysid}: {m}");
             eprintln!("agent {sysid}: {} decisions, {} by DGN from the mesh, {} relayed", f["decisions"], m["dgn_decisions"], m["relayed"]);
             dgn += m["dgn_decisions"].as_u64().unwrap();
+            refused += m["refused_by_signing"].as_u64().unwrap();
         }
+        forging.store(false, std::sync::atomic::Ordering::Relaxed);
+        forge.join().unwrap();
+        assert!(refused > 0, "the forged, unsigned beacons reached agents and were refused");
         for (sysid, child) in beacons {
             let (code, _, stderr) = finish(&format!("beacon {sysid}"), child, deadline);
             assert_eq!(code, 0, "beacon {sysid}: {stderr}");
@@ -549,7 +584,7 @@ mod field {
         assert_eq!(r["end_action_sent"], false, "a monitor without --end-on-exit commands nothing");
         eprintln!("monitor: coverage as heard {:.1} % ({} of {} samples)", r["coverage_pct"].as_f64().unwrap(), r["linked"], r["samples"]);
         let sitl = running.shutdown().expect("the SITL ran");
-        assert!(dgn > 0, "the agents took DGN decisions, which need both targets known: known only from the beacon processes, through the air");
+        assert!(dgn > 0, "the agents took DGN decisions, which need both targets known: known only from the beacon processes' signed beacons, through the air");
         let stats = sitl.mesh_stats().unwrap();
         for &p in &target_places {
             assert!(stats.sent[p] > 0, "the ground radio at place {p} carried its beacon process's beacons: {stats:?}");
@@ -616,7 +651,7 @@ mod beacon {
         let mesh = MeshSocket { socket, dest: test.local_addr().unwrap() };
         let (tx, rx) = tokio::sync::mpsc::channel(16);
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
-        let task = tokio::spawn(run_beacon(201, 0, rx, mesh, Duration::from_millis(2500), 1.0, async move {
+        let task = tokio::spawn(run_beacon(201, 0, rx, mesh, Duration::from_millis(2500), 1.0, swarmctl::agent::seal::Seal::new(None), async move {
             let _ = stop_rx.await;
         }));
         // Another system's position, then none of its own yet: nothing is beaconed.

@@ -37,6 +37,7 @@ pub async fn run_beacon(
     mesh: MeshSocket,
     period: Duration,
     time_scale: f64,
+    mut seal: super::seal::Seal,
     shutdown: impl std::future::Future<Output = ()>,
 ) -> BeaconReport {
     tokio::pin!(shutdown);
@@ -66,7 +67,7 @@ pub async fn run_beacon(
                 };
                 sequence = sequence.wrapping_add(1);
                 let msg = TargetPosition { age_ms: age.as_millis().min(u32::MAX as u128) as u32, lat: at[0], lon: at[1], alt: at[2], target, hops: 0 };
-                let bytes = MeshMessage::Target(msg).encode(Header { sequence, system_id: sysid, component_id: MESH_COMPONENT });
+                let bytes = seal.encode(Header { sequence, system_id: sysid, component_id: MESH_COMPONENT }, &MeshMessage::Target(msg));
                 if mesh.socket.send_to(&bytes, mesh.dest).await.is_ok() {
                     report.beacons_sent += 1;
                 }
@@ -87,6 +88,8 @@ pub struct BeaconOptions {
     pub max_duration: Option<std::time::Duration>,
     /// Simulated seconds per second (a SITL's speedup; 1 in the field).
     pub speedup: f64,
+    /// The mesh signing key file ([`super::seal`]): every beacon signed.
+    pub mesh_signing_key: Option<std::path::PathBuf>,
 }
 
 /// Runs a beacon until Ctrl-C or `max_duration`.
@@ -106,6 +109,10 @@ pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
     }
     let mesh_link: super::mesh_link::MeshLink = opts.mesh.parse().map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh {e}")))?;
     let period = (mission.decision_period / 2).div_f64(opts.speedup);
+    let mesh_signing = match &opts.mesh_signing_key {
+        None => None,
+        Some(p) => Some(crate::mav::load_signing_key(p).map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh-signing-key: {e}")))?),
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
     runtime.block_on(async {
         let mesh = mesh_link.open().await.map_err(|e| Failure::Link(format!("swarmctl beacon: --mesh {mesh_link}: {e}")))?;
@@ -134,6 +141,6 @@ pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
                 }
             }
         };
-        Ok(run_beacon(opts.sysid, k as u8, rx, mesh, period, opts.speedup, shutdown).await)
+        Ok(run_beacon(opts.sysid, k as u8, rx, mesh, period, opts.speedup, super::seal::Seal::new(mesh_signing), shutdown).await)
     })
 }

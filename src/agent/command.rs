@@ -28,6 +28,8 @@ pub struct AgentOptions {
     /// Simulated seconds per second (a SITL's speedup; 1 in the field): the periods are
     /// `decision_period / speedup` of the wall clock.
     pub speedup: f64,
+    /// The mesh signing key file ([`super::seal`]).
+    pub mesh_signing_key: Option<PathBuf>,
 }
 
 /// Runs one agent until its flight ends; the report of its mesh and flight.
@@ -76,6 +78,13 @@ pub fn run(
                 .map_err(|e| Failure::Invalid(format!("swarmctl agent: {e}")))?,
         ),
     };
+    let mesh_signing = match &opts.mesh_signing_key {
+        None => None,
+        Some(p) => Some(
+            crate::mav::load_signing_key(p)
+                .map_err(|e| Failure::Invalid(format!("swarmctl agent: --mesh-signing-key: {e}")))?,
+        ),
+    };
     let tlog = match &opts.tlog {
         None => Tlog::disabled(),
         Some(p) => Tlog::create(p).map_err(|e| {
@@ -114,6 +123,7 @@ pub fn run(
             max_duration: opts.max_duration,
             preflight_timeout: opts.preflight_timeout,
             signing,
+            mesh_signing,
             tlog,
         };
         let shutdown = async {

@@ -10,6 +10,7 @@
 //! * [`runtime`]: the mesh task (the two rounds per period on the socket) and the policy
 //!   adapters the controller calls.
 //! * [`mesh_link`]: the mesh socket (`udpout:` to a radio, `udpbcast:` on a mesh LAN).
+//! * [`seal`]: mesh signing (`--mesh-signing-key`), every frame signed and checked.
 //! * [`command`]: `swarmctl agent` in the field (the wall clock aligns the periods).
 //! * [`beacon`]: `swarmctl beacon`, a ground radio's position on the mesh in the field.
 //! * [`monitor`]: `swarmctl monitor`, the ground station as a listener (vehicles' telemetry
@@ -34,6 +35,7 @@ pub mod monitor;
 #[cfg(feature = "sim")]
 pub mod onboard_sim;
 pub mod runtime;
+pub mod seal;
 pub mod view;
 
 use crate::flight::{self, FlightConfig, FlightReport, Timing};
@@ -67,6 +69,8 @@ pub struct AgentSetup {
     pub max_duration: Option<Duration>,
     pub preflight_timeout: Option<Duration>,
     pub signing: Option<crate::mav::SigningKey>,
+    /// The mesh's signing key ([`seal`]); none: unsigned.
+    pub mesh_signing: Option<crate::mav::SigningKey>,
     pub tlog: Tlog,
 }
 
@@ -203,6 +207,7 @@ pub async fn fly_agent(
         time_scale: setup.time_scale,
         epoch: setup.epoch,
         index_offset: setup.index_offset,
+        signing: setup.mesh_signing.clone(),
     };
     let (stop_tx, stop_rx) = oneshot::channel::<()>();
     let mesh_task = tokio::spawn(runtime::run_mesh(

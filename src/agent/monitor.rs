@@ -3,7 +3,8 @@
 //! The monitor listens, and commands nothing unless asked. Its inputs are the vehicles'
 //! MAVLink telemetry links (the mission's links, opened as `fly` opens them:
 //! [`crate::run::open_links`]) and, optionally, a mesh link it only listens on: it decodes
-//! the SWARM_MESH_NODE and SWARM_MESH_TARGET broadcasts it hears ([`swarm_mesh::decode`]) and
+//! the SWARM_MESH_NODE and SWARM_MESH_TARGET broadcasts it hears ([`super::seal`]: checked
+//! against the mesh signing key when it has one) and
 //! never sends on the mesh. A vehicle's position is the freshest of its own
 //! GLOBAL_POSITION_INT and its last mesh broadcast, so an agent whose telemetry link is out
 //! of range is still shown while the mesh carries it; a target's is its own telemetry or its
@@ -69,6 +70,8 @@ pub struct MonitorConfig {
     /// Simulated seconds per second (1 in the field).
     pub time_scale: f64,
     pub end_on_exit: bool,
+    /// The mesh signing key ([`super::seal`]): only frames signed with it are heard.
+    pub mesh_signing: Option<mav_signing::Key>,
 }
 
 /// Where a vehicle's last position came from, and when.
@@ -170,6 +173,7 @@ pub async fn run_monitor(
     tick.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     let mut buf = vec![0u8; 2048];
     let mut rejected = [0u64; 6];
+    let mut seal = super::seal::Seal::new(cfg.mesh_signing.clone());
     let mut events_open = true;
     let on_event = |ev: &LinkEvent, seen: &mut Vec<Seen>, report: &mut MonitorReport| {
         let h = &ev.inbound.header;
@@ -196,7 +200,7 @@ pub async fn run_monitor(
             r = async { match &mesh { Some(s) => s.recv_from(&mut buf).await, None => std::future::pending().await } } => {
                 let Ok((len, _)) = r else { continue };
                 let now = Instant::now();
-                for (h, msg) in swarm_mesh::decode(&buf[..len], &mut rejected) {
+                for (h, msg) in seal.open(&buf[..len], &mut rejected) {
                     match msg {
                         MeshMessage::Node(s) => {
                             report.mesh_nodes_heard += 1;
@@ -238,7 +242,7 @@ pub async fn run_monitor(
             }
         }
     }
-    report.mesh_rejected = rejected.iter().sum();
+    report.mesh_rejected = rejected.iter().sum::<u64>() + seal.refused;
     if cfg.end_on_exit {
         report.end_action_sent = true;
         end_all(&cfg, &links, &vlinks, &ids, &mut seen, &mut events, &mut enc, &on_event, &mut report, scale).await;
@@ -366,6 +370,8 @@ pub struct MonitorOptions {
     pub max_duration: Option<Duration>,
     /// Simulated seconds per second (a SITL's speedup; 1 in the field).
     pub speedup: f64,
+    /// The mesh signing key file ([`super::seal`]).
+    pub mesh_signing_key: Option<std::path::PathBuf>,
     pub json: bool,
     pub quiet: bool,
 }
@@ -386,6 +392,10 @@ pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> 
             Err(e) => return Err(Failure::Invalid(format!("swarmctl monitor: --mesh {e}"))),
         },
     };
+    let mesh_signing = match &opts.mesh_signing_key {
+        None => None,
+        Some(p) => Some(crate::mav::load_signing_key(p).map_err(|e| Failure::Invalid(format!("swarmctl monitor: --mesh-signing-key: {e}")))?),
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
     let report = runtime.block_on(async {
         let mesh = match &mesh_link {
@@ -402,7 +412,7 @@ pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> 
         let resolved = crate::run::open_links(&all, &served, &mut links, &mut Default::default(), None, &tx).await?;
         drop(tx);
         let n = mission.agents.len();
-        let cfg = MonitorConfig { mission: mission.clone(), agent_links: resolved[..n].to_vec(), target_links: resolved[n..].to_vec(), time_scale: opts.speedup, end_on_exit: opts.end_on_exit };
+        let cfg = MonitorConfig { mission: mission.clone(), agent_links: resolved[..n].to_vec(), target_links: resolved[n..].to_vec(), time_scale: opts.speedup, end_on_exit: opts.end_on_exit, mesh_signing };
         let (bar, sink) = crate::run::status_sink(opts.quiet, opts.json);
         let max = opts.max_duration.map(|d| d.div_f64(opts.speedup));
         let stop = async move {

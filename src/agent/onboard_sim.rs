@@ -177,6 +177,7 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
                 max_duration: opts.max_duration,
                 preflight_timeout: opts.preflight_timeout,
                 signing: None,
+                mesh_signing: None,
                 tlog: Tlog::disabled(),
             };
             let shutdown = async {

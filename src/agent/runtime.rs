@@ -38,6 +38,7 @@
 use super::dgn::{self, Geometry, Memory, Round};
 use super::fallback::{local_fallback, Search};
 use super::mesh_link::MeshSocket;
+use super::seal::Seal;
 use super::view::MeshView;
 use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World, WorldK};
 use std::sync::{Arc, Mutex};
@@ -107,6 +108,9 @@ pub struct MeshReport {
     pub relayed: u64,
     /// Datagrams refused by the mesh decoder (any reason).
     pub rejected: u64,
+    /// Frames refused by the signature check (with a mesh signing key: unsigned, wrongly
+    /// signed, replayed).
+    pub refused_by_signing: u64,
     pub bytes_sent: u64,
     pub datagrams_sent: u64,
     pub bytes_received: u64,
@@ -145,6 +149,27 @@ pub struct MeshConfig {
     /// Decision `k` after `epoch` has index `index_offset + k` on the mesh (in the field the
     /// periods since the UNIX epoch, so that every agent numbers them alike).
     pub index_offset: u64,
+    /// The mesh signing key ([`super::seal`]); none: the mesh is unsigned.
+    pub signing: Option<mav_signing::Key>,
+}
+
+/// The agent's side of the mesh: its socket, its sequence numbers, its signing, its counters.
+struct MeshTx {
+    mesh: MeshSocket,
+    seal: Seal,
+    sysid: u8,
+    sequence: u8,
+}
+
+impl MeshTx {
+    /// Sends one message as this agent, counted in `report`.
+    async fn send(&mut self, msg: &MeshMessage, report: &mut MeshReport) {
+        self.sequence = self.sequence.wrapping_add(1);
+        let bytes = self.seal.encode(Header { sequence: self.sequence, system_id: self.sysid, component_id: MESH_COMPONENT }, msg);
+        report.bytes_sent += bytes.len() as u64;
+        report.datagrams_sent += 1;
+        let _ = self.mesh.socket.send_to(&bytes, self.mesh.dest).await;
+    }
 }
 
 /// The task state shared with the controller's policy adapters.
@@ -175,8 +200,7 @@ pub async fn run_mesh(
     let mut report = MeshReport::default();
     let mut view = MeshView::new(&cfg.sysids, cfg.me, 2);
     let mut memory = Memory::zeros(&policy);
-    let sysid = cfg.sysids[cfg.me];
-    let mut sequence = 0u8;
+    let mut tx = MeshTx { mesh, seal: Seal::new(cfg.signing.clone()), sysid: cfg.sysids[cfg.me], sequence: 0 };
     let mut buf = vec![0u8; 2048];
     let p = cfg.period;
     let since = |t: Instant| t.saturating_duration_since(cfg.epoch);
@@ -205,29 +229,18 @@ pub async fn run_mesh(
         };
         tokio::select! {
             _ = &mut shutdown => break,
-            _ = heartbeat.tick() => {
-                sequence = sequence.wrapping_add(1);
-                let bytes = MeshMessage::Heartbeat.encode(Header { sequence, system_id: sysid, component_id: MESH_COMPONENT });
-                report.bytes_sent += bytes.len() as u64;
-                report.datagrams_sent += 1;
-                let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
-            }
+            _ = heartbeat.tick() => tx.send(&MeshMessage::Heartbeat, &mut report).await,
             _ = position.changed() => {
                 let pos = *position.borrow_and_update();
                 lock(&shared).own.position = pos;
             }
-            r = mesh.socket.recv_from(&mut buf) => {
+            r = tx.mesh.socket.recv_from(&mut buf) => {
                 let Ok((n, _)) = r else { continue };
                 report.bytes_received += n as u64;
                 let now = Instant::now();
-                for (header, msg) in swarm_mesh::decode(&buf[..n], &mut rejected) {
+                for (header, msg) in tx.seal.open(&buf[..n], &mut rejected) {
                     if let Some(relay) = view.receive(mission_now(now), header, msg) {
-                        sequence = sequence.wrapping_add(1);
-                        let h = Header { sequence, system_id: sysid, component_id: MESH_COMPONENT };
-                        let bytes = MeshMessage::Target(relay).encode(h);
-                        report.bytes_sent += bytes.len() as u64;
-                        report.datagrams_sent += 1;
-                        let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
+                        tx.send(&MeshMessage::Target(relay), &mut report).await;
                     }
                 }
             }
@@ -246,11 +259,7 @@ pub async fn run_mesh(
                                 decision, lat, lon, alt, targets: [t1.at, t2.at], phase: Phase::Features,
                                 last_action: own.last_action.min(8), degree, latent: QuantizedLatent { scale: 0.0, values: Vec::new() },
                             };
-                            sequence = sequence.wrapping_add(1);
-                            let bytes = MeshMessage::Node(s.clone()).encode(Header { sequence, system_id: sysid, component_id: MESH_COMPONENT });
-                            report.bytes_sent += bytes.len() as u64;
-                            report.datagrams_sent += 1;
-                            let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
+                            tx.send(&MeshMessage::Node(s.clone()), &mut report).await;
                             own_state = Some(s);
                         } else {
                             tracing::debug!(decision, relaying = own.relaying, asked, position = own.position.is_some(), t1 = targets[0].is_some(), t2 = targets[1].is_some(), "no phase 1 this period");
@@ -270,11 +279,7 @@ pub async fn run_mesh(
                                     let mut s2 = s.clone();
                                     s2.phase = Phase::Latent;
                                     s2.latent = QuantizedLatent::quantize(&n.own_latent);
-                                    sequence = sequence.wrapping_add(1);
-                                    let bytes = MeshMessage::Node(s2).encode(Header { sequence, system_id: sysid, component_id: MESH_COMPONENT });
-                                    report.bytes_sent += bytes.len() as u64;
-                                    report.datagrams_sent += 1;
-                                    let _ = mesh.socket.send_to(&bytes, mesh.dest).await;
+                                    tx.send(&MeshMessage::Node(s2), &mut report).await;
                                     nb = Some(n);
                                 }
                                 Err(e) => tracing::debug!(decision, error = %e, "the encoder failed: local fallback this period"),
@@ -342,6 +347,7 @@ pub async fn run_mesh(
     report.late = view.counters.late;
     report.relayed = view.counters.relayed;
     report.rejected = rejected.iter().sum();
+    report.refused_by_signing = tx.seal.refused;
     if let (Some(a), Some(b)) = (first_decision, last_decision) {
         report.active_s = (b - a).as_secs_f64() * cfg.time_scale;
     }

@@ -8,9 +8,11 @@
 //! of another dialect is a [`Reject`], counted by the caller, and the scan goes on at the
 //! next byte, so garbage before a frame never hides it.
 //!
-//! Signed frames (incompatibility flag 0x01) are refused: the mesh does not sign yet (see
-//! the README's mesh section), and a receiver that cannot check a signature must not trust
-//! the frame. MAVLink 1 frames are refused too: the messages' ids do not fit in one byte.
+//! Signed frames (incompatibility flag 0x01) are refused by [`decode_datagram`]: a receiver
+//! that cannot check a signature must not trust the frame. A receiver that can (the agents
+//! with a mesh signing key) takes them through [`decode_signed_datagram`], which hands back
+//! each frame's bytes for the signature check and accepts no other flag. MAVLink 1 frames
+//! are refused too: the messages' ids do not fit in one byte.
 
 /// MAVLink 2 start-of-frame marker.
 pub const STX_V2: u8 = 0xFD;
@@ -95,8 +97,15 @@ pub struct RawFrame {
 }
 
 /// Checks the frame starting at `data[0]` (a marker). `lookup` gives a message id's
-/// `(crc_extra, encoded_len)`. On success also returns the frame's length in bytes.
+/// `(crc_extra, encoded_len)`. On success also returns the frame's length in bytes. Signed
+/// frames are refused ([`Reject::UnsupportedFlags`]).
 pub fn check(data: &[u8], lookup: impl Fn(u32) -> Option<(u8, usize)>) -> Result<(RawFrame, usize), Reject> {
+    check_frame(data, lookup, false)
+}
+
+/// [`check`], accepting the signing flag (and no other) when `signed_ok`; the signature
+/// itself is the caller's to check, over the frame's bytes.
+pub fn check_frame(data: &[u8], lookup: impl Fn(u32) -> Option<(u8, usize)>, signed_ok: bool) -> Result<(RawFrame, usize), Reject> {
     if data.len() < HEADER_LEN {
         return Err(Reject::Truncated);
     }
@@ -114,7 +123,7 @@ pub fn check(data: &[u8], lookup: impl Fn(u32) -> Option<(u8, usize)>) -> Result
     if crc_accumulate(crc(&data[1..body_end]), extra) != want {
         return Err(Reject::BadCrc);
     }
-    if incompat != 0 {
+    if incompat != 0 && !(signed_ok && incompat == IFLAG_SIGNED) {
         return Err(Reject::UnsupportedFlags);
     }
     if len > encoded_len {
@@ -129,14 +138,25 @@ pub fn check(data: &[u8], lookup: impl Fn(u32) -> Option<(u8, usize)>) -> Result
 /// Every valid frame in one datagram, and the rejections met on the way (by
 /// [`Reject::index`]). A candidate that fails costs one byte and the scan goes on.
 pub fn decode_datagram(data: &[u8], lookup: impl Fn(u32) -> Option<(u8, usize)>, rejected: &mut [u64; 6]) -> Vec<RawFrame> {
+    scan(data, lookup, rejected, false).into_iter().map(|(f, _)| f).collect()
+}
+
+/// [`decode_datagram`] for a receiver that checks signatures: signed frames are taken too,
+/// each with the range of its bytes in `data` (what [`mav_signing`]-style verification
+/// reads). Unsigned frames are returned as well: refusing them is the caller's policy.
+pub fn decode_signed_datagram(data: &[u8], lookup: impl Fn(u32) -> Option<(u8, usize)>, rejected: &mut [u64; 6]) -> Vec<(RawFrame, std::ops::Range<usize>)> {
+    scan(data, lookup, rejected, true)
+}
+
+fn scan(data: &[u8], lookup: impl Fn(u32) -> Option<(u8, usize)>, rejected: &mut [u64; 6], signed_ok: bool) -> Vec<(RawFrame, std::ops::Range<usize>)> {
     let mut out = Vec::new();
     let mut i = 0;
     while i < data.len() {
         let Some(off) = data[i..].iter().position(|&b| b == STX_V2) else { break };
         i += off;
-        match check(&data[i..], &lookup) {
+        match check_frame(&data[i..], &lookup, signed_ok) {
             Ok((frame, len)) => {
-                out.push(frame);
+                out.push((frame, i..i + len));
                 i += len;
             }
             Err(r) => {

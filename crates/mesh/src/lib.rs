@@ -24,4 +24,4 @@ pub mod frame;
 pub mod message;
 
 pub use frame::{Header, Reject};
-pub use message::{decode, MeshMessage, NodeState, Phase, QuantizedLatent, TargetPosition, MAX_LATENT, MESH_COMPONENT};
+pub use message::{decode, decode_signed, lookup, MeshMessage, NodeState, Phase, QuantizedLatent, TargetPosition, MAX_LATENT, MESH_COMPONENT};

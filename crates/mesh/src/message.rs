@@ -206,8 +206,23 @@ impl MeshMessage {
     }
 }
 
+/// [`decode`] for a receiver that checks signatures: every message with its sender and the
+/// range of its frame's bytes in `data` (signed or not: the caller checks and refuses).
+pub fn decode_signed(data: &[u8], rejected: &mut [u64; 6]) -> Vec<(Header, MeshMessage, std::ops::Range<usize>)> {
+    frame::decode_signed_datagram(data, lookup, rejected)
+        .into_iter()
+        .filter_map(|(f, at)| match MeshMessage::parse(&f) {
+            Ok(m) => Some((f.header, m, at)),
+            Err(r) => {
+                rejected[r.index()] += 1;
+                None
+            }
+        })
+        .collect()
+}
+
 /// Decodes a datagram into the mesh messages it holds, with their senders; rejected
-/// candidates are counted into `rejected` (by [`Reject::index`]).
+/// candidates are counted into `rejected` (by [`Reject::index`]). Signed frames are refused.
 pub fn decode(data: &[u8], rejected: &mut [u64; 6]) -> Vec<(Header, MeshMessage)> {
     frame::decode_datagram(data, lookup, rejected)
         .into_iter()
