@@ -286,11 +286,13 @@ mod construction {
         let published = mesh.shared.lock().unwrap().published.clone().expect("decision 1 published");
         assert_eq!(published.decision, 1);
         assert_eq!(published.action, Ok(expected.action));
-        // What it broadcast: its features, then the latent it computed, int8.
+        // What it broadcast: its features, then the latent it computed, int8; each twice.
         let sent = mesh.broadcasts();
-        assert_eq!(sent.len(), 2, "{sent:?}");
+        assert_eq!(sent.len(), 4, "{sent:?}");
         assert_eq!((sent[0].phase, sent[0].lat, sent[0].targets), (Phase::Features, me[0], [t1, t2]));
-        assert_eq!(sent[1].latent, QuantizedLatent::quantize(&nb.own_latent));
+        assert_eq!(sent[1], sent[0], "phase 1 again, half a round later");
+        assert_eq!(sent[2].latent, QuantizedLatent::quantize(&nb.own_latent));
+        assert_eq!(sent[3], sent[2], "phase 2 again");
         let _ = mesh.stop.send(());
         let report = mesh.task.await.unwrap();
         assert_eq!((report.dgn_decisions, report.dropped_members, report.late), (1, 0, 0));

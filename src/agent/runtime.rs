@@ -7,11 +7,13 @@
 //! on a shared clock (`epoch + k * period`: the wall clock's epoch on a companion computer,
 //! whose clock GPS or NTP keeps; the process start in `sim --onboard`), and split in three:
 //!
-//! * at `t0`: broadcast SWARM_MESH_NODE phase 1 (own features);
+//! * at `t0`: broadcast SWARM_MESH_NODE phase 1 (own features), and again half a round
+//!   later (each round's message goes twice, so a neighbour misses it only when both copies
+//!   are lost);
 //! * a round later ([`latent_at`]: [`round_length`], a 32nd of the period, at least
 //!   [`ROUND_MIN`]): take the phase-1 broadcasts of this decision heard so far (later ones are
 //!   late: counted, not used), compute the latent ([`super::dgn::Round::latent`]) and
-//!   broadcast phase 2;
+//!   broadcast phase 2, twice likewise;
 //! * two rounds after `t0` ([`decide_at`]): take the latents that arrived, decide
 //!   ([`super::dgn::decide`]); a member whose latent did not arrive is dropped from this
 //!   decision and counted.
@@ -208,9 +210,11 @@ pub async fn run_mesh(
     let mission_now = |t: Instant| since(t).mul_f64(cfg.time_scale);
     let first_k = (since(Instant::now()).as_nanos() / p.as_nanos().max(1)) as u64 + 1;
     let mut k = first_k;
-    let mut stage = 0u8; // 0: phase 1 due, 1: latent due, 2: decision due
+    // 0: phase 1 due, 1: its repeat, 2: the latent, 3: its repeat, 4: the decision.
+    let mut stage = 0u8;
     let mut nb: Option<dgn::Neighborhood> = None;
     let mut own_state: Option<NodeState> = None;
+    let mut own_latent: Option<NodeState> = None;
     let mut degree = 0u8;
     let mut first_decision: Option<Instant> = None;
     let mut last_decision: Option<Instant> = None;
@@ -222,9 +226,12 @@ pub async fn run_mesh(
     heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         let t0 = cfg.epoch + p * k as u32;
+        let half = round_length(p) / 2;
         let due = match stage {
             0 => t0,
-            1 => t0 + latent_at(p),
+            1 => t0 + half,
+            2 => t0 + latent_at(p),
+            3 => t0 + latent_at(p) + half,
             _ => t0 + decide_at(p),
         };
         tokio::select! {
@@ -266,7 +273,17 @@ pub async fn run_mesh(
                         }
                         stage = 1;
                     }
-                    1 => {
+                    1 | 3 => {
+                        // Each round's message goes twice, half a round apart: a neighbour
+                        // then misses it only when both copies are lost.
+                        let again = if stage == 1 { own_state.clone() } else { own_latent.clone() };
+                        if let Some(msg) = again {
+                            tx.send(&MeshMessage::Node(msg), &mut report).await;
+                        }
+                        stage += 1;
+                    }
+                    2 => {
+                        own_latent = None;
                         let heard = view.take_features(decision);
                         let targets_heard = view.targets_heard(mission_now(now), cfg.period.mul_f64(cfg.time_scale));
                         degree = (heard.len() + targets_heard.len()).min(255) as u8;
@@ -279,7 +296,8 @@ pub async fn run_mesh(
                                     let mut s2 = s.clone();
                                     s2.phase = Phase::Latent;
                                     s2.latent = QuantizedLatent::quantize(&n.own_latent);
-                                    tx.send(&MeshMessage::Node(s2), &mut report).await;
+                                    tx.send(&MeshMessage::Node(s2.clone()), &mut report).await;
+                                    own_latent = Some(s2);
                                     nb = Some(n);
                                 }
                                 Err(e) => tracing::debug!(decision, error = %e, "the encoder failed: local fallback this period"),
@@ -298,7 +316,7 @@ pub async fn run_mesh(
                             heard: heard.iter().map(|h| pos(&h.state)).collect(),
                             targets: [believed(0), believed(1)],
                         });
-                        stage = 2;
+                        stage = 3;
                     }
                     _ => {
                         let latents = view.take_latents(decision);
