@@ -558,12 +558,9 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
         }
         // The run's exit code is its worst agent's, as `fly`'s would be: a preflight refusal
         // first, then an interruption, then a failed flight.
-        let worst = [4u8, 130, 1].into_iter().find_map(|code| r.agents.iter().filter_map(|a| a.outcome.clone()).find(|f| f.code() == code));
-        match worst {
+        match [4u8, 130, 1].into_iter().find_map(|code| r.agents.iter().filter_map(|a| a.outcome.as_ref()).find(|f| f.code() == code)) {
             None => Ok(()),
-            Some(crate::exit::Failure::Preflight(why)) => Err(crate::exit::Failure::Preflight(format!("swarmctl sim --onboard: {why}"))),
-            Some(crate::exit::Failure::Runtime(why)) => Err(crate::exit::Failure::Runtime(format!("swarmctl sim --onboard: {why}"))),
-            Some(f) => Err(f),
+            Some(f) => Err(f.prefixed("swarmctl sim --onboard")),
         }
     }))
 }

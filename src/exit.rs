@@ -42,6 +42,21 @@ impl Failure {
     }
 }
 
+impl Failure {
+    /// The same failure, its message led by `who: ` (the command that reports it).
+    pub fn prefixed(&self, who: &str) -> Failure {
+        let p = |m: &String| format!("{who}: {m}");
+        match self {
+            Failure::Runtime(m) => Failure::Runtime(p(m)),
+            Failure::Invalid(m) => Failure::Invalid(p(m)),
+            Failure::Policy(m) => Failure::Policy(p(m)),
+            Failure::Preflight(m) => Failure::Preflight(p(m)),
+            Failure::Link(m) => Failure::Link(p(m)),
+            Failure::Interrupted => Failure::Interrupted,
+        }
+    }
+}
+
 /// The exit code of a command's result, printing the failure (if any) on stderr.
 pub fn report(result: Result<(), Failure>) -> u8 {
     match result {

@@ -62,6 +62,11 @@ pub fn load_signing_key(path: &std::path::Path) -> Result<SigningKey, String> {
     SigningKey::from_file_bytes(&bytes).map_err(|e| format!("signing key {}: {e}", path.display()))
 }
 
+/// [`load_signing_key`] of an optional key file (a `--signing-key`-style flag not given: none).
+pub fn load_optional_signing_key(path: Option<&std::path::Path>) -> Result<Option<SigningKey>, String> {
+    path.map(load_signing_key).transpose()
+}
+
 /// Rejected frames by reason, indexed by [`Rejection::index`].
 pub type Rejections = [u64; Rejection::ALL.len()];
 

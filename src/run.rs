@@ -335,6 +335,15 @@ async fn run_async(
     outcome(&report, "swarmctl")
 }
 
+/// Resolves on Ctrl-C, or once `limit` has passed (none: Ctrl-C only): the stop of a command
+/// that listens until told (`monitor`, `beacon`).
+pub async fn ctrl_c_or(limit: Option<Duration>) {
+    tokio::select! {
+        _ = tokio::signal::ctrl_c() => {}
+        _ = async { match limit { Some(d) => tokio::time::sleep(d).await, None => std::future::pending().await } } => {}
+    }
+}
+
 /// How a flight ended, as the exit-code contract has it: a preflight refusal (4), an
 /// interruption after the end action (130), a run that failed (1), or success. `who` names
 /// the command in the message (`swarmctl`, `swarmctl agent`).

@@ -109,10 +109,7 @@ pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
     }
     let mesh_link: super::mesh_link::MeshLink = opts.mesh.parse().map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh {e}")))?;
     let period = (mission.decision_period / 2).div_f64(opts.speedup);
-    let mesh_signing = match &opts.mesh_signing_key {
-        None => None,
-        Some(p) => Some(crate::mav::load_signing_key(p).map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh-signing-key: {e}")))?),
-    };
+    let mesh_signing = crate::mav::load_optional_signing_key(opts.mesh_signing_key.as_deref()).map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh-signing-key: {e}")))?;
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
     runtime.block_on(async {
         let mesh = mesh_link.open().await.map_err(|e| Failure::Link(format!("swarmctl beacon: --mesh {mesh_link}: {e}")))?;
@@ -131,16 +128,6 @@ pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
             }
         });
         let limit = opts.max_duration.map(|d| d.div_f64(opts.speedup));
-        let shutdown = async move {
-            match limit {
-                Some(d) => {
-                    let _ = tokio::time::timeout(d, tokio::signal::ctrl_c()).await;
-                }
-                None => {
-                    let _ = tokio::signal::ctrl_c().await;
-                }
-            }
-        };
-        Ok(run_beacon(opts.sysid, k as u8, rx, mesh, period, opts.speedup, super::seal::Seal::new(mesh_signing), shutdown).await)
+        Ok(run_beacon(opts.sysid, k as u8, rx, mesh, period, opts.speedup, super::seal::Seal::new(mesh_signing), crate::run::ctrl_c_or(limit)).await)
     })
 }

@@ -71,20 +71,10 @@ pub fn run(
         crate::policies::allow_untrained_size(),
     )
     .map_err(|e| Failure::Policy(format!("swarmctl agent: {}: {e}", bundle.display())))?;
-    let signing = match &opts.signing_key {
-        None => None,
-        Some(p) => Some(
-            crate::mav::load_signing_key(p)
-                .map_err(|e| Failure::Invalid(format!("swarmctl agent: {e}")))?,
-        ),
-    };
-    let mesh_signing = match &opts.mesh_signing_key {
-        None => None,
-        Some(p) => Some(
-            crate::mav::load_signing_key(p)
-                .map_err(|e| Failure::Invalid(format!("swarmctl agent: --mesh-signing-key: {e}")))?,
-        ),
-    };
+    let signing = crate::mav::load_optional_signing_key(opts.signing_key.as_deref())
+        .map_err(|e| Failure::Invalid(format!("swarmctl agent: {e}")))?;
+    let mesh_signing = crate::mav::load_optional_signing_key(opts.mesh_signing_key.as_deref())
+        .map_err(|e| Failure::Invalid(format!("swarmctl agent: --mesh-signing-key: {e}")))?;
     let tlog = match &opts.tlog {
         None => Tlog::disabled(),
         Some(p) => Tlog::create(p).map_err(|e| {

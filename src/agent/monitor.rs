@@ -392,10 +392,7 @@ pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> 
             Err(e) => return Err(Failure::Invalid(format!("swarmctl monitor: --mesh {e}"))),
         },
     };
-    let mesh_signing = match &opts.mesh_signing_key {
-        None => None,
-        Some(p) => Some(crate::mav::load_signing_key(p).map_err(|e| Failure::Invalid(format!("swarmctl monitor: --mesh-signing-key: {e}")))?),
-    };
+    let mesh_signing = crate::mav::load_optional_signing_key(opts.mesh_signing_key.as_deref()).map_err(|e| Failure::Invalid(format!("swarmctl monitor: --mesh-signing-key: {e}")))?;
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
     let report = runtime.block_on(async {
         let mesh = match &mesh_link {
@@ -415,13 +412,7 @@ pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> 
         let cfg = MonitorConfig { mission: mission.clone(), agent_links: resolved[..n].to_vec(), target_links: resolved[n..].to_vec(), time_scale: opts.speedup, end_on_exit: opts.end_on_exit, mesh_signing };
         let (bar, sink) = crate::run::status_sink(opts.quiet, opts.json);
         let max = opts.max_duration.map(|d| d.div_f64(opts.speedup));
-        let stop = async move {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async { match max { Some(d) => tokio::time::sleep(d).await, None => std::future::pending().await } } => {}
-            }
-        };
-        let r = run_monitor(cfg, links, rx, mesh, Some(sink), stop).await;
+        let r = run_monitor(cfg, links, rx, mesh, Some(sink), crate::run::ctrl_c_or(max)).await;
         bar.finish_and_clear();
         Ok::<_, Failure>(r)
     })?;

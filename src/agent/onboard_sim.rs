@@ -41,11 +41,14 @@ pub struct AgentSummary {
     pub mesh: super::runtime::MeshReport,
     /// Mesh bytes this agent sent per second of mission time (heartbeats, both rounds, relays).
     pub mesh_bytes_per_s: f64,
-    /// Why its flight did not succeed (a preflight refusal, a failed run), as `fly` says it.
-    pub failure: Option<String>,
-    /// That failure, with its exit code.
-    #[serde(skip)]
+    /// Why its flight did not succeed (a preflight refusal, a failed run, an interruption),
+    /// with the exit code `fly` would give it; in the report, its message as `failure`.
+    #[serde(rename = "failure", serialize_with = "failure_message")]
     pub outcome: Option<crate::exit::Failure>,
+}
+
+fn failure_message<S: serde::Serializer>(f: &Option<crate::exit::Failure>, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_some(&f.as_ref().map(|f| f.to_string()))
 }
 
 /// The report of an onboard run.
@@ -63,7 +66,7 @@ pub struct OnboardReport {
     pub mesh_dropped: u64,
 }
 
-pub use crate::sim::truth_coverage;
+use crate::sim::truth_coverage;
 
 /// Runs it: everything validated first, then the SITL, then the agents; returns when every
 /// agent's flight has ended (and the SITL is stopped).
@@ -217,10 +220,8 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
         } else {
             0.0
         };
-        let outcome = crate::run::outcome(&run.flight, &format!("agent {}", mission.agents[i].id)).err();
         agents.push(AgentSummary {
-            failure: outcome.as_ref().map(|f| f.to_string()),
-            outcome: outcome.clone(),
+            outcome: crate::run::outcome(&run.flight, &format!("agent {}", mission.agents[i].id)).err(),
             sysid: mission.agents[i].id.sysid,
             end_reason: run.flight.end_reason.clone(),
             landed: run.flight.unconfirmed_landings.is_empty() && run.flight.failure.is_none(),

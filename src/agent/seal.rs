@@ -29,10 +29,6 @@ impl Seal {
         Seal { signer: key.map(|k| Signer::new(k, 0, mav_signing::timestamp_now())), refused: 0 }
     }
 
-    pub fn signs(&self) -> bool {
-        self.signer.is_some()
-    }
-
     /// `msg` from `header` as the bytes to send: signed when there is a key.
     pub fn encode(&mut self, header: Header, msg: &MeshMessage) -> Vec<u8> {
         let mut bytes = msg.encode(header);
