@@ -125,6 +125,14 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
     task = env.config
     offset, scale = normalization_for(n, observation)
     demo = cfg.get("demonstrations", {})
+    im = cfg.get("imitation")
+    imitation = (f"imitation (DAgger) of the centralized relay heuristic (bridging::heuristic::RelayHeuristic): "
+                 f"every decision labelled with its action for the true state, the agents executing it with a "
+                 f"probability decaying {im['beta_start']} -> {im['beta_end']} over {im['beta_decay_rounds']} rounds and the "
+                 f"network's greedy action otherwise; cross-entropy of the action scores against the labels; no "
+                 f"reinforcement learning") if im else None
+    method = ("demonstration-assisted (imitation of the centralized heuristic)" if im
+              else "demonstration-assisted" if demo.get("episodes", 0) > 0 else "pure RL (no demonstrations)")
     names = list(bp.FEATURE_NAMES if observation == "v1" else bp.FEATURE_NAMES_V2)
     manifest = {
         "format": FORMAT,
@@ -159,13 +167,13 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
         },
         "recurrent_state": {"size": L, "initial": "zeros", "reset": "every episode", "per": "agent"},
         "training": {
-            "command": f"python -m dgn.train --config {os.path.relpath(config_path) if config_path else '?'} --seed {ck['seed']} --run-dir RUN --export OUT",
+            "command": f"python -m {'dgn.imitate' if imitation else 'dgn.train'} --config {os.path.relpath(config_path) if config_path else '?'} --seed {ck['seed']} --run-dir RUN --export OUT",
             "seed": ck["seed"], "config": cfg, "git_commit": git_commit(),
             "episodes": ck.get("episodes"), "updates": ck.get("updates"), "minutes": ck.get("minutes"),
             "validation": ck.get("validation"), "validation_sizes": ck.get("validation_sizes"),
             "randomization": cfg.get("randomization", "none"),
-            "method": "demonstration-assisted" if demo.get("episodes", 0) > 0 else "pure RL (no demonstrations)",
-            "demonstrations": (f"{demo.get('episodes')} episodes of the centralized relay heuristic (bridging::heuristic::RelayHeuristic), "
+            "method": method,
+            "demonstrations": imitation if imitation else (f"{demo.get('episodes')} episodes of the centralized relay heuristic (bridging::heuristic::RelayHeuristic), "
                                f"{demo.get('pretrain_updates')} pretraining updates on them, then a share of each batch "
                                f"decaying {demo.get('ratio_start')} -> {demo.get('ratio_end')}; supervised loss on the demonstrated "
                                f"actions: {demo.get('loss', 'margin')} (weight {demo.get('weight')}) added to the TD loss") if demo.get("episodes", 0) > 0 else "none",

@@ -22,7 +22,10 @@ def plot_run(run_dir: str, out: str | None = None) -> str:
     with open(os.path.join(run_dir, "metrics.jsonl")) as f:
         for line in f:
             r = json.loads(line)
-            (train if r["kind"] == "train" else evals).append(r)
+            if r["kind"] == "train":
+                train.append(r)
+            elif r["kind"] == "eval":
+                evals.append(r)
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     for ax, key, label in ((axes[0], "coverage_pct", "time-step coverage (%)"), (axes[1], "return_mean", "episode return")):
         if train:

@@ -1,0 +1,76 @@
+"""dgn.imitate: the DAgger loop labels what the centralized heuristic would do and learns it."""
+
+import os
+import sys
+
+import numpy as np
+import torch
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), "../../../training"))
+
+import bridging_py as bp  # noqa: E402
+from dgn.imitate import Imitator  # noqa: E402
+from dgn.train import run_episodes  # noqa: E402
+
+
+def config(beta: float, sizes=(3,), randomization=None) -> dict:
+    cfg = {
+        "task": {"agents": list(sizes), "observation": "v2", "neighborhood_size": 8},
+        "model": {"hidden": 16, "heads": 2, "lstm": 16},
+        "imitation": {"envs": 4, "max_rounds": 1, "max_minutes": 1, "beta_start": beta, "beta_end": beta,
+                      "beta_decay_rounds": 1, "epsilon": 0.0, "updates_per_round": 1, "batch_agent_decisions": 1200,
+                      "dataset_episodes": 64, "dataset_mb": 50, "lr": 0.01, "grad_clip": 10.0, "eval_every_rounds": 100,
+                      "checkpoint_every_s": 1000},
+        "eval": {"validation_seed": 1000, "scenarios": 4, "validation_sizes": [3]},
+    }
+    if randomization:
+        cfg["randomization"] = randomization
+    return cfg
+
+
+def test_with_beta_one_the_swarm_flies_the_heuristic_and_the_labels_are_its_actions(tmp_path):
+    im = Imitator(config(1.0), seed=3, run_dir=str(tmp_path))
+    seeds = [bp.derive_seed(3, i, 7) for i in range(4)]  # the seeds play_round draws (PURPOSE_TRAIN)
+    cov, _ = im.play_round(3, 1.0)
+    env = bp.VecEnv(4, n_agents=3, neighborhood_size=8, observation="v2")
+    data, _, ref_cov = run_episodes(env, seeds, lambda obs, f, t: env.heuristic_actions(), 0.01)
+    np.testing.assert_array_equal(cov, ref_cov)
+    d = im.data[3]
+    assert d.size == 4
+    np.testing.assert_array_equal(d.actions[:4], data[3])
+    np.testing.assert_array_equal(d.feats[:4], data[0])
+
+
+def test_with_beta_zero_the_network_flies_and_the_heuristic_still_labels(tmp_path):
+    torch.manual_seed(0)
+    im = Imitator(config(0.0), seed=3, run_dir=str(tmp_path))
+    cov, _ = im.play_round(3, 0.0)
+    d = im.data[3]
+    # An untrained network does not fly the heuristic's trajectory ...
+    ref = Imitator(config(1.0), seed=3, run_dir=str(tmp_path / "ref"))
+    ref.play_round(3, 1.0)
+    assert not np.array_equal(d.feats[:4], ref.data[3].feats[:4])
+    # ... and each label is the heuristic's action in the state the network led the swarm into:
+    # replaying the network's own moves (recovered from the positions) reproduces the labels.
+    env = bp.VecEnv(4, n_agents=3, neighborhood_size=8, observation="v2")
+    env.reset([bp.derive_seed(3, i, 7) for i in range(4)])
+    for t in range(env.episode_steps - 1):
+        np.testing.assert_array_equal(d.actions[:4, t], env.heuristic_actions())
+        delta = np.rint((d.feats[:4, t + 1, :3, 2:4] - d.feats[:4, t, :3, 2:4]) / env.step_size).astype(int)
+        moves = (np.sign(delta[..., 0]) + 1) * 3 + (np.sign(delta[..., 1]) + 1)
+        env.step(moves)
+    assert cov.mean() < 50.0
+
+
+def test_updates_learn_the_labels(tmp_path):
+    torch.manual_seed(1)
+    cfg = config(1.0)
+    cfg["imitation"]["batch_agent_decisions"] = 2400
+    im = Imitator(cfg, seed=5, run_dir=str(tmp_path))
+    for _ in range(2):
+        im.play_round(3, 1.0)
+    first = [im.update() for _ in range(3)]
+    for _ in range(120):
+        last = im.update()
+    assert last[0] < np.mean([f[0] for f in first]) * 0.7
+    assert last[1] > 0.5 > np.mean([f[1] for f in first])

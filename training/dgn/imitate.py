@@ -1,0 +1,242 @@
+"""Demonstration-assisted training by imitation: DAgger on the centralized relay heuristic.
+
+    python -m dgn.imitate --config configs/imitate.toml --seed 1 --run-dir RUN [--export DIR]
+
+The same network as ``dgn.train`` (the executed policy stays one-hop: each agent sees its own
+neighborhood and its neighbors' latents, nothing else), trained to predict the action the
+*centralized* relay heuristic (``bridging::heuristic::RelayHeuristic``, which reads every
+position) takes in the state the swarm is actually in:
+
+- every round plays ``envs`` episodes of one swarm size, drawn from ``[task] agents`` with
+  ``[imitation] size_weights``; at every decision each agent executes the heuristic's action
+  with probability ``beta`` (decaying ``beta_start -> beta_end`` over ``beta_decay_rounds``)
+  and the network's greedy action otherwise (DAgger's mixture policy), so the data covers the
+  states the network itself leads the swarm into, not only the heuristic's own;
+- every decision is labelled with the heuristic's action for the true state (the network sees
+  the randomized observation, ``[randomization]`` as in ``dgn.train``);
+- the episodes are kept per swarm size (``dataset_episodes``, bounded by ``dataset_mb``) and
+  every update is the cross-entropy of the network's action scores (the dueling head's
+  output, which the runtime takes the argmax of) against the labels over whole episodes, the
+  LSTM unrolled from each episode's start;
+- ``best.pt`` is the best mean greedy coverage over ``[eval] validation_sizes`` on the clean
+  validation scenarios (seed 1000), in ``dgn.train``'s format, so ``dgn.export`` writes it.
+
+It resumes from ``RUN/ckpt.pt`` (network, optimizer, counters, RNG, wall time, best score);
+the dataset is not checkpointed (at 60 agents it is gigabytes): a resumed run refills it
+from new rounds, played with the resumed network and beta.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+import bridging_py as bp
+
+from .model import DGN, N_ACTIONS
+from .replay import EpisodeReplay
+from .train import (PURPOSE_TRAIN, Randomizer, evaluate, load_config, make_env, observation_of, plot_safely,
+                    run_episodes, schedule, task_sizes, to_t, validation_sizes)
+from .train import Trainer as _Trainer
+
+BYTES_PER_NODE_STEP = 9 * 4 + 2 * 8  # features f32, neighbors i8 and mask bool at K = 8
+
+
+def size_weights(cfg: dict, sizes: list[int]) -> np.ndarray:
+    w = cfg["imitation"].get("size_weights")
+    w = np.ones(len(sizes)) if w is None else np.asarray(w, np.float64)
+    if len(w) != len(sizes) or (w <= 0).any():
+        raise ValueError(f"[imitation] size_weights: {len(sizes)} positive weights expected (one per [task] agents), got {list(w)}")
+    return w / w.sum()
+
+
+class Imitator:
+    """The DAgger loop; checkpoint and ``best.pt`` formats are ``dgn.train.Trainer``'s."""
+
+    def __init__(self, cfg: dict, seed: int, run_dir: str):
+        self.cfg, self.seed, self.run_dir = cfg, seed, run_dir
+        os.makedirs(run_dir, exist_ok=True)
+        torch.manual_seed(seed)
+        self.rng = np.random.default_rng(seed)
+        self.sizes = task_sizes(cfg)
+        self.weights = size_weights(cfg, self.sizes)
+        m, im = cfg["model"], cfg["imitation"]
+        obs = observation_of(cfg)
+        if obs == "v1" and len(self.sizes) > 1:
+            raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\"")
+        self.online = DGN(self.sizes[0], m["hidden"], m["heads"], m["lstm"], observation=obs)
+        self.opt = torch.optim.Adam(self.online.parameters(), lr=im["lr"])
+        self.envs = {n: make_env(cfg, im["envs"], n) for n in self.sizes}
+        e = self.envs[self.sizes[0]]
+        self.steps, self.k = e.episode_steps, e.neighborhood_size
+        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size)
+        self.data = {}
+        for n in self.sizes:
+            per_episode = self.steps * (n + 2) * BYTES_PER_NODE_STEP
+            cap = max(im["envs"], min(im["dataset_episodes"], int(im["dataset_mb"] * 2**20 // per_episode)))
+            self.data[n] = EpisodeReplay(cap, self.steps, n + 2, self.k, n)
+        self.episodes = self.updates = self.rounds = 0
+        self.elapsed, self.best = 0.0, -1.0
+
+    def checkpoint(self):
+        ck = {"online": self.online.state_dict(), "opt": self.opt.state_dict(), "episodes": self.episodes,
+              "updates": self.updates, "rounds": self.rounds, "elapsed": self.elapsed, "best": self.best,
+              "rng": self.rng.bit_generator.state, "torch_rng": torch.get_rng_state(), "cfg": self.cfg, "seed": self.seed}
+        tmp = os.path.join(self.run_dir, "ckpt.pt.tmp")
+        torch.save(ck, tmp)
+        os.replace(tmp, os.path.join(self.run_dir, "ckpt.pt"))
+
+    def load(self):
+        ck = torch.load(os.path.join(self.run_dir, "ckpt.pt"), weights_only=False)
+        self.online.load_state_dict(ck["online"])
+        self.opt.load_state_dict(ck["opt"])
+        self.episodes, self.updates, self.rounds = ck["episodes"], ck["updates"], ck["rounds"]
+        self.elapsed, self.best = ck["elapsed"], ck["best"]
+        self.rng.bit_generator.state = ck["rng"]
+        torch.set_rng_state(ck["torch_rng"])
+        print(f"resumed at round {self.rounds}, episode {self.episodes}, {self.updates} updates, "
+              f"{self.elapsed / 60:.1f} min trained (the dataset refills from new rounds)", flush=True)
+
+    log = _Trainer.log
+    evaluate_and_keep_best = _Trainer.evaluate_and_keep_best
+
+    def beta(self) -> float:
+        im = self.cfg["imitation"]
+        return schedule(im["beta_start"], im["beta_end"], im["beta_decay_rounds"], self.rounds)
+
+    def lr(self) -> float:
+        im = self.cfg["imitation"]
+        return schedule(im["lr"], im.get("lr_end", im["lr"]), im.get("lr_decay_updates", 1), self.updates)
+
+    def play_round(self, n: int, beta: float):
+        """One round of episodes at swarm size ``n``: the mixture policy acts, the heuristic labels."""
+        env = self.envs[n]
+        state = [self.online.initial_state(env.n_envs * n)]
+        labels = np.zeros((env.n_envs, self.steps, n), np.int8)
+        eps = float(self.cfg["imitation"].get("epsilon", 0.0))
+
+        @torch.no_grad()
+        def policy(obs, f, t):
+            expert = np.asarray(env.heuristic_actions(), np.uint8)
+            labels[:, t] = expert
+            q, state[0] = self.online.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
+            a = q.argmax(-1).numpy().astype(np.uint8)
+            take = self.rng.random(a.shape) < beta
+            a[take] = expert[take]
+            explore = self.rng.random(a.shape) < eps
+            a[explore] = self.rng.integers(0, N_ACTIONS, size=int(explore.sum()))
+            return a
+
+        seeds = [bp.derive_seed(self.seed, self.episodes + i, PURPOSE_TRAIN) for i in range(env.n_envs)]
+        (feats, nbrs, mask, _acts, rew, linked, active), ret, cov = run_episodes(
+            env, seeds, policy, self.cfg["imitation"].get("reward_scale", 0.01), self.rand)
+        self.data[n].add(feats, nbrs, mask, labels, rew, linked, active)
+        self.episodes += env.n_envs
+        return cov, ret
+
+    def update(self):
+        im = self.cfg["imitation"]
+        sizes = [n for n in self.sizes if self.data[n].size > 0]
+        w = np.array([self.weights[self.sizes.index(n)] for n in sizes])
+        n = int(sizes[self.rng.choice(len(sizes), p=w / w.sum())])
+        # Larger swarms hold more agent-decisions per episode: fewer episodes per batch.
+        bsz = max(2, int(round(im["batch_agent_decisions"] / (n * self.steps))))
+        feats, nbrs, mask, labels, _rew, active = self.data[n].sample(self.rng, bsz)
+        ft, nb, mk = torch.from_numpy(feats), torch.from_numpy(nbrs), torch.from_numpy(mask.astype(np.float32))
+        q, _ = self.online.unroll(ft, nb, mk)
+        w = torch.from_numpy(active.astype(np.float32)).reshape(-1)
+        ce = F.cross_entropy(q.reshape(-1, N_ACTIONS), torch.from_numpy(labels).reshape(-1), reduction="none")
+        loss = (ce * w).sum() / w.sum().clamp(min=1.0)
+        with torch.no_grad():
+            agree = ((q.argmax(-1).reshape(-1) == torch.from_numpy(labels).reshape(-1)).float() * w).sum() / w.sum().clamp(min=1.0)
+        for g in self.opt.param_groups:
+            g["lr"] = self.lr()
+        self.opt.zero_grad()
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(self.online.parameters(), im["grad_clip"])
+        self.opt.step()
+        self.updates += 1
+        return float(loss), float(agree)
+
+    def train(self, max_minutes_override=None):
+        im = self.cfg["imitation"]
+        max_minutes = max_minutes_override if max_minutes_override is not None else im["max_minutes"]
+        start, elapsed0, last_ck = time.time(), self.elapsed, time.time()
+        smoke = im["max_rounds"] < 20
+        if smoke:
+            print(f"(a smoke run: {im['max_rounds']} rounds, far too few to learn anything; it checks the pipeline, "
+                  f"not the policy)", flush=True)
+        if self.rounds == 0:
+            self.report_references()
+        while self.rounds < im["max_rounds"] and self.elapsed < max_minutes * 60:
+            t0 = time.time()
+            beta = self.beta()
+            n = int(self.sizes[self.rng.choice(len(self.sizes), p=self.weights)])
+            cov, ret = self.play_round(n, beta)
+            self.rounds += 1
+            stats = [self.update() for _ in range(im["updates_per_round"])]
+            self.elapsed = elapsed0 + (time.time() - start)
+            loss, agree = float(np.mean([s[0] for s in stats])), float(np.mean([s[1] for s in stats]))
+            rec = {"kind": "train", "episodes": self.episodes, "updates": self.updates, "rounds": self.rounds,
+                   "minutes": self.elapsed / 60, "beta": beta, "lr": self.lr(), "n_agents": n,
+                   "coverage_pct": float(cov.mean()), "return_mean": float(ret.mean()), "loss": loss, "agreement": agree,
+                   "round_s": time.time() - t0}
+            self.log(rec)
+            if self.rounds % 10 == 0 or smoke:
+                print(f"round {self.rounds:5d} | ep {self.episodes:6d} | {self.elapsed / 60:5.1f} min | N {n:2d} | beta {beta:.2f} | "
+                      f"cov {cov.mean():5.1f} % | loss {loss:.4f} | agree {agree * 100:5.1f} % | {rec['round_s']:.2f} s/round",
+                      flush=True)
+            if self.rounds % im["eval_every_rounds"] == 0:
+                self.evaluate_and_keep_best()
+            if time.time() - last_ck > im["checkpoint_every_s"]:
+                self.checkpoint()
+                plot_safely(self.run_dir)
+                last_ck = time.time()
+        self.evaluate_and_keep_best()
+        self.checkpoint()
+        plot_safely(self.run_dir)
+        print(f"done: {self.rounds} rounds, {self.episodes} episodes, {self.updates} updates, {self.elapsed / 60:.1f} min, "
+              f"best validation score {self.best:.2f} %", flush=True)
+
+    def report_references(self):
+        """The teacher's coverage on the validation scenarios, for the record."""
+        ev = self.cfg["eval"]
+        for n in validation_sizes(self.cfg):
+            env = make_env(self.cfg, ev["scenarios"], n)
+            env.reset([bp.derive_seed(ev["validation_seed"], i, 0) for i in range(ev["scenarios"])])
+            linked = np.zeros(ev["scenarios"])
+            for _ in range(env.episode_steps):
+                linked += env.step(env.heuristic_actions()).linked
+            cov = float((linked / env.episode_steps * 100.0).mean())
+            self.log({"kind": "teacher", "n_agents": n, "coverage_pct": cov})
+            print(f"teacher (relay heuristic, centralized) on the validation scenarios: {n} agents {cov:.2f} %", flush=True)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--config", required=True)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--run-dir", required=True)
+    ap.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --run-dir")
+    ap.add_argument("--max-minutes", type=float, default=None, help="override [imitation] max_minutes")
+    ap.add_argument("--export", default=None, help="export the best checkpoint as a bundle to this directory")
+    ap.add_argument("--threads", type=int, default=1)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(args.threads)
+    cfg = load_config(args.config)
+    im = Imitator(cfg, args.seed, args.run_dir)
+    if not args.fresh and os.path.exists(os.path.join(args.run_dir, "ckpt.pt")):
+        im.load()
+    im.train(args.max_minutes)
+    if args.export:
+        from .export import export_bundle
+        export_bundle(os.path.join(args.run_dir, "best.pt"), args.export, run_dir=args.run_dir, config_path=args.config)
+
+
+if __name__ == "__main__":
+    main()
