@@ -28,7 +28,6 @@ from new rounds, played with the resumed network and beta.
 
 from __future__ import annotations
 
-import argparse
 import os
 import time
 
@@ -40,8 +39,8 @@ import bridging_py as bp
 
 from .model import DGN, N_ACTIONS
 from .replay import EpisodeReplay
-from .train import (PURPOSE_TRAIN, Randomizer, evaluate, load_config, make_env, observation_of, plot_safely,
-                    run_episodes, schedule, task_sizes, to_t, validation_sizes)
+from .train import (PURPOSE_TRAIN, Randomizer, make_env, observation_of, plot_safely,
+                    run_cli, run_episodes, schedule, task_sizes, to_t, validation_sizes)
 from .train import Trainer as _Trainer
 
 BYTES_PER_NODE_STEP = 9 * 4 + 2 * 8  # features f32, neighbors i8 and mask bool at K = 8
@@ -218,24 +217,7 @@ class Imitator:
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--config", required=True)
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--run-dir", required=True)
-    ap.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --run-dir")
-    ap.add_argument("--max-minutes", type=float, default=None, help="override [imitation] max_minutes")
-    ap.add_argument("--export", default=None, help="export the best checkpoint as a bundle to this directory")
-    ap.add_argument("--threads", type=int, default=1)
-    args = ap.parse_args(argv)
-    torch.set_num_threads(args.threads)
-    cfg = load_config(args.config)
-    im = Imitator(cfg, args.seed, args.run_dir)
-    if not args.fresh and os.path.exists(os.path.join(args.run_dir, "ckpt.pt")):
-        im.load()
-    im.train(args.max_minutes)
-    if args.export:
-        from .export import export_bundle
-        export_bundle(os.path.join(args.run_dir, "best.pt"), args.export, run_dir=args.run_dir, config_path=args.config)
+    run_cli(argv, __doc__, "imitation", lambda cfg, seed, run_dir, _config_path: Imitator(cfg, seed, run_dir))
 
 
 if __name__ == "__main__":

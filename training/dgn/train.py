@@ -536,25 +536,30 @@ def plot_safely(run_dir: str):
         print(f"(learning curve not written: {e})", file=sys.stderr)
 
 
-def main(argv=None):
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def run_cli(argv, doc: str, section: str, make):
+    """The command line both trainers share: ``make(cfg, seed, run_dir, config_path)`` builds
+    the trainer (``load()``, ``train(max_minutes)``); it resumes unless ``--fresh``."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--config", required=True)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--run-dir", required=True)
     ap.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --run-dir")
-    ap.add_argument("--max-minutes", type=float, default=None, help="override [train] max_minutes")
+    ap.add_argument("--max-minutes", type=float, default=None, help=f"override [{section}] max_minutes")
     ap.add_argument("--export", default=None, help="export the best checkpoint as a bundle to this directory")
     ap.add_argument("--threads", type=int, default=1)
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    cfg = load_config(args.config)
-    tr = Trainer(cfg, args.seed, args.run_dir, args.config)
+    trainer = make(load_config(args.config), args.seed, args.run_dir, args.config)
     if not args.fresh and os.path.exists(os.path.join(args.run_dir, "ckpt.pt")):
-        tr.load()
-    tr.train(args.max_minutes)
+        trainer.load()
+    trainer.train(args.max_minutes)
     if args.export:
         from .export import export_bundle
         export_bundle(os.path.join(args.run_dir, "best.pt"), args.export, run_dir=args.run_dir, config_path=args.config)
+
+
+def main(argv=None):
+    run_cli(argv, __doc__, "train", Trainer)
 
 
 if __name__ == "__main__":
