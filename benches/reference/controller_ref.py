@@ -35,6 +35,7 @@ SIZE_M = 300.0
 EARTH_R = 6378137.0
 TARGETS = [(0.2, 0.3), (0.8, 0.6)]
 POSITION_ONLY = 0x0DF8
+DEGREE_CAP = 16  # bridging::observation::DEGREE_CAP
 
 
 def session(path):
@@ -148,6 +149,7 @@ def main():
     task = dgn.manifest["task"]
     comm_range, step = task["comm_range"], task["step"]
     k = dgn.k
+    size_free = dgn.manifest.get("observation", "v1") == "v2"
     hd = dgn.manifest["models"]["agent"]["inputs"][0]["shape"][2]
     lstm = dgn.manifest["models"]["agent"]["inputs"][2]["shape"][1]
     h = np.zeros((n, lstm), dtype=np.float32)
@@ -187,7 +189,9 @@ def main():
                     kind, act = 0.0, float(last_action[u])
                 else:
                     kind, act = 1.0, 0.0
-                return [kind, float(u + 1), pos[u][0], pos[u][1], act, TARGETS[0][0], TARGETS[0][1], TARGETS[1][0], TARGETS[1][1]]
+                # Column 1: the node id (observation v1) or its degree, capped (v2, size-free).
+                col1 = float(min(len(adj[u]), DEGREE_CAP)) if size_free else float(u + 1)
+                return [kind, col1, pos[u][0], pos[u][1], act, TARGETS[0][0], TARGETS[0][1], TARGETS[1][0], TARGETS[1][1]]
 
             latents = [None] * (n + 2)
             for v in range(n + 2):

@@ -40,7 +40,7 @@ import bridging_py as bp
 from .model import DGN, N_ACTIONS
 from .replay import EpisodeReplay
 from .train import (PURPOSE_TRAIN, Randomizer, make_env, observation_of, plot_safely,
-                    run_cli, run_episodes, schedule, task_sizes, to_t, validation_sizes)
+                    resumed_best, run_cli, run_episodes, schedule, task_sizes, to_t, validation_sizes)
 from .train import Trainer as _Trainer
 
 BYTES_PER_NODE_STEP = 9 * 4 + 2 * 8  # features f32, neighbors i8 and mask bool at K = 8
@@ -80,7 +80,7 @@ class Imitator:
             cap = max(im["envs"], min(im["dataset_episodes"], int(im["dataset_mb"] * 2**20 // per_episode)))
             self.data[n] = EpisodeReplay(cap, self.steps, n + 2, self.k, n)
         self.episodes = self.updates = self.rounds = 0
-        self.elapsed, self.best = 0.0, -1.0
+        self.elapsed, self.best = 0.0, float("-inf")
 
     def checkpoint(self):
         ck = {"online": self.online.state_dict(), "opt": self.opt.state_dict(), "episodes": self.episodes,
@@ -95,7 +95,7 @@ class Imitator:
         self.online.load_state_dict(ck["online"])
         self.opt.load_state_dict(ck["opt"])
         self.episodes, self.updates, self.rounds = ck["episodes"], ck["updates"], ck["rounds"]
-        self.elapsed, self.best = ck["elapsed"], ck["best"]
+        self.elapsed, self.best = ck["elapsed"], resumed_best(ck, self.cfg)
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
         print(f"resumed at round {self.rounds}, episode {self.episodes}, {self.updates} updates, "

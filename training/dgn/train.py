@@ -123,6 +123,25 @@ def heuristic_eval(base_seed: int, scenarios: int, n_agents: int) -> dict:
     return {"coverage_pct": float(cov.mean()), "return_mean": float(ret.mean()), "return_std": float(ret.std())}
 
 
+def resumed_best(ck: dict, cfg: dict) -> float:
+    """The checkpoint's best score, unless the config now selects by another rule (then every
+    evaluation from here on is compared afresh and ``best.pt`` is overwritten at the next)."""
+    if ck["cfg"]["eval"].get("targets") != cfg["eval"].get("targets"):
+        print("(the selection rule ([eval] targets) changed: best.pt is chosen afresh from here on)", flush=True)
+        return float("-inf")
+    return ck["best"]
+
+
+def selection_score(ev: dict, coverage: dict) -> float:
+    """What ``best.pt`` maximizes: with ``[eval] targets`` (a coverage % per validation size,
+    e.g. the bar to meet), the worst margin over them, min(coverage - target); otherwise
+    the mean coverage over the validation sizes."""
+    targets = ev.get("targets")
+    if targets:
+        return float(min(coverage[n] - float(targets[str(n)]) for n in coverage))
+    return float(np.mean(list(coverage.values())))
+
+
 class Randomizer:
     """Domain randomization of training episodes (``[randomization]``), documented in
     training/README.md. All probabilities are per decision unless said otherwise.
@@ -329,7 +348,7 @@ class Trainer:
         self.rounds = 0
         self.pretrained = False
         self.elapsed = 0.0  # training seconds over all sessions of this run
-        self.best = -1.0
+        self.best = float("-inf")
 
     # ---- checkpoints -------------------------------------------------------------------
     def save(self):
@@ -354,7 +373,7 @@ class Trainer:
         self.target.load_state_dict(ck["target"])
         self.opt.load_state_dict(ck["opt"])
         self.episodes, self.updates, self.rounds = ck["episodes"], ck["updates"], ck["rounds"]
-        self.pretrained, self.elapsed, self.best = ck["pretrained"], ck["elapsed"], ck["best"]
+        self.pretrained, self.elapsed, self.best = ck["pretrained"], ck["elapsed"], resumed_best(ck, self.cfg)
         self.rng.bit_generator.state = ck["rng"]
         torch.set_rng_state(ck["torch_rng"])
         rp = os.path.join(self.run_dir, "replay.npz")
@@ -438,8 +457,7 @@ class Trainer:
         per = {}
         for n in validation_sizes(self.cfg):
             per[n] = evaluate(self.online, ev["validation_seed"], ev["scenarios"], n, self.cfg)
-        # Selection score: the mean coverage over the validation sizes.
-        score = float(np.mean([r["coverage_pct"] for r in per.values()]))
+        score = selection_score(ev, {n: r["coverage_pct"] for n, r in per.items()})
         first = per[validation_sizes(self.cfg)[0]]
         rec = {"kind": "eval", "episodes": self.episodes, "updates": self.updates, "minutes": self.elapsed / 60, **first,
                "score": score, "sizes": {str(n): r["coverage_pct"] for n, r in per.items()}}
