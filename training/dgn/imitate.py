@@ -46,6 +46,40 @@ from .train import Trainer as _Trainer
 BYTES_PER_NODE_STEP = 9 * 4 + 2 * 8  # features f32, neighbors i8 and mask bool at K = 8
 
 
+def separated(xy: np.ndarray, actions: np.ndarray, active: np.ndarray, step: float) -> np.ndarray:
+    """The heuristic's actions with no two agents landing on one point.
+
+    ``xy [E,N,2]`` true positions, ``actions [E,N]`` (index ``3*ix + iy``, per-axis moves of
+    ``step``, clamped to the map), ``active [E,N]``. The centralized heuristic lets agents
+    pass through each other's positions (it tells co-located agents apart by index); agents
+    deciding from one-hop observations cannot: two agents at one point see exactly the same
+    thing from then on. So, in index order, an agent whose move would land where an earlier
+    agent lands takes instead the free move that lands closest to where it was heading (the
+    label stays the heuristic's wherever no two agents would meet).
+    """
+    e, n = actions.shape
+    signs = np.array([[i // 3 - 1, i % 3 - 1] for i in range(N_ACTIONS)], np.float64)  # [9,2]
+    start = xy.astype(np.float64)
+    cand = np.clip(start[:, :, None, :] + signs[None, None] * step, 0.0, 1.0)  # [E,N,9,2]
+    out = np.asarray(actions, np.int64).copy()
+    land = np.take_along_axis(cand, out[:, :, None, None].repeat(2, -1), axis=2)[:, :, 0]  # [E,N,2]
+    eps = 1e-6
+    for j in range(1, n):
+        earlier = land[:, :j]  # [E,j,2]
+        live = active[:, :j] & active[:, j:j + 1]  # [E,j]
+        hit = ((np.abs(earlier - land[:, j:j + 1]).max(-1) < eps) & live).any(1)  # [E]
+        if not hit.any():
+            continue
+        idx = np.nonzero(hit)[0]
+        c = cand[idx, j]  # [h,9,2]
+        taken = ((np.abs(c[:, :, None, :] - earlier[idx][:, None, :, :]).max(-1) < eps) & live[idx][:, None, :]).any(-1)
+        dist = np.linalg.norm(c - land[idx, j][:, None, :], axis=-1) + np.where(taken, 1e9, 0.0)
+        best = dist.argmin(-1)
+        out[idx, j] = best
+        land[idx, j] = c[np.arange(len(idx)), best]
+    return out
+
+
 def size_weights(cfg: dict, sizes: list[int]) -> np.ndarray:
     w = cfg["imitation"].get("size_weights")
     w = np.ones(len(sizes)) if w is None else np.asarray(w, np.float64)
@@ -118,10 +152,13 @@ class Imitator:
         state = [self.online.initial_state(env.n_envs * n)]
         labels = np.zeros((env.n_envs, self.steps, n), np.int8)
         eps = float(self.cfg["imitation"].get("epsilon", 0.0))
+        separate = bool(self.cfg["imitation"].get("separate", False))
 
         @torch.no_grad()
         def policy(obs, f, t):
             expert = np.asarray(env.heuristic_actions(), np.uint8)
+            if separate:
+                expert = separated(obs.features[:, :n, 2:4], expert, obs.active, env.step_size).astype(np.uint8)
             labels[:, t] = expert
             q, state[0] = self.online.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
             a = q.argmax(-1).numpy().astype(np.uint8)

@@ -4,6 +4,7 @@ import os
 import sys
 
 import numpy as np
+import pytest
 import torch
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "../../../training"))
@@ -74,3 +75,53 @@ def test_updates_learn_the_labels(tmp_path):
         last = im.update()
     assert last[0] < np.mean([f[0] for f in first]) * 0.7
     assert last[1] > 0.5 > np.mean([f[1] for f in first])
+
+
+def test_separated_labels_never_land_two_agents_on_one_point_and_keep_the_rest():
+    from dgn.imitate import separated
+
+    step = 0.05
+    # Env 0: agent 1 would move onto agent 0's point (0 holds), agent 2 moves freely.
+    # Env 1: agents 0 and 1 move onto one point from either side; agent 2 is out of the graph.
+    xy = np.array([[[0.30, 0.40], [0.30, 0.45], [0.60, 0.60]],
+                   [[0.50, 0.50], [0.60, 0.50], [0.55, 0.50]]])
+    hold, down, up, right, left = 4, 3, 5, 7, 1
+    actions = np.array([[hold, down, up], [right, left, hold]])
+    active = np.array([[True, True, True], [True, True, False]])
+    out = separated(xy, actions, active, step)
+    assert out[0, 0] == hold and out[0, 2] == up, "agents without a conflict keep their labels"
+    assert out[1, 0] == right and out[1, 2] == hold
+    signs = np.array([[i // 3 - 1, i % 3 - 1] for i in range(9)])
+    land = np.clip(xy + signs[out] * step, 0, 1)
+    for e in range(2):
+        pts = [tuple(np.round(land[e, i], 6)) for i in range(3) if active[e, i]]
+        assert len(set(pts)) == len(pts), f"env {e}: {pts}"
+    # The moved agent lands next to where it was heading (one step away), not anywhere.
+    assert np.abs(land[0, 1] - np.array([0.30, 0.40])).max() == pytest.approx(step)
+    # Env 1: agent 2 (inactive) may share agent 0's landing point (0.55, 0.50): it is not in the graph.
+    np.testing.assert_allclose(land[1, 0], [0.55, 0.50])
+
+
+def test_the_separated_heuristic_bridges_as_well_and_never_co_locates():
+    from dgn.imitate import separated
+
+    n, s = 5, 20
+    env = bp.VecEnv(s, n_agents=n, neighborhood_size=8, observation="v2")
+    covs = []
+    for sep in (False, True):
+        obs = env.reset([bp.derive_seed(1000, i, 0) for i in range(s)])
+        linked, shared = np.zeros(s), 0
+        for _ in range(env.episode_steps):
+            a = env.heuristic_actions()
+            if sep:
+                a = separated(obs.features[:, :n, 2:4], a, obs.active, env.step_size)
+            r = env.step(a)
+            obs, linked = r.obs, linked + r.linked
+            xy = obs.features[:, :n, 2:4]
+            d = np.abs(xy[:, :, None] - xy[:, None]).max(-1) + np.eye(n)[None]
+            shared += int((d < 1e-6).any((1, 2)).sum())
+        covs.append((linked.mean(), shared))
+    (plain, plain_shared), (sep_cov, sep_shared) = covs
+    assert plain_shared > 0, "the plain heuristic does pass agents through one point"
+    assert sep_shared == 0
+    assert sep_cov >= plain - 1.0
