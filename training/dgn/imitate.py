@@ -80,6 +80,16 @@ def separated(xy: np.ndarray, actions: np.ndarray, active: np.ndarray, step: flo
     return out
 
 
+def crowded(xy: np.ndarray, active: np.ndarray, distance: float) -> np.ndarray:
+    """``[..., N]``: agents with another active agent within ``distance`` (Chebyshev, map
+    units) of their observed position: the decisions where two agents can come to one point,
+    weighted ``near_weight`` in the loss."""
+    d = np.abs(xy[..., :, None, :] - xy[..., None, :, :]).max(-1)  # [..., N, N]
+    n = xy.shape[-2]
+    d = np.where(np.eye(n, dtype=bool) | ~active[..., None, :], np.inf, d)
+    return (d <= distance + 1e-6).any(-1) & active
+
+
 def size_weights(cfg: dict, sizes: list[int]) -> np.ndarray:
     w = cfg["imitation"].get("size_weights")
     w = np.ones(len(sizes)) if w is None else np.asarray(w, np.float64)
@@ -185,7 +195,11 @@ class Imitator:
         feats, nbrs, mask, labels, _rew, active = self.data[n].sample(self.rng, bsz)
         ft, nb, mk = torch.from_numpy(feats), torch.from_numpy(nbrs), torch.from_numpy(mask.astype(np.float32))
         q, _ = self.online.unroll(ft, nb, mk)
-        w = torch.from_numpy(active.astype(np.float32)).reshape(-1)
+        w = active.astype(np.float32)
+        near = float(im.get("near_weight", 1.0))
+        if near != 1.0:
+            w = w * np.where(crowded(feats[:, :, :n, 2:4], active, float(im.get("near_distance", 0.1))), near, 1.0)
+        w = torch.from_numpy(w.astype(np.float32)).reshape(-1)
         ce = F.cross_entropy(q.reshape(-1, N_ACTIONS), torch.from_numpy(labels).reshape(-1), reduction="none")
         loss = (ce * w).sum() / w.sum().clamp(min=1.0)
         with torch.no_grad():

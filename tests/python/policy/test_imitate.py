@@ -125,3 +125,12 @@ def test_the_separated_heuristic_bridges_as_well_and_never_co_locates():
     assert plain_shared > 0, "the plain heuristic does pass agents through one point"
     assert sep_shared == 0
     assert sep_cov >= plain - 1.0
+
+
+def test_crowded_marks_agents_with_an_active_neighbour_within_the_distance():
+    from dgn.imitate import crowded
+
+    xy = np.array([[[0.1, 0.1], [0.2, 0.1], [0.5, 0.5], [0.55, 0.6]]])
+    active = np.array([[True, True, True, False]])
+    np.testing.assert_array_equal(crowded(xy, active, 0.1), [[True, True, False, False]])
+    np.testing.assert_array_equal(crowded(xy, np.ones((1, 4), bool), 0.1), [[True, True, True, True]])
