@@ -166,12 +166,15 @@ mod tests {
 
     #[test]
     fn a_bundle_outside_its_trained_sizes_is_refused_unless_allowed() {
-        // The shipped v1 bundle covers exactly 3 agents.
-        let e = load("dgn", &TaskConfig::paper(10)).err().expect("refused");
+        // One past the largest swarm the shipped bundle's manifest states.
+        let manifest = dgn_runtime::Manifest::load(&shipped_bundle().unwrap()).unwrap();
+        let n = manifest.sizes().agents.max + 1;
+        let e = load("dgn", &TaskConfig::paper(n)).err().expect("refused");
         let msg = e.to_string();
-        assert!(msg.contains("10 agents") && msg.contains("exactly 3") && msg.contains("--allow-untrained-size"), "{msg}");
+        let range = manifest.sizes().agents.to_string();
+        assert!(msg.contains(&format!("{n} agents")) && msg.contains(&range) && msg.contains("--allow-untrained-size"), "{msg}");
         set_allow_untrained_size(true);
-        let ok = load("dgn", &TaskConfig::paper(10));
+        let ok = load("dgn", &TaskConfig::paper(n));
         set_allow_untrained_size(false);
         assert!(ok.is_ok());
     }

@@ -248,7 +248,9 @@ mod construction {
 
     fn geometry() -> Geometry {
         let m = mission();
-        Geometry { frame: m.frame.clone(), n_agents: 3, range: 0.25, k: 5, observation: bridging::observation::ObservationVersion::V1 }
+        // K and the observation layout are the shipped bundle's, whichever it is.
+        let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
+        Geometry { frame: m.frame.clone(), n_agents: 3, range: 0.25, k: policy.neighborhood_size(), observation: policy.observation() }
     }
 
     #[tokio::test(flavor = "current_thread", start_paused = true)]
@@ -271,7 +273,8 @@ mod construction {
         mesh.send(2, MeshMessage::Node(agent2.clone())).await;
         // Phase 2: agent 2's latent (any latent: the agent must use the one it heard).
         mesh.at(in_decision_1((latent_at(PERIOD) + decide_at(PERIOD)) / 2, 0)).await;
-        let l2: Vec<f32> = (0..32).map(|i| ((i * 7 % 11) as f32 - 5.0) / 3.0).collect();
+        let h = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap().latent_size();
+        let l2: Vec<f32> = (0..h).map(|i| ((i * 7 % 11) as f32 - 5.0) / 3.0).collect();
         let q2 = QuantizedLatent::quantize(&l2);
         mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: q2.clone(), ..agent2.clone() })).await;
         mesh.at(in_decision_1(decide_at(PERIOD), 100)).await;
@@ -323,6 +326,7 @@ mod construction {
         let f = &g.frame;
         let (me, other) = (report(f, Point::new(0.3, 0.5), 20.0), report(f, Point::new(0.45, 0.5), 25.0));
         let (t1, t2) = (report(f, Point::new(0.1, 0.5), 0.0), report(f, Point::new(0.7, 0.5), 0.0));
+        let h = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap().latent_size();
         let mesh = start(g, vec![1, 2, 3]).await;
         mesh.position.send(Some(me)).unwrap();
         mesh.controller_asks();
@@ -334,7 +338,7 @@ mod construction {
         mesh.send(2, MeshMessage::Node(agent2.clone())).await;
         // Its latent comes after the decision (`decide_at` into the period).
         mesh.at(in_decision_1(decide_at(PERIOD), 100)).await;
-        mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: QuantizedLatent::quantize(&[1.0; 32]), ..agent2 })).await;
+        mesh.send(2, MeshMessage::Node(NodeState { phase: Phase::Latent, latent: QuantizedLatent::quantize(&vec![1.0; h]), ..agent2 })).await;
         mesh.at(in_decision_1(decide_at(PERIOD), 200)).await;
         let p = mesh.shared.lock().unwrap().published.clone().unwrap();
         assert!(p.action.is_ok(), "it still decides, without that neighbour");
