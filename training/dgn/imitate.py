@@ -39,7 +39,7 @@ import bridging_py as bp
 
 from .model import DGN, N_ACTIONS
 from .replay import EpisodeReplay
-from .train import (PURPOSE_TRAIN, Randomizer, make_env, observation_of, plot_safely,
+from .train import (PURPOSE_TRAIN, Randomizer, heuristic_eval, make_env, observation_of, plot_safely,
                     resumed_best, run_cli, run_episodes, schedule, task_sizes, to_t, validation_sizes)
 from .train import Trainer as _Trainer
 
@@ -257,12 +257,7 @@ class Imitator:
         """The teacher's coverage on the validation scenarios, for the record."""
         ev = self.cfg["eval"]
         for n in validation_sizes(self.cfg):
-            env = make_env(self.cfg, ev["scenarios"], n)
-            env.reset([bp.derive_seed(ev["validation_seed"], i, 0) for i in range(ev["scenarios"])])
-            linked = np.zeros(ev["scenarios"])
-            for _ in range(env.episode_steps):
-                linked += env.step(env.heuristic_actions()).linked
-            cov = float((linked / env.episode_steps * 100.0).mean())
+            cov = heuristic_eval(ev["validation_seed"], ev["scenarios"], n)["coverage_pct"]
             self.log({"kind": "teacher", "n_agents": n, "coverage_pct": cov})
             print(f"teacher (relay heuristic, centralized) on the validation scenarios: {n} agents {cov:.2f} %", flush=True)
 
