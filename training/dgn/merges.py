@@ -1,0 +1,87 @@
+"""Where a checkpoint's swarm merges: the figures of training/README.md "What limits 3 agents".
+
+    python -m dgn.merges RUN/best.pt [--sizes 3 5] [--seed 1000] [--scenarios 100]
+    python -m dgn.merges --teacher [--sizes 3 5 10 30]
+
+For a checkpoint: greedy episodes on the validation scenarios (scenario i = derive_seed(seed,
+i, 0)), the mean coverage, how many episodes ever had two agents at one point, and the mean
+coverage of those and of the others. With ``--teacher``: the relay heuristic's coverage with
+and without ``dgn.imitate.separated`` labels, and the env-steps with two agents at one point.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+import bridging_py as bp
+
+from .imitate import separated
+from .model import DGN
+from .train import to_t
+
+
+def co_located(xy: np.ndarray) -> np.ndarray:
+    """``[E]``: some two agents share a position (``xy [E,N,2]``)."""
+    n = xy.shape[1]
+    d = np.abs(xy[:, :, None, :] - xy[:, None, :, :]).max(-1) + np.eye(n)[None] * 9
+    return (d < 1e-6).any((1, 2))
+
+
+def run(n: int, seed: int, scenarios: int, act):
+    """Plays the scenarios with ``act(obs) -> actions``; coverage % per episode, ever merged."""
+    env = bp.VecEnv(scenarios, n_agents=n, neighborhood_size=8, observation="v2")
+    obs = env.reset([bp.derive_seed(seed, i, 0) for i in range(scenarios)])
+    linked, merged, merged_steps = np.zeros(scenarios), np.zeros(scenarios, bool), 0
+    for _ in range(env.episode_steps):
+        r = env.step(act(env, obs))
+        obs, linked = r.obs, linked + r.linked
+        m = co_located(obs.features[:, :n, 2:4])
+        merged |= m
+        merged_steps += int(m.sum())
+    return linked / env.episode_steps * 100.0, merged, merged_steps
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("checkpoint", nargs="?")
+    ap.add_argument("--teacher", action="store_true")
+    ap.add_argument("--sizes", type=int, nargs="+", default=[3, 5])
+    ap.add_argument("--seed", type=int, default=1000)
+    ap.add_argument("--scenarios", type=int, default=100)
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    if args.teacher:
+        for n in args.sizes:
+            for sep in (False, True):
+                def act(env, obs):
+                    a = env.heuristic_actions()
+                    return separated(obs.features[:, :n, 2:4], a, obs.active, env.step_size) if sep else a
+                cov, _, steps = run(n, args.seed, args.scenarios, act)
+                print(f"{n} agents, {'separated' if sep else 'heuristic'}: coverage {cov.mean():.2f} %, "
+                      f"env-steps with two agents at one point: {steps}")
+        return
+    if not args.checkpoint:
+        ap.error("a checkpoint, or --teacher")
+    ck = torch.load(args.checkpoint, weights_only=False)
+    mc = ck["cfg"]["model"]
+    model = DGN(3, mc["hidden"], mc["heads"], mc["lstm"], observation="v2")
+    model.load_state_dict(ck["online"])
+    model.eval()
+    for n in args.sizes:
+        state = [model.initial_state(args.scenarios * n)]
+
+        @torch.no_grad()
+        def act(env, obs):
+            q, state[0] = model.act_step(*to_t(obs.features, obs.neighbors, obs.mask), state[0])
+            return q.argmax(-1).numpy()
+        cov, merged, _ = run(n, args.seed, args.scenarios, act)
+        print(f"{n} agents: coverage {cov.mean():.2f} %; episodes with two agents at one point: {merged.sum()} "
+              f"(their coverage {cov[merged].mean() if merged.any() else float('nan'):.1f} %, the others' "
+              f"{cov[~merged].mean():.1f} %); below 50 %: {(cov < 50).sum()}")
+
+
+if __name__ == "__main__":
+    main()
