@@ -25,7 +25,7 @@
 //! (always so when the agents around a target are within range of one another); otherwise
 //! the agent sees fewer members than the ground station does. The parity test counts both.
 
-use bridging::observation::{NodeFeatures, ObservationVersion, DEGREE_CAP};
+use bridging::observation::{tiebreak, NodeFeatures, ObservationVersion, DEGREE_CAP};
 use bridging::{Action, Point, PolicyFault, ACTION_COUNT, NODE_FEATURES};
 use swarm_mesh::NodeState;
 #[cfg(doc)]
@@ -107,6 +107,7 @@ impl Round<'_> {
         let id = match g.observation {
             ObservationVersion::V1 => (node + 1) as f32,
             ObservationVersion::V2 => (s.degree as usize).min(DEGREE_CAP) as f32,
+            ObservationVersion::V3 => tiebreak(node),
         };
         Node {
             index: node,
@@ -133,6 +134,7 @@ impl Round<'_> {
         let id = match g.observation {
             ObservationVersion::V1 => (g.n_agents + k + 1) as f32,
             ObservationVersion::V2 => degree.min(DEGREE_CAP) as f32,
+            ObservationVersion::V3 => 0.0,
         };
         Node {
             index: g.n_agents + k,

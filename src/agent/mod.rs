@@ -41,7 +41,6 @@ pub mod view;
 use crate::flight::{self, FlightConfig, FlightReport, Timing};
 use crate::link::{self, LinkEvent, LinkStats};
 use crate::tlog::Tlog;
-use bridging::observation::ObservationVersion;
 use mavlink::dialects::ardupilotmega::MavMessage;
 use runtime::{LocalFallback, MeshConfig, MeshReport, OnboardPolicy, Shared, SharedState};
 use std::sync::{Arc, Mutex};
@@ -194,11 +193,6 @@ pub async fn fly_agent(
         k: setup.policy.neighborhood_size(),
         observation: setup.policy.observation(),
     };
-    if geometry.observation != ObservationVersion::V1
-        && geometry.observation != ObservationVersion::V2
-    {
-        return Err(AgentError::Invalid("unknown observation layout".into()));
-    }
     let mesh_cfg = MeshConfig {
         geometry,
         sysids: m.agents.iter().map(|a| a.id.sysid).collect(),

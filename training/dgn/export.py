@@ -3,7 +3,7 @@
     python -m dgn.export --checkpoint RUN/best.pt --out policies/dgn [--run-dir RUN]
 
 Bundle (format version 1, read by crates/dgn-runtime; ``observation`` says the node-feature
-layout, v1 or the size-free v2, and ``swarm_sizes`` the agent counts it covers):
+layout, v1 or the size-free v2 or v3, and ``swarm_sizes`` the agent counts it covers):
 - ``encoder.onnx``: ``features [1,K,9]`` (normalized as the manifest says), ``mask [1,K]``
   -> ``latent [1,H]``. Every node (agents and targets) runs it on its own neighborhood.
 - ``agent.onnx``: ``latents [1,K,H]`` (self first, then neighbors), ``mask [1,K]``,
@@ -133,7 +133,7 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
                  f"reinforcement learning") if im else None
     method = ("demonstration-assisted (imitation of the centralized heuristic)" if im
               else "demonstration-assisted" if demo.get("episodes", 0) > 0 else "pure RL (no demonstrations)")
-    names = list(bp.FEATURE_NAMES if observation == "v1" else bp.FEATURE_NAMES_V2)
+    names = list({"v1": bp.FEATURE_NAMES, "v2": bp.FEATURE_NAMES_V2, "v3": bp.FEATURE_NAMES_V3}[observation])
     manifest = {
         "format": FORMAT,
         "format_version": FORMAT_VERSION,

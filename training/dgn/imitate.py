@@ -101,7 +101,7 @@ def size_weights(cfg: dict, sizes: list[int]) -> np.ndarray:
 class Imitator:
     """The DAgger loop; checkpoint and ``best.pt`` formats are ``dgn.train.Trainer``'s."""
 
-    def __init__(self, cfg: dict, seed: int, run_dir: str):
+    def __init__(self, cfg: dict, seed: int, run_dir: str, config_dir: str = "."):
         self.cfg, self.seed, self.run_dir = cfg, seed, run_dir
         os.makedirs(run_dir, exist_ok=True)
         torch.manual_seed(seed)
@@ -111,13 +111,13 @@ class Imitator:
         m, im = cfg["model"], cfg["imitation"]
         obs = observation_of(cfg)
         if obs == "v1" and len(self.sizes) > 1:
-            raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\"")
+            raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\" or \"v3\"")
         self.online = DGN(self.sizes[0], m["hidden"], m["heads"], m["lstm"], observation=obs)
         self.opt = torch.optim.Adam(self.online.parameters(), lr=im["lr"])
         self.envs = {n: make_env(cfg, im["envs"], n) for n in self.sizes}
         e = self.envs[self.sizes[0]]
         self.steps, self.k = e.episode_steps, e.neighborhood_size
-        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size)
+        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size, tiebreaks=obs == "v3")
         self.data = {}
         for n in self.sizes:
             per_episode = self.steps * (n + 2) * BYTES_PER_NODE_STEP
@@ -125,6 +125,26 @@ class Imitator:
             self.data[n] = EpisodeReplay(cap, self.steps, n + 2, self.k, n)
         self.episodes = self.updates = self.rounds = 0
         self.elapsed, self.best = 0.0, float("-inf")
+        self.init_from = None
+        if im.get("init_from"):
+            self.start_from(os.path.join(config_dir, im["init_from"]), im.get("init_reset_columns", []))
+
+    def start_from(self, path: str, reset_columns: list[int]):
+        """Warm start (``[imitation] init_from``, relative to the config file): the network of
+        another run's ``best.pt``, with the first layer's weights on ``reset_columns`` set to
+        zero (columns whose meaning this run's observation changes: the network starts as the
+        old one deprived of them) and this run's normalization. A resumed run's checkpoint
+        replaces all of it."""
+        ck = torch.load(path, weights_only=False)
+        state = {k: v for k, v in ck["online"].items() if not k.endswith(("norm.offset", "norm.scale"))}
+        missing, unexpected = self.online.load_state_dict(state, strict=False)
+        if unexpected or any(not k.endswith(("norm.offset", "norm.scale")) for k in missing):
+            raise ValueError(f"{path}: not this network (missing {missing}, unexpected {unexpected})")
+        with torch.no_grad():
+            for c in reset_columns:
+                self.online.encoder.embed[0].weight[:, int(c)] = 0.0
+        self.init_from = {"path": os.path.relpath(path), "episodes": ck.get("episodes"), "reset_columns": list(reset_columns)}
+        print(f"warm start from {path} (its first layer's weights on columns {list(reset_columns)} zeroed)", flush=True)
 
     def checkpoint(self):
         ck = {"online": self.online.state_dict(), "opt": self.opt.state_dict(), "episodes": self.episodes,
@@ -263,7 +283,7 @@ class Imitator:
 
 
 def main(argv=None):
-    run_cli(argv, __doc__, "imitation", lambda cfg, seed, run_dir, _config_path: Imitator(cfg, seed, run_dir))
+    run_cli(argv, __doc__, "imitation", lambda cfg, seed, run_dir, config_path: Imitator(cfg, seed, run_dir, os.path.dirname(config_path)))
 
 
 if __name__ == "__main__":

@@ -30,9 +30,9 @@ def co_located(xy: np.ndarray) -> np.ndarray:
     return (d < 1e-6).any((1, 2))
 
 
-def run(n: int, seed: int, scenarios: int, act):
+def run(n: int, seed: int, scenarios: int, act, observation: str = "v2"):
     """Plays the scenarios with ``act(obs) -> actions``; coverage % per episode, ever merged."""
-    env = bp.VecEnv(scenarios, n_agents=n, neighborhood_size=8, observation="v2")
+    env = bp.VecEnv(scenarios, n_agents=n, neighborhood_size=8, observation=observation)
     obs = env.reset([bp.derive_seed(seed, i, 0) for i in range(scenarios)])
     linked, merged, merged_steps = np.zeros(scenarios), np.zeros(scenarios, bool), 0
     for _ in range(env.episode_steps):
@@ -66,8 +66,8 @@ def main(argv=None):
     if not args.checkpoint:
         ap.error("a checkpoint, or --teacher")
     ck = torch.load(args.checkpoint, weights_only=False)
-    mc = ck["cfg"]["model"]
-    model = DGN(3, mc["hidden"], mc["heads"], mc["lstm"], observation="v2")
+    mc, observation = ck["cfg"]["model"], ck["cfg"]["task"].get("observation", "v1")
+    model = DGN(3, mc["hidden"], mc["heads"], mc["lstm"], observation=observation)
     model.load_state_dict(ck["online"])
     model.eval()
     for n in args.sizes:
@@ -77,7 +77,7 @@ def main(argv=None):
         def act(env, obs):
             q, state[0] = model.act_step(*to_t(obs.features, obs.neighbors, obs.mask), state[0])
             return q.argmax(-1).numpy()
-        cov, merged, _ = run(n, args.seed, args.scenarios, act)
+        cov, merged, _ = run(n, args.seed, args.scenarios, act, observation)
         print(f"{n} agents: coverage {cov.mean():.2f} %; episodes with two agents at one point: {merged.sum()} "
               f"(their coverage {cov[merged].mean() if merged.any() else float('nan'):.1f} %, the others' "
               f"{cov[~merged].mean():.1f} %); below 50 %: {(cov < 50).sum()}")

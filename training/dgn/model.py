@@ -42,15 +42,19 @@ def normalization_for(n_agents: int, observation: str = "v1"):
     - observation ``v1``: the node id to (0, 1], i.e. scaled by ``1/(n_agents+2)``: the one
       feature whose scale depends on the swarm size;
     - observation ``v2`` (size-free): the node's degree, capped at 16 by the task model, times
-      1/8 (so in [0, 2]); ``n_agents`` is ignored.
+      1/8 (so in [0, 2]); ``n_agents`` is ignored;
+    - observation ``v3`` (size-free): the agent's tie-break, from [0, 1) to [-1, 1) (a
+      target's 0 becomes -1); ``n_agents`` is ignored.
     """
     offset = [0.0, 0.0, 0.5, 0.5, 0.0, 0.5, 0.5, 0.5, 0.5]
     if observation == "v1":
         col1 = 1.0 / (n_agents + 2)
     elif observation == "v2":
         col1 = 1.0 / 8.0
+    elif observation == "v3":
+        offset[1], col1 = 0.5, 2.0
     else:
-        raise ValueError(f"observation {observation!r}: expected 'v1' or 'v2'")
+        raise ValueError(f"observation {observation!r}: expected 'v1', 'v2' or 'v3'")
     scale = [1.0, col1, 4.0, 4.0, 1.0 / 8.0, 4.0, 4.0, 4.0, 4.0]
     return offset, scale
 

@@ -8,8 +8,9 @@ RUN receives ``metrics.jsonl`` (one line per round and per evaluation), ``ckpt.p
 
 Swarm sizes: ``[task] agents = [3, 4, ...]`` draws one size per round (each size has its own
 environments and replay; a batch holds episodes of one size); ``[task] n_agents = 3`` is the
-single-size form. ``[task] observation`` is ``"v1"`` (node id, size-dependent) or ``"v2"``
-(size-free), ``neighborhood_size`` the cap K (default N + 2 for one size).
+single-size form. ``[task] observation`` is ``"v1"`` (node id, size-dependent), ``"v2"``
+(size-free) or ``"v3"`` (size-free, with the agents' tie-break, drawn afresh each training
+episode), ``neighborhood_size`` the cap K (default N + 2 for one size).
 
 Domain randomization (``[randomization]``, all off when absent; training episodes only,
 validation is the clean protocol): position noise and staleness on every observed position,
@@ -160,16 +161,25 @@ class Randomizer:
       next decision's start).
 
     The communication graph (neighborhoods, masks, the degree feature) stays the true one.
+
+    With ``tiebreaks`` (observation v3) every episode also draws the agents' tie-breaks
+    (column 1) afresh, uniform in [0, 1) and ascending in agent index: the flight runtime's
+    values (``bridging::observation::tiebreak``, a hash of the node index) are fixed, and a
+    policy must not learn what any one value means, only which neighbor's is lower. Ascending,
+    because the centralized heuristic and ``dgn.imitate.separated`` break ties between
+    co-located agents by index: the lower tie-break keeps the heuristic's move.
     """
 
-    def __init__(self, spec: dict | None, rng: np.random.Generator, step: float):
+    def __init__(self, spec: dict | None, rng: np.random.Generator, step: float, tiebreaks: bool = False):
         self.s = spec or {}
-        self.rng, self.step = rng, step
+        self.rng, self.step, self.tiebreaks = rng, step, tiebreaks
         self.on = any(float(v) > 0 for k, v in self.s.items() if k != "dropout_steps")
+        self.tb = None
 
     def begin(self, env: bp.VecEnv):
         e, n, steps = env.n_envs, env.n_agents, env.episode_steps
         self.prev_xy = None
+        self.tb = np.sort(self.rng.random((e, n)), axis=1).astype(np.float32) if self.tiebreaks else None
         self.drop = []  # (env, agent, start, end)
         p = float(self.s.get("dropout_prob", 0.0))
         lo, hi = self.s.get("dropout_steps", [5, 25])
@@ -191,9 +201,13 @@ class Randomizer:
         return changed
 
     def features(self, feats: np.ndarray) -> np.ndarray:
-        if not self.on:
+        if not self.on and self.tb is None:
             return feats
         f = np.array(feats, copy=True)
+        if self.tb is not None:
+            f[:, :self.tb.shape[1], 1] = self.tb
+        if not self.on:
+            return f
         e, v = f.shape[:2]
         xy = f[:, :, 2:4]
         sigma = float(self.s.get("position_noise", 0.0))
@@ -337,7 +351,7 @@ class Trainer:
         self.envs = {n: make_env(cfg, tr["envs"], n) for n in self.sizes}
         e = self.envs[self.sizes[0]]
         self.steps, self.k = e.episode_steps, e.neighborhood_size
-        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size)
+        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size, tiebreaks=obs == "v3")
         cap = max(1, tr["replay_capacity"] // len(self.sizes))
         self.replays = {n: EpisodeReplay(cap, self.steps, n + 2, self.k, n) for n in self.sizes}
         demo_n = cfg["demonstrations"]["episodes"]

@@ -5,7 +5,7 @@
 //!
 //! | buffer | shape | meaning |
 //! |---|---|---|
-//! | features | `[E, V, 9]` f32 | `bridging::observation::node_features_versioned`, raw, in the batch's layout (v1 or v2) |
+//! | features | `[E, V, 9]` f32 | `bridging::observation::node_features_versioned`, raw, in the batch's layout (v1, v2 or v3) |
 //! | neighbors | `[E, V, K]` i32 | node `v`'s `Neighborhood` (self first, then ascending), padded with `v` |
 //! | mask | `[E, V, K]` u8 | 1 for a real member, 0 for padding |
 //! | adjacency | `[E, V, V]` u8 | 1 where an edge exists (no self loops) |

@@ -34,12 +34,13 @@ struct PyBatchEnv {
 impl PyBatchEnv {
     /// `config_json`: a `bridging::TaskConfig` as JSON; default the paper's setup with
     /// `n_agents` agents. `neighborhood_size`: default `n_agents + 2` (every node).
-    /// `observation`: the node-feature layout, `"v1"` (node id) or `"v2"` (size-free).
+    /// `observation`: the node-feature layout, `"v1"` (node id), `"v2"` (size-free) or `"v3"`
+    /// (size-free, with the agents' tie-break).
     #[new]
     #[pyo3(signature = (n_envs, n_agents=3, neighborhood_size=None, config_json=None, observation="v1"))]
     fn new(n_envs: usize, n_agents: usize, neighborhood_size: Option<usize>, config_json: Option<&str>, observation: &str) -> PyResult<Self> {
         let version = bridging::observation::ObservationVersion::parse(observation)
-            .ok_or_else(|| PyValueError::new_err(format!("observation {observation:?}: expected \"v1\" or \"v2\"")))?;
+            .ok_or_else(|| PyValueError::new_err(format!("observation {observation:?}: expected one of {:?}", bridging::observation::ObservationVersion::NAMES)))?;
         let cfg = match config_json {
             Some(s) => serde_json::from_str::<TaskConfig>(s).map_err(|e| PyValueError::new_err(format!("config_json: {e}")))?,
             None => TaskConfig::paper(n_agents),
@@ -177,6 +178,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("NODE_FEATURES", bridging::NODE_FEATURES)?;
     m.add("FEATURE_NAMES", bridging::observation::FEATURE_NAMES.to_vec())?;
     m.add("FEATURE_NAMES_V2", bridging::observation::FEATURE_NAMES_V2.to_vec())?;
+    m.add("FEATURE_NAMES_V3", bridging::observation::FEATURE_NAMES_V3.to_vec())?;
     m.add("DEGREE_CAP", bridging::observation::DEGREE_CAP)?;
     Ok(())
 }

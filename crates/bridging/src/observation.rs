@@ -25,6 +25,13 @@
 //!   number of agents (positions, actions and the targets' positions are all on the map's
 //!   fixed scale); which target a target node is follows from its own position being T1's
 //!   or T2's.
+//! - **v3** (size-free, symmetric swarms told apart): column 1 is the node's *tie-break*, a
+//!   number in `[0, 1)` fixed for the whole flight ([`tiebreak`]: a hash of the agent's node
+//!   index; 0 for a target). Every other column is v2's. Two agents at one point see exactly
+//!   the same v2 neighborhood, so a policy shared by all agents gives them the same action and
+//!   they can never part; v3's column tells them apart (random node features, the standard
+//!   remedy for a graph network's symmetric nodes). Training draws the agents' tie-breaks
+//!   afresh each episode, so no value means anything but its order among the neighbors.
 
 use crate::env::World;
 use crate::geometry::Point;
@@ -42,6 +49,10 @@ pub const FEATURE_NAMES: [&str; NODE_FEATURES] =
 pub const FEATURE_NAMES_V2: [&str; NODE_FEATURES] =
     ["node_type", "degree", "x", "y", "last_action", "t1_x", "t1_y", "t2_x", "t2_y"];
 
+/// Names of the feature columns of observation v3 (size-free, with a tie-break).
+pub const FEATURE_NAMES_V3: [&str; NODE_FEATURES] =
+    ["node_type", "tiebreak", "x", "y", "last_action", "t1_x", "t1_y", "t2_x", "t2_y"];
+
 /// The v2 degree feature counts at most this many neighbors (a dense swarm saturates it).
 pub const DEGREE_CAP: usize = 16;
 
@@ -53,6 +64,8 @@ pub enum ObservationVersion {
     V1,
     /// Capped degree in column 1: no feature depends on the swarm size.
     V2,
+    /// A per-agent tie-break in column 1 (see the module docs).
+    V3,
 }
 
 impl ObservationVersion {
@@ -61,6 +74,7 @@ impl ObservationVersion {
         match self {
             ObservationVersion::V1 => "v1",
             ObservationVersion::V2 => "v2",
+            ObservationVersion::V3 => "v3",
         }
     }
 
@@ -68,6 +82,7 @@ impl ObservationVersion {
         match s {
             "v1" => Some(ObservationVersion::V1),
             "v2" => Some(ObservationVersion::V2),
+            "v3" => Some(ObservationVersion::V3),
             _ => None,
         }
     }
@@ -76,8 +91,25 @@ impl ObservationVersion {
         match self {
             ObservationVersion::V1 => FEATURE_NAMES,
             ObservationVersion::V2 => FEATURE_NAMES_V2,
+            ObservationVersion::V3 => FEATURE_NAMES_V3,
         }
     }
+
+    /// The names `parse` accepts, for error messages.
+    pub const NAMES: [&'static str; 3] = ["v1", "v2", "v3"];
+}
+
+/// Agent `node`'s v3 tie-break: a number in `[0, 1)` from a hash of its node index (its place
+/// in the mission's agent list), so the ground station and every onboard agent compute the
+/// same value for it. The values look random and are distinct in practice (24 bits); a
+/// policy trained on fresh random tie-breaks each episode reads only their order.
+pub fn tiebreak(node: usize) -> f32 {
+    // splitmix64's finalizer.
+    let mut z = (node as u64).wrapping_add(1).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    (z >> 40) as f32 / (1u64 << 24) as f32
 }
 
 /// Node `v`'s one-hop neighborhood: `members[0] == v`, then its neighbors ascending.
@@ -170,8 +202,10 @@ pub fn all_node_features<T: AsRef<[Point]>>(world: &World<T>) -> Vec<NodeFeature
 /// reads the node's degree from it).
 pub fn node_features_versioned<T: AsRef<[Point]>>(world: &World<T>, graph: &Graph, v: usize, version: ObservationVersion) -> NodeFeatures {
     let mut f = node_features(world, v);
-    if version == ObservationVersion::V2 {
-        f[1] = graph.neighbors(v).len().min(DEGREE_CAP) as f32;
+    match version {
+        ObservationVersion::V1 => {}
+        ObservationVersion::V2 => f[1] = graph.neighbors(v).len().min(DEGREE_CAP) as f32,
+        ObservationVersion::V3 => f[1] = if v < world.agents.len() { tiebreak(v) } else { 0.0 },
     }
     f
 }
@@ -265,5 +299,42 @@ mod tests {
         let crowd = line_world(40, 0.001);
         let g = crowd.graph(0.25);
         assert_eq!(node_features_versioned(&crowd, &g, 0, ObservationVersion::V2)[1], DEGREE_CAP as f32);
+    }
+
+    #[test]
+    fn v3_tells_co_located_agents_apart_and_keeps_v2s_other_columns() {
+        let mut world = line_world(3, 0.2);
+        world.agents[1] = world.agents[0];
+        let graph = world.graph(0.25);
+        let (a, b) = (
+            node_features_versioned(&world, &graph, 0, ObservationVersion::V3),
+            node_features_versioned(&world, &graph, 1, ObservationVersion::V3),
+        );
+        assert_eq!(node_features_versioned(&world, &graph, 0, ObservationVersion::V2)[1..], node_features_versioned(&world, &graph, 1, ObservationVersion::V2)[1..]);
+        assert_ne!(a[1], b[1]);
+        assert_eq!((&a[..1], &a[2..]), (&b[..1], &b[2..]));
+        for v in 0..world.node_count() {
+            let (f2, f3) = (
+                node_features_versioned(&world, &graph, v, ObservationVersion::V2),
+                node_features_versioned(&world, &graph, v, ObservationVersion::V3),
+            );
+            assert_eq!((&f2[..1], &f2[2..]), (&f3[..1], &f3[2..]));
+            assert_eq!(f3[1], if v < 3 { tiebreak(v) } else { 0.0 });
+        }
+        assert_eq!(ObservationVersion::parse("v3"), Some(ObservationVersion::V3));
+        assert_eq!(ObservationVersion::V3.feature_names()[1], "tiebreak");
+    }
+
+    #[test]
+    fn tiebreaks_are_in_the_unit_interval_and_distinct_over_a_large_swarm() {
+        let mut seen: Vec<f32> = (0..1000).map(tiebreak).collect();
+        assert!(seen.iter().all(|&u| (0.0..1.0).contains(&u)));
+        seen.sort_by(f32::total_cmp);
+        seen.dedup();
+        assert_eq!(seen.len(), 1000);
+        // Spread over the interval, not bunched: every tenth holds some.
+        for d in 0..10 {
+            assert!(seen.iter().any(|&u| (u * 10.0) as usize == d), "no tie-break in tenth {d}");
+        }
     }
 }

@@ -204,7 +204,8 @@ pub struct Manifest {
     #[serde(default = "default_name")]
     pub name: String,
     /// The node-feature layout, `"v1"` (node id; the default, for bundles written before
-    /// the field existed) or `"v2"` (size-free): [`bridging::observation::ObservationVersion`].
+    /// the field existed), `"v2"` (size-free) or `"v3"` (size-free, with the agents'
+    /// tie-break): [`bridging::observation::ObservationVersion`].
     #[serde(default = "default_observation")]
     pub observation: String,
     #[serde(default)]
@@ -263,7 +264,7 @@ impl Manifest {
     fn check(&self, path: &Path) -> Result<(), BundleError> {
         let field = |field: &str, message: String| BundleError::Field { path: path.to_path_buf(), field: field.into(), message };
         let Some(version) = ObservationVersion::parse(&self.observation) else {
-            return Err(field("observation", format!("{:?} is not an observation layout this runtime builds (\"v1\", \"v2\")", self.observation)));
+            return Err(field("observation", format!("{:?} is not an observation layout this runtime builds {:?}", self.observation, ObservationVersion::NAMES)));
         };
         let nf = &self.node_features;
         let names = version.feature_names();

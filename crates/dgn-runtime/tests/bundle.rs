@@ -284,10 +284,10 @@ fn a_manifest_saying_five_agents_does_not_run_a_three_agent_task() {
 
 #[test]
 fn the_observation_version_must_be_known_and_match_the_feature_names() {
-    let s = Scratch::copy("obsv3");
-    s.edit_manifest(|m| m["observation"] = "v3".into());
+    let s = Scratch::copy("obsv9");
+    s.edit_manifest(|m| m["observation"] = "v9".into());
     let e = DgnPolicy::load(&s.0).unwrap_err();
-    assert!(e.to_string().contains("observation") && e.to_string().contains("v3"), "{e}");
+    assert!(e.to_string().contains("observation") && e.to_string().contains("v9") && e.to_string().contains("v3"), "{e}");
     let s = Scratch::copy("obsmismatch");
     let other = if DgnPolicy::load(&bundle_dir()).unwrap().observation() == ObservationVersion::V1 { "v2" } else { "v1" };
     s.edit_manifest(|m| m["observation"] = other.into());
@@ -319,6 +319,18 @@ fn the_runtime_builds_the_features_of_the_bundles_observation_version() {
     let v = (0..w.node_count()).find(|&v| (v + 1) != g.neighbors(v).len()).unwrap();
     let (l1, l2) = (p1.node_latent(w, g, v).unwrap(), p2.node_latent(w, g, v).unwrap());
     assert!(max_abs_diff(&l1, &l2) > 1e-6, "node {v}: v1 and v2 features gave the same latent");
+    // v3: column 1 is the agent's tie-break (bridging::observation::tiebreak), not its degree.
+    let v3 = Scratch::copy("asv3");
+    v3.edit_manifest(|m| {
+        m["observation"] = "v3".into();
+        m["node_features"]["names"] = serde_json::json!(bridging::observation::FEATURE_NAMES_V3);
+        m["node_features"]["scale"][1] = 1.0.into();
+    });
+    let p3 = DgnPolicy::load(&v3.0).unwrap();
+    assert_eq!(p3.observation(), ObservationVersion::V3);
+    let agent = (0..w.agents.len()).find(|&a| bridging::observation::tiebreak(a) != g.neighbors(a).len() as f32).unwrap();
+    let (l2, l3) = (p2.node_latent(w, g, agent).unwrap(), p3.node_latent(w, g, agent).unwrap());
+    assert!(max_abs_diff(&l2, &l3) > 1e-6, "agent {agent}: v2 and v3 features gave the same latent");
 }
 
 // ---- what a bundle file may be (issue 12) -----------------------------------------------

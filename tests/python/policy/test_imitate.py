@@ -134,3 +134,51 @@ def test_crowded_marks_agents_with_an_active_neighbour_within_the_distance():
     active = np.array([[True, True, True, False]])
     np.testing.assert_array_equal(crowded(xy, active, 0.1), [[True, True, False, False]])
     np.testing.assert_array_equal(crowded(xy, np.ones((1, 4), bool), 0.1), [[True, True, True, True]])
+
+
+def test_v3_training_draws_fresh_ascending_tiebreaks_each_episode_and_validation_sees_the_runtimes(tmp_path):
+    cfg = config(1.0)
+    cfg["task"]["observation"] = "v3"
+    im = Imitator(cfg, seed=3, run_dir=str(tmp_path))
+    im.play_round(3, 1.0)
+    im.play_round(3, 1.0)
+    f = im.data[3].feats[:8]  # [E,T,V,9], two rounds of 4 episodes
+    tb = f[:, :, :3, 1]
+    assert ((tb >= 0.0) & (tb < 1.0)).all()
+    # Fixed within an episode, ascending in agent index, different in every episode.
+    np.testing.assert_array_equal(tb, np.repeat(tb[:, :1], tb.shape[1], axis=1))
+    assert (np.diff(tb[:, 0], axis=-1) > 0).all()
+    assert len({tuple(r) for r in tb[:, 0]}) == 8
+    # The targets' column is 0; the clean env (validation, the runtime) has the fixed hash.
+    assert (f[:, :, 3:, 1] == 0.0).all()
+    env = bp.VecEnv(1, n_agents=3, neighborhood_size=8, observation="v3")
+    clean = env.reset([1]).features[0, :, 1]
+    np.testing.assert_array_equal(clean, bp.VecEnv(1, n_agents=3, neighborhood_size=8, observation="v3").reset([2]).features[0, :, 1])
+    assert list(bp.FEATURE_NAMES_V3) == ["node_type", "tiebreak", "x", "y", "last_action", "t1_x", "t1_y", "t2_x", "t2_y"]
+
+
+def test_a_warm_start_keeps_the_network_but_the_reset_columns_and_takes_this_runs_normalization(tmp_path):
+    torch.manual_seed(2)
+    src = Imitator(config(1.0), seed=1, run_dir=str(tmp_path / "v2"))
+    path = str(tmp_path / "v2" / "best.pt")
+    torch.save({"online": src.online.state_dict(), "episodes": 7}, path)
+    cfg = config(1.0)
+    cfg["task"]["observation"] = "v3"
+    cfg["imitation"].update({"init_from": "v2/best.pt", "init_reset_columns": [1]})
+    im = Imitator(cfg, seed=1, run_dir=str(tmp_path / "v3"), config_dir=str(tmp_path))
+    a, b = src.online.state_dict(), im.online.state_dict()
+    w_src, w = a["encoder.embed.0.weight"], b["encoder.embed.0.weight"]
+    assert (w[:, 1] == 0).all() and (w_src[:, 1] != 0).any()
+    torch.testing.assert_close(w[:, [0] + list(range(2, w.shape[1]))], w_src[:, [0] + list(range(2, w.shape[1]))])
+    for k in a:
+        if k not in ("encoder.embed.0.weight", "encoder.norm.offset", "encoder.norm.scale"):
+            torch.testing.assert_close(b[k], a[k])
+    assert b["encoder.norm.offset"][1] == 0.5 and b["encoder.norm.scale"][1] == 2.0
+    assert a["encoder.norm.scale"][1] == 1.0 / 8.0
+    assert im.init_from["episodes"] == 7 and im.init_from["reset_columns"] == [1]
+    # A network of another shape is refused, by name.
+    other = config(1.0)
+    other["model"]["hidden"] = 8
+    torch.save({"online": Imitator(other, seed=1, run_dir=str(tmp_path / "o")).online.state_dict()}, path)
+    with pytest.raises(Exception):
+        Imitator(cfg, seed=1, run_dir=str(tmp_path / "v3b"), config_dir=str(tmp_path))

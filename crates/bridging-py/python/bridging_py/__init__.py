@@ -6,10 +6,10 @@
 Every step runs the Rust ``bridging::Env``; nothing here re-implements the dynamics.
 """
 
-from ._core import DEGREE_CAP, FEATURE_NAMES, FEATURE_NAMES_V2, NODE_FEATURES, derive_seed
+from ._core import DEGREE_CAP, FEATURE_NAMES, FEATURE_NAMES_V2, FEATURE_NAMES_V3, NODE_FEATURES, derive_seed
 from .vector import Observation, StepResult, VecEnv
 
-__all__ = ["DEGREE_CAP", "FEATURE_NAMES", "FEATURE_NAMES_V2", "NODE_FEATURES", "Observation", "StepResult", "VecEnv", "derive_seed", "parallel_env"]
+__all__ = ["DEGREE_CAP", "FEATURE_NAMES", "FEATURE_NAMES_V2", "FEATURE_NAMES_V3", "NODE_FEATURES", "Observation", "StepResult", "VecEnv", "derive_seed", "parallel_env"]
 
 
 def parallel_env(**kwargs):
