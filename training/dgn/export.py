@@ -28,7 +28,7 @@ from torch import nn
 
 import bridging_py as bp
 
-from .model import DGN, N_ACTIONS, NODE_FEATURES, normalization_for
+from .model import DGN, N_ACTIONS, NODE_FEATURES, model_of, normalization_for
 from .train import git_commit, neighborhood_of, observation_of, task_sizes, to_t
 
 FORMAT = "swarmctl-dgn"
@@ -107,7 +107,7 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
     n = sizes[0]
     observation = observation_of(cfg)
     mc = cfg["model"]
-    model = DGN(n, mc["hidden"], mc["heads"], mc["lstm"], observation=observation)
+    model = model_of(cfg, n)
     model.load_state_dict(ck["online"])
     model.eval()
     k, H, L = neighborhood_of(cfg), mc["hidden"], mc["lstm"]
@@ -180,6 +180,11 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
             "torch": torch.__version__, "python": platform.python_version(),
         },
     }
+    if im and im.get("init_from"):
+        manifest["training"]["warm_start"] = (
+            f"started from the network of {im['init_from']} (relative to the config), its first-layer weights on "
+            f"feature columns {im.get('init_reset_columns', [])} set to zero; that network's own training is not in "
+            f"the episodes and minutes above")
     if evaluation is not None:
         manifest["evaluation"] = evaluation
     golden = golden_vectors(model, k, min(max(sizes), 10), observation=observation)

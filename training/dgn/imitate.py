@@ -37,7 +37,7 @@ import torch.nn.functional as F
 
 import bridging_py as bp
 
-from .model import DGN, N_ACTIONS
+from .model import DGN, N_ACTIONS, model_of
 from .replay import EpisodeReplay
 from .train import (PURPOSE_TRAIN, Randomizer, heuristic_eval, make_env, observation_of, plot_safely,
                     resumed_best, run_cli, run_episodes, schedule, task_sizes, to_t, validation_sizes)
@@ -108,11 +108,11 @@ class Imitator:
         self.rng = np.random.default_rng(seed)
         self.sizes = task_sizes(cfg)
         self.weights = size_weights(cfg, self.sizes)
-        m, im = cfg["model"], cfg["imitation"]
+        im = cfg["imitation"]
         obs = observation_of(cfg)
         if obs == "v1" and len(self.sizes) > 1:
             raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\" or \"v3\"")
-        self.online = DGN(self.sizes[0], m["hidden"], m["heads"], m["lstm"], observation=obs)
+        self.online = model_of(cfg, self.sizes[0])
         self.opt = torch.optim.Adam(self.online.parameters(), lr=im["lr"])
         self.envs = {n: make_env(cfg, im["envs"], n) for n in self.sizes}
         e = self.envs[self.sizes[0]]
@@ -133,10 +133,16 @@ class Imitator:
         """Warm start (``[imitation] init_from``, relative to the config file): the network of
         another run's ``best.pt``, with the first layer's weights on ``reset_columns`` set to
         zero (columns whose meaning this run's observation changes: the network starts as the
-        old one deprived of them) and this run's normalization. A resumed run's checkpoint
-        replaces all of it."""
+        old one deprived of them), zero weights on derived inputs the source did not have, and
+        this run's normalization. A resumed run's checkpoint replaces all of it."""
         ck = torch.load(path, weights_only=False)
         state = {k: v for k, v in ck["online"].items() if not k.endswith(("norm.offset", "norm.scale"))}
+        # A first layer that reads more derived inputs than the source's (relative_tiebreak):
+        # the extra inputs, appended last, start with zero weights.
+        key = "encoder.embed.0.weight"
+        want = self.online.state_dict()[key]
+        if key in state and state[key].shape[0] == want.shape[0] and state[key].shape[1] < want.shape[1]:
+            state[key] = torch.cat([state[key], torch.zeros(want.shape[0], want.shape[1] - state[key].shape[1])], dim=1)
         missing, unexpected = self.online.load_state_dict(state, strict=False)
         if unexpected or any(not k.endswith(("norm.offset", "norm.scale")) for k in missing):
             raise ValueError(f"{path}: not this network (missing {missing}, unexpected {unexpected})")

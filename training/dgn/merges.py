@@ -19,7 +19,7 @@ import torch
 import bridging_py as bp
 
 from .imitate import separated
-from .model import DGN
+from .model import model_of
 from .train import to_t
 
 
@@ -66,8 +66,8 @@ def main(argv=None):
     if not args.checkpoint:
         ap.error("a checkpoint, or --teacher")
     ck = torch.load(args.checkpoint, weights_only=False)
-    mc, observation = ck["cfg"]["model"], ck["cfg"]["task"].get("observation", "v1")
-    model = DGN(3, mc["hidden"], mc["heads"], mc["lstm"], observation=observation)
+    observation = ck["cfg"]["task"].get("observation", "v1")
+    model = model_of(ck["cfg"], 3)
     model.load_state_dict(ck["online"])
     model.eval()
     for n in args.sizes:

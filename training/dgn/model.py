@@ -87,10 +87,14 @@ class MaskedAttention(nn.Module):
 class Encoder(nn.Module):
     """Node encoder + first attention layer: (features [B,K,9] raw, mask [B,K]) -> h1 [B,H]."""
 
-    def __init__(self, n_agents: int, hidden: int, heads: int, observation: str = "v1"):
+    def __init__(self, n_agents: int, hidden: int, heads: int, observation: str = "v1", relative_tiebreak: bool = False):
         super().__init__()
+        if relative_tiebreak and observation != "v3":
+            raise ValueError(f"relative_tiebreak needs observation v3 (the tie-break column), not {observation!r}")
         self.norm = Normalizer(*normalization_for(n_agents, observation))
-        self.embed = nn.Sequential(nn.Linear(NODE_FEATURES + 6, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
+        self.relative_tiebreak = relative_tiebreak
+        extra = 6 + (1 if relative_tiebreak else 0)
+        self.embed = nn.Sequential(nn.Linear(NODE_FEATURES + extra, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
         self.att = MaskedAttention(hidden, heads)
 
     def forward(self, feats, mask):
@@ -103,7 +107,13 @@ class Encoder(nn.Module):
         rel = x[:, :, XY] - x[:, 0:1, XY]
         d1 = x[:, :, 5:7] - x[:, :, XY]
         d2 = x[:, :, 7:9] - x[:, :, XY]
-        e = self.embed(torch.cat([x, rel, d1, d2], dim=-1))
+        parts = [x, rel, d1, d2]
+        if self.relative_tiebreak:
+            # v3: each member's tie-break relative to the centre's: its sign says which of two
+            # co-located agents is the lower one, which the attention would otherwise have to
+            # work out from a product of the two.
+            parts.append(x[:, :, 1:2] - x[:, 0:1, 1:2])
+        e = self.embed(torch.cat(parts, dim=-1))
         return self.att(e, mask)
 
 
@@ -147,6 +157,13 @@ class AgentCore(nn.Module):
         return self.head(h2), h2, c2
 
 
+def model_of(cfg: dict, n_agents: int) -> "DGN":
+    """The network ``[model]`` and ``[task] observation`` describe (``n_agents``: v1's id scale)."""
+    m = cfg["model"]
+    return DGN(n_agents, m["hidden"], m["heads"], m["lstm"], observation=cfg["task"].get("observation", "v1"),
+               relative_tiebreak=bool(m.get("relative_tiebreak", False)))
+
+
 class DGN(nn.Module):
     """Both parts, with the batched graph forward used in training and acting.
 
@@ -155,11 +172,12 @@ class DGN(nn.Module):
     sets observation v1's id normalization (and is the default size for v1 bundles).
     """
 
-    def __init__(self, n_agents: int, hidden: int = 64, heads: int = 4, lstm: int = 64, observation: str = "v1"):
+    def __init__(self, n_agents: int, hidden: int = 64, heads: int = 4, lstm: int = 64, observation: str = "v1",
+                 relative_tiebreak: bool = False):
         super().__init__()
         self.n_agents, self.hidden, self.heads, self.lstm_size = n_agents, hidden, heads, lstm
         self.observation = observation
-        self.encoder = Encoder(n_agents, hidden, heads, observation)
+        self.encoder = Encoder(n_agents, hidden, heads, observation, relative_tiebreak)
         self.agent = AgentCore(hidden, heads, lstm)
 
     def step_features(self, feats, neighbors, mask):

@@ -47,7 +47,7 @@ import torch.nn.functional as F
 
 import bridging_py as bp
 
-from .model import DGN, N_ACTIONS
+from .model import DGN, N_ACTIONS, model_of
 from .replay import EpisodeReplay
 
 PURPOSE_TRAIN = 7  # derive_seed purpose of training scenarios (the eval protocol uses 0)
@@ -339,12 +339,11 @@ class Trainer:
         self.rng = np.random.default_rng(seed)
         self.sizes = task_sizes(cfg)
         self.n = self.sizes[0]  # v1's id normalization (single-size runs)
-        m = cfg["model"]
         obs = observation_of(cfg)
         if obs == "v1" and len(self.sizes) > 1:
             raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\"")
-        self.online = DGN(self.n, m["hidden"], m["heads"], m["lstm"], observation=obs)
-        self.target = DGN(self.n, m["hidden"], m["heads"], m["lstm"], observation=obs)
+        self.online = model_of(cfg, self.n)
+        self.target = model_of(cfg, self.n)
         self.target.load_state_dict(self.online.state_dict())
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg["train"]["lr"])
         tr = cfg["train"]

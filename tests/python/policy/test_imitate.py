@@ -182,3 +182,29 @@ def test_a_warm_start_keeps_the_network_but_the_reset_columns_and_takes_this_run
     torch.save({"online": Imitator(other, seed=1, run_dir=str(tmp_path / "o")).online.state_dict()}, path)
     with pytest.raises(Exception):
         Imitator(cfg, seed=1, run_dir=str(tmp_path / "v3b"), config_dir=str(tmp_path))
+
+
+def test_the_relative_tiebreak_input_says_which_co_located_agent_is_lower_and_warm_starts_at_zero(tmp_path):
+    from dgn.model import model_of
+    cfg = config(1.0)
+    cfg["task"]["observation"] = "v3"
+    cfg["model"]["relative_tiebreak"] = True
+    m = model_of(cfg, 3)
+    assert m.encoder.embed[0].in_features == 16
+    # Two agents at one point, told apart only by the tie-break: their latents differ.
+    f = torch.zeros(2, 2, 9)
+    f[:, :, 2:4] = 0.5
+    f[0, 0, 1], f[0, 1, 1] = 0.2, 0.7
+    f[1, 0, 1], f[1, 1, 1] = 0.7, 0.2
+    h = m.encoder(f, torch.ones(2, 2))
+    assert (h[0] - h[1]).abs().max() > 1e-6
+    with pytest.raises(ValueError):
+        model_of({"task": {"observation": "v2"}, "model": {**cfg["model"]}}, 3)
+    # Warm start from a v2 network: the new input's weights start at zero.
+    torch.manual_seed(4)
+    src = Imitator(config(1.0), seed=1, run_dir=str(tmp_path / "v2"))
+    torch.save({"online": src.online.state_dict()}, str(tmp_path / "v2" / "best.pt"))
+    cfg["imitation"].update({"init_from": "v2/best.pt", "init_reset_columns": [1]})
+    w = Imitator(cfg, seed=1, run_dir=str(tmp_path / "v3"), config_dir=str(tmp_path)).online.state_dict()["encoder.embed.0.weight"]
+    assert w.shape[1] == 16 and (w[:, 15] == 0).all() and (w[:, 1] == 0).all()
+    torch.testing.assert_close(w[:, 2:15], src.online.state_dict()["encoder.embed.0.weight"][:, 2:15])
