@@ -31,17 +31,22 @@ def co_located(xy: np.ndarray) -> np.ndarray:
 
 
 def run(n: int, seed: int, scenarios: int, act, observation: str = "v2"):
-    """Plays the scenarios with ``act(obs) -> actions``; coverage % per episode, ever merged."""
+    """Plays the scenarios with ``act(obs) -> actions``. Per episode: coverage %, ever merged,
+    the decision after which two agents first shared a point (-1: never) and how many
+    decisions ended with two at one point; and those decisions summed over all episodes."""
     env = bp.VecEnv(scenarios, n_agents=n, neighborhood_size=8, observation=observation)
     obs = env.reset([bp.derive_seed(seed, i, 0) for i in range(scenarios)])
     linked, merged, merged_steps = np.zeros(scenarios), np.zeros(scenarios, bool), 0
-    for _ in range(env.episode_steps):
+    first, per_episode = np.full(scenarios, -1), np.zeros(scenarios, int)
+    for t in range(env.episode_steps):
         r = env.step(act(env, obs))
         obs, linked = r.obs, linked + r.linked
         m = co_located(obs.features[:, :n, 2:4])
+        first[m & ~merged] = t + 1
         merged |= m
         merged_steps += int(m.sum())
-    return linked / env.episode_steps * 100.0, merged, merged_steps
+        per_episode += m
+    return linked / env.episode_steps * 100.0, merged, merged_steps, first, per_episode
 
 
 def main(argv=None):
@@ -59,7 +64,7 @@ def main(argv=None):
                 def act(env, obs):
                     a = env.heuristic_actions()
                     return separated(obs.features[:, :n, 2:4], a, obs.active, env.step_size) if sep else a
-                cov, _, steps = run(n, args.seed, args.scenarios, act)
+                cov, _, steps, _, _ = run(n, args.seed, args.scenarios, act)
                 print(f"{n} agents, {'separated' if sep else 'heuristic'}: coverage {cov.mean():.2f} %, "
                       f"env-steps with two agents at one point: {steps}")
         return
@@ -77,10 +82,14 @@ def main(argv=None):
         def act(env, obs):
             q, state[0] = model.act_step(*to_t(obs.features, obs.neighbors, obs.mask), state[0])
             return q.argmax(-1).numpy()
-        cov, merged, _ = run(n, args.seed, args.scenarios, act, observation)
+        cov, merged, _, first, per_episode = run(n, args.seed, args.scenarios, act, observation)
         print(f"{n} agents: coverage {cov.mean():.2f} %; episodes with two agents at one point: {merged.sum()} "
               f"(their coverage {cov[merged].mean() if merged.any() else float('nan'):.1f} %, the others' "
               f"{cov[~merged].mean():.1f} %); below 50 %: {(cov < 50).sum()}")
+        if merged.any():
+            print(f"  first meeting at decision {np.median(first[merged]):.0f} (median; max "
+                  f"{first[merged].max()}), decisions spent at one point {np.median(per_episode[merged]):.0f} "
+                  f"(median; max {per_episode[merged].max()})")
 
 
 if __name__ == "__main__":
