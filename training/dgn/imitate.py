@@ -83,7 +83,8 @@ def separated(xy: np.ndarray, actions: np.ndarray, active: np.ndarray, step: flo
 def crowded(xy: np.ndarray, active: np.ndarray, distance: float) -> np.ndarray:
     """``[..., N]``: agents with another active agent within ``distance`` (Chebyshev, map
     units) of their observed position: the decisions where two agents can come to one point,
-    weighted ``near_weight`` in the loss."""
+    weighted ``near_weight`` in the loss; within ``merged_distance`` (agents at one point, as
+    observed through the position noise), ``merged_weight``."""
     d = np.abs(xy[..., :, None, :] - xy[..., None, :, :]).max(-1)  # [..., N, N]
     n = xy.shape[-2]
     d = np.where(np.eye(n, dtype=bool) | ~active[..., None, :], np.inf, d)
@@ -222,9 +223,13 @@ class Imitator:
         ft, nb, mk = torch.from_numpy(feats), torch.from_numpy(nbrs), torch.from_numpy(mask.astype(np.float32))
         q, _ = self.online.unroll(ft, nb, mk)
         w = active.astype(np.float32)
-        near = float(im.get("near_weight", 1.0))
-        if near != 1.0:
-            w = w * np.where(crowded(feats[:, :, :n, 2:4], active, float(im.get("near_distance", 0.1))), near, 1.0)
+        near, at_one = float(im.get("near_weight", 1.0)), float(im.get("merged_weight", 1.0))
+        if near != 1.0 or at_one != 1.0:
+            xy = feats[:, :, :n, 2:4]
+            factor = np.where(crowded(xy, active, float(im.get("near_distance", 0.1))), near, 1.0)
+            if at_one != 1.0:
+                factor = np.where(crowded(xy, active, float(im.get("merged_distance", 0.02))), at_one, factor)
+            w = w * factor
         w = torch.from_numpy(w.astype(np.float32)).reshape(-1)
         ce = F.cross_entropy(q.reshape(-1, N_ACTIONS), torch.from_numpy(labels).reshape(-1), reduction="none")
         loss = (ce * w).sum() / w.sum().clamp(min=1.0)
