@@ -1,11 +1,13 @@
 """Where a checkpoint's swarm merges: the figures of training/README.md "What limits 3 agents".
 
-    python -m dgn.merges RUN/best.pt [--sizes 3 5] [--seed 1000] [--scenarios 100]
+    python -m dgn.merges RUN/best.pt [--sizes 3 5] [--seed 1000] [--scenarios 100] [--tiebreaks runtime|ascending|random]
     python -m dgn.merges --teacher [--sizes 3 5 10 30]
 
 For a checkpoint: greedy episodes on the validation scenarios (scenario i = derive_seed(seed,
 i, 0)), the mean coverage, how many episodes ever had two agents at one point, and the mean
-coverage of those and of the others. With ``--teacher``: the relay heuristic's coverage with
+coverage of those and of the others; when the first meeting happens, how long agents stay at one
+point, and how often the network gives two agents at one point the same action (v3 tells them
+apart by their tie-breaks, ``--tiebreaks`` which ones). With ``--teacher``: the relay heuristic's coverage with
 and without ``dgn.imitate.separated`` labels, and the env-steps with two agents at one point.
 """
 
@@ -56,6 +58,9 @@ def main(argv=None):
     ap.add_argument("--sizes", type=int, nargs="+", default=[3, 5])
     ap.add_argument("--seed", type=int, default=1000)
     ap.add_argument("--scenarios", type=int, default=100)
+    ap.add_argument("--tiebreaks", choices=["runtime", "ascending", "random"], default="runtime",
+                    help="v3: the agents' tie-breaks: the runtime's (a hash of the node index), or drawn per "
+                         "episode, ascending in agent index as in training, or in random order")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.teacher:
@@ -75,13 +80,26 @@ def main(argv=None):
     model = model_of(ck["cfg"], 3)
     model.load_state_dict(ck["online"])
     model.eval()
+    rng = np.random.default_rng(0)
     for n in args.sizes:
         state = [model.initial_state(args.scenarios * n)]
+        pairs = [0, 0]  # co-located agent pairs at a decision, of them given one action
+        tb = {"ascending": np.sort(rng.random((args.scenarios, n)), 1), "random": rng.random((args.scenarios, n))}.get(args.tiebreaks)
 
         @torch.no_grad()
         def act(env, obs):
-            q, state[0] = model.act_step(*to_t(obs.features, obs.neighbors, obs.mask), state[0])
-            return q.argmax(-1).numpy()
+            f = obs.features
+            if tb is not None:
+                f = f.copy()
+                f[:, :n, 1] = tb
+            q, state[0] = model.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
+            a = q.argmax(-1).numpy()
+            xy = obs.features[:, :n, 2:4]
+            at_one = (np.abs(xy[:, :, None] - xy[:, None, :]).max(-1) < 1e-6) & ~np.eye(n, dtype=bool)[None]
+            at_one &= np.triu(np.ones((n, n), bool), 1)[None]
+            pairs[0] += int(at_one.sum())
+            pairs[1] += int((at_one & (a[:, :, None] == a[:, None, :])).sum())
+            return a
         cov, merged, _, first, per_episode = run(n, args.seed, args.scenarios, act, observation)
         print(f"{n} agents: coverage {cov.mean():.2f} %; episodes with two agents at one point: {merged.sum()} "
               f"(their coverage {cov[merged].mean() if merged.any() else float('nan'):.1f} %, the others' "
@@ -89,7 +107,8 @@ def main(argv=None):
         if merged.any():
             print(f"  first meeting at decision {np.median(first[merged]):.0f} (median; max "
                   f"{first[merged].max()}), decisions spent at one point {np.median(per_episode[merged]):.0f} "
-                  f"(median; max {per_episode[merged].max()})")
+                  f"(median; max {per_episode[merged].max()}); of {pairs[0]} decisions of two agents at one point, "
+                  f"{pairs[1]} gave both the same action")
 
 
 if __name__ == "__main__":
