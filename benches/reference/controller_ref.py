@@ -36,6 +36,16 @@ EARTH_R = 6378137.0
 TARGETS = [(0.2, 0.3), (0.8, 0.6)]
 POSITION_ONLY = 0x0DF8
 DEGREE_CAP = 16  # bridging::observation::DEGREE_CAP
+M64 = (1 << 64) - 1
+
+
+def tiebreak(node: int) -> float:
+    """bridging::observation::tiebreak: observation v3's column 1 for agent ``node``."""
+    z = ((node + 1) * 0x9E3779B97F4A7C15) & M64
+    z = ((z ^ (z >> 30)) * 0xBF58476D1CE4E5B9) & M64
+    z = ((z ^ (z >> 27)) * 0x94D049BB133111EB) & M64
+    z ^= z >> 31
+    return (z >> 40) / float(1 << 24)
 
 
 def session(path):
@@ -149,7 +159,7 @@ def main():
     task = dgn.manifest["task"]
     comm_range, step = task["comm_range"], task["step"]
     k = dgn.k
-    size_free = dgn.manifest.get("observation", "v1") == "v2"
+    observation = dgn.manifest.get("observation", "v1")
     hd = dgn.manifest["models"]["agent"]["inputs"][0]["shape"][2]
     lstm = dgn.manifest["models"]["agent"]["inputs"][2]["shape"][1]
     h = np.zeros((n, lstm), dtype=np.float32)
@@ -189,8 +199,14 @@ def main():
                     kind, act = 0.0, float(last_action[u])
                 else:
                     kind, act = 1.0, 0.0
-                # Column 1: the node id (observation v1) or its degree, capped (v2, size-free).
-                col1 = float(min(len(adj[u]), DEGREE_CAP)) if size_free else float(u + 1)
+                # Column 1: the node id (observation v1), its degree, capped (v2), or an
+                # agent's tie-break (v3; 0 for a target).
+                if observation == "v3":
+                    col1 = tiebreak(u) if u < n else 0.0
+                elif observation == "v2":
+                    col1 = float(min(len(adj[u]), DEGREE_CAP))
+                else:
+                    col1 = float(u + 1)
                 return [kind, col1, pos[u][0], pos[u][1], act, TARGETS[0][0], TARGETS[0][1], TARGETS[1][0], TARGETS[1][1]]
 
             latents = [None] * (n + 2)
