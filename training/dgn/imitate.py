@@ -37,7 +37,7 @@ import torch.nn.functional as F
 
 import bridging_py as bp
 
-from .model import DGN, N_ACTIONS, model_of
+from .model import N_ACTIONS, model_of
 from .replay import EpisodeReplay
 from .train import (PURPOSE_TRAIN, Randomizer, heuristic_eval, make_env, observation_of, plot_safely,
                     resumed_best, run_cli, run_episodes, schedule, task_sizes, to_t, validation_sizes)
@@ -80,15 +80,20 @@ def separated(xy: np.ndarray, actions: np.ndarray, active: np.ndarray, step: flo
     return out
 
 
-def crowded(xy: np.ndarray, active: np.ndarray, distance: float) -> np.ndarray:
-    """``[..., N]``: agents with another active agent within ``distance`` (Chebyshev, map
-    units) of their observed position: the decisions where two agents can come to one point,
-    weighted ``near_weight`` in the loss; within ``merged_distance`` (agents at one point, as
-    observed through the position noise), ``merged_weight``."""
+def nearest_other(xy: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """``[..., N]``: the Chebyshev distance (map units) from each agent's observed position to
+    the nearest other active agent's (inf when there is none)."""
     d = np.abs(xy[..., :, None, :] - xy[..., None, :, :]).max(-1)  # [..., N, N]
     n = xy.shape[-2]
-    d = np.where(np.eye(n, dtype=bool) | ~active[..., None, :], np.inf, d)
-    return (d <= distance + 1e-6).any(-1) & active
+    return np.where(np.eye(n, dtype=bool) | ~active[..., None, :], np.inf, d).min(-1)
+
+
+def crowded(xy: np.ndarray, active: np.ndarray, distance: float) -> np.ndarray:
+    """``[..., N]``: active agents with another active agent within ``distance`` of their
+    observed position: the decisions where two agents can come to one point, weighted
+    ``near_weight`` in the loss; within ``merged_distance`` (agents at one point, as observed
+    through the position noise), ``merged_weight``."""
+    return (nearest_other(xy, active) <= distance + 1e-6) & active
 
 
 def size_weights(cfg: dict, sizes: list[int]) -> np.ndarray:
@@ -225,10 +230,11 @@ class Imitator:
         w = active.astype(np.float32)
         near, at_one = float(im.get("near_weight", 1.0)), float(im.get("merged_weight", 1.0))
         if near != 1.0 or at_one != 1.0:
-            xy = feats[:, :, :n, 2:4]
-            factor = np.where(crowded(xy, active, float(im.get("near_distance", 0.1))), near, 1.0)
+            # crowded() at two distances, from one distance matrix (inactive agents weigh 0 already).
+            d = nearest_other(feats[:, :, :n, 2:4], active)
+            factor = np.where(d <= float(im.get("near_distance", 0.1)) + 1e-6, near, 1.0)
             if at_one != 1.0:
-                factor = np.where(crowded(xy, active, float(im.get("merged_distance", 0.02))), at_one, factor)
+                factor = np.where(d <= float(im.get("merged_distance", 0.02)) + 1e-6, at_one, factor)
             w = w * factor
         w = torch.from_numpy(w.astype(np.float32)).reshape(-1)
         ce = F.cross_entropy(q.reshape(-1, N_ACTIONS), torch.from_numpy(labels).reshape(-1), reduction="none")

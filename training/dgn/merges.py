@@ -25,11 +25,16 @@ from .model import model_of
 from .train import to_t
 
 
-def co_located(xy: np.ndarray) -> np.ndarray:
-    """``[E]``: some two agents share a position (``xy [E,N,2]``)."""
+def at_one_point(xy: np.ndarray) -> np.ndarray:
+    """``[E,N,N]``: the agent pairs ``i < j`` that share a position (``xy [E,N,2]``)."""
     n = xy.shape[1]
-    d = np.abs(xy[:, :, None, :] - xy[:, None, :, :]).max(-1) + np.eye(n)[None] * 9
-    return (d < 1e-6).any((1, 2))
+    same = np.abs(xy[:, :, None, :] - xy[:, None, :, :]).max(-1) < 1e-6
+    return same & np.triu(np.ones((n, n), bool), 1)[None]
+
+
+def co_located(xy: np.ndarray) -> np.ndarray:
+    """``[E]``: some two agents share a position."""
+    return at_one_point(xy).any((1, 2))
 
 
 def run(n: int, seed: int, scenarios: int, act, observation: str = "v2"):
@@ -94,9 +99,7 @@ def main(argv=None):
                 f[:, :n, 1] = tb
             q, state[0] = model.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
             a = q.argmax(-1).numpy()
-            xy = obs.features[:, :n, 2:4]
-            at_one = (np.abs(xy[:, :, None] - xy[:, None, :]).max(-1) < 1e-6) & ~np.eye(n, dtype=bool)[None]
-            at_one &= np.triu(np.ones((n, n), bool), 1)[None]
+            at_one = at_one_point(obs.features[:, :n, 2:4])
             pairs[0] += int(at_one.sum())
             pairs[1] += int((at_one & (a[:, :, None] == a[:, None, :])).sum())
             return a
