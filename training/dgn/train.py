@@ -559,6 +559,22 @@ class Trainer:
             print("(smoke run: these figures say nothing about the method; see training/README.md for real runs)", flush=True)
 
 
+def apply_override(cfg: dict, item: str) -> None:
+    """Sets ``SECTION.KEY=VALUE`` in ``cfg``; VALUE is read as TOML (``480``, ``0.5``,
+    ``"v3"``, ``[3, 5]``). Only keys the config already has are accepted, so a typo fails."""
+    path, sep, value = item.partition("=")
+    section, dot, key = path.strip().partition(".")
+    if not sep or not dot or not key:
+        raise ValueError(f"--set {item!r}: expected SECTION.KEY=VALUE, e.g. imitation.max_rounds=480")
+    if section not in cfg or key not in cfg[section]:
+        known = ", ".join(f"{section}.{k}" for k in cfg.get(section, {})) or "sections " + ", ".join(cfg)
+        raise ValueError(f"--set {item!r}: the config has no {path.strip()} (it has {known})")
+    try:
+        cfg[section][key] = tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError as e:
+        raise ValueError(f"--set {item!r}: {value.strip()!r} is not a TOML value ({e}); quote strings: key='\"v3\"'")
+
+
 def plot_safely(run_dir: str):
     try:
         from .plot import plot_run
@@ -578,9 +594,18 @@ def run_cli(argv, doc: str, section: str, make):
     ap.add_argument("--max-minutes", type=float, default=None, help=f"override [{section}] max_minutes")
     ap.add_argument("--export", default=None, help="export the best checkpoint as a bundle to this directory")
     ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                    help="override one config value (a TOML value), e.g. --set imitation.max_rounds=480; "
+                         "repeatable; the checkpoints and the manifest record the config as overridden")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
-    trainer = make(load_config(args.config), args.seed, args.run_dir, args.config)
+    cfg = load_config(args.config)
+    for item in args.set:
+        try:
+            apply_override(cfg, item)
+        except ValueError as e:
+            ap.error(str(e))
+    trainer = make(cfg, args.seed, args.run_dir, args.config)
     if not args.fresh and os.path.exists(os.path.join(args.run_dir, "ckpt.pt")):
         trainer.load()
     trainer.train(args.max_minutes)

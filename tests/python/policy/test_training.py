@@ -127,3 +127,21 @@ def test_dropped_out_agents_are_not_trained_on():
     l2, _ = td_loss(m, m, (feats, nbrs.astype(np.int64), mask, acts2.astype(np.int64), rew, active2), cfg, 0)
     assert abs(float(l1) - float(l2)) < 1e-6
     assert abs(float(base) - float(l1)) > 0
+
+
+def test_set_overrides_one_known_config_value_and_refuses_the_rest():
+    import pytest
+
+    from dgn.train import apply_override
+
+    cfg = {"imitation": {"max_rounds": 100000, "lr": 0.001}, "task": {"observation": "v2", "agents": [3]}}
+    apply_override(cfg, "imitation.max_rounds=480")
+    apply_override(cfg, "task.observation = \"v3\"")
+    apply_override(cfg, "task.agents=[3, 5]")
+    assert cfg["imitation"]["max_rounds"] == 480 and cfg["task"]["observation"] == "v3"
+    assert cfg["task"]["agents"] == [3, 5]
+    for bad, says in [("imitation.max_round=5", "has no imitation.max_round"), ("max_rounds=5", "SECTION.KEY=VALUE"),
+                      ("imitation.lr=abc", "not a TOML value"), ("eval.x=1", "has no eval.x")]:
+        with pytest.raises(ValueError, match=says):
+            apply_override(cfg, bad)
+    assert cfg["imitation"] == {"max_rounds": 480, "lr": 0.001}
