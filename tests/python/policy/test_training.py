@@ -145,3 +145,18 @@ def test_set_overrides_one_known_config_value_and_refuses_the_rest():
         with pytest.raises(ValueError, match=says):
             apply_override(cfg, bad)
     assert cfg["imitation"] == {"max_rounds": 480, "lr": 0.001}
+
+
+def test_compare_groups_and_the_spread_over_seeds():
+    import argparse
+
+    import pytest
+
+    from dgn.compare import mean_std, parse_group
+
+    assert parse_group("pure RL=runs/a, runs/b") == ("pure RL", ["runs/a", "runs/b"])
+    for bad in ("runs/a", "=runs/a", "name="):
+        with pytest.raises(argparse.ArgumentTypeError, match="NAME=RUN_DIR"):
+            parse_group(bad)
+    assert mean_std([90.0, 92.0, 94.0]) == "92.00 ± 2.00"  # the sample std (ddof 1), as across seeds
+    assert mean_std([90.0]) == "90.00"
