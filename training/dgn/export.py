@@ -209,17 +209,23 @@ def main(argv=None):
                     help="swarm sizes the manifest covers (default: the trained sizes); only sizes it was validated on")
     ap.add_argument("--attach-evaluation", default=None, metavar="JSON",
                     help="only record this evaluation (eval_bundle --json output) in OUT's manifest")
+    ap.add_argument("--attach-selection", default=None, metavar="TEXT",
+                    help="only record in OUT's manifest (training.selection) which runs the bundle was chosen from "
+                         "and by what rule")
     args = ap.parse_args(argv)
-    if args.attach_evaluation:
+    if args.attach_evaluation or args.attach_selection:
         path = os.path.join(args.out, "manifest.json")
         with open(path) as f:
             manifest = json.load(f)
-        with open(args.attach_evaluation) as f:
-            manifest["evaluation"] = json.load(f)
+        if args.attach_evaluation:
+            with open(args.attach_evaluation) as f:
+                manifest["evaluation"] = json.load(f)
+        if args.attach_selection:
+            manifest["training"]["selection"] = args.attach_selection
         with open(path, "w") as f:
             json.dump(manifest, f, indent=2)
             f.write("\n")
-        print(f"evaluation recorded in {path}")
+        print(f"{'evaluation' if args.attach_evaluation else 'selection'} recorded in {path}")
         return
     if not args.checkpoint:
         ap.error("--checkpoint is required")

@@ -160,3 +160,17 @@ def test_compare_groups_and_the_spread_over_seeds():
             parse_group(bad)
     assert mean_std([90.0, 92.0, 94.0]) == "92.00 ± 2.00"  # the sample std (ddof 1), as across seeds
     assert mean_std([90.0]) == "90.00"
+
+
+def test_attach_selection_records_the_choice_and_leaves_the_models_alone(tmp_path):
+    import json
+
+    from dgn.export import main as export_main
+
+    manifest = {"format": "swarmctl-dgn", "training": {"seed": 1, "method": "pure RL (no demonstrations)"}}
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    (tmp_path / "agent.onnx").write_bytes(b"weights")
+    export_main(["--out", str(tmp_path), "--attach-selection", "best of 6 runs on the validation scenarios"])
+    got = json.loads((tmp_path / "manifest.json").read_text())
+    assert got["training"] == {**manifest["training"], "selection": "best of 6 runs on the validation scenarios"}
+    assert (tmp_path / "agent.onnx").read_bytes() == b"weights"
