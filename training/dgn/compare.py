@@ -3,13 +3,13 @@
 
     python -m dgn.compare --group "pure RL=runs/rl-s1,runs/rl-s2,runs/rl-s3" \\
         --group "demonstration-assisted=runs/imitate-s2,runs/imitate-s3,runs/imitate-s4" \\
-        [--sizes 3 5 10 30] [--seed 0] [--scenarios 100] [--plot OUT.png]
+        [--sizes 3 5 10 30] [--seed 0] [--scenarios 100] [--plot OUT.png [--max-episodes N]]
 
 Each run's ``best.pt`` is played greedily on the protocol's scenarios (scenario i =
 derive_seed(seed, i, 0), seed 0 being ``swarmctl eval``'s default, so these are its figures for
 the exported bundle) at every size; a row per run, then per group the mean ± sample std over its
 seeds. ``--plot`` draws each run's validation curve (its ``metrics.jsonl``) against training
-minutes, one panel per validation size.
+episodes, one panel per validation size.
 """
 
 from __future__ import annotations
@@ -33,15 +33,6 @@ def parse_group(text: str) -> tuple[str, list[str]]:
     return name.strip(), dirs
 
 
-def run_total(run_dir: str) -> dict:
-    """The run's last logged counters: its whole budget, not only best.pt's share of it."""
-    last = {}
-    with open(os.path.join(run_dir, "metrics.jsonl")) as f:
-        for line in f:
-            last = json.loads(line)
-    return last
-
-
 def protocol_figures(run_dir: str, sizes: list[int], seed: int, scenarios: int) -> dict:
     ck = torch.load(os.path.join(run_dir, "best.pt"), weights_only=False)
     model = model_of(ck["cfg"], 3)
@@ -49,7 +40,7 @@ def protocol_figures(run_dir: str, sizes: list[int], seed: int, scenarios: int) 
     model.eval()
     with torch.no_grad():
         cov = {n: evaluate(model, seed, scenarios, n, ck["cfg"])["coverage_pct"] for n in sizes}
-    return {"seed": ck.get("seed"), "best_minutes": ck.get("minutes"), "coverage": cov, "total": run_total(run_dir)}
+    return {"seed": ck.get("seed"), "minutes": ck.get("minutes"), "episodes": ck.get("episodes"), "coverage": cov}
 
 
 def mean_std(xs: list[float]) -> str:
@@ -57,7 +48,7 @@ def mean_std(xs: list[float]) -> str:
     return f"{a.mean():.2f} ± {a.std(ddof=1):.2f}" if len(a) > 1 else f"{a.mean():.2f}"
 
 
-def plot(groups: list[tuple[str, list[str]]], sizes: list[int], out: str) -> None:
+def plot(groups: list[tuple[str, list[str]]], sizes: list[int], out: str, max_episodes: int | None = None) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -67,16 +58,17 @@ def plot(groups: list[tuple[str, list[str]]], sizes: list[int], out: str) -> Non
     for g, (name, dirs) in enumerate(groups):
         for i, run_dir in enumerate(dirs):
             evals = [json.loads(line) for line in open(os.path.join(run_dir, "metrics.jsonl"))]
-            evals = [r for r in evals if r["kind"] == "eval" and "sizes" in r]
+            evals = [r for r in evals if r["kind"] == "eval" and "sizes" in r
+                     and (max_episodes is None or r["episodes"] <= max_episodes)]
             for ax, n in zip(axes[0], sizes):
-                pts = [(r["minutes"], r["sizes"][str(n)]) for r in evals if str(n) in r["sizes"]]
+                pts = [(r["episodes"], r["sizes"][str(n)]) for r in evals if str(n) in r["sizes"]]
                 ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", ms=2, lw=1, color=f"C{g}",
                         alpha=0.8, label=name if i == 0 else None)
     for ax, n in zip(axes[0], sizes):
         if n == 3:
             ax.axhline(63.88, color="gray", ls="--", lw=0.8, label="paper's DGN (63.88 %)")
         ax.set_title(f"{n} agents")
-        ax.set_xlabel("training minutes (this machine)")
+        ax.set_xlabel("training episodes")
         ax.set_ylabel("greedy coverage on validation (%)")
         ax.set_ylim(0, 100)
         ax.grid(alpha=0.3)
@@ -94,6 +86,8 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=0, help="protocol seed (swarmctl eval's default: 0)")
     ap.add_argument("--scenarios", type=int, default=100)
     ap.add_argument("--plot", default=None, help="write the validation curves of every run here")
+    ap.add_argument("--max-episodes", type=int, default=None,
+                    help="draw the curves up to this many training episodes (a run that went on past the budget)")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     for _, dirs in args.group:
@@ -102,21 +96,19 @@ def main(argv=None):
                 ap.error(f"{d}: no best.pt (is it a run directory of dgn.train or dgn.imitate?)")
     head = " | ".join(f"{n} agents" for n in args.sizes)
     print(f"protocol seed {args.seed}, {args.scenarios} scenarios per size, greedy; best.pt of each run\n")
-    print(f"| method | training seed | run: minutes / episodes | best.pt at minute | {head} |")
+    print(f"| method | training seed | best.pt at episode | at minute | {head} |")
     print("|---" * (4 + len(args.sizes)) + "|")
     summary = []
     for name, dirs in args.group:
         rows = [protocol_figures(d, args.sizes, args.seed, args.scenarios) for d in dirs]
         for r in rows:
-            t = r["total"]
             cells = " | ".join(f"{r['coverage'][n]:.2f}" for n in args.sizes)
-            print(f"| {name} | {r['seed']} | {t.get('minutes', float('nan')):.1f} / {t.get('episodes', 0)} | "
-                  f"{r['best_minutes']:.1f} | {cells} |", flush=True)
+            print(f"| {name} | {r['seed']} | {r['episodes']} | {r['minutes']:.1f} | {cells} |", flush=True)
         summary.append((name, len(rows), {n: mean_std([r["coverage"][n] for r in rows]) for n in args.sizes}))
     for name, count, ms in summary:
         print(f"| **{name}, mean ± std of {count} seeds** | | | | " + " | ".join(ms[n] for n in args.sizes) + " |")
     if args.plot:
-        plot(args.group, args.sizes, args.plot)
+        plot(args.group, args.sizes, args.plot, args.max_episodes)
         print(f"\ncurves: {args.plot}")
 
 
