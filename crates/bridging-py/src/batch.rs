@@ -13,6 +13,10 @@
 //!
 //! A neighborhood larger than `K` keeps the node itself and its `K - 1` nearest neighbors
 //! (ties by node index), the same rule as the Rust policy runtime.
+//!
+//! With [`BatchEnv::with_threads`], stepping, observing and labelling split the environments
+//! into contiguous chunks, one per thread. The environments are independent, so the results
+//! are the same for any number of threads (a test checks it).
 
 use bridging::heuristic::RelayHeuristic;
 use bridging::observation::{node_features_versioned, ObservationVersion, NODE_FEATURES};
@@ -44,6 +48,26 @@ pub struct BatchEnv {
     envs: Vec<Env>,
     k: usize,
     observation: ObservationVersion,
+    threads: usize,
+}
+
+/// Below this many nodes per thread a batch is not split further: spawning a thread costs
+/// more than stepping a few small environments.
+const MIN_NODES_PER_THREAD: usize = 64;
+
+/// Runs the jobs at once, the first on the calling thread (one job: no thread is spawned).
+fn in_parallel<'a>(jobs: Vec<Box<dyn FnOnce() + Send + 'a>>) {
+    let mut jobs = jobs.into_iter();
+    let Some(first) = jobs.next() else { return };
+    if jobs.len() == 0 {
+        return first();
+    }
+    std::thread::scope(|s| {
+        for job in jobs {
+            s.spawn(job);
+        }
+        first();
+    });
 }
 
 impl BatchEnv {
@@ -54,7 +78,25 @@ impl BatchEnv {
             return Err(ConfigError::Invalid { field: "neighborhood_size", message: "must be at least 1".into() });
         }
         let envs = (0..n_envs as u64).map(|s| Env::new(cfg.clone(), s)).collect::<Result<Vec<_>, _>>()?;
-        Ok(BatchEnv { cfg, envs, k, observation: ObservationVersion::V1 })
+        Ok(BatchEnv { cfg, envs, k, observation: ObservationVersion::V1, threads: 1 })
+    }
+
+    /// Splits every step, observation and labelling over up to `threads` threads (default 1;
+    /// 0 counts as 1). Small batches use fewer ([`MIN_NODES_PER_THREAD`]).
+    pub fn with_threads(mut self, threads: usize) -> BatchEnv {
+        self.threads = threads.max(1);
+        self
+    }
+
+    pub fn threads(&self) -> usize {
+        self.threads
+    }
+
+    /// Environments per chunk: one chunk per thread that has enough work.
+    fn chunk(&self) -> usize {
+        let e = self.envs.len().max(1);
+        let by_work = (e * self.n_nodes() / MIN_NODES_PER_THREAD).max(1);
+        e.div_ceil(self.threads.min(by_work).min(e))
     }
 
     /// The node-feature layout [`BatchEnv::observe`] writes (default v1).
@@ -109,20 +151,39 @@ impl BatchEnv {
         if actions.len() != e * n {
             return Err(format!("expected {} actions ({e} envs x {n} agents), got {}", e * n, actions.len()));
         }
+        let acts = actions
+            .iter()
+            .enumerate()
+            .map(|(p, &idx)| {
+                Action::from_index(idx as usize)
+                    .ok_or_else(|| format!("action {idx} of env {}, agent {} is not in 0..=8", p / n, p % n))
+            })
+            .collect::<Result<Vec<_>, _>>()?;
+        let chunk = self.chunk();
+        let mut outcomes = vec![(0.0f32, 0u8, 0u8, 0.0f32, 0.0f32); e];
+        let jobs = self
+            .envs
+            .chunks_mut(chunk)
+            .zip(acts.chunks(chunk * n))
+            .zip(outcomes.chunks_mut(chunk))
+            .map(|((envs, acts), outs)| {
+                Box::new(move || {
+                    for ((env, a), out) in envs.iter_mut().zip(acts.chunks(n)).zip(outs) {
+                        let o = env.step(a);
+                        let r = &o.reward;
+                        *out = (r.total as f32, r.linked as u8, o.done as u8, r.base as f32, r.centroid_penalty as f32);
+                    }
+                }) as Box<dyn FnOnce() + Send>
+            })
+            .collect();
+        in_parallel(jobs);
         let mut out = StepBatch::default();
-        let mut acts = vec![Action::HOLD; n];
-        for (i, env) in self.envs.iter_mut().enumerate() {
-            for (j, a) in acts.iter_mut().enumerate() {
-                let idx = actions[i * n + j] as usize;
-                *a = Action::from_index(idx)
-                    .ok_or_else(|| format!("action {idx} of env {i}, agent {j} is not in 0..=8"))?;
-            }
-            let o = env.step(&acts);
-            out.reward.push(o.reward.total as f32);
-            out.linked.push(o.reward.linked as u8);
-            out.done.push(o.done as u8);
-            out.base.push(o.reward.base as f32);
-            out.centroid_penalty.push(o.reward.centroid_penalty as f32);
+        for (total, linked, done, base, penalty) in outcomes {
+            out.reward.push(total);
+            out.linked.push(linked);
+            out.done.push(done);
+            out.base.push(base);
+            out.centroid_penalty.push(penalty);
         }
         Ok(out)
     }
@@ -136,44 +197,81 @@ impl BatchEnv {
         assert_eq!(mask.len(), neighbors.len());
         assert_eq!(adjacency.len(), self.envs.len() * v_n * v_n);
         assert_eq!(active.len(), self.envs.len() * n);
-        for (i, env) in self.envs.iter().enumerate() {
-            let (world, graph) = (env.world(), env.graph());
-            for v in 0..v_n {
-                let f = node_features_versioned(world, graph, v, self.observation);
-                let base = (i * v_n + v) * NODE_FEATURES;
-                features[base..base + NODE_FEATURES].copy_from_slice(&f);
-                let members = bounded_neighborhood(world, graph, v, k);
-                let base = (i * v_n + v) * k;
-                for s in 0..k {
-                    let (idx, m) = match members.get(s) {
-                        Some(&u) => (u as i32, 1),
-                        None => (v as i32, 0),
-                    };
-                    neighbors[base + s] = idx;
-                    mask[base + s] = m;
-                }
-                let base = (i * v_n + v) * v_n;
-                adjacency[base..base + v_n].fill(0);
-                for &u in graph.neighbors(v) {
-                    adjacency[base + u as usize] = 1;
-                }
+        let c = self.chunk();
+        let jobs = self
+            .envs
+            .chunks(c)
+            .zip(features.chunks_mut(c * v_n * NODE_FEATURES))
+            .zip(neighbors.chunks_mut(c * v_n * k).zip(mask.chunks_mut(c * v_n * k)))
+            .zip(adjacency.chunks_mut(c * v_n * v_n).zip(active.chunks_mut(c * n)))
+            .map(|(((envs, f), (nb, m)), (adj, act))| {
+                Box::new(move || {
+                    for (i, env) in envs.iter().enumerate() {
+                        self.observe_one(
+                            env,
+                            &mut f[i * v_n * NODE_FEATURES..(i + 1) * v_n * NODE_FEATURES],
+                            &mut nb[i * v_n * k..(i + 1) * v_n * k],
+                            &mut m[i * v_n * k..(i + 1) * v_n * k],
+                            &mut adj[i * v_n * v_n..(i + 1) * v_n * v_n],
+                            &mut act[i * n..(i + 1) * n],
+                        );
+                    }
+                }) as Box<dyn FnOnce() + Send>
+            })
+            .collect();
+        in_parallel(jobs);
+    }
+
+    /// One environment's rows of the buffers of [`BatchEnv::observe`].
+    fn observe_one(&self, env: &Env, features: &mut [f32], neighbors: &mut [i32], mask: &mut [u8], adjacency: &mut [u8], active: &mut [u8]) {
+        let (v_n, k) = (self.n_nodes(), self.k);
+        let (world, graph) = (env.world(), env.graph());
+        for v in 0..v_n {
+            let f = node_features_versioned(world, graph, v, self.observation);
+            features[v * NODE_FEATURES..(v + 1) * NODE_FEATURES].copy_from_slice(&f);
+            let members = bounded_neighborhood(world, graph, v, k);
+            for s in 0..k {
+                let (idx, m) = match members.get(s) {
+                    Some(&u) => (u as i32, 1),
+                    None => (v as i32, 0),
+                };
+                neighbors[v * k + s] = idx;
+                mask[v * k + s] = m;
             }
-            for j in 0..n {
-                active[i * n + j] = world.active[j] as u8;
+            let row = &mut adjacency[v * v_n..(v + 1) * v_n];
+            row.fill(0);
+            for &u in graph.neighbors(v) {
+                row[u as usize] = 1;
             }
+        }
+        for (j, a) in active.iter_mut().enumerate() {
+            *a = world.active[j] as u8;
         }
     }
 
     /// The relay heuristic's action for every agent (`[E, N]`), e.g. for demonstrations.
     pub fn heuristic_actions(&self) -> Vec<u8> {
         let n = self.n_agents();
-        let mut out = Vec::with_capacity(self.envs.len() * n);
-        let mut d: Vec<Decision> = vec![Ok(Action::HOLD); n];
-        let mut h = RelayHeuristic;
-        for env in &self.envs {
-            h.decide(env.config(), env.world(), env.graph(), &mut d);
-            out.extend(d.iter().map(|x| x.as_ref().map(|a| a.index()).unwrap_or(Action::HOLD.index()) as u8));
-        }
+        let c = self.chunk();
+        let mut out = vec![Action::HOLD.index() as u8; self.envs.len() * n];
+        let jobs = self
+            .envs
+            .chunks(c)
+            .zip(out.chunks_mut(c * n))
+            .map(|(envs, out)| {
+                Box::new(move || {
+                    let mut d: Vec<Decision> = vec![Ok(Action::HOLD); n];
+                    let mut h = RelayHeuristic;
+                    for (env, row) in envs.iter().zip(out.chunks_mut(n)) {
+                        h.decide(env.config(), env.world(), env.graph(), &mut d);
+                        for (o, x) in row.iter_mut().zip(&d) {
+                            *o = x.as_ref().map(|a| a.index()).unwrap_or(Action::HOLD.index()) as u8;
+                        }
+                    }
+                }) as Box<dyn FnOnce() + Send>
+            })
+            .collect();
+        in_parallel(jobs);
         out
     }
 }
@@ -208,6 +306,33 @@ mod tests {
             }
         }
         assert!(b.step(&[9; 12]).is_err());
+    }
+
+    #[test]
+    fn any_number_of_threads_gives_the_same_steps_observations_and_labels() {
+        let run = |threads: usize| {
+            let cfg = TaskConfig::paper(12);
+            let mut b = BatchEnv::new(cfg, 16, 8).unwrap().with_observation(ObservationVersion::V3).with_threads(threads);
+            b.reset(&(5..21).collect::<Vec<u64>>());
+            let mut trace = Vec::new();
+            for t in 0..40usize {
+                let acts: Vec<u8> = (0..16 * 12).map(|j| ((t * 5 + j * 7) % 9) as u8).collect();
+                let r = b.step(&acts).unwrap();
+                let (mut f, mut nb, mut m, mut adj, mut act) = buffers(&b);
+                b.observe(&mut f, &mut nb, &mut m, &mut adj, &mut act);
+                trace.push((r.reward, r.linked, (f, nb, m, adj, act), b.heuristic_actions()));
+            }
+            (b.chunk(), trace)
+        };
+        let (one, serial) = run(1);
+        assert_eq!(one, 16, "one thread: one chunk of every env");
+        for threads in [2, 3, 8] {
+            let (chunk, parallel) = run(threads);
+            assert!(chunk < 16, "{threads} threads split the 16 envs (224 nodes) into chunks of {chunk}");
+            assert!(parallel == serial, "{threads} threads");
+        }
+        let err = BatchEnv::new(TaskConfig::paper(3), 2, 5).unwrap().with_threads(2).step(&[0, 1, 2, 3, 9, 4]).unwrap_err();
+        assert_eq!(err, "action 9 of env 1, agent 1 is not in 0..=8");
     }
 
     #[test]

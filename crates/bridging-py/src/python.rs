@@ -35,10 +35,18 @@ impl PyBatchEnv {
     /// `config_json`: a `bridging::TaskConfig` as JSON; default the paper's setup with
     /// `n_agents` agents. `neighborhood_size`: default `n_agents + 2` (every node).
     /// `observation`: the node-feature layout, `"v1"` (node id), `"v2"` (size-free) or `"v3"`
-    /// (size-free, with the agents' tie-break).
+    /// (size-free, with the agents' tie-break). `threads`: how many threads step, observe and
+    /// label the batch (default: every core, `std::thread::available_parallelism`).
     #[new]
-    #[pyo3(signature = (n_envs, n_agents=3, neighborhood_size=None, config_json=None, observation="v1"))]
-    fn new(n_envs: usize, n_agents: usize, neighborhood_size: Option<usize>, config_json: Option<&str>, observation: &str) -> PyResult<Self> {
+    #[pyo3(signature = (n_envs, n_agents=3, neighborhood_size=None, config_json=None, observation="v1", threads=None))]
+    fn new(
+        n_envs: usize,
+        n_agents: usize,
+        neighborhood_size: Option<usize>,
+        config_json: Option<&str>,
+        observation: &str,
+        threads: Option<usize>,
+    ) -> PyResult<Self> {
         let version = bridging::observation::ObservationVersion::parse(observation)
             .ok_or_else(|| PyValueError::new_err(format!("observation {observation:?}: expected one of {:?}", bridging::observation::ObservationVersion::NAMES)))?;
         let cfg = match config_json {
@@ -46,7 +54,11 @@ impl PyBatchEnv {
             None => TaskConfig::paper(n_agents),
         };
         let k = neighborhood_size.unwrap_or(cfg.n_agents() + 2);
-        let inner = BatchEnv::new(cfg, n_envs, k).map_err(|e| PyValueError::new_err(e.to_string()))?.with_observation(version);
+        let threads = threads.unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()));
+        let inner = BatchEnv::new(cfg, n_envs, k)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?
+            .with_observation(version)
+            .with_threads(threads);
         Ok(PyBatchEnv { inner })
     }
 
@@ -65,6 +77,10 @@ impl PyBatchEnv {
     #[getter]
     fn neighborhood_size(&self) -> usize {
         self.inner.neighborhood_size()
+    }
+    #[getter]
+    fn threads(&self) -> usize {
+        self.inner.threads()
     }
     #[getter]
     fn observation(&self) -> &'static str {

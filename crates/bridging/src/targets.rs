@@ -22,16 +22,17 @@ use crate::geometry::Point;
 use crate::rng::TaskRng;
 use serde::{Deserialize, Serialize};
 
-/// A motion model of the two targets T1 and T2, stepped once per decision.
-pub trait TargetMotion: Send {
+/// A motion model of the two targets T1 and T2, stepped once per decision. `Sync` so that
+/// environments can be read from several threads at once (batched training observes them so).
+pub trait TargetMotion: Send + Sync {
     /// Positions at `t = 0`.
     fn initial(&mut self) -> [Point; 2];
     /// Positions at `t + 1`, given those at `t`.
     fn advance(&mut self, t: usize, current: [Point; 2]) -> [Point; 2];
 }
 
-/// A motion model of K targets, stepped once per decision.
-pub trait TargetMotionK: Send {
+/// A motion model of K targets, stepped once per decision (`Sync` as [`TargetMotion`]).
+pub trait TargetMotionK: Send + Sync {
     /// Positions at `t = 0` (K of them).
     fn initial(&mut self) -> Vec<Point>;
     /// Positions at `t + 1`, given those at `t`.

@@ -45,13 +45,16 @@ class StepResult:
 
 class VecEnv:
     """``n_envs`` bridging episodes. ``config`` is a ``bridging::TaskConfig`` as a dict (or None
-    for the paper's setup with ``n_agents`` agents). ``observation``: ``"v1"`` or ``"v2"``."""
+    for the paper's setup with ``n_agents`` agents). ``observation``: ``"v1"``, ``"v2"`` or
+    ``"v3"``. ``threads``: how many threads step, observe and label the batch (default: every
+    core; the results are the same for any number)."""
 
     def __init__(self, n_envs: int, n_agents: int = 3, neighborhood_size: Optional[int] = None,
-                 config: Optional[dict] = None, observation: str = "v1"):
+                 config: Optional[dict] = None, observation: str = "v1", threads: Optional[int] = None):
         cfg = json.dumps(config) if config is not None else None
-        self._env = BatchEnv(n_envs, n_agents, neighborhood_size, cfg, observation)
+        self._env = BatchEnv(n_envs, n_agents, neighborhood_size, cfg, observation, threads)
         self.observation = self._env.observation
+        self.threads = self._env.threads
         self.n_envs = self._env.n_envs
         self.n_agents = self._env.n_agents
         self.n_nodes = self._env.n_nodes
