@@ -34,7 +34,7 @@ def parse_group(text: str) -> tuple[str, list[str]]:
 
 
 def protocol_figures(run_dir: str, sizes: list[int], seed: int, scenarios: int) -> dict:
-    ck = torch.load(os.path.join(run_dir, "best.pt"), weights_only=False)
+    ck = torch.load(os.path.join(run_dir, "best.pt"), weights_only=False, map_location="cpu")
     model = model_of(ck["cfg"], 3)
     model.load_state_dict(ck["online"])
     model.eval()

@@ -101,7 +101,7 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
                   evaluation: dict | None = None, agents_range: tuple[int, int] | None = None) -> str:
     """``agents_range``: the swarm sizes the manifest states the bundle covers (default: the
     sizes it was trained on); widen it only to sizes it was validated on."""
-    ck = torch.load(checkpoint, weights_only=False)
+    ck = torch.load(checkpoint, weights_only=False, map_location="cpu")
     cfg = ck["cfg"]
     sizes = task_sizes(cfg)
     n = sizes[0]

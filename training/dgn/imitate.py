@@ -39,8 +39,8 @@ import bridging_py as bp
 
 from .model import N_ACTIONS, model_of
 from .replay import EpisodeReplay
-from .train import (PURPOSE_TRAIN, Randomizer, heuristic_eval, make_env, observation_of, plot_safely,
-                    resumed_best, run_cli, run_episodes, schedule, task_sizes, to_t, validation_sizes)
+from .train import (PURPOSE_TRAIN, Randomizer, device, heuristic_eval, make_env, observation_of, plot_safely,
+                    resumed_best, run_cli, run_episodes, schedule, task_sizes, tensor, to_t, validation_sizes)
 from .train import Trainer as _Trainer
 
 BYTES_PER_NODE_STEP = 9 * 4 + 2 * 8  # features f32, neighbors i8 and mask bool at K = 8
@@ -118,7 +118,7 @@ class Imitator:
         obs = observation_of(cfg)
         if obs == "v1" and len(self.sizes) > 1:
             raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\" or \"v3\"")
-        self.online = model_of(cfg, self.sizes[0])
+        self.online = model_of(cfg, self.sizes[0]).to(device())
         self.opt = torch.optim.Adam(self.online.parameters(), lr=im["lr"])
         self.envs = {n: make_env(cfg, im["envs"], n) for n in self.sizes}
         e = self.envs[self.sizes[0]]
@@ -141,14 +141,15 @@ class Imitator:
         zero (columns whose meaning this run's observation changes: the network starts as the
         old one deprived of them), zero weights on derived inputs the source did not have, and
         this run's normalization. A resumed run's checkpoint replaces all of it."""
-        ck = torch.load(path, weights_only=False)
+        ck = torch.load(path, weights_only=False, map_location=device())
         state = {k: v for k, v in ck["online"].items() if not k.endswith(("norm.offset", "norm.scale"))}
         # A first layer that reads more derived inputs than the source's (relative_tiebreak):
         # the extra inputs, appended last, start with zero weights.
         key = "encoder.embed.0.weight"
         want = self.online.state_dict()[key]
         if key in state and state[key].shape[0] == want.shape[0] and state[key].shape[1] < want.shape[1]:
-            state[key] = torch.cat([state[key], torch.zeros(want.shape[0], want.shape[1] - state[key].shape[1])], dim=1)
+            pad = torch.zeros(want.shape[0], want.shape[1] - state[key].shape[1], device=state[key].device)
+            state[key] = torch.cat([state[key], pad], dim=1)
         missing, unexpected = self.online.load_state_dict(state, strict=False)
         if unexpected or any(not k.endswith(("norm.offset", "norm.scale")) for k in missing):
             raise ValueError(f"{path}: not this network (missing {missing}, unexpected {unexpected})")
@@ -167,7 +168,7 @@ class Imitator:
         os.replace(tmp, os.path.join(self.run_dir, "ckpt.pt"))
 
     def load(self):
-        ck = torch.load(os.path.join(self.run_dir, "ckpt.pt"), weights_only=False)
+        ck = torch.load(os.path.join(self.run_dir, "ckpt.pt"), weights_only=False, map_location=device())
         self.online.load_state_dict(ck["online"])
         self.opt.load_state_dict(ck["opt"])
         self.episodes, self.updates, self.rounds = ck["episodes"], ck["updates"], ck["rounds"]
@@ -203,7 +204,7 @@ class Imitator:
                 expert = separated(obs.features[:, :n, 2:4], expert, obs.active, env.step_size).astype(np.uint8)
             labels[:, t] = expert
             q, state[0] = self.online.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
-            a = q.argmax(-1).numpy().astype(np.uint8)
+            a = q.argmax(-1).cpu().numpy().astype(np.uint8)
             take = self.rng.random(a.shape) < beta
             a[take] = expert[take]
             explore = self.rng.random(a.shape) < eps
@@ -225,7 +226,7 @@ class Imitator:
         # Larger swarms hold more agent-decisions per episode: fewer episodes per batch.
         bsz = max(2, int(round(im["batch_agent_decisions"] / (n * self.steps))))
         feats, nbrs, mask, labels, _rew, active = self.data[n].sample(self.rng, bsz)
-        ft, nb, mk = torch.from_numpy(feats), torch.from_numpy(nbrs), torch.from_numpy(mask.astype(np.float32))
+        ft, nb, mk = tensor(feats), tensor(nbrs), tensor(mask.astype(np.float32))
         q, _ = self.online.unroll(ft, nb, mk)
         w = active.astype(np.float32)
         near, at_one = float(im.get("near_weight", 1.0)), float(im.get("merged_weight", 1.0))
@@ -236,11 +237,12 @@ class Imitator:
             if at_one != 1.0:
                 factor = np.where(d <= float(im.get("merged_distance", 0.02)) + 1e-6, at_one, factor)
             w = w * factor
-        w = torch.from_numpy(w.astype(np.float32)).reshape(-1)
-        ce = F.cross_entropy(q.reshape(-1, N_ACTIONS), torch.from_numpy(labels).reshape(-1), reduction="none")
+        w = tensor(w.astype(np.float32)).reshape(-1)
+        y = tensor(labels).reshape(-1)
+        ce = F.cross_entropy(q.reshape(-1, N_ACTIONS), y, reduction="none")
         loss = (ce * w).sum() / w.sum().clamp(min=1.0)
         with torch.no_grad():
-            agree = ((q.argmax(-1).reshape(-1) == torch.from_numpy(labels).reshape(-1)).float() * w).sum() / w.sum().clamp(min=1.0)
+            agree = ((q.argmax(-1).reshape(-1) == y).float() * w).sum() / w.sum().clamp(min=1.0)
         for g in self.opt.param_groups:
             g["lr"] = self.lr()
         self.opt.zero_grad()

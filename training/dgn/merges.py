@@ -80,7 +80,7 @@ def main(argv=None):
         return
     if not args.checkpoint:
         ap.error("a checkpoint, or --teacher")
-    ck = torch.load(args.checkpoint, weights_only=False)
+    ck = torch.load(args.checkpoint, weights_only=False, map_location="cpu")
     observation = ck["cfg"]["task"].get("observation", "v1")
     model = model_of(ck["cfg"], 3)
     model.load_state_dict(ck["online"])

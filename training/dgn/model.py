@@ -197,7 +197,8 @@ class DGN(nn.Module):
         return x.reshape(b, n, -1)
 
     def initial_state(self, batch: int, device=None):
-        z = torch.zeros(batch, self.lstm_size, device=device)
+        """Zero LSTM states for ``batch`` agents, on ``device`` (default: the network's)."""
+        z = torch.zeros(batch, self.lstm_size, device=device if device is not None else self.agent.lstm_x.weight.device)
         return z, z.clone()
 
     def unroll(self, feats, neighbors, mask, state=None):

@@ -59,9 +59,34 @@ def load_config(path: str) -> dict:
         return tomllib.load(f)
 
 
+_DEVICE = torch.device("cpu")
+
+
+def device() -> torch.device:
+    """Where the trainers keep their networks and batches (``--device``; CPU by default)."""
+    return _DEVICE
+
+
+def use_device(name: str) -> torch.device:
+    """``auto``: the first CUDA device when torch sees one, else the CPU; or a torch device
+    name (``cpu``, ``cuda``, ``cuda:1``). Refuses a CUDA device torch cannot use."""
+    global _DEVICE
+    if name == "auto":
+        name = "cuda" if torch.cuda.is_available() else "cpu"
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"--device {name}: this torch ({torch.__version__}) sees no CUDA device; use --device cpu or auto")
+    _DEVICE = dev
+    return dev
+
+
+def tensor(a: np.ndarray) -> torch.Tensor:
+    """A numpy batch as a tensor on the trainers' device."""
+    return torch.from_numpy(a).to(_DEVICE)
+
+
 def to_t(obs_feats, obs_nb, obs_mask):
-    return torch.from_numpy(np.array(obs_feats)), torch.from_numpy(obs_nb.astype(np.int64)), \
-        torch.from_numpy(obs_mask.astype(np.float32))
+    return tensor(np.array(obs_feats)), tensor(obs_nb.astype(np.int64)), tensor(obs_mask.astype(np.float32))
 
 
 def task_sizes(cfg: dict) -> list[int]:
@@ -102,7 +127,7 @@ def evaluate(model: DGN, base_seed: int, scenarios: int, n_agents: int, cfg: dic
     ret = np.zeros(scenarios)
     for _ in range(env.episode_steps):
         q, state = model.act_step(*to_t(obs.features, obs.neighbors, obs.mask), state)
-        r = env.step(q.argmax(-1).numpy())
+        r = env.step(q.argmax(-1).cpu().numpy())
         obs = r.obs
         linked += r.linked
         ret += r.reward
@@ -281,9 +306,9 @@ def td_loss(online: DGN, target: DGN, batch, cfg: dict, demo_count: int):
     tr, dm = cfg["train"], cfg["demonstrations"]
     gamma, n = tr["gamma"], tr["n_step"]
     feats, nbrs, mask, acts, rew, active = batch
-    ft, nb, mk = torch.from_numpy(feats), torch.from_numpy(nbrs), torch.from_numpy(mask.astype(np.float32))
-    a = torch.from_numpy(acts)  # [B,T,N]
-    r = torch.from_numpy(rew)  # [B,T]
+    ft, nb, mk = tensor(feats), tensor(nbrs), tensor(mask.astype(np.float32))
+    a = tensor(acts)  # [B,T,N]
+    r = tensor(rew)  # [B,T]
     q, _ = online.unroll(ft, nb, mk)  # [B,T,N,9]
     with torch.no_grad():
         q_tg, _ = target.unroll(ft, nb, mk)
@@ -299,10 +324,10 @@ def td_loss(online: DGN, target: DGN, batch, cfg: dict, demo_count: int):
         y = g.unsqueeze(-1) + (gamma ** n) * boot
     q_sa = q.gather(-1, a.unsqueeze(-1)).squeeze(-1)
     # Agents out of the graph (dropped out) decided nothing: their Q-values are not trained.
-    w = torch.from_numpy(np.asarray(active, dtype=np.float32))  # [B,T,N]
+    w = tensor(np.asarray(active, dtype=np.float32))  # [B,T,N]
     wsum = w.sum().clamp(min=1.0)
     loss = (F.smooth_l1_loss(q_sa, y, reduction="none") * w).sum() / wsum
-    margin_loss = torch.zeros(())
+    margin_loss = torch.zeros((), device=loss.device)
     if demo_count > 0:
         qd, ad, wd = q[:demo_count], a[:demo_count], w[:demo_count]
         if dm.get("loss", "margin") == "cross_entropy":
@@ -342,8 +367,8 @@ class Trainer:
         obs = observation_of(cfg)
         if obs == "v1" and len(self.sizes) > 1:
             raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\"")
-        self.online = model_of(cfg, self.n)
-        self.target = model_of(cfg, self.n)
+        self.online = model_of(cfg, self.n).to(device())
+        self.target = model_of(cfg, self.n).to(device())
         self.target.load_state_dict(self.online.state_dict())
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg["train"]["lr"])
         tr = cfg["train"]
@@ -381,7 +406,7 @@ class Trainer:
         os.replace(tmp, os.path.join(self.run_dir, "ckpt.pt"))
 
     def load(self):
-        ck = torch.load(os.path.join(self.run_dir, "ckpt.pt"), weights_only=False)
+        ck = torch.load(os.path.join(self.run_dir, "ckpt.pt"), weights_only=False, map_location=device())
         self.online.load_state_dict(ck["online"])
         self.target.load_state_dict(ck["target"])
         self.opt.load_state_dict(ck["opt"])
@@ -524,7 +549,7 @@ class Trainer:
             @torch.no_grad()
             def policy(obs, f, t):
                 q, state[0] = self.online.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
-                a = q.argmax(-1).numpy()
+                a = q.argmax(-1).cpu().numpy()
                 explore = self.rng.random(a.shape) < eps
                 a[explore] = self.rng.integers(0, N_ACTIONS, size=int(explore.sum()))
                 return a
@@ -593,12 +618,18 @@ def run_cli(argv, doc: str, section: str, make):
     ap.add_argument("--fresh", action="store_true", help="ignore an existing checkpoint in --run-dir")
     ap.add_argument("--max-minutes", type=float, default=None, help=f"override [{section}] max_minutes")
     ap.add_argument("--export", default=None, help="export the best checkpoint as a bundle to this directory")
-    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--threads", type=int, default=1, help="torch threads (the Rust environments use every core)")
+    ap.add_argument("--device", default="auto",
+                    help="where the network trains: auto (CUDA when torch sees a GPU, else the CPU), cpu, cuda, cuda:N")
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override one config value (a TOML value), e.g. --set imitation.max_rounds=480; "
                          "repeatable; the checkpoints and the manifest record the config as overridden")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
+    try:
+        print(f"device: {use_device(args.device)}", flush=True)
+    except (ValueError, RuntimeError) as e:
+        ap.error(str(e))
     cfg = load_config(args.config)
     for item in args.set:
         try:

@@ -174,3 +174,21 @@ def test_attach_selection_records_the_choice_and_leaves_the_models_alone(tmp_pat
     got = json.loads((tmp_path / "manifest.json").read_text())
     assert got["training"] == {**manifest["training"], "selection": "best of 6 runs on the validation scenarios"}
     assert (tmp_path / "agent.onnx").read_bytes() == b"weights"
+
+
+def test_device_auto_is_the_cpu_without_a_gpu_and_cuda_is_refused_clearly():
+    import pytest
+
+    from dgn import train
+
+    try:
+        if torch.cuda.is_available():
+            pytest.skip("this machine has a CUDA device")
+        assert train.use_device("auto") == torch.device("cpu")
+        with pytest.raises(ValueError, match="sees no CUDA device; use --device cpu or auto"):
+            train.use_device("cuda")
+        assert train.device() == torch.device("cpu"), "a refused device changes nothing"
+        m = DGN(3, 16, 2, 16).to(train.device())
+        assert m.initial_state(4)[0].device == torch.device("cpu")
+    finally:
+        train.use_device("cpu")
