@@ -1,6 +1,7 @@
-"""Environment steps per second: the Rust task model through the bindings vs a numpy step.
+"""Environment steps per second: the Rust task model through the bindings vs a numpy step,
+and the bindings on one thread vs every core.
 
-    python training/bench_env.py [--steps 2000]
+    python training/bench_env.py [--steps 2000] [--repeats 5]
 
 ``NumpyBridging`` is the one Python implementation of the dynamics in this repository, and
 it exists only as this benchmark's reference: the same step as ``bridging::Env::step``
@@ -113,13 +114,14 @@ def bench(fn, steps: int) -> float:
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--steps", type=int, default=2000)
+    ap.add_argument("--repeats", type=int, default=5, help="runs of the thread comparison")
     args = ap.parse_args()
     rng = np.random.default_rng(0)
     print(f"{'envs':>6} {'bindings (Rust) env-steps/s':>28} {'numpy env-steps/s':>20} {'ratio':>7}")
     for e in (1, 16, 256):
         steps = max(args.steps // max(1, e // 16), 50)
         acts = rng.integers(0, 9, size=(steps, e, 3))
-        vec = bp.VecEnv(e)
+        vec = bp.VecEnv(e, threads=1)  # one thread, as the numpy step; the cores come below
         vec.reset(range(e))
 
         def rust(i):
@@ -138,6 +140,32 @@ def main():
         tr = bench(rust, steps)
         tn = bench(numpy_step, steps)
         print(f"{e:>6} {e * steps / tr:>28,.0f} {e * steps / tn:>20,.0f} {tn / tr:>6.1f}x")
+    threads(args.repeats)
+
+
+def threads(repeats: int):
+    """A training round's environment work (16 envs: step, observe, relay-heuristic labels) on
+    one thread and on every core, interleaved; medians and the worst run over ``repeats``."""
+    import os
+
+    cores = os.cpu_count() or 1
+    print(f"\n16 envs x 100 decisions (step + observe + heuristic labels), 1 thread vs {cores}; "
+          f"median (worst) of {repeats} runs, ms")
+    print(f"{'agents':>6} {'1 thread':>16} {f'{cores} threads':>16} {'speed-up':>9}")
+    for n in (3, 12, 30, 60):
+        envs = {t: bp.VecEnv(16, n_agents=n, neighborhood_size=8, observation="v2", threads=t) for t in (1, cores)}
+        acts = np.random.default_rng(n).integers(0, 9, size=(100, 16, n))
+        times = {t: [] for t in envs}
+        for r in range(repeats):
+            for t, vec in envs.items():
+                vec.reset(range(r * 16, r * 16 + 16))
+                start = time.perf_counter()
+                for i in range(100):
+                    vec.heuristic_actions()
+                    vec.step(acts[i])
+                times[t].append((time.perf_counter() - start) * 1e3)
+        one, many = np.median(times[1]), np.median(times[cores])
+        print(f"{n:>6} {one:>9.1f} ({max(times[1]):>5.1f}) {many:>9.1f} ({max(times[cores]):>5.1f}) {one / many:>8.2f}x")
 
 
 if __name__ == "__main__":
