@@ -7,8 +7,8 @@
 
 Each run's ``best.pt`` is played greedily on the protocol's scenarios (scenario i =
 derive_seed(seed, i, 0), seed 0 being ``swarmctl eval``'s default, so these are its figures for
-the exported bundle) at every size; a row per run, then per group the mean ± sample std over its
-seeds. ``--plot`` draws each run's validation curve (its ``metrics.jsonl``) against training
+the exported bundle) at every size; a row per run (with the validation score ``best.pt`` was
+chosen by), then per group the mean ± sample std over its seeds. ``--plot`` draws each run's validation curve (its ``metrics.jsonl``) against training
 episodes, one panel per validation size.
 """
 
@@ -40,7 +40,8 @@ def protocol_figures(run_dir: str, sizes: list[int], seed: int, scenarios: int) 
     model.eval()
     with torch.no_grad():
         cov = {n: evaluate(model, seed, scenarios, n, ck["cfg"])["coverage_pct"] for n in sizes}
-    return {"seed": ck.get("seed"), "minutes": ck.get("minutes"), "episodes": ck.get("episodes"), "coverage": cov}
+    return {"seed": ck.get("seed"), "minutes": ck.get("minutes"), "episodes": ck.get("episodes"), "score": ck.get("score"),
+            "coverage": cov}
 
 
 def mean_std(xs: list[float]) -> str:
@@ -96,17 +97,18 @@ def main(argv=None):
                 ap.error(f"{d}: no best.pt (is it a run directory of dgn.train or dgn.imitate?)")
     head = " | ".join(f"{n} agents" for n in args.sizes)
     print(f"protocol seed {args.seed}, {args.scenarios} scenarios per size, greedy; best.pt of each run\n")
-    print(f"| method | training seed | best.pt at episode | at minute | {head} |")
-    print("|---" * (4 + len(args.sizes)) + "|")
+    print(f"| method | training seed | best.pt at episode | at minute | its validation score | {head} |")
+    print("|---" * (5 + len(args.sizes)) + "|")
     summary = []
     for name, dirs in args.group:
         rows = [protocol_figures(d, args.sizes, args.seed, args.scenarios) for d in dirs]
         for r in rows:
             cells = " | ".join(f"{r['coverage'][n]:.2f}" for n in args.sizes)
-            print(f"| {name} | {r['seed']} | {r['episodes']} | {r['minutes']:.1f} | {cells} |", flush=True)
+            score = f"{r['score']:+.2f}" if r["score"] is not None else "?"
+            print(f"| {name} | {r['seed']} | {r['episodes']} | {r['minutes']:.1f} | {score} | {cells} |", flush=True)
         summary.append((name, len(rows), {n: mean_std([r["coverage"][n] for r in rows]) for n in args.sizes}))
     for name, count, ms in summary:
-        print(f"| **{name}, mean ± std of {count} seeds** | | | | " + " | ".join(ms[n] for n in args.sizes) + " |")
+        print(f"| **{name}, mean ± std of {count} seeds** | | | | | " + " | ".join(ms[n] for n in args.sizes) + " |")
     if args.plot:
         plot(args.group, args.sizes, args.plot, args.max_episodes)
         print(f"\ncurves: {args.plot}")
