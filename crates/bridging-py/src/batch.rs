@@ -52,8 +52,9 @@ pub struct BatchEnv {
 }
 
 /// Below this many nodes per thread a batch is not split further: spawning a thread costs
-/// more than stepping a few small environments.
-const MIN_NODES_PER_THREAD: usize = 64;
+/// more than stepping a few small environments (`training/bench_env.py`: 16 envs of 12 agents,
+/// 224 nodes, ran at half speed on two threads; of 30 agents, 512 nodes, 1.2 times faster).
+const MIN_NODES_PER_THREAD: usize = 256;
 
 /// Runs the jobs at once, the first on the calling thread (one job: no thread is spawned).
 fn in_parallel<'a>(jobs: Vec<Box<dyn FnOnce() + Send + 'a>>) {
@@ -312,11 +313,11 @@ mod tests {
     fn any_number_of_threads_gives_the_same_steps_observations_and_labels() {
         let run = |threads: usize| {
             let cfg = TaskConfig::paper(12);
-            let mut b = BatchEnv::new(cfg, 16, 8).unwrap().with_observation(ObservationVersion::V3).with_threads(threads);
-            b.reset(&(5..21).collect::<Vec<u64>>());
+            let mut b = BatchEnv::new(cfg, 48, 8).unwrap().with_observation(ObservationVersion::V3).with_threads(threads);
+            b.reset(&(5..53).collect::<Vec<u64>>());
             let mut trace = Vec::new();
-            for t in 0..40usize {
-                let acts: Vec<u8> = (0..16 * 12).map(|j| ((t * 5 + j * 7) % 9) as u8).collect();
+            for t in 0..20usize {
+                let acts: Vec<u8> = (0..48 * 12).map(|j| ((t * 5 + j * 7) % 9) as u8).collect();
                 let r = b.step(&acts).unwrap();
                 let (mut f, mut nb, mut m, mut adj, mut act) = buffers(&b);
                 b.observe(&mut f, &mut nb, &mut m, &mut adj, &mut act);
@@ -325,10 +326,10 @@ mod tests {
             (b.chunk(), trace)
         };
         let (one, serial) = run(1);
-        assert_eq!(one, 16, "one thread: one chunk of every env");
+        assert_eq!(one, 48, "one thread: one chunk of every env");
         for threads in [2, 3, 8] {
             let (chunk, parallel) = run(threads);
-            assert!(chunk < 16, "{threads} threads split the 16 envs (224 nodes) into chunks of {chunk}");
+            assert!(chunk < 48, "{threads} threads split the 48 envs (672 nodes) into chunks of {chunk}");
             assert!(parallel == serial, "{threads} threads");
         }
         let err = BatchEnv::new(TaskConfig::paper(3), 2, 5).unwrap().with_threads(2).step(&[0, 1, 2, 3, 9, 4]).unwrap_err();
