@@ -16,6 +16,7 @@ generator's, so trajectories differ; the work per step is the same.
 from __future__ import annotations
 
 import argparse
+import os
 import time
 
 import numpy as np
@@ -146,8 +147,6 @@ def main():
 def threads(repeats: int):
     """A training round's environment work (16 envs: step, observe, relay-heuristic labels) on
     one thread and on every core, interleaved; medians and the worst run over ``repeats``."""
-    import os
-
     cores = os.cpu_count() or 1
     print(f"\n16 envs x 100 decisions (step + observe + heuristic labels), 1 thread vs {cores}; "
           f"median (worst) of {repeats} runs, ms")
