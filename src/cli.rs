@@ -89,9 +89,10 @@ pub const DEFAULT_MISSION: &str = "missions/paper-3-agents.yaml";
 
 #[derive(Args, Debug, Clone)]
 pub struct FlightArgs {
-    /// Policy: a built-in name or a bundle directory (default: the mission's).
-    #[arg(long)]
-    pub policy: Option<String>,
+    /// Policy: a built-in name or a bundle directory (default: the mission's). With
+    /// `sim --episodes`, may be given more than once: each policy flies every scenario.
+    #[arg(long = "policy", value_name = "NAME")]
+    pub policy: Vec<String>,
     /// Decides for an agent whose policy errs, returns non-finite values or misses its deadline.
     #[arg(long)]
     pub fallback: Option<String>,
@@ -161,6 +162,20 @@ pub struct SimArgs {
     /// Seed of the simulated targets' motion (default: the mission's).
     #[arg(long)]
     pub seed: Option<u64>,
+    /// One virtual clock for the SITL and the controller: the flight runs as fast as the CPU
+    /// allows, and the same mission, policy, seed and fault file fly the same flight on any
+    /// machine (the same decisions.jsonl, tlog and report, wall-clock fields aside). Only
+    /// for missions whose every vehicle is `link: sim`. With --serve, held to --speedup.
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Fly the N scenarios that `swarmctl eval --mission M --mission-scenario` scores for
+    /// targets' seeds --seed, --seed + 1, ... (default seed: the mission's), in lockstep,
+    /// and print flown, ground-truth and task-model coverage side by side, per --policy.
+    #[arg(long, value_name = "N")]
+    pub episodes: Option<usize>,
+    /// Flights at a time with --episodes (default: one per core).
+    #[arg(long, value_name = "J", requires = "episodes")]
+    pub jobs: Option<usize>,
     /// Distributed: one onboard agent per simulated UAV (each with only its own FC link and
     /// the SITL's emulated mesh radio), no ground station; coverage from the SITL's ground
     /// truth. Takes --policy, --max-duration, --preflight-timeout, --json, --quiet.
@@ -276,9 +291,14 @@ pub struct AgentArgs {
 
 fn run_options(mission: PathBuf, f: FlightArgs) -> Result<crate::run::RunOptions, String> {
     let secs = secs_arg;
+    let policy = match f.policy.as_slice() {
+        [] => None,
+        [one] => Some(one.clone()),
+        _ => return Err(format!("--policy given {} times: one flight flies one policy (several only with `sim --episodes N`)", f.policy.len())),
+    };
     Ok(crate::run::RunOptions {
         mission,
-        policy: f.policy,
+        policy,
         fallback: f.fallback,
         max_duration: secs(f.max_duration, "max-duration")?,
         allow_missing: f.allow_missing,
@@ -452,17 +472,24 @@ pub fn run(cli: Cli) -> u8 {
                 EXIT_INVALID
             }
         },
-        Command::Sim(a) => {
+        Command::Sim(mut a) => {
             if let Err(e) = speedup_arg(a.speedup) {
                 eprintln!("swarmctl sim: {e}");
                 return EXIT_INVALID;
             }
-            let mission = a.mission.unwrap_or_else(default_mission);
+            let mission = a.mission.take().unwrap_or_else(default_mission);
+            if let Some(n) = a.episodes {
+                return episodes_cmd(mission, n, a);
+            }
             if a.onboard {
+                if a.lockstep {
+                    eprintln!("swarmctl sim --onboard: --lockstep is not supported onboard yet (the agents' mesh runs on the wall clock): fly it in real time");
+                    return EXIT_INVALID;
+                }
                 return onboard_cmd(mission, a.speedup, a.faults, a.seed, a.flight);
             }
             match run_options(mission, a.flight) {
-                Ok(o) => crate::exit::report(crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed }))),
+                Ok(o) => crate::exit::report(crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed, lockstep: a.lockstep }))),
                 Err(e) => {
                     eprintln!("swarmctl sim: {e}");
                     EXIT_INVALID
@@ -470,6 +497,75 @@ pub fn run(cli: Cli) -> u8 {
             }
         }
     }
+}
+
+/// `swarmctl sim --episodes N`: every policy over N scenarios, in lockstep (crate::episodes).
+fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> u8 {
+    let fail = |e: String| {
+        eprintln!("swarmctl sim --episodes: {e}");
+        EXIT_INVALID
+    };
+    if n == 0 || n > 100_000 {
+        return fail(format!("{n}: expected a number of scenarios in 1..=100000"));
+    }
+    if a.onboard {
+        return fail("--onboard is not flown in lockstep yet: fly onboard episodes one at a time (`sim --onboard --seed S`)".into());
+    }
+    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    if jobs == 0 || jobs > 256 {
+        return fail(format!("--jobs {jobs}: expected 1..=256 flights at a time"));
+    }
+    if a.flight.serve.is_some() {
+        return fail("--serve shows one flight: watch a scenario alone with `sim --lockstep --serve ADDR --seed S`".into());
+    }
+    let seed = match a.seed {
+        Some(s) => s,
+        None => match Mission::load(&mission) {
+            Ok(m) => m.target_seed,
+            Err(e) => {
+                eprintln!("{e}");
+                return EXIT_INVALID;
+            }
+        },
+    };
+    let policies = std::mem::take(&mut a.flight.policy);
+    let (json, quiet) = (a.flight.json, a.flight.quiet);
+    let dir = a.flight.run_dir.take().unwrap_or_else(|| crate::episodes::default_dir(&mission));
+    let flight = match run_options(mission, a.flight) {
+        Ok(o) => o,
+        Err(e) => return fail(e),
+    };
+    let opts = crate::episodes::EpisodesOptions {
+        flight,
+        sim: crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: None, lockstep: true },
+        policies,
+        episodes: n,
+        seed,
+        jobs,
+        dir,
+    };
+    let progress = |done: usize, total: usize| {
+        if !quiet && !json && (done == total || done % 10 == 0) {
+            eprintln!("swarmctl sim --episodes: {done} of {total} flights flown");
+        }
+    };
+    let report = match crate::episodes::fly(&opts, progress) {
+        Ok(r) => r,
+        Err(e) => return crate::exit::report(Err(e)),
+    };
+    if json {
+        match serde_json::to_string(&report) {
+            Ok(s) => println!("{s}"),
+            Err(e) => return crate::exit::report(Err(crate::exit::Failure::Runtime(format!("swarmctl sim --episodes: cannot encode the report: {e}")))),
+        }
+    } else {
+        print!("{}", crate::episodes::format_table(&report, &opts));
+        if !quiet {
+            println!("
+run directories under {}", opts.dir.display());
+        }
+    }
+    crate::exit::report(crate::episodes::outcome(&report))
 }
 
 /// A `--NAME SECS` flag: a positive number of seconds, below 1e7.
@@ -539,7 +635,15 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
             return EXIT_INVALID;
         }
     };
-    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy: f.policy, speedup, faults, seed, max_duration, preflight_timeout };
+    let policy = match f.policy.as_slice() {
+        [] => None,
+        [one] => Some(one.clone()),
+        _ => {
+            eprintln!("swarmctl sim --onboard: --policy given {} times: one flight flies one policy", f.policy.len());
+            return EXIT_INVALID;
+        }
+    };
+    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, speedup, faults, seed, max_duration, preflight_timeout };
     let (json, quiet) = (f.json, f.quiet);
     crate::exit::report(crate::agent::onboard_sim::run(opts).and_then(|r| {
         if json {

@@ -20,6 +20,7 @@
 
 pub mod agent;
 pub mod cli;
+pub mod episodes;
 pub mod eval;
 pub mod exit;
 pub mod flight;

@@ -110,6 +110,11 @@ pub struct LinkStats {
     pub dropped_outbound: AtomicU64,
     /// Times a `tcp`/`serial` link reconnected or a `tcpin` link accepted a new client.
     pub reconnects: AtomicU64,
+    /// UDP datagrams read from the socket, and sent on it (every destination counted): what
+    /// `swarmctl sim --lockstep` compares with the SITL's own counts to know that nothing is
+    /// still on its way between them.
+    pub datagrams_in: AtomicU64,
+    pub datagrams_out: AtomicU64,
 }
 
 impl Default for LinkStats {
@@ -120,6 +125,8 @@ impl Default for LinkStats {
             rejected_spoofed: AtomicU64::new(0),
             dropped_outbound: AtomicU64::new(0),
             reconnects: AtomicU64::new(0),
+            datagrams_in: AtomicU64::new(0),
+            datagrams_out: AtomicU64::new(0),
         }
     }
 }
@@ -364,10 +371,30 @@ async fn udp_task(
     let mut buf = vec![0u8; 65_536];
     let mut frames = Vec::new();
     let mut since_yield = 0;
+    // Which side goes first when both are ready: they take turns, so that neither a flood of
+    // telemetry nor a burst of commands holds the other off, and the order is the same on
+    // every run with the same input (an unbiased select picks at random, and a lockstep run
+    // would not replay).
+    let mut out_first = false;
     loop {
-        tokio::select! {
-            r = sock.recv_from(&mut buf) => {
+        let wake = if out_first {
+            tokio::select! {
+                biased;
+                out = rx.recv() => UdpWake::Out(out),
+                r = sock.recv_from(&mut buf) => UdpWake::In(r),
+            }
+        } else {
+            tokio::select! {
+                biased;
+                r = sock.recv_from(&mut buf) => UdpWake::In(r),
+                out = rx.recv() => UdpWake::Out(out),
+            }
+        };
+        match wake {
+            UdpWake::In(r) => {
+                out_first = true;
                 let Ok((n, from)) = r else { continue };
+                stats.datagrams_in.fetch_add(1, Relaxed);
                 since_yield += 1;
                 if since_yield == RECV_BURST {
                     // Let the hub take what this socket queued before reading on: a burst read
@@ -393,7 +420,8 @@ async fn udp_task(
                     }
                 }
             }
-            out = rx.recv() => {
+            UdpWake::Out(out) => {
+                out_first = false;
                 let Some(out) = out else { return };
                 let now = Instant::now();
                 peers.retain(|_, (_, seen)| now.duration_since(*seen) < PEER_EXPIRY);
@@ -417,11 +445,19 @@ async fn udp_task(
                 for t in targets {
                     if sock.send_to(&out.bytes, t).await.is_err() {
                         stats.dropped_outbound.fetch_add(1, Relaxed);
+                    } else {
+                        stats.datagrams_out.fetch_add(1, Relaxed);
                     }
                 }
             }
         }
     }
+}
+
+/// What woke a UDP link's task.
+enum UdpWake {
+    In(std::io::Result<(usize, SocketAddr)>),
+    Out(Option<Outgoing>),
 }
 
 /// The peer-table rule: a new sysid takes the address it speaks from (while the table has

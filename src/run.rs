@@ -63,6 +63,22 @@ pub struct SimOptions {
     pub speedup: f64,
     pub faults: Option<PathBuf>,
     pub seed: Option<u64>,
+    /// One virtual clock for the SITL and the controller ([`crate::sim::Clock::Lockstep`]).
+    pub lockstep: bool,
+}
+
+/// The Unix time a lockstep flight's clock starts at (2000-01-01T00:00:00Z), in
+/// microseconds: its tlog stamps and `started_unix_us` are virtual, the same on every run.
+pub const LOCKSTEP_EPOCH_US: u64 = 946_684_800_000_000;
+
+/// One flight and its record, as the run directory's `report.json` holds it.
+pub struct Flown {
+    pub report: FlightReport,
+    /// `report.json`: the report, the ground truth, the task model's figure (in `sim`).
+    pub json: serde_json::Value,
+    pub truth: Option<crate::sim::TruthCoverage>,
+    pub run_dir: PathBuf,
+    pub eval_coverage_pct: Option<f64>,
 }
 
 fn policy_spec(r: &PolicyRef) -> String {
@@ -72,8 +88,24 @@ fn policy_spec(r: &PolicyRef) -> String {
     }
 }
 
-/// Runs `fly` (no `sim`) or `sim`.
+/// Runs `fly` (no `sim`) or `sim`, and prints its summary (or its JSON).
 pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
+    let (json, quiet) = (opts.json, opts.quiet);
+    let flown = fly_recorded(opts, sim)?;
+    if json {
+        println!("{}", flown.json);
+    } else if !quiet {
+        print_summary(&flown.report, &flown.run_dir, flown.eval_coverage_pct);
+        if let Some(t) = &flown.truth {
+            println!("ground truth: coverage {:.1}% ({} of {} samples, one per period with every agent relaying, linked at the vehicles' true positions)", t.coverage_pct, t.linked, t.samples);
+        }
+    }
+    outcome(&flown.report, "swarmctl")
+}
+
+/// Validates, flies and records one flight (`fly` without `sim`), printing nothing but its
+/// live status; what went wrong before anything flew is the error.
+pub fn fly_recorded(opts: RunOptions, sim: Option<SimOptions>) -> Result<Flown, Failure> {
     // 1. Validate: mission, seed, policy, fallback, faults, key. Nothing is sent yet.
     let mut mission = match Mission::load(&opts.mission) {
         Ok(m) => m,
@@ -123,6 +155,16 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
         },
     };
     let faults = crate::sim::load_faults(sim.as_ref().and_then(|s| s.faults.as_deref()))?;
+    if sim.as_ref().is_some_and(|s| s.lockstep) {
+        let real = mission.agents.iter().map(|a| (a.id, &a.link)).chain(mission.targets.iter().map(|t| (t.id, &t.link))).find(|(_, l)| !l.is_sim());
+        if let Some((id, l)) = real {
+            let why = format!("swarmctl sim --lockstep: {id} has `link: {l}`; lockstep steps the bundled SITL's clock, and a real autopilot cannot be stepped (fly it in real time, without --lockstep, or give it `link: sim`)");
+            return Err(Failure::Invalid(why));
+        }
+        if !opts.forwards.is_empty() {
+            return Err(Failure::Invalid("swarmctl sim --lockstep: --forward relays to a ground station that runs on the wall clock, not on the flight's virtual clock (watch a lockstep flight with --serve, which paces it to --speedup)".into()));
+        }
+    }
     if sim.is_none() {
         if let Some(a) = mission.agents.iter().find(|a| a.link.is_sim()) {
             let why = format!(
@@ -136,7 +178,10 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
     // thread that owns the vehicles, with no wake-up of another thread in between (the
     // decision computes on the blocking pool, the journal writes on its own thread). At 1000
     // vehicles the controller needs about a tenth of one core (BENCHMARKS.md).
-    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().build() {
+    // In lockstep the runtime's clock is tokio's paused one: it moves only when every task
+    // is idle, and the SITL's driver is one of those tasks (crate::sim).
+    let lockstep = sim.as_ref().is_some_and(|s| s.lockstep);
+    let runtime = match tokio::runtime::Builder::new_current_thread().enable_all().start_paused(lockstep).build() {
         Ok(r) => r,
         Err(e) => {
             return Err(Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")));
@@ -157,7 +202,7 @@ async fn run_async(
     fallback: Option<Box<dyn bridging::Policy>>,
     key: Option<SigningKey>,
     faults: crate::sim::Faults,
-) -> Result<(), Failure> {
+) -> Result<Flown, Failure> {
     let signing = key.clone();
     // 1b. The live view first: an address in use fails here, before anything is started.
     let mut view = None;
@@ -186,10 +231,20 @@ async fn run_async(
 
     // 2. In `sim`, one loopback socket per network of simulated vehicles, then the SITL.
     let mut sitl_handle = None;
-    let time_scale = sim.as_ref().map(|s| s.speedup).unwrap_or(1.0);
+    let lockstep = sim.as_ref().is_some_and(|s| s.lockstep);
+    // In lockstep the controller's clock is the simulation's own: no scaling.
+    let time_scale = match &sim {
+        Some(s) if !s.lockstep => s.speedup,
+        _ => 1.0,
+    };
     if let Some(s) = &sim {
         let largest = served.iter().filter(|(k, _)| k.starts_with("sim:")).map(|(_, n)| *n).max().unwrap_or(0);
-        let (nets, running) = crate::sim::start(&mission, s.speedup, faults, 0, signing.clone(), events_tx.clone(), link::outbound_queue_for(largest)).await?;
+        let clock = match s.lockstep {
+            false => crate::sim::Clock::RealTime { speedup: s.speedup },
+            // Watched in a browser, a lockstep flight is held to --speedup.
+            true => crate::sim::Clock::Lockstep { pace: opts.serve.as_ref().map(|_| s.speedup) },
+        };
+        let (nets, running) = crate::sim::start(&mission, clock, faults, 0, signing.clone(), events_tx.clone(), link::outbound_queue_for(largest)).await?;
         for (net, tx) in nets {
             by_name.insert(format!("sim:{net}"), links.len());
             links.push(tx);
@@ -231,8 +286,9 @@ async fn run_async(
     if let Err(e) = std::fs::create_dir_all(&run_dir) {
         return Err(Failure::Runtime(format!("swarmctl: cannot create the run directory {}: {e}", run_dir.display())));
     }
+    let stamps = if lockstep { crate::tlog::StampClock::starting_at(LOCKSTEP_EPOCH_US) } else { crate::tlog::StampClock::wall() };
     let tlog = match Tlog::create(&run_dir.join("traffic.tlog")) {
-        Ok(t) => t,
+        Ok(t) => t.with_clock(stamps),
         Err(e) => {
             return Err(Failure::Runtime(format!("swarmctl: cannot create {}: {e}", run_dir.join("traffic.tlog").display())));
         }
@@ -299,21 +355,29 @@ async fn run_async(
             let _ = ctrl_c.await;
         }
     };
-    let started_unix_us = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_micros() as u64).unwrap_or(0);
+    let started_unix_us = stamps.now_us();
     let report = flight::fly(cfg, events_rx, shutdown).await;
     bar.finish_and_clear();
     if let Some(s) = view_server {
         s.stop(Duration::from_secs(2)).await;
     }
-    let truth = sitl_handle.and_then(|h| h.stop_scoring(&mission));
+    let (truth, lockstep_stats) = match sitl_handle {
+        Some(h) => h.stop_scoring(&mission).await,
+        None => (None, None),
+    };
 
-    // 5. The record and the summary.
+    // 5. The record.
     let mut json = serde_json::to_value(&report).unwrap_or_default();
     if let Some(t) = &truth {
         json["truth"] = serde_json::to_value(t).unwrap_or_default();
     }
+    if let Some(l) = &lockstep_stats {
+        json["lockstep"] = serde_json::to_value(l).unwrap_or_default();
+    }
+    let mut eval_coverage_pct = None;
     if sim.is_some() {
         let eval_cov = eval_same_scenario(&mission, &policy_name);
+        eval_coverage_pct = Some(eval_cov);
         json["eval_coverage_pct_same_seed"] = eval_cov.into();
         json["target_seed"] = mission.target_seed.into();
     }
@@ -324,15 +388,7 @@ async fn run_async(
     json["map"] = serde_json::to_value(crate::view::replay::ReportMap::of_mission(&mission)).unwrap_or_default();
     let _ = std::fs::write(run_dir.join("report.json"), serde_json::to_string_pretty(&json).unwrap_or_default());
     let _ = std::fs::write(run_dir.join("trajectory.svg"), trajectory_svg(&report, &mission));
-    if opts.json {
-        println!("{json}");
-    } else if !opts.quiet {
-        print_summary(&report, &run_dir, json.get("eval_coverage_pct_same_seed").and_then(|v| v.as_f64()));
-        if let Some(t) = &truth {
-            println!("ground truth: coverage {:.1}% ({} of {} samples, one per period with every agent relaying, linked at the vehicles' true positions)", t.coverage_pct, t.linked, t.samples);
-        }
-    }
-    outcome(&report, "swarmctl")
+    Ok(Flown { report, json, truth, run_dir, eval_coverage_pct })
 }
 
 /// Resolves on Ctrl-C, or once `limit` has passed (none: Ctrl-C only): the stop of a command
@@ -434,7 +490,7 @@ pub async fn open_links(
 }
 
 /// `runs/MISSION-YYYYMMDD-HHMMSSZ` (UTC): sorts by time and reads as a date.
-fn default_run_dir(name: &str) -> PathBuf {
+pub fn default_run_dir(name: &str) -> PathBuf {
     let secs = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map(|d| d.as_secs()).unwrap_or(0);
     Path::new("runs").join(format!("{name}-{}", utc_stamp(secs)))
 }

@@ -6,6 +6,15 @@
 //! controller, so each network keeps its own system id space: the SITL sends network `k` to
 //! the base port + `k` (`out_port_per_network`), and [`start`] binds those ports.
 //!
+//! Two clocks are possible ([`Clock`]). In **real time** the SITL runs on its own thread at
+//! `--speedup` times the wall clock. In **lockstep** (`sim --lockstep`) the controller's
+//! runtime runs on tokio's paused clock and the SITL is stepped by a task of that runtime
+//! ([`lockstep`]): the virtual clock moves only when every task is idle, one physics step
+//! at a time, and never while a datagram is still on its way through the kernel (both sides
+//! count what they sent and received). The frames still go over the loopback sockets and
+//! through `fly`'s decoder, peer table, supervisor and journal; nothing in the flight code
+//! knows which clock it runs on. A stall of the machine costs wall time only.
+//!
 //! The SITL is linked only with the `sim` cargo feature (on by default): a
 //! `cargo build --no-default-features` binary flies real vehicles and does not contain the
 //! simulator at all; there, [`load_faults`] and [`start`] say so instead of running.
@@ -25,36 +34,161 @@ pub type Faults = swarm_sitl::fault::FaultConfig;
 #[derive(Debug, Clone, Default)]
 pub struct Faults;
 
+/// How the SITL's time runs against the controller's.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Clock {
+    /// The SITL on its own thread at this many times the wall clock; the controller scales
+    /// its timers by the same factor.
+    RealTime { speedup: f64 },
+    /// One virtual clock for the SITL and the controller (which must run on a runtime with
+    /// tokio's paused clock); `pace`, when given, holds the flight to at most that many
+    /// simulated seconds per wall second (so that an operator can watch it).
+    Lockstep { pace: Option<f64> },
+}
+
 /// A running SITL; [`Running::stop`] ends it.
 pub struct Running {
     #[cfg(feature = "sim")]
-    handle: swarm_sitl::sitl::SitlHandle,
+    inner: Inner,
+}
+
+#[cfg(feature = "sim")]
+enum Inner {
+    Thread(swarm_sitl::sitl::SitlHandle),
+    Lockstep { stop: Arc<std::sync::atomic::AtomicBool>, task: tokio::task::JoinHandle<(swarm_sitl::sitl::Sitl, LockstepStats)> },
+}
+
+/// What a lockstep run counted (in `report.json` as `lockstep`).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct LockstepStats {
+    /// Physics steps the SITL took.
+    pub steps: u64,
+    /// Datagrams one side sent that the other never read within [`SETTLE_LIMIT`] of wall
+    /// time (a full socket buffer; 0 in an ordinary run). Where this is not 0 the run may not
+    /// replay exactly.
+    pub datagrams_lost_to_sitl: u64,
+    pub datagrams_lost_to_controller: u64,
 }
 
 impl Running {
     pub fn stop(self) {
         #[cfg(feature = "sim")]
-        let _ = self.handle.shutdown();
+        match self.inner {
+            Inner::Thread(h) => {
+                let _ = h.shutdown();
+            }
+            Inner::Lockstep { stop, task } => {
+                stop.store(true, std::sync::atomic::Ordering::SeqCst);
+                task.abort();
+            }
+        }
     }
 
     /// Stops it and scores `mission`'s coverage from the SITL's ground truth (`None` when
-    /// some agent or target of the mission is not simulated, or the SITL failed).
-    pub fn stop_scoring(self, mission: &Mission) -> Option<TruthCoverage> {
+    /// some agent or target of the mission is not simulated, or the SITL failed), with what
+    /// lockstep counted (`None` in real time).
+    pub async fn stop_scoring(self, mission: &Mission) -> (Option<TruthCoverage>, Option<LockstepStats>) {
         #[cfg(feature = "sim")]
         {
-            let sitl = self.handle.shutdown().ok()?;
+            let (sitl, stats) = match self.inner {
+                Inner::Thread(h) => (h.shutdown().ok(), None),
+                Inner::Lockstep { stop, task } => {
+                    stop.store(true, std::sync::atomic::Ordering::SeqCst);
+                    match task.await {
+                        Ok((sitl, stats)) => (Some(sitl), Some(stats)),
+                        Err(_) => (None, None),
+                    }
+                }
+            };
+            let Some(sitl) = sitl else { return (None, stats) };
             let place = |id| sitl.world().vehicles().position(|v| v.id == id);
-            let agents: Vec<usize> = mission.agents.iter().map(|a| place(a.id)).collect::<Option<_>>()?;
-            let targets: Vec<usize> = mission.targets.iter().map(|t| place(t.id)).collect::<Option<_>>()?;
+            let agents: Option<Vec<usize>> = mission.agents.iter().map(|a| place(a.id)).collect();
+            let targets: Option<Vec<usize>> = mission.targets.iter().map(|t| place(t.id)).collect();
+            let (Some(agents), Some(targets)) = (agents, targets) else { return (None, stats) };
             let (samples, linked) = truth_coverage(mission, sitl.truth(), &agents, &targets);
-            Some(TruthCoverage::new(samples, linked))
+            (Some(TruthCoverage::new(samples, linked)), stats)
         }
         #[cfg(not(feature = "sim"))]
         {
             let _ = mission;
-            None
+            (None, None)
         }
     }
+}
+
+/// The longest wall time lockstep waits for a datagram one side sent to be readable on the
+/// other side (loopback delivers in microseconds; only a full socket buffer loses one).
+pub const SETTLE_LIMIT: std::time::Duration = std::time::Duration::from_millis(500);
+
+/// The lockstep driver: steps `sitl` one physics step at a time on the runtime's (paused)
+/// clock. Before each step, whatever the controller's links sent has been read by the SITL;
+/// after it, whatever the SITL sent has been read by the links; then it sleeps until the next
+/// step, and tokio's paused clock, which moves only when every task is idle, fires the
+/// controller's own timers in between at their exact instants. Runs until `stop`.
+#[cfg(feature = "sim")]
+async fn lockstep(
+    mut sitl: swarm_sitl::sitl::Sitl,
+    links: Vec<Arc<LinkStats>>,
+    stop: Arc<std::sync::atomic::AtomicBool>,
+    pace: Option<f64>,
+) -> (swarm_sitl::sitl::Sitl, LockstepStats) {
+    use std::sync::atomic::Ordering::{Relaxed, SeqCst};
+    let step = sitl.physics_step();
+    let start = tokio::time::Instant::now();
+    let wall_start = std::time::Instant::now();
+    let mut stats = LockstepStats::default();
+    let links_out = |links: &[Arc<LinkStats>]| links.iter().map(|s| s.datagrams_out.load(Relaxed)).sum::<u64>();
+    let links_in = |links: &[Arc<LinkStats>]| links.iter().map(|s| s.datagrams_in.load(Relaxed)).sum::<u64>();
+    while !stop.load(SeqCst) {
+        // 1. Everything the controller sent so far reaches the SITL before it steps. The
+        //    kernel delivers on its own: no other task needs to run meanwhile.
+        let sent = links_out(&links);
+        let waited = std::time::Instant::now();
+        loop {
+            sitl.receive_queued();
+            let got = sitl.datagrams().received + stats.datagrams_lost_to_sitl;
+            if got >= sent {
+                break;
+            }
+            if waited.elapsed() > SETTLE_LIMIT {
+                tracing::warn!(missing = sent - got, "lockstep: datagrams to the SITL never arrived");
+                stats.datagrams_lost_to_sitl += sent - got;
+                break;
+            }
+            std::thread::yield_now();
+        }
+        sitl.step(step);
+        stats.steps += 1;
+        // 2. Everything the SITL sent is read by the links before time moves on: the links'
+        //    tasks must run, so this task yields (which polls the sockets without moving the
+        //    clock) until they have.
+        let sent = sitl.datagrams().sent;
+        let waited = std::time::Instant::now();
+        loop {
+            let got = links_in(&links) + stats.datagrams_lost_to_controller;
+            if got >= sent {
+                break;
+            }
+            if waited.elapsed() > SETTLE_LIMIT {
+                tracing::warn!(missing = sent - got, "lockstep: datagrams to the controller never arrived");
+                stats.datagrams_lost_to_controller += sent - got;
+                break;
+            }
+            tokio::task::yield_now().await;
+        }
+        let next = step * (stats.steps as u32);
+        if let Some(x) = pace {
+            // At most `x` simulated seconds per wall second: wait out the difference (on the
+            // wall clock: the runtime's clock is virtual).
+            let due = next.div_f64(x);
+            let ahead = due.saturating_sub(wall_start.elapsed());
+            if !ahead.is_zero() {
+                std::thread::sleep(ahead.min(std::time::Duration::from_millis(50)));
+            }
+        }
+        tokio::time::sleep_until(start + next).await;
+    }
+    (sitl, stats)
 }
 
 /// Coverage scored from the SITL's ground truth, not from what the controller was told: one
@@ -162,13 +296,13 @@ async fn bind_network_ports(networks: &[u16]) -> Result<(u16, Vec<tokio::net::Ud
     Err(format!("no run of free loopback ports for networks {networks:?} after {PORT_TRIES} tries (last: {last})"))
 }
 
-/// Starts the SITL for the mission's `link: sim` vehicles at `speedup`. Every network of
+/// Starts the SITL for the mission's `link: sim` vehicles on `clock`. Every network of
 /// simulated vehicles sends to its own loopback `udpin` socket of the controller, served as
 /// links `first_id`, `first_id + 1`, ... in the order of [`sim_networks`]; returns each
 /// network with its link.
 pub async fn start(
     mission: &Mission,
-    speedup: f64,
+    clock: Clock,
     faults: Faults,
     first_id: usize,
     signing: Option<crate::mav::SigningKey>,
@@ -181,7 +315,11 @@ pub async fn start(
         let (base, socks) = bind_network_ports(&networks).await.map_err(|e| Failure::Link(format!("swarmctl sim: {e}")))?;
         let out = std::net::SocketAddr::from((std::net::Ipv4Addr::LOCALHOST, base));
         let mut cfg = swarm_sitl::mission::config_from_mission(mission, mission.target_seed);
-        cfg.speedup = speedup;
+        cfg.speedup = match clock {
+            Clock::RealTime { speedup } => speedup,
+            // Unused: the lockstep driver steps the world itself.
+            Clock::Lockstep { .. } => 1.0,
+        };
         cfg.faults = faults;
         // The same key on both sides: the vehicles sign and verify as the controller does.
         cfg.signing_key = signing.clone();
@@ -202,11 +340,19 @@ pub async fn start(
             let tx = link::attach_udp(first_id + k, name, sock, signing.clone(), events.clone(), Arc::new(LinkStats::default()), queue);
             links.push((*net, tx));
         }
-        Ok((links, Running { handle: sitl.spawn() }))
+        let inner = match clock {
+            Clock::RealTime { .. } => Inner::Thread(sitl.spawn()),
+            Clock::Lockstep { pace } => {
+                let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+                let stats = links.iter().map(|(_, tx)| tx.stats.clone()).collect();
+                Inner::Lockstep { stop: stop.clone(), task: tokio::spawn(lockstep(sitl, stats, stop, pace)) }
+            }
+        };
+        Ok((links, Running { inner }))
     }
     #[cfg(not(feature = "sim"))]
     {
-        let _ = (mission, speedup, faults, first_id, signing, events, queue);
+        let _ = (mission, clock, faults, first_id, signing, events, queue);
         Err(no_sim())
     }
 }

@@ -25,6 +25,35 @@ pub struct Tlog {
     pub failed: BTreeMap<u16, String>,
     /// Frames written, every network together.
     pub frames: u64,
+    /// Where the records' timestamps come from.
+    pub clock: StampClock,
+}
+
+/// Where a run's tlog timestamps come from: a Unix time at one instant of the runtime's
+/// clock, plus the runtime clock's time since. In real time the runtime's clock is the wall
+/// clock, so the stamps are the wall clock's; under `sim --lockstep` it is virtual, and a
+/// fixed origin ([`StampClock::starting_at`]) makes the same flight write the same bytes.
+#[derive(Debug, Clone, Copy)]
+pub struct StampClock {
+    unix_us: u64,
+    at: tokio::time::Instant,
+}
+
+impl StampClock {
+    /// The wall clock's Unix time, now.
+    pub fn wall() -> StampClock {
+        StampClock::starting_at(now_us())
+    }
+
+    /// `unix_us` now, then the runtime clock's time on from it.
+    pub fn starting_at(unix_us: u64) -> StampClock {
+        StampClock { unix_us, at: tokio::time::Instant::now() }
+    }
+
+    /// Microseconds since the Unix epoch, on this clock.
+    pub fn now_us(&self) -> u64 {
+        self.unix_us.saturating_add(tokio::time::Instant::now().saturating_duration_since(self.at).as_micros() as u64)
+    }
 }
 
 /// Network `network`'s tlog beside `base`: `base` itself for network 0, `STEM-netK.EXT`
@@ -51,12 +80,18 @@ impl Tlog {
     pub fn create(path: &Path) -> std::io::Result<Tlog> {
         let mut files = BTreeMap::new();
         files.insert(0, BufWriter::new(File::create(path)?));
-        Ok(Tlog { base: Some(path.to_path_buf()), files, failed: BTreeMap::new(), frames: 0 })
+        Ok(Tlog { base: Some(path.to_path_buf()), files, failed: BTreeMap::new(), frames: 0, clock: StampClock::wall() })
     }
 
     /// A log that writes nothing (runs without a run directory).
     pub fn disabled() -> Tlog {
-        Tlog { base: None, files: BTreeMap::new(), failed: BTreeMap::new(), frames: 0 }
+        Tlog { base: None, files: BTreeMap::new(), failed: BTreeMap::new(), frames: 0, clock: StampClock::wall() }
+    }
+
+    /// The same log, stamped from `clock`.
+    pub fn with_clock(mut self, clock: StampClock) -> Tlog {
+        self.clock = clock;
+        self
     }
 
     pub fn is_enabled(&self) -> bool {

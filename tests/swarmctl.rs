@@ -386,6 +386,111 @@ mod sim {
         let _ = retries; // with 10 % loss some commands are usually retried; not asserted (seeded loss may spare them)
     }
 
+    /// `sim --lockstep` into `run`: the report and the process.
+    fn lockstep_into(run: &Path, args: &[&str]) -> (Output, serde_json::Value) {
+        let mut full = vec!["sim", "--lockstep", "--json", "--run-dir", run.to_str().unwrap()];
+        full.extend_from_slice(args);
+        let out = swarmctl(&full);
+        let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
+        (out, v)
+    }
+
+    /// The report less the fields that measure the wall clock (README, "Lockstep"), the run
+    /// directory's own name and the links' names (their OS-chosen ports).
+    fn without_wall_clock(mut v: serde_json::Value) -> serde_json::Value {
+        for k in ["decision_latency_ms", "event_loop_busy_ms", "run_dir"] {
+            v.as_object_mut().unwrap().remove(k);
+        }
+        for l in v["links"].as_array_mut().unwrap() {
+            l.as_object_mut().unwrap().remove("name");
+        }
+        v
+    }
+
+    #[test]
+    fn a_lockstep_flight_with_faults_replays_byte_for_byte() {
+        let faults = repo().join("missions/faults/lossy-with-outages.yaml");
+        let dir = scratch("lockstep-replay");
+        let mut reports = Vec::new();
+        for k in ["a", "b"] {
+            let (out, v) = lockstep_into(&dir.join(k), &["--faults", faults.to_str().unwrap(), "--seed", "3"]);
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            assert_eq!(v["end_reason"], "episode complete");
+            assert_eq!(v["lockstep"]["datagrams_lost_to_controller"], 0, "{}", v["lockstep"]);
+            assert_eq!(v["lockstep"]["datagrams_lost_to_sitl"], 0, "{}", v["lockstep"]);
+            reports.push(v);
+        }
+        for f in ["decisions.jsonl", "traffic.tlog"] {
+            let (a, b) = (std::fs::read(dir.join("a").join(f)).unwrap(), std::fs::read(dir.join("b").join(f)).unwrap());
+            assert!(!a.is_empty());
+            assert!(a == b, "{f} differs between two lockstep runs of one flight ({} and {} bytes)", a.len(), b.len());
+        }
+        let [a, b] = [reports[0].clone(), reports[1].clone()].map(without_wall_clock);
+        assert_eq!(a, b);
+        // The tlog's clock is the flight's virtual one, from a fixed origin.
+        assert_eq!(reports[0]["started_unix_us"], 946_684_800_000_000u64);
+        assert_eq!(reports[0]["time_scale"], 1.0);
+        // The fault file's outage still sends agent 2 home, as in real time.
+        let a2 = agent(&reports[0], 2);
+        assert!(a2["left_swarm"].as_str().unwrap_or("").contains("failsafe"), "{a2}");
+    }
+
+    #[test]
+    fn lockstep_refuses_a_mission_with_a_real_autopilot() {
+        let text = include_str!("../missions/paper-3-agents.yaml").replace("{sysid: 2, link: sim,", "{sysid: 2, link: 'udpin:127.0.0.1:14999',");
+        let dir = scratch("lockstep-real");
+        let mission = dir.join("mission.yaml");
+        std::fs::write(&mission, text).unwrap();
+        let (out, _) = lockstep_into(&dir.join("run"), &["--mission", mission.to_str().unwrap()]);
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.contains("cannot be stepped") && err.contains("udpin:127.0.0.1:14999"), "{err}");
+        assert!(!dir.join("run").exists(), "nothing may be started for a refused run");
+    }
+
+    #[test]
+    fn episodes_fly_the_eval_scenarios_and_give_the_same_figures_at_any_job_count() {
+        let text = include_str!("../missions/paper-3-agents.yaml").replace("episode_steps: 100", "episode_steps: 12");
+        let dir = scratch("episodes");
+        let mission = dir.join("mission.yaml");
+        std::fs::write(&mission, text).unwrap();
+        let mut runs = Vec::new();
+        for jobs in ["1", "2"] {
+            let run = dir.join(format!("jobs-{jobs}"));
+            let out = swarmctl(&["sim", "--episodes", "3", "--seed", "40", "--jobs", jobs, "--json", "--mission", mission.to_str().unwrap(), "--policy", "heuristic", "--policy", "random", "--run-dir", run.to_str().unwrap()]);
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+            runs.push(v);
+        }
+        let figures = |v: &serde_json::Value| -> Vec<(String, u64, f64, f64, f64)> {
+            v["results"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .flat_map(|r| {
+                    r["episodes"].as_array().unwrap().iter().map(move |e| (r["policy"].as_str().unwrap().to_string(), e["seed"].as_u64().unwrap(), e["flown"].as_f64().unwrap(), e["truth"].as_f64().unwrap(), e["model"].as_f64().unwrap()))
+                })
+                .collect()
+        };
+        let (a, b) = (figures(&runs[0]), figures(&runs[1]));
+        assert_eq!(a, b);
+        assert_eq!(a.iter().map(|f| (f.0.as_str(), f.1)).collect::<Vec<_>>(), [("heuristic", 40), ("heuristic", 41), ("heuristic", 42), ("random", 40), ("random", 41), ("random", 42)]);
+        // The task model's figure is `eval --mission-scenario`'s for a mission of that seed.
+        let seeded = std::fs::read_to_string(&mission).unwrap().replace("seed: 0", "seed: 41");
+        std::fs::write(dir.join("seed41.yaml"), seeded).unwrap();
+        let out = swarmctl(&["eval", "--mission", dir.join("seed41.yaml").to_str().unwrap(), "--mission-scenario", "--policy", "heuristic", "--json"]);
+        let e: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        assert_eq!(e["results"][0]["coverage_pct"]["mean"].as_f64().unwrap(), a[1].4);
+        // Every episode flew to its end and landed.
+        for r in runs[0]["results"].as_array().unwrap() {
+            assert_eq!(r["failed"], 0, "{r}");
+            for ep in r["episodes"].as_array().unwrap() {
+                assert_eq!(ep["decisions"], 12);
+                assert_eq!(ep["landed"], 3, "{ep}");
+            }
+        }
+    }
+
     /// Flies the default mission under `faults` (a `faults:` section as JSON); the report.
     fn sim_with_faults(faults: &str, name: &str) -> (Output, serde_json::Value) {
         let dir = scratch(&format!("{name}-faults"));

@@ -147,6 +147,17 @@ pub struct Transports {
     pollfds: Vec<libc::pollfd>,
     /// For each pollfd: (place, what) with what 0 = UDP, 1 = listener, 2+k = client k.
     pollmap: Vec<(usize, usize)>,
+    /// UDP datagrams read from every vehicle socket, and sent by them, since the start: what
+    /// a driver that steps the SITL and its peers in lockstep counts to know that nothing is
+    /// still on its way through the kernel.
+    datagrams: DatagramCounts,
+}
+
+/// Datagrams through a SITL's UDP sockets, both ways.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DatagramCounts {
+    pub received: u64,
+    pub sent: u64,
 }
 
 fn bind_err(place: usize, what: &'static str, addr: SocketAddr) -> impl FnOnce(std::io::Error) -> LinkError {
@@ -213,7 +224,13 @@ impl Transports {
             datagram: Vec::with_capacity(MAX_DATAGRAM),
             pollfds: Vec::new(),
             pollmap: Vec::new(),
+            datagrams: DatagramCounts::default(),
         })
+    }
+
+    /// UDP datagrams received and sent so far.
+    pub fn datagrams(&self) -> DatagramCounts {
+        self.datagrams
     }
 
     pub fn endpoints(&self) -> &[VehicleEndpoint] {
@@ -343,6 +360,7 @@ impl Transports {
                 // ICMP port-unreachable from an --out GCS that is not up yet, and the like.
                 Err(_) => continue,
             };
+            self.datagrams.received += 1;
             self.scratch.push(&buf[..n]);
             let mut any = false;
             let sysid = self.endpoints[place].id.sysid;
@@ -427,16 +445,17 @@ impl Transports {
                     // Pack whole frames into datagrams.
                     let mut start = 0;
                     self.datagram.clear();
-                    let flush = |dg: &mut Vec<u8>| {
+                    let sent = &mut self.datagrams.sent;
+                    let mut flush = |dg: &mut Vec<u8>| {
                         if dg.is_empty() {
                             return;
                         }
                         for (addr, _) in &v.peers {
-                            let _ = sock.send_to(dg, addr);
+                            *sent += u64::from(sock.send_to(dg, addr).is_ok());
                         }
                         for addr in &v.out {
                             if !v.peers.iter().any(|(a, _)| a == addr) {
-                                let _ = sock.send_to(dg, addr);
+                                *sent += u64::from(sock.send_to(dg, addr).is_ok());
                             }
                         }
                         dg.clear();

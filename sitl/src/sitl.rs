@@ -144,6 +144,23 @@ impl Sitl {
         self.transports.signs(place)
     }
 
+    /// The physics step, the simulated time one step of the real-time loop advances.
+    pub fn physics_step(&self) -> Duration {
+        Duration::from_micros(self.step_us)
+    }
+
+    /// UDP datagrams the vehicles' sockets have received and sent so far (what a lockstep
+    /// driver counts against its peers' own counts).
+    pub fn datagrams(&self) -> crate::link::DatagramCounts {
+        self.transports.datagrams()
+    }
+
+    /// Stepped mode: reads whatever input is queued on every socket, without advancing the
+    /// world (the frames are handled at the world's present time).
+    pub fn receive_queued(&mut self) {
+        self.transports.receive(&mut self.world, true);
+    }
+
     /// Stepped mode: reads queued input, advances the world by `dt`, sends the output.
     pub fn step(&mut self, dt: Duration) {
         self.transports.receive(&mut self.world, true);

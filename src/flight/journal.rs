@@ -8,7 +8,7 @@
 //! report) rather than stall the controller. Without a run directory no thread is started.
 
 use super::record::DecisionLine;
-use crate::tlog::{now_us, Tlog};
+use crate::tlog::{StampClock, Tlog};
 use std::io::Write;
 use std::sync::mpsc::{sync_channel, SyncSender, TrySendError};
 use std::thread::JoinHandle;
@@ -38,13 +38,16 @@ pub struct Journal {
     writer: Option<JoinHandle<(u64, Vec<String>)>>,
     frames_dropped: u64,
     decisions_dropped: u64,
+    /// The tlog's clock: frames are stamped on it as they are handed over.
+    clock: StampClock,
 }
 
 impl Journal {
     /// Starts the writer thread for `tlog` and `decisions` (none when both write nothing).
     pub fn start(mut tlog: Tlog, mut decisions: Option<Box<dyn Write + Send>>) -> Journal {
+        let clock = tlog.clock;
         if !tlog.is_enabled() && decisions.is_none() {
-            return Journal { tx: None, writer: None, frames_dropped: 0, decisions_dropped: 0 };
+            return Journal { tx: None, writer: None, frames_dropped: 0, decisions_dropped: 0, clock };
         }
         let (tx, rx) = sync_channel::<Entry>(JOURNAL_QUEUE);
         let writer = std::thread::Builder::new().name("swarmctl-journal".into()).spawn(move || {
@@ -65,10 +68,10 @@ impl Journal {
             (tlog.frames, tlog.failed.values().cloned().collect())
         });
         match writer {
-            Ok(writer) => Journal { tx: Some(tx), writer: Some(writer), frames_dropped: 0, decisions_dropped: 0 },
+            Ok(writer) => Journal { tx: Some(tx), writer: Some(writer), frames_dropped: 0, decisions_dropped: 0, clock },
             Err(e) => {
                 tracing::warn!("cannot start the journal thread: {e}; nothing is logged");
-                Journal { tx: None, writer: None, frames_dropped: 0, decisions_dropped: 0 }
+                Journal { tx: None, writer: None, frames_dropped: 0, decisions_dropped: 0, clock }
             }
         }
     }
@@ -82,7 +85,7 @@ impl Journal {
 
     /// Logs `bytes`, a frame of `network`, stamped now.
     pub fn frame(&mut self, network: u16, bytes: &[u8]) {
-        if self.tx.is_some() && !self.push(Entry::Frame { network, us: now_us(), bytes: bytes.to_vec() }) {
+        if self.tx.is_some() && !self.push(Entry::Frame { network, us: self.clock.now_us(), bytes: bytes.to_vec() }) {
             self.frames_dropped += 1;
         }
     }

@@ -829,7 +829,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
         target_pairs_connected_pct: 0.0,
         waypoints_held_back: 0,
         fallbacks: 0,
-        fallbacks_by_reason: HashMap::new(),
+        fallbacks_by_reason: BTreeMap::new(),
         interrupted: false,
         end_reason: String::new(),
         preflight_error: None,
@@ -900,6 +900,7 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
     let mut launch_started = now;
     let mut last_status = String::new();
     let mut links_closed = false;
+    let mut outbox_first = false;
     loop {
         let due = hub.pending.as_ref().map(|p| p.deadline_at);
         if due != armed {
@@ -908,9 +909,34 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
             }
             armed = due;
         }
+        // Biased, so that one instant's wakes are taken in one order on every run (an
+        // unbiased select picks at random and a lockstep flight would not replay): the
+        // shutdown, the answers, the deadline and the tick first (each at most once per
+        // wake-up of its own); then frames and queued waypoints take turns, so that neither
+        // a flood of telemetry nor a long outbox holds the other off.
         let wake = tokio::select! {
+            biased;
+            _ = &mut shutdown, if hub.stage != Stage::End && !report.interrupted => {
+                report.interrupted = true;
+                let now = Instant::now();
+                hub.begin_end(now, "interrupted", &mut report);
+                end_started = now;
+                continue;
+            }
+            answer = hub.primary.finished(), if hub.primary.is_running() => Wake::Answer(answer),
+            answer = hub.fallback.finished(), if hub.fallback.is_running() => Wake::FallbackAnswer(answer),
+            _ = &mut deadline_timer, if armed.is_some() => Wake::Deadline,
+            at = ticker.tick() => Wake::Tick(at),
+            _ = std::future::ready(()), if !hub.outbox.is_empty() && outbox_first => {
+                let started = std::time::Instant::now();
+                hub.send_queued_waypoints(POSITION_TARGETS_PER_WAKE);
+                hub.busy.sends.record(started.elapsed());
+                outbox_first = false;
+                continue;
+            }
             ev = events.recv(), if !links_closed => {
                 let started = std::time::Instant::now();
+                outbox_first = true;
                 match ev {
                     Some(ev) => {
                         hub.on_event(ev);
@@ -934,23 +960,13 @@ pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, s
                 }
                 continue;
             }
-            _ = &mut shutdown, if hub.stage != Stage::End && !report.interrupted => {
-                report.interrupted = true;
-                let now = Instant::now();
-                hub.begin_end(now, "interrupted", &mut report);
-                end_started = now;
-                continue;
-            }
             _ = std::future::ready(()), if !hub.outbox.is_empty() => {
                 let started = std::time::Instant::now();
                 hub.send_queued_waypoints(POSITION_TARGETS_PER_WAKE);
                 hub.busy.sends.record(started.elapsed());
+                outbox_first = false;
                 continue;
             }
-            answer = hub.primary.finished(), if hub.primary.is_running() => Wake::Answer(answer),
-            answer = hub.fallback.finished(), if hub.fallback.is_running() => Wake::FallbackAnswer(answer),
-            _ = &mut deadline_timer, if armed.is_some() => Wake::Deadline,
-            at = ticker.tick() => Wake::Tick(at),
         };
         // What follows a decision taken: the view, the coverage, the end of the episode.
         macro_rules! decided {

@@ -5,7 +5,7 @@
 use super::vehicle::{Phase, Release, StatusText, Vehicle};
 use bridging::Point;
 use serde::Serialize;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 
 /// What a flight did, for the JSON report and the summary.
 #[derive(Debug, Clone, Serialize)]
@@ -28,7 +28,7 @@ pub struct FlightReport {
     /// ([`super::separation`]).
     pub waypoints_held_back: usize,
     pub fallbacks: usize,
-    pub fallbacks_by_reason: HashMap<String, usize>,
+    pub fallbacks_by_reason: BTreeMap<String, usize>,
     pub interrupted: bool,
     pub end_reason: String,
     /// Why preflight refused to fly, if it did.
@@ -88,7 +88,7 @@ pub struct VehicleReport {
     /// Positions ignored because they jumped farther than a copter flies.
     pub implausible_positions: u64,
     /// The GCS-failsafe parameters it reported (FS_GCS_ENABLE, MAV_GCS_SYSID / SYSID_MYGCS).
-    pub gcs_params: HashMap<String, f32>,
+    pub gcs_params: BTreeMap<String, f32>,
     /// Its downlink's loss at the end, percent (from the gaps in its sequence numbers).
     pub downlink_loss_pct: f64,
 }

@@ -11,7 +11,7 @@ use super::command::Tracker;
 use bridging::{Action, Point};
 use mavlink::dialects::ardupilotmega::*;
 use serde::{Serialize, Serializer};
-use std::collections::{HashMap, VecDeque};
+use std::collections::VecDeque;
 use swarm_mission::{Geo, VehicleId};
 use tokio::time::Instant;
 
@@ -175,7 +175,7 @@ pub struct Telemetry {
     /// The autopilot's boot clock (GLOBAL_POSITION_INT.time_boot_ms): a jump back is a reboot.
     pub boot_ms: Option<u32>,
     /// Parameters read back (PARAM_VALUE).
-    pub params: HashMap<String, f32>,
+    pub params: std::collections::BTreeMap<String, f32>,
     /// The downlink's loss, from the autopilot's sequence numbers.
     pub downlink: LinkQuality,
 }
