@@ -144,7 +144,9 @@ async fn lockstep(
         //    kernel delivers on its own: no other task needs to run meanwhile.
         let sent = links_out(&links);
         let waited = std::time::Instant::now();
-        loop {
+        // (Nothing new sent, nothing to read: the vehicles' sockets hear only the
+        // controller's links here, --forward being refused in lockstep.)
+        while sitl.datagrams().received + stats.datagrams_lost_to_sitl < sent {
             sitl.receive_queued();
             let got = sitl.datagrams().received + stats.datagrams_lost_to_sitl;
             if got >= sent {
@@ -157,7 +159,7 @@ async fn lockstep(
             }
             std::thread::yield_now();
         }
-        sitl.step(step);
+        sitl.advance(step);
         stats.steps += 1;
         // 2. Everything the SITL sent is read by the links before time moves on: the links'
         //    tasks must run, so this task yields (which polls the sockets without moving the

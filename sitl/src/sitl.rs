@@ -164,6 +164,12 @@ impl Sitl {
     /// Stepped mode: reads queued input, advances the world by `dt`, sends the output.
     pub fn step(&mut self, dt: Duration) {
         self.transports.receive(&mut self.world, true);
+        self.advance(dt);
+    }
+
+    /// Stepped mode: [`step`](Self::step) without reading the sockets first (for a driver
+    /// that has read them itself, [`receive_queued`](Self::receive_queued)).
+    pub fn advance(&mut self, dt: Duration) {
         self.world.step(dt.as_micros() as u64);
         // What a rebooting vehicle sent before it went down still leaves; then its links drop.
         self.transports.send(&mut self.world);

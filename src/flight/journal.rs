@@ -18,6 +18,10 @@ use std::thread::JoinHandle;
 /// for (1.5 s at the bundled SITL's default 43), a few MB.
 pub const JOURNAL_QUEUE: usize = 65_536;
 
+/// How long the writer pauses after writing what was queued (a few hundred frames at 1000
+/// vehicles, far below [`JOURNAL_QUEUE`]).
+pub const WRITER_PAUSE: std::time::Duration = std::time::Duration::from_millis(5);
+
 enum Entry {
     Frame { network: u16, us: u64, bytes: Vec<u8> },
     Decision(DecisionLine),
@@ -51,15 +55,23 @@ impl Journal {
         }
         let (tx, rx) = sync_channel::<Entry>(JOURNAL_QUEUE);
         let writer = std::thread::Builder::new().name("swarmctl-journal".into()).spawn(move || {
-            for entry in rx {
-                match entry {
-                    Entry::Frame { network, us, bytes } => tlog.record_at(network, us, &bytes),
-                    Entry::Decision(line) => {
-                        if let (Some(w), Ok(s)) = (decisions.as_mut(), serde_json::to_string(&line)) {
-                            let _ = writeln!(w, "{s}");
-                        }
+            let mut write = |entry: Entry| match entry {
+                Entry::Frame { network, us, bytes } => tlog.record_at(network, us, &bytes),
+                Entry::Decision(line) => {
+                    if let (Some(w), Ok(s)) = (decisions.as_mut(), serde_json::to_string(&line)) {
+                        let _ = writeln!(w, "{s}");
                     }
                 }
+            };
+            while let Ok(first) = rx.recv() {
+                write(first);
+                // Drain what queued meanwhile, then pause: a writer parked on an empty queue is
+                // woken (a futex call and a context switch on the hub's thread) by every frame
+                // handed to it; one that comes back every WRITER_PAUSE takes them in batches.
+                while let Ok(entry) = rx.try_recv() {
+                    write(entry);
+                }
+                std::thread::sleep(WRITER_PAUSE);
             }
             tlog.flush();
             if let Some(w) = decisions.as_mut() {
