@@ -86,7 +86,7 @@ fn texts(svg: &str) -> (f64, f64, Vec<(f64, f64, f64, String, String)>) {
 #[test]
 fn a_sim_run_logs_both_components_plainly_and_its_figure_states_the_reports_coverage() {
     let run = scratch("sim").join("run");
-    let out = swarmctl(&["sim", "--speedup", "30", "--json", "--run-dir", run.to_str().unwrap()], &[("SWARMCTL_LOG", "info")]);
+    let out = swarmctl(&["sim", "--lockstep", "--json", "--run-dir", run.to_str().unwrap()], &[("SWARMCTL_LOG", "info")]);
     // Whether the flight itself succeeds is tests/swarmctl.rs's business: a run that ends early
     // (exit 1, or 130 when stopped) still writes its report and figure, and those are checked.
     assert!(matches!(out.status.code(), Some(0 | 1 | 130)), "{}", String::from_utf8_lossy(&out.stderr));

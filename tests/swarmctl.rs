@@ -216,16 +216,12 @@ mod mission_check {
 mod sim {
     use super::*;
 
+    /// `sim --lockstep`: the SITL and the controller on one virtual clock, so a loaded
+    /// machine changes nothing but the wall time (the real-time tests say so).
     fn sim_json(args: &[&str], name: &str) -> (Output, serde_json::Value, PathBuf) {
-        sim_json_at("20", args, name)
-    }
-
-    /// `sim` at a speedup; the SITL runs on the wall clock, so a loaded machine stalls it
-    /// less, in mission seconds, at a lower speedup.
-    fn sim_json_at(speedup: &str, args: &[&str], name: &str) -> (Output, serde_json::Value, PathBuf) {
         let dir = scratch(name);
         let run = dir.join("run");
-        let mut full = vec!["sim", "--speedup", speedup, "--json", "--run-dir", run.to_str().unwrap()];
+        let mut full = vec!["sim", "--lockstep", "--json", "--run-dir", run.to_str().unwrap()];
         full.extend_from_slice(args);
         let out = swarmctl(&full);
         let v = serde_json::from_slice(&out.stdout).unwrap_or(serde_json::Value::Null);
@@ -357,7 +353,7 @@ mod sim {
     #[test]
     fn injected_faults_are_survived_and_reported() {
         let faults = repo().join("missions/faults/lossy-with-outages.yaml");
-        let (out, v, _run) = sim_json_at("15", &["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
+        let (out, v, _run) = sim_json(&["--faults", faults.to_str().unwrap(), "--seed", "3"], "faults");
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         assert_eq!(v["end_reason"], "episode complete");
         assert_eq!(v["target_seed"], 3);
@@ -496,7 +492,7 @@ mod sim {
         let dir = scratch(&format!("{name}-faults"));
         let f = dir.join("faults.yaml");
         std::fs::write(&f, faults).unwrap();
-        let (out, v, _) = sim_json_at("15", &["--faults", f.to_str().unwrap()], name);
+        let (out, v, _) = sim_json(&["--faults", f.to_str().unwrap()], name);
         (out, v)
     }
 
@@ -678,7 +674,7 @@ mod learned {
     fn the_shipped_learned_policy_flies_the_default_mission_over_mavlink() {
         let dgn = repo().join("policies/dgn");
         let run = scratch("dgn-sim").join("run");
-        let out = swarmctl(&["sim", "--speedup", "20", "--json", "--policy", dgn.to_str().unwrap(), "--fallback", "heuristic", "--run-dir", run.to_str().unwrap()]);
+        let out = swarmctl(&["sim", "--lockstep", "--json", "--policy", dgn.to_str().unwrap(), "--fallback", "heuristic", "--run-dir", run.to_str().unwrap()]);
         assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
         let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
         assert_eq!(v["policy"], "dgn");
