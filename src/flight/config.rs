@@ -73,6 +73,34 @@ impl Default for Timing {
     }
 }
 
+impl Timing {
+    /// Every wait divided by `scale` (seconds of mission time per second of the run's clock):
+    /// the limits as the controller's clock counts them. The retries and the decision grid
+    /// (already on the runtime's clock) are kept.
+    pub fn scaled(&self, scale: f64) -> Timing {
+        let s = |d: Duration| d.div_f64(scale.max(1e-6));
+        Timing {
+            supervisor_period: s(self.supervisor_period),
+            heartbeat_period: s(self.heartbeat_period),
+            resend_period: s(self.resend_period),
+            lost_after: s(self.lost_after),
+            max_position_age: s(self.max_position_age),
+            stream_stale_after: s(self.stream_stale_after),
+            ack_timeout: s(self.ack_timeout),
+            retries: self.retries,
+            preflight_timeout: s(self.preflight_timeout),
+            arm_retry_period: s(self.arm_retry_period),
+            mode_timeout: s(self.mode_timeout),
+            arm_timeout: s(self.arm_timeout),
+            takeoff_timeout: s(self.takeoff_timeout),
+            launch_timeout: s(self.launch_timeout),
+            landing_timeout: s(self.landing_timeout),
+            failsafe_text_window: s(self.failsafe_text_window),
+            decision_grid: self.decision_grid,
+        }
+    }
+}
+
 /// Receives the live status line.
 pub type StatusSink = Box<dyn FnMut(&str) + Send>;
 

@@ -17,8 +17,12 @@
 //!   tlogs and the decisions log; [`latency`]: the report's latency figures;
 //!   [`status`]: the live status line.
 //!
-//! This module is the hub: it routes frames to vehicles (and to and from `--forward` ground
-//! stations), runs the stages, and turns the supervisor's requests into frames.
+//! This module is the hub: [`fly`] is its event loop, one `match` over the [`Event`]s that
+//! wake it (the shutdown, the workers' answers, the decision deadline, the tick, frames and
+//! queued position targets), with one method per event. The hub routes frames to vehicles
+//! (and to and from `--forward` ground stations), runs the stages ([`Stage`], each with its
+//! own data) and turns the supervisor's requests into frames. The policy/fallback
+//! arbitration is [`arbiter`], the preflight checks [`preflight`].
 //!
 //! A decision is asked, not awaited: the hub snapshots the world, hands it to the policy's
 //! worker and goes on serving frames and ticks. The answer is taken when it comes, if it
@@ -45,11 +49,13 @@
 
 #![allow(deprecated)]
 
+pub mod arbiter;
 pub mod command;
 pub mod config;
 pub mod decision;
 pub mod journal;
 pub mod latency;
+pub mod preflight;
 pub mod record;
 pub mod separation;
 pub mod status;
@@ -64,63 +70,100 @@ pub use vehicle::{Phase, Release, Suspension};
 
 use crate::link::LinkEvent;
 use crate::mav::{self, Encoder};
-use bridging::{Action, Decision, Point, PolicyFault, WorldK};
+use arbiter::{Pending, Taken};
+use bridging::{Point, PolicyFault};
 use journal::Journal;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::Message;
-use record::{AgentLine, Counters, DecisionLine};
-use mav_signing::Rejection;
-use std::collections::{BTreeMap, HashMap};
+use record::{Counters, DecisionLine};
+use std::collections::HashMap;
 use std::future::Future;
-use std::sync::atomic::Ordering::Relaxed;
+use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::time::Duration;
-use worker::{Answer, Job, Worker};
 use supervisor::{Ctx, Request, GCS_PARAMS};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 use vehicle::{Role, Vehicle};
+use worker::{Answer, Worker};
 
-/// The stage of the whole run.
-#[derive(PartialEq, Clone, Copy, Debug)]
+/// The stage of the whole run, with what it needs to know of itself.
+#[derive(PartialEq, Clone, Debug)]
 enum Stage {
+    /// Every vehicle heard and ready, the GCS failsafe checked.
     Preflight,
-    Launch,
-    Episode,
-    End,
+    /// Agents to GUIDED, armed, at their altitude, since `since`.
+    Launch { since: Instant },
+    /// Decision `tick` was the last asked; the next is due at `next_decision`.
+    Episode { tick: usize, next_decision: Instant },
+    /// Every agent was sent its end action at `since`, for `cause`; the landings are awaited.
+    /// `tick` is the last decision asked, for the status line.
+    End { since: Instant, cause: EndCause, tick: usize },
 }
 
 impl Stage {
-    fn name(self) -> &'static str {
+    fn name(&self) -> &'static str {
         match self {
             Stage::Preflight => "preflight",
-            Stage::Launch => "launch",
-            Stage::Episode => "episode",
-            Stage::End => "ending",
+            Stage::Launch { .. } => "launch",
+            Stage::Episode { .. } => "episode",
+            Stage::End { .. } => "ending",
+        }
+    }
+
+    fn is_end(&self) -> bool {
+        matches!(self, Stage::End { .. })
+    }
+
+    /// The last decision asked.
+    fn tick(&self) -> usize {
+        match self {
+            Stage::Episode { tick, .. } | Stage::End { tick, .. } => *tick,
+            _ => 0,
         }
     }
 }
 
-fn scaled(t: &Timing, scale: f64) -> Timing {
-    let s = |d: Duration| d.div_f64(scale.max(1e-6));
-    Timing {
-        supervisor_period: s(t.supervisor_period),
-        heartbeat_period: s(t.heartbeat_period),
-        resend_period: s(t.resend_period),
-        lost_after: s(t.lost_after),
-        max_position_age: s(t.max_position_age),
-        stream_stale_after: s(t.stream_stale_after),
-        ack_timeout: s(t.ack_timeout),
-        retries: t.retries,
-        preflight_timeout: s(t.preflight_timeout),
-        arm_retry_period: s(t.arm_retry_period),
-        mode_timeout: s(t.mode_timeout),
-        arm_timeout: s(t.arm_timeout),
-        takeoff_timeout: s(t.takeoff_timeout),
-        launch_timeout: s(t.launch_timeout),
-        landing_timeout: s(t.landing_timeout),
-        failsafe_text_window: s(t.failsafe_text_window),
-        decision_grid: t.decision_grid,
+/// Why the run ended: the report's `end_reason` (its [`Display`](std::fmt::Display)) and,
+/// for the causes that are failures, its `failure` or `preflight_error`.
+#[derive(PartialEq, Clone, Debug)]
+pub enum EndCause {
+    EpisodeComplete,
+    MaxDuration,
+    /// Ctrl-C, SIGTERM or the live view's End mission action.
+    Interrupted,
+    LinksClosed,
+    /// Preflight refused to fly, for this reason.
+    PreflightRefused(String),
+    /// The launch ended with `flying` agents in the swarm, fewer than `min` (none: `flying` 0).
+    TooFewLaunched { flying: usize, min: usize },
+    /// Only `in_swarm` agents were left in the swarm, fewer than `min`.
+    TooFewLeft { in_swarm: usize, min: usize },
+}
+
+impl std::fmt::Display for EndCause {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            EndCause::EpisodeComplete => f.write_str("episode complete"),
+            EndCause::MaxDuration => f.write_str("max duration reached"),
+            EndCause::Interrupted => f.write_str("interrupted"),
+            EndCause::LinksClosed => f.write_str("all links closed"),
+            EndCause::PreflightRefused(_) => f.write_str("preflight refused"),
+            EndCause::TooFewLaunched { flying: 0, .. } => f.write_str("no agent reached the swarm"),
+            EndCause::TooFewLaunched { flying, min } => write!(f, "too few agents reached the swarm ({flying} < supervision.min_agents {min})"),
+            EndCause::TooFewLeft { in_swarm, min } => write!(f, "too few agents left in the swarm ({in_swarm} < supervision.min_agents {min})"),
+        }
+    }
+}
+
+impl EndCause {
+    /// What the report's `failure` says of this end, if it is one.
+    fn failure(&self) -> Option<String> {
+        match self {
+            EndCause::LinksClosed => Some("every link closed".into()),
+            EndCause::TooFewLaunched { .. } | EndCause::TooFewLeft { .. } => Some(self.to_string()),
+            _ => None,
+        }
     }
 }
 
@@ -136,14 +179,14 @@ fn first_decision(now: Instant, grid: Option<(Instant, Duration)>, period: Durat
 }
 
 /// The supervisor's view of the run at `now`.
-fn ctx_of<'a>(now: Instant, start: Instant, stage: Stage, timing: &'a Timing, cfg: &'a FlightConfig) -> Ctx<'a> {
+fn ctx_of<'a>(now: Instant, start: Instant, stage: &Stage, timing: &'a Timing, cfg: &'a FlightConfig) -> Ctx<'a> {
     Ctx {
         now,
         t: now.duration_since(start).as_secs_f64() * cfg.time_scale,
         timing,
         time_scale: cfg.time_scale,
         mission: &cfg.mission,
-        launching: matches!(stage, Stage::Launch | Stage::Episode),
+        launching: matches!(stage, Stage::Launch { .. } | Stage::Episode { .. }),
     }
 }
 
@@ -155,53 +198,21 @@ pub const FRAME_BATCH: usize = 256;
 /// The most position targets one wake of the event loop encodes and queues.
 pub const POSITION_TARGETS_PER_WAKE: usize = 32;
 
-/// What woke the event loop besides a frame or the shutdown.
-enum Wake {
-    Tick(Instant),
+
+/// What woke the event loop.
+enum Event {
+    Shutdown,
+    /// The policy's answer (`None`: its worker panicked).
     Answer(Option<Answer>),
+    /// The fallback's answer (`None`: its worker panicked).
     FallbackAnswer(Option<Answer>),
+    /// The pending decision's deadline.
     Deadline,
-}
-
-/// Whom a pending decision waits for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-enum Awaiting {
-    Policy,
-    /// The policy's answer is in (or given up on) and some agents have no usable decision:
-    /// the fallback's answer is awaited for them.
-    Fallback,
-}
-
-/// A decision asked and not yet taken.
-struct Pending {
-    tick: usize,
-    /// Wall-clock time it was asked (its latency in the report).
-    asked: std::time::Instant,
-    /// When the policy (or the fallback) is given up on.
-    deadline_at: Instant,
-    awaiting: Awaiting,
-    world: Arc<WorldK>,
-    /// Every agent's waypoint when the decision was asked.
-    previous: Vec<Option<Point>>,
-    /// The primary's decisions, once it answered (or its faults).
-    decisions: Vec<Decision>,
-    graph: Option<Arc<bridging::Graph>>,
-    /// Whether every target was joined, and the share of target pairs connected, once known.
-    linked: Option<(bool, f64)>,
-    /// Whether the fallback's worker computes this decision too (it was free when asked).
-    fallback_asked: bool,
-    /// The fallback's answer, once in.
-    fallback: Option<Answer>,
-}
-
-/// A decision taken: what the loop records of it.
-#[derive(Debug, Clone, Copy)]
-struct Taken {
-    tick: usize,
-    /// Every target joined to every other through relaying agents.
-    linked: bool,
-    /// The share of target pairs connected.
-    pairs_connected: f64,
+    Tick(Instant),
+    /// A frame from a link (`None`: every link closed).
+    Frame(Option<LinkEvent>),
+    /// Position targets are queued.
+    Send,
 }
 
 struct Hub {
@@ -221,6 +232,21 @@ struct Hub {
     enc: Encoder,
     start: Instant,
     stage: Stage,
+    /// The report, filled in as the run goes and closed at its end ([`record`]).
+    report: FlightReport,
+    /// The sum over decisions of the share of target pairs connected.
+    pairs_connected: f64,
+    /// Every target joined to every other at the last decision taken, once one was.
+    last_linked: Option<bool>,
+    /// The status line last shown (a new one is shown only when it differs).
+    last_status: String,
+    /// When the GCS heartbeat and the position targets are next sent.
+    next_heartbeat: Instant,
+    next_resend: Instant,
+    /// `--max-duration`'s end on the run's clock.
+    max_end: Option<Instant>,
+    /// The decision period on the run's clock.
+    decision_period: Duration,
     /// The MAVLink network of each link (the network of the vehicles on it): which tlog its
     /// frames go to.
     link_network: Vec<u16>,
@@ -245,13 +271,314 @@ struct Hub {
     outbox: std::collections::VecDeque<usize>,
 }
 
+/// Flies the mission until the episode ends, `max_duration` passes or `shutdown` resolves.
+///
+/// The hub's event loop. Its `select!` is biased, so that one instant's events are taken in
+/// one order on every run (an unbiased select picks at random and a lockstep flight would not
+/// replay): the shutdown, the answers, the deadline and the tick first (each at most once per
+/// wake-up of its own); then frames and queued waypoints take turns, so that neither a flood
+/// of telemetry nor a long outbox holds the other off.
+pub async fn fly(cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, shutdown: impl Future<Output = ()>) -> FlightReport {
+    let mut hub = Hub::new(cfg, Instant::now());
+    let mut ticker = tokio::time::interval(hub.timing.supervisor_period);
+    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
+    // The pending decision's deadline; re-armed whenever that deadline changes.
+    let deadline_timer = tokio::time::sleep_until(hub.start);
+    tokio::pin!(deadline_timer, shutdown);
+    let mut armed: Option<Instant> = None;
+    let (mut links_closed, mut outbox_first) = (false, false);
+    loop {
+        let due = hub.pending.as_ref().map(|p| p.deadline_at);
+        if due != armed {
+            if let Some(at) = due {
+                deadline_timer.as_mut().reset(at);
+            }
+            armed = due;
+        }
+        let event = tokio::select! {
+            biased;
+            _ = &mut shutdown, if !hub.stage.is_end() => Event::Shutdown,
+            answer = hub.primary.finished(), if hub.primary.is_running() => Event::Answer(answer),
+            answer = hub.fallback.finished(), if hub.fallback.is_running() => Event::FallbackAnswer(answer),
+            _ = &mut deadline_timer, if armed.is_some() => Event::Deadline,
+            at = ticker.tick() => Event::Tick(at),
+            _ = std::future::ready(()), if !hub.outbox.is_empty() && outbox_first => Event::Send,
+            ev = events.recv(), if !links_closed => Event::Frame(ev),
+            _ = std::future::ready(()), if !hub.outbox.is_empty() => Event::Send,
+        };
+        match event {
+            Event::Shutdown => hub.begin_end(Instant::now(), EndCause::Interrupted),
+            Event::Answer(answer) => hub.on_decision_event(|hub, now| hub.on_answer(answer, now)),
+            Event::FallbackAnswer(answer) => hub.on_decision_event(|hub, now| hub.on_fallback_answer(answer, now)),
+            Event::Deadline => {
+                armed = None;
+                hub.on_decision_event(|hub, now| hub.on_deadline(now));
+            }
+            Event::Tick(at) => {
+                if hub.on_tick(at).is_break() {
+                    break;
+                }
+            }
+            Event::Frame(Some(ev)) => {
+                outbox_first = true;
+                hub.on_frames(ev, &mut events);
+            }
+            Event::Frame(None) => {
+                (links_closed, outbox_first) = (true, true);
+                if !hub.stage.is_end() {
+                    hub.begin_end(Instant::now(), EndCause::LinksClosed);
+                }
+            }
+            Event::Send => {
+                outbox_first = false;
+                hub.on_send();
+            }
+        }
+    }
+    hub.close().await
+}
+
 impl Hub {
+    /// The hub for `cfg`, its run starting at `now`: one vehicle per agent and target, the
+    /// workers of the policy and the fallback, the journal, an empty report.
+    fn new(mut cfg: FlightConfig, now: Instant) -> Hub {
+        let mission = cfg.mission.clone();
+        let mut vehicles = Vec::new();
+        let mut index = HashMap::new();
+        let mut agents = Vec::new();
+        for (i, a) in mission.agents.iter().enumerate() {
+            index.insert((cfg.agent_links[i], a.id.sysid), vehicles.len());
+            agents.push(vehicles.len());
+            vehicles.push(Vehicle::new(a.id, cfg.agent_links[i], Role::Agent(i), now));
+        }
+        let mut targets = Vec::with_capacity(mission.targets.len());
+        for (k, tn) in mission.targets.iter().enumerate() {
+            // A config without a link for a target reaches it on the first one (the caller's
+            // mistake, which then shows as that target never heard).
+            let link = cfg.target_links.get(k).copied().unwrap_or(0);
+            index.insert((link, tn.id.sysid), vehicles.len());
+            targets.push(vehicles.len());
+            vehicles.push(Vehicle::new(tn.id, link, Role::Target(k), now));
+        }
+        let mut primary = std::mem::replace(&mut cfg.policy, Box::new(bridging::policy::Hold));
+        let mut fallback: Box<dyn bridging::Policy> = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
+        primary.reset(mission.target_seed);
+        fallback.reset(mission.target_seed);
+        let report = FlightReport::new(&mission, primary.name());
+        let task = Arc::new(mission.task.clone());
+        // Each link's network: that of the vehicles reached on it (one network per link).
+        let mut link_network = vec![0u16; cfg.links.len()];
+        for (i, a) in mission.agents.iter().enumerate() {
+            link_network[cfg.agent_links[i]] = a.id.network;
+        }
+        for (k, t) in mission.targets.iter().enumerate() {
+            if let Some(l) = cfg.target_links.get(k).and_then(|&l| link_network.get_mut(l)) {
+                *l = t.id.network;
+            }
+        }
+        let journal = Journal::start(std::mem::replace(&mut cfg.tlog, crate::tlog::Tlog::disabled()), cfg.decisions.take());
+        let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.as_ref());
+        let timing = cfg.timing.scaled(cfg.time_scale);
+        let decision_period = mission.decision_period.div_f64(cfg.time_scale.max(1e-6));
+        let max_end = cfg.max_duration.map(|d| now + d.div_f64(cfg.time_scale.max(1e-6)));
+        Hub {
+            timing,
+            counters: vec![Counters::default(); vehicles.len()],
+            vehicles,
+            index,
+            agents,
+            targets,
+            separation: separation::Separation::of(&mission),
+            held_back: 0,
+            enc,
+            start: now,
+            stage: Stage::Preflight,
+            report,
+            pairs_connected: 0.0,
+            last_linked: None,
+            last_status: String::new(),
+            next_heartbeat: now,
+            next_resend: now,
+            max_end,
+            decision_period,
+            link_network,
+            journal,
+            primary: Worker::new(primary, task.clone()),
+            fallback: Worker::new(fallback, task),
+            deadline: decision_period / 2,
+            pending: None,
+            fallbacks: Vec::new(),
+            deadline_missed: 0,
+            decision_latency: Vec::new(),
+            trajectory: Vec::new(),
+            lag: latency::Histogram::default(),
+            busy: latency::Busy::default(),
+            outbox: std::collections::VecDeque::new(),
+            cfg,
+        }
+    }
+
+    /// A frame, then what the links queued meanwhile, in the same wake (bounded, so that
+    /// ticks are not held off).
+    fn on_frames(&mut self, first: LinkEvent, events: &mut mpsc::Receiver<LinkEvent>) {
+        let started = std::time::Instant::now();
+        self.on_event(first);
+        for _ in 1..FRAME_BATCH {
+            let Ok(ev) = events.try_recv() else { break };
+            self.on_event(ev);
+        }
+        self.busy.frames.record(started.elapsed());
+    }
+
+    /// Up to [`POSITION_TARGETS_PER_WAKE`] queued position targets.
+    fn on_send(&mut self) {
+        let started = std::time::Instant::now();
+        self.send_queued_waypoints(POSITION_TARGETS_PER_WAKE);
+        self.busy.sends.record(started.elapsed());
+    }
+
+    /// An answer or the deadline of the pending decision, handed to the arbiter (`arbitrate`);
+    /// what follows if that takes the decision.
+    fn on_decision_event(&mut self, arbitrate: impl FnOnce(&mut Hub, Instant) -> Option<Taken>) {
+        let started = std::time::Instant::now();
+        let now = Instant::now();
+        let taken = arbitrate(self, now);
+        self.on_taken(taken, now);
+        self.busy.decisions.record(started.elapsed());
+    }
+
+    /// What follows a decision taken (if `taken` is one): the view, the coverage, the end of
+    /// the episode.
+    fn on_taken(&mut self, taken: Option<Taken>, now: Instant) {
+        let Some(Taken { tick, linked, pairs_connected }) = taken else { return };
+        self.publish_view(now, true);
+        self.last_linked = Some(linked);
+        self.report.decisions = tick;
+        if linked {
+            self.report.linked_decisions += 1;
+        }
+        self.pairs_connected += pairs_connected;
+        self.next_resend = now + self.timing.resend_period;
+        if tick >= self.cfg.mission.task.episode_steps && matches!(self.stage, Stage::Episode { .. }) {
+            self.begin_end(now, EndCause::EpisodeComplete);
+        }
+    }
+
+    /// One supervisor tick, at the tick's own instant `now` (not when the loop got to run:
+    /// periodic sends then keep their period exactly, however late a tick is served). Breaks
+    /// when the run is over: every agent down after the end, or the landing limit passed.
+    fn on_tick(&mut self, now: Instant) -> ControlFlow<()> {
+        let started = std::time::Instant::now();
+        if now >= self.next_heartbeat {
+            self.gcs_heartbeat();
+            let period = self.heartbeat_period();
+            self.report.fastest_heartbeat_hz = self.report.fastest_heartbeat_hz.max(1.0 / period.as_secs_f64());
+            self.next_heartbeat = advance(self.next_heartbeat, period.div_f64(self.cfg.time_scale), now);
+        }
+        self.pump_commands(now);
+        self.supervise(now);
+        if !self.stage.is_end() {
+            self.bring_down_failed(now);
+            if self.max_end.is_some_and(|end| now >= end) {
+                self.begin_end(now, EndCause::MaxDuration);
+            }
+        }
+        match self.stage {
+            Stage::Preflight => self.preflight_step(now),
+            Stage::Launch { since } => self.launch_step(now, since),
+            Stage::Episode { tick, next_decision } => self.episode_step(now, tick, next_decision),
+            Stage::End { since, .. } => {
+                if self.end_step(now) || now.duration_since(since) > self.timing.landing_timeout {
+                    return ControlFlow::Break(());
+                }
+            }
+        }
+        self.show_status();
+        self.publish_view(now, false);
+        self.busy.ticks.record(started.elapsed());
+        ControlFlow::Continue(())
+    }
+
+    /// The launch stage's tick: a launch that takes too long fails for the agents still in
+    /// it; once none is, the episode starts (or the run ends, with too few agents up).
+    fn launch_step(&mut self, now: Instant, since: Instant) {
+        let launching = self.count(|p| p.launching() || *p == Phase::Ready);
+        let flying = self.count(|p| *p == Phase::Relaying);
+        let min = self.cfg.mission.supervision.min_agents;
+        if launching > 0 && now.duration_since(since) > self.timing.launch_timeout {
+            for &v in &self.agents.clone() {
+                if self.vehicles[v].phase.launching() || self.vehicles[v].phase == Phase::Ready {
+                    let why = format!("the launch took over {:.0} s", self.cfg.timing.launch_timeout.as_secs_f64());
+                    self.with_ctx(v, now, |cx, veh, out| cx.fail_launch(veh, why, out));
+                }
+            }
+        } else if launching == 0 && flying >= min {
+            tracing::info!(flying, "swarm airborne: episode starts");
+            self.stage = Stage::Episode { tick: 0, next_decision: first_decision(now, self.timing.decision_grid, self.decision_period) };
+        } else if launching == 0 {
+            self.begin_end(now, EndCause::TooFewLaunched { flying, min });
+        }
+    }
+
+    /// The episode's tick: the next decision when it is due (and none is pending), otherwise
+    /// the position targets again when their resend is due.
+    fn episode_step(&mut self, now: Instant, tick: usize, next_decision: Instant) {
+        let in_swarm = self.count(|p| p.in_swarm() || p.launching());
+        let min = self.cfg.mission.supervision.min_agents;
+        if in_swarm < min {
+            self.begin_end(now, EndCause::TooFewLeft { in_swarm, min });
+        } else if now >= next_decision && self.pending.is_none() && tick < self.cfg.mission.task.episode_steps {
+            let tick = tick + 1;
+            self.stage = Stage::Episode { tick, next_decision: next_decision + self.decision_period };
+            let taken = self.begin_decision(now, tick);
+            self.on_taken(taken, now);
+        } else if now >= self.next_resend {
+            self.send_waypoints();
+            self.next_resend = advance(self.next_resend, self.timing.resend_period, now);
+        }
+    }
+
+    /// Hands the status line to the status sink when it changed.
+    fn show_status(&mut self) {
+        let r = &self.report;
+        let snap = status::Snapshot { tick: self.stage.tick(), episode_steps: r.episode_steps, linked: self.last_linked, covered: r.linked_decisions, targets: self.targets.len(), stage: self.stage.name() };
+        let line = status::line(&snap, &self.vehicles);
+        if line != self.last_status {
+            if let Some(f) = self.cfg.status.as_mut() {
+                f(&line);
+            }
+            self.last_status = line;
+        }
+    }
+
+    /// The end stage: the report says why, and every agent is sent its end action.
+    fn begin_end(&mut self, now: Instant, cause: EndCause) {
+        self.report.end_reason = cause.to_string();
+        match &cause {
+            EndCause::Interrupted => self.report.interrupted = true,
+            EndCause::PreflightRefused(why) => self.report.preflight_error = Some(why.clone()),
+            _ => {}
+        }
+        if let Some(why) = cause.failure() {
+            self.report.failure = Some(why);
+        }
+        self.stage = Stage::End { since: now, cause, tick: self.stage.tick() };
+        // A decision still being computed is not taken: the end action comes first.
+        if let Some(p) = self.pending.take() {
+            tracing::debug!(tick = p.tick, "the run ends while decision {} is computed: it is not taken", p.tick);
+        }
+        for &v in &self.agents.clone() {
+            self.with_ctx(v, now, |cx, veh, out| cx.begin_end(veh, out));
+        }
+    }
+
+
     fn t(&self, now: Instant) -> f64 {
         now.duration_since(self.start).as_secs_f64() * self.cfg.time_scale
     }
 
     fn ctx(&self, now: Instant) -> Ctx<'_> {
-        ctx_of(now, self.start, self.stage, &self.timing, &self.cfg)
+        ctx_of(now, self.start, &self.stage, &self.timing, &self.cfg)
     }
 
     fn send(&mut self, link: usize, to: Option<u8>, msg: &MavMessage) {
@@ -325,16 +652,7 @@ impl Hub {
                 veh.tel.heard = Some(now);
             }
             MavMessage::GLOBAL_POSITION_INT(p) => {
-                if let Some(old) = veh.tel.boot_ms {
-                    if p.time_boot_ms.saturating_add(5000) < old {
-                        let msg = format!("t={t:.1}s: its boot clock went back ({} ms -> {} ms): the autopilot rebooted", old, p.time_boot_ms);
-                        tracing::warn!(vehicle = %veh.id, "{msg}");
-                        veh.event(msg);
-                        veh.streams_requested = None;
-                        veh.params_requested = false;
-                        veh.rebooted = true;
-                    }
-                }
+                supervisor::watch_boot_clock(veh, p.time_boot_ms, t);
                 veh.ingest(ev.inbound.header.component_id, &ev.inbound.message, now, t);
             }
             m => veh.ingest(ev.inbound.header.component_id, m, now, t),
@@ -392,24 +710,13 @@ impl Hub {
     /// Runs `f` with the supervisor's context on vehicle `v`, then sends what it asked for.
     fn with_ctx<R>(&mut self, v: usize, now: Instant, f: impl FnOnce(&Ctx<'_>, &mut Vehicle, &mut Vec<Request>) -> R) -> R {
         // The context borrows the timing and the mission, the vehicle is borrowed apart.
-        let cx = ctx_of(now, self.start, self.stage, &self.timing, &self.cfg);
+        let cx = ctx_of(now, self.start, &self.stage, &self.timing, &self.cfg);
         let mut out = Vec::new();
         let r = f(&cx, &mut self.vehicles[v], &mut out);
         self.apply(v, out, now);
         r
     }
 
-    fn begin_end(&mut self, now: Instant, reason: &str, report: &mut FlightReport) {
-        report.end_reason = reason.to_string();
-        self.stage = Stage::End;
-        // A decision still being computed is not taken: the end action comes first.
-        if let Some(p) = self.pending.take() {
-            tracing::debug!(tick = p.tick, "the run ends while decision {} is computed: it is not taken", p.tick);
-        }
-        for &v in &self.agents.clone() {
-            self.with_ctx(v, now, |cx, veh, out| cx.begin_end(veh, out));
-        }
-    }
 
     /// True when every agent that is awaited is down.
     fn end_step(&mut self, now: Instant) -> bool {
@@ -480,65 +787,6 @@ impl Hub {
         self.agents.iter().filter(|&&v| p(&self.vehicles[v].phase)).count()
     }
 
-    /// Preflight: what is missing, and whether the GCS failsafe would see this controller.
-    fn preflight_gaps(&self, now: Instant) -> Vec<String> {
-        let cx = self.ctx(now);
-        self.vehicles
-            .iter()
-            .filter(|v| v.phase != Phase::Ready)
-            .map(|v| {
-                let mut why = cx.not_ready(v).unwrap_or_else(|| "not ready".into());
-                let refused = self.cfg.links.get(v.link).map_or(0, |l| l.stats.rejected_signing_by_sysid[v.id.sysid as usize].load(Relaxed));
-                if v.tel.heard.is_none() && refused > 0 {
-                    why = format!("never heard: {refused} frames claiming it refused by signing ({})", self.signing_reasons(v.link));
-                }
-                format!("{} ({why})", v.id)
-            })
-            .collect()
-    }
-
-    /// The signing refusals of link `link`, as "N unsigned, M bad_signature" (wrong key?).
-    fn signing_reasons(&self, link: usize) -> String {
-        let Some(l) = self.cfg.links.get(link) else { return String::new() };
-        let parts: Vec<String> = Rejection::ALL
-            .iter()
-            .filter_map(|r| {
-                let n = l.stats.rejected_signing[r.index()].load(Relaxed);
-                (n > 0).then(|| format!("{n} {}", r.name()))
-            })
-            .collect();
-        let hint = if l.stats.rejected_signing[Rejection::BadSignature.index()].load(Relaxed) > 0 {
-            ": a bad signature means another key"
-        } else if l.stats.rejected_signing[Rejection::Unsigned.index()].load(Relaxed) > 0 {
-            ": is signing set up on the vehicle?"
-        } else {
-            ""
-        };
-        format!("on {}: {}{hint}", l.name, parts.join(", "))
-    }
-
-    /// Agents whose GCS failsafe would not see this controller (first), and agents that did
-    /// not report the parameters to tell (second).
-    fn gcs_failsafe_problems(&self) -> (Vec<String>, Vec<String>) {
-        let gcs = self.cfg.mission.gcs_sysid as f32;
-        let mut problems = Vec::new();
-        let mut unknown = Vec::new();
-        for &v in &self.agents {
-            let veh = &self.vehicles[v];
-            let p = &veh.tel.params;
-            let fs = p.get("FS_GCS_ENABLE").copied();
-            let my_gcs = p.get("MAV_GCS_SYSID").or_else(|| p.get("SYSID_MYGCS")).copied();
-            match (fs, my_gcs) {
-                (Some(fs), Some(id)) if fs != 0.0 && id != gcs => problems.push(format!(
-                    "{}: FS_GCS_ENABLE={fs} but its GCS sysid (MAV_GCS_SYSID/SYSID_MYGCS) is {id}, not this controller's {gcs}: its GCS failsafe would not see this controller",
-                    veh.id
-                )),
-                (Some(_), Some(_)) => {}
-                _ => unknown.push(format!("{}: did not report FS_GCS_ENABLE and MAV_GCS_SYSID/SYSID_MYGCS: cannot tell whether its GCS failsafe sees this controller", veh.id)),
-            }
-        }
-        (problems, unknown)
-    }
 
     /// Shows `line` to the live view and hands it to the journal.
     fn write_decision(&mut self, line: DecisionLine) {
@@ -556,651 +804,8 @@ impl Hub {
         }
     }
 
-    /// Asks decision `tick`: the world is snapshot and handed to the policy's worker. Returns
-    /// the decision when it is taken at once (no world to decide on, or nobody free to compute
-    /// it), `None` when its answer is awaited.
-    fn begin_decision(&mut self, now: Instant, tick: usize) -> Option<Taken> {
-        let mission = &self.cfg.mission;
-        let world = match decision::snapshot(mission, &self.vehicles, &self.agents, &self.targets, tick, now, self.timing.max_position_age) {
-            Ok(w) => Arc::new(w),
-            Err(decision::NoWorld::TargetUnknown(k)) => {
-                let why = format!("target T{}'s position is unknown or too old: agents hold", k + 1);
-                tracing::warn!(tick, "{why}");
-                let line = DecisionLine { tick, t: self.t(now), linked: false, pairs_connected: 0.0, targets: None, agents: Vec::new(), fallbacks: 0, held_back: 0, skipped: Some(why) };
-                self.write_decision(line);
-                return Some(Taken { tick, linked: false, pairs_connected: 0.0 });
-            }
-        };
-        let previous: Vec<Option<Point>> = self.agents.iter().map(|&v| self.vehicles[v].waypoint).collect();
-        let mut p = Pending {
-            tick,
-            asked: std::time::Instant::now(),
-            deadline_at: now + self.deadline,
-            awaiting: Awaiting::Policy,
-            world: world.clone(),
-            previous,
-            decisions: Vec::new(),
-            graph: None,
-            linked: None,
-            fallback_asked: false,
-            fallback: None,
-        };
-        p.fallback_asked = self.fallback.start(Job { tick, world: world.clone(), graph: None });
-        if !p.fallback_asked {
-            tracing::debug!(tick, "the fallback is still computing an earlier decision: not asked for this one");
-        }
-        if self.primary.start(Job { tick, world, graph: None }) {
-            self.pending = Some(p);
-            return None;
-        }
-        let fault = match self.primary.lost() {
-            Some(why) => PolicyFault::Failed(why.to_string()),
-            None => {
-                self.deadline_missed += 1;
-                tracing::warn!(tick, "the policy is still computing an earlier decision: the fallback decides");
-                PolicyFault::Deadline
-            }
-        };
-        p.decisions = vec![Err(fault); p.world.agents.len()];
-        self.fall_back(p, now)
-    }
-
-    /// The policy's answer (`None`: it panicked). A late answer (of a decision the fallback
-    /// already took) is discarded.
-    fn on_answer(&mut self, answer: Option<Answer>, now: Instant) -> Option<Taken> {
-        let Some(mut p) = self.pending.take_if(|p| p.awaiting == Awaiting::Policy && answer.as_ref().is_none_or(|a| a.tick == p.tick)) else {
-            if let Some(a) = answer {
-                tracing::debug!(tick = a.tick, "the late answer of decision {} discarded", a.tick);
-            }
-            return None;
-        };
-        match answer {
-            Some(a) => {
-                p.decisions = a.decisions;
-                p.graph = Some(a.graph);
-                p.linked = Some((a.linked, a.pairs_connected));
-            }
-            None => {
-                let why = self.primary.lost().unwrap_or("the policy failed").to_string();
-                tracing::warn!(tick = p.tick, "{why}: the fallback decides from now on");
-                p.decisions = vec![Err(PolicyFault::Failed(why)); p.world.agents.len()];
-            }
-        }
-        self.fall_back(p, now)
-    }
-
-    /// The pending decision's deadline passed: the policy's goes to the fallback; when the
-    /// fallback's passes too, the agents it was computing for hold.
-    fn on_deadline(&mut self, now: Instant) -> Option<Taken> {
-        let mut p = self.pending.take()?;
-        match p.awaiting {
-            Awaiting::Policy => {
-                self.deadline_missed += 1;
-                tracing::warn!(tick = p.tick, "the policy missed its deadline of {:.0} ms: the fallback decides", self.deadline.as_secs_f64() * 1e3);
-                p.decisions = vec![Err(PolicyFault::Deadline); p.world.agents.len()];
-                self.fall_back(p, now)
-            }
-            Awaiting::Fallback => {
-                tracing::warn!(tick = p.tick, "the fallback missed its deadline too: the agents it decides for hold");
-                Some(self.conclude(p, now))
-            }
-        }
-    }
-
-    /// Decision `p` with the policy's decisions in: taken at once when every active agent
-    /// has a usable one or the fallback's answer is in; otherwise the fallback's answer is
-    /// awaited (another half period at most), or, when the fallback is not computing this
-    /// decision, the agents without a decision hold.
-    fn fall_back(&mut self, mut p: Pending, now: Instant) -> Option<Taken> {
-        let needs = p.decisions.iter().enumerate().any(|(i, d)| d.is_err() && p.world.active[i]);
-        if !needs || p.fallback.is_some() {
-            return Some(self.conclude(p, now));
-        }
-        if p.fallback_asked {
-            p.awaiting = Awaiting::Fallback;
-            p.deadline_at = now + self.deadline;
-            self.pending = Some(p);
-            return None;
-        }
-        let why = self.fallback.lost().unwrap_or("it was still computing an earlier decision");
-        tracing::warn!(tick = p.tick, "the fallback has no answer ({why}): the agents without a decision hold");
-        Some(self.conclude(p, now))
-    }
-
-    /// The fallback's answer (`None`: it panicked). Kept with its decision until the
-    /// policy's answer (or deadline) says whether it is needed; taken at once when it was
-    /// awaited. One for no decision pending (already taken) is discarded.
-    fn on_fallback_answer(&mut self, answer: Option<Answer>, now: Instant) -> Option<Taken> {
-        let Some(p) = self.pending.as_mut().filter(|p| p.fallback_asked && answer.as_ref().is_none_or(|a| a.tick == p.tick)) else {
-            if let Some(a) = answer {
-                tracing::debug!(tick = a.tick, "the fallback's answer of decision {}, taken already, discarded", a.tick);
-            }
-            return None;
-        };
-        match answer {
-            Some(a) => p.fallback = Some(a),
-            None => {
-                tracing::warn!(tick = p.tick, "the fallback panicked: agents without a decision hold from now on");
-                p.fallback_asked = false;
-            }
-        }
-        if p.awaiting == Awaiting::Fallback {
-            let p = self.pending.take().expect("pending");
-            return Some(self.conclude(p, now));
-        }
-        None
-    }
-
-    /// Takes decision `p`: the fallback's decisions for the agents without a usable one
-    /// (holding when it gave none, as [`bridging::policy::WithFallback::repair`] does),
-    /// waypoints, the decisions log, the view, and the position targets sent; waypoints that
-    /// would break a band's separation are held back ([`separation`]).
-    fn conclude(&mut self, mut p: Pending, now: Instant) -> Taken {
-        let world = p.world.clone();
-        let n = world.agents.len();
-        let mut scratch = None;
-        if let Some(a) = p.fallback.take() {
-            if p.graph.is_none() {
-                p.linked = Some((a.linked, a.pairs_connected));
-                p.graph = Some(a.graph);
-            }
-            scratch = Some(a.decisions);
-        }
-        // Neither worker answered: the graph was never built, and it is not built here.
-        let (linked, pairs_connected) = p.linked.unwrap_or((false, 0.0));
-        let mut fell_back = Vec::new();
-        for (i, d) in p.decisions.iter_mut().enumerate() {
-            if let Err(fault) = d {
-                if world.active[i] {
-                    self.fallbacks.push((i, fault.clone()));
-                    fell_back.push(i);
-                }
-                *d = match scratch.as_ref().and_then(|s| s.get(i)) {
-                    Some(Ok(a)) => Ok(*a),
-                    _ => Ok(Action::HOLD),
-                };
-            }
-        }
-        let mut actions: Vec<Action> = p.decisions.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
-        let mission = &self.cfg.mission;
-        let mut waypoints = decision::waypoints(&mission.task, &mission.geofence, &world, &p.previous, &actions);
-        let held = match &self.separation {
-            Some(sep) => {
-                let holds = decision::waypoints(&mission.task, &mission.geofence, &world, &p.previous, &vec![Action::HOLD; n]);
-                sep.hold_back(&holds, &mut waypoints)
-            }
-            None => Vec::new(),
-        };
-        for &i in &held {
-            // The agent holds: that is the action it flies, and the one its neighbours see.
-            actions[i] = Action::HOLD;
-        }
-        if !held.is_empty() {
-            tracing::debug!(tick = p.tick, held = held.len(), "waypoints held back to keep the bands' horizontal separation");
-        }
-        self.held_back += held.len();
-        let mut line = DecisionLine {
-            tick: p.tick,
-            t: self.t(now),
-            linked,
-            pairs_connected,
-            targets: Some(world.targets.iter().map(|t| [t.x, t.y]).collect()),
-            agents: Vec::with_capacity(n),
-            fallbacks: fell_back.len(),
-            held_back: held.len(),
-            skipped: None,
-        };
-        for (i, &v) in self.agents.iter().enumerate() {
-            let wp = waypoints[i];
-            let veh = &mut self.vehicles[v];
-            if let Some(next) = wp {
-                veh.waypoint = Some(next);
-                veh.last_action = actions[i];
-                self.counters[v].relaying_decisions += 1;
-            }
-            let pos = world.agents[i];
-            line.agents.push(AgentLine {
-                sysid: veh.id.sysid,
-                network: veh.id.network,
-                active: world.active[i],
-                phase: veh.phase.clone(),
-                pos: [pos.x, pos.y],
-                action: actions[i].index(),
-                waypoint: wp.map(|w| [w.x, w.y]),
-                fallback: fell_back.binary_search(&i).is_ok(),
-                held_back: held.binary_search(&i).is_ok(),
-            });
-        }
-        self.write_decision(line);
-        self.trajectory.push((world.agents.clone(), world.targets.clone(), linked));
-        self.send_waypoints();
-        self.decision_latency.push(p.asked.elapsed());
-        Taken { tick: p.tick, linked, pairs_connected }
-    }
 }
 
-/// Flies the mission until the episode ends, `max_duration` passes or `shutdown` resolves.
-pub async fn fly(mut cfg: FlightConfig, mut events: mpsc::Receiver<LinkEvent>, shutdown: impl Future<Output = ()>) -> FlightReport {
-    let now = Instant::now();
-    let mission = cfg.mission.clone();
-    let mut vehicles = Vec::new();
-    let mut index = HashMap::new();
-    let mut agents = Vec::new();
-    for (i, a) in mission.agents.iter().enumerate() {
-        index.insert((cfg.agent_links[i], a.id.sysid), vehicles.len());
-        agents.push(vehicles.len());
-        vehicles.push(Vehicle::new(a.id, cfg.agent_links[i], Role::Agent(i), now));
-    }
-    let mut targets = Vec::with_capacity(mission.targets.len());
-    for (k, tn) in mission.targets.iter().enumerate() {
-        // A config without a link for a target reaches it on the first one (the caller's
-        // mistake, which then shows as that target never heard).
-        let link = cfg.target_links.get(k).copied().unwrap_or(0);
-        index.insert((link, tn.id.sysid), vehicles.len());
-        targets.push(vehicles.len());
-        vehicles.push(Vehicle::new(tn.id, link, Role::Target(k), now));
-    }
-    let mut primary = std::mem::replace(&mut cfg.policy, Box::new(bridging::policy::Hold));
-    let mut fallback: Box<dyn bridging::Policy> = cfg.fallback.take().unwrap_or_else(|| Box::new(bridging::policy::Hold));
-    primary.reset(mission.target_seed);
-    fallback.reset(mission.target_seed);
-    let policy_name = primary.name();
-    let task = Arc::new(mission.task.clone());
-    // Each link's network: that of the vehicles reached on it (one network per link).
-    let mut link_network = vec![0u16; cfg.links.len()];
-    for (i, a) in mission.agents.iter().enumerate() {
-        link_network[cfg.agent_links[i]] = a.id.network;
-    }
-    for (k, t) in mission.targets.iter().enumerate() {
-        if let Some(l) = cfg.target_links.get(k).and_then(|&l| link_network.get_mut(l)) {
-            *l = t.id.network;
-        }
-    }
-    let journal = Journal::start(std::mem::replace(&mut cfg.tlog, crate::tlog::Tlog::disabled()), cfg.decisions.take());
-    let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.as_ref());
-    let mut report = FlightReport {
-        mission: mission.name.clone(),
-        policy: policy_name,
-        decisions: 0,
-        episode_steps: mission.task.episode_steps,
-        linked_decisions: 0,
-        coverage_pct: 0.0,
-        targets: mission.targets.len(),
-        target_pairs_connected_pct: 0.0,
-        waypoints_held_back: 0,
-        fallbacks: 0,
-        fallbacks_by_reason: BTreeMap::new(),
-        interrupted: false,
-        end_reason: String::new(),
-        preflight_error: None,
-        failure: None,
-        unconfirmed_landings: Vec::new(),
-        vehicles: Vec::new(),
-        links: Vec::new(),
-        rejected_signing: 0,
-        fastest_heartbeat_hz: 0.0,
-        rejected_signing_by_reason: BTreeMap::new(),
-        frames_logged: 0,
-        frames_dropped_from_log: 0,
-        decisions_dropped_from_log: 0,
-        deadline_missed: 0,
-        decision_latency_ms: None,
-        event_loop_lag_ms: None,
-        event_loop_busy_ms: None,
-        trajectory: Vec::new(),
-    };
-    let timing = scaled(&cfg.timing, cfg.time_scale);
-    let counters = vec![Counters::default(); vehicles.len()];
-    let decision_period = mission.decision_period.div_f64(cfg.time_scale.max(1e-6));
-    let mut hub = Hub {
-        cfg,
-        timing: timing.clone(),
-        vehicles,
-        index,
-        agents,
-        targets,
-        separation: separation::Separation::of(&mission),
-        held_back: 0,
-        counters,
-        enc,
-        start: now,
-        stage: Stage::Preflight,
-        link_network,
-        journal,
-        primary: Worker::new(primary, task.clone()),
-        fallback: Worker::new(fallback, task),
-        deadline: decision_period / 2,
-        pending: None,
-        fallbacks: Vec::new(),
-        deadline_missed: 0,
-        decision_latency: Vec::new(),
-        trajectory: Vec::new(),
-        lag: latency::Histogram::default(),
-        busy: latency::Busy::default(),
-        outbox: std::collections::VecDeque::new(),
-    };
-    let mut ticker = tokio::time::interval(timing.supervisor_period);
-    ticker.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
-    // The pending decision's deadline; re-armed whenever that deadline changes.
-    let deadline_timer = tokio::time::sleep_until(now);
-    tokio::pin!(deadline_timer);
-    let mut armed: Option<Instant> = None;
-    let max_end = hub.cfg.max_duration.map(|d| now + d.div_f64(hub.cfg.time_scale.max(1e-6)));
-    let min_agents = mission.supervision.min_agents;
-    tokio::pin!(shutdown);
-
-    let mut next_heartbeat = now;
-    let mut next_resend = now;
-    let mut next_decision = now;
-    let mut tick = 0usize;
-    let mut last_linked = None;
-    // The sum over decisions of the share of target pairs connected.
-    let mut pairs_connected = 0.0f64;
-    let mut end_started = now;
-    let mut launch_started = now;
-    let mut last_status = String::new();
-    let mut links_closed = false;
-    let mut outbox_first = false;
-    loop {
-        let due = hub.pending.as_ref().map(|p| p.deadline_at);
-        if due != armed {
-            if let Some(at) = due {
-                deadline_timer.as_mut().reset(at);
-            }
-            armed = due;
-        }
-        // Biased, so that one instant's wakes are taken in one order on every run (an
-        // unbiased select picks at random and a lockstep flight would not replay): the
-        // shutdown, the answers, the deadline and the tick first (each at most once per
-        // wake-up of its own); then frames and queued waypoints take turns, so that neither
-        // a flood of telemetry nor a long outbox holds the other off.
-        let wake = tokio::select! {
-            biased;
-            _ = &mut shutdown, if hub.stage != Stage::End && !report.interrupted => {
-                report.interrupted = true;
-                let now = Instant::now();
-                hub.begin_end(now, "interrupted", &mut report);
-                end_started = now;
-                continue;
-            }
-            answer = hub.primary.finished(), if hub.primary.is_running() => Wake::Answer(answer),
-            answer = hub.fallback.finished(), if hub.fallback.is_running() => Wake::FallbackAnswer(answer),
-            _ = &mut deadline_timer, if armed.is_some() => Wake::Deadline,
-            at = ticker.tick() => Wake::Tick(at),
-            _ = std::future::ready(()), if !hub.outbox.is_empty() && outbox_first => {
-                let started = std::time::Instant::now();
-                hub.send_queued_waypoints(POSITION_TARGETS_PER_WAKE);
-                hub.busy.sends.record(started.elapsed());
-                outbox_first = false;
-                continue;
-            }
-            ev = events.recv(), if !links_closed => {
-                let started = std::time::Instant::now();
-                outbox_first = true;
-                match ev {
-                    Some(ev) => {
-                        hub.on_event(ev);
-                        // What the links queued meanwhile, in the same wake (bounded, so
-                        // that ticks are not held off).
-                        for _ in 1..FRAME_BATCH {
-                            let Ok(ev) = events.try_recv() else { break };
-                            hub.on_event(ev);
-                        }
-                        hub.busy.frames.record(started.elapsed());
-                    }
-                    None => {
-                        links_closed = true;
-                        if hub.stage != Stage::End {
-                            report.failure = Some("every link closed".into());
-                            let now = Instant::now();
-                            hub.begin_end(now, "all links closed", &mut report);
-                            end_started = now;
-                        }
-                    }
-                }
-                continue;
-            }
-            _ = std::future::ready(()), if !hub.outbox.is_empty() => {
-                let started = std::time::Instant::now();
-                hub.send_queued_waypoints(POSITION_TARGETS_PER_WAKE);
-                hub.busy.sends.record(started.elapsed());
-                outbox_first = false;
-                continue;
-            }
-        };
-        // What follows a decision taken: the view, the coverage, the end of the episode.
-        macro_rules! decided {
-            ($done:expr, $now:expr) => {
-                if let Some(Taken { tick: t, linked, pairs_connected: share }) = $done {
-                    hub.publish_view($now, true);
-                    last_linked = Some(linked);
-                    report.decisions = t;
-                    if linked {
-                        report.linked_decisions += 1;
-                    }
-                    pairs_connected += share;
-                    next_resend = $now + timing.resend_period;
-                    if t >= mission.task.episode_steps && hub.stage == Stage::Episode {
-                        hub.begin_end($now, "episode complete", &mut report);
-                        end_started = $now;
-                    }
-                }
-            };
-        }
-        let started = std::time::Instant::now();
-        let tick_at = match wake {
-            Wake::Tick(at) => at,
-            Wake::Answer(answer) => {
-                let now = Instant::now();
-                decided!(hub.on_answer(answer, now), now);
-                hub.busy.decisions.record(started.elapsed());
-                continue;
-            }
-            Wake::FallbackAnswer(answer) => {
-                let now = Instant::now();
-                decided!(hub.on_fallback_answer(answer, now), now);
-                hub.busy.decisions.record(started.elapsed());
-                continue;
-            }
-            Wake::Deadline => {
-                armed = None;
-                let now = Instant::now();
-                decided!(hub.on_deadline(now), now);
-                hub.busy.decisions.record(started.elapsed());
-                continue;
-            }
-        };
-        // Schedule on the tick's own instant, not on when the loop got to run: periodic
-        // sends then keep their period exactly, however late a tick is served.
-        let now = tick_at;
-        if now >= next_heartbeat {
-            hub.gcs_heartbeat();
-            let period = hub.heartbeat_period();
-            report.fastest_heartbeat_hz = report.fastest_heartbeat_hz.max(1.0 / period.as_secs_f64());
-            next_heartbeat = advance(next_heartbeat, period.div_f64(hub.cfg.time_scale), now);
-        }
-        hub.pump_commands(now);
-        hub.supervise(now);
-        if hub.stage != Stage::End {
-            hub.bring_down_failed(now);
-            if max_end.is_some_and(|end| now >= end) {
-                hub.begin_end(now, "max duration reached", &mut report);
-                end_started = now;
-            }
-        }
-        match hub.stage {
-            Stage::Preflight => {
-                // Only the vehicles' phases on every tick: what is missing is worded (a string
-                // per vehicle) only when the preflight times out.
-                let mut go = hub.vehicles.iter().all(|v| v.phase == Phase::Ready);
-                if !go && now.duration_since(hub.start) > timing.preflight_timeout {
-                    let gaps = hub.preflight_gaps(now);
-                    let agents_ok = hub.count(|p| *p == Phase::Ready);
-                    let targets_ok = hub.targets.iter().filter(|&&v| hub.vehicles[v].phase == Phase::Ready).count();
-                    if hub.cfg.allow_missing && agents_ok > 0 && targets_ok == hub.targets.len() {
-                        tracing::warn!("flying without: {}", gaps.join(", "));
-                        go = true;
-                    } else {
-                        let why = format!("not ready after {:.0} s: {}", hub.cfg.timing.preflight_timeout.as_secs_f64(), gaps.join(", "));
-                        report.preflight_error = Some(why);
-                        hub.begin_end(now, "preflight refused", &mut report);
-                        end_started = now;
-                    }
-                }
-                if go {
-                    let (problems, unknown) = hub.gcs_failsafe_problems();
-                    let waited = now.duration_since(hub.start) > timing.heartbeat_period;
-                    let refuse = mission.supervision.refuse_unseen_gcs;
-                    if refuse && !problems.is_empty() {
-                        report.preflight_error = Some(format!("GCS failsafe check (supervision.gcs_failsafe_check: refuse): {}", problems.join("; ")));
-                        hub.begin_end(now, "preflight refused", &mut report);
-                        end_started = now;
-                    } else if refuse && !unknown.is_empty() && now.duration_since(hub.start) > timing.preflight_timeout {
-                        report.preflight_error = Some(format!("GCS failsafe check (supervision.gcs_failsafe_check: refuse): {}", unknown.join("; ")));
-                        hub.begin_end(now, "preflight refused", &mut report);
-                        end_started = now;
-                    } else if (unknown.is_empty() || waited) && !refuse || (refuse && unknown.is_empty()) {
-                        for p in &problems {
-                            tracing::warn!("{p}");
-                        }
-                        for p in &unknown {
-                            tracing::debug!("{p}");
-                        }
-                        for &v in &hub.agents.clone() {
-                            let id = hub.vehicles[v].id.to_string();
-                            for p in problems.iter().filter(|p| p.starts_with(&id)) {
-                                hub.vehicles[v].event(format!("preflight: {p}"));
-                            }
-                        }
-                        hub.stage = Stage::Launch;
-                        launch_started = now;
-                    }
-                }
-            }
-            Stage::Launch => {
-                let launching = hub.count(|p| p.launching() || *p == Phase::Ready);
-                let flying = hub.count(|p| *p == Phase::Relaying);
-                if launching > 0 && now.duration_since(launch_started) > timing.launch_timeout {
-                    for &v in &hub.agents.clone() {
-                        if hub.vehicles[v].phase.launching() || hub.vehicles[v].phase == Phase::Ready {
-                            let why = format!("the launch took over {:.0} s", hub.cfg.timing.launch_timeout.as_secs_f64());
-                            hub.with_ctx(v, now, |cx, veh, out| cx.fail_launch(veh, why, out));
-                        }
-                    }
-                } else if launching == 0 && flying >= min_agents {
-                    tracing::info!(flying, "swarm airborne: episode starts");
-                    hub.stage = Stage::Episode;
-                    next_decision = first_decision(now, timing.decision_grid, decision_period);
-                } else if launching == 0 {
-                    let why = if flying == 0 { "no agent reached the swarm".to_string() } else { format!("too few agents reached the swarm ({flying} < supervision.min_agents {min_agents})") };
-                    report.failure = Some(why.clone());
-                    hub.begin_end(now, &why, &mut report);
-                    end_started = now;
-                }
-            }
-            Stage::Episode => {
-                let in_swarm = hub.count(|p| p.in_swarm() || p.launching());
-                if in_swarm < min_agents {
-                    let why = format!("too few agents left in the swarm ({in_swarm} < supervision.min_agents {min_agents})");
-                    report.failure = Some(why.clone());
-                    hub.begin_end(now, &why, &mut report);
-                    end_started = now;
-                } else if now >= next_decision && hub.pending.is_none() && tick < mission.task.episode_steps {
-                    tick += 1;
-                    next_decision += decision_period;
-                    decided!(hub.begin_decision(now, tick), now);
-                } else if now >= next_resend {
-                    hub.send_waypoints();
-                    next_resend = advance(next_resend, timing.resend_period, now);
-                }
-            }
-            Stage::End => {
-                let done = hub.end_step(now);
-                if done || now.duration_since(end_started) > timing.landing_timeout {
-                    break;
-                }
-            }
-        }
-        let snap = status::Snapshot { tick, episode_steps: mission.task.episode_steps, linked: last_linked, covered: report.linked_decisions, targets: hub.targets.len(), stage: hub.stage.name() };
-        let line = status::line(&snap, &hub.vehicles);
-        if line != last_status {
-            if let Some(f) = hub.cfg.status.as_mut() {
-                f(&line);
-            }
-            last_status = line;
-        }
-        hub.publish_view(now, false);
-        hub.busy.ticks.record(started.elapsed());
-    }
-    let now = Instant::now();
-    hub.publish_view(now, true);
-    if let Some(view) = hub.cfg.view.as_mut() {
-        view.publish_end(now, &report.end_reason);
-    }
-    // The journal writes what is queued and flushes, off the event loop.
-    let journal = std::mem::replace(&mut hub.journal, Journal::start(crate::tlog::Tlog::disabled(), None));
-    let written = tokio::task::spawn_blocking(move || journal.finish()).await.unwrap_or_default();
-    report.frames_logged = written.frames_logged;
-    report.frames_dropped_from_log = written.frames_dropped;
-    report.decisions_dropped_from_log = written.decisions_dropped;
-    for why in &written.tlog_failures {
-        tracing::warn!("tlog: {why}");
-    }
-    finish(hub, report, pairs_connected)
-}
-
-/// The report's figures at the end; `pairs_connected` is the sum over decisions of the share
-/// of target pairs connected.
-fn finish(mut hub: Hub, mut report: FlightReport, pairs_connected: f64) -> FlightReport {
-    report.coverage_pct = if report.decisions > 0 { 100.0 * report.linked_decisions as f64 / report.decisions as f64 } else { 0.0 };
-    report.target_pairs_connected_pct = if report.decisions > 0 { 100.0 * pairs_connected / report.decisions as f64 } else { 0.0 };
-    report.waypoints_held_back = hub.held_back;
-    for (_, fault) in &hub.fallbacks {
-        *report.fallbacks_by_reason.entry(fault.to_string()).or_insert(0) += 1;
-    }
-    report.fallbacks = hub.fallbacks.len();
-    report.deadline_missed = hub.deadline_missed;
-    report.decision_latency_ms = latency::exact(&hub.decision_latency);
-    report.event_loop_lag_ms = hub.lag.summary();
-    report.event_loop_busy_ms = hub.busy.summary();
-    report.trajectory = std::mem::take(&mut hub.trajectory);
-    // Every agent that was commanded, or flew, must be confirmed on the ground.
-    for &v in &hub.agents {
-        let veh = &hub.vehicles[v];
-        let awaited = match &veh.phase {
-            Phase::Ending => true,
-            Phase::Released(Release::PilotOverride { mode }) => veh.reached_swarm && matches!(*mode, mav::copter_mode::RTL | mav::copter_mode::LAND | mav::copter_mode::SMART_RTL),
-            Phase::Released(_) => veh.reached_swarm,
-            _ => false,
-        };
-        if awaited {
-            report.unconfirmed_landings.push(format!("{} ({}, last state {})", veh.id, veh.role_name(), veh.phase));
-        }
-    }
-    if !report.unconfirmed_landings.is_empty() && report.failure.is_none() {
-        report.failure = Some(format!("no confirmed landing within {:.0} s for {}", hub.cfg.timing.landing_timeout.as_secs_f64(), report.unconfirmed_landings.join(", ")));
-    }
-    report.links = hub
-        .cfg
-        .links
-        .iter()
-        .map(|l| LinkReport {
-            name: l.name.clone(),
-            dropped_outbound: l.stats.dropped_outbound.load(Relaxed),
-            rejected_signing: Rejection::ALL.iter().map(|r| (r.name().to_string(), l.stats.rejected_signing[r.index()].load(Relaxed))).collect(),
-            rejected_spoofed: l.stats.rejected_spoofed.load(Relaxed),
-            reconnects: l.stats.reconnects.load(Relaxed),
-        })
-        .collect();
-    for l in &report.links {
-        for (why, n) in &l.rejected_signing {
-            *report.rejected_signing_by_reason.entry(why.clone()).or_insert(0) += n;
-        }
-    }
-    report.rejected_signing = report.rejected_signing_by_reason.values().sum();
-    report.vehicles = hub.vehicles.iter().zip(&hub.counters).map(|(v, c)| record::vehicle_report(v, c)).collect();
-    report
-}
 
 /// The next time of a periodic action due at `due`: one period on, or one period from `now`
 /// if the loop fell more than a period behind.

@@ -1,11 +1,22 @@
 //! The record of a flight: the JSON report (coverage, outcome, per-vehicle states, events and
 //! ArduPilot's STATUSTEXTs, per-link counters) and the decisions log (`decisions.jsonl`,
 //! one [`DecisionLine`] per decision). The `.tlog` is [`crate::tlog`].
+//!
+//! The hub creates its report with [`FlightReport::new`], fills in the counts as the run goes,
+//! and closes it here at the end ([`Hub::close`]): the journal drained, the coverage, the
+//! fallbacks, the latencies, the landings left unconfirmed, the links' counters.
 
+use super::journal::Journal;
 use super::vehicle::{Phase, Release, StatusText, Vehicle};
+use super::{latency, Hub};
+use crate::mav;
 use bridging::Point;
+use mav_signing::Rejection;
 use serde::Serialize;
 use std::collections::BTreeMap;
+use std::sync::atomic::Ordering::Relaxed;
+use swarm_mission::Mission;
+use tokio::time::Instant;
 
 /// What a flight did, for the JSON report and the summary.
 #[derive(Debug, Clone, Serialize)]
@@ -150,6 +161,119 @@ pub struct AgentLine {
 
 fn is_zero(n: &usize) -> bool {
     *n == 0
+}
+
+impl FlightReport {
+    /// The report of a flight of `mission` with `policy`, before anything flew.
+    pub fn new(mission: &Mission, policy: String) -> FlightReport {
+        FlightReport {
+            mission: mission.name.clone(),
+            policy,
+            decisions: 0,
+            episode_steps: mission.task.episode_steps,
+            linked_decisions: 0,
+            coverage_pct: 0.0,
+            targets: mission.targets.len(),
+            target_pairs_connected_pct: 0.0,
+            waypoints_held_back: 0,
+            fallbacks: 0,
+            fallbacks_by_reason: BTreeMap::new(),
+            interrupted: false,
+            end_reason: String::new(),
+            preflight_error: None,
+            failure: None,
+            unconfirmed_landings: Vec::new(),
+            vehicles: Vec::new(),
+            links: Vec::new(),
+            rejected_signing: 0,
+            fastest_heartbeat_hz: 0.0,
+            rejected_signing_by_reason: BTreeMap::new(),
+            frames_logged: 0,
+            frames_dropped_from_log: 0,
+            decisions_dropped_from_log: 0,
+            deadline_missed: 0,
+            decision_latency_ms: None,
+            event_loop_lag_ms: None,
+            event_loop_busy_ms: None,
+            trajectory: Vec::new(),
+        }
+    }
+}
+
+impl Hub {
+    /// Ends the run's record: the view's last snapshot, the journal written out and flushed
+    /// (off the event loop), then the report's figures.
+    pub(super) async fn close(mut self) -> FlightReport {
+        let now = Instant::now();
+        self.publish_view(now, true);
+        if let Some(view) = self.cfg.view.as_mut() {
+            view.publish_end(now, &self.report.end_reason);
+        }
+        let journal = std::mem::replace(&mut self.journal, Journal::start(crate::tlog::Tlog::disabled(), None));
+        let written = tokio::task::spawn_blocking(move || journal.finish()).await.unwrap_or_default();
+        self.report.frames_logged = written.frames_logged;
+        self.report.frames_dropped_from_log = written.frames_dropped;
+        self.report.decisions_dropped_from_log = written.decisions_dropped;
+        for why in &written.tlog_failures {
+            tracing::warn!("tlog: {why}");
+        }
+        self.figures()
+    }
+
+    /// The report's figures at the end.
+    fn figures(mut self) -> FlightReport {
+        let mut report = std::mem::replace(&mut self.report, FlightReport::new(&self.cfg.mission, String::new()));
+        let hub = &mut self;
+        let pairs_connected = hub.pairs_connected;
+    report.coverage_pct = if report.decisions > 0 { 100.0 * report.linked_decisions as f64 / report.decisions as f64 } else { 0.0 };
+    report.target_pairs_connected_pct = if report.decisions > 0 { 100.0 * pairs_connected / report.decisions as f64 } else { 0.0 };
+    report.waypoints_held_back = hub.held_back;
+    for (_, fault) in &hub.fallbacks {
+        *report.fallbacks_by_reason.entry(fault.to_string()).or_insert(0) += 1;
+    }
+    report.fallbacks = hub.fallbacks.len();
+    report.deadline_missed = hub.deadline_missed;
+    report.decision_latency_ms = latency::exact(&hub.decision_latency);
+    report.event_loop_lag_ms = hub.lag.summary();
+    report.event_loop_busy_ms = hub.busy.summary();
+    report.trajectory = std::mem::take(&mut hub.trajectory);
+    // Every agent that was commanded, or flew, must be confirmed on the ground.
+    for &v in &hub.agents {
+        let veh = &hub.vehicles[v];
+        let awaited = match &veh.phase {
+            Phase::Ending => true,
+            Phase::Released(Release::PilotOverride { mode }) => veh.reached_swarm && matches!(*mode, mav::copter_mode::RTL | mav::copter_mode::LAND | mav::copter_mode::SMART_RTL),
+            Phase::Released(_) => veh.reached_swarm,
+            _ => false,
+        };
+        if awaited {
+            report.unconfirmed_landings.push(format!("{} ({}, last state {})", veh.id, veh.role_name(), veh.phase));
+        }
+    }
+    if !report.unconfirmed_landings.is_empty() && report.failure.is_none() {
+        report.failure = Some(format!("no confirmed landing within {:.0} s for {}", hub.cfg.timing.landing_timeout.as_secs_f64(), report.unconfirmed_landings.join(", ")));
+    }
+    report.links = hub
+        .cfg
+        .links
+        .iter()
+        .map(|l| LinkReport {
+            name: l.name.clone(),
+            dropped_outbound: l.stats.dropped_outbound.load(Relaxed),
+            rejected_signing: Rejection::ALL.iter().map(|r| (r.name().to_string(), l.stats.rejected_signing[r.index()].load(Relaxed))).collect(),
+            rejected_spoofed: l.stats.rejected_spoofed.load(Relaxed),
+            reconnects: l.stats.reconnects.load(Relaxed),
+        })
+        .collect();
+    for l in &report.links {
+        for (why, n) in &l.rejected_signing {
+            *report.rejected_signing_by_reason.entry(why.clone()).or_insert(0) += n;
+        }
+    }
+    report.rejected_signing = report.rejected_signing_by_reason.values().sum();
+    report.vehicles = hub.vehicles.iter().zip(&hub.counters).map(|(v, c)| vehicle_report(v, c)).collect();
+    report
+}
 }
 
 /// Per-vehicle counters kept by the hub for the report.

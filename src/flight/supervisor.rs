@@ -61,6 +61,22 @@ pub const STREAMS_UNREAD: [u32; 3] = [30, 32, 74];
 /// ArduPilot 4.7 calls the second `MAV_GCS_SYSID`; earlier versions `SYSID_MYGCS`.
 pub const GCS_PARAMS: [&str; 3] = ["FS_GCS_ENABLE", "MAV_GCS_SYSID", "SYSID_MYGCS"];
 
+/// Reads a reboot from a vehicle's boot clock (GLOBAL_POSITION_INT.time_boot_ms, before the
+/// vehicle ingests it): a jump back of more than 5 s means the autopilot restarted, so its
+/// streams and parameters are asked for again, and the next [`Ctx::step`] takes it out of the
+/// swarm. `t` is mission time, for the record.
+pub fn watch_boot_clock(v: &mut Vehicle, time_boot_ms: u32, t: f64) {
+    let Some(old) = v.tel.boot_ms else { return };
+    if time_boot_ms.saturating_add(5000) < old {
+        let msg = format!("t={t:.1}s: its boot clock went back ({old} ms -> {time_boot_ms} ms): the autopilot rebooted");
+        tracing::warn!(vehicle = %v.id, "{msg}");
+        v.event(msg);
+        v.streams_requested = None;
+        v.params_requested = false;
+        v.rebooted = true;
+    }
+}
+
 /// What the supervisor works with this tick.
 pub struct Ctx<'a> {
     pub now: Instant,
