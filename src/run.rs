@@ -319,7 +319,7 @@ async fn run_async(
         tlog,
         decisions,
         status: Some(status),
-        view: publisher,
+        observer: publisher.map(|p| Box::new(p) as Box<dyn flight::Observer>),
     };
     // The live view's End mission action (`--serve-control`) takes the path of Ctrl-C.
     let end_requested = view_server.as_ref().map(|s| s.end_requested.clone());

@@ -260,7 +260,7 @@ async fn fly_scripted_cfg(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Opti
         tlog: Tlog::disabled(),
         decisions: None,
         status: None,
-        view: None,
+        observer: None,
         mission: m,
     };
     edit(&mut cfg);

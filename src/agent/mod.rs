@@ -244,7 +244,7 @@ pub async fn fly_agent(
         tlog: setup.tlog,
         decisions: None,
         status: None,
-        view: None,
+        observer: None,
     };
     let flight = flight::fly(cfg, hub_rx, shutdown).await;
     let _ = stop_tx.send(());

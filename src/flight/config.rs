@@ -128,9 +128,9 @@ pub struct FlightConfig {
     pub decisions: Option<Box<dyn Write + Send>>,
     /// Called with a one-line status after every supervisor tick that changed something.
     pub status: Option<StatusSink>,
-    /// The live view's publisher (`--serve`), if any: fed at each decision and at a bounded
-    /// rate between them; it never blocks (see [`crate::view`]).
-    pub view: Option<crate::view::Publisher>,
+    /// Who watches the flight as it goes (the live view's publisher with `--serve`), if
+    /// anyone: told of every tick, decision and the end; it never blocks.
+    pub observer: Option<Box<dyn super::Observer>>,
 }
 
 /// How long an RTL from anywhere in the mission's map may take, as ArduCopter flies it (the

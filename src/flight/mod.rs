@@ -55,6 +55,7 @@ pub mod config;
 pub mod decision;
 pub mod journal;
 pub mod latency;
+pub mod observer;
 pub mod preflight;
 pub mod record;
 pub mod separation;
@@ -65,6 +66,7 @@ pub mod worker;
 
 pub use config::{landing_time_for, FlightConfig, StatusSink, Timing};
 pub use decision::{plan_tick, TickPlan};
+pub use observer::{Moment, Observer};
 pub use record::{FlightReport, LinkReport, VehicleReport};
 pub use vehicle::{Phase, Release, Suspension};
 
@@ -788,22 +790,22 @@ impl Hub {
     }
 
 
-    /// Shows `line` to the live view and hands it to the journal.
+    /// Shows `line` to the observer and hands it to the journal.
     fn write_decision(&mut self, line: DecisionLine) {
-        if let Some(view) = self.cfg.view.as_mut() {
-            view.on_decision(&line);
+        if let Some(o) = self.cfg.observer.as_mut() {
+            o.on_decision(&line);
         }
         self.journal.decision(line);
     }
 
-    /// Hands the live view (if any) a snapshot when one is due, or now when `force`d.
+    /// Tells the observer (if any) how the flight is, `force`d after a decision and at the end.
     fn publish_view(&mut self, now: Instant, force: bool) {
         let t = self.t(now);
-        if let Some(view) = self.cfg.view.as_mut() {
-            view.publish_flight(now, force, t, self.stage.name(), &self.cfg.mission, &self.vehicles, self.cfg.time_scale, self.cfg.timing.max_position_age);
+        if let Some(o) = self.cfg.observer.as_mut() {
+            let m = Moment { now, t, stage: self.stage.name(), mission: &self.cfg.mission, vehicles: &self.vehicles, time_scale: self.cfg.time_scale, max_position_age: self.cfg.timing.max_position_age };
+            o.on_tick(&m, force);
         }
     }
-
 }
 
 

@@ -206,8 +206,8 @@ impl Hub {
     pub(super) async fn close(mut self) -> FlightReport {
         let now = Instant::now();
         self.publish_view(now, true);
-        if let Some(view) = self.cfg.view.as_mut() {
-            view.publish_end(now, &self.report.end_reason);
+        if let Some(o) = self.cfg.observer.as_mut() {
+            o.on_end(now, &self.report.end_reason);
         }
         let journal = std::mem::replace(&mut self.journal, Journal::start(crate::tlog::Tlog::disabled(), None));
         let written = tokio::task::spawn_blocking(move || journal.finish()).await.unwrap_or_default();

@@ -5,8 +5,8 @@
 //! The boundary: a source publishes [`state::Snapshot`]s through a [`publish::Publisher`]
 //! (latest value wins, never blocks); the [`server`] renders each one once to JSON (adding the
 //! graph and the path) and serves the embedded page, the state and its event stream. The
-//! flight hub's only contact with the view is the optional publisher in
-//! [`crate::flight::FlightConfig::view`]: it publishes at each decision and at most
+//! flight hub knows the view only as its [`crate::flight::Observer`], which the publisher
+//! implements (in [`crate::flight::FlightConfig::observer`]): it publishes at each decision and at most
 //! [`publish::DEFAULT_RATE_HZ`] times a second between them, and nothing here can slow it.
 //! [`replay`] plays a run directory through the same publisher; [`demo`] makes a synthetic
 //! swarm of any size, for the browser benchmark and the large-swarm screenshot.

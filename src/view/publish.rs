@@ -11,7 +11,7 @@
 use super::state::{Kind, Snapshot, VehicleView};
 use crate::flight::record::DecisionLine;
 use crate::flight::vehicle::{Release, Role, Suspension, Vehicle};
-use crate::flight::Phase;
+use crate::flight::{Moment, Observer, Phase};
 use std::collections::HashSet;
 use std::sync::Arc;
 use std::time::Duration;
@@ -70,7 +70,7 @@ impl Publisher {
     }
 
     /// Records a decision as the hub logs it.
-    pub fn on_decision(&mut self, line: &DecisionLine) {
+    pub fn record_line(&mut self, line: &DecisionLine) {
         let linked = if line.skipped.is_some() { None } else { Some(line.linked) };
         let fb: Vec<(u16, u8)> = line.agents.iter().filter(|a| a.fallback).map(|a| (a.network, a.sysid)).collect();
         self.record_decision(line.tick, linked, fb);
@@ -113,6 +113,22 @@ impl Publisher {
         s.stage = "done".into();
         s.end_reason = Some(end_reason.to_string());
         self.publish(now, s);
+    }
+}
+
+/// The flight hub's observer: a snapshot of its vehicles when one is due (or forced), the
+/// decision record with each decision, the final state at the end.
+impl Observer for Publisher {
+    fn on_tick(&mut self, m: &Moment<'_>, force: bool) {
+        self.publish_flight(m.now, force, m.t, m.stage, m.mission, m.vehicles, m.time_scale, m.max_position_age);
+    }
+
+    fn on_decision(&mut self, line: &DecisionLine) {
+        self.record_line(line);
+    }
+
+    fn on_end(&mut self, now: Instant, end_reason: &str) {
+        self.publish_end(now, end_reason);
     }
 }
 
