@@ -462,7 +462,7 @@ pub fn run(cli: Cli) -> u8 {
             };
             crate::exit::report(
                 crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key })
-                    .map(|r| eprintln!("swarmctl beacon: {} positions heard, {} beacons sent, {} skipped (no fresh position)", r.positions_heard, r.beacons_sent, r.skipped)),
+                    .map(|_| ()),
             )
         }
         Command::Fly(a) => match run_options(a.mission, a.flight) {
@@ -618,7 +618,7 @@ fn agent_cmd(a: AgentArgs) -> u8 {
                 flight.end_reason, flight.decisions, mesh.dgn_decisions, flight.fallbacks, mesh.bytes_sent, mesh.late, mesh.dropped_members
             );
         }
-        crate::run::outcome(&flight, "swarmctl agent")
+        crate::exit::Failure::of_flight(&flight, "swarmctl agent")
     }))
 }
 

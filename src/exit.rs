@@ -43,6 +43,22 @@ impl Failure {
 }
 
 impl Failure {
+    /// How a flight ended, as the exit-code contract has it: a preflight refusal (4), an
+    /// interruption after the end action (130), a run that failed (1), or success. `who` names
+    /// the command in the message (`swarmctl`, `swarmctl agent`).
+    pub fn of_flight(report: &crate::flight::FlightReport, who: &str) -> Result<(), Failure> {
+        if let Some(why) = &report.preflight_error {
+            return Err(Failure::Preflight(format!("{who}: preflight refused: {why}")));
+        }
+        if report.interrupted {
+            return Err(Failure::Interrupted);
+        }
+        if let Some(why) = &report.failure {
+            return Err(Failure::Runtime(format!("{who}: the run failed: {why}")));
+        }
+        Ok(())
+    }
+
     /// The same failure, its message led by `who: ` (the command that reports it).
     pub fn prefixed(&self, who: &str) -> Failure {
         let p = |m: &String| format!("{who}: {m}");

@@ -20,6 +20,7 @@
 
 pub mod agent;
 pub mod cli;
+pub mod coverage;
 pub mod episodes;
 pub mod eval;
 pub mod exit;
@@ -31,6 +32,7 @@ pub mod plot;
 pub mod policies;
 pub mod progress;
 pub mod run;
+pub mod shutdown;
 pub mod sim;
 pub mod tlog;
 pub mod view;

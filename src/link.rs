@@ -540,6 +540,47 @@ where
     }
 }
 
+
+/// A simulated network's link is its own socket; a real link is opened once however many
+/// vehicles use it.
+pub fn link_key(l: &swarm_mission::Link, network: u16) -> String {
+    if l.is_sim() {
+        format!("sim:{network}")
+    } else {
+        l.to_string()
+    }
+}
+
+/// Opens every vehicle's link once (`all_links`: each vehicle's link and network, `served`:
+/// how many vehicles each [`link_key`] serves); links already in `by_name` (the SITL's) are
+/// reused. Returns each vehicle's index into `links`. `fly`, `sim` and `monitor` open their
+/// links through it.
+pub async fn open_links(
+    all_links: &[(Link, u16)],
+    served: &std::collections::HashMap<String, usize>,
+    links: &mut Vec<LinkTx>,
+    by_name: &mut std::collections::HashMap<String, usize>,
+    signing: Option<crate::mav::SigningKey>,
+    events_tx: &tokio::sync::mpsc::Sender<LinkEvent>,
+) -> Result<Vec<usize>, OpenError> {
+    let mut resolved: Vec<usize> = Vec::new();
+    for (l, net) in all_links {
+        let key = link_key(l, *net);
+        if let Some(&i) = by_name.get(&key) {
+            resolved.push(i);
+            continue;
+        }
+        let id = links.len();
+        let st = std::sync::Arc::new(LinkStats::default());
+        let queue = outbound_queue_for(served.get(&key).copied().unwrap_or(1));
+        let tx = open(id, l, signing.clone(), events_tx.clone(), st, queue).await?;
+        links.push(tx);
+        by_name.insert(l.to_string(), id);
+        resolved.push(id);
+    }
+    Ok(resolved)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -290,6 +290,26 @@ pub fn coverage(report: &Report) -> String {
     s
 }
 
+
+/// A run's trajectory figure from its decisions' positions (`(agents, targets, linked)` per
+/// decision) and the report's figures: what `swarmctl fly`/`sim` draw into the run directory, for `swarmctl replay
+/// --svg`, which has the record but not the flight.
+pub fn trajectory_figure_of(title: &str, trajectory: &[(Vec<bridging::Point>, Vec<bridging::Point>, bool)], linked: usize, decisions: usize, coverage_pct: f64, task: &bridging::TaskConfig, size_m: [f64; 2]) -> String {
+    let mut traj = crate::eval::Trajectory { agents: Vec::new(), targets: Vec::new() };
+    let mut linked_at = Vec::new();
+    for (a, t, l) in trajectory {
+        traj.agents.push(a.clone());
+        traj.targets.push(t.clone());
+        linked_at.push(*l);
+    }
+    if traj.agents.is_empty() {
+        traj.agents.push(task.agent_starts.clone());
+        linked_at.push(false);
+    }
+    let panel = Panel { label: String::new(), trajectory: &traj, linked_at, linked, scored: decisions, coverage_pct, unit: "decisions" };
+    trajectory_figure(title, &[panel], task, Some(size_m))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -105,6 +105,40 @@ impl<W: Write> Lines<W> {
     }
 }
 
+
+/// The live status: on a terminal, a status line redrawn in place; elsewhere (a file, a
+/// pipe, CI) a plain line every 10 s and at every stage change, as cargo and pip print.
+/// Nothing with `quiet` or `json`. `fly`, `sim` and `monitor` show their status through it.
+pub fn status_sink(quiet: bool, json: bool) -> (indicatif::ProgressBar, crate::flight::StatusSink) {
+    use std::io::IsTerminal;
+    let tty = std::io::stderr().is_terminal();
+    let show = !(quiet || json);
+    let bar = indicatif::ProgressBar::with_draw_target(None, if show && tty { indicatif::ProgressDrawTarget::stderr() } else { indicatif::ProgressDrawTarget::hidden() });
+    let status_bar = bar.clone();
+    let mut last_plain: Option<(std::time::Instant, String)> = None;
+    let status: crate::flight::StatusSink = Box::new(move |line: &str| {
+        if tty {
+            status_bar.set_message(line.to_string());
+            return;
+        }
+        if !show {
+            return;
+        }
+        let stage = line.split(" |").next().unwrap_or("").to_string();
+        let due = match &last_plain {
+            None => true,
+            Some((at, st)) => at.elapsed() >= std::time::Duration::from_secs(10) || *st != stage,
+        };
+        if due {
+            eprintln!("swarmctl: {line}");
+            last_plain = Some((std::time::Instant::now(), stage));
+        }
+    });
+    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"));
+    bar.enable_steady_tick(std::time::Duration::from_millis(200));
+    (bar, status)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -100,7 +100,7 @@ pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
             println!("ground truth: coverage {:.1}% ({} of {} samples, one per period with every agent relaying, linked at the vehicles' true positions)", t.coverage_pct, t.linked, t.samples);
         }
     }
-    outcome(&flown.report, "swarmctl")
+    Failure::of_flight(&flown.report, "swarmctl")
 }
 
 /// Validates, flies and records one flight (`fly` without `sim`), printing nothing but its
@@ -222,7 +222,7 @@ async fn run_async(
         .collect();
     let mut served: HashMap<String, usize> = HashMap::new();
     for (l, net) in &all_links {
-        *served.entry(link_key(l, *net)).or_insert(0) += 1;
+        *served.entry(link::link_key(l, *net)).or_insert(0) += 1;
     }
     // The inbound queue: a few frames per vehicle (they arrive in bursts of a whole network).
     let (events_tx, events_rx) = tokio::sync::mpsc::channel(8192usize.max(64 * all_links.len()));
@@ -253,13 +253,13 @@ async fn run_async(
     }
 
     // 3. Every real link, once each.
-    let resolved = match open_links(&all_links, &served, &mut links, &mut by_name, signing.clone(), &events_tx).await {
+    let resolved = match link::open_links(&all_links, &served, &mut links, &mut by_name, signing.clone(), &events_tx).await {
         Ok(r) => r,
         Err(e) => {
             if let Some(h) = sitl_handle {
                 h.stop();
             }
-            return Err(e);
+            return Err(Failure::Link(format!("swarmctl: {e}")));
         }
     };
     // 3b. Ground stations beside it (`--forward`), after the vehicles' links.
@@ -297,7 +297,7 @@ async fn run_async(
         .ok()
         .map(|f| Box::new(std::io::BufWriter::new(f)) as Box<dyn std::io::Write + Send>);
 
-    let (bar, status) = status_sink(opts.quiet, opts.json);
+    let (bar, status) = crate::progress::status_sink(opts.quiet, opts.json);
     let mut timing = Timing::default();
     if let Some(p) = opts.preflight_timeout {
         timing.preflight_timeout = p;
@@ -329,30 +329,11 @@ async fn run_async(
             None => std::future::pending().await,
         }
     };
+    let stop = crate::shutdown::signal();
     let shutdown = async {
-        let ctrl_c = async {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = view_end => {}
-            }
-        };
-        #[cfg(unix)]
-        {
-            let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(t) => t,
-                Err(_) => {
-                    let _ = ctrl_c.await;
-                    return;
-                }
-            };
-            tokio::select! {
-                _ = ctrl_c => {}
-                _ = term.recv() => {}
-            }
-        }
-        #[cfg(not(unix))]
-        {
-            let _ = ctrl_c.await;
+        tokio::select! {
+            _ = stop => {}
+            _ = view_end => {}
         }
     };
     let started_unix_us = stamps.now_us();
@@ -391,103 +372,10 @@ async fn run_async(
     Ok(Flown { report, json, truth, run_dir, eval_coverage_pct })
 }
 
-/// Resolves on Ctrl-C, or once `limit` has passed (none: Ctrl-C only): the stop of a command
-/// that listens until told (`monitor`, `beacon`).
-pub async fn ctrl_c_or(limit: Option<Duration>) {
-    tokio::select! {
-        _ = tokio::signal::ctrl_c() => {}
-        _ = async { match limit { Some(d) => tokio::time::sleep(d).await, None => std::future::pending().await } } => {}
-    }
-}
 
-/// How a flight ended, as the exit-code contract has it: a preflight refusal (4), an
-/// interruption after the end action (130), a run that failed (1), or success. `who` names
-/// the command in the message (`swarmctl`, `swarmctl agent`).
-pub fn outcome(report: &FlightReport, who: &str) -> Result<(), Failure> {
-    if let Some(why) = &report.preflight_error {
-        return Err(Failure::Preflight(format!("{who}: preflight refused: {why}")));
-    }
-    if report.interrupted {
-        return Err(Failure::Interrupted);
-    }
-    if let Some(why) = &report.failure {
-        return Err(Failure::Runtime(format!("{who}: the run failed: {why}")));
-    }
-    Ok(())
-}
 
-/// The live status: on a terminal, a status line redrawn in place; elsewhere (a file, a
-/// pipe, CI) a plain line every 10 s and at every stage change, as cargo and pip print.
-/// Nothing with `quiet` or `json`. `fly`, `sim` and `monitor` show their status through it.
-pub fn status_sink(quiet: bool, json: bool) -> (indicatif::ProgressBar, flight::StatusSink) {
-    use std::io::IsTerminal;
-    let tty = std::io::stderr().is_terminal();
-    let show = !(quiet || json);
-    let bar = indicatif::ProgressBar::with_draw_target(None, if show && tty { indicatif::ProgressDrawTarget::stderr() } else { indicatif::ProgressDrawTarget::hidden() });
-    let status_bar = bar.clone();
-    let mut last_plain: Option<(std::time::Instant, String)> = None;
-    let status: flight::StatusSink = Box::new(move |line: &str| {
-        if tty {
-            status_bar.set_message(line.to_string());
-            return;
-        }
-        if !show {
-            return;
-        }
-        let stage = line.split(" |").next().unwrap_or("").to_string();
-        let due = match &last_plain {
-            None => true,
-            Some((at, st)) => at.elapsed() >= Duration::from_secs(10) || *st != stage,
-        };
-        if due {
-            eprintln!("swarmctl: {line}");
-            last_plain = Some((std::time::Instant::now(), stage));
-        }
-    });
-    bar.set_style(indicatif::ProgressStyle::with_template("{spinner} {msg}").expect("static template"));
-    bar.enable_steady_tick(Duration::from_millis(200));
-    (bar, status)
-}
 
-/// A simulated network's link is its own socket; a real link is opened once however many
-/// vehicles use it.
-pub fn link_key(l: &Link, network: u16) -> String {
-    if l.is_sim() {
-        format!("sim:{network}")
-    } else {
-        l.to_string()
-    }
-}
 
-/// Opens every vehicle's link once (`all_links`: each vehicle's link and network, `served`:
-/// how many vehicles each [`link_key`] serves); links already in `by_name` (the SITL's) are
-/// reused. Returns each vehicle's index into `links`. `fly`, `sim` and `monitor` open their
-/// links through it.
-pub async fn open_links(
-    all_links: &[(Link, u16)],
-    served: &HashMap<String, usize>,
-    links: &mut Vec<LinkTx>,
-    by_name: &mut HashMap<String, usize>,
-    signing: Option<SigningKey>,
-    events_tx: &tokio::sync::mpsc::Sender<link::LinkEvent>,
-) -> Result<Vec<usize>, Failure> {
-    let mut resolved: Vec<usize> = Vec::new();
-    for (l, net) in all_links {
-        let key = link_key(l, *net);
-        if let Some(&i) = by_name.get(&key) {
-            resolved.push(i);
-            continue;
-        }
-        let id = links.len();
-        let st = Arc::new(LinkStats::default());
-        let queue = link::outbound_queue_for(served.get(&key).copied().unwrap_or(1));
-        let tx = link::open(id, l, signing.clone(), events_tx.clone(), st, queue).await.map_err(|e| Failure::Link(format!("swarmctl: {e}")))?;
-        links.push(tx);
-        by_name.insert(l.to_string(), id);
-        resolved.push(id);
-    }
-    Ok(resolved)
-}
 
 /// `runs/MISSION-YYYYMMDD-HHMMSSZ` (UTC): sorts by time and reads as a date.
 pub fn default_run_dir(name: &str) -> PathBuf {
@@ -523,27 +411,9 @@ fn eval_same_scenario(mission: &Mission, policy: &str) -> f64 {
 /// report's (`linked_decisions` of `decisions`), a scale bar from the mission's map size.
 fn trajectory_svg(report: &FlightReport, mission: &Mission) -> String {
     let title = format!("Trajectories: {} ({})", report.mission, report.policy);
-    trajectory_figure_of(&title, &report.trajectory, report.linked_decisions, report.decisions, report.coverage_pct, &mission.task, mission.frame.size_m)
+    plot::trajectory_figure_of(&title, &report.trajectory, report.linked_decisions, report.decisions, report.coverage_pct, &mission.task, mission.frame.size_m)
 }
 
-/// A run's trajectory figure from its decisions' positions (`(agents, targets, linked)` per
-/// decision) and the report's figures: what [`trajectory_svg`] draws, for `swarmctl replay
-/// --svg`, which has the record but not the flight.
-pub fn trajectory_figure_of(title: &str, trajectory: &[(Vec<bridging::Point>, Vec<bridging::Point>, bool)], linked: usize, decisions: usize, coverage_pct: f64, task: &bridging::TaskConfig, size_m: [f64; 2]) -> String {
-    let mut traj = crate::eval::Trajectory { agents: Vec::new(), targets: Vec::new() };
-    let mut linked_at = Vec::new();
-    for (a, t, l) in trajectory {
-        traj.agents.push(a.clone());
-        traj.targets.push(t.clone());
-        linked_at.push(*l);
-    }
-    if traj.agents.is_empty() {
-        traj.agents.push(task.agent_starts.clone());
-        linked_at.push(false);
-    }
-    let panel = plot::Panel { label: String::new(), trajectory: &traj, linked_at, linked, scored: decisions, coverage_pct, unit: "decisions" };
-    plot::trajectory_figure(title, &[panel], task, Some(size_m))
-}
 
 fn print_summary(r: &FlightReport, dir: &Path, eval_cov: Option<f64>) {
     println!("mission {} with {}: {} ({} decisions)", r.mission, r.policy, r.end_reason, r.decisions);

@@ -223,7 +223,7 @@ pub fn truth_coverage(m: &Mission, samples: &[swarm_sitl::truth::TruthSample], a
         }
         window += 1;
         let geo = |ps: &[usize]| ps.iter().filter_map(|&p| s.vehicles.get(p).map(|v| v.geo)).collect::<Vec<_>>();
-        if crate::agent::monitor::linked(m, &geo(agents), &geo(targets)) {
+        if crate::coverage::linked(m, &geo(agents), &geo(targets)) {
             linked += 1;
         }
     }

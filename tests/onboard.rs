@@ -477,11 +477,17 @@ mod field {
 
         /// One agent process per UAV, flying `max_duration` mission seconds.
         fn agents(&self, max_duration: &str) -> Vec<(u8, Child)> {
+            self.agents_with(max_duration, |_| Vec::new())
+        }
+
+        /// The same, each agent with the further arguments `extra(sysid)` gives.
+        fn agents_with(&self, max_duration: &str, extra: impl Fn(u8) -> Vec<String>) -> Vec<(u8, Child)> {
             let ids: Vec<u8> = self.mission.agents.iter().map(|a| a.id.sysid).collect();
             ids.into_iter()
                 .map(|sysid| {
                     let (fc, radio) = (format!("udpout:{}", self.fc(sysid)), format!("udpout:{}", self.radio(sysid)));
-                    let args = strings(&["agent", "--mission", MISSION, "--sysid", &sysid.to_string(), "--fc", &fc, "--mesh", &radio, "--policy", "dgn", "--speedup", SPEEDUP, "--max-duration", max_duration, "--preflight-timeout", "60", "--json", "--mesh-signing-key", &self.key.0.display().to_string()]);
+                    let mut args = strings(&["agent", "--mission", MISSION, "--sysid", &sysid.to_string(), "--fc", &fc, "--mesh", &radio, "--policy", "dgn", "--speedup", SPEEDUP, "--max-duration", max_duration, "--preflight-timeout", "60", "--json", "--mesh-signing-key", &self.key.0.display().to_string()]);
+                    args.extend(extra(sysid));
                     (sysid, swarmctl(&args, Stdio::piped()))
                 })
                 .collect()
@@ -629,6 +635,106 @@ mod field {
             assert!(r["flight"]["unconfirmed_landings"].as_array().is_some_and(|u| u.is_empty()), "agent {sysid} waited for its vehicle to land: {r}");
         }
         all_down(&running.shutdown().expect("the SITL ran"), &agent_places);
+    }
+    /// The frames of a tlog still being written (a record cut off at its end is left out).
+    fn tlog_messages(path: &std::path::Path) -> Vec<mavlink::dialects::ardupilotmega::MavMessage> {
+        let bytes = std::fs::read(path).unwrap_or_default();
+        let frames = match swarmctl::tlog::read(&bytes, path) {
+            Ok(f) => f,
+            Err(e) => swarmctl::tlog::read(&bytes[..e.offset], path).unwrap_or_default(),
+        };
+        frames.into_iter().map(|(_, f)| f.message).collect()
+    }
+
+    /// Waits until the agent's FC tlog holds a position target (it flies its episode), or
+    /// fails at `deadline`.
+    fn wait_airborne(tlog: &std::path::Path, deadline: Instant) {
+        use mavlink::dialects::ardupilotmega::MavMessage;
+        while !tlog_messages(tlog).iter().any(|m| matches!(m, MavMessage::SET_POSITION_TARGET_GLOBAL_INT(_))) {
+            assert!(Instant::now() < deadline, "the agent of {} never flew its episode", tlog.display());
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// Sends SIGTERM to `child`, as `systemctl stop` does.
+    fn sigterm(child: &Child) {
+        let ok = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().expect("kill runs").success();
+        assert!(ok, "kill -TERM {}", child.id());
+    }
+
+    /// Whether the tlog holds the end action (DO_SET_MODE to RTL or LAND) sent to `sysid`.
+    fn end_action_sent(tlog: &std::path::Path, sysid: u8) -> bool {
+        use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
+        tlog_messages(tlog).iter().any(|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.target_system == sysid && c.command == MavCmd::MAV_CMD_DO_SET_MODE && (c.param2 == 6.0 || c.param2 == 9.0)))
+    }
+
+    /// `systemctl stop` on an airborne agent: SIGTERM is taken as Ctrl-C is, so the agent
+    /// sends its vehicle the end action, waits for the landing and exits 130.
+    #[test]
+    fn an_agent_given_sigterm_once_airborne_sends_its_end_action_and_exits_130() {
+        let field = Field::new();
+        let beacons = field.beacons();
+        let dir = std::env::temp_dir().join(format!("swarmctl-sigterm-agent-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let tlog_of = |sysid: u8| dir.join(format!("agent-{sysid}.tlog"));
+        let agents = field.agents_with("400", |sysid| vec!["--tlog".into(), tlog_of(sysid).display().to_string()]);
+        let running = field.sitl.spawn();
+        let deadline = Instant::now() + Duration::from_secs(120);
+        let (first, first_tlog) = (agents[0].0, tlog_of(agents[0].0));
+        wait_airborne(&first_tlog, deadline);
+        for (_, child) in &agents {
+            sigterm(child);
+        }
+        for (sysid, child) in agents {
+            let (code, stdout, stderr) = finish(&format!("agent {sysid}"), child, deadline);
+            assert_eq!(code, 130, "agent {sysid}: {stderr}");
+            let r: serde_json::Value = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("agent {sysid}'s JSON report ({e}): {stdout}"));
+            assert_eq!(r["flight"]["end_reason"], "interrupted", "agent {sysid}: {r}");
+            assert!(end_action_sent(&tlog_of(sysid), sysid), "agent {sysid}'s tlog holds its end action");
+        }
+        assert!(end_action_sent(&first_tlog, first));
+        for (_, child) in &beacons {
+            sigterm(child);
+        }
+        for (sysid, child) in beacons {
+            let (code, _, stderr) = finish(&format!("beacon {sysid}"), child, deadline);
+            assert_eq!(code, 130, "beacon {sysid}: {stderr}");
+        }
+        let _ = running.shutdown();
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// `systemctl stop` on `monitor --end-on-exit`: its end action goes to every agent's
+    /// vehicle before it exits 130.
+    #[test]
+    fn a_monitor_given_sigterm_sends_its_end_action_and_exits_130() {
+        let field = Field::new();
+        let beacons = field.beacons();
+        let dir = std::env::temp_dir().join(format!("swarmctl-sigterm-monitor-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let tlog_of = |sysid: u8| dir.join(format!("agent-{sysid}.tlog"));
+        let agents = field.agents_with("400", |sysid| vec!["--tlog".into(), tlog_of(sysid).display().to_string()]);
+        let (monitor, monitor_mission) = field.monitor(&["--end-on-exit"]);
+        let running = field.sitl.spawn();
+        let deadline = Instant::now() + Duration::from_secs(120);
+        wait_airborne(&tlog_of(agents[0].0), deadline);
+        sigterm(&monitor);
+        let (code, stdout, stderr) = finish("monitor", monitor, deadline);
+        let _ = std::fs::remove_file(&monitor_mission);
+        assert_eq!(code, 130, "monitor: {stderr}");
+        let r: serde_json::Value = serde_json::from_str(&stdout).unwrap_or_else(|e| panic!("the monitor's JSON report ({e}): {stdout}"));
+        assert_eq!(r["end_action_sent"], true, "{r}");
+        for v in r["vehicles"].as_array().unwrap().iter().filter(|v| v["role"].as_str().is_some_and(|r| r.starts_with("agent"))) {
+            assert_eq!(v["end_action"], "RTL accepted", "{v}");
+        }
+        for (_, child) in agents.iter().chain(beacons.iter()) {
+            sigterm(child);
+        }
+        for (name, child) in agents.into_iter().chain(beacons) {
+            let _ = finish(&format!("vehicle process {name}"), child, deadline);
+        }
+        let _ = running.shutdown();
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }
 

@@ -92,7 +92,7 @@ pub struct BeaconOptions {
     pub mesh_signing_key: Option<std::path::PathBuf>,
 }
 
-/// Runs a beacon until Ctrl-C or `max_duration`.
+/// Runs a beacon until Ctrl-C or SIGTERM (exit 130) or `max_duration`, and says what it sent.
 pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
     use crate::exit::Failure;
     let mission = swarm_mission::Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
@@ -111,7 +111,7 @@ pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
     let period = (mission.decision_period / 2).div_f64(opts.speedup);
     let mesh_signing = crate::mav::load_optional_signing_key(opts.mesh_signing_key.as_deref()).map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh-signing-key: {e}")))?;
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
-    runtime.block_on(async {
+    let (r, signalled) = runtime.block_on(async {
         let mesh = mesh_link.open().await.map_err(|e| Failure::Link(format!("swarmctl beacon: --mesh {mesh_link}: {e}")))?;
         let (tx, rx) = mpsc::channel(256);
         let link = crate::link::open(0, &link, None, tx, std::sync::Arc::new(crate::link::LinkStats::default()), 16).await.map_err(|e| Failure::Link(format!("swarmctl beacon: {e}")))?;
@@ -128,6 +128,15 @@ pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
             }
         });
         let limit = opts.max_duration.map(|d| d.div_f64(opts.speedup));
-        Ok(run_beacon(opts.sysid, k as u8, rx, mesh, period, opts.speedup, super::seal::Seal::new(mesh_signing), crate::run::ctrl_c_or(limit)).await)
-    })
+        let shutdown = crate::shutdown::Shutdown::new(limit);
+        let signalled = shutdown.signalled();
+        let r = run_beacon(opts.sysid, k as u8, rx, mesh, period, opts.speedup, super::seal::Seal::new(mesh_signing), shutdown.wait()).await;
+        Ok::<_, Failure>((r, signalled.get()))
+    })?;
+    eprintln!("swarmctl beacon: {} positions heard, {} beacons sent, {} skipped (no fresh position)", r.positions_heard, r.beacons_sent, r.skipped);
+    // Stopped by a signal (not its time limit): 130.
+    if signalled {
+        return Err(Failure::Interrupted);
+    }
+    Ok(r)
 }

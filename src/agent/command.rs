@@ -116,10 +116,7 @@ pub fn run(
             mesh_signing,
             tlog,
         };
-        let shutdown = async {
-            let _ = tokio::signal::ctrl_c().await;
-        };
-        fly_agent(setup, shutdown).await
+        fly_agent(setup, crate::shutdown::signal()).await
     });
     runtime.shutdown_timeout(Duration::from_secs(2));
     let run = result.map_err(|e| Failure::Link(format!("swarmctl agent: {e}")))?;

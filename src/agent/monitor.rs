@@ -2,7 +2,7 @@
 //!
 //! The monitor listens, and commands nothing unless asked. Its inputs are the vehicles'
 //! MAVLink telemetry links (the mission's links, opened as `fly` opens them:
-//! [`crate::run::open_links`]) and, optionally, a mesh link it only listens on: it decodes
+//! [`crate::link::open_links`]) and, optionally, a mesh link it only listens on: it decodes
 //! the SWARM_MESH_NODE and SWARM_MESH_TARGET broadcasts it hears ([`super::seal`]: checked
 //! against the mesh signing key when it has one) and
 //! never sends on the mesh. A vehicle's position is the freshest of its own
@@ -28,7 +28,6 @@ use crate::flight::command::{Outcome, Tracker};
 use crate::flight::status::short_id;
 use crate::link::{LinkEvent, LinkTx};
 use crate::mav::{self, Encoder};
-use bridging::{Action, WorldK};
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, MavModeFlag};
 use std::time::Duration;
 use swarm_mesh::MeshMessage;
@@ -37,18 +36,6 @@ use tokio::net::UdpSocket;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
-/// Whether a path of agents joins the targets within the mission's radio range.
-pub fn linked(m: &Mission, agents: &[Geo], targets: &[Geo]) -> bool {
-    let at = |g: &Geo| m.frame.geo_to_map(*g).clamp_unit();
-    let world = WorldK {
-        agents: agents.iter().map(at).collect(),
-        last_actions: vec![Action::HOLD; agents.len()],
-        active: vec![true; agents.len()],
-        targets: targets.iter().map(at).collect(),
-        t: 0,
-    };
-    world.graph(m.task.comm_range).targets_joined(agents.len(), targets.len()).0
-}
 
 /// The monitor's system id: one below the mission's GCS id (254 for the usual 255), so its
 /// heartbeats never stand in for the GCS (or agent) the vehicles' failsafe watches.
@@ -231,7 +218,7 @@ pub async fn run_monitor(
                 let pos = |s: &Seen, limit: Option<Duration>| s.freshest().filter(|(f, _)| limit.is_none_or(|l| now.saturating_duration_since(f.at) <= l)).map(|(f, _)| f.geo);
                 let agents: Vec<Geo> = seen[..n].iter().filter_map(|s| pos(s, Some(fresh))).collect();
                 let targets: Vec<Geo> = seen[n..].iter().filter_map(|s| pos(s, None)).collect();
-                let sample = (agents.len() == n && targets.len() == m.targets.len()).then(|| linked(m, &agents, &targets));
+                let sample = (agents.len() == n && targets.len() == m.targets.len()).then(|| crate::coverage::linked(m, &agents, &targets));
                 if let Some(l) = sample {
                     report.samples += 1;
                     report.linked += l as usize;
@@ -376,7 +363,8 @@ pub struct MonitorOptions {
     pub quiet: bool,
 }
 
-/// Runs a monitor until Ctrl-C (or `max_duration`), then prints its report.
+/// Runs a monitor until Ctrl-C or SIGTERM (exit 130) or `max_duration`, then prints its
+/// report.
 pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> {
     use crate::exit::Failure;
     let mission = Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
@@ -402,20 +390,23 @@ pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> 
         let all: Vec<(swarm_mission::Link, u16)> = mission.agents.iter().map(|a| (a.link.clone(), a.id.network)).chain(mission.targets.iter().map(|t| (t.link.clone(), t.id.network))).collect();
         let mut served = std::collections::HashMap::new();
         for (l, net) in &all {
-            *served.entry(crate::run::link_key(l, *net)).or_insert(0) += 1;
+            *served.entry(crate::link::link_key(l, *net)).or_insert(0) += 1;
         }
         let (tx, rx) = mpsc::channel(8192);
         let mut links = Vec::new();
-        let resolved = crate::run::open_links(&all, &served, &mut links, &mut Default::default(), None, &tx).await?;
+        let resolved = crate::link::open_links(&all, &served, &mut links, &mut Default::default(), None, &tx).await.map_err(|e| Failure::Link(format!("swarmctl: {e}")))?;
         drop(tx);
         let n = mission.agents.len();
         let cfg = MonitorConfig { mission: mission.clone(), agent_links: resolved[..n].to_vec(), target_links: resolved[n..].to_vec(), time_scale: opts.speedup, end_on_exit: opts.end_on_exit, mesh_signing };
-        let (bar, sink) = crate::run::status_sink(opts.quiet, opts.json);
+        let (bar, sink) = crate::progress::status_sink(opts.quiet, opts.json);
         let max = opts.max_duration.map(|d| d.div_f64(opts.speedup));
-        let r = run_monitor(cfg, links, rx, mesh, Some(sink), crate::run::ctrl_c_or(max)).await;
+        let shutdown = crate::shutdown::Shutdown::new(max);
+        let signalled = shutdown.signalled();
+        let r = run_monitor(cfg, links, rx, mesh, Some(sink), shutdown.wait()).await;
         bar.finish_and_clear();
-        Ok::<_, Failure>(r)
+        Ok::<_, Failure>((r, signalled.get()))
     })?;
+    let (report, signalled) = report;
     runtime.shutdown_timeout(Duration::from_secs(1));
     if opts.json {
         println!("{}", serde_json::to_string(&report).unwrap_or_default());
@@ -425,6 +416,10 @@ pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> 
             let pos = v.position.map(|p| format!("{:.7},{:.7} {:.1} m", p[0], p[1], p[2])).unwrap_or_else(|| "-".into());
             println!("{:<8} {:<9} {:<10} {:<36} {}", short_id(v.network, v.sysid), v.role, v.mode.as_deref().unwrap_or("-"), format!("{pos} ({})", v.source.as_deref().unwrap_or("unheard")), v.end_action.as_deref().unwrap_or(""));
         }
+    }
+    // Stopped by a signal (not its time limit): 130, after the end action (if asked).
+    if signalled {
+        return Err(Failure::Interrupted);
     }
     Ok(report)
 }

@@ -167,6 +167,13 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
     let results = runtime.block_on(async {
         let epoch = tokio::time::Instant::now();
         let mut tasks = Vec::new();
+        // One stop for every agent: Ctrl-C or SIGTERM, told to each of them.
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let signal = crate::shutdown::signal();
+        tokio::spawn(async move {
+            signal.await;
+            let _ = stop_tx.send(true);
+        });
         for (i, (policy, (fc, mesh))) in policies.into_iter().zip(links).enumerate() {
             let setup = AgentSetup {
                 mission: mission.clone(),
@@ -183,10 +190,10 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
                 mesh_signing: None,
                 tlog: Tlog::disabled(),
             };
-            let shutdown = async {
-                let _ = tokio::signal::ctrl_c().await;
-            };
-            tasks.push(tokio::spawn(fly_agent(setup, shutdown)));
+            let mut stop = stop_rx.clone();
+            tasks.push(tokio::spawn(fly_agent(setup, async move {
+                let _ = stop.wait_for(|s| *s).await;
+            })));
         }
         let mut out = Vec::new();
         for t in tasks {
@@ -221,7 +228,7 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
             0.0
         };
         agents.push(AgentSummary {
-            outcome: crate::run::outcome(&run.flight, &format!("agent {}", mission.agents[i].id)).err(),
+            outcome: Failure::of_flight(&run.flight, &format!("agent {}", mission.agents[i].id)).err(),
             sysid: mission.agents[i].id.sysid,
             end_reason: run.flight.end_reason.clone(),
             landed: run.flight.unconfirmed_landings.is_empty() && run.flight.failure.is_none(),

@@ -59,20 +59,6 @@ fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
         .map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))
 }
 
-/// Resolves at Ctrl-C or SIGTERM.
-async fn interrupted() {
-    #[cfg(unix)]
-    {
-        if let Ok(mut term) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-            return;
-        }
-    }
-    let _ = tokio::signal::ctrl_c().await;
-}
 
 use crate::exit::Failure;
 
@@ -97,7 +83,7 @@ pub fn replay_command(o: ReplayOptions) -> Result<(), Failure> {
     runtime()?.block_on(async {
         let (mut publisher, server) = start(&ServeOptions { addr, control: false }, run.map_info()).await.map_err(|e| Failure::Link(format!("swarmctl replay: {e}")))?;
         eprintln!("swarmctl replay: {} decisions over {:.0} mission seconds, at {speed} mission seconds per second", run.decisions.len(), run.end_t());
-        let stop = interrupted();
+        let stop = crate::shutdown::signal();
         tokio::pin!(stop);
         run.play(&mut publisher, speed, &mut stop).await;
         eprintln!("swarmctl replay: over; serving the final state until Ctrl-C");
@@ -112,7 +98,7 @@ pub fn replay_command(o: ReplayOptions) -> Result<(), Failure> {
 pub fn demo_command(vehicles: usize, seed: u64, addr: &str, duration: Option<std::time::Duration>) -> Result<(), Failure> {
     runtime()?.block_on(async {
         let (mut publisher, server) = start(&ServeOptions { addr: addr.to_string(), control: false }, demo::map_info(vehicles)).await.map_err(|e| Failure::Link(format!("swarmctl view-demo: {e}")))?;
-        demo::run(vehicles, seed, &mut publisher, duration, interrupted()).await;
+        demo::run(vehicles, seed, &mut publisher, duration, crate::shutdown::signal()).await;
         drop(publisher);
         server.stop(std::time::Duration::from_secs(2)).await;
         Ok(())

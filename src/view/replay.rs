@@ -316,7 +316,7 @@ impl Run {
         }
         let r = &self.report;
         let title = format!("Trajectories: {} ({})", r.mission, r.policy);
-        crate::run::trajectory_figure_of(&title, &trajectory, r.linked_decisions, r.decisions, r.coverage_pct, &task, self.map.size_m)
+        crate::plot::trajectory_figure_of(&title, &trajectory, r.linked_decisions, r.decisions, r.coverage_pct, &task, self.map.size_m)
     }
 }
 
