@@ -46,6 +46,23 @@ pub struct TargetsSpec {
     /// East and north extent of the map, metres.
     pub map_size_m: [f64; 2],
     pub decision_period_s: f64,
+    /// When the targets' clock starts ([`TargetStart`]).
+    pub start: TargetStart,
+}
+
+/// When the targets start along their track.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum TargetStart {
+    /// At the SITL's boot: decision `k` of a controller that starts its episode at time `t0`
+    /// sees the targets at the model's step `k + t0 / period`.
+    #[default]
+    Boot,
+    /// Parked at the model's `P_0` until the first position target reaches a copter (the
+    /// swarm's first decision), then along the track from there: the targets' decision-level
+    /// positions are the model's `P_0, P_1, ...` at the controller's decisions `0, 1, ...`, so
+    /// a flight and `swarmctl eval --mission-scenario` score one scenario. What a mission run
+    /// (`swarmctl sim`, `swarm-sitl --mission`) uses.
+    FirstWaypoint,
 }
 
 impl TargetsSpec {
@@ -182,6 +199,7 @@ impl SitlConfig {
                 map_origin: origin,
                 map_size_m: size,
                 decision_period_s: 3.0,
+                start: TargetStart::Boot,
             }
         });
         SitlConfig::with_defaults(vehicles, targets, seed)

@@ -36,6 +36,8 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
         map_origin: m.frame.origin,
         map_size_m: m.frame.size_m,
         decision_period_s: period,
+        // The flown scenario is the model's from its first step (config::TargetStart).
+        start: crate::config::TargetStart::FirstWaypoint,
     });
     // ArduCopter's EKF delay (`config::DEFAULT_EKF_READY_S`, 40 s): the controller waits for it.
     SitlConfig::with_defaults(vehicles, targets, seed)

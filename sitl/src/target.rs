@@ -24,6 +24,9 @@ pub struct TargetTrack {
     /// Every target's `P_k`, T1 first.
     at_k: Vec<Point>,
     at_next: Vec<Point>,
+    /// Simulated time at which the track's clock reads 0 (`None`: not started, the targets
+    /// are parked at `P_0`).
+    origin_us: Option<u64>,
 }
 
 impl std::fmt::Debug for TargetTrack {
@@ -37,11 +40,32 @@ impl TargetTrack {
         let mut motion = spec.build_k(task, seed);
         let at_k = motion.initial();
         let at_next = motion.advance(0, &at_k);
-        TargetTrack { motion, map, period_us: period_us.max(1), k: 0, at_k, at_next }
+        TargetTrack { motion, map, period_us: period_us.max(1), k: 0, at_k, at_next, origin_us: Some(0) }
+    }
+
+    /// The same track, parked at `P_0` until [`start`](Self::start).
+    pub fn parked(mut self) -> TargetTrack {
+        self.origin_us = None;
+        self
+    }
+
+    /// Starts a parked track at simulated time `now_us` (no-op once started).
+    pub fn start(&mut self, now_us: u64) {
+        self.origin_us.get_or_insert(now_us);
+    }
+
+    pub fn is_started(&self) -> bool {
+        self.origin_us.is_some()
+    }
+
+    /// The track's own clock at simulated time `now_us` (0 while parked).
+    fn clock(&self, now_us: u64) -> u64 {
+        self.origin_us.map_or(0, |o| now_us.saturating_sub(o))
     }
 
     /// The decision-level positions `P_k` of the decision last passed at `now_us`.
     pub fn decision_positions(&mut self, now_us: u64) -> (usize, Vec<Point>) {
+        let now_us = self.clock(now_us);
         self.catch_up(now_us);
         (self.k, self.at_k.clone())
     }
@@ -61,6 +85,7 @@ impl TargetTrack {
 
     /// Interpolated normalized positions at `now_us`.
     pub fn normalized_at(&mut self, now_us: u64) -> Vec<Point> {
+        let now_us = self.clock(now_us);
         self.catch_up(now_us);
         let f = (now_us - self.k as u64 * self.period_us) as f64 / self.period_us as f64;
         self.at_k.iter().zip(&self.at_next).map(|(a, b)| a.lerp(*b, f)).collect()
@@ -69,13 +94,14 @@ impl TargetTrack {
     /// WGS84 positions (at the map origin's altitude) and NED velocities at `now_us`.
     pub fn at(&mut self, now_us: u64) -> Vec<(Geo, [f64; 3])> {
         let p = self.normalized_at(now_us);
-        let period_s = self.period_us as f64 * 1e-6;
+        // Parked targets stand still.
+        let per_s = if self.is_started() { 1e6 / self.period_us as f64 } else { 0.0 };
         let [e, n] = self.map.size_m;
         p.iter()
             .zip(self.at_k.iter().zip(&self.at_next))
             .map(|(&at, (&from, &to))| {
                 let d = to - from;
-                (self.map.map_to_geo(at, 0.0), [d.y * n / period_s, d.x * e / period_s, 0.0])
+                (self.map.map_to_geo(at, 0.0), [d.y * n * per_s, d.x * e * per_s, 0.0])
             })
             .collect()
     }
@@ -98,6 +124,32 @@ mod tests {
             let next = reference.advance(k, p);
             assert!((half[0].x - (p[0].x + next[0].x) / 2.0).abs() < 1e-12);
             p = next;
+        }
+    }
+}
+
+#[cfg(test)]
+mod parked {
+    use super::*;
+
+    #[test]
+    fn a_parked_track_holds_the_first_positions_until_started_then_runs_from_there() {
+        let task = TaskConfig::paper(3);
+        let map = MapFrame::new(Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 }, [300.0, 300.0]);
+        let mut reference = TargetMotionSpec::RandomWalk.build(&task, 7);
+        let p0 = reference.initial();
+        let mut track = TargetTrack::new(&TargetMotionSpec::RandomWalk, &task, 7, map, 3_000_000).parked();
+        for t in [0, 1_000_000, 60_000_000] {
+            assert_eq!(track.normalized_at(t), p0.to_vec());
+            assert!(track.at(t).iter().all(|(_, v)| v == &[0.0, 0.0, 0.0]), "parked targets stand still");
+        }
+        let t0 = 53_470_000;
+        track.start(t0);
+        track.start(t0 + 1); // a second first waypoint changes nothing
+        let mut p = p0;
+        for k in 0..5usize {
+            assert_eq!(track.decision_positions(t0 + k as u64 * 3_000_000), (k, p.to_vec()));
+            p = reference.advance(k, p);
         }
     }
 }

@@ -64,6 +64,9 @@ pub struct WorldStats {
     pub frames_dropped: u64,
 }
 
+/// SET_POSITION_TARGET_LOCAL_NED (84) and SET_POSITION_TARGET_GLOBAL_INT (86).
+const POSITION_TARGETS: [u32; 2] = [84, 86];
+
 pub struct World {
     now_us: u64,
     step_us: u64,
@@ -109,6 +112,10 @@ impl World {
         }
         let targets = cfg.targets.as_ref().map(|t| {
             let track = TargetTrack::new(&t.motion, &t.task, t.seed, t.map(), (t.decision_period_s * 1e6) as u64);
+            let track = match t.start {
+                crate::config::TargetStart::Boot => track,
+                crate::config::TargetStart::FirstWaypoint => track.parked(),
+            };
             let nodes = t.nodes.iter().filter_map(|(slot, id)| ids.iter().position(|x| x == id).map(|p| (*slot, p))).collect();
             (track, nodes)
         });
@@ -229,6 +236,13 @@ impl World {
         let stats = &mut self.stats;
         for (place, p) in self.places.iter_mut().enumerate() {
             while let Some(frame) = p.inbox.pop_due(now) {
+                if let Some((track, _)) = self.targets.as_mut().filter(|(t, _)| !t.is_started()) {
+                    // The swarm's first decision reaches a copter: parked targets set off.
+                    if p.vehicle.kind == VehicleKind::Copter && POSITION_TARGETS.contains(&frame.message_id) {
+                        tracing::info!(t_ms = now / 1000, "first position target: the targets set off");
+                        track.start(now);
+                    }
+                }
                 p.vehicle.handle(&frame, now);
             }
             p.vehicle.update(now, dt);
