@@ -207,7 +207,7 @@ async fn run(n: usize, mode: Mode, side: Side) -> Figures {
                 tick += 1;
                 match mode {
                     Mode::Worker => {
-                        if primary.start(Job { tick, world: world.clone(), graph: None }) {
+                        if primary.start(Job { tick, world: world.clone(), graph: None, measured: None }) {
                             asked = Some(std::time::Instant::now());
                         } else {
                             missed += 1;

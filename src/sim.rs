@@ -117,8 +117,14 @@ impl Running {
 }
 
 /// The longest wall time lockstep waits for a datagram one side sent to be readable on the
-/// other side (loopback delivers in microseconds; only a full socket buffer loses one).
-pub const SETTLE_LIMIT: std::time::Duration = std::time::Duration::from_millis(500);
+/// other side: loopback delivers in microseconds, and only a full socket buffer loses one,
+/// but a loaded machine may not run this process for a while (so not less than seconds).
+pub const SETTLE_LIMIT: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// The receive buffer asked for the controller's simulated-network sockets (the kernel caps
+/// it at `net.core.rmem_max`): a whole network's telemetry of one physics step arrives at
+/// once, and what does not fit is lost.
+pub const SIM_SOCKET_BUFFER: usize = 4 << 20;
 
 /// The lockstep driver: steps `sitl` one physics step at a time on the runtime's (paused)
 /// clock. Before each step, whatever the controller's links sent has been read by the SITL;
@@ -292,6 +298,10 @@ async fn bind_network_ports(networks: &[u16]) -> Result<(u16, Vec<tokio::net::Ud
             }
         }
         if socks.len() == networks.len() {
+            for s in &socks {
+                // Best effort: a smaller buffer only risks losing datagrams of large swarms.
+                let _ = socket2::SockRef::from(s).set_recv_buffer_size(SIM_SOCKET_BUFFER);
+            }
             return Ok((base, socks));
         }
     }

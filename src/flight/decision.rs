@@ -85,6 +85,19 @@ pub fn waypoints<T>(task: &bridging::TaskConfig, fence: &swarm_mission::Geofence
         .collect()
 }
 
+/// `world` with each active agent that is within half a step of its previous waypoint placed
+/// on it: the positions the task model's agents always have when they decide (every step
+/// arrives exactly). An agent farther off keeps its measured position.
+pub fn on_waypoints(world: &WorldK, previous: &[Option<Point>], step: f64) -> WorldK {
+    let mut w = world.clone();
+    for (i, p) in w.agents.iter_mut().enumerate() {
+        if let Some(wp) = previous.get(i).copied().flatten().filter(|wp| world.active[i] && wp.dist(*p) < step / 2.0) {
+            *p = wp;
+        }
+    }
+    w
+}
+
 /// Why a decision could not be taken.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum NoWorld {

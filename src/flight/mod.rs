@@ -572,6 +572,15 @@ impl Hub {
             }
         };
         let previous: Vec<Option<Point>> = self.agents.iter().map(|&v| self.vehicles[v].waypoint).collect();
+        // A diagnostic switch (training/README, "Flight against the task model"): with
+        // SWARMCTL_DECIDE_ON_WAYPOINTS=1 the policy decides on the grid the task model's
+        // agents stand on, each agent at the waypoint it has (nearly) reached; the coverage
+        // stays that of the measured positions. Off by default.
+        let (seen, measured) = if std::env::var_os("SWARMCTL_DECIDE_ON_WAYPOINTS").is_some_and(|v| v == "1") {
+            (Arc::new(decision::on_waypoints(&world, &previous, mission.task.step)), Some(world.clone()))
+        } else {
+            (world.clone(), None)
+        };
         let mut p = Pending {
             tick,
             asked: std::time::Instant::now(),
@@ -585,11 +594,11 @@ impl Hub {
             fallback_asked: false,
             fallback: None,
         };
-        p.fallback_asked = self.fallback.start(Job { tick, world: world.clone(), graph: None });
+        p.fallback_asked = self.fallback.start(Job { tick, world: seen.clone(), graph: None, measured: measured.clone() });
         if !p.fallback_asked {
             tracing::debug!(tick, "the fallback is still computing an earlier decision: not asked for this one");
         }
-        if self.primary.start(Job { tick, world, graph: None }) {
+        if self.primary.start(Job { tick, world: seen, graph: None, measured }) {
             self.pending = Some(p);
             return None;
         }

@@ -27,6 +27,9 @@ pub struct Job {
     /// The world's neighborhood graph, if it was built already (for the fallback: the
     /// primary's graph); built by the worker otherwise.
     pub graph: Option<Arc<Graph>>,
+    /// The world as measured, when the policy is shown another (its agents on their
+    /// waypoints, [`super::decision::on_waypoints`]): the coverage is scored on this one.
+    pub measured: Option<Arc<WorldK>>,
 }
 
 /// What a worker computed for one [`Job`].
@@ -76,7 +79,10 @@ impl Worker {
             let started = std::time::Instant::now();
             let n = job.world.agents.len();
             let graph = job.graph.unwrap_or_else(|| Arc::new(job.world.graph(task.comm_range)));
-            let (linked, pairs_connected) = super::decision::joined(&graph, &job.world);
+            let (linked, pairs_connected) = match &job.measured {
+                Some(m) => super::decision::joined(&m.graph(task.comm_range), m),
+                None => super::decision::joined(&graph, &job.world),
+            };
             let mut decisions: Vec<Decision> = vec![Ok(Action::HOLD); n];
             policy.decide_k(&task, &job.world, &graph, &mut decisions);
             let answer = Answer { tick: job.tick, decisions, graph, linked, pairs_connected, compute: started.elapsed() };
