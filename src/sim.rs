@@ -153,7 +153,9 @@ async fn lockstep(
         // (Nothing new sent, nothing to read: the vehicles' sockets hear only the
         // controller's links here, --forward being refused in lockstep.)
         while sitl.datagrams().received + stats.datagrams_lost_to_sitl < sent {
-            sitl.receive_queued();
+            if sitl.receive_ready().is_err() {
+                sitl.receive_queued();
+            }
             let got = sitl.datagrams().received + stats.datagrams_lost_to_sitl;
             if got >= sent {
                 break;

@@ -161,6 +161,15 @@ impl Sitl {
         self.transports.receive(&mut self.world, true);
     }
 
+    /// Like [`receive_queued`](Self::receive_queued), but reads only the sockets one `poll`
+    /// finds readable: one system call instead of one per socket, for large swarms.
+    pub fn receive_ready(&mut self) -> Result<(), SitlError> {
+        if self.transports.wait(Duration::ZERO)? {
+            self.transports.receive(&mut self.world, false);
+        }
+        Ok(())
+    }
+
     /// Stepped mode: reads queued input, advances the world by `dt`, sends the output.
     pub fn step(&mut self, dt: Duration) {
         self.transports.receive(&mut self.world, true);
