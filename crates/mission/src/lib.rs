@@ -24,7 +24,9 @@ pub mod locate;
 pub mod raw;
 
 mod checked;
+mod checks;
 
 pub use checked::*;
+pub use checks::FieldError;
 pub use frame::{Geo, MapFrame};
 pub use link::{Link, LinkError};
