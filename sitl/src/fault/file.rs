@@ -1,24 +1,18 @@
-//! Fault injection: what goes wrong, when, and to whom.
-//!
-//! [`FaultConfig`] is the YAML section (`faults:`) and what the command-line flags build:
-//! per-link packet loss, latency and jitter; link cuts with restore times; vehicles that
-//! fail (go silent, or fall); GPS loss; a pilot's RC mode switch; a battery failsafe; an
-//! autopilot reboot; telemetry streams that stop. [`FaultConfig::load`] checks a fault file
-//! as `swarmctl mission check` does a mission: unknown fields, values out of range and bad
-//! vehicle references are refused with `FILE:LINE:COLUMN: path.to.field: what is wrong; what
-//! is accepted` ([`FaultFileError`]). [`LinkShaper`] applies the link faults to one
-//! vehicle's frames, in both directions, drawing from a generator seeded by the run's seed
-//! and the vehicle's place, so that a run with the same seed and inputs loses and delays the
-//! very same frames. The scheduled events (failures, GPS loss, mode changes, battery,
-//! reboots, telemetry stops) are applied by [`crate::world`] at their simulated times.
+//! The fault file: its format and its checks. [`FaultConfig`] is the YAML section
+//! (`faults:`) and what the command-line flags build; [`FaultConfig::load`] and
+//! [`FaultConfig::parse`] read a fault file as `swarmctl mission check` reads a mission:
+//! bounded against hostile input, unknown fields, values out of range and bad vehicle
+//! references refused with `FILE:LINE:COLUMN: path.to.field: what is wrong; what is
+//! accepted` ([`FaultFileError`]). The checks run one section of the file at a time, each
+//! giving the first refused value as a [`FieldError`]. What the faults do during a run
+//! (link shaping, scheduled events) is not here but beside it in `shaping` and `schedule`.
 
 use crate::mode::CopterMode;
 use crate::vehicle::{BatteryLevel, Failure};
-use bridging::rng::{derive_seed, TaskRng};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use swarm_mission::locate::{Locations, Pos};
-use swarm_mission::VehicleId;
+use swarm_mission::{FieldError, VehicleId};
 
 /// What a vehicle reference accepts, for error messages.
 const VEHICLE_FORMS: &str = "expected a system id 1..=254 (network 0) or \"NETWORK:SYSID\" such as \"1:3\"";
@@ -412,9 +406,9 @@ impl FaultConfig {
         } else {
             (serde_yaml::from_str::<FaultConfig>(text).map_err(fail)?, "")
         };
-        cfg.check().map_err(|(path, message)| {
-            let path = format!("{prefix}{path}");
-            FaultFileError { file: file.to_path_buf(), pos: locations.find(&path), path, message }
+        cfg.check().map_err(|e| {
+            let path = format!("{prefix}{}", e.path);
+            FaultFileError { file: file.to_path_buf(), pos: locations.find(&path), path, message: e.message }
         })?;
         Ok(cfg)
     }
@@ -427,70 +421,22 @@ impl FaultConfig {
 
     /// Checks every value once (a config built in code, or by the flags).
     pub fn validate(&self) -> Result<(), FaultError> {
-        self.check().map_err(|(path, message)| FaultError::Invalid { path, message })
+        self.check().map_err(|e| FaultError::Invalid { path: e.path, message: e.message })
     }
 
-    /// The checks; errors are `(yaml path within the section, message)`.
-    fn check(&self) -> Result<(), (String, String)> {
-        fn at(path: &str, at_s: f64) -> Result<(), (String, String)> {
-            if !at_s.is_finite() || at_s < 0.0 {
-                return Err((format!("{path}.at_s"), format!("`{at_s}` is not a time of the run; expected simulated seconds >= 0 from the start")));
-            }
-            Ok(())
-        }
-        fn window(path: &str, at_s: f64, restore_s: Option<f64>) -> Result<(), (String, String)> {
-            at(path, at_s)?;
-            if let Some(r) = restore_s {
-                if !(r.is_finite() && r > at_s) {
-                    return Err((
-                        format!("{path}.restore_s"),
-                        format!("restore at {r} s is not after at_s {at_s} s; expected a restore time later than at_s, or no restore_s for a fault that lasts"),
-                    ));
-                }
-            }
-            Ok(())
-        }
-        let links = self.links.iter().enumerate().map(|(i, l)| (format!("links[{i}]"), l));
-        for (p, l) in links.chain(self.mesh.iter().enumerate().map(|(i, l)| (format!("mesh[{i}]"), l))) {
-            if !(0.0..=100.0).contains(&l.loss_pct) {
-                return Err((format!("{p}.loss_pct"), format!("`{}` is not a percentage; expected a loss in [0, 100]", l.loss_pct)));
-            }
-            for (name, v) in [("latency_ms", l.latency_ms), ("jitter_ms", l.jitter_ms)] {
-                if !(v.is_finite() && (0.0..=60_000.0).contains(&v)) {
-                    return Err((format!("{p}.{name}"), format!("`{v}` is not a delay; expected milliseconds in [0, 60000]")));
-                }
-            }
-        }
-        for (i, c) in self.cuts.iter().enumerate() {
-            window(&format!("cuts[{i}]"), c.at_s, c.restore_s)?;
-        }
-        for (i, c) in self.mesh_cuts.iter().enumerate() {
-            window(&format!("mesh_cuts[{i}]"), c.at_s, c.restore_s)?;
-        }
-        for (i, f) in self.failures.iter().enumerate() {
-            at(&format!("failures[{i}]"), f.at_s)?;
-        }
-        for (i, g) in self.gps_loss.iter().enumerate() {
-            window(&format!("gps_loss[{i}]"), g.at_s, g.restore_s)?;
-        }
-        for (i, m) in self.mode_changes.iter().enumerate() {
-            at(&format!("mode_changes[{i}]"), m.at_s)?;
-        }
-        for (i, b) in self.battery.iter().enumerate() {
-            at(&format!("battery[{i}]"), b.at_s)?;
-            if b.level == BatteryLevel::Ok {
-                return Err((format!("battery[{i}].level"), "`ok` is no fault; expected `low` or `critical`".into()));
-            }
-        }
-        for (i, r) in self.reboots.iter().enumerate() {
-            at(&format!("reboots[{i}]"), r.at_s)?;
-            if !(r.down_s.is_finite() && (0.0..=MAX_REBOOT_DOWN_S).contains(&r.down_s)) {
-                return Err((format!("reboots[{i}].down_s"), format!("`{}` is not a reboot time; expected seconds in [0, {MAX_REBOOT_DOWN_S}]", r.down_s)));
-            }
-        }
-        for (i, t) in self.telemetry_stops.iter().enumerate() {
-            at(&format!("telemetry_stops[{i}]"), t.at_s)?;
-        }
+    /// The checks, one section at a time in the file's order; an error's path is within
+    /// the section.
+    fn check(&self) -> Result<(), FieldError> {
+        check_link_faults("links", &self.links)?;
+        check_link_faults("mesh", &self.mesh)?;
+        check_windows("cuts", self.cuts.iter().map(|c| (c.at_s, c.restore_s)))?;
+        check_windows("mesh_cuts", self.mesh_cuts.iter().map(|c| (c.at_s, c.restore_s)))?;
+        check_times("failures", self.failures.iter().map(|f| f.at_s))?;
+        check_windows("gps_loss", self.gps_loss.iter().map(|g| (g.at_s, g.restore_s)))?;
+        check_times("mode_changes", self.mode_changes.iter().map(|m| m.at_s))?;
+        check_battery(&self.battery)?;
+        check_reboots(&self.reboots)?;
+        check_times("telemetry_stops", self.telemetry_stops.iter().map(|t| t.at_s))?;
         Ok(())
     }
 
@@ -579,135 +525,83 @@ impl FaultConfig {
     }
 }
 
-fn us(s: f64) -> u64 {
-    (s * 1e6).round() as u64
-}
+type Checked = Result<(), FieldError>;
 
-/// The link faults of one vehicle, with its own seeded generators.
-#[derive(Debug)]
-pub struct LinkShaper {
-    loss: f64,
-    latency_us: u64,
-    jitter_us: u64,
-    cuts: Vec<(u64, u64)>,
-    up: TaskRng,
-    down: TaskRng,
-}
-
-/// Direction of a frame on a link.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Direction {
-    /// From the ground station to the vehicle.
-    Uplink,
-    /// From the vehicle to the ground station.
-    Downlink,
-}
-
-impl LinkShaper {
-    /// The faults of the vehicle at `place` with identity `id`; `None` when its link is
-    /// perfect (the common, fast case).
-    pub fn for_vehicle(cfg: &FaultConfig, id: VehicleId, place: usize, seed: u64) -> Option<LinkShaper> {
-        let mut s = LinkShaper {
-            loss: 0.0,
-            latency_us: 0,
-            jitter_us: 0,
-            cuts: Vec::new(),
-            up: TaskRng::new(derive_seed(seed, place as u64, 0x11)),
-            down: TaskRng::new(derive_seed(seed, place as u64, 0x12)),
-        };
-        // Several matching entries compose: losses combine, delays add.
-        let mut keep = 1.0;
-        for l in cfg.links.iter().filter(|l| l.vehicles.matches(id)) {
-            keep *= 1.0 - l.loss_pct / 100.0;
-            s.latency_us += us(l.latency_ms / 1000.0);
-            s.jitter_us += us(l.jitter_ms / 1000.0);
-        }
-        s.loss = 1.0 - keep;
-        for c in cfg.cuts.iter().filter(|c| c.vehicles.matches(id)) {
-            s.cuts.push((us(c.at_s), c.restore_s.map(us).unwrap_or(u64::MAX)));
-        }
-        let idle = s.loss == 0.0 && s.latency_us == 0 && s.jitter_us == 0 && s.cuts.is_empty();
-        (!idle).then_some(s)
+/// A fault's start `at_s` (of the entry at `path`): a time of the run.
+fn check_at(path: &str, at_s: f64) -> Checked {
+    if !at_s.is_finite() || at_s < 0.0 {
+        return Err(FieldError::new(format!("{path}.at_s"), format!("`{at_s}` is not a time of the run; expected simulated seconds >= 0 from the start")));
     }
-
-    pub fn is_cut(&self, now_us: u64) -> bool {
-        self.cuts.iter().any(|&(a, b)| now_us >= a && now_us < b)
-    }
-
-    /// Whether a frame sent at `now_us` gets through, and when it arrives.
-    pub fn admit(&mut self, now_us: u64, dir: Direction) -> Option<u64> {
-        if self.is_cut(now_us) {
-            return None;
-        }
-        let rng = match dir {
-            Direction::Uplink => &mut self.up,
-            Direction::Downlink => &mut self.down,
-        };
-        if self.loss > 0.0 && rng.unit() < self.loss {
-            return None;
-        }
-        let jitter = if self.jitter_us > 0 { (rng.unit() * self.jitter_us as f64) as u64 } else { 0 };
-        Some(now_us + self.latency_us + jitter)
-    }
+    Ok(())
 }
 
-/// A scheduled change to a vehicle.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Event {
-    Fail(Failure),
-    GpsLost(bool),
-    ModeChange(CopterMode),
-    Battery(BatteryLevel),
-    Reboot { down_us: u64 },
-    TelemetryStop,
-}
-
-/// The scheduled faults of a run, as `(time, place, event)`, sorted by time (then place,
-/// then order of appearance) so that they apply in a reproducible order. Faults naming a
-/// vehicle that is not simulated are dropped.
-pub fn scheduled_events(cfg: &FaultConfig, ids: &[VehicleId]) -> Vec<(u64, usize, Event)> {
-    let mut ev = Vec::new();
-    let place = |r: VehicleRef| ids.iter().position(|id| *id == r.0);
-    for f in &cfg.failures {
-        if let Some(p) = place(f.vehicle) {
-            ev.push((us(f.at_s), p, Event::Fail(f.kind)));
+/// A fault from `at_s` until `restore_s` (for ever if absent), of the entry at `path`.
+fn check_window(path: &str, at_s: f64, restore_s: Option<f64>) -> Checked {
+    check_at(path, at_s)?;
+    if let Some(r) = restore_s {
+        if !(r.is_finite() && r > at_s) {
+            return Err(FieldError::new(
+                format!("{path}.restore_s"),
+                format!("restore at {r} s is not after at_s {at_s} s; expected a restore time later than at_s, or no restore_s for a fault that lasts"),
+            ));
         }
     }
-    for g in &cfg.gps_loss {
-        for (p, _) in ids.iter().enumerate().filter(|(_, id)| g.vehicles.matches(**id)) {
-            ev.push((us(g.at_s), p, Event::GpsLost(true)));
-            if let Some(r) = g.restore_s {
-                ev.push((us(r), p, Event::GpsLost(false)));
+    Ok(())
+}
+
+/// The start times of a section of one-off faults (`failures`, `mode_changes`, ...).
+fn check_times(section: &str, times: impl Iterator<Item = f64>) -> Checked {
+    times.enumerate().try_for_each(|(i, at_s)| check_at(&format!("{section}[{i}]"), at_s))
+}
+
+/// The `(at_s, restore_s)` of a section of faults that may be restored (`cuts`, `gps_loss`, ...).
+fn check_windows(section: &str, windows: impl Iterator<Item = (f64, Option<f64>)>) -> Checked {
+    windows.enumerate().try_for_each(|(i, (at_s, restore_s))| check_window(&format!("{section}[{i}]"), at_s, restore_s))
+}
+
+/// `links` or `mesh`: loss a percentage, delays bounded milliseconds.
+fn check_link_faults(section: &str, links: &[LinkFault]) -> Checked {
+    for (i, l) in links.iter().enumerate() {
+        let p = format!("{section}[{i}]");
+        if !(0.0..=100.0).contains(&l.loss_pct) {
+            return Err(FieldError::new(format!("{p}.loss_pct"), format!("`{}` is not a percentage; expected a loss in [0, 100]", l.loss_pct)));
+        }
+        for (name, v) in [("latency_ms", l.latency_ms), ("jitter_ms", l.jitter_ms)] {
+            if !(v.is_finite() && (0.0..=60_000.0).contains(&v)) {
+                return Err(FieldError::new(format!("{p}.{name}"), format!("`{v}` is not a delay; expected milliseconds in [0, 60000]")));
             }
         }
     }
-    for m in &cfg.mode_changes {
-        if let Some(p) = place(m.vehicle) {
-            ev.push((us(m.at_s), p, Event::ModeChange(m.mode.0)));
-        }
-    }
-    for b in &cfg.battery {
-        if let Some(p) = place(b.vehicle) {
-            ev.push((us(b.at_s), p, Event::Battery(b.level)));
-        }
-    }
-    for r in &cfg.reboots {
-        if let Some(p) = place(r.vehicle) {
-            ev.push((us(r.at_s), p, Event::Reboot { down_us: us(r.down_s) }));
-        }
-    }
-    for t in &cfg.telemetry_stops {
-        if let Some(p) = place(t.vehicle) {
-            ev.push((us(t.at_s), p, Event::TelemetryStop));
-        }
-    }
-    ev.sort_by_key(|(t, p, _)| (*t, *p));
-    ev
+    Ok(())
 }
+
+/// `battery`: a time and a level that is a fault.
+fn check_battery(battery: &[BatteryFault]) -> Checked {
+    for (i, b) in battery.iter().enumerate() {
+        check_at(&format!("battery[{i}]"), b.at_s)?;
+        if b.level == BatteryLevel::Ok {
+            return Err(FieldError::new(format!("battery[{i}].level"), "`ok` is no fault; expected `low` or `critical`"));
+        }
+    }
+    Ok(())
+}
+
+/// `reboots`: a time and how long the autopilot is down.
+fn check_reboots(reboots: &[Reboot]) -> Checked {
+    for (i, r) in reboots.iter().enumerate() {
+        check_at(&format!("reboots[{i}]"), r.at_s)?;
+        if !(r.down_s.is_finite() && (0.0..=MAX_REBOOT_DOWN_S).contains(&r.down_s)) {
+            return Err(FieldError::new(format!("reboots[{i}].down_s"), format!("`{}` is not a reboot time; expected seconds in [0, {MAX_REBOOT_DOWN_S}]", r.down_s)));
+        }
+    }
+    Ok(())
+}
+
 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::fault::scheduled_events;
 
     #[test]
     fn the_yaml_section_reads_with_or_without_its_key() {
@@ -845,17 +739,5 @@ mod tests {
         assert!(t.elapsed() < std::time::Duration::from_secs(5), "{:?}", t.elapsed());
         let f = FaultConfig::parse("{\"faults\": {\"reboots\": [{\"vehicle\": 3, \"at_s\": 100}]}}", Path::new("f.json")).unwrap();
         assert_eq!(f.reboots[0].at_s, 100.0);
-    }
-
-    #[test]
-    fn a_cut_link_passes_nothing_until_it_is_restored() {
-        let cfg = FaultConfig {
-            cuts: vec![LinkCut { vehicles: Selector::All, at_s: 1.0, restore_s: Some(2.0) }],
-            ..Default::default()
-        };
-        let mut s = LinkShaper::for_vehicle(&cfg, VehicleId { network: 0, sysid: 1 }, 0, 0).unwrap();
-        assert_eq!(s.admit(500_000, Direction::Downlink), Some(500_000));
-        assert_eq!(s.admit(1_500_000, Direction::Downlink), None);
-        assert_eq!(s.admit(2_000_000, Direction::Uplink), Some(2_000_000));
     }
 }
