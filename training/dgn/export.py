@@ -21,6 +21,7 @@ import json
 import os
 import platform
 import shutil
+import subprocess
 
 import numpy as np
 import torch
@@ -28,13 +29,23 @@ from torch import nn
 
 import bridging_py as bp
 
+from .config import neighborhood_of, observation_of, task_sizes
+from .device import to_t
 from .model import DGN, N_ACTIONS, NODE_FEATURES, model_of, normalization_for
-from .train import git_commit, neighborhood_of, observation_of, task_sizes, to_t
 
 FORMAT = "swarmctl-dgn"
 FORMAT_VERSION = 1
 OPSET = 17
 GOLDEN_EPISODE_STEPS = 40
+
+
+def git_commit() -> str:
+    """The commit the bundle was exported from (the manifest's provenance), or "unknown"."""
+    try:
+        here = os.path.dirname(os.path.abspath(__file__))
+        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
+    except Exception:
+        return "unknown"
 
 
 class EncoderExport(nn.Module):

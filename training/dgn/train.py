@@ -36,10 +36,8 @@ import argparse
 import json
 import math
 import os
-import subprocess
 import sys
 import time
-import tomllib
 
 import numpy as np
 import torch
@@ -47,6 +45,8 @@ import torch.nn.functional as F
 
 import bridging_py as bp
 
+from .config import apply_override, load_config, neighborhood_of, observation_of, task_sizes, validation_sizes
+from .device import device, tensor, to_t, use_device
 from .model import DGN, N_ACTIONS, model_of
 from .replay import EpisodeReplay
 
@@ -54,67 +54,8 @@ PURPOSE_TRAIN = 7  # derive_seed purpose of training scenarios (the eval protoco
 PURPOSE_DEMO = 8
 
 
-def load_config(path: str) -> dict:
-    with open(path, "rb") as f:
-        return tomllib.load(f)
-
-
-_DEVICE = torch.device("cpu")
-
-
-def device() -> torch.device:
-    """Where the trainers keep their networks and batches (``--device``; CPU by default)."""
-    return _DEVICE
-
-
-def use_device(name: str) -> torch.device:
-    """``auto``: the first CUDA device when torch sees one, else the CPU; or a torch device
-    name (``cpu``, ``cuda``, ``cuda:1``). Refuses a CUDA device torch cannot use."""
-    global _DEVICE
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    dev = torch.device(name)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device {name}: this torch ({torch.__version__}) sees no CUDA device; use --device cpu or auto")
-    _DEVICE = dev
-    return dev
-
-
-def tensor(a: np.ndarray) -> torch.Tensor:
-    """A numpy batch as a tensor on the trainers' device."""
-    return torch.from_numpy(a).to(_DEVICE)
-
-
-def to_t(obs_feats, obs_nb, obs_mask):
-    return tensor(np.array(obs_feats)), tensor(obs_nb.astype(np.int64)), tensor(obs_mask.astype(np.float32))
-
-
-def task_sizes(cfg: dict) -> list[int]:
-    """The swarm sizes trained on: ``[task] agents`` (a list) or ``[task] n_agents``."""
-    t = cfg["task"]
-    return sorted(set(int(n) for n in t["agents"])) if "agents" in t else [int(t["n_agents"])]
-
-
-def observation_of(cfg: dict) -> str:
-    return cfg["task"].get("observation", "v1")
-
-
-def neighborhood_of(cfg: dict) -> int:
-    t = cfg["task"]
-    if "neighborhood_size" in t:
-        return int(t["neighborhood_size"])
-    sizes = task_sizes(cfg)
-    if len(sizes) != 1:
-        raise ValueError("[task] neighborhood_size is needed when training on several swarm sizes")
-    return sizes[0] + 2
-
-
 def make_env(cfg: dict, n_envs: int, n_agents: int) -> bp.VecEnv:
     return bp.VecEnv(n_envs, n_agents=n_agents, neighborhood_size=neighborhood_of(cfg), observation=observation_of(cfg))
-
-
-def validation_sizes(cfg: dict) -> list[int]:
-    return [int(n) for n in cfg["eval"].get("validation_sizes", [task_sizes(cfg)[0]])]
 
 
 @torch.no_grad()
@@ -342,14 +283,6 @@ def td_loss(online: DGN, target: DGN, batch, cfg: dict, demo_count: int):
             margin_loss = (ml * wd).sum() / wd.sum().clamp(min=1.0)
         loss = loss + dm["weight"] * margin_loss
     return loss, float(margin_loss)
-
-
-def git_commit() -> str:
-    try:
-        here = os.path.dirname(os.path.abspath(__file__))
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
-    except Exception:
-        return "unknown"
 
 
 def schedule(start: float, end: float, span: float, x: float) -> float:
@@ -582,22 +515,6 @@ class Trainer:
               f"best validation score {self.best:.2f} %", flush=True)
         if smoke:
             print("(smoke run: these figures say nothing about the method; see training/README.md for real runs)", flush=True)
-
-
-def apply_override(cfg: dict, item: str) -> None:
-    """Sets ``SECTION.KEY=VALUE`` in ``cfg``; VALUE is read as TOML (``480``, ``0.5``,
-    ``"v3"``, ``[3, 5]``). Only keys the config already has are accepted, so a typo fails."""
-    path, sep, value = item.partition("=")
-    section, dot, key = path.strip().partition(".")
-    if not sep or not dot or not key:
-        raise ValueError(f"--set {item!r}: expected SECTION.KEY=VALUE, e.g. imitation.max_rounds=480")
-    if section not in cfg or key not in cfg[section]:
-        known = ", ".join(f"{section}.{k}" for k in cfg.get(section, {})) or "sections " + ", ".join(cfg)
-        raise ValueError(f"--set {item!r}: the config has no {path.strip()} (it has {known})")
-    try:
-        cfg[section][key] = tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"--set {item!r}: {value.strip()!r} is not a TOML value ({e}); quote strings: key='\"v3\"'")
 
 
 def plot_safely(run_dir: str):
