@@ -27,7 +27,7 @@
 //! sizes.
 
 use bridging::rng::TaskRng;
-use bridging::{Action, Point, Policy, TaskConfig, WorldK};
+use bridging::{Action, Point, Policy, TaskConfig, World};
 use dgn_runtime::{DgnPolicy, Execution};
 use std::path::{Path, PathBuf};
 use mavlink::dialects::ardupilotmega::{MavMessage, GLOBAL_POSITION_INT_DATA};
@@ -97,9 +97,9 @@ struct Figures {
     frames: u64,
 }
 
-fn world_of(n: usize) -> WorldK {
+fn world_of(n: usize) -> World {
     let mut rng = TaskRng::new(n as u64);
-    WorldK {
+    World {
         agents: (0..n).map(|_| Point::new(rng.unit(), rng.unit())).collect(),
         last_actions: vec![Action::HOLD; n],
         active: vec![true; n],
@@ -109,7 +109,7 @@ fn world_of(n: usize) -> WorldK {
 }
 
 /// Waypoints and position-target frames for `actions`, as the hub does after a decision.
-fn send_plan(task: &TaskConfig, fence: &Geofence, frame: &MapFrame, world: &WorldK, actions: &[Action], enc: &mut Encoder) -> usize {
+fn send_plan(task: &TaskConfig, fence: &Geofence, frame: &MapFrame, world: &World, actions: &[Action], enc: &mut Encoder) -> usize {
     let previous = vec![None; world.agents.len()];
     let mut bytes = 0;
     for (i, wp) in waypoints(task, fence, world, &previous, actions).iter().enumerate() {
@@ -124,7 +124,7 @@ fn send_plan(task: &TaskConfig, fence: &Geofence, frame: &MapFrame, world: &Worl
 /// The task of `n` agents and two targets: `missions/swarm-1000.yaml`'s map for the
 /// heuristics; the paper's for the learned bundle, the task it was trained on (a bundle
 /// refuses another range or step).
-fn task_of(n: usize, world: &WorldK, side: Side) -> TaskConfig {
+fn task_of(n: usize, world: &World, side: Side) -> TaskConfig {
     let paper = TaskConfig { agent_starts: world.agents.clone(), ..TaskConfig::paper(n) };
     match side {
         Side::DgnBatched | Side::DgnPerAgent => paper,
@@ -142,7 +142,7 @@ async fn run(n: usize, mode: Mode, side: Side) -> Figures {
     let warmed = |mut p: Box<dyn Policy>| {
         let graph = world.graph(task.comm_range);
         let mut out = vec![Ok(Action::HOLD); n];
-        p.decide_k(&task, &world, &graph, &mut out);
+        p.decide(&task, &world, &graph, &mut out);
         p
     };
     let mut primary = Worker::new(warmed(side.policy(&task)), task.clone());
@@ -217,7 +217,7 @@ async fn run(n: usize, mode: Mode, side: Side) -> Figures {
                         let at = std::time::Instant::now();
                         let graph = world.graph(task.comm_range);
                         let mut out = vec![Ok(Action::HOLD); n];
-                        inline.decide_k(&task, &world, &graph, &mut out);
+                        inline.decide(&task, &world, &graph, &mut out);
                         let actions: Vec<Action> = out.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
                         std::hint::black_box(send_plan(&task, &fence, &frame, &world, &actions, &mut enc));
                         ticks.push(at.elapsed());

@@ -9,7 +9,7 @@
 
 use bridging::policy::{Hold, WithFallback};
 use bridging::rng::TaskRng;
-use bridging::{Action, Point, TaskConfig, WorldK};
+use bridging::{Action, Point, TaskConfig, World};
 use std::time::{Duration, Instant};
 use swarm_mission::{Geo, Geofence, MapFrame};
 use swarmctl::flight::plan_tick;
@@ -23,7 +23,7 @@ fn main() {
         let task = TaskConfig::paper(n);
         let mut rng = TaskRng::new(n as u64);
         let agents: Vec<Point> = (0..n).map(|_| Point::new(0.2 + 0.6 * rng.unit(), 0.2 + 0.6 * rng.unit())).collect();
-        let world = WorldK {
+        let world = World {
             agents,
             last_actions: vec![Action::HOLD; n],
             active: vec![true; n],

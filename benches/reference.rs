@@ -102,7 +102,7 @@ async fn swarmctl_side(n: usize, secs: f64, execution: dgn_runtime::Execution) -
         agents: vec![bridging::Point::new(0.5, 0.5); n],
         last_actions: vec![Action::HOLD; n],
         active: vec![true; n],
-        targets: [bridging::Point::new(0.2, 0.3), bridging::Point::new(0.8, 0.6)],
+        targets: vec![bridging::Point::new(0.2, 0.3), bridging::Point::new(0.8, 0.6)],
         t: 0,
     };
     let mut latest: Vec<Option<(i32, i32)>> = vec![None; n];

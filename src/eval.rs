@@ -6,19 +6,18 @@
 //! scenario the oracle ([`bridging::oracle`]) bounds the coverage any policy could reach.
 //! Statistics are the mean and the population standard deviation over scenarios.
 //!
-//! With K targets (`TaskConfig::target_count`) episodes run on [`EnvK`] through
-//! [`Policy::decide_k`], the coverage counts the steps at which all targets are connected,
+//! With K targets (`TaskConfig::target_count`) episodes run on the same [`Env`] through
+//! [`Policy::decide`], the coverage counts the steps at which all targets are connected,
 //! the *pairs* figure the share of connected target pairs, and the bound is
-//! [`coverage_bound_k`]. K = 2 runs the very same path: `EnvK` with two targets replays the
-//! two-target environment and `decide_k` hands it to `decide` (the bridging crate's tests
-//! check both, and pin the README's table).
+//! [`coverage_bound`]'s K-target one. K = 2 is the paper's protocol (the bridging crate's
+//! tests pin the README's table).
 //!
 //! Pure computation: no files, no terminal. The CLI prints, plots and shows progress.
 
-use bridging::env::target_trajectory_k;
-use bridging::oracle::{coverage_bound_k, Bound};
+use bridging::env::target_trajectory;
+use bridging::oracle::{coverage_bound, Bound};
 use bridging::rng::derive_seed;
-use bridging::{Action, Decision, EnvK, Point, Policy, TaskConfig};
+use bridging::{Action, Decision, Env, Point, Policy, TaskConfig};
 use serde::Serialize;
 
 /// Mean and population standard deviation.
@@ -70,7 +69,7 @@ pub struct Trajectory {
 
 /// Runs one episode of `policy` on scenario `seed`.
 pub fn run_episode(policy: &mut dyn Policy, task: &TaskConfig, seed: u64, record: bool) -> Episode {
-    let mut env = EnvK::new(task.clone(), seed).expect("the evaluation validated the task");
+    let mut env = Env::new(task.clone(), seed).expect("the evaluation validated the task");
     policy.reset(seed);
     let n = task.n_agents();
     let mut decisions: Vec<Decision> = vec![Ok(Action::HOLD); n];
@@ -84,7 +83,7 @@ pub fn run_episode(policy: &mut dyn Policy, task: &TaskConfig, seed: u64, record
         targets: vec![env.world().targets.clone()],
     });
     while !env.is_done() {
-        policy.decide_k(task, env.world(), env.graph(), &mut decisions);
+        policy.decide(task, env.world(), env.graph(), &mut decisions);
         for (a, d) in actions.iter_mut().zip(&decisions) {
             *a = match d {
                 Ok(a) => *a,
@@ -180,7 +179,7 @@ pub fn evaluate(plan: &Plan, policies: Vec<Box<dyn Policy>>, mut tick: impl FnMu
     let seeds = plan.scenario_seeds();
     let bounds: Vec<Bound> = seeds
         .iter()
-        .map(|&s| coverage_bound_k(&plan.task, &target_trajectory_k(&plan.task, s)))
+        .map(|&s| coverage_bound(&plan.task, &target_trajectory(&plan.task, s)))
         .collect();
     let bound_pct: Vec<f64> = bounds.iter().map(Bound::coverage_pct).collect();
     let oracle = Stat::of(&bound_pct);

@@ -143,9 +143,9 @@ pub fn refuses_k_targets(policy: &mut dyn Policy, task: &TaskConfig, seed: u64) 
     if task.target_count == 2 {
         return None;
     }
-    let env = bridging::EnvK::new(task.clone(), seed).ok()?;
+    let env = bridging::Env::new(task.clone(), seed).ok()?;
     let mut out = vec![Ok(bridging::Action::HOLD); task.n_agents()];
-    policy.decide_k(task, env.world(), env.graph(), &mut out);
+    policy.decide(task, env.world(), env.graph(), &mut out);
     match out.first() {
         Some(Err(fault)) if out.iter().all(Result::is_err) => Some(fault.to_string()),
         _ => None,

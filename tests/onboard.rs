@@ -49,7 +49,7 @@ mod parity {
             reports.push(report(frame, *t, 0.0));
         }
         let at: Vec<Point> = reports.iter().map(|r| dgn::to_map(frame, *r)).collect();
-        let world = World { agents: at[..n].to_vec(), last_actions: env_world.last_actions.clone(), active: env_world.active.clone(), targets: [at[n], at[n + 1]], t: env_world.t };
+        let world = World { agents: at[..n].to_vec(), last_actions: env_world.last_actions.clone(), active: env_world.active.clone(), targets: vec![at[n], at[n + 1]], t: env_world.t };
         let graph = world.graph(range);
         Tick { world, graph, reports }
     }

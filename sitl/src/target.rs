@@ -2,8 +2,8 @@
 //! period, scaled onto the mission's map and interpolated in between.
 //!
 //! K targets (`task.target_count`, two in the paper's task): the model is
-//! [`TargetMotionSpec::build_k`], which with two targets draws exactly the numbers the
-//! two-target model draws, so a K = 2 run sends the same bytes as before.
+//! [`TargetMotionSpec::build`], the very one the task model's environment steps, so the
+//! rovers drive the evaluation's trajectories.
 //!
 //! At decision `k` (time `k * period`) the targets are at the model's `P_k`; between two
 //! decisions they drive in a straight line from `P_k` to `P_{k+1}` at constant speed, so
@@ -12,11 +12,11 @@
 //! `y * size_north` metres north of the map origin (its south-west corner), then to WGS84
 //! through [`MapFrame`]. Called by [`crate::world`].
 
-use bridging::{Point, TargetMotionK, TargetMotionSpec, TaskConfig};
+use bridging::{Point, TargetMotion, TargetMotionSpec, TaskConfig};
 use swarm_mission::{Geo, MapFrame};
 
 pub struct TargetTrack {
-    motion: Box<dyn TargetMotionK>,
+    motion: Box<dyn TargetMotion>,
     map: MapFrame,
     period_us: u64,
     /// Index of the decision the targets last passed.
@@ -37,7 +37,7 @@ impl std::fmt::Debug for TargetTrack {
 
 impl TargetTrack {
     pub fn new(spec: &TargetMotionSpec, task: &TaskConfig, seed: u64, map: MapFrame, period_us: u64) -> TargetTrack {
-        let mut motion = spec.build_k(task, seed);
+        let mut motion = spec.build(task, seed);
         let at_k = motion.initial();
         let at_next = motion.advance(0, &at_k);
         TargetTrack { motion, map, period_us: period_us.max(1), k: 0, at_k, at_next, origin_us: Some(0) }
@@ -119,9 +119,9 @@ mod tests {
         let mut p = reference.initial();
         let mut track = TargetTrack::new(&TargetMotionSpec::RandomWalk, &task, 7, map, 3_000_000);
         for k in 0..5usize {
-            assert_eq!(track.normalized_at(k as u64 * 3_000_000), p.to_vec());
+            assert_eq!(track.normalized_at(k as u64 * 3_000_000), p);
             let half = track.normalized_at(k as u64 * 3_000_000 + 1_500_000);
-            let next = reference.advance(k, p);
+            let next = reference.advance(k, &p);
             assert!((half[0].x - (p[0].x + next[0].x) / 2.0).abs() < 1e-12);
             p = next;
         }
@@ -140,7 +140,7 @@ mod parked {
         let p0 = reference.initial();
         let mut track = TargetTrack::new(&TargetMotionSpec::RandomWalk, &task, 7, map, 3_000_000).parked();
         for t in [0, 1_000_000, 60_000_000] {
-            assert_eq!(track.normalized_at(t), p0.to_vec());
+            assert_eq!(track.normalized_at(t), p0);
             assert!(track.at(t).iter().all(|(_, v)| v == &[0.0, 0.0, 0.0]), "parked targets stand still");
         }
         let t0 = 53_470_000;
@@ -148,8 +148,8 @@ mod parked {
         track.start(t0 + 1); // a second first waypoint changes nothing
         let mut p = p0;
         for k in 0..5usize {
-            assert_eq!(track.decision_positions(t0 + k as u64 * 3_000_000), (k, p.to_vec()));
-            p = reference.advance(k, p);
+            assert_eq!(track.decision_positions(t0 + k as u64 * 3_000_000), (k, p.clone()));
+            p = reference.advance(k, &p);
         }
     }
 }
@@ -162,7 +162,7 @@ mod k_targets {
     fn a_track_of_k_targets_passes_through_every_targets_model_position() {
         let task = TaskConfig::paper_with_targets(6, 4);
         let map = MapFrame::new(Geo { lat: -35.363261, lon: 149.165230, alt: 584.0 }, [300.0, 300.0]);
-        let mut reference = TargetMotionSpec::RandomWalk.build_k(&task, 3);
+        let mut reference = TargetMotionSpec::RandomWalk.build(&task, 3);
         let mut p = reference.initial();
         let mut track = TargetTrack::new(&TargetMotionSpec::RandomWalk, &task, 3, map, 1_000_000);
         assert_eq!(track.target_count(), 4);

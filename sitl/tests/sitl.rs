@@ -809,7 +809,7 @@ mod targets {
                 let e = map.geo_to_enu(g) - map.geo_to_enu(want);
                 assert!(e.norm() < 0.05, "decision {k}, target {slot}: off by {} m", e.norm());
             }
-            p = reference.advance(k, p);
+            p = reference.advance(k, &p);
         }
     }
 }
@@ -1142,7 +1142,7 @@ mod mission {
         let targets: Vec<_> = cfg.vehicles.iter().filter(|v| v.kind == VehicleKind::Target).collect();
         assert_eq!(targets.len(), 20);
         assert_eq!(cfg.targets.as_ref().unwrap().nodes.len(), 20);
-        let start = m.target_motion().build_k(&m.task, m.target_seed).initial();
+        let start = m.target_motion().build(&m.task, m.target_seed).initial();
         assert_eq!(start.len(), 20);
         for (k, t) in targets.iter().enumerate() {
             let want = m.frame.map_to_geo(start[k], 0.0);

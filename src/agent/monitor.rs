@@ -28,7 +28,7 @@ use crate::flight::command::{Outcome, Tracker};
 use crate::flight::status::short_id;
 use crate::link::{LinkEvent, LinkTx};
 use crate::mav::{self, Encoder};
-use bridging::{Action, WorldK};
+use bridging::{Action, World};
 use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage, MavModeFlag};
 use std::time::Duration;
 use swarm_mesh::MeshMessage;
@@ -40,7 +40,7 @@ use tokio::time::Instant;
 /// Whether a path of agents joins the targets within the mission's radio range.
 pub fn linked(m: &Mission, agents: &[Geo], targets: &[Geo]) -> bool {
     let at = |g: &Geo| m.frame.geo_to_map(*g).clamp_unit();
-    let world = WorldK {
+    let world = World {
         agents: agents.iter().map(at).collect(),
         last_actions: vec![Action::HOLD; agents.len()],
         active: vec![true; agents.len()],

@@ -42,7 +42,7 @@ use super::fallback::{local_fallback, Search};
 use super::mesh_link::MeshSocket;
 use super::seal::Seal;
 use super::view::MeshView;
-use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World, WorldK};
+use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use swarm_mesh::{Header, MeshMessage, NodeState, Phase, QuantizedLatent, MESH_COMPONENT};
@@ -372,12 +372,6 @@ pub async fn run_mesh(
     report
 }
 
-/// The controller's one-agent world as a two-target one: it has no targets (the agent knows
-/// them from the mesh only), so theirs are placeholders that neither adapter reads.
-fn own_world(world: &WorldK) -> World {
-    World { agents: world.agents.clone(), last_actions: world.last_actions.clone(), active: world.active.clone(), targets: [bridging::Point::new(0.0, 0.0); 2], t: world.t }
-}
-
 /// The controller's primary policy in onboard mode: the mesh task's decision of this period.
 pub struct OnboardPolicy {
     pub shared: SharedState,
@@ -415,9 +409,6 @@ impl Policy for OnboardPolicy {
         };
         out.fill(d);
     }
-    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
-        self.decide(cfg, &own_world(world), graph, out);
-    }
 }
 
 /// The controller's fallback in onboard mode: [`local_fallback`] from the mesh view.
@@ -441,8 +432,5 @@ impl Policy for LocalFallback {
             None => Action::HOLD,
         };
         out.fill(Ok(a));
-    }
-    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
-        self.decide(cfg, &own_world(world), graph, out);
     }
 }

@@ -9,16 +9,16 @@
 //! [`waypoints`], as [`plan_tick`] does in one call, and holds back the waypoints that would
 //! break a band's horizontal separation ([`super::separation`]).
 //!
-//! The world always has the mission's K targets ([`WorldK`]; K = 2 is the paper's task) and
-//! the policy decides with [`bridging::Policy::decide_k`]: every policy hands a two-target
-//! world to its `decide`, so K = 2 decides exactly as before. "Linked" means every target
+//! The world always has the mission's K targets ([`World`]; K = 2 is the paper's task) and
+//! the policy decides with [`bridging::Policy::decide`] (a policy written for two targets
+//! refuses other counts, and the fallback decides). "Linked" means every target
 //! joined to every other through relaying agents ([`bridging::Graph::targets_joined`]; at
 //! K = 2 the T1-T2 path).
 
 use super::vehicle::{Phase, Vehicle};
-use bridging::env::apply_action;
 use bridging::policy::WithFallback;
-use bridging::{Action, Decision, Graph, Point, WorldK};
+use bridging::world::apply_action;
+use bridging::{Action, Decision, Graph, Point, World};
 use std::time::Duration;
 use swarm_mission::Mission;
 use tokio::time::Instant;
@@ -42,7 +42,7 @@ pub struct TickPlan {
 pub fn plan_tick(
     task: &bridging::TaskConfig,
     fence: &swarm_mission::Geofence,
-    world: &WorldK,
+    world: &World,
     previous: &[Option<Point>],
     policy: &mut WithFallback,
     deadline: Duration,
@@ -52,11 +52,11 @@ pub fn plan_tick(
     let (linked, pairs_connected) = joined(&graph, world);
     let mut out: Vec<Decision> = vec![Ok(Action::HOLD); n];
     let started = std::time::Instant::now();
-    policy.primary.decide_k(task, world, &graph, &mut out);
+    policy.primary.decide(task, world, &graph, &mut out);
     if started.elapsed() > deadline {
         out.fill(Err(bridging::PolicyFault::Deadline));
     }
-    policy.repair_k(task, world, &graph, &mut out);
+    policy.repair(task, world, &graph, &mut out);
     let actions: Vec<Action> = out.iter().map(|d| d.clone().unwrap_or(Action::HOLD)).collect();
     let waypoints = waypoints(task, fence, world, previous, &actions);
     TickPlan { linked, pairs_connected, actions, waypoints }
@@ -64,13 +64,13 @@ pub fn plan_tick(
 
 /// Whether every target of `world` is joined to every other in `graph`, and the share of
 /// target pairs that are (the coverage's smoother twin).
-pub fn joined<T: AsRef<[Point]>>(graph: &Graph, world: &bridging::World<T>) -> (bool, f64) {
+pub fn joined(graph: &Graph, world: &World) -> (bool, f64) {
     graph.targets_joined(world.agents.len(), world.target_count())
 }
 
 /// The next waypoint of every active agent for `actions`: one step from the previous
 /// waypoint (if the agent reached it) or from where the agent is, clamped to the geofence.
-pub fn waypoints<T>(task: &bridging::TaskConfig, fence: &swarm_mission::Geofence, world: &bridging::World<T>, previous: &[Option<Point>], actions: &[Action]) -> Vec<Option<Point>> {
+pub fn waypoints(task: &bridging::TaskConfig, fence: &swarm_mission::Geofence, world: &World, previous: &[Option<Point>], actions: &[Action]) -> Vec<Option<Point>> {
     (0..world.agents.len())
         .map(|i| {
             world.active[i].then(|| {
@@ -88,7 +88,7 @@ pub fn waypoints<T>(task: &bridging::TaskConfig, fence: &swarm_mission::Geofence
 /// `world` with each active agent that is within half a step of its previous waypoint placed
 /// on it: the positions the task model's agents always have when they decide (every step
 /// arrives exactly). An agent farther off keeps its measured position.
-pub fn on_waypoints(world: &WorldK, previous: &[Option<Point>], step: f64) -> WorldK {
+pub fn on_waypoints(world: &World, previous: &[Option<Point>], step: f64) -> World {
     let mut w = world.clone();
     for (i, p) in w.agents.iter_mut().enumerate() {
         if let Some(wp) = previous.get(i).copied().flatten().filter(|wp| world.active[i] && wp.dist(*p) < step / 2.0) {
@@ -108,13 +108,13 @@ pub enum NoWorld {
 /// The world the policy sees at `now`: agent `i` is the vehicle with role `Agent(i)`, target
 /// `k` the vehicle `targets[k]`. Agents not relaying are inactive (out of the graph) and
 /// placed at their start.
-pub fn snapshot(mission: &Mission, vehicles: &[Vehicle], agents: &[usize], targets: &[usize], tick: usize, now: Instant, max_age: Duration) -> Result<WorldK, NoWorld> {
+pub fn snapshot(mission: &Mission, vehicles: &[Vehicle], agents: &[usize], targets: &[usize], tick: usize, now: Instant, max_age: Duration) -> Result<World, NoWorld> {
     let fresh = |v: &Vehicle| -> Option<Point> {
         let (g, _, at) = v.tel.position?;
         (now.duration_since(at) <= max_age).then(|| mission.frame.geo_to_map(g).clamp_unit())
     };
     let n = agents.len();
-    let mut world = WorldK {
+    let mut world = World {
         agents: Vec::with_capacity(n),
         last_actions: Vec::with_capacity(n),
         active: Vec::with_capacity(n),

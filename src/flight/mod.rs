@@ -64,7 +64,7 @@ pub use vehicle::{Phase, Release, Suspension};
 
 use crate::link::LinkEvent;
 use crate::mav::{self, Encoder};
-use bridging::{Action, Decision, Point, PolicyFault, WorldK};
+use bridging::{Action, Decision, Point, PolicyFault, World};
 use journal::Journal;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::Message;
@@ -180,7 +180,7 @@ struct Pending {
     /// When the policy (or the fallback) is given up on.
     deadline_at: Instant,
     awaiting: Awaiting,
-    world: Arc<WorldK>,
+    world: Arc<World>,
     /// Every agent's waypoint when the decision was asked.
     previous: Vec<Option<Point>>,
     /// The primary's decisions, once it answered (or its faults).

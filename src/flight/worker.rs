@@ -14,7 +14,7 @@
 //! Under tokio's paused clock (tests), a running blocking task holds the clock still, so a
 //! policy that answers at once answers at the instant it was asked, on every run.
 
-use bridging::{Action, Decision, Graph, Policy, TaskConfig, WorldK};
+use bridging::{Action, Decision, Graph, Policy, TaskConfig, World};
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::task::JoinHandle;
@@ -22,14 +22,14 @@ use tokio::task::JoinHandle;
 /// One decision to compute.
 pub struct Job {
     pub tick: usize,
-    /// The world with the mission's K targets (the policy decides with `decide_k`).
-    pub world: Arc<WorldK>,
+    /// The world with the mission's K targets (the policy decides for all of them).
+    pub world: Arc<World>,
     /// The world's neighborhood graph, if it was built already (for the fallback: the
     /// primary's graph); built by the worker otherwise.
     pub graph: Option<Arc<Graph>>,
     /// The world as measured, when the policy is shown another (its agents on their
     /// waypoints, [`super::decision::on_waypoints`]): the coverage is scored on this one.
-    pub measured: Option<Arc<WorldK>>,
+    pub measured: Option<Arc<World>>,
 }
 
 /// What a worker computed for one [`Job`].
@@ -84,7 +84,7 @@ impl Worker {
                 None => super::decision::joined(&graph, &job.world),
             };
             let mut decisions: Vec<Decision> = vec![Ok(Action::HOLD); n];
-            policy.decide_k(&task, &job.world, &graph, &mut decisions);
+            policy.decide(&task, &job.world, &graph, &mut decisions);
             let answer = Answer { tick: job.tick, decisions, graph, linked, pairs_connected, compute: started.elapsed() };
             (policy, answer)
         }));

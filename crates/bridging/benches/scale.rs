@@ -13,7 +13,7 @@
 use bridging::heuristic::RelayHeuristic;
 use bridging::relay_tree::TreeRelayHeuristic;
 use bridging::rng::TaskRng;
-use bridging::{Action, Decision, EnvK, Graph, Point, Policy, TaskConfig};
+use bridging::{Action, Decision, Env, Graph, Point, Policy, TaskConfig};
 use std::time::{Duration, Instant};
 
 /// Time spent sampling one configuration (after the first tick).
@@ -61,12 +61,12 @@ fn ticks(policy: &mut dyn Policy, cfg: &TaskConfig) -> Figures {
     let start = Instant::now();
     let mut out: Vec<Decision> = vec![Ok(Action::HOLD); cfg.n_agents()];
     'episodes: for seed in 0.. {
-        let mut env = EnvK::new(cfg.clone(), seed).unwrap();
+        let mut env = Env::new(cfg.clone(), seed).unwrap();
         policy.reset(seed);
         while !env.is_done() {
             let t0 = Instant::now();
             let graph = env.world().graph(cfg.comm_range);
-            policy.decide_k(cfg, env.world(), &graph, &mut out);
+            policy.decide(cfg, env.world(), &graph, &mut out);
             times.push(t0.elapsed());
             let acts: Vec<Action> = out.iter().map(|d| *d.as_ref().unwrap_or(&Action::HOLD)).collect();
             env.step(&acts);
@@ -80,7 +80,7 @@ fn ticks(policy: &mut dyn Policy, cfg: &TaskConfig) -> Figures {
 
 /// The graph alone over one episode's states, by `build`.
 fn graphs(cfg: &TaskConfig, build: fn(&[Point], &[bool], f64) -> Graph) -> Figures {
-    let mut env = EnvK::new(cfg.clone(), 0).unwrap();
+    let mut env = Env::new(cfg.clone(), 0).unwrap();
     let mut policy = TreeRelayHeuristic;
     let mut out: Vec<Decision> = vec![Ok(Action::HOLD); cfg.n_agents()];
     let mut times = Vec::new();
@@ -91,7 +91,7 @@ fn graphs(cfg: &TaskConfig, build: fn(&[Point], &[bool], f64) -> Graph) -> Figur
         let g = build(&nodes, &[], cfg.comm_range);
         times.push(t0.elapsed());
         std::hint::black_box(g);
-        policy.decide_k(cfg, env.world(), env.graph(), &mut out);
+        policy.decide(cfg, env.world(), env.graph(), &mut out);
         let acts: Vec<Action> = out.iter().map(|d| *d.as_ref().unwrap_or(&Action::HOLD)).collect();
         env.step(&acts);
     }

@@ -2,9 +2,13 @@
 //!
 //! [`TaskConfig::paper`] is the paper's experimental setup; every field can be varied and
 //! [`TaskConfig::validate`] says what is wrong with a combination before any episode runs.
+//! What lives here: the task as written in configs and mission files, the choice of target
+//! motion included ([`TargetMotionSpec`], checked with the rest). What does not: the motion
+//! models themselves, which [`TargetMotionSpec::build`] makes in [`crate::targets`]. Read by
+//! every part of the crate, by the mission loader, the controller and the Python bindings.
 
+use crate::action::Action;
 use crate::geometry::Point;
-use crate::targets::TargetMotionSpec;
 use serde::{Deserialize, Serialize};
 
 /// How a diagonal action moves an agent (the paper does not say).
@@ -149,13 +153,109 @@ impl TaskConfig {
     }
 
     /// The displacement of `action` for an agent (or a target moving on the same grid).
-    pub fn displacement(&self, action: crate::Action) -> Point {
+    pub fn displacement(&self, action: Action) -> Point {
         let (dx, dy) = action.signs();
         let mut d = Point::new(dx as f64 * self.step, dy as f64 * self.step);
         if self.diagonal == DiagonalMode::Normalized && dx != 0 && dy != 0 {
             d = d * std::f64::consts::FRAC_1_SQRT_2;
         }
         d
+    }
+}
+
+/// The built-in motion models, as written in configs and mission files (`kind: ...`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+pub enum TargetMotionSpec {
+    /// The paper's `U_T`: each decision T1, then T2 (then T3, ...) takes one uniformly
+    /// chosen move of one step (the agents' 8 non-hold moves) among those that keep it inside
+    /// the map and keep the separation rules (see [`crate::targets`]); a target with no such
+    /// move holds. Initial positions: T1 and T2 uniform over the map, redrawn together until
+    /// their separation is in range; then each further target uniform, redrawn until its
+    /// rules with the targets before it hold.
+    RandomWalk,
+    /// Targets that stay put: at `positions` (one per target), or drawn as for the random
+    /// walk.
+    Static {
+        #[serde(default)]
+        positions: Option<Vec<Point>>,
+    },
+    /// Each target flies its waypoint list at one step per decision, in a straight line to
+    /// the next waypoint; at the end it holds, or starts over when `repeat`. `t1` and `t2`
+    /// are T1's and T2's lists, `more` those of T3, T4, ... (absent with two targets).
+    Scripted {
+        t1: Vec<Point>,
+        t2: Vec<Point>,
+        #[serde(default, skip_serializing_if = "Vec::is_empty")]
+        more: Vec<Vec<Point>>,
+        #[serde(default)]
+        repeat: bool,
+    },
+    /// The targets evenly spaced on a circle (T1 and T2 diametrically opposite), turning one
+    /// revolution per `period_steps` decisions.
+    Orbit { centre: Point, radius: f64, period_steps: usize },
+}
+
+impl TargetMotionSpec {
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let bad = |message: String| Err(ConfigError::Invalid { field: "target_motion", message });
+        match self {
+            TargetMotionSpec::RandomWalk => Ok(()),
+            TargetMotionSpec::Static { positions } => match positions {
+                Some(ps) if ps.iter().any(|p| !p.is_finite() || !p.in_unit_square()) => {
+                    bad("static positions must lie inside the map [0,1]^2".into())
+                }
+                _ => Ok(()),
+            },
+            TargetMotionSpec::Scripted { t1, t2, more, .. } => {
+                if t1.is_empty() || t2.is_empty() || more.iter().any(Vec::is_empty) {
+                    return bad("scripted motion needs at least one waypoint for every target".into());
+                }
+                if t1.iter().chain(t2).chain(more.iter().flatten()).any(|p| !p.is_finite() || !p.in_unit_square()) {
+                    return bad("scripted waypoints must lie inside the map [0,1]^2".into());
+                }
+                Ok(())
+            }
+            TargetMotionSpec::Orbit { centre, radius, period_steps } => {
+                let ok = centre.is_finite()
+                    && radius.is_finite()
+                    && *radius > 0.0
+                    && centre.x - radius >= 0.0
+                    && centre.x + radius <= 1.0
+                    && centre.y - radius >= 0.0
+                    && centre.y + radius <= 1.0;
+                if !ok {
+                    return bad(format!(
+                        "orbit of radius {radius} around ({}, {}) leaves the map; the circle must fit in [0,1]^2",
+                        centre.x, centre.y
+                    ));
+                }
+                if *period_steps == 0 {
+                    return bad("orbit period_steps must be at least 1".into());
+                }
+                Ok(())
+            }
+        }
+    }
+
+    /// Whether the model describes `k` targets (static positions and scripted paths are
+    /// given per target).
+    pub fn validate_count(&self, k: usize) -> Result<(), ConfigError> {
+        let given = match self {
+            TargetMotionSpec::Static { positions: Some(ps) } => ps.len(),
+            TargetMotionSpec::Scripted { more, .. } => 2 + more.len(),
+            _ => return Ok(()),
+        };
+        if given == k {
+            Ok(())
+        } else {
+            let what = if matches!(self, TargetMotionSpec::Static { .. }) {
+                "static positions"
+            } else {
+                "scripted paths (t1, t2, then `more`)"
+            };
+            Err(ConfigError::Invalid { field: "target_motion", message: format!("{given} {what} given for {k} targets: one per target is needed") })
+        }
     }
 }
 
@@ -209,5 +309,13 @@ mod tests {
         c.comm_range = -1.0;
         let e = c.validate().unwrap_err().to_string();
         assert!(e.contains("comm_range"), "{e}");
+    }
+
+    #[test]
+    fn static_positions_must_number_the_targets() {
+        let spec = TargetMotionSpec::Static { positions: Some(vec![Point::new(0.1, 0.1), Point::new(0.9, 0.9)]) };
+        assert!(spec.validate_count(2).is_ok());
+        let e = spec.validate_count(3).unwrap_err().to_string();
+        assert!(e.contains("2 static positions given for 3 targets"), "{e}");
     }
 }

@@ -16,13 +16,18 @@
 //!   distance), re-solved every tick as the targets move, and each agent takes the exact
 //!   action that brings it closest to its slot (no 0.1 dead band, so slots are held
 //!   precisely). It is centralized: it reads every position.
+//!
+//! Both decide for the paper's two targets only, and refuse other counts
+//! ([`crate::policy::two_targets`]); the K-target baseline is [`crate::relay_tree`], which
+//! reuses the slot assignment written here. Called through [`Policy`] by the evaluation, the
+//! controller, the Python bindings (demonstrations for training) and the benches.
 
 use crate::action::Action;
 use crate::config::TaskConfig;
-use crate::env::{apply_action, World};
 use crate::geometry::Point;
 use crate::graph::Graph;
-use crate::policy::{Decision, Policy};
+use crate::policy::{two_targets, Decision, Policy};
+use crate::world::{apply_action, World};
 
 /// Which reading of Algorithm 1's point spacing to use.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -79,9 +84,9 @@ impl Policy for PaperHeuristic {
     }
 
     fn decide(&mut self, _cfg: &TaskConfig, world: &World, _graph: &Graph, out: &mut [Decision]) {
+        let Some([t1, t2]) = two_targets(&*self, world, out) else { return };
         out.fill(Ok(Action::HOLD));
         let agents = active_agents(world);
-        let [t1, t2] = world.targets;
         let mut free = line_points(t1, t2, agents.len(), self.reading);
         for &i in &agents {
             let p = world.agents[i];
@@ -224,9 +229,9 @@ impl Policy for RelayHeuristic {
     }
 
     fn decide(&mut self, cfg: &TaskConfig, world: &World, _graph: &Graph, out: &mut [Decision]) {
+        let Some([t1, t2]) = two_targets(&*self, world, out) else { return };
         out.fill(Ok(Action::HOLD));
         let agents = active_agents(world);
-        let [t1, t2] = world.targets;
         let slots = line_points(t1, t2, agents.len(), PaperReading::Interior);
         let positions: Vec<Point> = agents.iter().map(|&i| world.agents[i]).collect();
         let assign = assign_slots(&positions, &slots, cfg.step);

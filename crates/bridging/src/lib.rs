@@ -9,7 +9,8 @@
 //! What lives here: the configuration of the task ([`TaskConfig`]), the action encoding
 //! ([`Action`]), the neighborhood graph ([`Graph`]), the target motion `U_T`
 //! ([`targets`]), per-node observations ([`observation`]), the reward and its components
-//! ([`reward`]), the environment that steps all of it ([`Env`]), the policy interface shared
+//! ([`reward`]), the state of the task ([`World`]) and the environment that steps it
+//! ([`Env`]), with any number K of targets (two in the paper's task), the policy interface shared
 //! by every decision maker ([`Policy`]), the non-learning baselines ([`heuristic`], and for K
 //! targets [`relay_tree`]) and the oracle upper bound on coverage ([`oracle`]).
 //!
@@ -37,13 +38,15 @@ pub mod relay_tree;
 pub mod reward;
 pub mod rng;
 pub mod targets;
+pub mod world;
 
 pub use action::{Action, ACTION_COUNT};
-pub use config::{ConfigError, DiagonalMode, TaskConfig};
-pub use env::{Env, EnvK, StepOutcome, World, WorldK};
+pub use config::{ConfigError, DiagonalMode, TargetMotionSpec, TaskConfig};
+pub use env::{Env, StepOutcome};
 pub use geometry::Point;
 pub use graph::Graph;
 pub use observation::{Neighborhood, NodeFeatures, NODE_FEATURES};
 pub use policy::{Decision, Policy, PolicyFault};
 pub use reward::Reward;
-pub use targets::{TargetMotion, TargetMotionK, TargetMotionSpec};
+pub use targets::TargetMotion;
+pub use world::World;

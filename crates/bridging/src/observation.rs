@@ -33,9 +33,9 @@
 //!   remedy for a graph network's symmetric nodes). Training draws the agents' tie-breaks
 //!   afresh each episode, so no value means anything but its order among the neighbors.
 
-use crate::env::World;
 use crate::geometry::Point;
 use crate::graph::Graph;
+use crate::world::World;
 
 pub const NODE_FEATURES: usize = 9;
 
@@ -136,7 +136,7 @@ impl Neighborhood {
     /// slot count): itself, then its `k - 1` nearest neighbors (ties by lower node index),
     /// listed in ascending node order. Training (the Python bindings) and flight (the policy
     /// runtime) both use this rule, so they always agree on what a node sees.
-    pub fn bounded<T: AsRef<[Point]>>(world: &World<T>, graph: &Graph, v: usize, k: usize) -> Neighborhood {
+    pub fn bounded(world: &World, graph: &Graph, v: usize, k: usize) -> Neighborhood {
         let mut members = Neighborhood::of(graph, v).members;
         let keep = k.saturating_sub(1);
         if members.len() > k {
@@ -171,7 +171,7 @@ fn observed_targets(targets: &[Point], at: Point) -> (Point, Point) {
 }
 
 /// The feature vector of node `v` (agents `0..n`, then T1, T2, ...).
-pub fn node_features<T: AsRef<[Point]>>(world: &World<T>, v: usize) -> NodeFeatures {
+pub fn node_features(world: &World, v: usize) -> NodeFeatures {
     let n = world.agents.len();
     let targets = world.target_positions();
     let (kind, pos, action) = if v < n {
@@ -194,13 +194,13 @@ pub fn node_features<T: AsRef<[Point]>>(world: &World<T>, v: usize) -> NodeFeatu
 }
 
 /// Features of every node, in node order.
-pub fn all_node_features<T: AsRef<[Point]>>(world: &World<T>) -> Vec<NodeFeatures> {
+pub fn all_node_features(world: &World) -> Vec<NodeFeatures> {
     (0..world.node_count()).map(|v| node_features(world, v)).collect()
 }
 
 /// The feature vector of node `v` in layout `version` (`graph` is the world's graph: v2
 /// reads the node's degree from it).
-pub fn node_features_versioned<T: AsRef<[Point]>>(world: &World<T>, graph: &Graph, v: usize, version: ObservationVersion) -> NodeFeatures {
+pub fn node_features_versioned(world: &World, graph: &Graph, v: usize, version: ObservationVersion) -> NodeFeatures {
     let mut f = node_features(world, v);
     match version {
         ObservationVersion::V1 => {}
@@ -221,7 +221,7 @@ mod tests {
             agents: vec![Point::new(0.1, 0.2), Point::new(0.3, 0.4), Point::new(0.5, 0.6)],
             last_actions: vec![Action::from_index(2).unwrap(), Action::HOLD, Action::from_index(7).unwrap()],
             active: vec![true; 3],
-            targets: [Point::new(0.7, 0.8), Point::new(0.9, 1.0)],
+            targets: vec![Point::new(0.7, 0.8), Point::new(0.9, 1.0)],
             t: 0,
         };
         let t = node_features(&world, 3);
@@ -248,8 +248,7 @@ mod tests {
         let t3 = node_features(&world, 3);
         assert_eq!((t3[0], t3[1]), (1.0, 4.0));
         assert_eq!(&t3[5..], &[0.2, 0.1, 0.1, 0.3]);
-        let pair = World { agents: world.agents.clone(), last_actions: vec![Action::HOLD], active: vec![true], targets: [Point::new(0.9, 0.9), Point::new(0.2, 0.1)], t: 0 };
-        assert_eq!(node_features(&pair, 0), node_features(&pair.to_k(), 0));
+        let pair = World { agents: world.agents.clone(), last_actions: vec![Action::HOLD], active: vec![true], targets: vec![Point::new(0.9, 0.9), Point::new(0.2, 0.1)], t: 0 };
         assert_eq!(&node_features(&pair, 0)[5..], &[0.9, 0.9, 0.2, 0.1]);
     }
 
@@ -258,7 +257,7 @@ mod tests {
             agents: (0..n).map(|i| Point::new(0.1 + spacing * i as f64, 0.5)).collect(),
             last_actions: vec![Action::HOLD; n],
             active: vec![true; n],
-            targets: [Point::new(0.05, 0.5), Point::new(0.95, 0.5)],
+            targets: vec![Point::new(0.05, 0.5), Point::new(0.95, 0.5)],
             t: 0,
         }
     }

@@ -23,9 +23,10 @@
 //! adjacent only if their boxes are within range), which also gives a quick exact refusal
 //! when T2 is not reachable from T1 at all.
 //!
-//! **K targets** ([`coverage_bound_k`]; K = 2 is [`coverage_bound`] itself). A step counts
-//! only if three necessary conditions of "all K targets connected" hold, each sound on its
-//! own (every condition is implied by any real placement that connects the targets):
+//! **K targets** ([`coverage_bound`] with more than two targets at a step; with two it is the
+//! exact test above, [`link_feasible`]). A step counts only if three necessary conditions of
+//! "all K targets connected" hold, each sound on its own (every condition is implied by any
+//! real placement that connects the targets):
 //!
 //! 1. *Reach*: all targets lie in one component of the box graph (targets as points, each
 //!    agent as its box `B_i(t)`, an edge when the two are within range). A real network's
@@ -83,15 +84,21 @@ pub enum Verdict {
 }
 
 /// The coverage bound for agents starting at `cfg.agent_starts` against the target
-/// trajectory `targets` (`targets[t]` for `t = 0..=episode_steps`, as
-/// [`crate::env::target_trajectory`] returns it).
-pub fn coverage_bound(cfg: &TaskConfig, targets: &[[Point; 2]]) -> Bound {
+/// trajectory `targets` (`targets[t]` holds the K positions at step `t`, for
+/// `t = 0..=episode_steps`, as [`crate::env::target_trajectory`] returns them); module docs.
+/// A step of two targets is decided by the exact two-target test ([`link_feasible`]), one of
+/// more by the K-target conditions ([`join_feasible`]).
+pub fn coverage_bound(cfg: &TaskConfig, targets: &[Vec<Point>]) -> Bound {
     let steps = cfg.episode_steps.min(targets.len().saturating_sub(1));
     let mut bound = Bound { steps, feasible_steps: 0, first_feasible: None, undecided: 0 };
-    for (t, &[t1, t2]) in targets.iter().enumerate().take(steps + 1).skip(1) {
+    for (t, ts) in targets.iter().enumerate().take(steps + 1).skip(1) {
         let half = t as f64 * cfg.step;
         let boxes: Vec<Rect> = cfg.agent_starts.iter().map(|&s| Rect::around_clipped(s, half)).collect();
-        match link_feasible(t1, t2, &boxes, cfg.comm_range) {
+        let verdict = match ts[..] {
+            [t1, t2] => link_feasible(t1, t2, &boxes, cfg.comm_range),
+            _ => join_feasible(ts, &cfg.agent_starts, half, &boxes, cfg.comm_range),
+        };
+        match verdict {
             Verdict::Infeasible => {}
             v => {
                 bound.feasible_steps += 1;
@@ -110,33 +117,6 @@ pub const PAIRWISE_MAX_AGENTS: usize = 12;
 
 /// A lower bound on the Steiner ratio (Chung and Graham 1985 proved 0.824; module docs).
 const STEINER_RATIO_LOWER: f64 = 0.82;
-
-/// The coverage bound with K targets (`targets[t]` holds the K positions at step `t`, as
-/// [`crate::env::target_trajectory_k`] returns them); module docs. With two targets it is
-/// exactly [`coverage_bound`].
-pub fn coverage_bound_k(cfg: &TaskConfig, targets: &[Vec<Point>]) -> Bound {
-    if targets.first().is_some_and(|t| t.len() == 2) {
-        let pairs: Vec<[Point; 2]> = targets.iter().map(|t| [t[0], t[1]]).collect();
-        return coverage_bound(cfg, &pairs);
-    }
-    let steps = cfg.episode_steps.min(targets.len().saturating_sub(1));
-    let mut bound = Bound { steps, feasible_steps: 0, first_feasible: None, undecided: 0 };
-    for (t, ts) in targets.iter().enumerate().take(steps + 1).skip(1) {
-        let half = t as f64 * cfg.step;
-        let boxes: Vec<Rect> = cfg.agent_starts.iter().map(|&s| Rect::around_clipped(s, half)).collect();
-        match join_feasible(ts, &cfg.agent_starts, half, &boxes, cfg.comm_range) {
-            Verdict::Infeasible => {}
-            v => {
-                bound.feasible_steps += 1;
-                bound.first_feasible.get_or_insert(t);
-                if v == Verdict::Undecided {
-                    bound.undecided += 1;
-                }
-            }
-        }
-    }
-    bound
-}
 
 /// Whether agents in `boxes` (box `i` is `centres[i]` grown by `half`, clipped to the map)
 /// can possibly connect all of `targets` at range `r`: the three conditions of the module

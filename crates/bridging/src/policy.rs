@@ -7,18 +7,22 @@
 //! deadline) without failing the others: the controller then takes that agent's action from
 //! its fallback policy.
 //!
-//! A policy decides for two targets ([`Policy::decide`], the paper's task, what the
-//! controller calls) and may decide for K targets ([`Policy::decide_k`]). The default
-//! `decide_k` hands a two-target world to `decide` and refuses more targets with a
-//! [`PolicyFault::Failed`] per agent, so every existing policy keeps working at K = 2 and
-//! says so at K > 2; the baselines here and the K-target heuristic
-//! ([`crate::heuristic::TreeRelayHeuristic`]) decide for any K.
+//! A world has the task's K targets (two in the paper's task). A policy written for two
+//! targets only (the paper's heuristics, the learned DGN) takes T1 and T2 with
+//! [`two_targets`], which with any other count refuses every agent's decision with a
+//! [`PolicyFault::Failed`] saying so; the baselines here and the K-target heuristic
+//! ([`crate::relay_tree::TreeRelayHeuristic`]) decide for any K.
+//!
+//! Called by the evaluation, the controller (flight and the onboard runtime), the Python
+//! bindings and the benches; implemented by the baselines of this crate, by the learned
+//! policy's runtime and by the controller's own policies.
 
 use crate::action::{Action, ACTION_COUNT};
 use crate::config::TaskConfig;
-use crate::env::{World, WorldK};
+use crate::geometry::Point;
 use crate::graph::Graph;
 use crate::rng::{derive_seed, purpose, TaskRng};
+use crate::world::World;
 
 /// Why a policy could not decide for an agent.
 #[derive(Debug, Clone, PartialEq)]
@@ -53,17 +57,20 @@ pub trait Policy: Send {
     fn reset(&mut self, _seed: u64) {}
 
     /// Decides for every agent: `out.len() == world.agents.len()`. Entries of inactive
-    /// agents are ignored.
+    /// agents are ignored. A policy that cannot decide for the world's number of targets
+    /// fails every agent (module docs).
     fn decide(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]);
+}
 
-    /// Decides with any number of targets (module docs). `out.len() == world.agents.len()`.
-    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
-        match world.to_pair() {
-            Some(pair) => self.decide(cfg, &pair, graph, out),
-            None => {
-                let fault = PolicyFault::Failed(format!("{} decides for two targets only, not {}", self.name(), world.target_count()));
-                out.fill(Err(fault));
-            }
+/// T1 and T2 of `world`, for a `policy` that decides for two targets only; with any other
+/// number of targets, `None`, and every decision in `out` is that policy's refusal.
+pub fn two_targets(policy: &dyn Policy, world: &World, out: &mut [Decision]) -> Option<[Point; 2]> {
+    match world.targets[..] {
+        [t1, t2] => Some([t1, t2]),
+        _ => {
+            let fault = format!("{} decides for two targets only, not {}", policy.name(), world.target_count());
+            out.fill(Err(PolicyFault::Failed(fault)));
+            None
         }
     }
 }
@@ -77,9 +84,6 @@ impl Policy for Hold {
         "hold".into()
     }
     fn decide(&mut self, _: &TaskConfig, _: &World, _: &Graph, out: &mut [Decision]) {
-        out.fill(Ok(Action::HOLD));
-    }
-    fn decide_k(&mut self, _: &TaskConfig, _: &WorldK, _: &Graph, out: &mut [Decision]) {
         out.fill(Ok(Action::HOLD));
     }
 }
@@ -104,15 +108,6 @@ impl Policy for Random {
         self.rng = TaskRng::new(derive_seed(seed, 0, purpose::POLICY));
     }
     fn decide(&mut self, _: &TaskConfig, _: &World, _: &Graph, out: &mut [Decision]) {
-        self.draw(out);
-    }
-    fn decide_k(&mut self, _: &TaskConfig, _: &WorldK, _: &Graph, out: &mut [Decision]) {
-        self.draw(out);
-    }
-}
-
-impl Random {
-    fn draw(&mut self, out: &mut [Decision]) {
         for d in out.iter_mut() {
             *d = Ok(Action::from_index(self.rng.below(ACTION_COUNT as u32) as usize).expect("index < 9"));
         }
@@ -138,14 +133,6 @@ impl WithFallback {
     pub fn repair(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]) {
         if self.prepare(&world.active, out) {
             self.fallback.decide(cfg, world, graph, &mut self.scratch);
-            self.apply(&world.active, out);
-        }
-    }
-
-    /// [`WithFallback::repair`] with K targets.
-    pub fn repair_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
-        if self.prepare(&world.active, out) {
-            self.fallback.decide_k(cfg, world, graph, &mut self.scratch);
             self.apply(&world.active, out);
         }
     }
@@ -187,10 +174,6 @@ impl Policy for WithFallback {
     fn decide(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]) {
         self.primary.decide(cfg, world, graph, out);
         self.repair(cfg, world, graph, out);
-    }
-    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, graph: &Graph, out: &mut [Decision]) {
-        self.primary.decide_k(cfg, world, graph, out);
-        self.repair_k(cfg, world, graph, out);
     }
 }
 

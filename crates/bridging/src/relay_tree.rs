@@ -41,11 +41,11 @@
 
 use crate::action::Action;
 use crate::config::TaskConfig;
-use crate::env::{World, WorldK};
 use crate::geometry::Point;
 use crate::graph::Graph;
 use crate::heuristic::{assign_slots, best_action_towards, line_points, PaperReading};
 use crate::policy::{Decision, Policy};
+use crate::world::World;
 
 /// Up to this many agents the exact assignment runs (the two-target heuristic's).
 pub const EXACT_ASSIGNMENT_MAX: usize = 64;
@@ -349,11 +349,7 @@ impl Policy for TreeRelayHeuristic {
         "heuristic-tree".into()
     }
 
-    fn decide(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]) {
-        self.decide_k(cfg, &world.to_k(), graph, out);
-    }
-
-    fn decide_k(&mut self, cfg: &TaskConfig, world: &WorldK, _graph: &Graph, out: &mut [Decision]) {
+    fn decide(&mut self, cfg: &TaskConfig, world: &World, _graph: &Graph, out: &mut [Decision]) {
         out.fill(Ok(Action::HOLD));
         let agents: Vec<usize> = (0..world.agents.len()).filter(|&i| world.active[i]).collect();
         let positions: Vec<Point> = agents.iter().map(|&i| world.agents[i]).collect();
@@ -421,7 +417,7 @@ mod tests {
         let mut rng = crate::rng::TaskRng::new(5);
         let n = 200;
         let cfg = TaskConfig { comm_range: 0.05, step: 0.005, ..TaskConfig::paper_with_targets(n, 2) };
-        let world = WorldK {
+        let world = World {
             agents: (0..n).map(|_| Point::new(rng.unit(), rng.unit())).collect(),
             last_actions: vec![Action::HOLD; n],
             active: vec![true; n],
@@ -429,7 +425,7 @@ mod tests {
             t: 0,
         };
         let mut out = vec![Ok(Action::HOLD); n];
-        TreeRelayHeuristic.decide_k(&cfg, &world, &world.graph(cfg.comm_range), &mut out);
+        TreeRelayHeuristic.decide(&cfg, &world, &world.graph(cfg.comm_range), &mut out);
         let moving = out.iter().filter(|d| **d != Ok(Action::HOLD)).count();
         assert!((1..=6).contains(&moving), "{moving} agents move");
     }

@@ -27,9 +27,9 @@
 //! With K = 2, `pairs` is 0 whenever the targets are not linked, so this is the paper's
 //! reward exactly (and computed with the same operations, so bit for bit).
 
-use crate::env::World;
-use crate::graph::Graph;
 use crate::geometry::Point;
+use crate::graph::Graph;
+use crate::world::World;
 use serde::Serialize;
 
 /// One step's reward, with every component the paper names.
@@ -49,7 +49,7 @@ pub struct Reward {
     pub total: f64,
 }
 
-pub fn reward<T: AsRef<[Point]>>(world: &World<T>, graph: &Graph, path_bonus: f64) -> Reward {
+pub fn reward(world: &World, graph: &Graph, path_bonus: f64) -> Reward {
     let n = world.agents.len();
     let (linked, pairs_linked) = graph.targets_joined(n, world.target_count());
     let base = graph.largest_component() as f64 / graph.node_count() as f64;
@@ -73,7 +73,7 @@ pub fn targets_centroid(targets: &[Point]) -> Point {
     }
 }
 
-fn agents_centroid<T>(world: &World<T>) -> Option<Point> {
+fn agents_centroid(world: &World) -> Option<Point> {
     let mut sum = Point::default();
     let mut k = 0usize;
     for (p, &on) in world.agents.iter().zip(&world.active) {
@@ -92,7 +92,7 @@ mod tests {
 
     fn world(agents: Vec<Point>, targets: [Point; 2]) -> World {
         let n = agents.len();
-        World { agents, last_actions: vec![Action::HOLD; n], active: vec![true; n], targets, t: 0 }
+        World { agents, last_actions: vec![Action::HOLD; n], active: vec![true; n], targets: targets.to_vec(), t: 0 }
     }
 
     #[test]

@@ -2,147 +2,40 @@
 //!
 //! The paper's targets follow "a seeded random number generator" that keeps them between 0.5
 //! and 0.7 apart; that is [`TargetMotionSpec::RandomWalk`]. The motion is pluggable: scripted
-//! waypoint lists, a static set and an orbit are built in, and anything implementing
-//! [`TargetMotion`] (two targets) or [`TargetMotionK`] (any number) can be handed to
-//! [`crate::Env::with_motion`] / [`crate::env::EnvK::with_motion`]. Targets never react to the
-//! agents, so a scenario's whole target trajectory is fixed by its seed; that is what lets
-//! every policy face the very same scenarios and what the oracle bound relies on.
+//! waypoint lists, a static set and an orbit are built in ([`TargetMotionSpec::build`] makes
+//! one for a scenario), and anything implementing [`TargetMotion`] can be handed to
+//! [`crate::Env::with_motion`]. Targets never react to the agents, so a scenario's whole
+//! target trajectory is fixed by its seed; that is what lets every policy face the very same
+//! scenarios and what the oracle bound relies on. What does not live here: the models as
+//! written in configs and mission files ([`TargetMotionSpec`], with the rest of the task's
+//! configuration in [`crate::config`]). Called by the environment and by the SITL, which
+//! flies the targets of a mission along the same trajectories.
 //!
-//! **K targets.** Every model is written once, for K targets ([`TargetMotionK`]);
-//! [`TargetMotionSpec::build`] wraps it for the two-target callers (the controller, the SITL).
-//! The separation rules hold per pair: no two targets come closer than `target_min_sep`, and
-//! target `k >= 1` stays within `target_max_sep` of its *partner*, target `k - 1` (a chain:
-//! with K = 2 the one pair T1-T2, exactly the paper's rule). Targets move one after the
-//! other, T1 first, each against the others' latest positions, as T2 moved against T1's new
-//! position in the paper's two-target walk; so K = 2 draws exactly the numbers it drew before.
+//! **K targets.** Every model is written for K targets (`cfg.target_count`; the paper's task
+//! has two). The separation rules hold per pair: no two targets come closer than
+//! `target_min_sep`, and target `k >= 1` stays within `target_max_sep` of its *partner*,
+//! target `k - 1` (a chain: with K = 2 the one pair T1-T2, exactly the paper's rule). Targets
+//! move one after the other, T1 first, each against the others' latest positions, as T2 moved
+//! against T1's new position in the paper's two-target walk; so K = 2 draws exactly the
+//! numbers the paper's walk drew.
 
 use crate::action::Action;
-use crate::config::{ConfigError, TaskConfig};
+use crate::config::{TargetMotionSpec, TaskConfig};
 use crate::geometry::Point;
 use crate::rng::TaskRng;
-use serde::{Deserialize, Serialize};
 
-/// A motion model of the two targets T1 and T2, stepped once per decision. `Sync` so that
-/// environments can be read from several threads at once (batched training observes them so).
+/// A motion model of the K targets, stepped once per decision. `Sync` so that environments
+/// can be read from several threads at once (batched training observes them so).
 pub trait TargetMotion: Send + Sync {
-    /// Positions at `t = 0`.
-    fn initial(&mut self) -> [Point; 2];
-    /// Positions at `t + 1`, given those at `t`.
-    fn advance(&mut self, t: usize, current: [Point; 2]) -> [Point; 2];
-}
-
-/// A motion model of K targets, stepped once per decision (`Sync` as [`TargetMotion`]).
-pub trait TargetMotionK: Send + Sync {
-    /// Positions at `t = 0` (K of them).
+    /// Positions at `t = 0` (K of them, T1 first).
     fn initial(&mut self) -> Vec<Point>;
     /// Positions at `t + 1`, given those at `t`.
     fn advance(&mut self, t: usize, current: &[Point]) -> Vec<Point>;
 }
 
-/// The built-in motion models, as written in configs and mission files (`kind: ...`).
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
-pub enum TargetMotionSpec {
-    /// The paper's `U_T`: each decision T1, then T2 (then T3, ...) takes one uniformly
-    /// chosen move of one step (the agents' 8 non-hold moves) among those that keep it inside
-    /// the map and keep the separation rules (see the module docs); a target with no such
-    /// move holds. Initial positions: T1 and T2 uniform over the map, redrawn together until
-    /// their separation is in range; then each further target uniform, redrawn until its
-    /// rules with the targets before it hold.
-    RandomWalk,
-    /// Targets that stay put: at `positions` (one per target), or drawn as for the random
-    /// walk.
-    Static {
-        #[serde(default)]
-        positions: Option<Vec<Point>>,
-    },
-    /// Each target flies its waypoint list at one step per decision, in a straight line to
-    /// the next waypoint; at the end it holds, or starts over when `repeat`. `t1` and `t2`
-    /// are T1's and T2's lists, `more` those of T3, T4, ... (absent with two targets).
-    Scripted {
-        t1: Vec<Point>,
-        t2: Vec<Point>,
-        #[serde(default, skip_serializing_if = "Vec::is_empty")]
-        more: Vec<Vec<Point>>,
-        #[serde(default)]
-        repeat: bool,
-    },
-    /// The targets evenly spaced on a circle (T1 and T2 diametrically opposite), turning one
-    /// revolution per `period_steps` decisions.
-    Orbit { centre: Point, radius: f64, period_steps: usize },
-}
-
 impl TargetMotionSpec {
-    pub fn validate(&self) -> Result<(), ConfigError> {
-        let bad = |message: String| Err(ConfigError::Invalid { field: "target_motion", message });
-        match self {
-            TargetMotionSpec::RandomWalk => Ok(()),
-            TargetMotionSpec::Static { positions } => match positions {
-                Some(ps) if ps.iter().any(|p| !p.is_finite() || !p.in_unit_square()) => {
-                    bad("static positions must lie inside the map [0,1]^2".into())
-                }
-                _ => Ok(()),
-            },
-            TargetMotionSpec::Scripted { t1, t2, more, .. } => {
-                if t1.is_empty() || t2.is_empty() || more.iter().any(Vec::is_empty) {
-                    return bad("scripted motion needs at least one waypoint for every target".into());
-                }
-                if t1.iter().chain(t2).chain(more.iter().flatten()).any(|p| !p.is_finite() || !p.in_unit_square()) {
-                    return bad("scripted waypoints must lie inside the map [0,1]^2".into());
-                }
-                Ok(())
-            }
-            TargetMotionSpec::Orbit { centre, radius, period_steps } => {
-                let ok = centre.is_finite()
-                    && radius.is_finite()
-                    && *radius > 0.0
-                    && centre.x - radius >= 0.0
-                    && centre.x + radius <= 1.0
-                    && centre.y - radius >= 0.0
-                    && centre.y + radius <= 1.0;
-                if !ok {
-                    return bad(format!(
-                        "orbit of radius {radius} around ({}, {}) leaves the map; the circle must fit in [0,1]^2",
-                        centre.x, centre.y
-                    ));
-                }
-                if *period_steps == 0 {
-                    return bad("orbit period_steps must be at least 1".into());
-                }
-                Ok(())
-            }
-        }
-    }
-
-    /// Whether the model describes `k` targets (static positions and scripted paths are
-    /// given per target).
-    pub fn validate_count(&self, k: usize) -> Result<(), ConfigError> {
-        let given = match self {
-            TargetMotionSpec::Static { positions: Some(ps) } => ps.len(),
-            TargetMotionSpec::Scripted { more, .. } => 2 + more.len(),
-            _ => return Ok(()),
-        };
-        if given == k {
-            Ok(())
-        } else {
-            let what = if matches!(self, TargetMotionSpec::Static { .. }) {
-                "static positions"
-            } else {
-                "scripted paths (t1, t2, then `more`)"
-            };
-            Err(ConfigError::Invalid { field: "target_motion", message: format!("{given} {what} given for {k} targets: one per target is needed") })
-        }
-    }
-
-    /// The two-target motion model for one scenario, seeded by `seed` (`cfg.target_count`
-    /// must be 2; any other count is treated as 2).
-    pub fn build(&self, cfg: &TaskConfig, seed: u64) -> Box<dyn TargetMotion> {
-        let two = TaskConfig { target_count: 2, ..cfg.clone() };
-        Box::new(Pair(self.build_k(&two, seed)))
-    }
-
     /// The motion model of `cfg.target_count` targets for one scenario, seeded by `seed`.
-    pub fn build_k(&self, cfg: &TaskConfig, seed: u64) -> Box<dyn TargetMotionK> {
+    pub fn build(&self, cfg: &TaskConfig, seed: u64) -> Box<dyn TargetMotion> {
         let k = cfg.target_count.max(2);
         match self {
             TargetMotionSpec::RandomWalk => Box::new(RandomWalk::new(cfg, seed)),
@@ -163,24 +56,6 @@ impl TargetMotionSpec {
                 Box::new(Orbit { centre: *centre, radius: *radius, period: *period_steps, count: k })
             }
         }
-    }
-}
-
-/// A K-target model seen as the two-target trait.
-struct Pair(Box<dyn TargetMotionK>);
-
-impl Pair {
-    fn two(v: Vec<Point>) -> [Point; 2] {
-        [v[0], v[1]]
-    }
-}
-
-impl TargetMotion for Pair {
-    fn initial(&mut self) -> [Point; 2] {
-        Pair::two(self.0.initial())
-    }
-    fn advance(&mut self, t: usize, current: [Point; 2]) -> [Point; 2] {
-        Pair::two(self.0.advance(t, &current))
     }
 }
 
@@ -262,7 +137,7 @@ impl RandomWalk {
     }
 }
 
-impl TargetMotionK for RandomWalk {
+impl TargetMotion for RandomWalk {
     fn initial(&mut self) -> Vec<Point> {
         self.draw_initial()
     }
@@ -278,7 +153,7 @@ impl TargetMotionK for RandomWalk {
 
 struct Static(Vec<Point>);
 
-impl TargetMotionK for Static {
+impl TargetMotion for Static {
     fn initial(&mut self) -> Vec<Point> {
         self.0.clone()
     }
@@ -294,7 +169,7 @@ struct Scripted {
     step: f64,
 }
 
-impl TargetMotionK for Scripted {
+impl TargetMotion for Scripted {
     fn initial(&mut self) -> Vec<Point> {
         self.next.fill(1);
         self.paths.iter().map(|p| p[0]).collect()
@@ -347,7 +222,7 @@ impl Orbit {
     }
 }
 
-impl TargetMotionK for Orbit {
+impl TargetMotion for Orbit {
     fn initial(&mut self) -> Vec<Point> {
         self.at(0)
     }
@@ -371,10 +246,10 @@ mod tests {
         };
         let mut m = spec.build(&cfg, 0);
         let p0 = m.initial();
-        let p1 = m.advance(0, p0);
+        let p1 = m.advance(0, &p0);
         assert!((p1[0].x - 0.25).abs() < 1e-12 && p1[1] == p0[1]);
-        let p2 = m.advance(1, p1);
-        let p3 = m.advance(2, p2);
+        let p2 = m.advance(1, &p1);
+        let p3 = m.advance(2, &p2);
         assert_eq!(p2[0], Point::new(0.3, 0.2));
         assert_eq!(p3[0], p2[0]);
     }
@@ -386,7 +261,7 @@ mod tests {
         let mut m = spec.build(&cfg, 0);
         let mut p = m.initial();
         for t in 0..100 {
-            p = m.advance(t, p);
+            p = m.advance(t, &p);
             assert!((p[0].dist(p[1]) - 0.6).abs() < 1e-9);
         }
     }
@@ -395,7 +270,7 @@ mod tests {
     fn k_targets_keep_the_minimum_separation_per_pair_and_partners_within_the_maximum() {
         let cfg = TaskConfig { target_min_sep: 0.1, target_max_sep: 0.3, ..TaskConfig::paper_with_targets(3, 6) };
         for seed in 0..20 {
-            let mut m = TargetMotionSpec::RandomWalk.build_k(&cfg, seed);
+            let mut m = TargetMotionSpec::RandomWalk.build(&cfg, seed);
             let mut p = m.initial();
             for t in 0..100 {
                 assert_eq!(p.len(), 6);
@@ -415,34 +290,13 @@ mod tests {
     }
 
     #[test]
-    fn the_two_target_walk_is_the_k_target_walk_at_k_two() {
-        let cfg = TaskConfig::paper(3);
-        let mut pair = TargetMotionSpec::RandomWalk.build(&cfg, 11);
-        let mut many = TargetMotionSpec::RandomWalk.build_k(&cfg, 11);
-        let (mut a, mut b) = (pair.initial(), many.initial());
-        for t in 0..100 {
-            assert_eq!(a.to_vec(), b);
-            a = pair.advance(t, a);
-            b = many.advance(t, &b);
-        }
-    }
-
-    #[test]
     fn an_orbit_of_k_targets_spaces_them_evenly() {
         let cfg = TaskConfig::paper_with_targets(3, 4);
         let spec = TargetMotionSpec::Orbit { centre: Point::new(0.5, 0.5), radius: 0.3, period_steps: 40 };
-        let p = spec.build_k(&cfg, 0).initial();
+        let p = spec.build(&cfg, 0).initial();
         assert_eq!(p.len(), 4);
         for j in 0..4 {
             assert!((p[j].dist(p[(j + 1) % 4]) - 0.3 * std::f64::consts::SQRT_2).abs() < 1e-9);
         }
-    }
-
-    #[test]
-    fn static_positions_must_number_the_targets() {
-        let spec = TargetMotionSpec::Static { positions: Some(vec![Point::new(0.1, 0.1), Point::new(0.9, 0.9)]) };
-        assert!(spec.validate_count(2).is_ok());
-        let e = spec.validate_count(3).unwrap_err().to_string();
-        assert!(e.contains("2 static positions given for 3 targets"), "{e}");
     }
 }

@@ -4,7 +4,9 @@
 //! Scenario `i` is seeded `derive_seed(0, i, 0)`, as `swarmctl eval` does (src/eval.rs).
 //! The pinned values are integer counts of linked steps and the table's printed figures, so a
 //! change anywhere in the targets' motion, the graph, the reward, the heuristics or the oracle
-//! that would move a published number fails here.
+//! that would move a published number fails here. The figures were first computed when the
+//! task model had a two-target environment of its own beside the K-target one; the one
+//! environment of any K must keep reproducing them.
 
 use bridging::env::target_trajectory;
 use bridging::heuristic::{PaperHeuristic, PaperReading, RelayHeuristic};
@@ -12,7 +14,7 @@ use bridging::oracle::coverage_bound;
 use bridging::policy::{Hold, Random};
 use bridging::rng::derive_seed;
 use bridging::relay_tree::TreeRelayHeuristic;
-use bridging::{Action, Decision, Env, EnvK, Policy, TaskConfig};
+use bridging::{Action, Decision, Env, Policy, TaskConfig};
 
 struct Row {
     covered: usize,
@@ -27,25 +29,19 @@ fn stat(xs: &[f64]) -> (f64, f64) {
     (mean, var.sqrt())
 }
 
-/// The protocol through the two-target `Env` (`k = false`) or the K-target `EnvK` and
-/// `decide_k` (`k = true`).
-fn evaluate_with(policy: &mut dyn Policy, cfg: &TaskConfig, k: bool) -> Row {
+/// The protocol: 100 scenarios of 100 decisions, a fault holding.
+fn evaluate(policy: &mut dyn Policy, cfg: &TaskConfig) -> Row {
     let (mut cov, mut ret, mut covered) = (Vec::new(), Vec::new(), 0);
     for i in 0..100u64 {
         let seed = derive_seed(0, i, 0);
-        let (mut pair, mut many) = (Env::new(cfg.clone(), seed).unwrap(), EnvK::new(cfg.clone(), seed).unwrap());
+        let mut env = Env::new(cfg.clone(), seed).unwrap();
         policy.reset(seed);
         let mut out: Vec<Decision> = vec![Ok(Action::HOLD); cfg.n_agents()];
         let (mut linked, mut total) = (0usize, 0.0);
-        while !pair.is_done() {
-            if k {
-                policy.decide_k(cfg, many.world(), many.graph(), &mut out);
-            } else {
-                policy.decide(cfg, pair.world(), pair.graph(), &mut out);
-            }
+        while !env.is_done() {
+            policy.decide(cfg, env.world(), env.graph(), &mut out);
             let acts: Vec<Action> = out.iter().map(|d| *d.as_ref().unwrap_or(&Action::HOLD)).collect();
-            let (a, b) = (pair.step(&acts).reward, many.step(&acts).reward);
-            let r = if k { b } else { a };
+            let r = env.step(&acts).reward;
             linked += r.linked as usize;
             total += r.total;
         }
@@ -56,10 +52,6 @@ fn evaluate_with(policy: &mut dyn Policy, cfg: &TaskConfig, k: bool) -> Row {
     let (c, cs) = stat(&cov);
     let (r, rs) = stat(&ret);
     Row { covered, coverage: format!("{c:.2} ± {cs:.2}"), ret: format!("{r:.1} ± {rs:.1}") }
-}
-
-fn evaluate(policy: &mut dyn Policy, cfg: &TaskConfig) -> Row {
-    evaluate_with(policy, cfg, false)
 }
 
 /// The README's table (seed 0, 3 agents), with the linked steps over all 100 scenarios.
@@ -102,13 +94,9 @@ fn the_two_target_eval_table_of_the_readme_is_reproduced_exactly() {
 }
 
 #[test]
-fn the_k_target_path_at_k_two_gives_the_same_table_and_heuristic_tree_the_heuristics_row() {
+fn heuristic_tree_at_two_targets_gives_the_heuristics_row() {
     let cfg = TaskConfig::paper(3);
-    for (mut p, (name, covered, coverage, ret)) in builtin_policies().into_iter().zip(GOLDEN) {
-        let r = evaluate_with(p.as_mut(), &cfg, true);
-        assert_eq!((r.covered, r.coverage.as_str(), r.ret.as_str()), (covered, coverage, ret), "{name} through EnvK");
-    }
-    let r = evaluate_with(&mut TreeRelayHeuristic, &cfg, true);
+    let r = evaluate(&mut TreeRelayHeuristic, &cfg);
     let (_, covered, coverage, ret) = GOLDEN[0];
     assert_eq!((r.covered, r.coverage.as_str(), r.ret.as_str()), (covered, coverage, ret));
 }

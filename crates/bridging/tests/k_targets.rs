@@ -2,20 +2,21 @@
 //!
 //! Modules (sections):
 //! - graph: the grid-built graph is the all-pairs graph, on random and clustered layouts.
-//! - two targets: `EnvK` with K = 2 replays `Env` bit for bit; `heuristic-tree` at K = 2 and
-//!   up to 64 agents decides exactly as `heuristic`.
+//! - two targets: `heuristic-tree` at K = 2 and up to 64 agents decides exactly as
+//!   `heuristic`, which refuses other counts (the README's two-target table is pinned by
+//!   eval_golden.rs).
 //! - bound: any placement that joins all targets is accepted by the K-target oracle; no
 //!   policy (heuristic, heuristic-tree, random, hold) joins the targets at a step the bound
 //!   rules out.
 
-use bridging::env::target_trajectory_k;
+use bridging::env::target_trajectory;
 use bridging::geometry::Rect;
 use bridging::heuristic::RelayHeuristic;
-use bridging::oracle::{coverage_bound_k, join_feasible, Verdict};
+use bridging::oracle::{coverage_bound, join_feasible, Verdict};
 use bridging::policy::{Hold, Random};
 use bridging::relay_tree::TreeRelayHeuristic;
 use bridging::rng::TaskRng;
-use bridging::{Action, Decision, Env, EnvK, Graph, Point, Policy, TaskConfig, World};
+use bridging::{Action, Decision, Env, Graph, Point, Policy, PolicyFault, TaskConfig, World};
 use proptest::prelude::*;
 
 fn point() -> impl Strategy<Value = Point> {
@@ -54,21 +55,6 @@ proptest! {
     }
 
     #[test]
-    fn the_k_target_env_replays_the_two_target_env_bit_for_bit(seed in any::<u64>(), n in 1usize..6, acts in prop::collection::vec(0usize..9, 100)) {
-        let cfg = TaskConfig::paper(n);
-        let mut pair = Env::new(cfg.clone(), seed).unwrap();
-        let mut many = EnvK::new(cfg.clone(), seed).unwrap();
-        prop_assert_eq!(&pair.world().to_k(), many.world());
-        for t in 0..cfg.episode_steps {
-            let a: Vec<Action> = (0..n).map(|i| Action::from_index(acts[(t + i) % acts.len()]).unwrap()).collect();
-            let (x, y) = (pair.step(&a), many.step(&a));
-            prop_assert_eq!(x, y);
-            prop_assert_eq!(&pair.world().to_k(), many.world());
-            prop_assert_eq!(pair.graph(), many.graph());
-        }
-    }
-
-    #[test]
     fn the_tree_heuristic_is_the_two_target_heuristic_up_to_64_agents(
         agents in prop::collection::vec(point(), 1..=64),
         t1 in point(),
@@ -78,11 +64,11 @@ proptest! {
         let n = agents.len();
         let cfg = TaskConfig::paper(n);
         let active: Vec<bool> = (0..n).map(|i| n == 1 || (lost >> (i % 64)) & 7 != 0).collect();
-        let world = World { agents, last_actions: vec![Action::HOLD; n], active, targets: [t1, t2], t: 3 };
+        let world = World { agents, last_actions: vec![Action::HOLD; n], active, targets: vec![t1, t2], t: 3 };
         let g = world.graph(cfg.comm_range);
         let (mut a, mut b): (Vec<Decision>, Vec<Decision>) = (vec![Ok(Action::HOLD); n], vec![Ok(Action::HOLD); n]);
         RelayHeuristic.decide(&cfg, &world, &g, &mut a);
-        TreeRelayHeuristic.decide_k(&cfg, &world.to_k(), &g, &mut b);
+        TreeRelayHeuristic.decide(&cfg, &world, &g, &mut b);
         prop_assert_eq!(a, b);
     }
 
@@ -106,12 +92,12 @@ proptest! {
 
 /// Linked (all targets joined) per scored step of one episode with K targets.
 fn joined_steps(policy: &mut dyn Policy, cfg: &TaskConfig, seed: u64) -> Vec<bool> {
-    let mut env = EnvK::new(cfg.clone(), seed).unwrap();
+    let mut env = Env::new(cfg.clone(), seed).unwrap();
     policy.reset(seed);
     let mut out: Vec<Decision> = vec![Ok(Action::HOLD); cfg.n_agents()];
     let mut linked = Vec::new();
     while !env.is_done() {
-        policy.decide_k(cfg, env.world(), env.graph(), &mut out);
+        policy.decide(cfg, env.world(), env.graph(), &mut out);
         let acts: Vec<Action> = out.iter().map(|d| *d.as_ref().unwrap_or(&Action::HOLD)).collect();
         linked.push(env.step(&acts).reward.linked);
     }
@@ -127,8 +113,8 @@ fn no_policy_joins_k_targets_at_a_step_the_bound_rules_out() {
             let cfg = TaskConfig { target_min_sep: sep[0], target_max_sep: sep[1], ..TaskConfig::paper_with_targets(n, k) };
             let mut policies: Vec<Box<dyn Policy>> = vec![Box::new(TreeRelayHeuristic), Box::new(RelayHeuristic), Box::new(Random::default()), Box::new(Hold)];
             for seed in 0..4u64 {
-                let traj = target_trajectory_k(&cfg, seed);
-                let bound = coverage_bound_k(&cfg, &traj);
+                let traj = target_trajectory(&cfg, seed);
+                let bound = coverage_bound(&cfg, &traj);
                 let ruled_out: Vec<bool> = (1..=cfg.episode_steps)
                     .map(|t| {
                         let half = t as f64 * cfg.step;
@@ -160,9 +146,21 @@ fn the_tree_heuristic_joins_more_targets_than_holding_and_stays_under_the_bound(
     for seed in 0..10u64 {
         tree += joined_steps(&mut TreeRelayHeuristic, &cfg, seed).iter().filter(|&&l| l).count();
         hold += joined_steps(&mut Hold, &cfg, seed).iter().filter(|&&l| l).count();
-        feasible += coverage_bound_k(&cfg, &target_trajectory_k(&cfg, seed)).feasible_steps;
+        feasible += coverage_bound(&cfg, &target_trajectory(&cfg, seed)).feasible_steps;
     }
     assert!(tree > 2 * hold + 100, "tree {tree} hold {hold}");
     assert!(tree <= feasible);
 }
 
+
+#[test]
+fn a_two_target_policy_refuses_more_targets_for_every_agent_and_says_why() {
+    let cfg = TaskConfig::paper_with_targets(4, 3);
+    let env = Env::new(cfg.clone(), 1).unwrap();
+    let mut out: Vec<Decision> = vec![Ok(Action::HOLD); 4];
+    RelayHeuristic.decide(&cfg, env.world(), env.graph(), &mut out);
+    let refusal = Err(PolicyFault::Failed("heuristic decides for two targets only, not 3".into()));
+    assert_eq!(out, vec![refusal; 4]);
+    TreeRelayHeuristic.decide(&cfg, env.world(), env.graph(), &mut out);
+    assert!(out.iter().all(Result::is_ok));
+}

@@ -11,7 +11,8 @@
 //! - `neighborhood`: a bounded neighborhood is the node and its k - 1 nearest, by the
 //!   definition (a full sort by distance, ties by index), ties included.
 
-use bridging::env::{apply_action, target_trajectory};
+use bridging::env::target_trajectory;
+use bridging::world::apply_action;
 use bridging::geometry::Rect;
 use bridging::heuristic::{PaperHeuristic, PaperReading, RelayHeuristic};
 use bridging::oracle::{coverage_bound, link_feasible, Verdict};
@@ -82,7 +83,7 @@ proptest! {
     #[test]
     fn reward_is_the_papers_case_split(agents in prop::collection::vec(point(), 1..6), t1 in point(), t2 in point()) {
         let n = agents.len();
-        let world = World { agents: agents.clone(), last_actions: vec![Action::HOLD; n], active: vec![true; n], targets: [t1, t2], t: 0 };
+        let world = World { agents: agents.clone(), last_actions: vec![Action::HOLD; n], active: vec![true; n], targets: vec![t1, t2], t: 0 };
         let g = world.graph(0.25);
         let r = reward(&world, &g, 100.0);
         prop_assert_eq!(r.linked, g.connected(n, n + 1));
@@ -99,7 +100,8 @@ proptest! {
     #[test]
     fn random_walk_keeps_targets_in_the_map_and_in_their_separation_band(seed in any::<u64>()) {
         let cfg = TaskConfig::paper(3);
-        for [a, b] in target_trajectory(&cfg, seed) {
+        for ts in target_trajectory(&cfg, seed) {
+            let [a, b] = ts[..] else { panic!("{} targets", ts.len()) };
             prop_assert!(a.in_unit_square() && b.in_unit_square());
             let d = a.dist(b);
             prop_assert!((0.5..=0.7).contains(&d), "separation {}", d);
@@ -203,7 +205,7 @@ proptest! {
         k in 0usize..10,
     ) {
         let n = agents.len();
-        let world = World { agents, last_actions: vec![Action::HOLD; n], active: vec![true; n], targets: [t1, t2], t: 0 };
+        let world = World { agents, last_actions: vec![Action::HOLD; n], active: vec![true; n], targets: vec![t1, t2], t: 0 };
         let g = world.graph(0.12);
         let pos = world.node_positions();
         for v in 0..world.node_count() {

@@ -611,6 +611,10 @@ impl Policy for DgnPolicy {
     }
 
     fn decide(&mut self, cfg: &TaskConfig, world: &World, graph: &Graph, out: &mut [Decision]) {
+        // The network observes T1 and T2 (observation columns 5-8): two targets only.
+        if bridging::policy::two_targets(&*self, world, out).is_none() {
+            return;
+        }
         let n = world.agents.len();
         self.ensure_states(n);
         if let Err(e) = self.check_task(cfg) {
