@@ -155,9 +155,10 @@ pub struct AgentGroup {
 }
 
 /// The most points at least `sep` apart in a `w` x `h` rectangle (metres): Oler's inequality
-/// for a convex region of area A and perimeter P, `N <= 2 A / (sqrt(3) sep^2) + P / (2 sep)
-/// + 1` (N. Oler, "An inequality in the geometry of numbers", Acta Math. 105, 1961). A band
-/// holding more agents than this cannot keep them apart, wherever they go.
+/// for a convex region of area A and perimeter P,
+/// `N <= 2 A / (sqrt(3) sep^2) + P / (2 sep) + 1` (N. Oler, "An inequality in the geometry
+/// of numbers", Acta Math. 105, 1961). A band holding more agents than this cannot keep them
+/// apart, wherever they go.
 pub fn band_capacity(w: f64, h: f64, sep: f64) -> usize {
     let n = 2.0 * w * h / (3f64.sqrt() * sep * sep) + (w + h) / sep + 1.0;
     if n >= MAX_AGENTS as f64 {

@@ -1,4 +1,4 @@
-//! The checks that turn a [`RawMission`] section by section into the parts of a
+//! The checks that turn a [`crate::raw::RawMission`] section by section into the parts of a
 //! [`Mission`], one function per YAML section, in the order [`Mission::from_raw`] runs them.
 //! Each returns its section's checked value or the first [`FieldError`] it finds: the YAML
 //! path of the refused value and what is wrong with it, saying what would be accepted.
