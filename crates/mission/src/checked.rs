@@ -4,9 +4,12 @@
 //! [`Geofence`], ...), the loading of a mission file with its bounds on hostile input
 //! ([`Mission::load`], [`Mission::parse`]) and the errors a user reads ([`MissionError`]:
 //! FILE:LINE:COLUMN, YAML path, message). The checks themselves, one per section of the
-//! file, live in `checks`; [`Mission::from_raw`] runs them in order.
+//! file, live in its submodule `checks`; [`Mission::from_raw`] runs them in order.
 
-use crate::checks::*;
+mod checks;
+
+use checks::*;
+pub use checks::FieldError;
 use crate::frame::{Geo, MapFrame};
 use crate::link::Link;
 use crate::locate::{Locations, Pos};

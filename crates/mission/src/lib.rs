@@ -24,9 +24,8 @@ pub mod locate;
 pub mod raw;
 
 mod checked;
-mod checks;
 
 pub use checked::*;
-pub use checks::FieldError;
+pub use checked::FieldError;
 pub use frame::{Geo, MapFrame};
 pub use link::{Link, LinkError};

@@ -7,7 +7,7 @@
 //! geofence's altitudes, a system id unique among agents and targets) take what the earlier
 //! sections produced as arguments. Nothing here reads files or touches the network.
 
-use crate::checked::*;
+use super::*;
 use crate::frame::{Geo, MapFrame};
 use crate::link::Link;
 use crate::raw::{RawAgent, RawAgentEntry, RawBands, RawGcs, RawGeofence, RawGrid, RawMap, RawSupervision, RawTargets, RawTask};
