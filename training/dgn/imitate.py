@@ -35,12 +35,11 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-import bridging_py as bp
-
 from .model import N_ACTIONS, model_of
 from .replay import EpisodeReplay
-from .train import (PURPOSE_TRAIN, Randomizer, device, heuristic_eval, make_env, observation_of, plot_safely,
-                    resumed_best, run_cli, run_episodes, schedule, task_sizes, tensor, to_t, validation_sizes)
+from .rollout import Rollouts
+from .train import (device, heuristic_eval, make_env, observation_of, plot_safely, resumed_best, run_cli, schedule,
+                    task_sizes, tensor, validation_sizes)
 from .train import Trainer as _Trainer
 
 BYTES_PER_NODE_STEP = 9 * 4 + 2 * 8  # features f32, neighbors i8 and mask bool at K = 8
@@ -120,10 +119,9 @@ class Imitator:
             raise ValueError("observation v1 depends on the swarm size: train several sizes with observation = \"v2\" or \"v3\"")
         self.online = model_of(cfg, self.sizes[0]).to(device())
         self.opt = torch.optim.Adam(self.online.parameters(), lr=im["lr"])
-        self.envs = {n: make_env(cfg, im["envs"], n) for n in self.sizes}
-        e = self.envs[self.sizes[0]]
+        e = make_env(cfg, 1, self.sizes[0])  # the task's dimensions; the rollout workers hold the envs
         self.steps, self.k = e.episode_steps, e.neighborhood_size
-        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size, tiebreaks=obs == "v3")
+        self.rollouts = None  # dgn.rollout.Rollouts: one local worker unless use_rollouts() says otherwise
         self.data = {}
         for n in self.sizes:
             per_episode = self.steps * (n + 2) * BYTES_PER_NODE_STEP
@@ -178,6 +176,7 @@ class Imitator:
         print(f"resumed at round {self.rounds}, episode {self.episodes}, {self.updates} updates, "
               f"{self.elapsed / 60:.1f} min trained (the dataset refills from new rounds)", flush=True)
 
+    use_rollouts = _Trainer.use_rollouts
     log = _Trainer.log
     evaluate_and_keep_best = _Trainer.evaluate_and_keep_best
 
@@ -190,32 +189,15 @@ class Imitator:
         return schedule(im["lr"], im.get("lr_end", im["lr"]), im.get("lr_decay_updates", 1), self.updates)
 
     def play_round(self, n: int, beta: float):
-        """One round of episodes at swarm size ``n``: the mixture policy acts, the heuristic labels."""
-        env = self.envs[n]
-        state = [self.online.initial_state(env.n_envs * n)]
-        labels = np.zeros((env.n_envs, self.steps, n), np.int8)
-        eps = float(self.cfg["imitation"].get("epsilon", 0.0))
-        separate = bool(self.cfg["imitation"].get("separate", False))
-
-        @torch.no_grad()
-        def policy(obs, f, t):
-            expert = np.asarray(env.heuristic_actions(), np.uint8)
-            if separate:
-                expert = separated(obs.features[:, :n, 2:4], expert, obs.active, env.step_size).astype(np.uint8)
-            labels[:, t] = expert
-            q, state[0] = self.online.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
-            a = q.argmax(-1).cpu().numpy().astype(np.uint8)
-            take = self.rng.random(a.shape) < beta
-            a[take] = expert[take]
-            explore = self.rng.random(a.shape) < eps
-            a[explore] = self.rng.integers(0, N_ACTIONS, size=int(explore.sum()))
-            return a
-
-        seeds = [bp.derive_seed(self.seed, self.episodes + i, PURPOSE_TRAIN) for i in range(env.n_envs)]
-        (feats, nbrs, mask, _acts, rew, linked, active), ret, cov = run_episodes(
-            env, seeds, policy, self.cfg["imitation"].get("reward_scale", 0.01), self.rand)
+        """One round of episodes at swarm size ``n``, played by the rollout workers
+        (``dgn.rollout``, one in this process by default): the mixture policy acts, the
+        heuristic labels."""
+        if self.rollouts is None:
+            self.rollouts = Rollouts(self.cfg, self.seed, "imitate", device=str(device()))
+        (feats, nbrs, mask, labels, rew, linked, active), ret, cov = self.rollouts.play(
+            self.online, n, self.episodes, beta)
         self.data[n].add(feats, nbrs, mask, labels, rew, linked, active)
-        self.episodes += env.n_envs
+        self.episodes += len(cov)
         return cov, ret
 
     def update(self):

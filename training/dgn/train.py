@@ -49,8 +49,8 @@ import bridging_py as bp
 
 from .model import DGN, N_ACTIONS, model_of
 from .replay import EpisodeReplay
+from .rollout import PURPOSE_TRAIN, Rollouts  # PURPOSE_TRAIN: training scenarios' derive_seed purpose (eval: 0)
 
-PURPOSE_TRAIN = 7  # derive_seed purpose of training scenarios (the eval protocol uses 0)
 PURPOSE_DEMO = 8
 
 
@@ -87,6 +87,12 @@ def tensor(a: np.ndarray) -> torch.Tensor:
 
 def to_t(obs_feats, obs_nb, obs_mask):
     return tensor(np.array(obs_feats)), tensor(obs_nb.astype(np.int64)), tensor(obs_mask.astype(np.float32))
+
+
+def to_t_on(dev: torch.device, obs_feats, obs_nb, obs_mask):
+    """``to_t`` onto a given device (a rollout worker's)."""
+    return (torch.from_numpy(np.array(obs_feats)).to(dev), torch.from_numpy(obs_nb.astype(np.int64)).to(dev),
+            torch.from_numpy(obs_mask.astype(np.float32)).to(dev))
 
 
 def task_sizes(cfg: dict) -> list[int]:
@@ -372,10 +378,12 @@ class Trainer:
         self.target.load_state_dict(self.online.state_dict())
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg["train"]["lr"])
         tr = cfg["train"]
-        self.envs = {n: make_env(cfg, tr["envs"], n) for n in self.sizes}
-        e = self.envs[self.sizes[0]]
+        e = make_env(cfg, 1, self.sizes[0])  # the task's dimensions; the rollout workers hold the envs
         self.steps, self.k = e.episode_steps, e.neighborhood_size
+        # Demonstrations are played here, from the learner's stream; training rounds by the
+        # rollout workers (dgn.rollout), each from its own.
         self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size, tiebreaks=obs == "v3")
+        self.rollouts = None  # dgn.rollout.Rollouts: one local worker unless use_rollouts() says otherwise
         cap = max(1, tr["replay_capacity"] // len(self.sizes))
         self.replays = {n: EpisodeReplay(cap, self.steps, n + 2, self.k, n) for n in self.sizes}
         demo_n = cfg["demonstrations"]["episodes"]
@@ -465,6 +473,17 @@ class Trainer:
         self.updates += 1
         return float(loss), ml
 
+    def use_rollouts(self, rollouts: Rollouts):
+        self.rollouts = rollouts
+        print(f"rollouts: {rollouts.describe()}", flush=True)
+
+    def play(self, n: int, eps: float):
+        """One training round of ``[train] envs`` episodes at swarm size ``n``, epsilon-greedy,
+        by the rollout workers (one in this process by default)."""
+        if self.rollouts is None:
+            self.rollouts = Rollouts(self.cfg, self.seed, "train", device=str(device()))
+        return self.rollouts.play(self.online, n, self.episodes, eps)
+
     def epsilon(self) -> float:
         tr = self.cfg["train"]
         return schedule(tr["eps_start"], tr["eps_end"], tr["eps_decay_episodes"], self.episodes)
@@ -543,21 +562,9 @@ class Trainer:
             t0 = time.time()
             eps = self.epsilon()
             n = int(self.sizes[self.rng.integers(len(self.sizes))])
-            env = self.envs[n]
-            state = [self.online.initial_state(env.n_envs * n)]
-
-            @torch.no_grad()
-            def policy(obs, f, t):
-                q, state[0] = self.online.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
-                a = q.argmax(-1).cpu().numpy()
-                explore = self.rng.random(a.shape) < eps
-                a[explore] = self.rng.integers(0, N_ACTIONS, size=int(explore.sum()))
-                return a
-
-            seeds = [bp.derive_seed(self.seed, self.episodes + i, PURPOSE_TRAIN) for i in range(env.n_envs)]
-            data, ret, cov = run_episodes(env, seeds, policy, scale, self.rand)
+            data, ret, cov = self.play(n, eps)
             self.replays[n].add(*data)
-            self.episodes += env.n_envs
+            self.episodes += len(cov)
             self.rounds += 1
             losses = [self.update(self.demo_ratio())[0] for _ in range(tr["updates_per_round"])]
             tick()
@@ -624,6 +631,15 @@ def run_cli(argv, doc: str, section: str, make):
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override one config value (a TOML value), e.g. --set imitation.max_rounds=480; "
                          "repeatable; the checkpoints and the manifest record the config as overridden")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="rollout workers a round's episodes are split over (environments + acting network); "
+                         "the same seed and worker count give the same run locally and on Ray")
+    ap.add_argument("--ray", default=None, metavar="ADDRESS",
+                    help="run the rollout workers as Ray actors: auto (the cluster `ray start` runs here), "
+                         "HOST:PORT, ray://HEAD:10001 (Ray Client) or local (a one-node cluster in this process); "
+                         "the learner stays in this process (on --device). Default: no Ray, workers in this process")
+    ap.add_argument("--worker-cpus", type=float, default=1.0,
+                    help="with --ray: CPUs each worker actor reserves (0.5 fits 4 workers on 2 cores)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
@@ -637,6 +653,12 @@ def run_cli(argv, doc: str, section: str, make):
         except ValueError as e:
             ap.error(str(e))
     trainer = make(cfg, args.seed, args.run_dir, args.config)
+    if args.ray is not None or args.workers != 1:
+        try:
+            trainer.use_rollouts(Rollouts(cfg, args.seed, "train" if section == "train" else "imitate", args.workers,
+                                          args.ray, args.threads, args.worker_cpus, str(device())))
+        except ValueError as e:
+            ap.error(str(e))
     if not args.fresh and os.path.exists(os.path.join(args.run_dir, "ckpt.pt")):
         trainer.load()
     trainer.train(args.max_minutes)
