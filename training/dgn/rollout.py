@@ -25,6 +25,7 @@ Ray is used only through its own API (``ray.remote`` actors, ``ray.put`` for the
 from __future__ import annotations
 
 import os
+import time
 
 import numpy as np
 import torch
@@ -79,6 +80,9 @@ class RolloutWorker:
         with torch.random.fork_rng(devices=[]):
             self.model = model_of(cfg, self.sizes[0]).to(self.device)
         self.model.eval()
+
+    def ready(self) -> int:
+        return self.index
 
     def play(self, weights: dict, n: int, first_episode: int, param: float):
         """One round's share at swarm size ``n``. ``first_episode``: the run's episode count at
@@ -172,12 +176,22 @@ class Rollouts:
             self.workers = [RolloutWorker(cfg, seed, w, workers, mode, device) for w in range(workers)]
         else:
             self.ray = connect_ray(ray_address)
+            cpus = float(self.ray.cluster_resources().get("CPU", 0.0))
+            if workers * worker_cpus > cpus:
+                print(f"(warning: {workers} workers x {worker_cpus} CPUs > the cluster's {cpus:g} CPUs: the workers "
+                      f"that do not fit wait for CPUs; --worker-cpus {cpus / workers:g} would place them all)", flush=True)
             actor = self.ray.remote(num_cpus=worker_cpus)(RolloutWorker)
             env_threads = max(1, int(worker_cpus))
             self.workers = [actor.remote(cfg, seed, w, workers, mode, "cpu", threads, env_threads) for w in range(workers)]
+            # Started (a process each, importing torch) before the first round, so round times
+            # are rounds; a worker the cluster cannot place (too few CPUs) waits here.
+            t0 = time.time()
+            self.ray.get([w.ready.remote() for w in self.workers])
+            self.startup_s = time.time() - t0
 
     def describe(self) -> str:
-        where = "in this process" if self.ray is None else f"as Ray actors (--ray {self.ray_address})"
+        where = ("in this process" if self.ray is None else
+                 f"as Ray actors (--ray {self.ray_address}, {self.startup_s:.1f} s to start them)")
         return f"{self.workers_n} rollout worker{'s' if self.workers_n > 1 else ''} {where}"
 
     def play(self, model: torch.nn.Module, n: int, first_episode: int, param: float):

@@ -41,6 +41,14 @@ def weights(run_dir):
     return torch.load(os.path.join(run_dir, "ckpt.pt"), weights_only=False, map_location="cpu")["online"]
 
 
+@pytest.fixture(autouse=True)
+def no_plots(monkeypatch):
+    import dgn.imitate
+    import dgn.train
+    for m in (dgn.train, dgn.imitate):
+        monkeypatch.setattr(m, "plot_safely", lambda run_dir: None)
+
+
 def run(make, mode, cfg, run_dir, ray_address):
     torch.set_num_threads(1)
     trainer = make(cfg, str(run_dir))
@@ -66,8 +74,11 @@ def test_shares_split_a_round_in_episode_order():
 
 def test_imitation_on_ray_equals_local(tmp_path, local_ray):
     cfg = load_config(os.path.join(TRAINING, "configs/smoke-imitate.toml"))
-    cfg["imitation"].update(max_rounds=2, eval_every_rounds=2)
-    cfg["eval"]["scenarios"] = 2
+    # Kept fast: one swarm size, a small network, small batches.
+    cfg["imitation"].update(max_rounds=2, eval_every_rounds=2, size_weights=[1], batch_agent_decisions=1200)
+    cfg["task"]["agents"] = [3]
+    cfg["model"].update(hidden=16, heads=2, lstm=16)
+    cfg["eval"].update(scenarios=2, validation_sizes=[3])
 
     def make(c, d):
         return Imitator(c, 1, d)
