@@ -21,6 +21,10 @@ position) takes in the state the swarm is actually in:
 - ``best.pt`` is the best mean greedy coverage over ``[eval] validation_sizes`` on the clean
   validation scenarios (seed 1000), in ``dgn.train``'s format, so ``dgn.export`` writes it.
 
+Rollouts: a round's episodes are played by ``--workers W`` rollout workers (``dgn.rollout``:
+the environments and a copy of the acting network), in this process by default or as Ray
+actors with ``--ray ADDRESS``; the same seed and W give the same run either way.
+
 It resumes from ``RUN/ckpt.pt`` (network, optimizer, counters, RNG, wall time, best score);
 the dataset is not checkpointed (at 60 agents it is gigabytes): a resumed run refills it
 from new rounds, played with the resumed network and beta.

@@ -18,6 +18,10 @@ targets observed up to a fraction of a step off (they move between decisions), a
 drop out for a while and rejoin (the env's ``active`` mask), waypoints not quite reached.
 See ``Randomizer``.
 
+Rollouts: a round's episodes are played by ``--workers W`` rollout workers (``dgn.rollout``:
+the environments and a copy of the acting network), in this process by default or as Ray
+actors with ``--ray ADDRESS``; the same seed and W give the same run either way.
+
 Algorithm (the paper's "Learning Approach", made concrete):
 - CTDE with one set of parameters shared by all agents; team reward for every agent.
 - Double Q-learning with a soft-updated target network and n-step returns, on sequences: the
