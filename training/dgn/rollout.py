@@ -157,8 +157,7 @@ def connect_ray(address: str):
                          "pip install -r training/requirements-ray.txt, or train without --ray") from e
     if not ray.is_initialized():
         here = os.path.dirname(os.path.abspath(__file__))
-        ray.init(address=None if address == "local" else address, runtime_env={"py_modules": [here]},
-                 log_to_driver=True)
+        ray.init(address=address, runtime_env={"py_modules": [here]})
     return ray
 
 
