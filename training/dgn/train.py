@@ -18,6 +18,10 @@ targets observed up to a fraction of a step off (they move between decisions), a
 drop out for a while and rejoin (the env's ``active`` mask), waypoints not quite reached.
 See ``Randomizer``.
 
+Rollouts: a round's episodes are played by ``--workers W`` rollout workers (``dgn.rollout``:
+the environments and a copy of the acting network), in this process by default or as Ray
+actors with ``--ray ADDRESS``; the same seed and W give the same run either way.
+
 Algorithm (the paper's "Learning Approach", made concrete):
 - CTDE with one set of parameters shared by all agents; team reward for every agent.
 - Double Q-learning with a soft-updated target network and n-step returns, on sequences: the
@@ -36,10 +40,8 @@ import argparse
 import json
 import math
 import os
-import subprocess
 import sys
 import time
-import tomllib
 
 import numpy as np
 import torch
@@ -47,74 +49,23 @@ import torch.nn.functional as F
 
 import bridging_py as bp
 
+from .config import apply_override, load_config, neighborhood_of, observation_of, task_sizes, validation_sizes
+from .device import device, tensor, to_t, use_device
 from .model import DGN, N_ACTIONS, model_of
 from .replay import EpisodeReplay
+from .rollout import PURPOSE_TRAIN, Rollouts  # PURPOSE_TRAIN: training scenarios' derive_seed purpose (eval: 0)
 
-PURPOSE_TRAIN = 7  # derive_seed purpose of training scenarios (the eval protocol uses 0)
 PURPOSE_DEMO = 8
 
 
-def load_config(path: str) -> dict:
-    with open(path, "rb") as f:
-        return tomllib.load(f)
-
-
-_DEVICE = torch.device("cpu")
-
-
-def device() -> torch.device:
-    """Where the trainers keep their networks and batches (``--device``; CPU by default)."""
-    return _DEVICE
-
-
-def use_device(name: str) -> torch.device:
-    """``auto``: the first CUDA device when torch sees one, else the CPU; or a torch device
-    name (``cpu``, ``cuda``, ``cuda:1``). Refuses a CUDA device torch cannot use."""
-    global _DEVICE
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    dev = torch.device(name)
-    if dev.type == "cuda" and not torch.cuda.is_available():
-        raise ValueError(f"--device {name}: this torch ({torch.__version__}) sees no CUDA device; use --device cpu or auto")
-    _DEVICE = dev
-    return dev
-
-
-def tensor(a: np.ndarray) -> torch.Tensor:
-    """A numpy batch as a tensor on the trainers' device."""
-    return torch.from_numpy(a).to(_DEVICE)
-
-
-def to_t(obs_feats, obs_nb, obs_mask):
-    return tensor(np.array(obs_feats)), tensor(obs_nb.astype(np.int64)), tensor(obs_mask.astype(np.float32))
-
-
-def task_sizes(cfg: dict) -> list[int]:
-    """The swarm sizes trained on: ``[task] agents`` (a list) or ``[task] n_agents``."""
-    t = cfg["task"]
-    return sorted(set(int(n) for n in t["agents"])) if "agents" in t else [int(t["n_agents"])]
-
-
-def observation_of(cfg: dict) -> str:
-    return cfg["task"].get("observation", "v1")
-
-
-def neighborhood_of(cfg: dict) -> int:
-    t = cfg["task"]
-    if "neighborhood_size" in t:
-        return int(t["neighborhood_size"])
-    sizes = task_sizes(cfg)
-    if len(sizes) != 1:
-        raise ValueError("[task] neighborhood_size is needed when training on several swarm sizes")
-    return sizes[0] + 2
+def to_t_on(dev: torch.device, obs_feats, obs_nb, obs_mask):
+    """``to_t`` onto a given device (a rollout worker's)."""
+    return (torch.from_numpy(np.array(obs_feats)).to(dev), torch.from_numpy(obs_nb.astype(np.int64)).to(dev),
+            torch.from_numpy(obs_mask.astype(np.float32)).to(dev))
 
 
 def make_env(cfg: dict, n_envs: int, n_agents: int) -> bp.VecEnv:
     return bp.VecEnv(n_envs, n_agents=n_agents, neighborhood_size=neighborhood_of(cfg), observation=observation_of(cfg))
-
-
-def validation_sizes(cfg: dict) -> list[int]:
-    return [int(n) for n in cfg["eval"].get("validation_sizes", [task_sizes(cfg)[0]])]
 
 
 @torch.no_grad()
@@ -344,14 +295,6 @@ def td_loss(online: DGN, target: DGN, batch, cfg: dict, demo_count: int):
     return loss, float(margin_loss)
 
 
-def git_commit() -> str:
-    try:
-        here = os.path.dirname(os.path.abspath(__file__))
-        return subprocess.run(["git", "rev-parse", "HEAD"], cwd=here, capture_output=True, text=True, check=True).stdout.strip()
-    except Exception:
-        return "unknown"
-
-
 def schedule(start: float, end: float, span: float, x: float) -> float:
     return end + (start - end) * max(0.0, 1.0 - x / max(span, 1.0))
 
@@ -372,10 +315,12 @@ class Trainer:
         self.target.load_state_dict(self.online.state_dict())
         self.opt = torch.optim.Adam(self.online.parameters(), lr=cfg["train"]["lr"])
         tr = cfg["train"]
-        self.envs = {n: make_env(cfg, tr["envs"], n) for n in self.sizes}
-        e = self.envs[self.sizes[0]]
+        e = make_env(cfg, 1, self.sizes[0])  # the task's dimensions; the rollout workers hold the envs
         self.steps, self.k = e.episode_steps, e.neighborhood_size
+        # Demonstrations are played here, from the learner's stream; training rounds by the
+        # rollout workers (dgn.rollout), each from its own.
         self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size, tiebreaks=obs == "v3")
+        self.rollouts = None  # dgn.rollout.Rollouts: one local worker unless use_rollouts() says otherwise
         cap = max(1, tr["replay_capacity"] // len(self.sizes))
         self.replays = {n: EpisodeReplay(cap, self.steps, n + 2, self.k, n) for n in self.sizes}
         demo_n = cfg["demonstrations"]["episodes"]
@@ -465,6 +410,17 @@ class Trainer:
         self.updates += 1
         return float(loss), ml
 
+    def use_rollouts(self, rollouts: Rollouts):
+        self.rollouts = rollouts
+        print(f"rollouts: {rollouts.describe()}", flush=True)
+
+    def play(self, n: int, eps: float):
+        """One training round of ``[train] envs`` episodes at swarm size ``n``, epsilon-greedy,
+        by the rollout workers (one in this process by default)."""
+        if self.rollouts is None:
+            self.rollouts = Rollouts(self.cfg, self.seed, "train", device=str(device()))
+        return self.rollouts.play(self.online, n, self.episodes, eps)
+
     def epsilon(self) -> float:
         tr = self.cfg["train"]
         return schedule(tr["eps_start"], tr["eps_end"], tr["eps_decay_episodes"], self.episodes)
@@ -543,21 +499,9 @@ class Trainer:
             t0 = time.time()
             eps = self.epsilon()
             n = int(self.sizes[self.rng.integers(len(self.sizes))])
-            env = self.envs[n]
-            state = [self.online.initial_state(env.n_envs * n)]
-
-            @torch.no_grad()
-            def policy(obs, f, t):
-                q, state[0] = self.online.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
-                a = q.argmax(-1).cpu().numpy()
-                explore = self.rng.random(a.shape) < eps
-                a[explore] = self.rng.integers(0, N_ACTIONS, size=int(explore.sum()))
-                return a
-
-            seeds = [bp.derive_seed(self.seed, self.episodes + i, PURPOSE_TRAIN) for i in range(env.n_envs)]
-            data, ret, cov = run_episodes(env, seeds, policy, scale, self.rand)
+            data, ret, cov = self.play(n, eps)
             self.replays[n].add(*data)
-            self.episodes += env.n_envs
+            self.episodes += len(cov)
             self.rounds += 1
             losses = [self.update(self.demo_ratio())[0] for _ in range(tr["updates_per_round"])]
             tick()
@@ -584,22 +528,6 @@ class Trainer:
             print("(smoke run: these figures say nothing about the method; see training/README.md for real runs)", flush=True)
 
 
-def apply_override(cfg: dict, item: str) -> None:
-    """Sets ``SECTION.KEY=VALUE`` in ``cfg``; VALUE is read as TOML (``480``, ``0.5``,
-    ``"v3"``, ``[3, 5]``). Only keys the config already has are accepted, so a typo fails."""
-    path, sep, value = item.partition("=")
-    section, dot, key = path.strip().partition(".")
-    if not sep or not dot or not key:
-        raise ValueError(f"--set {item!r}: expected SECTION.KEY=VALUE, e.g. imitation.max_rounds=480")
-    if section not in cfg or key not in cfg[section]:
-        known = ", ".join(f"{section}.{k}" for k in cfg.get(section, {})) or "sections " + ", ".join(cfg)
-        raise ValueError(f"--set {item!r}: the config has no {path.strip()} (it has {known})")
-    try:
-        cfg[section][key] = tomllib.loads(f"v = {value.strip()}")["v"]
-    except tomllib.TOMLDecodeError as e:
-        raise ValueError(f"--set {item!r}: {value.strip()!r} is not a TOML value ({e}); quote strings: key='\"v3\"'")
-
-
 def plot_safely(run_dir: str):
     try:
         from .plot import plot_run
@@ -624,6 +552,15 @@ def run_cli(argv, doc: str, section: str, make):
     ap.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
                     help="override one config value (a TOML value), e.g. --set imitation.max_rounds=480; "
                          "repeatable; the checkpoints and the manifest record the config as overridden")
+    ap.add_argument("--workers", type=int, default=1,
+                    help="rollout workers a round's episodes are split over (environments + acting network); "
+                         "the same seed and worker count give the same run locally and on Ray")
+    ap.add_argument("--ray", default=None, metavar="ADDRESS",
+                    help="run the rollout workers as Ray actors: auto (the cluster `ray start` runs here), "
+                         "HOST:PORT, ray://HEAD:10001 (Ray Client) or local (a one-node cluster in this process); "
+                         "the learner stays in this process (on --device). Default: no Ray, workers in this process")
+    ap.add_argument("--worker-cpus", type=float, default=1.0,
+                    help="with --ray: CPUs each worker actor reserves (0.5 fits 4 workers on 2 cores)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
@@ -637,6 +574,12 @@ def run_cli(argv, doc: str, section: str, make):
         except ValueError as e:
             ap.error(str(e))
     trainer = make(cfg, args.seed, args.run_dir, args.config)
+    if args.ray is not None or args.workers != 1:
+        try:
+            trainer.use_rollouts(Rollouts(cfg, args.seed, "train" if section == "train" else "imitate", args.workers,
+                                          args.ray, args.threads, args.worker_cpus, str(device())))
+        except ValueError as e:
+            ap.error(str(e))
     if not args.fresh and os.path.exists(os.path.join(args.run_dir, "ckpt.pt")):
         trainer.load()
     trainer.train(args.max_minutes)

@@ -26,5 +26,6 @@ pub mod raw;
 mod checked;
 
 pub use checked::*;
+pub use checked::FieldError;
 pub use frame::{Geo, MapFrame};
 pub use link::{Link, LinkError};
