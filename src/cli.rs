@@ -1,9 +1,11 @@
 //! Command-line interface: raw flags (clap), validated once, dispatched to the library.
 //!
-//! Every command returns an exit code from the contract in `main.rs`; nothing below
-//! `main` calls `process::exit`, so every command's clean-up runs.
+//! Every command returns `Result<(), Failure>`; [`main`] maps it to the exit code of the
+//! contract in `main.rs` ([`crate::exit`]). Nothing below `main` calls `process::exit`, so
+//! every command's clean-up runs.
 
 use crate::eval::{self, Plan};
+use crate::exit::Failure;
 use crate::{plot, policies};
 use anyhow::Context;
 use bridging::TaskConfig;
@@ -11,12 +13,6 @@ use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use swarm_mission::Mission;
 
-pub use crate::exit::EXIT_OK;
-/// Exit codes of the contract ([`crate::exit::Failure::code`]), for the commands that
-/// return a code directly.
-pub const EXIT_RUNTIME: u8 = 1;
-pub const EXIT_INVALID: u8 = 2;
-pub const EXIT_POLICY: u8 = 3;
 
 #[derive(Parser, Debug)]
 #[command(name = "swarmctl", version, about = "MAVLink ground-control swarm controller for dynamic network bridging")]
@@ -394,13 +390,15 @@ pub fn main() -> u8 {
         Ok(c) => c,
         Err(e) => {
             let _ = e.print();
-            return if e.use_stderr() { EXIT_INVALID } else { EXIT_OK };
+            // Help and --version print on stdout and succeed; a usage error is invalid input.
+            return crate::exit::report(if e.use_stderr() { Err(Failure::Invalid(String::new())) } else { Ok(()) });
         }
     };
-    run(cli)
+    crate::exit::report(run(cli))
 }
 
-pub fn run(cli: Cli) -> u8 {
+/// Runs the command `cli` names; its failure is the exit code ([`crate::exit`]).
+pub fn run(cli: Cli) -> Result<(), Failure> {
     policies::set_allow_untrained_size(match &cli.command {
         Command::Eval(a) => a.allow_untrained_size,
         Command::Fly(a) => a.flight.allow_untrained_size,
@@ -421,61 +419,46 @@ pub fn run(cli: Cli) -> u8 {
         Command::Eval(args) => eval_cmd(args),
         Command::Replay(a) => {
             if let Some(x) = a.speed.filter(|x| !(x.is_finite() && *x > 0.0 && *x <= 10_000.0)) {
-                eprintln!("swarmctl replay: --speed {x}: expected a number in (0, 10000]");
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(format!("swarmctl replay: --speed {x}: expected a number in (0, 10000]")));
             }
             if a.serve.is_none() && !a.svg {
-                eprintln!("swarmctl replay: nothing to do: give --serve ADDR (play it in the live view), --svg (draw its figure again), or both");
-                return EXIT_INVALID;
+                return Err(Failure::Invalid("swarmctl replay: nothing to do: give --serve ADDR (play it in the live view), --svg (draw its figure again), or both".into()));
             }
-            crate::exit::report(crate::view::replay_command(crate::view::ReplayOptions { run_dir: a.run_dir, serve: a.serve, speed: a.speed, svg: a.svg, mission: a.mission }))
+            crate::view::replay_command(crate::view::ReplayOptions { run_dir: a.run_dir, serve: a.serve, speed: a.speed, svg: a.svg, mission: a.mission })
         }
         Command::ViewDemo(a) => {
             if !(3..=100_000).contains(&a.vehicles) {
-                eprintln!("swarmctl view-demo: --vehicles {}: expected 3..=100000", a.vehicles);
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(format!("swarmctl view-demo: --vehicles {}: expected 3..=100000", a.vehicles)));
             }
             if let Some(s) = a.seconds.filter(|s| !(s.is_finite() && *s > 0.0 && *s < 1e7)) {
-                eprintln!("swarmctl view-demo: --seconds {s}: expected a positive number of seconds");
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(format!("swarmctl view-demo: --seconds {s}: expected a positive number of seconds")));
             }
-            crate::exit::report(crate::view::demo_command(a.vehicles, a.seed, &a.serve, a.seconds.map(std::time::Duration::from_secs_f64)))
+            crate::view::demo_command(a.vehicles, a.seed, &a.serve, a.seconds.map(std::time::Duration::from_secs_f64))
         }
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
         Command::Agent(a) => agent_cmd(a),
         Command::Monitor(a) => match secs_arg(a.max_duration, "max-duration").and_then(|m| speedup_arg(a.speedup).map(|()| m)) {
-            Ok(max_duration) => crate::exit::report(
-                crate::agent::monitor::run(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key, json: a.json, quiet: a.quiet }).map(|_| ()),
-            ),
-            Err(e) => {
-                eprintln!("swarmctl monitor: {e}");
-                EXIT_INVALID
-            }
+            Ok(max_duration) => crate::agent::monitor::run(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key, json: a.json, quiet: a.quiet }).map(|_| ()),
+            Err(e) => Err(Failure::Invalid(format!("swarmctl monitor: {e}"))),
         },
         Command::Beacon(a) => {
             let max_duration = match (secs_arg(a.max_duration, "max-duration"), speedup_arg(a.speedup)) {
                 (Ok(m), Ok(())) => m,
                 (Err(e), _) | (_, Err(e)) => {
-                    eprintln!("swarmctl beacon: {e}");
-                    return EXIT_INVALID;
+                    return Err(Failure::Invalid(format!("swarmctl beacon: {e}")));
                 }
             };
-            crate::exit::report(
-                crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key })
-                    .map(|_| ()),
-            )
+            crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key }).map(|_| ())
         }
         Command::Fly(a) => match run_options(a.mission, a.flight) {
-            Ok(o) => crate::exit::report(crate::run::run(o, None)),
+            Ok(o) => crate::run::run(o, None),
             Err(e) => {
-                eprintln!("swarmctl fly: {e}");
-                EXIT_INVALID
+                Err(Failure::Invalid(format!("swarmctl fly: {e}")))
             }
         },
         Command::Sim(mut a) => {
             if let Err(e) = speedup_arg(a.speedup) {
-                eprintln!("swarmctl sim: {e}");
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(format!("swarmctl sim: {e}")));
             }
             let mission = a.mission.take().unwrap_or_else(default_mission);
             if let Some(n) = a.episodes {
@@ -483,16 +466,14 @@ pub fn run(cli: Cli) -> u8 {
             }
             if a.onboard {
                 if a.lockstep {
-                    eprintln!("swarmctl sim --onboard: --lockstep is not supported onboard yet (the agents' mesh runs on the wall clock): fly it in real time");
-                    return EXIT_INVALID;
+                    return Err(Failure::Invalid("swarmctl sim --onboard: --lockstep is not supported onboard yet (the agents' mesh runs on the wall clock): fly it in real time".into()));
                 }
                 return onboard_cmd(mission, a.speedup, a.faults, a.seed, a.flight);
             }
             match run_options(mission, a.flight) {
-                Ok(o) => crate::exit::report(crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed, lockstep: a.lockstep }))),
+                Ok(o) => crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed, lockstep: a.lockstep })),
                 Err(e) => {
-                    eprintln!("swarmctl sim: {e}");
-                    EXIT_INVALID
+                    Err(Failure::Invalid(format!("swarmctl sim: {e}")))
                 }
             }
         }
@@ -500,10 +481,9 @@ pub fn run(cli: Cli) -> u8 {
 }
 
 /// `swarmctl sim --episodes N`: every policy over N scenarios, in lockstep (crate::episodes).
-fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> u8 {
+fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> Result<(), Failure> {
     let fail = |e: String| {
-        eprintln!("swarmctl sim --episodes: {e}");
-        EXIT_INVALID
+        Err(Failure::Invalid(format!("swarmctl sim --episodes: {e}")))
     };
     if n == 0 || n > 100_000 {
         return fail(format!("{n}: expected a number of scenarios in 1..=100000"));
@@ -523,8 +503,7 @@ fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> u8 {
         None => match Mission::load(&mission) {
             Ok(m) => m.target_seed,
             Err(e) => {
-                eprintln!("{e}");
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(e.to_string()));
             }
         },
     };
@@ -551,12 +530,12 @@ fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> u8 {
     };
     let report = match crate::episodes::fly(&opts, progress) {
         Ok(r) => r,
-        Err(e) => return crate::exit::report(Err(e)),
+        Err(e) => return Err(e),
     };
     if json {
         match serde_json::to_string(&report) {
             Ok(s) => println!("{s}"),
-            Err(e) => return crate::exit::report(Err(crate::exit::Failure::Runtime(format!("swarmctl sim --episodes: cannot encode the report: {e}")))),
+            Err(e) => return Err(Failure::Runtime(format!("swarmctl sim --episodes: cannot encode the report: {e}"))),
         }
     } else {
         print!("{}", crate::episodes::format_table(&report, &opts));
@@ -565,7 +544,7 @@ fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> u8 {
 run directories under {}", opts.dir.display());
         }
     }
-    crate::exit::report(crate::episodes::outcome(&report))
+    crate::episodes::outcome(&report)
 }
 
 /// A `--NAME SECS` flag: a positive number of seconds, below 1e7.
@@ -586,12 +565,11 @@ fn speedup_arg(x: f64) -> Result<(), String> {
     }
 }
 
-fn agent_cmd(a: AgentArgs) -> u8 {
+fn agent_cmd(a: AgentArgs) -> Result<(), Failure> {
     let (max_duration, preflight_timeout) = match (secs_arg(a.max_duration, "max-duration"), secs_arg(a.preflight_timeout, "preflight-timeout"), speedup_arg(a.speedup)) {
         (Ok(m), Ok(p), Ok(())) => (m, p),
         (Err(e), _, _) | (_, Err(e), _) | (_, _, Err(e)) => {
-            eprintln!("swarmctl agent: {e}");
-            return EXIT_INVALID;
+            return Err(Failure::Invalid(format!("swarmctl agent: {e}")));
         }
     };
     let opts = crate::agent::command::AgentOptions {
@@ -609,7 +587,7 @@ fn agent_cmd(a: AgentArgs) -> u8 {
     };
     let json = a.json;
     // The report first (whatever the outcome), then the exit code `fly`'s would be.
-    crate::exit::report(crate::agent::command::run(opts).and_then(|(flight, mesh)| {
+    crate::agent::command::run(opts).and_then(|(flight, mesh)| {
         if json {
             println!("{}", serde_json::json!({ "flight": flight, "mesh": mesh }));
         } else {
@@ -618,34 +596,31 @@ fn agent_cmd(a: AgentArgs) -> u8 {
                 flight.end_reason, flight.decisions, mesh.dgn_decisions, flight.fallbacks, mesh.bytes_sent, mesh.late, mesh.dropped_members
             );
         }
-        crate::exit::Failure::of_flight(&flight, "swarmctl agent")
-    }))
+        Failure::of_flight(&flight, "swarmctl agent")
+    })
 }
 
 #[cfg(feature = "sim")]
-fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Option<u64>, f: FlightArgs) -> u8 {
+fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Option<u64>, f: FlightArgs) -> Result<(), Failure> {
     if f.fallback.is_some() || f.serve.is_some() || !f.forwards.is_empty() || f.signing_key.is_some() || f.allow_missing || f.run_dir.is_some() {
-        eprintln!("swarmctl sim --onboard: --fallback, --serve, --forward, --signing-key, --allow-missing and --run-dir are not supported onboard (the fallback is the agents' local one)");
-        return EXIT_INVALID;
+        return Err(Failure::Invalid("swarmctl sim --onboard: --fallback, --serve, --forward, --signing-key, --allow-missing and --run-dir are not supported onboard (the fallback is the agents' local one)".into()));
     }
     let (max_duration, preflight_timeout) = match (secs_arg(f.max_duration, "max-duration"), secs_arg(f.preflight_timeout, "preflight-timeout")) {
         (Ok(m), Ok(p)) => (m, p),
         (Err(e), _) | (_, Err(e)) => {
-            eprintln!("swarmctl sim --onboard: {e}");
-            return EXIT_INVALID;
+            return Err(Failure::Invalid(format!("swarmctl sim --onboard: {e}")));
         }
     };
     let policy = match f.policy.as_slice() {
         [] => None,
         [one] => Some(one.clone()),
         _ => {
-            eprintln!("swarmctl sim --onboard: --policy given {} times: one flight flies one policy", f.policy.len());
-            return EXIT_INVALID;
+            return Err(Failure::Invalid(format!("swarmctl sim --onboard: --policy given {} times: one flight flies one policy", f.policy.len())));
         }
     };
     let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, speedup, faults, seed, max_duration, preflight_timeout };
     let (json, quiet) = (f.json, f.quiet);
-    crate::exit::report(crate::agent::onboard_sim::run(opts).and_then(|r| {
+    crate::agent::onboard_sim::run(opts).and_then(|r| {
         if json {
             println!("{}", serde_json::to_string(&r).unwrap_or_default());
         }
@@ -660,19 +635,17 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
             }
             eprintln!("  mesh: {} datagrams sent, {} lost to mesh faults", r.mesh_datagrams, r.mesh_dropped);
         }
-        // The run's exit code is its worst agent's, as `fly`'s would be: a preflight refusal
-        // first, then an interruption, then a failed flight.
-        match [4u8, 130, 1].into_iter().find_map(|code| r.agents.iter().filter_map(|a| a.outcome.as_ref()).find(|f| f.code() == code)) {
+        // The run's exit code is its worst agent's, as `fly`'s would be.
+        match Failure::worst(r.agents.iter().filter_map(|a| a.outcome.clone())) {
             None => Ok(()),
             Some(f) => Err(f.prefixed("swarmctl sim --onboard")),
         }
-    }))
+    })
 }
 
 #[cfg(not(feature = "sim"))]
-fn onboard_cmd(_: PathBuf, _: f64, _: Option<PathBuf>, _: Option<u64>, _: FlightArgs) -> u8 {
-    eprintln!("swarmctl sim --onboard: this swarmctl was built without the `sim` feature (the bundled SITL)");
-    EXIT_INVALID
+fn onboard_cmd(_: PathBuf, _: f64, _: Option<PathBuf>, _: Option<u64>, _: FlightArgs) -> Result<(), Failure> {
+    Err(Failure::Invalid("swarmctl sim --onboard: this swarmctl was built without the `sim` feature (the bundled SITL)".into()))
 }
 
 /// The `q`-quantile of `v` (nearest rank), 0 for none.
@@ -685,13 +658,14 @@ pub fn percentile(v: &[f64], q: f64) -> f64 {
     s[((s.len() - 1) as f64 * q).round() as usize]
 }
 
-fn mission_check(files: &[PathBuf]) -> u8 {
-    let mut code = EXIT_OK;
+fn mission_check(files: &[PathBuf]) -> Result<(), Failure> {
+    // Every file is checked and its errors printed; the exit is 2 if any failed.
+    let mut all_valid = true;
     for f in files {
         // A fault file (top-level `faults:`) is checked as one, by the SITL's checker.
         if let Some(ok) = check_fault_file(f) {
             if !ok {
-                code = EXIT_INVALID;
+                all_valid = false;
             }
             continue;
         }
@@ -713,11 +687,15 @@ fn mission_check(files: &[PathBuf]) -> u8 {
             }
             Err(e) => {
                 eprintln!("{e}");
-                code = EXIT_INVALID;
+                all_valid = false;
             }
         }
     }
-    code
+    if all_valid {
+        Ok(())
+    } else {
+        Err(Failure::Invalid(String::new()))
+    }
 }
 
 /// Checks `f` as a SITL fault file if it is one (a top-level `faults:` key): `Some(valid)`;
@@ -747,11 +725,10 @@ fn check_fault_file(f: &Path) -> Option<bool> {
     }
 }
 
-fn eval_cmd(args: EvalArgs) -> u8 {
+fn eval_cmd(args: EvalArgs) -> Result<(), Failure> {
     // Validate everything before any work.
     if args.episodes == 0 {
-        eprintln!("swarmctl eval: --episodes must be at least 1");
-        return EXIT_INVALID;
+        return Err(Failure::Invalid("swarmctl eval: --episodes must be at least 1".into()));
     }
     let mut mission_seed = None;
     let task = match &args.mission {
@@ -761,25 +738,21 @@ fn eval_cmd(args: EvalArgs) -> u8 {
                 m.task
             }
             Err(e) => {
-                eprintln!("{e}");
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(e.to_string()));
             }
         },
         None => {
             if args.agents == 0 || args.agents > 4096 {
-                eprintln!("swarmctl eval: --agents {} is not in 1..=4096", args.agents);
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(format!("swarmctl eval: --agents {} is not in 1..=4096", args.agents)));
             }
             if !(2..=bridging::config::MAX_TARGETS).contains(&args.targets) {
-                eprintln!("swarmctl eval: --targets {} is not in 2..={}", args.targets, bridging::config::MAX_TARGETS);
-                return EXIT_INVALID;
+                return Err(Failure::Invalid(format!("swarmctl eval: --targets {} is not in 2..={}", args.targets, bridging::config::MAX_TARGETS)));
             }
             TaskConfig::paper_with_targets(args.agents, args.targets)
         }
     };
     if let Err(e) = task.validate() {
-        eprintln!("swarmctl eval: invalid task: {e}");
-        return EXIT_INVALID;
+        return Err(Failure::Invalid(format!("swarmctl eval: invalid task: {e}")));
     }
     let names: Vec<String> = if args.policies.is_empty() && task.target_count != 2 {
         DEFAULT_EVAL_POLICIES_K.iter().map(|s| s.to_string()).collect()
@@ -806,21 +779,18 @@ fn eval_cmd(args: EvalArgs) -> u8 {
         let mut primary = match policies::load(name, &task) {
             Ok(p) => p,
             Err(e) => {
-                eprintln!("swarmctl eval: {e}");
-                return EXIT_POLICY;
+                return Err(Failure::Policy(format!("swarmctl eval: {e}")));
             }
         };
         if let Some(why) = policies::refuses_k_targets(primary.as_mut(), &task, eval::scenario_seed(0, 0)) {
-            eprintln!("swarmctl eval: {why}; with {} targets use {}", task.target_count, DEFAULT_EVAL_POLICIES_K.join(", "));
-            return EXIT_INVALID;
+            return Err(Failure::Invalid(format!("swarmctl eval: {why}; with {} targets use {}", task.target_count, DEFAULT_EVAL_POLICIES_K.join(", "))));
         }
         loaded.push(match &args.fallback {
             None => primary,
             Some(f) => match policies::load(f, &task) {
                 Ok(fb) => Box::new(bridging::policy::WithFallback::new(primary, fb)),
                 Err(e) => {
-                    eprintln!("swarmctl eval: fallback: {e}");
-                    return EXIT_POLICY;
+                    return Err(Failure::Policy(format!("swarmctl eval: fallback: {e}")));
                 }
             },
         });
@@ -837,16 +807,14 @@ fn eval_cmd(args: EvalArgs) -> u8 {
 
     if let Some(dir) = &args.plots {
         if let Err(e) = write_plots(dir, &report, &task) {
-            eprintln!("swarmctl eval: {e:#}");
-            return EXIT_RUNTIME;
+            return Err(Failure::Runtime(format!("swarmctl eval: {e:#}")));
         }
     }
     if args.json {
         match serde_json::to_string(&report) {
             Ok(s) => println!("{s}"),
             Err(e) => {
-                eprintln!("swarmctl eval: cannot encode the report: {e}");
-                return EXIT_RUNTIME;
+                return Err(Failure::Runtime(format!("swarmctl eval: cannot encode the report: {e}")));
             }
         }
     } else {
@@ -855,7 +823,7 @@ fn eval_cmd(args: EvalArgs) -> u8 {
             println!("\nfigures written to {}", dir.display());
         }
     }
-    EXIT_OK
+    Ok(())
 }
 
 fn file_name_of(policy: &str) -> String {

@@ -59,6 +59,19 @@ impl Failure {
         Ok(())
     }
 
+    /// The worst of a run's outcomes, as the exit-code contract ranks them for a run of
+    /// several flights (`sim --onboard`): a failure before anything flew (invalid input, a
+    /// policy, a link) first, then a preflight refusal, an interruption, a failed flight.
+    pub fn worst(failures: impl IntoIterator<Item = Failure>) -> Option<Failure> {
+        let rank = |f: &Failure| match f {
+            Failure::Invalid(_) | Failure::Policy(_) | Failure::Link(_) => 0,
+            Failure::Preflight(_) => 1,
+            Failure::Interrupted => 2,
+            Failure::Runtime(_) => 3,
+        };
+        failures.into_iter().min_by_key(rank)
+    }
+
     /// The same failure, its message led by `who: ` (the command that reports it).
     pub fn prefixed(&self, who: &str) -> Failure {
         let p = |m: &String| format!("{who}: {m}");
@@ -78,7 +91,11 @@ pub fn report(result: Result<(), Failure>) -> u8 {
     match result {
         Ok(()) => EXIT_OK,
         Err(f) => {
-            eprintln!("{f}");
+            // An empty message: the command printed its errors already (`mission check`).
+            let message = f.to_string();
+            if !message.is_empty() {
+                eprintln!("{message}");
+            }
             f.code()
         }
     }
@@ -101,5 +118,14 @@ mod tests {
         for (f, code) in all {
             assert_eq!(f.code(), code, "{f:?}");
         }
+    }
+
+    #[test]
+    fn the_worst_outcome_of_several_flights_is_a_refusal_then_an_interruption_then_a_failure() {
+        let run = || Failure::Runtime("a".into());
+        assert_eq!(Failure::worst([run(), Failure::Interrupted, run()]), Some(Failure::Interrupted));
+        assert_eq!(Failure::worst([run(), Failure::Interrupted, Failure::Preflight("p".into())]), Some(Failure::Preflight("p".into())));
+        assert_eq!(Failure::worst([run()]), Some(run()));
+        assert_eq!(Failure::worst([]), None);
     }
 }

@@ -1,4 +1,4 @@
-//! Fuzzing the controller's MAVLink decoder, `swarmctl::mav::Decoder` (issue 12), on stable.
+//! Fuzzing the controller's MAVLink decoder, `swarmctl::mav::Decoder`, on stable.
 //!
 //! The corpus is real traffic: the frames the bundled SITL's vehicles send (heartbeats,
 //! positions, attitude, GPS, status... from `swarm_sitl::World`, no sockets), plus GCS frames,

@@ -1,4 +1,4 @@
-//! Fuzzing the controller's inbound path past the decoder (issue 12): the vehicle table, the
+//! Fuzzing the controller's inbound path past the decoder: the vehicle table, the
 //! supervisor and the decision loop, fed decoded frames of every kind they read, with any
 //! field values, claiming the mission's system ids (and others), at any times.
 //!

@@ -1,4 +1,4 @@
-//! `swarmctl mission check` on the hostile mission files of issue 12: each is refused with
+//! `swarmctl mission check` on hostile mission files: each is refused with
 //! exit 2 and `FILE:LINE:COLUMN: ...`, as every other bad mission is, and the deep one fast
 //! enough for a test (it took 50 s before; the figures are in BENCHMARKS.md, RELIABILITY).
 

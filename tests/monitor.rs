@@ -1,4 +1,4 @@
-//! `swarmctl monitor` (issue 11's GCS as monitor), on loopback with OS-chosen ports.
+//! `swarmctl monitor` (the ground station as a monitor of an onboard swarm), on loopback with OS-chosen ports.
 //!
 //! Each vehicle is a UDP socket of the test: it learns the monitor's address from the first
 //! datagram the monitor sends it (its GCS heartbeat), then streams HEARTBEAT and
@@ -99,9 +99,9 @@ async fn fly(agents: [[f64; 2]; 3], end_on_exit: bool) -> Run {
     });
     let (tx, rx) = tokio::sync::mpsc::channel(1024);
     let all: Vec<(Link, u16)> = m.agents.iter().map(|a| (a.link.clone(), a.id.network)).chain(m.targets.iter().map(|t| (t.link.clone(), t.id.network))).collect();
-    let served = all.iter().map(|(l, n)| (swarmctl::run::link_key(l, *n), 1)).collect();
+    let served = all.iter().map(|(l, n)| (swarmctl::link::link_key(l, *n), 1)).collect();
     let mut links = Vec::new();
-    let resolved = swarmctl::run::open_links(&all, &served, &mut links, &mut Default::default(), None, &tx).await.unwrap();
+    let resolved = swarmctl::link::open_links(&all, &served, &mut links, &mut Default::default(), None, &tx).await.unwrap();
     drop(tx);
     let cfg = MonitorConfig { mission: m.clone(), agent_links: resolved[..3].to_vec(), target_links: resolved[3..].to_vec(), time_scale: 50.0, end_on_exit, mesh_signing: None };
     let run = run_monitor(cfg, links, rx, Some(mesh), None, tokio::time::sleep(Duration::from_millis(1000)));

@@ -1,4 +1,4 @@
-//! The onboard mode (issue 11), one binary. Modules:
+//! The onboard mode, one binary. Modules:
 //!
 //! * `parity`: with a perfect mesh, an agent's onboard DGN decision equals the ground
 //!   station's per-agent DGN decision on the same positions, tick by tick; and what the int8
@@ -434,7 +434,12 @@ mod field {
         mission: Mission,
         sitl: swarm_sitl::Sitl,
         key: TempFile,
+        /// One field at a time: each runs a SITL and up to six processes at 20x, and two at
+        /// once on a loaded machine can starve an agent's GCS heartbeats into a failsafe.
+        _alone: std::sync::MutexGuard<'static, ()>,
     }
+
+    static ONE_FIELD: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
     /// A file removed when it goes out of scope.
     struct TempFile(PathBuf);
@@ -447,6 +452,7 @@ mod field {
 
     impl Field {
         fn new() -> Field {
+            let alone = ONE_FIELD.lock().unwrap_or_else(|e| e.into_inner());
             let mission = Mission::load(MISSION).unwrap();
             let mut cfg = swarm_sitl::mission::config_from_mission(&mission, mission.target_seed);
             cfg.speedup = SPEEDUP.parse().unwrap();
@@ -460,7 +466,7 @@ mod field {
             sitl.record_truth(mission.decision_period);
             let key = std::env::temp_dir().join(format!("swarmctl-field-mesh-{}-{}.key", std::process::id(), sitl.endpoints()[0].udp.map(|a| a.port()).unwrap_or(0)));
             std::fs::write(&key, "6d657368206b6579206f66207468652066696c65642074657374206e6f6e6521\n").unwrap();
-            Field { mission, sitl, key: TempFile(key) }
+            Field { mission, sitl, key: TempFile(key), _alone: alone }
         }
 
         fn fc(&self, sysid: u8) -> SocketAddr {
@@ -656,6 +662,14 @@ mod field {
         }
     }
 
+    /// An empty directory of this test process for `name`'s tlogs.
+    fn scratch_dir(name: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("swarmctl-sigterm-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        dir
+    }
+
     /// Sends SIGTERM to `child`, as `systemctl stop` does.
     fn sigterm(child: &Child) {
         let ok = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().expect("kill runs").success();
@@ -672,16 +686,13 @@ mod field {
     /// sends its vehicle the end action, waits for the landing and exits 130.
     #[test]
     fn an_agent_given_sigterm_once_airborne_sends_its_end_action_and_exits_130() {
-        let field = Field::new();
-        let beacons = field.beacons();
-        let dir = std::env::temp_dir().join(format!("swarmctl-sigterm-agent-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let (field, dir) = (Field::new(), scratch_dir("agent"));
         let tlog_of = |sysid: u8| dir.join(format!("agent-{sysid}.tlog"));
+        let beacons = field.beacons();
         let agents = field.agents_with("400", |sysid| vec!["--tlog".into(), tlog_of(sysid).display().to_string()]);
         let running = field.sitl.spawn();
         let deadline = Instant::now() + Duration::from_secs(120);
-        let (first, first_tlog) = (agents[0].0, tlog_of(agents[0].0));
-        wait_airborne(&first_tlog, deadline);
+        wait_airborne(&tlog_of(agents[0].0), deadline);
         for (_, child) in &agents {
             sigterm(child);
         }
@@ -692,7 +703,6 @@ mod field {
             assert_eq!(r["flight"]["end_reason"], "interrupted", "agent {sysid}: {r}");
             assert!(end_action_sent(&tlog_of(sysid), sysid), "agent {sysid}'s tlog holds its end action");
         }
-        assert!(end_action_sent(&first_tlog, first));
         for (_, child) in &beacons {
             sigterm(child);
         }
@@ -708,11 +718,9 @@ mod field {
     /// vehicle before it exits 130.
     #[test]
     fn a_monitor_given_sigterm_sends_its_end_action_and_exits_130() {
-        let field = Field::new();
-        let beacons = field.beacons();
-        let dir = std::env::temp_dir().join(format!("swarmctl-sigterm-monitor-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let (field, dir) = (Field::new(), scratch_dir("monitor"));
         let tlog_of = |sysid: u8| dir.join(format!("agent-{sysid}.tlog"));
+        let beacons = field.beacons();
         let agents = field.agents_with("400", |sysid| vec!["--tlog".into(), tlog_of(sysid).display().to_string()]);
         let (monitor, monitor_mission) = field.monitor(&["--end-on-exit"]);
         let running = field.sitl.spawn();

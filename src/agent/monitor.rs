@@ -1,4 +1,4 @@
-//! `swarmctl monitor`: the ground station as a monitor of an onboard swarm (issue 11).
+//! `swarmctl monitor`: the ground station as a monitor of an onboard swarm.
 //!
 //! The monitor listens, and commands nothing unless asked. Its inputs are the vehicles'
 //! MAVLink telemetry links (the mission's links, opened as `fly` opens them:
