@@ -30,6 +30,9 @@ pub struct VehicleSpec {
     pub kind: VehicleKind,
     /// Where it starts, on the ground: home and EKF origin.
     pub home: Geo,
+    /// The autopilot a copter answers as (ArduPilot unless a mission or `--autopilot` says
+    /// PX4); ignored for targets.
+    pub autopilot: crate::autopilot::Autopilot,
 }
 
 /// The simulated ground targets: which vehicles they are and how `U_T` moves them.
@@ -121,6 +124,10 @@ pub struct SitlConfig {
     /// (`swarmctl sim --onboard`), emulated on sockets bound on `endpoints.bind`; `None`: no
     /// mesh.
     pub mesh: Option<crate::mesh::MeshSpec>,
+    /// PX4 SITL's offboard API link (`--px4-ports`): the vehicle at place `i` also sends, from
+    /// its UDP socket, to this host at port + `i` (PX4's 14540 + i, where MAVSDK and MAVROS
+    /// listen), besides `endpoints.out` (PX4's GCS link, 14550). `None`: no such link.
+    pub offboard_out: Option<SocketAddr>,
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -164,7 +171,7 @@ impl SitlConfig {
         let mut vehicles: Vec<VehicleSpec> = starts
             .iter()
             .enumerate()
-            .map(|(i, p)| VehicleSpec { id: id_for_place(i), kind: VehicleKind::Copter, home: map.map_to_geo(*p, 0.0) })
+            .map(|(i, p)| VehicleSpec { id: id_for_place(i), kind: VehicleKind::Copter, home: map.map_to_geo(*p, 0.0), autopilot: Default::default() })
             .collect();
         let targets = targets.then(|| {
             let ids = [id_for_place(copters), id_for_place(copters + 1)];
@@ -172,7 +179,7 @@ impl SitlConfig {
             let mut track = crate::target::TargetTrack::new(&TargetMotionSpec::RandomWalk, &task, seed, map.clone(), 1);
             let start = track.normalized_at(0);
             for (slot, id) in ids.iter().enumerate() {
-                vehicles.push(VehicleSpec { id: *id, kind: VehicleKind::Target, home: map.map_to_geo(start[slot], 0.0) });
+                vehicles.push(VehicleSpec { id: *id, kind: VehicleKind::Target, home: map.map_to_geo(start[slot], 0.0), autopilot: Default::default() });
             }
             TargetsSpec {
                 nodes: vec![(0, ids[0]), (1, ids[1])],
@@ -205,6 +212,7 @@ impl SitlConfig {
             out_port_per_network: true,
             signing_key: None,
             mesh: None,
+            offboard_out: None,
         }
     }
 
@@ -261,10 +269,37 @@ impl SitlConfig {
         }
         let mut p = crate::params::Params::defaults(1);
         for (name, value) in &self.params {
-            p.set_named(name, *value)?;
+            // A name either autopilot knows is fine (each vehicle takes the ones its own
+            // table has); one neither knows is refused.
+            if crate::params::px4::index_of(name).is_none() {
+                p.set_named(name, *value)?;
+            }
+        }
+        if let Some(o) = self.offboard_out {
+            if o.port() as usize + self.vehicles.len() - 1 > u16::MAX as usize {
+                return Err(ConfigError::Invalid { field: "offboard_out", message: format!("{} vehicles do not fit above UDP port {}", self.vehicles.len(), o.port()) });
+            }
         }
         self.faults.validate().map_err(|e| ConfigError::Faults(e.to_string()))?;
         Ok(())
+    }
+
+    /// Sets every copter's autopilot.
+    pub fn set_autopilot(&mut self, autopilot: crate::autopilot::Autopilot) {
+        for v in self.vehicles.iter_mut().filter(|v| v.kind == VehicleKind::Copter) {
+            v.autopilot = autopilot;
+        }
+    }
+
+    /// PX4 SITL's ports for a run of PX4 vehicles: no TCP; place `i` listens on UDP
+    /// 18570 + i (PX4's GCS link's local port), sends to the GCS at 127.0.0.1:14550 and to the
+    /// offboard API at 127.0.0.1:14540 + i (ROMFS/px4fmu_common/init.d-posix/px4-rc.mavlink).
+    pub fn use_px4_ports(&mut self) {
+        let lo = IpAddr::V4(Ipv4Addr::LOCALHOST);
+        self.endpoints.tcp_base = None;
+        self.endpoints.udp_base = Some(18570);
+        self.endpoints.out = vec![SocketAddr::new(lo, 14550)];
+        self.offboard_out = Some(SocketAddr::new(lo, 14540));
     }
 
     /// How many MAVLink networks the vehicles span.

@@ -10,7 +10,8 @@
 //! ## Modules, from the core out
 //!
 //! * [`codec`]: MAVLink bytes <-> checked frames; malformed input is skipped, never a panic.
-//! * [`params`]: the parameter table (ArduPilot names, units, defaults).
+//! * [`autopilot`]: which autopilot a copter answers as, ArduPilot or PX4 ([`Autopilot`]).
+//! * [`params`]: the parameter table (ArduPilot names, units, defaults; PX4's in `params::px4`).
 //! * [`mode`]: ArduCopter's mode numbers and their properties.
 //! * [`telemetry`]: which periodic messages are due when.
 //! * [`vehicle`]: one vehicle: boot and EKF, arming, failsafes, answers, point-mass
@@ -49,6 +50,7 @@
 // ArduPilot still honours SET_MODE, REQUEST_DATA_STREAM and the *_INT frames, so we do.
 #![allow(deprecated)]
 
+pub mod autopilot;
 pub mod bench;
 pub mod codec;
 pub mod config;
@@ -65,6 +67,7 @@ pub mod truth;
 pub mod vehicle;
 pub mod world;
 
+pub use autopilot::Autopilot;
 pub use config::{Endpoints, SitlConfig, TargetsSpec, VehicleSpec, CMAC};
 pub use fault::FaultConfig;
 pub use link::VehicleEndpoint;

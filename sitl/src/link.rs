@@ -177,6 +177,8 @@ impl Transports {
                     let offset = if out_port_per_network { id.network } else { 0 };
                     SocketAddr::new(a.ip(), a.port().wrapping_add(offset))
                 })
+                // PX4 SITL's offboard API link, per vehicle (SitlConfig::offboard_out).
+                .chain(world.extra_out(place))
                 .collect();
             let udp_addr = match ep.udp_base {
                 Some(base) => Some(SocketAddr::new(ep.bind, if base == 0 { 0 } else { base + place as u16 })),

@@ -14,7 +14,7 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
     let mut vehicles = Vec::new();
     for (i, a) in m.agents.iter().enumerate() {
         if a.link.is_sim() {
-            vehicles.push(VehicleSpec { id: a.id, kind: VehicleKind::Copter, home: m.home_of(i) });
+            vehicles.push(VehicleSpec { id: a.id, kind: VehicleKind::Copter, home: m.home_of(i), autopilot: Default::default() });
         }
     }
     let period = m.decision_period.as_secs_f64();
@@ -24,7 +24,7 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
     for (slot, t) in m.targets.iter().enumerate() {
         // The track places `m.task.target_count` targets, one per mission target.
         if let (true, Some(&at)) = (t.link.is_sim(), start.get(slot)) {
-            vehicles.push(VehicleSpec { id: t.id, kind: VehicleKind::Target, home: m.frame.map_to_geo(at, 0.0) });
+            vehicles.push(VehicleSpec { id: t.id, kind: VehicleKind::Target, home: m.frame.map_to_geo(at, 0.0), autopilot: Default::default() });
             nodes.push((slot, t.id));
         }
     }

@@ -180,6 +180,172 @@ impl Params {
 #[error("unknown parameter `{0}`; the SITL knows {known}", known = DEFS.iter().map(|d| d.name).collect::<Vec<_>>().join(", "))]
 pub struct UnknownParam(pub String);
 
+/// The PX4 personality's parameter table: PX4's names, units and defaults (v1.15,
+/// `src/modules/commander/commander_params.c`, `src/modules/navigator/*_params.c`,
+/// `src/modules/mc_pos_control/*params.c`, `src/modules/mavlink/mavlink_params.c`). A name
+/// that PX4 and the SITL's physics share (speeds, accelerations, RTL altitude, the system id)
+/// reads and writes the ArduPilot-indexed value the physics uses, converted to PX4's units
+/// ([`Px4Def::alias`]); the others live in [`Px4Params`]. Every type is INT32 or REAL32, as
+/// in PX4, and PARAM_VALUE encodes them bytewise (an INT32's bits in the float).
+pub mod px4 {
+    use super::{id, MavParamType, Params};
+
+    #[derive(Debug, Clone, Copy, PartialEq)]
+    pub struct Px4Def {
+        pub name: &'static str,
+        pub default: f32,
+        pub min: f32,
+        pub max: f32,
+        pub kind: MavParamType,
+        /// `(ArduPilot-table index, its units per PX4 unit)`: the value lives there.
+        pub alias: Option<(usize, f32)>,
+    }
+
+    const I32: MavParamType = MavParamType::MAV_PARAM_TYPE_INT32;
+    const F32: MavParamType = MavParamType::MAV_PARAM_TYPE_REAL32;
+
+    const fn own(name: &'static str, default: f32, min: f32, max: f32, kind: MavParamType) -> Px4Def {
+        Px4Def { name, default, min, max, kind, alias: None }
+    }
+    const fn alias(name: &'static str, default: f32, min: f32, max: f32, kind: MavParamType, index: usize, scale: f32) -> Px4Def {
+        Px4Def { name, default, min, max, kind, alias: Some((index, scale)) }
+    }
+
+    /// In PARAM_REQUEST_LIST order.
+    pub const DEFS: &[Px4Def] = &[
+        // This vehicle's system id (mavlink_params.c).
+        alias("MAV_SYS_ID", 1.0, 1.0, 250.0, I32, id::MAV_SYSID, 1.0),
+        // Offboard: seconds without a setpoint before the offboard signal counts as lost, and
+        // what then (0 position mode, 1 altitude mode, 2 stabilized, 3 return, 4 land, 5 hold,
+        // 6 terminate, 7 disarm; modes 0-2 need RC, without it NAV_RCL_ACT's action is taken).
+        own("COM_OF_LOSS_T", 1.0, 0.0, 60.0, F32),
+        own("COM_OBL_RC_ACT", 0.0, 0.0, 7.0, I32),
+        // Data-link (GCS heartbeat) loss: 0 disabled, 1 hold, 2 return, 3 land, 5 terminate,
+        // 6 disarm; after COM_DL_LOSS_T seconds; COM_DLL_EXCEPT's bits exempt modes (1 mission,
+        // 2 auto modes, 4 offboard).
+        own("NAV_DLL_ACT", 0.0, 0.0, 6.0, I32),
+        own("COM_DL_LOSS_T", 10.0, 5.0, 300.0, I32),
+        own("COM_DLL_EXCEPT", 0.0, 0.0, 31.0, I32),
+        // RC loss: the action (also offboard loss's fallback without RC: 2 return) and the
+        // modes exempt from it (bits as COM_DLL_EXCEPT's). The SITL has no RC, and PX4 treats
+        // RC lost at arming as optional, so RC loss itself never fires here.
+        own("NAV_RCL_ACT", 2.0, 0.0, 7.0, I32),
+        own("COM_RCL_EXCEPT", 0.0, 0.0, 31.0, I32),
+        // Automatic disarm, seconds: after landing, and when armed but not taking off.
+        own("COM_DISARM_LAND", 2.0, -1.0, 20.0, F32),
+        own("COM_DISARM_PRFLT", 10.0, -1.0, 20.0, F32),
+        // Takeoff altitude above home when NAV_TAKEOFF gives none, metres (navigator).
+        own("MIS_TAKEOFF_ALT", 2.5, 0.0, 1000.0, F32),
+        // Low battery action: 0 warning, 2 land, 3 return at critical and land at emergency.
+        // PX4 ships 0; the SITL ships what fleets configure (3), as it does for ArduPilot.
+        own("COM_LOW_BAT_ACT", 3.0, 0.0, 3.0, I32),
+        // Geofence breach action (no fence is simulated; read by ground stations).
+        own("GF_ACTION", 2.0, 0.0, 5.0, I32),
+        // Speeds (m/s), acceleration (m/s/s), tilt (degrees), the RTL altitude (m).
+        alias("MPC_XY_CRUISE", 5.0, 0.2, 20.0, F32, id::WPNAV_SPEED, 100.0),
+        alias("MPC_Z_V_AUTO_UP", 3.0, 0.1, 10.0, F32, id::WPNAV_SPEED_UP, 100.0),
+        alias("MPC_Z_V_AUTO_DN", 1.5, 0.1, 5.0, F32, id::WPNAV_SPEED_DN, 100.0),
+        alias("MPC_ACC_HOR", 3.0, 0.5, 5.0, F32, id::WPNAV_ACCEL, 100.0),
+        alias("MPC_LAND_SPEED", 0.7, 0.3, 2.0, F32, id::LAND_SPEED, 100.0),
+        alias("MPC_TILTMAX_AIR", 45.0, 20.0, 80.0, F32, id::ANGLE_MAX, 100.0),
+        alias("RTL_RETURN_ALT", 60.0, 0.0, 80.0, F32, id::RTL_ALT, 100.0),
+        // SITL only, as for ArduPilot: seconds from boot until the estimator is ready.
+        alias("SIM_EKF_READY_S", 40.0, 0.0, 600.0, F32, id::SIM_EKF_READY_S, 1.0),
+    ];
+
+    pub const COUNT: usize = DEFS.len();
+
+    pub fn index_of(name: &str) -> Option<usize> {
+        DEFS.iter().position(|d| d.name == name)
+    }
+
+    /// Typed indices of the PX4-only values the simulation reads.
+    pub mod pid {
+        pub const COM_OF_LOSS_T: usize = 1;
+        pub const COM_OBL_RC_ACT: usize = 2;
+        pub const NAV_DLL_ACT: usize = 3;
+        pub const COM_DL_LOSS_T: usize = 4;
+        pub const COM_DLL_EXCEPT: usize = 5;
+        pub const NAV_RCL_ACT: usize = 6;
+        pub const COM_RCL_EXCEPT: usize = 7;
+        pub const COM_DISARM_LAND: usize = 8;
+        pub const COM_DISARM_PRFLT: usize = 9;
+        pub const MIS_TAKEOFF_ALT: usize = 10;
+        pub const COM_LOW_BAT_ACT: usize = 11;
+    }
+
+    /// The values PX4 holds that the ArduPilot table has no place for.
+    #[derive(Debug, Clone, PartialEq)]
+    pub struct Px4Params {
+        values: [f32; COUNT],
+    }
+
+    impl Px4Params {
+        /// PX4's defaults; the aliased ones are written into `ap` (the SITL's EKF delay, set
+        /// by the config, is kept).
+        pub fn defaults(ap: &mut Params) -> Px4Params {
+            let mut values = [0f32; COUNT];
+            for (v, d) in values.iter_mut().zip(DEFS) {
+                *v = d.default;
+                if let Some((i, scale)) = d.alias {
+                    if i != id::SIM_EKF_READY_S && i != id::MAV_SYSID {
+                        ap.set(i, d.default * scale);
+                    }
+                }
+            }
+            Px4Params { values }
+        }
+
+        pub fn get(&self, ap: &Params, index: usize) -> f32 {
+            match DEFS[index].alias {
+                Some((i, scale)) => ap.get(i) / scale,
+                None => self.values[index],
+            }
+        }
+
+        /// Sets a value clamped to its range (integers rounded); returns what was stored.
+        pub fn set(&mut self, ap: &mut Params, index: usize, value: f32) -> Option<f32> {
+            if !value.is_finite() {
+                return None;
+            }
+            let d = &DEFS[index];
+            let mut v = value.clamp(d.min, d.max);
+            if d.kind == I32 {
+                v = v.round();
+            }
+            match d.alias {
+                Some((i, scale)) => ap.set(i, v * scale).map(|x| x / scale),
+                None => {
+                    self.values[index] = v;
+                    Some(v)
+                }
+            }
+        }
+
+        pub fn set_named(&mut self, ap: &mut Params, name: &str, value: f32) -> Option<Option<f32>> {
+            index_of(name).map(|i| self.set(ap, i, value))
+        }
+    }
+
+    /// PARAM_VALUE's float for `value` of `kind`, bytewise as PX4 sends it.
+    pub fn encode(kind: MavParamType, value: f32) -> f32 {
+        if kind == I32 {
+            f32::from_bits(value as i32 as u32)
+        } else {
+            value
+        }
+    }
+
+    /// PARAM_SET's float read as PX4 reads it (bytewise for INT32).
+    pub fn decode(kind: MavParamType, wire: f32) -> f32 {
+        if kind == I32 {
+            wire.to_bits() as i32 as f32
+        } else {
+            wire
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -227,5 +393,26 @@ mod tests {
         assert!(p.is_gcs(200) && !p.is_gcs(255));
         p.set(id::MAV_GCS_SYSID_HI, 210.0);
         assert!(p.is_gcs(205) && !p.is_gcs(211));
+    }
+
+    #[test]
+    fn px4_names_alias_the_physics_values_in_px4_units_and_ints_go_bytewise() {
+        use px4::*;
+        let mut ap = Params::defaults(2);
+        let mut p = Px4Params::defaults(&mut ap);
+        let cruise = index_of("MPC_XY_CRUISE").unwrap();
+        assert_eq!(p.get(&ap, cruise), 5.0);
+        assert_eq!(ap.get(id::WPNAV_SPEED), 500.0);
+        p.set(&mut ap, cruise, 8.0);
+        assert_eq!(ap.get(id::WPNAV_SPEED), 800.0);
+        assert_eq!(p.get(&ap, index_of("MAV_SYS_ID").unwrap()), 2.0);
+        assert_eq!(p.get(&ap, pid::COM_OF_LOSS_T), 1.0);
+        assert_eq!(DEFS[pid::NAV_DLL_ACT].name, "NAV_DLL_ACT");
+        assert_eq!(DEFS[pid::COM_LOW_BAT_ACT].name, "COM_LOW_BAT_ACT");
+        assert_eq!(DEFS[pid::MIS_TAKEOFF_ALT].name, "MIS_TAKEOFF_ALT");
+        assert_eq!(DEFS[pid::COM_RCL_EXCEPT].name, "COM_RCL_EXCEPT");
+        let wire = encode(MavParamType::MAV_PARAM_TYPE_INT32, 3.0);
+        assert_eq!(wire.to_bits(), 3);
+        assert_eq!(decode(MavParamType::MAV_PARAM_TYPE_INT32, wire), 3.0);
     }
 }

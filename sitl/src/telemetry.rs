@@ -6,6 +6,7 @@
 //! phases so that a thousand of them do not all send in the same instant. This module only
 //! decides *when*; [`crate::vehicle`] builds the messages.
 
+use crate::autopilot::Autopilot;
 use mavlink::dialects::ardupilotmega::MavDataStream;
 
 /// The periodic messages.
@@ -21,9 +22,11 @@ pub enum Telemetry {
     HomePosition,
     ExtendedSysState,
     EkfStatusReport,
+    /// PX4's ESTIMATOR_STATUS (ArduPilot does not stream it).
+    EstimatorStatus,
 }
 
-pub const ALL: [Telemetry; 10] = [
+pub const ALL: [Telemetry; 11] = [
     Telemetry::Heartbeat,
     Telemetry::SysStatus,
     Telemetry::GpsRawInt,
@@ -34,6 +37,7 @@ pub const ALL: [Telemetry; 10] = [
     Telemetry::HomePosition,
     Telemetry::ExtendedSysState,
     Telemetry::EkfStatusReport,
+    Telemetry::EstimatorStatus,
 ];
 
 impl Telemetry {
@@ -49,6 +53,7 @@ impl Telemetry {
             Telemetry::HomePosition => 242,
             Telemetry::ExtendedSysState => 245,
             Telemetry::EkfStatusReport => 193,
+            Telemetry::EstimatorStatus => 230,
         }
     }
 
@@ -63,7 +68,11 @@ impl Telemetry {
             Telemetry::GlobalPositionInt | Telemetry::LocalPositionNed | Telemetry::Attitude => 10.0,
             Telemetry::GpsRawInt => 5.0,
             Telemetry::VfrHud => 4.0,
-            Telemetry::Heartbeat | Telemetry::SysStatus | Telemetry::ExtendedSysState | Telemetry::EkfStatusReport => 1.0,
+            Telemetry::Heartbeat
+            | Telemetry::SysStatus
+            | Telemetry::ExtendedSysState
+            | Telemetry::EkfStatusReport
+            | Telemetry::EstimatorStatus => 1.0,
             Telemetry::HomePosition => 0.2,
         }
     }
@@ -74,7 +83,9 @@ impl Telemetry {
     fn in_stream(self, stream: MavDataStream) -> bool {
         use MavDataStream::*;
         match stream {
-            MAV_DATA_STREAM_ALL => self != Telemetry::Heartbeat && self != Telemetry::HomePosition,
+            MAV_DATA_STREAM_ALL => {
+                self != Telemetry::Heartbeat && self != Telemetry::HomePosition && self != Telemetry::EstimatorStatus
+            }
             MAV_DATA_STREAM_EXTENDED_STATUS => {
                 matches!(self, Telemetry::SysStatus | Telemetry::GpsRawInt | Telemetry::ExtendedSysState)
             }
@@ -94,6 +105,7 @@ fn interval_us(hz: f64) -> Option<u64> {
 /// One vehicle's schedule.
 #[derive(Debug, Clone)]
 pub struct Schedule {
+    autopilot: Autopilot,
     /// `None`: not sent.
     interval: [Option<u64>; ALL.len()],
     next: [u64; ALL.len()],
@@ -108,9 +120,15 @@ impl Schedule {
     /// Default rates for a vehicle (re)booted at `boot_us`: first messages `phase_us` (modulo
     /// each interval) after it.
     pub fn starting_at(boot_us: u64, phase_us: u64) -> Schedule {
-        let mut s = Schedule { interval: [None; ALL.len()], next: [0; ALL.len()] };
+        Schedule::for_autopilot(Autopilot::ArduPilot, boot_us, phase_us)
+    }
+
+    /// `autopilot`'s default rates ([`Autopilot::default_hz`]) for a vehicle (re)booted at
+    /// `boot_us`.
+    pub fn for_autopilot(autopilot: Autopilot, boot_us: u64, phase_us: u64) -> Schedule {
+        let mut s = Schedule { autopilot, interval: [None; ALL.len()], next: [0; ALL.len()] };
         for (k, t) in ALL.iter().enumerate() {
-            s.interval[k] = interval_us(t.default_hz());
+            s.interval[k] = autopilot.default_hz(*t).and_then(interval_us);
             s.next[k] = boot_us + phase_us % s.interval[k].unwrap_or(1_000_000);
         }
         s
@@ -130,11 +148,11 @@ impl Schedule {
     /// SET_MESSAGE_INTERVAL: `interval_us` < 0 disables, 0 restores the default. Returns
     /// false for a message this vehicle does not stream.
     pub fn set_message_interval(&mut self, message_id: u32, interval_us: i64, now_us: u64) -> bool {
-        let Some(t) = Telemetry::from_message_id(message_id) else { return false };
+        let Some(t) = Telemetry::from_message_id(message_id).filter(|t| self.autopilot.streams(*t)) else { return false };
         let k = ALL.iter().position(|x| *x == t).unwrap_or(0);
         self.interval[k] = match interval_us {
             i if i < 0 => None,
-            0 => self::interval_us(t.default_hz()),
+            0 => self.autopilot.default_hz(t).and_then(self::interval_us),
             i => Some((i as u64).max(1000)),
         };
         self.next[k] = now_us;
@@ -143,7 +161,7 @@ impl Schedule {
 
     /// The interval in microseconds (for MESSAGE_INTERVAL), `None` when disabled.
     pub fn message_interval(&self, message_id: u32) -> Option<Option<u64>> {
-        let t = Telemetry::from_message_id(message_id)?;
+        let t = Telemetry::from_message_id(message_id).filter(|t| self.autopilot.streams(*t))?;
         ALL.iter().position(|x| *x == t).map(|k| self.interval[k])
     }
 

@@ -11,6 +11,7 @@
 use crate::codec::Frame;
 use crate::config::{ConfigError, SitlConfig};
 use crate::fault::{scheduled_events, Direction, Event, LinkShaper};
+use crate::autopilot::Autopilot;
 use crate::params::Params;
 use crate::target::TargetTrack;
 use crate::vehicle::{Outbox, Vehicle, VehicleInit, VehicleKind};
@@ -73,6 +74,7 @@ pub struct World {
     next_event: usize,
     /// Places whose autopilot went down for a reboot since the transports last looked.
     link_resets: Vec<usize>,
+    offboard_out: Option<std::net::SocketAddr>,
     pub stats: WorldStats,
 }
 
@@ -85,20 +87,32 @@ impl World {
         for (place, spec) in cfg.vehicles.iter().enumerate() {
             let mut params = Params::defaults(spec.id.sysid);
             params.set(crate::params::id::SIM_EKF_READY_S, cfg.ekf_ready_s as f32);
-            if spec.kind == VehicleKind::Copter {
-                for (name, value) in &cfg.params {
+            let ap_params = if spec.kind == VehicleKind::Copter && spec.autopilot == Autopilot::ArduPilot {
+                // A name only PX4 knows is PX4 vehicles' business.
+                for (name, value) in cfg.params.iter().filter(|(n, _)| crate::params::px4::index_of(n).is_none()) {
                     params.set_named(name, *value)?;
                 }
-            }
-            let vehicle = Vehicle::new(VehicleInit {
+                Vec::new()
+            } else {
+                cfg.params.clone()
+            };
+            let mut vehicle = Vehicle::new(VehicleInit {
                 id: spec.id,
                 kind: spec.kind,
+                autopilot: spec.autopilot,
                 origin: spec.home,
                 params,
                 gps_lock_us: (cfg.gps_lock_s * 1e6) as u64,
                 // Spread the vehicles' schedules over a 100 ms window.
                 phase_us: (place as u64 * 100_000 / n.max(1)) / 1000 * 1000,
             });
+            if spec.kind == VehicleKind::Copter && spec.autopilot == Autopilot::Px4 {
+                // PX4's names; an ArduPilot-only name (FS_GCS_ENABLE, ...) is ArduPilot
+                // vehicles' business, one neither knows was refused by validate.
+                for (name, value) in &ap_params {
+                    vehicle.set_px4_param(name, *value);
+                }
+            }
             places.push(Place {
                 vehicle,
                 shaper: LinkShaper::for_vehicle(&cfg.faults, spec.id, place, cfg.seed),
@@ -120,6 +134,7 @@ impl World {
             events: scheduled_events(&cfg.faults, &ids),
             next_event: 0,
             link_resets: Vec::new(),
+            offboard_out: cfg.offboard_out,
             stats: WorldStats::default(),
         };
         w.place_targets();
@@ -283,6 +298,12 @@ impl World {
     /// Places whose autopilot rebooted since the last call: their connections are dropped.
     pub fn take_link_resets(&mut self) -> Vec<usize> {
         std::mem::take(&mut self.link_resets)
+    }
+
+    /// Where the vehicle at `place` sends besides the GCS addresses: PX4 SITL's offboard API
+    /// port (`SitlConfig::offboard_out` + place), when configured.
+    pub fn extra_out(&self, place: usize) -> Option<std::net::SocketAddr> {
+        self.offboard_out.map(|a| std::net::SocketAddr::new(a.ip(), a.port() + place as u16))
     }
 
     /// Places with frames waiting.

@@ -64,7 +64,11 @@ impl Vehicle {
     /// SYS_STATUS's PREARM_CHECK health: the checks pass (always healthy when armed, as
     /// ArduPilot's pre-arm checks return true once armed).
     pub(super) fn prearm_ok(&self, now_us: u64) -> bool {
-        self.armed || self.prearm_failures(now_us).is_empty()
+        self.armed
+            || match self.autopilot {
+                Autopilot::ArduPilot => self.prearm_failures(now_us).is_empty(),
+                Autopilot::Px4 => self.px4_preflight_failures(now_us).is_empty(),
+            }
     }
 
     /// At 1 Hz while disarmed: AP_Arming::update's periodic "PreArm:" report.
@@ -145,6 +149,9 @@ impl Vehicle {
     }
 
     pub(super) fn do_disarm(&mut self, now_us: u64) {
+        if self.autopilot == Autopilot::Px4 {
+            return self.px4_disarm_by("failsafe", now_us);
+        }
         self.armed = false;
         self.landed_armed_since_us = None;
         self.guidance = Guidance::Idle;

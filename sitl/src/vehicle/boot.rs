@@ -103,7 +103,10 @@ impl Vehicle {
         self.landed_armed_since_us = None;
         self.battery_failsafe = BatteryLevel::Ok;
         self.arming_report = arming::Report::at_boot(now_us);
-        self.schedule = Schedule::starting_at(now_us, self.phase_us);
+        self.schedule = Schedule::for_autopilot(self.autopilot, now_us, self.phase_us);
         self.sequence = 0;
+        if self.autopilot == Autopilot::Px4 {
+            self.px4_boot(now_us);
+        }
     }
 }

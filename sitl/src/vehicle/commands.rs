@@ -29,26 +29,21 @@ impl Vehicle {
         }
     }
 
-    pub(super) fn can_send_on_request(id: u32) -> bool {
-        Telemetry::from_message_id(id).is_some() || matches!(id, 148 | 49)
+    pub(super) fn can_send_on_request(&self, id: u32) -> bool {
+        Telemetry::from_message_id(id).is_some_and(|t| self.autopilot.streams(t)) || matches!(id, 148 | 49)
     }
 
     pub(super) fn send_requested(&mut self, id: u32, now_us: u64) {
         match id {
             148 => {
-                let caps = MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-                    | MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_MISSION_INT;
+                let caps = self.autopilot.capabilities();
                 let mut uid2 = [0u8; 18];
                 uid2[0] = self.id.sysid;
                 uid2[1..3].copy_from_slice(&self.id.network.to_le_bytes());
                 self.send(&MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
                     capabilities: caps,
                     uid: ((self.id.network as u64) << 8) | self.id.sysid as u64,
-                    flight_sw_version: FLIGHT_SW_VERSION,
+                    flight_sw_version: self.autopilot.flight_sw_version(),
                     middleware_sw_version: 0,
                     os_sw_version: 0,
                     board_version: 0,
@@ -93,7 +88,7 @@ impl Vehicle {
                 return Some(if self.schedule.message_interval(p[0] as u32).is_some() { result::ACCEPTED } else { result::FAILED });
             }
             cmd::REQUEST_MESSAGE => {
-                let ok = p[0].is_finite() && p[0] >= 0.0 && Self::can_send_on_request(p[0] as u32);
+                let ok = p[0].is_finite() && p[0] >= 0.0 && self.can_send_on_request(p[0] as u32);
                 return Some(if ok { result::ACCEPTED } else { result::FAILED });
             }
             cmd::REQUEST_AUTOPILOT_CAPABILITIES => return Some(result::ACCEPTED),
@@ -110,7 +105,11 @@ impl Vehicle {
                 _ => result::UNSUPPORTED,
             });
         }
-        let _ = frame;
+        if self.autopilot == Autopilot::Px4 {
+            if let Some(r) = self.px4_command(frame, c, now_us) {
+                return Some(r);
+            }
+        }
         Some(match c.command {
             cmd::DO_SET_MODE => {
                 if !finite(&p[..2]) {

@@ -35,6 +35,9 @@ impl Vehicle {
             return;
         }
         let Payload::Message(msg) = &frame.payload else { return };
+        if self.autopilot == Autopilot::Px4 && self.kind == VehicleKind::Copter && self.px4_message(frame, msg, now_us) {
+            return;
+        }
         match msg {
             // ArduPilot counts heartbeats from its GCS's system id only (MAV_GCS_SYSID,
             // SYSID_MYGCS before 4.7), whatever their MAV_TYPE; the failsafe check clears a GCS

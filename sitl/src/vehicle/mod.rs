@@ -34,8 +34,10 @@ mod failsafe;
 mod guided;
 mod messages;
 mod physics;
+mod px4;
 mod report;
 
+use crate::autopilot::Autopilot;
 use crate::codec::{self, Ack, Command, Frame, Payload, Sender};
 use crate::mode::{rover, CopterMode};
 use crate::params::{self, id as pid, Params};
@@ -79,8 +81,6 @@ const GUIDED_VELOCITY_TIMEOUT_US: u64 = 3_000_000;
 /// Below this height LAND descends at LAND_SPEED instead of WPNAV_SPEED_DN.
 const LAND_SLOW_HEIGHT_M: f64 = 10.0;
 const YAW_RATE_MAX: f64 = 1.5; // rad/s
-/// ArduCopter 4.5.7, official release, as AUTOPILOT_VERSION encodes it.
-const FLIGHT_SW_VERSION: u32 = (4 << 24) | (5 << 16) | (7 << 8) | 255;
 
 /// What a vehicle is.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -167,6 +167,10 @@ enum Guidance {
 pub struct Vehicle {
     pub id: VehicleId,
     pub kind: VehicleKind,
+    /// Which autopilot it answers as (a target is always ArduRover-like).
+    autopilot: Autopilot,
+    /// The PX4 personality's state (unused by an ArduPilot vehicle).
+    px4: px4::State,
     /// The start position: ground level, EKF origin, initial home.
     pub origin: Geo,
     frame: MapFrame,
@@ -219,6 +223,7 @@ pub struct Vehicle {
 pub struct VehicleInit {
     pub id: VehicleId,
     pub kind: VehicleKind,
+    pub autopilot: Autopilot,
     pub origin: Geo,
     pub params: Params,
     pub gps_lock_us: u64,
@@ -243,9 +248,19 @@ fn wrap_pi(a: f64) -> f64 {
 impl Vehicle {
     pub fn new(init: VehicleInit) -> Vehicle {
         let target = init.kind == VehicleKind::Target;
+        let mut params = init.params;
+        let autopilot = if target { Autopilot::ArduPilot } else { init.autopilot };
+        // PX4's defaults go into the shared table only for a PX4 vehicle.
+        let mut px4 = match autopilot {
+            Autopilot::Px4 => px4::State::new(&mut params),
+            Autopilot::ArduPilot => px4::State::new(&mut params.clone()),
+        };
+        px4.next_check_us = 1_000_000;
         Vehicle {
             id: init.id,
             kind: init.kind,
+            autopilot,
+            px4,
             origin: init.origin,
             frame: MapFrame::new(init.origin, [1.0, 1.0]),
             home: Vector3::zeros(),
@@ -257,10 +272,15 @@ impl Vehicle {
             yaw_rate: 0.0,
             armed: target,
             landed: true,
-            mode: if target { rover::AUTO } else { CopterMode::Stabilize.number() },
+            mode: match (target, autopilot) {
+                (true, _) => rover::AUTO,
+                (false, Autopilot::ArduPilot) => CopterMode::Stabilize.number(),
+                // PX4 boots in POSCTL (Commander's default user intention), held still.
+                (false, Autopilot::Px4) => CopterMode::PosHold.number(),
+            },
             guidance: Guidance::Idle,
             speed_override: None,
-            params: init.params,
+            params,
             boot_us: 0,
             down_until_us: None,
             link_reset: false,
@@ -277,7 +297,7 @@ impl Vehicle {
             last_gcs_heartbeat_us: None,
             gcs_failsafe: false,
             landed_armed_since_us: None,
-            schedule: Schedule::new(init.phase_us),
+            schedule: Schedule::for_autopilot(autopilot, 0, init.phase_us),
             sequence: 0,
             outbox: Outbox::default(),
         }
@@ -365,7 +385,11 @@ impl Vehicle {
             return;
         }
         self.gps_lost = lost;
-        if lost {
+        if lost && self.autopilot == Autopilot::Px4 {
+            if self.kind == VehicleKind::Copter {
+                self.px4_gps_lost(now_us);
+            }
+        } else if lost {
             self.text(now_us, MavSeverity::MAV_SEVERITY_CRITICAL, "GPS 1: lost fix");
             if self.kind == VehicleKind::Copter && self.armed && !self.landed {
                 if let Some(m) = self.copter_mode() {
@@ -387,7 +411,15 @@ impl Vehicle {
             return;
         }
         tracing::info!(net = self.id.network, sysid = self.id.sysid, t_ms = now_us / 1000, mode = mode.name(), "pilot mode switch");
-        let _ = self.set_mode_number(mode.number(), now_us);
+        match self.autopilot {
+            Autopilot::ArduPilot => {
+                let _ = self.set_mode_number(mode.number(), now_us);
+            }
+            Autopilot::Px4 => {
+                let m = crate::mode::px4::Px4Mode::from_behaviour(mode);
+                let _ = self.px4_set_mode(Some(m), false, now_us);
+            }
+        }
     }
 
     /// The battery drops to `level` (voltage and remaining capacity fall at once); the
@@ -470,12 +502,21 @@ impl Vehicle {
             return;
         }
         self.update_estimator(now_us);
-        self.check_gcs_failsafe(now_us);
-        self.check_battery_failsafe(now_us);
-        let desired = self.desired_velocity(now_us);
-        self.integrate(desired, dt, now_us);
-        self.check_auto_disarm(now_us);
-        self.update_arming_report(now_us);
+        match self.autopilot {
+            Autopilot::ArduPilot => {
+                self.check_gcs_failsafe(now_us);
+                self.check_battery_failsafe(now_us);
+                let desired = self.desired_velocity(now_us);
+                self.integrate(desired, dt, now_us);
+                self.check_auto_disarm(now_us);
+                self.update_arming_report(now_us);
+            }
+            Autopilot::Px4 => {
+                let desired = self.desired_velocity(now_us);
+                self.integrate(desired, dt, now_us);
+                self.px4_update(now_us);
+            }
+        }
     }
 
 }

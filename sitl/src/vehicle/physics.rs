@@ -144,6 +144,9 @@ impl Vehicle {
         if !self.armed {
             return;
         }
+        if self.autopilot == Autopilot::Px4 {
+            return self.px4_touch_down(now_us);
+        }
         match self.copter_mode() {
             Some(CopterMode::Land | CopterMode::Rtl) => {
                 self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "Land complete");

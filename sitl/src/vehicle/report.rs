@@ -53,7 +53,10 @@ impl Vehicle {
                 if self.armed {
                     base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
                 }
-                let status = if self.crashed || self.gcs_failsafe || self.battery_failsafe != BatteryLevel::Ok {
+                if self.autopilot == Autopilot::Px4 && self.kind == VehicleKind::Copter {
+                    base = self.px4_base_mode();
+                }
+                let status = if self.crashed || self.gcs_failsafe || self.battery_failsafe != BatteryLevel::Ok || self.px4.failsafe {
                     MavState::MAV_STATE_CRITICAL
                 } else if self.armed {
                     MavState::MAV_STATE_ACTIVE
@@ -61,9 +64,9 @@ impl Vehicle {
                     MavState::MAV_STATE_STANDBY
                 };
                 MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                    custom_mode: self.mode,
+                    custom_mode: self.heartbeat_custom_mode(),
                     mavtype,
-                    autopilot: MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,
+                    autopilot: self.autopilot.mav_autopilot(),
                     base_mode: base,
                     system_status: status,
                     mavlink_version: 3,
@@ -217,6 +220,7 @@ impl Vehicle {
                 vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
                 landed_state: self.landed_state(),
             }),
+            Telemetry::EstimatorStatus => self.px4_estimator_status(now_us),
             Telemetry::EkfStatusReport => {
                 use self::EkfStatusFlags as F;
                 let mut flags = F::EKF_ATTITUDE | F::EKF_VELOCITY_VERT | F::EKF_POS_VERT_ABS | F::EKF_POS_VERT_AGL;
