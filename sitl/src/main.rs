@@ -22,7 +22,7 @@ use swarm_sitl::mode::CopterMode;
 use swarm_sitl::{BatteryLevel, Failure, Geo, Sitl, SitlConfig, StopHandle, CMAC};
 
 #[derive(Parser, Debug)]
-#[command(name = "swarm-sitl", version, about = "A kinematic MAVLink SITL emulating a swarm of ArduCopters (see sitl/README.md)")]
+#[command(name = "swarm-sitl", version, about = "A kinematic MAVLink SITL emulating a swarm of ArduCopters or PX4 copters (see sitl/README.md)")]
 struct Cli {
     #[command(subcommand)]
     command: Option<Cmd>,
@@ -67,9 +67,10 @@ struct RunArgs {
     /// Address the listening sockets bind to.
     #[arg(long, default_value = "127.0.0.1")]
     bind: IpAddr,
-    /// TCP port of place 0; place i serves base + 10*i (ArduPilot's convention). 0: OS-chosen.
-    #[arg(long, default_value_t = 5760)]
-    tcp_base: u16,
+    /// TCP port of place 0; place i serves base + 10*i (ArduPilot's convention, the default
+    /// 5760). 0: OS-chosen.
+    #[arg(long)]
+    tcp_base: Option<u16>,
     /// Serve no TCP.
     #[arg(long)]
     no_tcp: bool,
@@ -79,6 +80,22 @@ struct RunArgs {
     /// Every vehicle sends to this GCS address from its own UDP socket (network k: port + k).
     #[arg(long = "out", value_name = "udp:HOST:PORT")]
     out: Vec<String>,
+    /// The autopilot every copter answers as: ardupilot (ArduCopter 4.5, the default) or px4
+    /// (PX4 v1.15: its modes, OFFBOARD, parameters, failsafes; see sitl/README.md). With px4
+    /// and no port flag, PX4 SITL's ports (--px4-ports).
+    #[arg(long, default_value = "ardupilot", value_name = "AUTOPILOT")]
+    autopilot: swarm_sitl::Autopilot,
+    /// One vehicle's autopilot, VEHICLE=AUTOPILOT (e.g. 2=px4; a mixed swarm). Wins over
+    /// --autopilot.
+    #[arg(long = "autopilot-for", value_name = "VEHICLE=AUTOPILOT")]
+    autopilot_for: Vec<String>,
+    /// PX4 SITL's ports: no TCP; place i listens on UDP 18570+i and sends to the GCS at
+    /// 127.0.0.1:14550 and to the offboard API (MAVSDK, MAVROS) at 127.0.0.1:14540+i.
+    #[arg(long)]
+    px4_ports: bool,
+    /// PX4's offboard API link at another base: place i also sends to HOST:PORT+i.
+    #[arg(long = "offboard-out", value_name = "udp:HOST:PORT")]
+    offboard_out: Option<String>,
     /// A parameter for every copter, NAME=VALUE (e.g. FS_GCS_ENABLE=1).
     #[arg(long = "param", value_name = "NAME=VALUE")]
     params: Vec<String>,
@@ -192,10 +209,34 @@ fn build_config(a: &RunArgs) -> Result<SitlConfig> {
     cfg.speedup = a.speedup;
     cfg.gps_lock_s = a.gps_lock;
     cfg.ekf_ready_s = a.ekf_ready;
+    cfg.set_autopilot(a.autopilot);
+    for f in &a.autopilot_for {
+        let err = || format!("--autopilot-for {f}: expected VEHICLE=AUTOPILOT, e.g. 2=px4");
+        let (v, ap) = f.split_once('=').with_context(err)?;
+        let v: swarm_sitl::fault::VehicleRef = v.parse().map_err(anyhow::Error::msg).with_context(err)?;
+        let ap: swarm_sitl::Autopilot = ap.parse().map_err(anyhow::Error::msg).with_context(err)?;
+        let Some(spec) = cfg.vehicles.iter_mut().find(|s| s.id == v.0 && s.kind == swarm_sitl::VehicleKind::Copter) else {
+            bail!("--autopilot-for {f}: no copter {} in this run", v.0);
+        };
+        spec.autopilot = ap;
+    }
+    let port_flags = a.tcp_base.is_some() || a.no_tcp || a.udp_base.is_some() || !a.out.is_empty();
+    if a.px4_ports || (a.autopilot == swarm_sitl::Autopilot::Px4 && !port_flags) {
+        cfg.use_px4_ports();
+    }
     cfg.endpoints.bind = a.bind;
-    cfg.endpoints.tcp_base = (!a.no_tcp).then_some(a.tcp_base);
-    cfg.endpoints.udp_base = a.udp_base;
-    cfg.endpoints.out = a.out.iter().map(|s| parse_out(s)).collect::<Result<_>>()?;
+    if a.tcp_base.is_some() || a.no_tcp || !a.px4_ports && cfg.offboard_out.is_none() {
+        cfg.endpoints.tcp_base = (!a.no_tcp).then_some(a.tcp_base.unwrap_or(5760));
+    }
+    if a.udp_base.is_some() {
+        cfg.endpoints.udp_base = a.udp_base;
+    }
+    if !a.out.is_empty() {
+        cfg.endpoints.out = a.out.iter().map(|s| parse_out(s)).collect::<Result<_>>()?;
+    }
+    if let Some(o) = &a.offboard_out {
+        cfg.offboard_out = Some(parse_out(o).context("--offboard-out")?);
+    }
     for p in &a.params {
         let (name, value) = p.split_once('=').with_context(|| format!("--param {p}: expected NAME=VALUE"))?;
         let value: f32 = value.trim().parse().with_context(|| format!("--param {p}: `{value}` is not a number"))?;
@@ -272,6 +313,7 @@ fn build_config(a: &RunArgs) -> Result<SitlConfig> {
 fn run(a: &RunArgs) -> Result<()> {
     let cfg = build_config(a).map_err(|e| Exit::Usage(format!("{e:#}")))?;
     let kinds: Vec<_> = cfg.vehicles.iter().map(|v| v.kind).collect();
+    let autopilots: Vec<_> = cfg.vehicles.iter().map(|v| (v.kind == swarm_sitl::VehicleKind::Copter).then_some(v.autopilot)).collect();
     let mut sitl = Sitl::bind(cfg).context("starting the SITL")?;
     for ep in sitl.endpoints() {
         let line = serde_json::json!({
@@ -279,6 +321,7 @@ fn run(a: &RunArgs) -> Result<()> {
             "network": ep.id.network,
             "sysid": ep.id.sysid,
             "kind": kinds[ep.place],
+            "autopilot": autopilots[ep.place],
             "tcp": ep.tcp.map(|a| a.to_string()),
             "udp": ep.udp.map(|a| a.to_string()),
             "out": ep.out.iter().map(|a| a.to_string()).collect::<Vec<_>>(),

@@ -16,6 +16,7 @@
 //! * `new_faults`: pilot mode switch, battery failsafe, reboot, telemetry stop.
 //! * `reboot_links`: a reboot drops the TCP connections.
 //! * `mesh` (tests/sitl/mesh.rs): the mesh radio, by range, with its faults and beacons.
+//! * `px4` (tests/sitl/px4.rs): the PX4 personality (`--autopilot px4`).
 
 // REQUEST_DATA_STREAM is deprecated in the dialect but ArduPilot honours it; so do the tests.
 #![allow(deprecated)]
@@ -1574,3 +1575,6 @@ mod reboot_links {
 
 #[path = "sitl/mesh.rs"]
 mod mesh;
+
+#[path = "sitl/px4.rs"]
+mod px4;
