@@ -54,7 +54,7 @@ venv_spec() {
   case "$1" in
     train) echo "training/requirements.txt" ;;
     sitl) echo "tests/python/sitl/requirements.txt --no-deps" ;;
-    controller | figures | view) echo "tests/python/$1/requirements.txt" ;;
+    controller | figures | view | mavsdk) echo "tests/python/$1/requirements.txt" ;;
     *) echo "venv_spec: no venv named $1" >&2; return 1 ;;
   esac
 }
