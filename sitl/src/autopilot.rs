@@ -77,11 +77,7 @@ impl Autopilot {
     /// Whether this autopilot streams `t` at all (SET_MESSAGE_INTERVAL refuses the others):
     /// ArduPilot sends EKF_STATUS_REPORT, PX4 ESTIMATOR_STATUS.
     pub fn streams(self, t: Telemetry) -> bool {
-        match (self, t) {
-            (Autopilot::ArduPilot, Telemetry::EstimatorStatus) => false,
-            (Autopilot::Px4, Telemetry::EkfStatusReport) => false,
-            _ => true,
-        }
+        !matches!((self, t), (Autopilot::ArduPilot, Telemetry::EstimatorStatus) | (Autopilot::Px4, Telemetry::EkfStatusReport))
     }
 
     /// Default rate of `t`, Hz (`None`: not streamed unasked). ArduPilot's are the SITL's

@@ -19,7 +19,12 @@ impl Vehicle {
     }
 
     pub(super) fn guided_accepts_targets(&self) -> bool {
-        self.kind == VehicleKind::Copter && self.copter_mode() == Some(CopterMode::Guided) && self.armed && !self.landed
+        // PX4 steers by targets in OFFBOARD only (AUTO.TAKEOFF flies as GUIDED but is not).
+        let steerable = match self.autopilot {
+            Autopilot::ArduPilot => self.copter_mode() == Some(CopterMode::Guided),
+            Autopilot::Px4 => self.px4.mode == crate::mode::px4::Px4Mode::Offboard,
+        };
+        self.kind == VehicleKind::Copter && steerable && self.armed && !self.landed
     }
 
     pub(super) fn position_target_local(&mut self, t: &SET_POSITION_TARGET_LOCAL_NED_DATA, now_us: u64) {

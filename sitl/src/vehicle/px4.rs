@@ -366,9 +366,9 @@ impl Vehicle {
                 };
                 self.px4_set_mode(mode, frame.component_id == 190, now_us)
             }
-            cmd::COMPONENT_ARM_DISARM => match (p[0].round(), p[1].round() == 21196.0) {
-                (a, _) if a == 1.0 => self.px4_arm(now_us),
-                (a, forced) if a == 0.0 => self.px4_disarm(forced, now_us),
+            cmd::COMPONENT_ARM_DISARM => match p[0].round() {
+                1.0 => self.px4_arm(now_us),
+                0.0 => self.px4_disarm(p[1].round() == 21196.0, now_us),
                 _ => {
                     self.text(now_us, MavSeverity::MAV_SEVERITY_CRITICAL, &format!("Unsupported ARM_DISARM param: {:.3}", p[0]));
                     result::UNSUPPORTED
@@ -451,9 +451,10 @@ impl Vehicle {
             // PX4 streams by default and does not take REQUEST_DATA_STREAM.
             MavMessage::REQUEST_DATA_STREAM(_) => {}
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) => {
-                if matches!(t.target_system, 0) || t.target_system == self.id.sysid {
-                    if finite(&[t.x, t.y, t.z, t.vx, t.vy, t.vz, t.yaw]) {
-                        self.px4.last_setpoint_us = Some(now_us);
+                if (t.target_system == 0 || t.target_system == self.id.sysid) && finite(&[t.x, t.y, t.z, t.vx, t.vy, t.vz, t.yaw]) {
+                    self.px4.last_setpoint_us = Some(now_us);
+                    // Outside OFFBOARD a setpoint only feeds the stream.
+                    if self.px4.mode == Px4Mode::Offboard {
                         self.px4_offboard_liftoff(now_us);
                         self.position_target_local(t, now_us);
                         self.px4_offboard_settle();
@@ -461,9 +462,9 @@ impl Vehicle {
                 }
             }
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(t) => {
-                if matches!(t.target_system, 0) || t.target_system == self.id.sysid {
-                    if finite(&[t.alt, t.vx, t.vy, t.vz, t.yaw]) {
-                        self.px4.last_setpoint_us = Some(now_us);
+                if (t.target_system == 0 || t.target_system == self.id.sysid) && finite(&[t.alt, t.vx, t.vy, t.vz, t.yaw]) {
+                    self.px4.last_setpoint_us = Some(now_us);
+                    if self.px4.mode == Px4Mode::Offboard {
                         self.px4_offboard_liftoff(now_us);
                         self.position_target_global(t, now_us);
                         self.px4_offboard_settle();

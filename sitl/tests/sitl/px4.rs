@@ -572,3 +572,22 @@ fn px4_ports_send_to_the_gcs_and_to_each_vehicles_offboard_port() {
     assert_eq!(heard[1].iter().copied().collect::<Vec<_>>(), vec![2], "offboard port + 1 hears vehicle 2 only");
     assert_eq!(heard[2].iter().copied().collect::<Vec<_>>(), vec![1, 2], "the GCS port hears both");
 }
+
+#[test]
+fn setpoints_outside_offboard_feed_the_stream_but_do_not_steer() {
+    let mut w = world(1);
+    w.advance_to(2_500_000);
+    assert_eq!(ack_of(&mut w, 0, 1, 400, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]), ACCEPTED);
+    let amsl = w.vehicle(0).home_geo().alt as f32 + 10.0;
+    assert_eq!(ack_of(&mut w, 0, 1, 22, [0.0, 0.0, 0.0, 0.0, f32::NAN, f32::NAN, amsl]), ACCEPTED);
+    // Streamed during AUTO.TAKEOFF and AUTO.LOITER (MAVSDK sends one before offboard.start()).
+    let away = setpoint(30.0, 0.0, -5.0);
+    fly(&mut w, 15.0, Some(&away));
+    let p = w.vehicle(0).position_ned();
+    assert!(p[0].abs() < 0.3 && (p[2] + 10.0).abs() < 0.3, "the takeoff was flown, not the setpoint: {p:?}");
+    assert_eq!(mode(&w), Px4Mode::AutoLoiter);
+    w.deliver(0, frame(&away));
+    assert_eq!(ack_of(&mut w, 0, 1, 176, OFFBOARD), ACCEPTED, "the stream was there");
+    fly(&mut w, 15.0, Some(&away));
+    assert!((w.vehicle(0).position_ned()[0] - 30.0).abs() < 0.5);
+}
