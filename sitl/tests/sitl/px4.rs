@@ -591,3 +591,29 @@ fn setpoints_outside_offboard_feed_the_stream_but_do_not_steer() {
     fly(&mut w, 15.0, Some(&away));
     assert!((w.vehicle(0).position_ned()[0] - 30.0).abs() < 0.5);
 }
+
+#[test]
+fn a_link_cut_stalls_the_setpoint_stream_and_px4_leaves_offboard_as_a_failsafe() {
+    let mut c = cfg(1);
+    let v = VehicleRef(c.vehicles[0].id);
+    c.faults.cuts.push(swarm_sitl::fault::LinkCut { vehicles: swarm_sitl::fault::Selector::Some(vec![v]), at_s: 25.0, restore_s: Some(35.0) });
+    let mut w = World::new(&c).unwrap();
+    in_offboard(&mut w);
+    let go = setpoint(10.0, 0.0, -10.0);
+    // The controller goes on streaming; from 25 s nothing reaches the vehicle.
+    while w.now_us() < 24_000_000 {
+        fly(&mut w, 0.1, Some(&go));
+    }
+    assert_eq!(mode(&w), Px4Mode::Offboard);
+    fly(&mut w, 2.5, Some(&go));
+    assert_eq!(mode(&w), Px4Mode::AutoRtl, "COM_OF_LOSS_T after the cut: offboard lost");
+    assert!(w.vehicle(0).in_px4_failsafe(), "a failsafe, not a pilot's switch");
+    // After the link is back the controller sees AUTO.RTL and a CRITICAL heartbeat.
+    while w.now_us() < 36_000_000 {
+        fly(&mut w, 0.1, Some(&go));
+    }
+    let f = fly(&mut w, 1.5, Some(&go));
+    let hb = last_heartbeat(&f).unwrap();
+    assert_eq!(hb.custom_mode, Px4Mode::AutoRtl.custom_mode());
+    assert_eq!(hb.system_status, MavState::MAV_STATE_CRITICAL);
+}
