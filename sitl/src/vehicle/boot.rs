@@ -53,8 +53,11 @@ impl Vehicle {
         }
         self.ekf_using_gps = using;
         if using {
-            self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS");
-            self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU1 is using GPS");
+            // ArduPilot's EKF3 says so; PX4's EKF2 says nothing (its preflight texts stop).
+            if self.autopilot == Autopilot::ArduPilot {
+                self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS");
+                self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU1 is using GPS");
+            }
             if !self.home_set && !self.armed {
                 // ArduCopter sets home from the EKF as soon as it has a position.
                 self.home = Vector3::new(self.pos.x, self.pos.y, 0.0);

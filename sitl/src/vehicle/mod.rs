@@ -399,7 +399,7 @@ impl Vehicle {
                     }
                 }
             }
-        } else {
+        } else if self.autopilot == Autopilot::ArduPilot {
             self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "GPS 1: detected as u-blox");
         }
     }

@@ -227,6 +227,7 @@ fn arming_is_refused_while_the_estimator_warms_up_with_px4s_preflight_texts() {
     // Forcing it from outside still runs the checks (Commander: from_external || !forced).
     assert_eq!(ack_of(&mut w, 0, 1, 400, [1.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0]), TEMPORARILY_REJECTED);
     let ready = fly(&mut w, 8.0, None);
+    assert!(!texts(&ready).iter().any(|t| t.contains("EKF3")), "ArduPilot's EKF texts are not PX4's");
     let s = last_sys_status(&ready).unwrap();
     assert!(s.onboard_control_sensors_health.contains(MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK));
     drain(&mut w, 0);
