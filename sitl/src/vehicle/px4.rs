@@ -173,7 +173,8 @@ impl Vehicle {
 
     pub(super) fn px4_boot(&mut self, now_us: u64) {
         let params = self.px4.params.clone();
-        self.px4 = State::new(&mut self.params);
+        // Fresh state, but the defaults must not overwrite the stored values.
+        self.px4 = State::new(&mut self.params.clone());
         // Parameters persist across a reboot.
         self.px4.params = params;
         self.px4.next_check_us = now_us + 1_000_000;
