@@ -1,4 +1,4 @@
-//! # swarm-sitl: a pure-Rust kinematic MAVLink SITL for a swarm of ArduCopters
+//! # swarm-sitl: a pure-Rust kinematic MAVLink SITL for a swarm of ArduCopters (or PX4 copters)
 //!
 //! Simulates N ArduCopter quadrotors and the two ground targets of the network-bridging
 //! task (moved by the task model's `U_T`) in one process, each vehicle speaking MAVLink 2
@@ -6,6 +6,9 @@
 //! pymavlink, MAVProxy or a GCS fly them as they fly ArduCopter for everything the swarm
 //! controller uses: modes, arming, takeoff, GUIDED position and velocity targets, RTL,
 //! LAND, parameters, message rates, the GCS failsafe.
+//! A copter whose [`VehicleSpec::autopilot`] is [`Autopilot::Px4`] answers as PX4 v1.15 does
+//! instead (PX4's mode encoding, OFFBOARD and its setpoint stream, arming, takeoff, failsafes,
+//! parameter names, ports: `vehicle/px4.rs`, sitl/README.md), so MAVSDK flies it.
 //!
 //! ## Modules, from the core out
 //!
