@@ -185,7 +185,7 @@ pub struct UnknownParam(pub String);
 /// `src/modules/mc_pos_control/*params.c`, `src/modules/mavlink/mavlink_params.c`). A name
 /// that PX4 and the SITL's physics share (speeds, accelerations, RTL altitude, the system id)
 /// reads and writes the ArduPilot-indexed value the physics uses, converted to PX4's units
-/// ([`Px4Def::alias`]); the others live in [`Px4Params`]. Every type is INT32 or REAL32, as
+/// ([`px4::Px4Def::alias`]); the others live in [`px4::Px4Params`]. Every type is INT32 or REAL32, as
 /// in PX4, and PARAM_VALUE encodes them bytewise (an INT32's bits in the float).
 pub mod px4 {
     use super::{id, MavParamType, Params};
