@@ -1,4 +1,4 @@
-//! # swarm-sitl: a pure-Rust kinematic MAVLink SITL for a swarm of ArduCopters
+//! # swarm-sitl: a pure-Rust kinematic MAVLink SITL for a swarm of ArduCopters (or PX4 copters)
 //!
 //! Simulates N ArduCopter quadrotors and the two ground targets of the network-bridging
 //! task (moved by the task model's `U_T`) in one process, each vehicle speaking MAVLink 2
@@ -6,11 +6,15 @@
 //! pymavlink, MAVProxy or a GCS fly them as they fly ArduCopter for everything the swarm
 //! controller uses: modes, arming, takeoff, GUIDED position and velocity targets, RTL,
 //! LAND, parameters, message rates, the GCS failsafe.
+//! A copter whose [`VehicleSpec::autopilot`] is [`Autopilot::Px4`] answers as PX4 v1.15 does
+//! instead (PX4's mode encoding, OFFBOARD and its setpoint stream, arming, takeoff, failsafes,
+//! parameter names, ports: `vehicle/px4.rs`, sitl/README.md), so MAVSDK flies it.
 //!
 //! ## Modules, from the core out
 //!
 //! * [`codec`]: MAVLink bytes <-> checked frames; malformed input is skipped, never a panic.
-//! * [`params`]: the parameter table (ArduPilot names, units, defaults).
+//! * [`autopilot`]: which autopilot a copter answers as, ArduPilot or PX4 ([`Autopilot`]).
+//! * [`params`]: the parameter table (ArduPilot names, units, defaults; PX4's in `params::px4`).
 //! * [`mode`]: ArduCopter's mode numbers and their properties.
 //! * [`telemetry`]: which periodic messages are due when.
 //! * [`vehicle`]: one vehicle: boot and EKF, arming, failsafes, answers, point-mass
@@ -49,6 +53,7 @@
 // ArduPilot still honours SET_MODE, REQUEST_DATA_STREAM and the *_INT frames, so we do.
 #![allow(deprecated)]
 
+pub mod autopilot;
 pub mod bench;
 pub mod codec;
 pub mod config;
@@ -65,6 +70,7 @@ pub mod truth;
 pub mod vehicle;
 pub mod world;
 
+pub use autopilot::Autopilot;
 pub use config::{Endpoints, SitlConfig, TargetsSpec, VehicleSpec, CMAC};
 pub use fault::FaultConfig;
 pub use link::VehicleEndpoint;

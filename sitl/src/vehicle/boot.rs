@@ -53,8 +53,11 @@ impl Vehicle {
         }
         self.ekf_using_gps = using;
         if using {
-            self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS");
-            self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU1 is using GPS");
+            // ArduPilot's EKF3 says so; PX4's EKF2 says nothing (its preflight texts stop).
+            if self.autopilot == Autopilot::ArduPilot {
+                self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS");
+                self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU1 is using GPS");
+            }
             if !self.home_set && !self.armed {
                 // ArduCopter sets home from the EKF as soon as it has a position.
                 self.home = Vector3::new(self.pos.x, self.pos.y, 0.0);
@@ -103,7 +106,10 @@ impl Vehicle {
         self.landed_armed_since_us = None;
         self.battery_failsafe = BatteryLevel::Ok;
         self.arming_report = arming::Report::at_boot(now_us);
-        self.schedule = Schedule::starting_at(now_us, self.phase_us);
+        self.schedule = Schedule::for_autopilot(self.autopilot, now_us, self.phase_us);
         self.sequence = 0;
+        if self.autopilot == Autopilot::Px4 {
+            self.px4_boot(now_us);
+        }
     }
 }
