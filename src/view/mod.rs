@@ -5,8 +5,8 @@
 //! The boundary: a source publishes [`state::Snapshot`]s through a [`publish::Publisher`]
 //! (latest value wins, never blocks); the [`server`] renders each one once to JSON (adding the
 //! graph and the path) and serves the embedded page, the state and its event stream. The
-//! flight hub's only contact with the view is the optional publisher in
-//! [`crate::flight::FlightConfig::view`]: it publishes at each decision and at most
+//! flight hub knows the view only as its [`crate::flight::Observer`], which the publisher
+//! implements (in [`crate::flight::FlightConfig::observer`]): it publishes at each decision and at most
 //! [`publish::DEFAULT_RATE_HZ`] times a second between them, and nothing here can slow it.
 //! [`replay`] plays a run directory through the same publisher; [`demo`] makes a synthetic
 //! swarm of any size, for the browser benchmark and the large-swarm screenshot.
@@ -59,20 +59,6 @@ fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
         .map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))
 }
 
-/// Resolves at Ctrl-C or SIGTERM.
-async fn interrupted() {
-    #[cfg(unix)]
-    {
-        if let Ok(mut term) = tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = term.recv() => {}
-            }
-            return;
-        }
-    }
-    let _ = tokio::signal::ctrl_c().await;
-}
 
 use crate::exit::Failure;
 
@@ -97,7 +83,7 @@ pub fn replay_command(o: ReplayOptions) -> Result<(), Failure> {
     runtime()?.block_on(async {
         let (mut publisher, server) = start(&ServeOptions { addr, control: false }, run.map_info()).await.map_err(|e| Failure::Link(format!("swarmctl replay: {e}")))?;
         eprintln!("swarmctl replay: {} decisions over {:.0} mission seconds, at {speed} mission seconds per second", run.decisions.len(), run.end_t());
-        let stop = interrupted();
+        let stop = crate::shutdown::signal();
         tokio::pin!(stop);
         run.play(&mut publisher, speed, &mut stop).await;
         eprintln!("swarmctl replay: over; serving the final state until Ctrl-C");
@@ -112,7 +98,7 @@ pub fn replay_command(o: ReplayOptions) -> Result<(), Failure> {
 pub fn demo_command(vehicles: usize, seed: u64, addr: &str, duration: Option<std::time::Duration>) -> Result<(), Failure> {
     runtime()?.block_on(async {
         let (mut publisher, server) = start(&ServeOptions { addr: addr.to_string(), control: false }, demo::map_info(vehicles)).await.map_err(|e| Failure::Link(format!("swarmctl view-demo: {e}")))?;
-        demo::run(vehicles, seed, &mut publisher, duration, interrupted()).await;
+        demo::run(vehicles, seed, &mut publisher, duration, crate::shutdown::signal()).await;
         drop(publisher);
         server.stop(std::time::Duration::from_secs(2)).await;
         Ok(())
