@@ -347,7 +347,7 @@ fn fly_against((shots, tempers): (Vec<Shot>, Vec<Temper>)) -> Result<(), TestCas
             tlog: Tlog::disabled(),
             decisions: None,
             status: None,
-            view: None,
+            observer: None,
             mission,
         };
         // Every wait of the controller is bounded: preflight 20 s, launch 240 s, the mission
