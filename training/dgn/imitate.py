@@ -41,46 +41,13 @@ import torch.nn.functional as F
 
 from .model import N_ACTIONS, model_of
 from .replay import EpisodeReplay
+from .episodes import separated  # noqa: F401 (dgn.imitate's name; used by the rollout workers)
 from .rollout import Rollouts
 from .train import (device, heuristic_eval, make_env, observation_of, plot_safely, resumed_best, run_cli, schedule,
                     task_sizes, tensor, validation_sizes)
 from .train import Trainer as _Trainer
 
 BYTES_PER_NODE_STEP = 9 * 4 + 2 * 8  # features f32, neighbors i8 and mask bool at K = 8
-
-
-def separated(xy: np.ndarray, actions: np.ndarray, active: np.ndarray, step: float) -> np.ndarray:
-    """The heuristic's actions with no two agents landing on one point.
-
-    ``xy [E,N,2]`` true positions, ``actions [E,N]`` (index ``3*ix + iy``, per-axis moves of
-    ``step``, clamped to the map), ``active [E,N]``. The centralized heuristic lets agents
-    pass through each other's positions (it tells co-located agents apart by index); agents
-    deciding from one-hop observations cannot: two agents at one point see exactly the same
-    thing from then on. So, in index order, an agent whose move would land where an earlier
-    agent lands takes instead the free move that lands closest to where it was heading (the
-    label stays the heuristic's wherever no two agents would meet).
-    """
-    e, n = actions.shape
-    signs = np.array([[i // 3 - 1, i % 3 - 1] for i in range(N_ACTIONS)], np.float64)  # [9,2]
-    start = xy.astype(np.float64)
-    cand = np.clip(start[:, :, None, :] + signs[None, None] * step, 0.0, 1.0)  # [E,N,9,2]
-    out = np.asarray(actions, np.int64).copy()
-    land = np.take_along_axis(cand, out[:, :, None, None].repeat(2, -1), axis=2)[:, :, 0]  # [E,N,2]
-    eps = 1e-6
-    for j in range(1, n):
-        earlier = land[:, :j]  # [E,j,2]
-        live = active[:, :j] & active[:, j:j + 1]  # [E,j]
-        hit = ((np.abs(earlier - land[:, j:j + 1]).max(-1) < eps) & live).any(1)  # [E]
-        if not hit.any():
-            continue
-        idx = np.nonzero(hit)[0]
-        c = cand[idx, j]  # [h,9,2]
-        taken = ((np.abs(c[:, :, None, :] - earlier[idx][:, None, :, :]).max(-1) < eps) & live[idx][:, None, :]).any(-1)
-        dist = np.linalg.norm(c - land[idx, j][:, None, :], axis=-1) + np.where(taken, 1e9, 0.0)
-        best = dist.argmin(-1)
-        out[idx, j] = best
-        land[idx, j] = c[np.arange(len(idx)), best]
-    return out
 
 
 def nearest_other(xy: np.ndarray, active: np.ndarray) -> np.ndarray:

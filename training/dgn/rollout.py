@@ -63,7 +63,7 @@ class RolloutWorker:
 
     def __init__(self, cfg: dict, seed: int, index: int, workers: int, mode: str, device: str = "cpu",
                  threads: int | None = None, env_threads: int | None = None):
-        from .train import neighborhood_of, observation_of, task_sizes
+        from .config import neighborhood_of, observation_of, task_sizes
         if threads is not None:
             torch.set_num_threads(threads)
         self.cfg, self.seed, self.index, self.mode = cfg, seed, index, mode
@@ -89,8 +89,7 @@ class RolloutWorker:
         the round's start; ``param``: epsilon (train) or beta (imitate). Returns the arrays the
         replay stores (train: the executed actions; imitate: the heuristic's labels), and the
         unscaled return and the coverage per episode."""
-        from .imitate import separated
-        from .train import Randomizer, run_episodes, to_t_on
+        from .episodes import Randomizer, run_episodes, separated, to_t_on
         self.model.load_state_dict(weights)
         env = self.envs[n]
         rng = np.random.default_rng([self.seed, PURPOSE_ROLLOUT, first_episode, self.index])

@@ -1,0 +1,187 @@
+"""What a round plays, shared by the learner (``dgn.train``, ``dgn.imitate``) and the rollout
+workers (``dgn.rollout``): the episodes' domain randomization (:class:`Randomizer`), the
+episode loop (:func:`run_episodes`), the heuristic's actions with no two agents on one point
+(:func:`separated`) and the observation batch onto a worker's device (:func:`to_t_on`). It
+imports neither the trainers nor the workers, so they can import it without a cycle.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+import bridging_py as bp
+
+from .model import N_ACTIONS
+
+
+def to_t_on(dev: torch.device, obs_feats, obs_nb, obs_mask):
+    """``to_t`` onto a given device (a rollout worker's)."""
+    return (torch.from_numpy(np.array(obs_feats)).to(dev), torch.from_numpy(obs_nb.astype(np.int64)).to(dev),
+            torch.from_numpy(obs_mask.astype(np.float32)).to(dev))
+
+
+class Randomizer:
+    """Domain randomization of training episodes (``[randomization]``), documented in
+    training/README.md. All probabilities are per decision unless said otherwise.
+
+    - ``position_noise``: std (map units; a step is 0.05) of Gaussian noise on every node's
+      observed position, as telemetry would have it; the targets' position columns of every
+      node carry the same noisy target positions.
+    - ``stale_prob``: chance that a node's observed position is the one observed at the
+      previous decision (a telemetry message that did not arrive).
+    - ``target_drift``: targets are observed up to this fraction of a step off, per axis
+      (they keep moving between the observation and the decision).
+    - ``dropout_prob`` (per episode and env): one agent leaves the graph (``active`` false:
+      no edges, does not move) for ``dropout_steps = [lo, hi]`` decisions, then rejoins.
+    - ``shortfall_prob`` (per agent): a moving agent stops short of its waypoint by up to
+      ``shortfall_max`` of the step (applied after the step is scored, so it shapes the
+      next decision's start).
+
+    The communication graph (neighborhoods, masks, the degree feature) stays the true one.
+
+    With ``tiebreaks`` (observation v3) every episode also draws the agents' tie-breaks
+    (column 1) afresh, uniform in [0, 1) and ascending in agent index: the flight runtime's
+    values (``bridging::observation::tiebreak``, a hash of the node index) are fixed, and a
+    policy must not learn what any one value means, only which neighbor's is lower. Ascending,
+    because the centralized heuristic and ``dgn.imitate.separated`` break ties between
+    co-located agents by index: the lower tie-break keeps the heuristic's move.
+    """
+
+    def __init__(self, spec: dict | None, rng: np.random.Generator, step: float, tiebreaks: bool = False):
+        self.s = spec or {}
+        self.rng, self.step, self.tiebreaks = rng, step, tiebreaks
+        self.on = any(float(v) > 0 for k, v in self.s.items() if k != "dropout_steps")
+        self.tb = None
+
+    def begin(self, env: bp.VecEnv):
+        e, n, steps = env.n_envs, env.n_agents, env.episode_steps
+        self.prev_xy = None
+        self.tb = np.sort(self.rng.random((e, n)), axis=1).astype(np.float32) if self.tiebreaks else None
+        self.drop = []  # (env, agent, start, end)
+        p = float(self.s.get("dropout_prob", 0.0))
+        lo, hi = self.s.get("dropout_steps", [5, 25])
+        for i in range(e):
+            if n >= 2 and self.rng.random() < p:
+                start = int(self.rng.integers(0, max(1, steps - lo)))
+                self.drop.append((i, int(self.rng.integers(n)), start, start + int(self.rng.integers(lo, hi + 1))))
+
+    def before_decision(self, env: bp.VecEnv, t: int) -> bool:
+        """Toggles dropped agents; True when the observation must be taken again."""
+        changed = False
+        for i, a, start, end in self.drop:
+            if t == start:
+                env.set_active(i, a, False)
+                changed = True
+            elif t == end:
+                env.set_active(i, a, True)
+                changed = True
+        return changed
+
+    def features(self, feats: np.ndarray) -> np.ndarray:
+        if not self.on and self.tb is None:
+            return feats
+        f = np.array(feats, copy=True)
+        if self.tb is not None:
+            f[:, :self.tb.shape[1], 1] = self.tb
+        if not self.on:
+            return f
+        e, v = f.shape[:2]
+        xy = f[:, :, 2:4]
+        sigma = float(self.s.get("position_noise", 0.0))
+        if sigma > 0:
+            xy += self.rng.normal(0.0, sigma, xy.shape).astype(np.float32)
+        d = float(self.s.get("target_drift", 0.0)) * self.step
+        if d > 0:
+            xy[:, v - 2:] += self.rng.uniform(-d, d, (e, 2, 2)).astype(np.float32)
+        ps = float(self.s.get("stale_prob", 0.0))
+        if ps > 0 and self.prev_xy is not None:
+            stale = self.rng.random((e, v)) < ps
+            xy[stale] = self.prev_xy[stale]
+        np.clip(xy, 0.0, 1.0, out=xy)
+        f[:, :, 2:4] = xy
+        f[:, :, 5:7] = xy[:, v - 2:v - 1, :]
+        f[:, :, 7:9] = xy[:, v - 1:v, :]
+        self.prev_xy = xy.copy()
+        return f
+
+    def after_step(self, env: bp.VecEnv, before: np.ndarray, obs) -> object:
+        """Waypoint shortfall; returns the observation to continue from."""
+        p = float(self.s.get("shortfall_prob", 0.0))
+        if p <= 0:
+            return obs
+        n = env.n_agents
+        after = obs.features[:, :n, 2:4]
+        moved = np.abs(after - before).sum(-1) > 1e-9
+        pick = (self.rng.random(moved.shape) < p) & moved & obs.active
+        if not pick.any():
+            return obs
+        frac = self.rng.uniform(0.0, float(self.s.get("shortfall_max", 0.5)), moved.shape)
+        for i, a in zip(*np.nonzero(pick)):
+            x, y = after[i, a] - frac[i, a] * (after[i, a] - before[i, a])
+            env.set_agent_position(int(i), int(a), float(x), float(y))
+        return env.observe()
+
+
+def run_episodes(env: bp.VecEnv, seeds, policy, scale: float, rand: Randomizer | None = None):
+    """Plays one episode in each env; ``policy(obs, feats, t) -> actions [E,N]`` (``feats``:
+    the randomized features the policy sees). Returns the arrays the replay stores plus the
+    unscaled return and coverage per episode."""
+    e, steps = env.n_envs, env.episode_steps
+    v, k, n = env.n_nodes, env.neighborhood_size, env.n_agents
+    feats = np.zeros((e, steps, v, 9), np.float32)
+    nbrs = np.zeros((e, steps, v, k), np.int8)
+    mask = np.zeros((e, steps, v, k), bool)
+    acts = np.zeros((e, steps, n), np.int8)
+    rew = np.zeros((e, steps), np.float32)
+    linked = np.zeros((e, steps), bool)
+    active = np.ones((e, steps, n), bool)
+    obs = env.reset(seeds)
+    if rand is not None:
+        rand.begin(env)
+    for t in range(steps):
+        if rand is not None and rand.before_decision(env, t):
+            obs = env.observe()
+        f = rand.features(obs.features) if rand is not None else obs.features
+        feats[:, t], nbrs[:, t], mask[:, t], active[:, t] = f, obs.neighbors, obs.mask, obs.active
+        a = policy(obs, f, t)
+        before = obs.features[:, :n, 2:4].copy()
+        r = env.step(a)
+        acts[:, t], rew[:, t], linked[:, t] = a, r.reward * scale, r.linked
+        obs = rand.after_step(env, before, r.obs) if rand is not None else r.obs
+    # Rejoin every dropped agent, so the next reset starts clean (reset does it anyway).
+    return (feats, nbrs, mask, acts, rew, linked, active), rew.sum(1) / scale, linked.mean(1) * 100.0
+
+
+def separated(xy: np.ndarray, actions: np.ndarray, active: np.ndarray, step: float) -> np.ndarray:
+    """The heuristic's actions with no two agents landing on one point.
+
+    ``xy [E,N,2]`` true positions, ``actions [E,N]`` (index ``3*ix + iy``, per-axis moves of
+    ``step``, clamped to the map), ``active [E,N]``. The centralized heuristic lets agents
+    pass through each other's positions (it tells co-located agents apart by index); agents
+    deciding from one-hop observations cannot: two agents at one point see exactly the same
+    thing from then on. So, in index order, an agent whose move would land where an earlier
+    agent lands takes instead the free move that lands closest to where it was heading (the
+    label stays the heuristic's wherever no two agents would meet).
+    """
+    e, n = actions.shape
+    signs = np.array([[i // 3 - 1, i % 3 - 1] for i in range(N_ACTIONS)], np.float64)  # [9,2]
+    start = xy.astype(np.float64)
+    cand = np.clip(start[:, :, None, :] + signs[None, None] * step, 0.0, 1.0)  # [E,N,9,2]
+    out = np.asarray(actions, np.int64).copy()
+    land = np.take_along_axis(cand, out[:, :, None, None].repeat(2, -1), axis=2)[:, :, 0]  # [E,N,2]
+    eps = 1e-6
+    for j in range(1, n):
+        earlier = land[:, :j]  # [E,j,2]
+        live = active[:, :j] & active[:, j:j + 1]  # [E,j]
+        hit = ((np.abs(earlier - land[:, j:j + 1]).max(-1) < eps) & live).any(1)  # [E]
+        if not hit.any():
+            continue
+        idx = np.nonzero(hit)[0]
+        c = cand[idx, j]  # [h,9,2]
+        taken = ((np.abs(c[:, :, None, :] - earlier[idx][:, None, :, :]).max(-1) < eps) & live[idx][:, None, :]).any(-1)
+        dist = np.linalg.norm(c - land[idx, j][:, None, :], axis=-1) + np.where(taken, 1e9, 0.0)
+        best = dist.argmin(-1)
+        out[idx, j] = best
+        land[idx, j] = c[np.arange(len(idx)), best]
+    return out
