@@ -826,15 +826,11 @@ fn eval_cmd(args: EvalArgs) -> Result<(), Failure> {
     Ok(())
 }
 
-fn file_name_of(policy: &str) -> String {
-    policy.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
-}
-
 fn write_plots(dir: &Path, report: &eval::Report, task: &TaskConfig) -> anyhow::Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("cannot create the plot directory {}", dir.display()))?;
     for r in &report.results {
         let eps: Vec<(usize, &eval::Episode)> = r.episodes.iter().enumerate().filter(|(_, e)| e.trajectory.is_some()).collect();
-        let path = dir.join(format!("trajectories-{}.svg", file_name_of(&r.policy)));
+        let path = dir.join(format!("trajectories-{}.svg", crate::plot::file_name_of(&r.policy)));
         std::fs::write(&path, plot::trajectories(&r.policy, &eps, task)).with_context(|| format!("cannot write {}", path.display()))?;
     }
     let path = dir.join("coverage.svg");

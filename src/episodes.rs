@@ -182,11 +182,6 @@ fn summarize(policy: String, episodes: Vec<EpisodeResult>) -> PolicyResult {
     }
 }
 
-/// The file-system-safe name of a policy (its run directories' folder).
-fn folder_of(policy: &str) -> String {
-    policy.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
-}
-
 /// Flies scenario `seed` with `policy` (the mission's when `None`), quietly, into its own run
 /// directory. An error is a refusal before anything flew.
 fn fly_one(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(String, EpisodeResult), Failure> {
@@ -194,7 +189,7 @@ fn fly_one(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(S
     flight.policy = policy.map(str::to_string);
     flight.quiet = true;
     flight.json = false;
-    let run_dir = opts.dir.join(folder_of(policy.unwrap_or("mission-policy"))).join(format!("seed-{seed}"));
+    let run_dir = opts.dir.join(crate::plot::file_name_of(policy.unwrap_or("mission-policy"))).join(format!("seed-{seed}"));
     flight.run_dir = Some(run_dir.clone());
     let mut sim = opts.sim.clone();
     sim.seed = Some(seed);
@@ -301,7 +296,7 @@ mod tests {
 
     #[test]
     fn policy_folders_are_file_names() {
-        assert_eq!(folder_of("policies/dgn"), "policies_dgn");
-        assert_eq!(folder_of("heuristic-tree"), "heuristic-tree");
+        assert_eq!(crate::plot::file_name_of("policies/dgn"), "policies_dgn");
+        assert_eq!(crate::plot::file_name_of("heuristic-tree"), "heuristic-tree");
     }
 }

@@ -310,6 +310,13 @@ pub fn trajectory_figure_of(title: &str, trajectory: &[(Vec<bridging::Point>, Ve
     trajectory_figure(title, &[panel], task, Some(size_m))
 }
 
+
+/// A policy's name as a file or folder name: letters, digits and `-` kept, anything else `_`
+/// (`policies/dgn` -> `policies_dgn`). The plots' file names and `sim --episodes`' folders.
+pub fn file_name_of(policy: &str) -> String {
+    policy.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' { c } else { '_' }).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
