@@ -465,10 +465,9 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 return episodes_cmd(mission, n, a);
             }
             if a.onboard {
-                if a.lockstep {
-                    return Err(Failure::Invalid("swarmctl sim --onboard: --lockstep is not supported onboard yet (the agents' mesh runs on the wall clock): fly it in real time".into()));
-                }
-                return onboard_cmd(mission, a.speedup, a.faults, a.seed, a.flight);
+                // No --serve onboard (refused below), so nothing to pace a lockstep run to.
+                let clock = if a.lockstep { crate::sim::Clock::Lockstep { pace: None } } else { crate::sim::Clock::RealTime { speedup: a.speedup } };
+                return onboard_cmd(mission, clock, a.faults, a.seed, a.flight);
             }
             match run_options(mission, a.flight) {
                 Ok(o) => crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed, lockstep: a.lockstep })),
@@ -488,8 +487,8 @@ fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> Result<(), Failur
     if n == 0 || n > 100_000 {
         return fail(format!("{n}: expected a number of scenarios in 1..=100000"));
     }
-    if a.onboard {
-        return fail("--onboard is not flown in lockstep yet: fly onboard episodes one at a time (`sim --onboard --seed S`)".into());
+    if a.onboard && (a.flight.fallback.is_some() || !a.flight.forwards.is_empty() || a.flight.signing_key.is_some() || a.flight.allow_missing) {
+        return fail("--onboard: --fallback, --forward, --signing-key and --allow-missing are not supported onboard (the fallback is the agents' local one)".into());
     }
     let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
     if jobs == 0 || jobs > 256 {
@@ -522,6 +521,7 @@ fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> Result<(), Failur
         seed,
         jobs,
         dir,
+        onboard: a.onboard,
     };
     let progress = |done: usize, total: usize| {
         if !quiet && !json && (done == total || done % 10 == 0) {
@@ -601,7 +601,7 @@ fn agent_cmd(a: AgentArgs) -> Result<(), Failure> {
 }
 
 #[cfg(feature = "sim")]
-fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Option<u64>, f: FlightArgs) -> Result<(), Failure> {
+fn onboard_cmd(mission: PathBuf, clock: crate::sim::Clock, faults: Option<PathBuf>, seed: Option<u64>, f: FlightArgs) -> Result<(), Failure> {
     if f.fallback.is_some() || f.serve.is_some() || !f.forwards.is_empty() || f.signing_key.is_some() || f.allow_missing || f.run_dir.is_some() {
         return Err(Failure::Invalid("swarmctl sim --onboard: --fallback, --serve, --forward, --signing-key, --allow-missing and --run-dir are not supported onboard (the fallback is the agents' local one)".into()));
     }
@@ -618,7 +618,7 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
             return Err(Failure::Invalid(format!("swarmctl sim --onboard: --policy given {} times: one flight flies one policy", f.policy.len())));
         }
     };
-    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, speedup, faults, seed, max_duration, preflight_timeout };
+    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, clock, faults, seed, max_duration, preflight_timeout };
     let (json, quiet) = (f.json, f.quiet);
     crate::agent::onboard_sim::run(opts).and_then(|r| {
         if json {
@@ -644,7 +644,7 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
 }
 
 #[cfg(not(feature = "sim"))]
-fn onboard_cmd(_: PathBuf, _: f64, _: Option<PathBuf>, _: Option<u64>, _: FlightArgs) -> Result<(), Failure> {
+fn onboard_cmd(_: PathBuf, _: crate::sim::Clock, _: Option<PathBuf>, _: Option<u64>, _: FlightArgs) -> Result<(), Failure> {
     Err(Failure::Invalid("swarmctl sim --onboard: this swarmctl was built without the `sim` feature (the bundled SITL)".into()))
 }
 

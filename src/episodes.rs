@@ -14,6 +14,11 @@
 //! task model's coverage on the same scenario (`model`). The table prints each as mean ±
 //! std with a 95 % interval of the mean, the gap `flown - model`, and the five worst
 //! scenarios by gap, each with the command that flies it alone.
+//!
+//! With `onboard`, every flight is a whole `swarmctl sim --onboard --lockstep`
+//! ([`crate::agent::onboard_sim`]): one agent per UAV deciding from its mesh, no ground
+//! station. Nobody then scores the flight from telemetry, so `flown` is absent, the ground
+//! truth is the flight's figure and the gap is `truth - model`.
 
 use crate::eval::Stat;
 use crate::exit::Failure;
@@ -39,6 +44,8 @@ pub struct EpisodesOptions {
     pub jobs: usize,
     /// Where the episodes' run directories go.
     pub dir: PathBuf,
+    /// Every episode flown by onboard agents (`sim --onboard`) instead of the ground station.
+    pub onboard: bool,
 }
 
 /// One flown scenario.
@@ -52,7 +59,7 @@ pub struct EpisodeResult {
     pub truth: Option<f64>,
     /// The task model's coverage of the same policy on the same scenario, percent.
     pub model: Option<f64>,
-    /// `flown - model`, points.
+    /// `flown - model`, points (onboard: `truth - model`).
     pub gap: Option<f64>,
     pub decisions: usize,
     pub linked_decisions: usize,
@@ -113,6 +120,8 @@ pub struct EpisodesReport {
     pub seed: u64,
     pub episodes: usize,
     pub faults: Option<String>,
+    /// Flown by onboard agents (no ground station: `flown` is absent, the gap is the truth's).
+    pub onboard: bool,
     pub results: Vec<PolicyResult>,
 }
 
@@ -166,7 +175,7 @@ pub fn fly(opts: &EpisodesOptions, progress: impl Fn(usize, usize) + Sync) -> Re
     }
     let mission = swarm_mission::Mission::load(&opts.flight.mission).map(|m| m.name).unwrap_or_default();
     let results = per_policy.into_iter().map(|(policy, episodes)| summarize(policy, episodes)).collect();
-    Ok(EpisodesReport { mission, seed: opts.seed, episodes: opts.episodes, faults: opts.sim.faults.as_ref().map(|f| f.display().to_string()), results })
+    Ok(EpisodesReport { mission, seed: opts.seed, episodes: opts.episodes, faults: opts.sim.faults.as_ref().map(|f| f.display().to_string()), onboard: opts.onboard, results })
 }
 
 fn summarize(policy: String, episodes: Vec<EpisodeResult>) -> PolicyResult {
@@ -185,6 +194,9 @@ fn summarize(policy: String, episodes: Vec<EpisodeResult>) -> PolicyResult {
 /// Flies scenario `seed` with `policy` (the mission's when `None`), quietly, into its own run
 /// directory. An error is a refusal before anything flew.
 fn fly_one(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(String, EpisodeResult), Failure> {
+    if opts.onboard {
+        return fly_one_onboard(opts, policy, seed);
+    }
     let mut flight = opts.flight.clone();
     flight.policy = policy.map(str::to_string);
     flight.quiet = true;
@@ -222,9 +234,61 @@ fn fly_one(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(S
     ))
 }
 
+/// Flies scenario `seed` with onboard agents; the run directory holds the onboard report.
+#[cfg(feature = "sim")]
+fn fly_one_onboard(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(String, EpisodeResult), Failure> {
+    use crate::agent::onboard_sim;
+    let run_dir = opts.dir.join(crate::plot::file_name_of(policy.unwrap_or("mission-policy"))).join(format!("seed-{seed}"));
+    let r = onboard_sim::run(onboard_sim::OnboardOptions {
+        mission: opts.flight.mission.clone(),
+        policy: policy.map(str::to_string),
+        clock: crate::sim::Clock::Lockstep { pace: None },
+        faults: opts.sim.faults.clone(),
+        seed: Some(seed),
+        max_duration: opts.flight.max_duration,
+        preflight_timeout: opts.flight.preflight_timeout,
+    })?;
+    std::fs::create_dir_all(&run_dir)
+        .and_then(|_| std::fs::write(run_dir.join("report.json"), serde_json::to_string_pretty(&r).unwrap_or_default()))
+        .map_err(|e| Failure::Runtime(format!("swarmctl sim --episodes: {}: {e}", run_dir.display())))?;
+    let mut mission = swarm_mission::Mission::load(&opts.flight.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
+    mission.target_seed = seed;
+    let name = policy.map(str::to_string).unwrap_or_else(|| run::policy_spec(&mission.policy));
+    let model = Some(run::eval_same_scenario(&mission, &name)).filter(|m| m.is_finite());
+    let failure = crate::exit::Failure::worst(r.agents.iter().filter_map(|a| a.outcome.clone())).map(|f| f.to_string());
+    let truth = (r.samples > 0).then_some(r.coverage_pct);
+    let mut reasons: Vec<&str> = r.agents.iter().map(|a| a.end_reason.as_str()).collect();
+    reasons.dedup();
+    Ok((
+        format!("{name} (onboard)"),
+        EpisodeResult {
+            seed,
+            flown: None,
+            truth,
+            model,
+            gap: truth.zip(model).map(|(t, m)| t - m),
+            decisions: r.samples,
+            linked_decisions: r.linked,
+            end_reason: reasons.join(", "),
+            failure,
+            landed: r.agents.iter().filter(|a| a.landed).count(),
+            held_back: 0,
+            fallbacks: r.agents.iter().map(|a| a.fallbacks).sum(),
+            run_dir: run_dir.display().to_string(),
+        },
+    ))
+}
+
+#[cfg(not(feature = "sim"))]
+fn fly_one_onboard(_: &EpisodesOptions, _: Option<&str>, _: u64) -> Result<(String, EpisodeResult), Failure> {
+    Err(Failure::Invalid("swarmctl sim --onboard: this swarmctl was built without the `sim` feature (the bundled SITL)".into()))
+}
+
 /// The command that flies one scenario of the sweep alone.
 pub fn command_for(opts: &EpisodesOptions, policy: &str, seed: u64) -> String {
-    let mut c = format!("swarmctl sim --lockstep --mission {} --policy {policy} --seed {seed}", opts.flight.mission.display());
+    let onboard = if opts.onboard { " --onboard" } else { "" };
+    let policy = policy.strip_suffix(" (onboard)").unwrap_or(policy);
+    let mut c = format!("swarmctl sim{onboard} --lockstep --mission {} --policy {policy} --seed {seed}", opts.flight.mission.display());
     if let Some(f) = &opts.sim.faults {
         c.push_str(&format!(" --faults {}", f.display()));
     }
@@ -236,7 +300,8 @@ pub fn format_table(report: &EpisodesReport, opts: &EpisodesOptions) -> String {
     use std::fmt::Write;
     let mut s = String::new();
     let faults = report.faults.as_ref().map(|f| format!(", faults {f}")).unwrap_or_default();
-    let _ = writeln!(s, "{} scenarios flown in lockstep, mission {}, target seeds {}..={}{faults}\n", report.episodes, report.mission, report.seed, report.seed + report.episodes.saturating_sub(1) as u64);
+    let by = if report.onboard { " by onboard agents (no ground station: no flown figure; the gap is truth - model)" } else { "" };
+    let _ = writeln!(s, "{} scenarios flown in lockstep{by}, mission {}, target seeds {}..={}{faults}\n", report.episodes, report.mission, report.seed, report.seed + report.episodes.saturating_sub(1) as u64);
     let _ = writeln!(s, "{:<26} {:>24} {:>24} {:>24} {:>16}", "policy", "flown % (±std) [95% CI]", "truth % (±std)", "task model % (±std)", "gap (points)");
     let cell = |x: &Summary| if x.n == 0 { format!("{:>24}", "-") } else { format!("{:>7.2} ± {:<5.2} [±{:.2}]", x.mean, x.std, x.ci95) };
     for r in &report.results {
@@ -252,9 +317,10 @@ pub fn format_table(report: &EpisodesReport, opts: &EpisodesOptions) -> String {
         for e in worst.iter().take(5) {
             let _ = writeln!(
                 s,
-                "  seed {:<8} flown {:>6.2}  model {:>6.2}  gap {:>+7.2}   {}",
+                "  seed {:<8} {} {:>6.2}  model {:>6.2}  gap {:>+7.2}   {}",
                 e.seed,
-                e.flown.unwrap_or(f64::NAN),
+                if report.onboard { "truth" } else { "flown" },
+                e.flown.or(e.truth).unwrap_or(f64::NAN),
                 e.model.unwrap_or(f64::NAN),
                 e.gap.unwrap_or(f64::NAN),
                 command_for(opts, &r.policy, e.seed)

@@ -115,6 +115,9 @@ pub struct LinkStats {
     /// still on its way between them.
     pub datagrams_in: AtomicU64,
     pub datagrams_out: AtomicU64,
+    /// Set by the owner when it reads no more for good (an onboard agent whose flight ended,
+    /// its sockets closed): a lockstep driver stops waiting for what is still sent to it.
+    pub closed: std::sync::atomic::AtomicBool,
 }
 
 impl Default for LinkStats {
@@ -127,6 +130,7 @@ impl Default for LinkStats {
             reconnects: AtomicU64::new(0),
             datagrams_in: AtomicU64::new(0),
             datagrams_out: AtomicU64::new(0),
+            closed: std::sync::atomic::AtomicBool::new(false),
         }
     }
 }

@@ -81,7 +81,7 @@ pub struct Flown {
     pub eval_coverage_pct: Option<f64>,
 }
 
-fn policy_spec(r: &PolicyRef) -> String {
+pub(crate) fn policy_spec(r: &PolicyRef) -> String {
     match r {
         PolicyRef::Builtin(n) => n.clone(),
         PolicyRef::Bundle(p) => p.display().to_string(),
@@ -303,6 +303,7 @@ async fn run_async(
         timing.preflight_timeout = p;
     }
     timing.landing_timeout = timing.landing_timeout.max(flight::landing_time_for(&mission));
+    timing.inline_policy = sim.as_ref().is_some_and(|s| s.lockstep);
     let cfg = FlightConfig {
         mission: mission.clone(),
         agent_links: resolved[..n].to_vec(),
@@ -400,7 +401,7 @@ fn utc_stamp(secs: u64) -> String {
 }
 
 /// The pure-model coverage of the same policy on the same scenario (the sim-to-eval gap).
-fn eval_same_scenario(mission: &Mission, policy: &str) -> f64 {
+pub(crate) fn eval_same_scenario(mission: &Mission, policy: &str) -> f64 {
     match policies::load(policy, &mission.task) {
         Ok(mut p) => crate::eval::run_episode(p.as_mut(), &mission.task, mission.target_seed, false).coverage_pct,
         Err(_) => f64::NAN,

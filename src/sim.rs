@@ -90,16 +90,7 @@ impl Running {
     pub async fn stop_scoring(self, mission: &Mission) -> (Option<TruthCoverage>, Option<LockstepStats>) {
         #[cfg(feature = "sim")]
         {
-            let (sitl, stats) = match self.inner {
-                Inner::Thread(h) => (h.shutdown().ok(), None),
-                Inner::Lockstep { stop, task } => {
-                    stop.store(true, std::sync::atomic::Ordering::SeqCst);
-                    match task.await {
-                        Ok((sitl, stats)) => (Some(sitl), Some(stats)),
-                        Err(_) => (None, None),
-                    }
-                }
-            };
+            let (sitl, stats) = self.stop_sitl().await;
             let Some(sitl) = sitl else { return (None, stats) };
             let place = |id| sitl.world().vehicles().position(|v| v.id == id);
             let agents: Option<Vec<usize>> = mission.agents.iter().map(|a| place(a.id)).collect();
@@ -114,6 +105,50 @@ impl Running {
             (None, None)
         }
     }
+}
+
+#[cfg(feature = "sim")]
+impl Running {
+    /// `sitl` on `clock`: on its own thread in real time (at its config's speedup), or
+    /// stepped by a task of this runtime (whose clock must be paused) in lockstep with
+    /// `peers` (every socket that talks to the SITL's is counted by one of them).
+    pub fn start(sitl: swarm_sitl::sitl::Sitl, clock: Clock, peers: Vec<Peer>) -> Running {
+        let inner = match clock {
+            Clock::RealTime { .. } => Inner::Thread(sitl.spawn()),
+            Clock::Lockstep { pace } => {
+                let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
+                Inner::Lockstep { stop: stop.clone(), task: tokio::spawn(lockstep(sitl, peers, stop, pace)) }
+            }
+        };
+        Running { inner }
+    }
+
+    /// Stops it and hands the SITL back (`None` when it failed), with what lockstep counted
+    /// (`None` in real time).
+    pub async fn stop_sitl(self) -> (Option<swarm_sitl::sitl::Sitl>, Option<LockstepStats>) {
+        match self.inner {
+            Inner::Thread(h) => (h.shutdown().ok(), None),
+            Inner::Lockstep { stop, task } => {
+                stop.store(true, std::sync::atomic::Ordering::SeqCst);
+                match task.await {
+                    Ok((sitl, stats)) => (Some(sitl), Some(stats)),
+                    Err(_) => (None, None),
+                }
+            }
+        }
+    }
+}
+
+/// Who talks to the SITL in lockstep: where it counts its datagrams, and the vehicles it
+/// alone talks to (their sockets and mesh radios). A peer that may stop reading before the
+/// end (an onboard agent, [`LinkStats::closed`]) names its vehicles, so that what the SITL
+/// still sends them is not waited for; one that reads to the end (a ground station's network
+/// link) names none.
+#[cfg(feature = "sim")]
+#[derive(Clone)]
+pub struct Peer {
+    pub stats: Arc<LinkStats>,
+    pub places: Vec<usize>,
 }
 
 /// The longest wall time lockstep waits for a datagram one side sent to be readable on the
@@ -134,7 +169,7 @@ pub const SIM_SOCKET_BUFFER: usize = 4 << 20;
 #[cfg(feature = "sim")]
 async fn lockstep(
     mut sitl: swarm_sitl::sitl::Sitl,
-    links: Vec<Arc<LinkStats>>,
+    links: Vec<Peer>,
     stop: Arc<std::sync::atomic::AtomicBool>,
     pace: Option<f64>,
 ) -> (swarm_sitl::sitl::Sitl, LockstepStats) {
@@ -143,15 +178,24 @@ async fn lockstep(
     let start = tokio::time::Instant::now();
     let wall_start = std::time::Instant::now();
     let mut stats = LockstepStats::default();
-    let links_out = |links: &[Arc<LinkStats>]| links.iter().map(|s| s.datagrams_out.load(Relaxed)).sum::<u64>();
-    let links_in = |links: &[Arc<LinkStats>]| links.iter().map(|s| s.datagrams_in.load(Relaxed)).sum::<u64>();
+    let links_out = |links: &[Peer]| links.iter().map(|p| p.stats.datagrams_out.load(Relaxed)).sum::<u64>();
+    // What the peers read, a closed peer counted as having read all the SITL sent it.
+    let links_in = |links: &[Peer], sitl: &swarm_sitl::sitl::Sitl| {
+        links
+            .iter()
+            .map(|p| match p.stats.closed.load(SeqCst) {
+                true => p.places.iter().map(|&v| sitl.datagrams_sent_by(v)).sum(),
+                false => p.stats.datagrams_in.load(Relaxed),
+            })
+            .sum::<u64>()
+    };
     while !stop.load(SeqCst) {
         // 1. Everything the controller sent so far reaches the SITL before it steps. The
         //    kernel delivers on its own: no other task needs to run meanwhile.
         let sent = links_out(&links);
         let waited = std::time::Instant::now();
-        // (Nothing new sent, nothing to read: the vehicles' sockets hear only the
-        // controller's links here, --forward being refused in lockstep.)
+        // (Nothing new sent, nothing to read: the vehicles' sockets and the mesh radios
+        // hear only the peers counted here, --forward being refused in lockstep.)
         while sitl.datagrams().received + stats.datagrams_lost_to_sitl < sent {
             if sitl.receive_ready().is_err() {
                 sitl.receive_queued();
@@ -175,7 +219,7 @@ async fn lockstep(
         let sent = sitl.datagrams().sent;
         let waited = std::time::Instant::now();
         loop {
-            let got = links_in(&links) + stats.datagrams_lost_to_controller;
+            let got = links_in(&links, &sitl) + stats.datagrams_lost_to_controller;
             if got >= sent {
                 break;
             }
@@ -354,15 +398,9 @@ pub async fn start(
             let tx = link::attach_udp(first_id + k, name, sock, signing.clone(), events.clone(), Arc::new(LinkStats::default()), queue);
             links.push((*net, tx));
         }
-        let inner = match clock {
-            Clock::RealTime { .. } => Inner::Thread(sitl.spawn()),
-            Clock::Lockstep { pace } => {
-                let stop = Arc::new(std::sync::atomic::AtomicBool::new(false));
-                let stats = links.iter().map(|(_, tx)| tx.stats.clone()).collect();
-                Inner::Lockstep { stop: stop.clone(), task: tokio::spawn(lockstep(sitl, stats, stop, pace)) }
-            }
-        };
-        Ok((links, Running { inner }))
+        let peers = links.iter().map(|(_, tx)| Peer { stats: tx.stats.clone(), places: Vec::new() }).collect();
+        let running = Running::start(sitl, clock, peers);
+        Ok((links, running))
     }
     #[cfg(not(feature = "sim"))]
     {

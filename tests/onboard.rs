@@ -198,7 +198,7 @@ mod construction {
         let test = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let agent = socket.local_addr().unwrap();
-        let mesh = MeshSocket { socket, dest: test.local_addr().unwrap() };
+        let mesh = MeshSocket { socket, dest: test.local_addr().unwrap(), counts: Default::default() };
         let shared = Arc::new(Mutex::new(Shared::default()));
         let (position, rx) = tokio::sync::watch::channel(None);
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
@@ -349,32 +349,73 @@ mod construction {
 }
 
 mod e2e {
-    //! `swarmctl sim --onboard`, the binary, on the paper's 3-agent mission: the SITL in
-    //! real time at 20x, three agents each with its own FC link and mesh radio.
+    //! `swarmctl sim --onboard --lockstep`, the binary, on the paper's 3-agent mission: three
+    //! agents each with its own FC link and mesh radio, on the SITL's virtual clock.
     use std::process::Command;
 
-    #[test]
-    fn sim_onboard_flies_the_three_agent_mission_with_decisions_taken_from_the_mesh() {
+    fn sim(args: &[&str]) -> (std::process::Output, String) {
         let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
             .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(["sim", "--onboard", "--mission", "missions/paper-3-agents.yaml", "--policy", "dgn", "--speedup", "20", "--max-duration", "300", "--json", "--quiet"])
+            .args(args)
             .output()
             .expect("swarmctl runs");
-        let stderr = String::from_utf8_lossy(&out.stderr);
+        let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
         assert!(out.status.success(), "exit {:?}: {stderr}", out.status.code());
+        (out, stderr)
+    }
+
+    /// The report less its wall-clock figures (the policy's compute time per decision).
+    fn without_wall_clock(mut r: serde_json::Value) -> serde_json::Value {
+        for a in r["agents"].as_array_mut().unwrap() {
+            a["mesh"]["compute_ms"] = serde_json::Value::Null;
+        }
+        r
+    }
+
+    #[test]
+    fn sim_onboard_flies_the_three_agent_mission_from_the_mesh_and_replays_exactly_in_lockstep() {
+        let args = ["sim", "--onboard", "--lockstep", "--mission", "missions/paper-3-agents.yaml", "--policy", "dgn", "--seed", "1", "--json", "--quiet"];
+        let (out, _) = sim(&args);
         let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the JSON report");
         let agents = r["agents"].as_array().unwrap();
         assert_eq!(agents.len(), 3);
         for a in agents {
-            assert_eq!(a["end_reason"], "max duration reached", "{a}");
+            assert_eq!(a["end_reason"], "episode complete", "{a}");
             assert_eq!(a["landed"], true, "each agent's controller sent its end action and saw it land: {a}");
-            assert!(a["flight_decisions"].as_u64().unwrap() >= 40, "every agent flew its episode's decisions: {a}");
+            assert_eq!(a["flight_decisions"], 100, "every agent flew its episode's decisions: {a}");
             assert!(a["mesh"]["bytes_sent"].as_u64().unwrap() > 0 && a["mesh"]["bytes_received"].as_u64().unwrap() > 0, "{a}");
         }
         let dgn: u64 = agents.iter().map(|a| a["mesh"]["dgn_decisions"].as_u64().unwrap()).sum();
         assert!(dgn > 0, "some decisions were the DGN's, from what the agents heard: {r}");
-        assert!(r["samples"].as_u64().unwrap() >= 40, "coverage from the SITL's ground truth, one sample per period with every agent relaying: {r}");
+        assert!(r["samples"].as_u64().unwrap() >= 90, "coverage from the SITL's ground truth, one sample per period with every agent relaying: {r}");
         assert!(r["mesh_datagrams"].as_u64().unwrap() > 0);
+        assert_eq!(r["lockstep"]["datagrams_lost_to_sitl"], 0, "{r}");
+        assert_eq!(r["lockstep"]["datagrams_lost_to_controller"], 0, "{r}");
+        // The same flight again: every figure but the wall clock's is the same.
+        let (again, _) = sim(&args);
+        let r2: serde_json::Value = serde_json::from_slice(&again.stdout).expect("the JSON report");
+        assert_eq!(without_wall_clock(r), without_wall_clock(r2), "two lockstep runs of one seed differ");
+    }
+
+    #[test]
+    fn sim_onboard_episodes_score_the_ground_truth_against_the_task_model() {
+        let dir = std::env::temp_dir().join(format!("swarmctl-onboard-episodes-{}", std::process::id()));
+        let (out, _) = sim(&["sim", "--onboard", "--episodes", "2", "--seed", "3", "--jobs", "2", "--mission", "missions/paper-3-agents.yaml", "--policy", "dgn", "--json", "--run-dir", dir.to_str().unwrap()]);
+        let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the JSON report");
+        assert_eq!(r["onboard"], true);
+        let p = &r["results"][0];
+        assert_eq!(p["policy"], "dgn (onboard)");
+        let eps = p["episodes"].as_array().unwrap();
+        assert_eq!(eps.iter().map(|e| e["seed"].as_u64().unwrap()).collect::<Vec<_>>(), [3, 4]);
+        for e in eps {
+            assert!(e["flown"].is_null(), "no ground station scores an onboard flight: {e}");
+            let (truth, model, gap) = (e["truth"].as_f64().unwrap(), e["model"].as_f64().unwrap(), e["gap"].as_f64().unwrap());
+            assert!((gap - (truth - model)).abs() < 1e-9, "{e}");
+            assert_eq!(e["landed"], 3, "{e}");
+            assert!(e["failure"].is_null(), "{e}");
+            assert!(std::path::Path::new(e["run_dir"].as_str().unwrap()).join("report.json").is_file(), "{e}");
+        }
+        let _ = std::fs::remove_dir_all(dir);
     }
 }
 
@@ -768,7 +809,7 @@ mod beacon {
     async fn a_beacon_broadcasts_its_targets_fresh_position_with_its_age() {
         let test = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
-        let mesh = MeshSocket { socket, dest: test.local_addr().unwrap() };
+        let mesh = MeshSocket { socket, dest: test.local_addr().unwrap(), counts: Default::default() };
         let (tx, rx) = tokio::sync::mpsc::channel(16);
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let task = tokio::spawn(run_beacon(201, 0, rx, mesh, Duration::from_millis(2500), 1.0, swarmctl::agent::seal::Seal::new(None), async move {

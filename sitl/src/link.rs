@@ -79,6 +79,8 @@ struct VehicleSockets {
     tcp: Option<TcpListener>,
     clients: Vec<TcpClient>,
     signing: VehicleSigning,
+    /// UDP datagrams sent (for a lockstep driver whose peers may stop reading one by one).
+    sent: u64,
 }
 
 /// One vehicle's signing: its key's state, and what it refused.
@@ -217,7 +219,7 @@ impl Transports {
             });
             let signer = signing_key.map(|k| Signer::new(k.clone(), SIGNING_LINK_ID, mav_signing::timestamp_now()));
             let signing = VehicleSigning { signer, ..VehicleSigning::default() };
-            vehicles.push(VehicleSockets { udp, peers: Vec::new(), out, tcp, clients: Vec::new(), signing });
+            vehicles.push(VehicleSockets { udp, peers: Vec::new(), out, tcp, clients: Vec::new(), signing, sent: 0 });
         }
         Ok(Transports {
             vehicles,
@@ -233,6 +235,11 @@ impl Transports {
     /// UDP datagrams received and sent so far.
     pub fn datagrams(&self) -> DatagramCounts {
         self.datagrams
+    }
+
+    /// UDP datagrams the vehicle at `place` has sent so far (to every peer and GCS address).
+    pub fn datagrams_sent_by(&self, place: usize) -> u64 {
+        self.vehicles.get(place).map_or(0, |v| v.sent)
     }
 
     pub fn endpoints(&self) -> &[VehicleEndpoint] {
@@ -447,17 +454,17 @@ impl Transports {
                     // Pack whole frames into datagrams.
                     let mut start = 0;
                     self.datagram.clear();
-                    let sent = &mut self.datagrams.sent;
+                    let mut sent = 0u64;
                     let mut flush = |dg: &mut Vec<u8>| {
                         if dg.is_empty() {
                             return;
                         }
                         for (addr, _) in &v.peers {
-                            *sent += u64::from(sock.send_to(dg, addr).is_ok());
+                            sent += u64::from(sock.send_to(dg, addr).is_ok());
                         }
                         for addr in &v.out {
                             if !v.peers.iter().any(|(a, _)| a == addr) {
-                                *sent += u64::from(sock.send_to(dg, addr).is_ok());
+                                sent += u64::from(sock.send_to(dg, addr).is_ok());
                             }
                         }
                         dg.clear();
@@ -471,6 +478,8 @@ impl Transports {
                         start = end;
                     }
                     flush(&mut self.datagram);
+                    self.datagrams.sent += sent;
+                    v.sent += sent;
                 }
             }
             v.clients.retain_mut(|c| {

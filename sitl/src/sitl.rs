@@ -149,16 +149,32 @@ impl Sitl {
         Duration::from_micros(self.step_us)
     }
 
-    /// UDP datagrams the vehicles' sockets have received and sent so far (what a lockstep
-    /// driver counts against its peers' own counts).
+    /// UDP datagrams the vehicles' sockets and the mesh radios have received and sent so far
+    /// (what a lockstep driver counts against its peers' own counts).
     pub fn datagrams(&self) -> crate::link::DatagramCounts {
-        self.transports.datagrams()
+        let mut d = self.transports.datagrams();
+        if let Some(m) = &self.mesh {
+            let r = m.datagrams();
+            d.received += r.received;
+            d.sent += r.sent;
+        }
+        d
+    }
+
+    /// UDP datagrams sent so far by the vehicle at `place`'s own socket and its mesh radio:
+    /// what reached (or was lost to) whoever talks to that vehicle alone, such as an onboard
+    /// agent.
+    pub fn datagrams_sent_by(&self, place: usize) -> u64 {
+        self.transports.datagrams_sent_by(place) + self.mesh.as_ref().map_or(0, |m| m.datagrams_sent_by(place))
     }
 
     /// Stepped mode: reads whatever input is queued on every socket, without advancing the
     /// world (the frames are handled at the world's present time).
     pub fn receive_queued(&mut self) {
         self.transports.receive(&mut self.world, true);
+        if let Some(m) = &mut self.mesh {
+            m.receive();
+        }
     }
 
     /// Like [`receive_queued`](Self::receive_queued), but reads only the sockets one `poll`
@@ -166,6 +182,10 @@ impl Sitl {
     pub fn receive_ready(&mut self) -> Result<(), SitlError> {
         if self.transports.wait(Duration::ZERO)? {
             self.transports.receive(&mut self.world, false);
+        }
+        // The mesh radios' few sockets are read as they are (not in the poll set).
+        if let Some(m) = &mut self.mesh {
+            m.receive();
         }
         Ok(())
     }

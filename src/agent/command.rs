@@ -115,6 +115,8 @@ pub fn run(
             signing,
             mesh_signing,
             tlog,
+            counters: Default::default(),
+            inline_policy: false,
         };
         fly_agent(setup, crate::shutdown::signal()).await
     });

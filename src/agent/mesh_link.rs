@@ -9,7 +9,9 @@
 //! running `swarmctl beacon` and `swarmctl monitor` side by side). Datagrams only; nothing
 //! else is read.
 
+use crate::link::LinkStats;
 use std::net::SocketAddr;
+use std::sync::Arc;
 use tokio::net::UdpSocket;
 
 /// Where the agent's mesh broadcasts go.
@@ -49,6 +51,16 @@ impl std::fmt::Display for MeshLink {
 pub struct MeshSocket {
     pub socket: UdpSocket,
     pub dest: SocketAddr,
+    /// Where the datagrams read and sent are counted (`datagrams_in`/`datagrams_out`: what
+    /// `sim --onboard --lockstep` compares with the SITL's radios).
+    pub counts: Arc<LinkStats>,
+}
+
+impl MeshSocket {
+    /// Counts into `counts` (shared with the agent's FC link) instead of its own.
+    pub fn counted_in(self, counts: Arc<LinkStats>) -> MeshSocket {
+        MeshSocket { counts, ..self }
+    }
 }
 
 impl MeshLink {
@@ -61,11 +73,11 @@ impl MeshLink {
                     "[::]:0"
                 };
                 let socket = UdpSocket::bind(local).await?;
-                Ok(MeshSocket { socket, dest })
+                Ok(MeshSocket { socket, dest, counts: Arc::default() })
             }
             MeshLink::UdpBroadcast(dest) => {
                 let socket = broadcast_socket(dest.port())?;
-                Ok(MeshSocket { socket, dest })
+                Ok(MeshSocket { socket, dest, counts: Arc::default() })
             }
         }
     }

@@ -71,6 +71,12 @@ pub struct AgentSetup {
     /// The mesh's signing key ([`seal`]); none: unsigned.
     pub mesh_signing: Option<crate::mav::SigningKey>,
     pub tlog: Tlog,
+    /// Where the FC link and the mesh socket count the datagrams they read and sent (what
+    /// `sim --onboard --lockstep` compares with the SITL's own counts).
+    pub counters: Arc<LinkStats>,
+    /// The controller's policy computes on the event loop's thread (lockstep:
+    /// [`crate::flight::Timing::inline_policy`]).
+    pub inline_policy: bool,
 }
 
 /// What one agent's run did.
@@ -148,6 +154,14 @@ pub async fn fly_agent(
     shutdown: impl std::future::Future<Output = ()> + Send + 'static,
 ) -> Result<AgentRun, AgentError> {
     check_mission(&setup.mission)?;
+    // Told when this agent reads no more (see LinkStats::closed), however it ends.
+    struct Closed(Arc<LinkStats>);
+    impl Drop for Closed {
+        fn drop(&mut self) {
+            self.0.closed.store(true, std::sync::atomic::Ordering::SeqCst);
+        }
+    }
+    let _closed = Closed(setup.counters.clone());
     let m = &setup.mission;
     let me = setup.me;
     let my_sysid = m.agents[me].id.sysid;
@@ -155,14 +169,15 @@ pub async fn fly_agent(
         .mesh
         .open()
         .await
-        .map_err(|e| AgentError::Link(format!("--mesh {}: {e}", setup.mesh)))?;
+        .map_err(|e| AgentError::Link(format!("--mesh {}: {e}", setup.mesh)))?
+        .counted_in(setup.counters.clone());
     let (events_tx, mut events_rx) = mpsc::channel::<LinkEvent>(1024);
     let fc = link::open(
         0,
         &setup.fc,
         setup.signing.clone(),
         events_tx,
-        Arc::new(LinkStats::default()),
+        setup.counters.clone(),
         link::outbound_queue_for(1),
     )
     .await
@@ -221,6 +236,7 @@ pub async fn fly_agent(
     timing.landing_timeout = timing.landing_timeout.max(flight::landing_time_for(m));
     // The controller decides on the mesh's grid, just after the mesh task has decided.
     timing.decision_grid = Some((setup.epoch, runtime::fly_at(period)));
+    timing.inline_policy = setup.inline_policy;
     let cfg = FlightConfig {
         mission: one_agent_mission(m, me),
         agent_links: vec![0],

@@ -8,6 +8,13 @@
 //! from the SITL's ground truth ([`swarm_sitl::truth`]), one sample per decision period,
 //! over the samples in which every agent is relaying (GUIDED, armed, airborne): linked when
 //! a path of relaying agents joins the targets within the radio range.
+//!
+//! It runs on either of `sim`'s clocks ([`crate::sim::Clock`]): in real time, the SITL on its
+//! own thread and the agents on a runtime of their own; in lockstep (`sim --onboard
+//! --lockstep`), the agents on one current-thread runtime with tokio's paused clock and the
+//! SITL stepped by a task of it, every agent's FC link and mesh socket counted against the
+//! SITL's vehicle sockets and radios so that the clock never moves while a datagram is on its
+//! way. The same mission, policy, seed and fault file then fly the same run on any machine.
 
 use super::{fly_agent, mesh_link::MeshLink, AgentSetup};
 use crate::exit::Failure;
@@ -20,7 +27,7 @@ use swarm_mission::{Link, Mission};
 pub struct OnboardOptions {
     pub mission: PathBuf,
     pub policy: Option<String>,
-    pub speedup: f64,
+    pub clock: crate::sim::Clock,
     pub faults: Option<PathBuf>,
     pub seed: Option<u64>,
     pub max_duration: Option<Duration>,
@@ -64,6 +71,9 @@ pub struct OnboardReport {
     /// Datagrams the SITL's radios carried (sent) and lost to the mesh faults.
     pub mesh_datagrams: u64,
     pub mesh_dropped: u64,
+    /// What lockstep counted (absent in real time).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub lockstep: Option<crate::sim::LockstepStats>,
 }
 
 use crate::sim::truth_coverage;
@@ -99,7 +109,12 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
     }
     let faults = crate::sim::load_faults(opts.faults.as_deref())?;
     let mut cfg = swarm_sitl::mission::config_from_mission(&mission, mission.target_seed);
-    cfg.speedup = opts.speedup;
+    let (time_scale, lockstep) = match opts.clock {
+        crate::sim::Clock::RealTime { speedup } => (speedup, false),
+        // The SITL is stepped on the runtime's virtual clock: one simulated second a second.
+        crate::sim::Clock::Lockstep { .. } => (1.0, true),
+    };
+    cfg.speedup = time_scale;
     cfg.faults = faults;
     // Each agent is its vehicle's controller: if it vanishes, the copter returns home.
     cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
@@ -158,13 +173,16 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
             MeshLink::UdpOut(radio),
         ));
     }
-    let runtime = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
-        .enable_all()
-        .build()
-        .map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
-    let running = sitl.spawn();
-    let results = runtime.block_on(async {
+    let runtime = if lockstep {
+        tokio::runtime::Builder::new_current_thread().enable_all().start_paused(true).build()
+    } else {
+        tokio::runtime::Builder::new_multi_thread().worker_threads(2).enable_all().build()
+    }
+    .map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
+    let counters: Vec<std::sync::Arc<crate::link::LinkStats>> = links.iter().map(|_| Default::default()).collect();
+    let (results, sitl, lockstep_stats) = runtime.block_on(async {
+        let peers = counters.iter().zip(&agent_places).map(|(c, &place)| crate::sim::Peer { stats: c.clone(), places: vec![place] }).collect();
+        let running = crate::sim::Running::start(sitl, opts.clock, peers);
         let epoch = tokio::time::Instant::now();
         let mut tasks = Vec::new();
         // One stop for every agent: Ctrl-C or SIGTERM, told to each of them.
@@ -181,7 +199,7 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
                 policy,
                 fc,
                 mesh,
-                time_scale: opts.speedup,
+                time_scale,
                 epoch,
                 index_offset: 0,
                 max_duration: opts.max_duration,
@@ -189,6 +207,8 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
                 signing: None,
                 mesh_signing: None,
                 tlog: Tlog::disabled(),
+                counters: counters[i].clone(),
+                inline_policy: lockstep,
             };
             let mut stop = stop_rx.clone();
             tasks.push(tokio::spawn(fly_agent(setup, async move {
@@ -199,12 +219,11 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
         for t in tasks {
             out.push(t.await);
         }
-        out
+        let (sitl, stats) = running.stop_sitl().await;
+        (out, sitl, stats)
     });
     runtime.shutdown_timeout(Duration::from_secs(2));
-    let sitl = running
-        .shutdown()
-        .map_err(|e| Failure::Runtime(format!("swarmctl sim --onboard: the SITL failed: {e}")))?;
+    let sitl = sitl.ok_or_else(|| Failure::Runtime("swarmctl sim --onboard: the SITL failed".into()))?;
     let mut agents = Vec::new();
     for (i, r) in results.into_iter().enumerate() {
         let run = match r {
@@ -254,5 +273,6 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
         agents,
         mesh_datagrams: stats.sent.iter().sum(),
         mesh_dropped: stats.dropped.iter().sum(),
+        lockstep: lockstep_stats,
     })
 }

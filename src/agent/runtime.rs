@@ -170,7 +170,9 @@ impl MeshTx {
         let bytes = self.seal.encode(Header { sequence: self.sequence, system_id: self.sysid, component_id: MESH_COMPONENT }, msg);
         report.bytes_sent += bytes.len() as u64;
         report.datagrams_sent += 1;
-        let _ = self.mesh.socket.send_to(&bytes, self.mesh.dest).await;
+        if self.mesh.socket.send_to(&bytes, self.mesh.dest).await.is_ok() {
+            self.mesh.counts.datagrams_out.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        }
     }
 }
 
@@ -187,7 +189,11 @@ fn lock(s: &SharedState) -> std::sync::MutexGuard<'_, Shared> {
     s.lock().unwrap_or_else(|p| p.into_inner())
 }
 
-/// The mesh task: runs until `shutdown` resolves. `position` carries the flight controller's
+/// How long the mesh task still reads after it is told to end (one millisecond: a tick of
+/// tokio's clock).
+const END_GRACE: Duration = Duration::from_millis(1);
+
+/// The mesh task: runs until `shutdown` resolves (and [`END_GRACE`] after). `position` carries the flight controller's
 /// reports of the agent's position.
 pub async fn run_mesh(
     cfg: MeshConfig,
@@ -220,6 +226,8 @@ pub async fn run_mesh(
     let mut last_decision: Option<Instant> = None;
     let mut rejected = [0u64; 6];
     let mut compute = Duration::ZERO;
+    let mut ending: Option<Instant> = None;
+    let mut position_open = true;
     // A HEARTBEAT a second (mission time), the first at once.
     let mut heartbeat =
         tokio::time::interval(Duration::from_secs(1).div_f64(cfg.time_scale.max(1e-6)));
@@ -234,24 +242,18 @@ pub async fn run_mesh(
             3 => t0 + latent_at(p) + half,
             _ => t0 + decide_at(p),
         };
+        // Biased, for a run that replays exactly (lockstep): the end, then the period's
+        // timer (a flood on the socket cannot hold a decision back), then the rest.
         tokio::select! {
-            _ = &mut shutdown => break,
-            _ = heartbeat.tick() => tx.send(&MeshMessage::Heartbeat, &mut report).await,
-            _ = position.changed() => {
-                let pos = *position.borrow_and_update();
-                lock(&shared).own.position = pos;
+            biased;
+            _ = &mut shutdown, if ending.is_none() => {
+                // Told to end: what is already on its way is still read, for one tick of
+                // the clock, and nothing more is sent. (In lockstep, what the SITL sent at
+                // this instant is then heard whichever the runtime saw first, the end or it.)
+                ending = Some(Instant::now() + END_GRACE);
             }
-            r = tx.mesh.socket.recv_from(&mut buf) => {
-                let Ok((n, _)) = r else { continue };
-                report.bytes_received += n as u64;
-                let now = Instant::now();
-                for (header, msg) in tx.seal.open(&buf[..n], &mut rejected) {
-                    if let Some(relay) = view.receive(mission_now(now), header, msg) {
-                        tx.send(&MeshMessage::Target(relay), &mut report).await;
-                    }
-                }
-            }
-            _ = tokio::time::sleep_until(due) => {
+            _ = tokio::time::sleep_until(ending.unwrap_or(due)), if ending.is_some() => break,
+            _ = tokio::time::sleep_until(due), if ending.is_none() => {
                 let now = Instant::now();
                 let decision = (cfg.index_offset + k) as u32;
                 let own = lock(&shared).own;
@@ -356,6 +358,26 @@ pub async fn run_mesh(
                         }
                         stage = 0;
                         k += 1;
+                    }
+                }
+            }
+            _ = heartbeat.tick(), if ending.is_none() => tx.send(&MeshMessage::Heartbeat, &mut report).await,
+            changed = position.changed(), if position_open => match changed {
+                Ok(()) => {
+                    let pos = *position.borrow_and_update();
+                    lock(&shared).own.position = pos;
+                }
+                // The FC link is gone (the flight ended): nothing more to hear from it.
+                Err(_) => position_open = false,
+            },
+            r = tx.mesh.socket.recv_from(&mut buf) => {
+                let Ok((n, _)) = r else { continue };
+                tx.mesh.counts.datagrams_in.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+                report.bytes_received += n as u64;
+                let now = Instant::now();
+                for (header, msg) in tx.seal.open(&buf[..n], &mut rejected) {
+                    if let (Some(relay), None) = (view.receive(mission_now(now), header, msg), ending) {
+                        tx.send(&MeshMessage::Target(relay), &mut report).await;
                     }
                 }
             }

@@ -46,6 +46,11 @@ pub struct Timing {
     /// `epoch + offset + k * period` from the episode's start on. The onboard mode aligns its
     /// controller's decisions just after the mesh task's (see `crate::agent`).
     pub decision_grid: Option<(tokio::time::Instant, Duration)>,
+    /// Policies compute on the event loop's own thread instead of tokio's blocking pool
+    /// ([`super::worker`]). Lockstep sets it: there the clock stands still while a policy
+    /// computes anyway, and a blocking thread's wall time would otherwise decide the order of
+    /// the events of one virtual instant (its answer before or after the SITL's step).
+    pub inline_policy: bool,
 }
 
 impl Default for Timing {
@@ -69,6 +74,7 @@ impl Default for Timing {
             landing_timeout: Duration::from_secs(180),
             failsafe_text_window: Duration::from_secs(3),
             decision_grid: None,
+            inline_policy: false,
         }
     }
 }
@@ -97,6 +103,7 @@ impl Timing {
             landing_timeout: s(self.landing_timeout),
             failsafe_text_window: s(self.failsafe_text_window),
             decision_grid: self.decision_grid,
+            inline_policy: self.inline_policy,
         }
     }
 }

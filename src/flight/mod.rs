@@ -381,6 +381,7 @@ impl Hub {
         let journal = Journal::start(std::mem::replace(&mut cfg.tlog, crate::tlog::Tlog::disabled()), cfg.decisions.take());
         let enc = Encoder::new(mission.gcs_sysid, mission.gcs_compid, cfg.signing.as_ref());
         let timing = cfg.timing.scaled(cfg.time_scale);
+        let inline_policy = timing.inline_policy;
         let decision_period = mission.decision_period.div_f64(cfg.time_scale.max(1e-6));
         let max_end = cfg.max_duration.map(|d| now + d.div_f64(cfg.time_scale.max(1e-6)));
         Hub {
@@ -405,8 +406,8 @@ impl Hub {
             decision_period,
             link_network,
             journal,
-            primary: Worker::new(primary, task.clone()),
-            fallback: Worker::new(fallback, task),
+            primary: Worker::new(primary, task.clone(), inline_policy),
+            fallback: Worker::new(fallback, task, inline_policy),
             deadline: decision_period / 2,
             pending: None,
             fallbacks: Vec::new(),

@@ -9,6 +9,13 @@
 //! non-blocking; [`MeshRadio::pump`] reads everything queued, lets the ground radios beacon
 //! (when [`MeshSpec::sitl_beacons`]) and sends what is due, and is called by [`crate::Sitl`]
 //! after every step. A socket error drops that datagram, never the run.
+//!
+//! Reading and transmitting are two steps: [`MeshRadio::receive`] takes what is queued on the
+//! sockets (a stepped driver calls it before the world steps, with the vehicles' sockets), and
+//! the next [`MeshRadio::pump`] transmits it at the world's time then, exactly as if it had
+//! been read there. The radios count the datagrams they read and sent
+//! ([`MeshRadio::datagrams`]), as the vehicles' sockets do, for `swarmctl sim --onboard
+//! --lockstep`.
 
 use super::{MeshAir, MeshSpec};
 use crate::world::World;
@@ -35,6 +42,8 @@ pub struct MeshEndpoint {
 struct Port {
     socket: UdpSocket,
     listeners: Vec<SocketAddr>,
+    /// Datagrams this radio delivered to its listeners.
+    sent: u64,
 }
 
 pub struct MeshRadio {
@@ -43,6 +52,9 @@ pub struct MeshRadio {
     ports: Vec<Option<Port>>,
     endpoints: Vec<MeshEndpoint>,
     buf: Vec<u8>,
+    /// Read, not yet transmitted: (the radio's place, the datagram).
+    pending: Vec<(usize, Vec<u8>)>,
+    datagrams: crate::link::DatagramCounts,
 }
 
 impl MeshRadio {
@@ -68,10 +80,10 @@ impl MeshRadio {
             socket.set_nonblocking(true)?;
             endpoints.push(MeshEndpoint { id: v.id, place, addr: socket.local_addr()?, ground: ground.is_some() });
             radios.push(Some((v.id, true)));
-            ports.push(Some(Port { socket, listeners: Vec::new() }));
+            ports.push(Some(Port { socket, listeners: Vec::new(), sent: 0 }));
         }
         let air = MeshAir::new(spec.range, &radios, &beacons, (spec.beacon_period_s * 1e6) as u64, faults, seed);
-        Ok(MeshRadio { air, map: spec.map(), ports, endpoints, buf: vec![0; MAX_DATAGRAM] })
+        Ok(MeshRadio { air, map: spec.map(), ports, endpoints, buf: vec![0; MAX_DATAGRAM], pending: Vec::new(), datagrams: Default::default() })
     }
 
     /// Every radio's address (copters' and ground radios'), in place order.
@@ -83,8 +95,45 @@ impl MeshRadio {
         &self.air.stats
     }
 
-    /// Reads what the companion computers sent, beacons, delivers what is due.
+    /// Datagrams the radios' sockets have read and sent so far.
+    pub fn datagrams(&self) -> crate::link::DatagramCounts {
+        self.datagrams
+    }
+
+    /// Datagrams the radio at `place` has delivered to its listeners so far.
+    pub fn datagrams_sent_by(&self, place: usize) -> u64 {
+        self.ports.get(place).and_then(Option::as_ref).map_or(0, |p| p.sent)
+    }
+
+    /// Reads what the companion computers sent, to be transmitted by the next
+    /// [`pump`](Self::pump).
+    pub fn receive(&mut self) {
+        for place in 0..self.ports.len() {
+            let Some(port) = &mut self.ports[place] else { continue };
+            loop {
+                match port.socket.recv_from(&mut self.buf) {
+                    Ok((n, from)) => {
+                        self.datagrams.received += 1;
+                        if !port.listeners.contains(&from) {
+                            if port.listeners.len() == MAX_LISTENERS {
+                                port.listeners.remove(0);
+                            }
+                            port.listeners.push(from);
+                        }
+                        self.pending.push((place, self.buf[..n].to_vec()));
+                    }
+                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
+                    // ICMP port unreachable from a listener that went away, and the like.
+                    Err(_) => break,
+                }
+            }
+        }
+    }
+
+    /// Reads what the companion computers sent, transmits it with what was read before,
+    /// beacons, delivers what is due.
     pub fn pump(&mut self, world: &World) {
+        self.receive();
         let now = world.now_us();
         // As GLOBAL_POSITION_INT reports them (the ground station's view of a target).
         let geo: Vec<(i32, i32, i32)> = world
@@ -95,32 +144,19 @@ impl MeshRadio {
             })
             .collect();
         let positions: Vec<Option<Point>> = world.vehicles().map(|v| Some(self.map.geo_to_map(v.geo()))).collect();
-        for place in 0..self.ports.len() {
-            let Some(port) = &mut self.ports[place] else { continue };
-            loop {
-                match port.socket.recv_from(&mut self.buf) {
-                    Ok((n, from)) => {
-                        if !port.listeners.contains(&from) {
-                            if port.listeners.len() == MAX_LISTENERS {
-                                port.listeners.remove(0);
-                            }
-                            port.listeners.push(from);
-                        }
-                        self.air.transmit(now, place, &self.buf[..n], &positions);
-                    }
-                    Err(e) if e.kind() == ErrorKind::WouldBlock => break,
-                    // ICMP port unreachable from a listener that went away, and the like.
-                    Err(_) => break,
-                }
-            }
+        for (place, bytes) in std::mem::take(&mut self.pending) {
+            self.air.transmit(now, place, &bytes, &positions);
         }
         self.air.beacon(now, &geo, &positions);
         for place in 0..self.ports.len() {
             let due = self.air.take_due(now, place);
-            let Some(port) = &self.ports[place] else { continue };
+            let Some(port) = &mut self.ports[place] else { continue };
             for d in &due {
                 for l in &port.listeners {
-                    let _ = port.socket.send_to(d, l);
+                    if port.socket.send_to(d, l).is_ok() {
+                        self.datagrams.sent += 1;
+                        port.sent += 1;
+                    }
                 }
             }
         }

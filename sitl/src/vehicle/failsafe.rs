@@ -92,13 +92,12 @@ impl Vehicle {
             return;
         }
         self.gcs_failsafe = true;
-        tracing::warn!(
-            net = self.id.network,
-            sysid = self.id.sysid,
-            t_ms = now_us / 1000,
-            silent_ms = silent / 1000,
-            "no GCS heartbeat for longer than FS_GCS_TIMEOUT: GCS failsafe"
-        );
+        // A disarmed vehicle only says so (nothing happens to it): not worth a warning.
+        if self.armed {
+            tracing::warn!(net = self.id.network, sysid = self.id.sysid, t_ms = now_us / 1000, silent_ms = silent / 1000, "no GCS heartbeat for longer than FS_GCS_TIMEOUT: GCS failsafe");
+        } else {
+            tracing::debug!(net = self.id.network, sysid = self.id.sysid, t_ms = now_us / 1000, silent_ms = silent / 1000, "no GCS heartbeat for longer than FS_GCS_TIMEOUT, disarmed: GCS failsafe");
+        }
         if !self.armed {
             self.text(now_us, MavSeverity::MAV_SEVERITY_WARNING, "GCS Failsafe");
         } else if self.should_disarm_on_failsafe() {
