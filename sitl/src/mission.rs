@@ -2,7 +2,8 @@
 //! [`SitlConfig`]. Agents start on the ground at their base (the mission's `home_of`);
 //! simulated targets (any number of them: the mission's K) start where `U_T` puts them and
 //! move by it, one decision per `decision_period_s`. Vehicles whose link is real (serial, UDP, TCP) are not simulated.
-//! Places follow the mission's order: agents first, then targets.
+//! Places follow the mission's order: agents first, then targets. An agent pinned to
+//! `autopilot: px4` answers with the PX4 personality, every other copter as ArduCopter.
 
 use crate::config::{SitlConfig, TargetsSpec, VehicleSpec};
 use crate::target::TargetTrack;
@@ -14,7 +15,7 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
     let mut vehicles = Vec::new();
     for (i, a) in m.agents.iter().enumerate() {
         if a.link.is_sim() {
-            vehicles.push(VehicleSpec { id: a.id, kind: VehicleKind::Copter, home: m.home_of(i), autopilot: Default::default() });
+            vehicles.push(VehicleSpec { id: a.id, kind: VehicleKind::Copter, home: m.home_of(i), autopilot: autopilot_of(a.autopilot) });
         }
     }
     let period = m.decision_period.as_secs_f64();
@@ -43,6 +44,14 @@ pub fn config_from_mission(m: &Mission, seed: u64) -> SitlConfig {
     SitlConfig::with_defaults(vehicles, targets, seed)
 }
 
+/// The personality of an agent the mission pins to `pinned` (ArduPilot when unpinned).
+pub fn autopilot_of(pinned: Option<swarm_mission::Autopilot>) -> crate::autopilot::Autopilot {
+    match pinned {
+        None | Some(swarm_mission::Autopilot::ArduPilot) => crate::autopilot::Autopilot::ArduPilot,
+        Some(swarm_mission::Autopilot::Px4) => crate::autopilot::Autopilot::Px4,
+    }
+}
+
 /// The mesh a mission's onboard run emulates (`swarmctl sim --onboard`): the radio's range
 /// is the mission's `comm_range`; every simulated target is a ground radio beaconing its
 /// position twice per decision period.
@@ -54,5 +63,21 @@ pub fn mesh_from_mission(m: &Mission) -> crate::mesh::MeshSpec {
         ground_radios: m.targets.iter().enumerate().filter(|(_, t)| t.link.is_sim()).map(|(k, t)| (k as u8, t.id)).collect(),
         beacon_period_s: m.decision_period.as_secs_f64() / 2.0,
         sitl_beacons: true,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::autopilot::Autopilot;
+
+    #[test]
+    fn a_mission_pinning_px4_gives_that_agent_the_px4_personality() {
+        let text = include_str!("../../missions/paper-3-agents-mixed.yaml");
+        let m = Mission::parse(text, std::path::Path::new("mixed.yaml")).unwrap();
+        let cfg = config_from_mission(&m, 0);
+        let copters: Vec<_> = cfg.vehicles.iter().filter(|v| v.kind == VehicleKind::Copter).map(|v| (v.id.sysid, v.autopilot)).collect();
+        assert_eq!(copters, [(1, Autopilot::ArduPilot), (2, Autopilot::Px4), (3, Autopilot::ArduPilot)]);
+        assert!(cfg.vehicles.iter().filter(|v| v.kind == VehicleKind::Target).all(|v| v.autopilot == Autopilot::ArduPilot));
     }
 }

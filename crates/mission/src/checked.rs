@@ -133,6 +133,44 @@ pub struct Agent {
     pub altitude_m: f64,
     /// Its band (an index into [`Mission::bands`]), when the mission has bands.
     pub band: Option<usize>,
+    /// The autopilot the mission pins it to (`autopilot:`); `None`: whichever it runs.
+    pub autopilot: Option<Autopilot>,
+}
+
+/// An autopilot a mission may pin an agent to (`autopilot: px4`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Autopilot {
+    /// ArduPilot (ArduCopter): HEARTBEAT.autopilot MAV_AUTOPILOT_ARDUPILOTMEGA (3).
+    ArduPilot,
+    /// PX4: HEARTBEAT.autopilot MAV_AUTOPILOT_PX4 (12).
+    Px4,
+}
+
+impl Autopilot {
+    /// The names `autopilot:` accepts.
+    pub const ACCEPTED: &'static str = "ardupilot or px4";
+
+    /// `ardupilot` (or `arducopter`) or `px4`, any case.
+    pub fn parse(s: &str) -> Option<Autopilot> {
+        match s.trim().to_ascii_lowercase().as_str() {
+            "ardupilot" | "arducopter" => Some(Autopilot::ArduPilot),
+            "px4" => Some(Autopilot::Px4),
+            _ => None,
+        }
+    }
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Autopilot::ArduPilot => "ardupilot",
+            Autopilot::Px4 => "px4",
+        }
+    }
+}
+
+impl std::fmt::Display for Autopilot {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
 }
 
 /// Altitude bands: layers shared by agents that keep a horizontal distance (mission `bands:`).
@@ -453,5 +491,24 @@ mod tests {
         let m = Mission::load(shipped("paper-3-agents.yaml")).unwrap();
         assert_eq!(m.task.agent_starts, bridging::TaskConfig::paper(3).agent_starts);
         assert_eq!(m.agents[2].id, VehicleId { network: 0, sysid: 3 });
+        assert!(m.agents.iter().all(|a| a.autopilot.is_none()));
+        let px4 = Mission::load(shipped("paper-3-agents-px4.yaml")).unwrap_or_else(|e| panic!("{e}"));
+        assert!(px4.agents.iter().all(|a| a.autopilot == Some(Autopilot::Px4)));
+        let mixed = Mission::load(shipped("paper-3-agents-mixed.yaml")).unwrap_or_else(|e| panic!("{e}"));
+        let aps: Vec<_> = mixed.agents.iter().map(|a| a.autopilot).collect();
+        assert_eq!(aps, [Some(Autopilot::ArduPilot), Some(Autopilot::Px4), Some(Autopilot::ArduPilot)]);
+    }
+
+    #[test]
+    fn an_unknown_autopilot_is_refused_at_its_line_naming_the_accepted_ones() {
+        let good = include_str!("../../../missions/paper-3-agents.yaml");
+        let text = good.replacen("altitude_m: 25}", "altitude_m: 25, autopilot: inav}", 1);
+        let e = Mission::parse(&text, Path::new("m.yaml")).unwrap_err().to_string();
+        let line = text.lines().position(|l| l.contains("inav")).unwrap() + 1;
+        assert!(e.starts_with(&format!("m.yaml:{line}:")), "{e}");
+        assert!(e.contains("agents[1].autopilot") && e.contains("`inav` is not an autopilot; expected ardupilot or px4"), "{e}");
+        // Any case is fine.
+        let text = good.replacen("altitude_m: 25}", "altitude_m: 25, autopilot: PX4}", 1);
+        assert_eq!(Mission::parse(&text, Path::new("m.yaml")).unwrap().agents[1].autopilot, Some(Autopilot::Px4));
     }
 }

@@ -117,6 +117,10 @@ pub struct RawAgent {
     /// keeps the separation from the agents already in it).
     #[serde(default)]
     pub band: Option<usize>,
+    /// The autopilot it must run: `ardupilot` or `px4` (default: whichever its HEARTBEAT
+    /// says; the SITL simulates ArduPilot then).
+    #[serde(default)]
+    pub autopilot: Option<String>,
 }
 
 /// One entry of `agents:`: an agent, or a generator of many.
@@ -156,6 +160,9 @@ pub struct RawGrid {
     /// fit from `first_sysid` to 254).
     #[serde(default)]
     pub per_network: Option<u32>,
+    /// The autopilot every agent of the grid must run: `ardupilot` or `px4`.
+    #[serde(default)]
+    pub autopilot: Option<String>,
 }
 
 fn first_sysid() -> u32 {

@@ -348,7 +348,19 @@ fn check_agent(a: &RawAgent, path: &str, air: &Airspace<'_>, ids: &mut VehicleId
         }
         _ => {}
     }
-    Ok((Agent { id, link, base, altitude_m, band: None }, a.band))
+    let autopilot = check_autopilot(a.autopilot.as_deref(), &format!("{path}.autopilot"))?;
+    Ok((Agent { id, link, base, altitude_m, band: None, autopilot }, a.band))
+}
+
+/// An agent's `autopilot:` (at `path`), when given.
+fn check_autopilot(s: Option<&str>, path: &str) -> Checked<Option<Autopilot>> {
+    match s {
+        None => Ok(None),
+        Some(s) => match Autopilot::parse(s) {
+            Some(a) => Ok(Some(a)),
+            None => fail(path, format!("{} is not an autopilot; expected {}", quoted(s), Autopilot::ACCEPTED)),
+        },
+    }
 }
 
 /// The agents of a `grid:` generator at `path` (they fly in bands, assigned later).
@@ -360,6 +372,7 @@ fn check_grid(grid: &RawGrid, path: &str, air: &Airspace<'_>, ids: &mut VehicleI
         );
     }
     let expanded = expand_grid(grid, &format!("{path}.grid"))?;
+    let autopilot = check_autopilot(grid.autopilot.as_deref(), &format!("{path}.grid.autopilot"))?;
     let mut agents = Vec::with_capacity(expanded.len());
     let first_sysid = format!("{path}.grid.first_sysid");
     for (j, (id, base)) in expanded.into_iter().enumerate() {
@@ -377,7 +390,7 @@ fn check_grid(grid: &RawGrid, path: &str, air: &Airspace<'_>, ids: &mut VehicleI
             );
         }
         let link = Link::parse(&grid.link).map_err(|e| FieldError::new(format!("{path}.grid.link"), e.to_string()))?;
-        agents.push(Agent { id, link, base, altitude_m: f64::NAN, band: None });
+        agents.push(Agent { id, link, base, altitude_m: f64::NAN, band: None, autopilot });
     }
     Ok(agents)
 }
