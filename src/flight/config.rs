@@ -17,6 +17,9 @@ pub struct Timing {
     pub supervisor_period: Duration,
     pub heartbeat_period: Duration,
     pub resend_period: Duration,
+    /// PX4's OFFBOARD setpoint stream: one setpoint at least this often to every PX4 agent
+    /// (PX4 wants above 2 Hz, and leaves OFFBOARD after COM_OF_LOSS_T, 1 s, without one).
+    pub setpoint_period: Duration,
     /// A vehicle silent this long is lost (leaves the graph) until heard again.
     pub lost_after: Duration,
     /// Positions older than this are never used.
@@ -55,6 +58,8 @@ impl Default for Timing {
             heartbeat_period: Duration::from_secs(1),
             // 2.5 Hz: "2 Hz or more" with room for scheduling jitter.
             resend_period: Duration::from_millis(400),
+            // 5 Hz: twice PX4's minimum, five setpoints per default COM_OF_LOSS_T.
+            setpoint_period: Duration::from_millis(200),
             lost_after: Duration::from_secs(3),
             max_position_age: Duration::from_secs(2),
             stream_stale_after: Duration::from_secs(3),
@@ -83,6 +88,7 @@ impl Timing {
             supervisor_period: s(self.supervisor_period),
             heartbeat_period: s(self.heartbeat_period),
             resend_period: s(self.resend_period),
+            setpoint_period: s(self.setpoint_period),
             lost_after: s(self.lost_after),
             max_position_age: s(self.max_position_age),
             stream_stale_after: s(self.stream_stale_after),

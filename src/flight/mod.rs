@@ -7,6 +7,8 @@
 //! split along its concerns, one module each:
 //!
 //! * [`vehicle`]: the one lifecycle state of a vehicle and what it last reported;
+//! * [`autopilot`]: what differs between ArduPilot and PX4 (modes, launch, texts,
+//!   parameters), so that everything else is autopilot-neutral;
 //! * [`supervisor`]: the lifecycle rules, comparing each vehicle's state with its telemetry
 //!   every tick (who is really relaying, who was overridden, who must be retried);
 //! * [`command`]: commands tracked to their COMMAND_ACK, retried, timed out;
@@ -50,6 +52,7 @@
 #![allow(deprecated)]
 
 pub mod arbiter;
+pub mod autopilot;
 pub mod command;
 pub mod config;
 pub mod decision;
@@ -83,7 +86,7 @@ use std::future::Future;
 use std::ops::ControlFlow;
 use std::sync::Arc;
 use std::time::Duration;
-use supervisor::{Ctx, Request, GCS_PARAMS};
+use supervisor::{Ctx, Request};
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 use vehicle::{Role, Vehicle};
@@ -351,7 +354,9 @@ impl Hub {
         for (i, a) in mission.agents.iter().enumerate() {
             index.insert((cfg.agent_links[i], a.id.sysid), vehicles.len());
             agents.push(vehicles.len());
-            vehicles.push(Vehicle::new(a.id, cfg.agent_links[i], Role::Agent(i), now));
+            let mut v = Vehicle::new(a.id, cfg.agent_links[i], Role::Agent(i), now);
+            v.pinned = a.autopilot.map(autopilot::Autopilot::pinned);
+            vehicles.push(v);
         }
         let mut targets = Vec::with_capacity(mission.targets.len());
         for (k, tn) in mission.targets.iter().enumerate() {
@@ -479,6 +484,7 @@ impl Hub {
         }
         self.pump_commands(now);
         self.supervise(now);
+        self.stream_setpoints(now);
         if !self.stage.is_end() {
             self.bring_down_failed(now);
             if self.max_end.is_some_and(|end| now >= end) {
@@ -603,22 +609,27 @@ impl Hub {
                     self.send(link, Some(sysid), &mav::command_long(sysid, s.command, s.confirmation, s.params));
                 }
                 Request::Streams => {
-                    // REQUEST_DATA_STREAM first, for older firmware that knows only it; then
-                    // SET_MESSAGE_INTERVAL per message, which ArduPilot applies over the
-                    // stream's rate (the last request for a message wins): the rates the
-                    // controller reads at, and the streams it never reads stopped (-1), unless
-                    // a `--forward` ground station may be showing them.
-                    self.send(link, Some(sysid), &mav::request_data_stream(sysid, MavDataStream::MAV_DATA_STREAM_POSITION, 10));
-                    self.send(link, Some(sysid), &mav::request_data_stream(sysid, MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS, 2));
+                    // REQUEST_DATA_STREAM first, for older firmware that knows only it (not to
+                    // PX4, which ignores it); then SET_MESSAGE_INTERVAL per message, which
+                    // ArduPilot applies over the stream's rate (the last request for a message
+                    // wins): the rates the controller reads at, and the streams it never reads
+                    // stopped (-1), unless a `--forward` ground station may be showing them.
+                    let ap = self.vehicles[v].ap();
+                    if ap.takes_request_data_stream() {
+                        self.send(link, Some(sysid), &mav::request_data_stream(sysid, MavDataStream::MAV_DATA_STREAM_POSITION, 10));
+                        self.send(link, Some(sysid), &mav::request_data_stream(sysid, MavDataStream::MAV_DATA_STREAM_EXTENDED_STATUS, 2));
+                    }
                     let stopped: &[u32] = if self.cfg.forwards.is_empty() { &supervisor::STREAMS_UNREAD } else { &[] };
-                    let intervals = supervisor::STREAMS_READ.iter().map(|&(id, hz)| (id, 1e6 / hz)).chain(stopped.iter().map(|&id| (id, -1.0)));
+                    // The estimator's report is the autopilot's own (EKF_STATUS_REPORT, ESTIMATOR_STATUS).
+                    let read = supervisor::STREAMS_READ.iter().map(|&(id, hz)| (if id == 193 { ap.estimator_msg_id() } else { id }, hz));
+                    let intervals = read.map(|(id, hz)| (id, 1e6 / hz)).chain(stopped.iter().map(|&id| (id, -1.0)));
                     for (msg_id, interval_us) in intervals {
                         let m = mav::command_long(sysid, MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, 0, [msg_id as f32, interval_us, 0.0, 0.0, 0.0, 0.0, 0.0]);
                         self.send(link, Some(sysid), &m);
                     }
                 }
                 Request::ReadParams => {
-                    for name in GCS_PARAMS {
+                    for name in self.vehicles[v].ap().failsafe_params() {
                         self.send(link, Some(sysid), &mav::param_request_read(sysid, name));
                     }
                 }
@@ -781,7 +792,40 @@ impl Hub {
             let g = self.cfg.mission.frame.map_to_geo(wp, 0.0);
             let alt = self.cfg.mission.agents[i].altitude_m as f32;
             let (link, sysid) = (veh.link, veh.id.sysid);
+            self.vehicles[v].setpoint_sent = Some(Instant::now());
             self.send(link, Some(sysid), &mav::position_target(sysid, ms, g.lat, g.lon, alt));
+        }
+    }
+
+    /// PX4's OFFBOARD stream: every agent whose autopilot needs one gets a position setpoint
+    /// at least every [`Timing::setpoint_period`], from its preflight (before the switch, which
+    /// PX4 refuses without a stream) to its end action's acknowledgement, on the supervisor's
+    /// tick whatever else the loop is doing. The setpoint is its waypoint, or until it has one
+    /// the point it launched from (its position before that), at its altitude: what lifts it
+    /// off once armed in OFFBOARD.
+    fn stream_setpoints(&mut self, now: Instant) {
+        let ms = self.start.elapsed().as_millis() as u32;
+        for &v in &self.agents {
+            let veh = &self.vehicles[v];
+            if !veh.ap().streams_setpoints() || !streamed(veh) {
+                continue;
+            }
+            if veh.setpoint_sent.is_some_and(|at| now.saturating_duration_since(at) < self.timing.setpoint_period) {
+                continue;
+            }
+            let Role::Agent(i) = veh.role else { continue };
+            let alt = self.cfg.mission.agents[i].altitude_m as f32;
+            let at = match (veh.waypoint, veh.launch_point, veh.tel.position) {
+                (Some(wp), _, _) => self.cfg.mission.frame.map_to_geo(wp, 0.0),
+                (None, Some(g), _) | (None, None, Some((g, _, _))) => g,
+                (None, None, None) => continue,
+            };
+            let (link, sysid) = (veh.link, veh.id.sysid);
+            let msg = mav::position_target(sysid, ms, at.lat, at.lon, alt);
+            self.vehicles[v].setpoint_sent = Some(now);
+            let bytes = self.enc.encode(&msg);
+            self.journal.frame(self.network_of(link), &bytes);
+            self.cfg.links[link].send(Some(sysid), bytes);
         }
     }
 
@@ -808,6 +852,18 @@ impl Hub {
     }
 }
 
+
+/// Whether an agent's setpoint stream runs in its state: from ready (PX4 must see the stream
+/// before the switch to OFFBOARD) through the launch and the swarm to its end action, until
+/// that is acknowledged (leaving OFFBOARD for want of setpoints before RTL is taken would be
+/// PX4's offboard-loss failsafe). A pilot's or a failsafe's vehicle gets none.
+fn streamed(v: &Vehicle) -> bool {
+    match v.phase {
+        Phase::Ready | Phase::SettingGuided | Phase::Arming | Phase::TakingOff | Phase::Relaying | Phase::Suspended(_) | Phase::Resuming => true,
+        Phase::Ending => !v.end_action_acked,
+        _ => false,
+    }
+}
 
 /// The next time of a periodic action due at `due`: one period on, or one period from `now`
 /// if the loop fell more than a period behind.

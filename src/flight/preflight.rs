@@ -3,6 +3,7 @@
 //! times out or refuses. The hub runs [`Hub::preflight_step`] on every tick of the preflight
 //! stage; the per-vehicle readiness rules are the supervisor's ([`super::supervisor`]).
 
+use super::autopilot::Autopilot;
 use super::vehicle::Phase;
 use super::{EndCause, Hub, Stage};
 use mav_signing::Rejection;
@@ -48,7 +49,9 @@ impl Hub {
     }
 
     /// Agents whose GCS failsafe would not see this controller (first), and agents that did
-    /// not report the parameters to tell (second).
+    /// not report the parameters to tell (second). PX4 counts any GCS's heartbeat as its data
+    /// link (no GCS id to match), so a PX4 agent is only checked for having reported its
+    /// data-link and offboard-loss actions (NAV_DLL_ACT, COM_OBL_RC_ACT).
     fn gcs_failsafe_problems(&self) -> (Vec<String>, Vec<String>) {
         let gcs = self.cfg.mission.gcs_sysid as f32;
         let mut problems = Vec::new();
@@ -56,6 +59,12 @@ impl Hub {
         for &v in &self.agents {
             let veh = &self.vehicles[v];
             let p = &veh.tel.params;
+            if veh.ap() == Autopilot::Px4 {
+                if !(p.contains_key("NAV_DLL_ACT") && p.contains_key("COM_OBL_RC_ACT")) {
+                    unknown.push(format!("{}: did not report NAV_DLL_ACT and COM_OBL_RC_ACT: cannot tell what it does when this controller is lost", veh.id));
+                }
+                continue;
+            }
             let fs = p.get("FS_GCS_ENABLE").copied();
             let my_gcs = p.get("MAV_GCS_SYSID").or_else(|| p.get("SYSID_MYGCS")).copied();
             match (fs, my_gcs) {
@@ -74,6 +83,12 @@ impl Hub {
     /// with `--allow-missing`, at the timeout with every target and some agent ready) and the
     /// GCS failsafe check allows it; the end (refused) otherwise.
     pub(super) fn preflight_step(&mut self, now: Instant) {
+        // An agent that runs another autopilot than the mission pins is refused at once: no
+        // waiting makes it the right one.
+        let wrong: Vec<String> = self.agents.iter().filter_map(|&v| self.vehicles[v].autopilot_mismatch().map(|why| format!("{}: {why}", self.vehicles[v].id))).collect();
+        if !wrong.is_empty() {
+            return self.begin_end(now, EndCause::PreflightRefused(format!("wrong autopilot: {}", wrong.join("; "))));
+        }
         // Only the vehicles' phases on every tick: what is missing is worded (a string per
         // vehicle) only when the preflight times out.
         let go = self.vehicles.iter().all(|v| v.phase == Phase::Ready);

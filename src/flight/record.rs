@@ -9,7 +9,6 @@
 use super::journal::Journal;
 use super::vehicle::{Phase, Release, StatusText, Vehicle};
 use super::{latency, Hub};
-use crate::mav;
 use bridging::Point;
 use mav_signing::Rejection;
 use serde::Serialize;
@@ -84,6 +83,9 @@ pub struct VehicleReport {
     pub network: u16,
     pub role: String,
     pub final_phase: Phase,
+    /// The autopilot its HEARTBEAT named (ardupilot, px4; absent when never heard or neither).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub autopilot: Option<&'static str>,
     /// Why it left the swarm, if it did (pilot override, failsafe, launch failure, ...).
     pub left_swarm: Option<String>,
     pub end_action_acked: bool,
@@ -242,7 +244,7 @@ impl Hub {
         let veh = &hub.vehicles[v];
         let awaited = match &veh.phase {
             Phase::Ending => true,
-            Phase::Released(Release::PilotOverride { mode }) => veh.reached_swarm && matches!(*mode, mav::copter_mode::RTL | mav::copter_mode::LAND | mav::copter_mode::SMART_RTL),
+            Phase::Released(Release::PilotOverride { mode }) => veh.reached_swarm && veh.ap().comes_down(*mode),
             Phase::Released(_) => veh.reached_swarm,
             _ => false,
         };
@@ -284,7 +286,7 @@ pub struct Counters {
 
 pub fn vehicle_report(v: &Vehicle, c: &Counters) -> VehicleReport {
     let left_swarm = v.history.iter().find_map(|(t, p)| match p {
-        Phase::Released(r) => Some(format!("t={t:.1}s: {}", r.describe())),
+        Phase::Released(r) => Some(format!("t={t:.1}s: {}", r.describe(v.ap()))),
         _ => None,
     });
     let rejoins = v
@@ -297,6 +299,7 @@ pub fn vehicle_report(v: &Vehicle, c: &Counters) -> VehicleReport {
         network: v.id.network,
         role: v.role_name(),
         final_phase: v.phase.clone(),
+        autopilot: v.tel.autopilot.map(|a| a.name()),
         left_swarm,
         end_action_acked: v.end_action_acked,
         commands_sent: v.cmd.sent,

@@ -25,10 +25,10 @@
 
 #![allow(deprecated)]
 
+use super::autopilot::Mode;
 use super::command::Outcome;
 use super::config::Timing;
 use super::vehicle::{Phase, Release, Role, Suspension, Vehicle};
-use crate::mav::copter_mode;
 use mavlink::dialects::ardupilotmega::{MavCmd, MavLandedState};
 use swarm_mission::{Mission, Supervision};
 use std::time::Duration;
@@ -57,8 +57,9 @@ pub const STREAMS_READ: [(u32, f32); 5] = [(33, 10.0), (24, 2.0), (245, 2.0), (1
 /// by a swarm (and on the controller's one event loop at 1000 vehicles) is most of the load.
 pub const STREAMS_UNREAD: [u32; 3] = [30, 32, 74];
 
-/// The parameters read from every agent: the GCS failsafe and whose heartbeats it counts.
-/// ArduPilot 4.7 calls the second `MAV_GCS_SYSID`; earlier versions `SYSID_MYGCS`.
+/// The parameters read from every ArduPilot agent: the GCS failsafe and whose heartbeats it
+/// counts. ArduPilot 4.7 calls the second `MAV_GCS_SYSID`; earlier versions `SYSID_MYGCS`.
+/// (Each autopilot's list: [`super::autopilot::Autopilot::failsafe_params`].)
 pub const GCS_PARAMS: [&str; 3] = ["FS_GCS_ENABLE", "MAV_GCS_SYSID", "SYSID_MYGCS"];
 
 /// Reads a reboot from a vehicle's boot clock (GLOBAL_POSITION_INT.time_boot_ms, before the
@@ -91,8 +92,15 @@ pub struct Ctx<'a> {
     pub launching: bool,
 }
 
-fn set_mode(mode: u32) -> Request {
-    Request::Command(MavCmd::MAV_CMD_DO_SET_MODE, [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0])
+/// DO_SET_MODE to `mode`, as `v`'s autopilot encodes it.
+fn set_mode(v: &Vehicle, mode: Mode) -> Request {
+    Request::Command(MavCmd::MAV_CMD_DO_SET_MODE, v.ap().set_mode_params(mode))
+}
+
+/// The launch's takeoff, as `v`'s autopilot takes it (`None`: PX4 climbs on its setpoint
+/// stream in OFFBOARD).
+fn takeoff(v: &Vehicle, alt_m: f64) -> Option<Request> {
+    v.ap().takeoff_params(alt_m).map(|p| Request::Command(MavCmd::MAV_CMD_NAV_TAKEOFF, p))
 }
 
 fn arm() -> Request {
@@ -148,8 +156,15 @@ impl Ctx<'_> {
         if matches!(v.role, Role::Target(_)) {
             return None;
         }
+        if let Some(why) = v.autopilot_mismatch() {
+            return Some(why);
+        }
         if v.tel.ekf_ok == Some(false) {
-            return Some("EKF not using GPS yet".into());
+            return Some(if v.ap() == super::autopilot::Autopilot::Px4 { "estimator without an absolute position yet (ESTIMATOR_STATUS)" } else { "EKF not using GPS yet" }.into());
+        }
+        // PX4 flies its setpoints relative to home and returns to it: home must be set.
+        if v.ap() == super::autopilot::Autopilot::Px4 && v.tel.home.is_none() {
+            return Some("no home position yet (HOME_POSITION)".into());
         }
         match v.tel.prearm_ok {
             Some(false) => Some(match &v.last_prearm_text {
@@ -196,7 +211,8 @@ impl Ctx<'_> {
             Phase::Discovered if self.not_ready(v).is_none() => self.enter(v, Phase::Ready),
             Phase::Ready if self.not_ready(v).is_some() && !self.launching => self.enter(v, Phase::Discovered),
             Phase::Ready if self.launching && v.agent().is_some() => {
-                out.push(set_mode(copter_mode::GUIDED));
+                v.launch_point = v.tel.position.map(|(g, _, _)| g);
+                out.push(set_mode(v, Mode::Control));
                 v.step_started = Some(self.now);
                 self.enter(v, Phase::SettingGuided);
             }
@@ -220,7 +236,8 @@ impl Ctx<'_> {
     /// but positions stop (a lost stream-rate setting, an autopilot reboot).
     fn keep_streams(&self, v: &mut Vehicle, out: &mut Vec<Request>) {
         let due = match v.streams_requested {
-            None => true,
+            // At the first HEARTBEAT, which says whose streams to ask for.
+            None => v.tel.heartbeat.is_some(),
             Some(at) => {
                 let hb_fresh = v.tel.heartbeat.is_some_and(|h| self.now.duration_since(h) <= self.timing.lost_after);
                 let pos_stale = v.tel.position.is_none_or(|(_, _, p)| self.now.duration_since(p) > self.timing.stream_stale_after);
@@ -245,23 +262,23 @@ impl Ctx<'_> {
         v.event(format!("t={:.1}s: {why}; dropped from the swarm", self.t));
         self.enter(v, Phase::Released(Release::LaunchFailed(why)));
         let low = v.tel.position.map(|(_, rel, _)| rel < 1.0).unwrap_or(true);
-        let mode = if low { copter_mode::LAND } else { self.end_mode() };
+        let mode = if low { Mode::Land } else { self.end_mode() };
         self.begin_ending(v, mode, out);
     }
 
-    pub fn end_mode(&self) -> u32 {
+    pub fn end_mode(&self) -> Mode {
         match self.mission.end_action {
-            swarm_mission::EndAction::Rtl => copter_mode::RTL,
-            swarm_mission::EndAction::Land => copter_mode::LAND,
+            swarm_mission::EndAction::Rtl => Mode::Rtl,
+            swarm_mission::EndAction::Land => Mode::Land,
         }
     }
 
     /// Sends the end action (`mode`) and moves to Ending.
-    pub fn begin_ending(&self, v: &mut Vehicle, mode: u32, out: &mut Vec<Request>) {
-        tracing::info!(vehicle = %v.id, "end action {}", copter_mode::name(mode));
+    pub fn begin_ending(&self, v: &mut Vehicle, mode: Mode, out: &mut Vec<Request>) {
+        tracing::info!(vehicle = %v.id, "end action {}", v.ap().mode_name(v.ap().custom_mode(mode)));
         v.end_mode = mode;
         v.retry_at = None;
-        out.push(set_mode(mode));
+        out.push(set_mode(v, mode));
         self.enter(v, Phase::Ending);
     }
 
@@ -276,11 +293,14 @@ impl Ctx<'_> {
         let outcome = if busy { None } else { v.cmd.take_outcome() };
         let hb_after_cmd = v.tel.heartbeat.is_some_and(|h| self.after_last_command(v, h));
         let secs = |d| self.mission_secs(d);
+        let control = v.ap().control_name();
+        let in_control = v.in_control();
+        let out_of_control = v.tel.mode.is_some() && !in_control;
         match v.phase {
             Phase::SettingGuided => {
                 // The ACK, or the effect once a retry went unanswered too: on a lossy link
                 // the ACKs may be lost while the HEARTBEAT already shows GUIDED.
-                if v.tel.mode == Some(copter_mode::GUIDED) && hb_after_cmd && (!busy || v.cmd.retried()) {
+                if in_control && hb_after_cmd && (!busy || v.cmd.retried()) {
                     v.cmd.settle();
                     v.retry_at = None;
                     out.push(arm());
@@ -290,23 +310,25 @@ impl Ctx<'_> {
                     if o.is_transient() && !self.step_overdue(v, self.timing.mode_timeout) {
                         v.retry_at = Some(self.now + self.timing.arm_retry_period);
                     } else {
-                        self.fail_launch(v, format!("GUIDED refused: {}", o.describe()), out);
+                        self.fail_launch(v, format!("{control} refused: {}", o.describe()), out);
                     }
                 } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
+                    // A transient refusal: PX4 answers TEMPORARILY_REJECTED to OFFBOARD until
+                    // its setpoint stream counts (the hub streams from before the switch).
                     v.retry_at = None;
-                    out.push(set_mode(copter_mode::GUIDED));
+                    out.push(set_mode(v, Mode::Control));
                 } else if self.step_overdue(v, self.timing.mode_timeout) && !busy {
-                    self.fail_launch(v, format!("GUIDED not shown in its HEARTBEAT within {:.0} s", secs(self.timing.mode_timeout)), out);
+                    self.fail_launch(v, format!("{control} not shown in its HEARTBEAT within {:.0} s", secs(self.timing.mode_timeout)), out);
                 }
             }
             Phase::Arming => {
-                if v.tel.armed && hb_after_cmd && v.tel.mode == Some(copter_mode::GUIDED) && (!busy || v.cmd.retried()) {
+                if v.tel.armed && hb_after_cmd && in_control && (!busy || v.cmd.retried()) {
                     v.cmd.settle();
                     v.retry_at = None;
-                    out.push(Request::Command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32]));
+                    out.extend(takeoff(v, alt));
                     v.step_started = Some(self.now);
                     self.enter(v, Phase::TakingOff);
-                } else if hb_after_cmd && v.tel.mode.is_some_and(|m| m != copter_mode::GUIDED) && !busy {
+                } else if hb_after_cmd && out_of_control && !busy {
                     let mode = v.tel.mode.unwrap_or(0);
                     self.release_for_mode(v, mode, out);
                 } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
@@ -331,7 +353,7 @@ impl Ctx<'_> {
             }
             Phase::TakingOff => {
                 let climbed = self.fresh_position(v) && v.tel.position.is_some_and(|(_, rel, _)| rel >= 0.9 * alt);
-                if climbed && v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED) {
+                if climbed && v.tel.armed && in_control {
                     v.cmd.settle();
                     v.reached_swarm = true;
                     self.enter(v, Phase::Relaying);
@@ -339,26 +361,26 @@ impl Ctx<'_> {
                     // ArduCopter refuses a takeoff once the vehicle has left the ground: a
                     // retry (after a lost ACK) of a takeoff that has begun is refused while
                     // the first one climbs. That is no failure; the takeoff limit still holds.
-                    let climbing = v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED) && (v.tel.airborne() || v.tel.position.is_some_and(|(_, rel, _)| rel > 0.3));
-                    let ready = v.tel.armed && v.tel.mode == Some(copter_mode::GUIDED);
+                    let climbing = v.tel.armed && in_control && (v.tel.airborne() || v.tel.position.is_some_and(|(_, rel, _)| rel > 0.3));
+                    let ready = v.tel.armed && in_control;
                     if climbing && v.cmd.retries > 0 {
                         v.event(format!("t={:.1}s: a resent takeoff was refused ({}) while the first one climbs: waiting for the altitude", self.t, o.describe()));
                     } else if o.is_transient() && ready && !self.step_overdue(v, self.timing.takeoff_timeout) {
                         // Still armed in GUIDED on the ground: ask again (within the takeoff limit;
                         // a disarm meanwhile ends the launch below).
-                        v.event(format!("t={:.1}s: takeoff refused ({}) while armed in GUIDED: asking again", self.t, o.describe()));
+                        v.event(format!("t={:.1}s: takeoff refused ({}) while armed in {control}: asking again", self.t, o.describe()));
                         v.retry_at = Some(self.now + self.timing.arm_retry_period);
                     } else {
                         self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
                     }
-                } else if hb_after_cmd && !busy && v.tel.mode.is_some_and(|m| m != copter_mode::GUIDED) {
+                } else if hb_after_cmd && !busy && out_of_control {
                     let mode = v.tel.mode.unwrap_or(0);
                     self.release_for_mode(v, mode, out);
                 } else if hb_after_cmd && !busy && !v.tel.armed {
                     self.fail_launch(v, "disarmed during the takeoff".into(), out);
                 } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
                     v.retry_at = None;
-                    out.push(Request::Command(MavCmd::MAV_CMD_NAV_TAKEOFF, [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt as f32]));
+                    out.extend(takeoff(v, alt));
                 } else if self.step_overdue(v, self.timing.takeoff_timeout) && !busy {
                     self.fail_launch(v, format!("did not reach {alt:.0} m within {:.0} s", secs(self.timing.takeoff_timeout)), out);
                 }
@@ -381,7 +403,7 @@ impl Ctx<'_> {
         } else {
             Release::PilotOverride { mode }
         };
-        let msg = format!("t={:.1}s: {}; out of the graph", self.t, release.describe());
+        let msg = format!("t={:.1}s: {}; out of the graph", self.t, release.describe(v.ap()));
         tracing::warn!(vehicle = %v.id, "{msg}");
         v.event(msg);
         let resumable = matches!(release, Release::Failsafe { during_outage: true, .. })
@@ -391,7 +413,7 @@ impl Ctx<'_> {
             && v.phase.in_swarm();
         if resumable {
             v.event(format!("t={:.1}s: still airborne after the outage: taken back (supervision.on_failsafe: resume)", self.t));
-            out.push(set_mode(copter_mode::GUIDED));
+            out.push(set_mode(v, Mode::Control));
             v.step_started = Some(self.now);
             self.enter(v, Phase::Resuming);
         } else {
@@ -420,9 +442,9 @@ impl Ctx<'_> {
         let judged = self.after_last_command(v, hb) && !v.cmd.busy() && since_silence;
         if v.phase == Phase::Resuming {
             let outcome = if v.cmd.busy() { None } else { v.cmd.take_outcome() };
-            if judged && v.tel.mode == Some(copter_mode::GUIDED) && v.tel.armed && v.tel.airborne() {
+            if judged && v.in_control() && v.tel.armed && v.tel.airborne() {
                 v.was_silent = false;
-                v.event(format!("t={:.1}s: back in GUIDED: rejoins the graph", self.t));
+                v.event(format!("t={:.1}s: back in {}: rejoins the graph", self.t, v.ap().control_name()));
                 self.enter(v, Phase::Relaying);
             } else if outcome.is_some_and(|(_, o)| o != Outcome::Accepted) || self.step_overdue(v, self.timing.mode_timeout) {
                 let mode = v.tel.mode.unwrap_or(0);
@@ -434,7 +456,7 @@ impl Ctx<'_> {
         if !judged {
             return;
         }
-        if v.tel.mode.is_some_and(|m| m != copter_mode::GUIDED) {
+        if v.tel.mode.is_some() && !v.in_control() {
             let mode = v.tel.mode.unwrap_or(0);
             self.release_for_mode(v, mode, out);
             return;
@@ -508,7 +530,7 @@ impl Ctx<'_> {
                 // ground, except one a pilot holds in the air (LOITER, POSHOLD, ...). One the
                 // pilot sent to RTL or LAND is coming down by itself and is awaited, as is a
                 // GCS failsafe whose STATUSTEXT a lossy link lost (it looks like a pilot's).
-                let coming_down = matches!(r, Release::PilotOverride { mode } if matches!(mode, copter_mode::RTL | copter_mode::LAND | copter_mode::SMART_RTL));
+                let coming_down = matches!(r, Release::PilotOverride { mode } if v.ap().comes_down(mode));
                 if (matches!(r, Release::PilotOverride { .. }) && !coming_down) || !v.reached_swarm {
                     return true;
                 }
@@ -524,16 +546,17 @@ impl Ctx<'_> {
         if !v.cmd.busy() {
             match v.cmd.take_outcome() {
                 Some((MavCmd::MAV_CMD_DO_SET_MODE, Outcome::Accepted)) => v.end_action_acked = true,
-                Some((MavCmd::MAV_CMD_DO_SET_MODE, o @ Outcome::Refused(_))) if v.end_mode == copter_mode::RTL => {
-                    // ArduCopter refuses RTL without a home or GPS; LAND needs neither.
+                Some((MavCmd::MAV_CMD_DO_SET_MODE, o @ Outcome::Refused(_))) if v.end_mode == Mode::Rtl => {
+                    // ArduCopter refuses RTL without a home or GPS (PX4 too: "Switching to
+                    // Return is currently not possible"); LAND needs neither.
                     let msg = format!("RTL refused ({}): LAND instead", o.describe());
                     tracing::warn!(vehicle = %v.id, "{msg}");
                     v.event(msg);
-                    self.begin_ending(v, copter_mode::LAND, out);
+                    self.begin_ending(v, Mode::Land, out);
                     return false;
                 }
                 Some((_, o @ Outcome::Refused(_))) => {
-                    v.event(format!("{} refused ({}): asking again", copter_mode::name(v.end_mode), o.describe()));
+                    v.event(format!("{} refused ({}): asking again", v.ap().mode_name(v.ap().custom_mode(v.end_mode)), o.describe()));
                     v.retry_at = Some(self.now + retry_in);
                 }
                 // Unanswered after every retry (the vehicle may be out of contact): ask again later.
@@ -547,7 +570,7 @@ impl Ctx<'_> {
         }
         if !v.cmd.busy() && v.retry_at.is_some_and(|t| self.now >= t) {
             v.retry_at = None;
-            out.push(set_mode(v.end_mode));
+            out.push(set_mode(v, v.end_mode));
         }
         false
     }

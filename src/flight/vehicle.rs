@@ -7,6 +7,7 @@
 
 #![allow(deprecated)]
 
+use super::autopilot::{self, Autopilot, Mode};
 use super::command::Tracker;
 use bridging::{Action, Point};
 use mavlink::dialects::ardupilotmega::*;
@@ -32,10 +33,12 @@ pub enum Role {
 /// Why an agent is out of the swarm for good (or until the mission's policy takes it back).
 #[derive(Debug, Clone, PartialEq)]
 pub enum Release {
-    /// It left GUIDED while its link was up, without being asked: a pilot's mode switch (RC
-    /// or another ground station). Never fought.
+    /// It left the controller's mode (GUIDED, OFFBOARD) while its link was up, without being
+    /// asked: a pilot's mode switch (RC or another ground station). Never fought. `mode` is
+    /// the HEARTBEAT's custom_mode, in its autopilot's encoding.
     PilotOverride { mode: u32 },
-    /// A failsafe took it out of GUIDED (GCS failsafe during a link outage, battery, ...).
+    /// A failsafe took it out of the controller's mode (GCS failsafe during a link outage,
+    /// PX4's offboard loss, battery, ...).
     Failsafe { mode: u32, during_outage: bool, text: Option<String> },
     /// It disarmed while flying the mission.
     Disarmed,
@@ -48,10 +51,11 @@ pub enum Release {
 }
 
 impl Release {
-    pub fn describe(&self) -> String {
-        use crate::mav::copter_mode::name;
+    /// What happened, with the modes named as `ap` names them.
+    pub fn describe(&self, ap: Autopilot) -> String {
+        let name = |m: u32| ap.mode_name(m);
         match self {
-            Release::PilotOverride { mode } => format!("left GUIDED for {} with the link up: a pilot's override, not fought", name(*mode)),
+            Release::PilotOverride { mode } => format!("left {} for {} with the link up: a pilot's override, not fought", ap.control_name(), name(*mode)),
             Release::Failsafe { mode, during_outage, text } => {
                 let mut s = format!("failsafe: now in {}", name(*mode));
                 if *during_outage {
@@ -159,6 +163,11 @@ pub struct Telemetry {
     /// Any frame from the vehicle's autopilot.
     pub heard: Option<Instant>,
     pub heartbeat: Option<Instant>,
+    /// The autopilot its HEARTBEAT names (`None`: not heard, or one of neither kind).
+    pub autopilot: Option<Autopilot>,
+    /// HEARTBEAT.autopilot as sent, for the report when it is not the one pinned.
+    pub autopilot_raw: Option<MavAutopilot>,
+    /// HEARTBEAT.custom_mode, in its autopilot's encoding.
     pub mode: Option<u32>,
     pub armed: bool,
     /// HEARTBEAT.system_status is CRITICAL or EMERGENCY: ArduCopter reports CRITICAL while
@@ -170,8 +179,11 @@ pub struct Telemetry {
     pub landed_state: Option<(MavLandedState, Instant)>,
     /// SYS_STATUS's prearm-check health bit, when the autopilot reports it.
     pub prearm_ok: Option<bool>,
-    /// EKF_STATUS_REPORT: the EKF has an absolute horizontal position.
+    /// EKF_STATUS_REPORT (ArduPilot) or ESTIMATOR_STATUS (PX4): the estimator has an
+    /// absolute horizontal position.
     pub ekf_ok: Option<bool>,
+    /// When a HOME_POSITION last came (the autopilot sends it once home is set).
+    pub home: Option<Instant>,
     /// The autopilot's boot clock (GLOBAL_POSITION_INT.time_boot_ms): a jump back is a reboot.
     pub boot_ms: Option<u32>,
     /// Parameters read back (PARAM_VALUE).
@@ -250,7 +262,14 @@ pub struct Vehicle {
     pub waypoint: Option<Point>,
     pub last_action: Action,
     /// The mode the end action asks for (RTL, or LAND once RTL was refused).
-    pub end_mode: u32,
+    pub end_mode: Mode,
+    /// The autopilot the mission pins it to (`autopilot:`), if it does.
+    pub pinned: Option<Autopilot>,
+    /// When the last position setpoint went to it (PX4's OFFBOARD stream).
+    pub setpoint_sent: Option<Instant>,
+    /// Where it launched from (its position when the launch began): the stream's setpoint
+    /// until it has a waypoint.
+    pub launch_point: Option<Geo>,
     pub end_action_acked: bool,
     /// When to ask again after a refused or unanswered end action or ARM.
     pub retry_at: Option<Instant>,
@@ -285,7 +304,10 @@ impl Vehicle {
             params_requested: false,
             waypoint: None,
             last_action: Action::HOLD,
-            end_mode: crate::mav::copter_mode::RTL,
+            end_mode: Mode::Rtl,
+            pinned: None,
+            setpoint_sent: None,
+            launch_point: None,
             end_action_acked: false,
             retry_at: None,
             step_started: None,
@@ -306,6 +328,29 @@ impl Vehicle {
             Role::Agent(i) => format!("agent {}", i + 1),
             Role::Target(k) => format!("target T{}", k + 1),
         }
+    }
+
+    /// Its autopilot: the one its HEARTBEAT names, else the one the mission pins, else
+    /// ArduPilot.
+    pub fn ap(&self) -> Autopilot {
+        self.tel.autopilot.or(self.pinned).unwrap_or_default()
+    }
+
+    /// Whether it is in the controller's mode (GUIDED, OFFBOARD), as its HEARTBEAT says.
+    pub fn in_control(&self) -> bool {
+        self.ap().in_control(self.tel.mode)
+    }
+
+    /// The HEARTBEAT's autopilot when it is not the one the mission pins: the reason the
+    /// preflight refuses it.
+    pub fn autopilot_mismatch(&self) -> Option<String> {
+        let pinned = self.pinned?;
+        let raw = self.tel.autopilot_raw?;
+        if self.tel.autopilot == Some(pinned) {
+            return None;
+        }
+        let heard = self.tel.autopilot.map_or_else(|| "neither ardupilot nor px4".to_string(), |a| a.name().to_string());
+        Some(format!("the mission pins `autopilot: {pinned}` but its HEARTBEAT says {raw:?} ({heard})"))
     }
 
     pub fn agent(&self) -> Option<usize> {
@@ -332,6 +377,8 @@ impl Vehicle {
                 }
                 self.tel.heard = Some(now);
                 self.tel.heartbeat = Some(now);
+                self.tel.autopilot_raw = Some(hb.autopilot);
+                self.tel.autopilot = Autopilot::from_heartbeat(hb.autopilot);
                 self.tel.mode = Some(hb.custom_mode);
                 self.tel.armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
                 self.tel.failsafe_state = matches!(hb.system_status, MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY);
@@ -378,10 +425,22 @@ impl Vehicle {
                 self.tel.heard = Some(now);
                 self.tel.ekf_ok = Some(e.flags.contains(EkfStatusFlags::EKF_POS_HORIZ_ABS));
             }
+            MavMessage::ESTIMATOR_STATUS(e) => {
+                // PX4's estimator: an absolute horizontal position, not dead-reckoning a
+                // constant one (what it does without GPS).
+                self.tel.heard = Some(now);
+                let f = e.flags;
+                self.tel.ekf_ok = Some(f.contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_ABS) && !f.contains(EstimatorStatusFlags::ESTIMATOR_CONST_POS_MODE));
+            }
+            MavMessage::HOME_POSITION(_) => {
+                self.tel.heard = Some(now);
+                self.tel.home = Some(now);
+            }
             MavMessage::PARAM_VALUE(p) => {
                 let name: String = p.param_id.iter().take_while(|&&c| c != 0).map(|&c| c as char).collect();
-                if !name.is_empty() && p.param_value.is_finite() && self.tel.params.len() < 64 {
-                    self.tel.params.insert(name, p.param_value);
+                let value = self.ap().param_value(p.param_value, p.param_type);
+                if !name.is_empty() && value.is_finite() && self.tel.params.len() < 64 {
+                    self.tel.params.insert(name, value);
                 }
             }
             MavMessage::STATUSTEXT(st) => {
@@ -391,7 +450,7 @@ impl Vehicle {
                     return;
                 }
                 tracing::info!(vehicle = %self.id, "STATUSTEXT {:?}: {text}", st.severity);
-                if text.starts_with("PreArm:") || text.starts_with("Arm:") {
+                if self.ap().is_prearm_text(&text) {
                     self.last_prearm_text = Some(text.clone());
                 }
                 if self.statustexts.len() >= MAX_STATUSTEXTS {
@@ -426,10 +485,7 @@ impl Vehicle {
             .iter()
             .rev()
             .take_while(|s| s.at.is_some_and(|a| a >= since))
-            .find(|s| {
-                let l = s.text.to_ascii_lowercase();
-                l.contains("failsafe") || l.contains("battery") || l.contains("fence breach") || l.contains("ekf variance")
-            })
+            .find(|s| autopilot::is_failsafe_text(&s.text))
             .map(|s| s.text.clone())
     }
 }

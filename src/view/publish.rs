@@ -149,7 +149,7 @@ fn vehicle_view(v: &Vehicle, mission: &Mission, now: Instant, time_scale: f64, m
         role: v.role_name(),
         phase: v.phase.name().to_string(),
         // A target is a ground radio: its autopilot mode means nothing here.
-        mode: if kind == Kind::Agent { v.tel.mode.map(crate::mav::copter_mode::name) } else { None },
+        mode: if kind == Kind::Agent { v.tel.mode.map(|m| v.ap().mode_name(m)) } else { None },
         armed: v.tel.armed,
         pos_m: map.map(|p| [p.x * w, p.y * h]),
         alt_m: v.tel.position.map(|(_, rel, _)| rel),
