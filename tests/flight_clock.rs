@@ -727,3 +727,18 @@ async fn a_fallback_that_panics_stays_off_the_event_loop_and_its_agents_hold() {
     assert_eq!(report.fallbacks, 18, "{:?}", report.fallbacks_by_reason);
     assert!(report.vehicles.iter().take(3).all(|v| v.relaying_decisions == 6 && v.final_phase == Phase::Landed), "{:?}", report.vehicles);
 }
+
+#[tokio::test(start_paused = true)]
+async fn an_agent_pinned_to_px4_whose_heartbeat_says_ardupilot_is_refused_at_preflight_with_the_reason() {
+    let s = scripts();
+    let report = tokio::time::timeout(Duration::from_secs(2000), fly_scripted_with(s.clone(), None, |m| m.agents[1].autopilot = Some(swarm_mission::Autopilot::Px4)))
+        .await
+        .expect("flight ends");
+    let why = report.preflight_error.clone().expect("refused");
+    assert!(why.contains("wrong autopilot") && why.contains("sysid 2") && why.contains("`autopilot: px4`") && why.contains("MAV_AUTOPILOT_ARDUPILOTMEGA"), "{why}");
+    assert!(!why.contains("sysid 1") && !why.contains("sysid 3"), "{why}");
+    // Refused at once (the first heartbeat says it), not at the preflight's timeout.
+    assert_eq!(report.decisions, 0);
+    assert!(s[1].lock().unwrap().seen_commands.iter().all(|(c, _, _)| *c != MavCmd::MAV_CMD_COMPONENT_ARM_DISARM));
+    assert!(report.vehicles.iter().take(3).all(|v| v.final_phase != Phase::Landed), "nothing took off, nothing landed");
+}

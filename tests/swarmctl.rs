@@ -431,6 +431,89 @@ mod sim {
         assert!(a2["left_swarm"].as_str().unwrap_or("").contains("failsafe"), "{a2}");
     }
 
+    /// Every agent of `v` with its final phase and the autopilot its HEARTBEAT named.
+    fn agents_with_autopilots(v: &serde_json::Value) -> Vec<(String, String, String)> {
+        v["vehicles"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|x| x["role"].as_str().unwrap().starts_with("agent"))
+            .map(|x| (x["role"].as_str().unwrap().to_string(), x["final_phase"].as_str().unwrap().to_string(), x["autopilot"].as_str().unwrap_or("-").to_string()))
+            .collect()
+    }
+
+    #[test]
+    fn px4_and_mixed_swarms_fly_whole_episodes_within_2_points_of_ardupilots_coverage() {
+        let dir = scratch("px4");
+        let mut coverage = Vec::new();
+        for (name, autopilots) in [("paper-3-agents", ["ardupilot"; 3]), ("paper-3-agents-px4", ["px4"; 3]), ("paper-3-agents-mixed", ["ardupilot", "px4", "ardupilot"])] {
+            let mission = repo().join(format!("missions/{name}.yaml"));
+            let (out, v) = lockstep_into(&dir.join(name), &["--mission", mission.to_str().unwrap(), "--seed", "0"]);
+            assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+            assert_eq!(v["end_reason"], "episode complete", "{name}");
+            assert_eq!(v["decisions"], 100, "{name}");
+            let agents = agents_with_autopilots(&v);
+            for ((role, phase, ap), want) in agents.iter().zip(autopilots) {
+                assert_eq!((phase.as_str(), ap.as_str()), ("landed", want), "{name} {role}");
+            }
+            for veh in v["vehicles"].as_array().unwrap().iter().filter(|x| x["autopilot"] == "px4" && x["role"].as_str().unwrap().starts_with("agent")) {
+                let hist: Vec<&str> = veh["history"].as_array().unwrap().iter().map(|h| h[1].as_str().unwrap()).collect();
+                assert!(hist.contains(&"relaying") && veh["left_swarm"].is_null(), "{name}: {hist:?} {}", veh["left_swarm"]);
+                // PX4's own texts: its estimator's warm-up refusals, then the arming it took.
+                let texts: Vec<&str> = veh["statustexts"].as_array().unwrap().iter().map(|t| t["text"].as_str().unwrap()).collect();
+                assert!(texts.iter().any(|t| t.starts_with("Preflight Fail:")) && texts.contains(&"Armed by external command"), "{texts:?}");
+                assert_eq!(veh["end_action_acked"], true);
+            }
+            coverage.push(v["coverage_pct"].as_f64().unwrap());
+        }
+        let ardupilot = coverage[0];
+        assert!(ardupilot > 60.0, "{coverage:?}");
+        for c in &coverage[1..] {
+            assert!((c - ardupilot).abs() <= 2.0, "coverage {coverage:?}: PX4 and mixed must be within 2 points of ArduPilot's");
+        }
+    }
+
+    #[test]
+    fn px4s_offboard_loss_is_a_failsafe_and_a_pilots_switch_is_not() {
+        let dir = scratch("px4-offboard-loss");
+        let mission = repo().join("missions/paper-3-agents-px4.yaml");
+        let faults = repo().join("missions/faults/px4-offboard-loss.yaml");
+        let (out, v) = lockstep_into(&dir.join("run"), &["--mission", mission.to_str().unwrap(), "--faults", faults.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        // Agent 1: the pilot's AUTO.LOITER, with the link up, is not fought.
+        let a1 = agent(&v, 1);
+        assert_eq!(a1["final_phase"], "pilot_control", "{a1}");
+        assert!(a1["left_swarm"].as_str().unwrap().contains("left OFFBOARD for AUTO.LOITER with the link up: a pilot's override"), "{}", a1["left_swarm"]);
+        // Agent 2: its link stalled 2 s, under the controller's lost timeout; its setpoints
+        // stopped for COM_OF_LOSS_T and PX4 left OFFBOARD for AUTO.RTL: a failsafe, which
+        // brings it home.
+        let a2 = agent(&v, 2);
+        let left = a2["left_swarm"].as_str().unwrap();
+        assert!(left.contains("failsafe: now in AUTO.RTL") && !left.contains("pilot"), "{left}");
+        let hist: Vec<&str> = a2["history"].as_array().unwrap().iter().map(|h| h[1].as_str().unwrap()).collect();
+        assert!(!hist.contains(&"lost") && hist.contains(&"failsafe"), "{hist:?}");
+        assert_eq!(a2["final_phase"], "landed");
+        assert_eq!(agent(&v, 3)["final_phase"], "landed");
+    }
+
+    #[test]
+    fn a_run_that_ends_in_preflight_exits_1_and_lands_nobody() {
+        // 20 s: inside the estimator's warm-up (40 s), so no agent ever arms.
+        for mission in ["paper-3-agents", "paper-3-agents-px4"] {
+            let dir = scratch(&format!("nothing-flew-{mission}"));
+            let path = repo().join(format!("missions/{mission}.yaml"));
+            let (out, v) = lockstep_into(&dir.join("run"), &["--mission", path.to_str().unwrap(), "--max-duration", "20"]);
+            assert_eq!(out.status.code(), Some(1), "{mission}: {}", String::from_utf8_lossy(&out.stderr));
+            assert_eq!(v["end_reason"], "max duration reached");
+            assert_eq!(v["decisions"], 0);
+            assert!(v["failure"].as_str().unwrap().contains("nothing flew"), "{}", v["failure"]);
+            assert!(String::from_utf8_lossy(&out.stderr).contains("nothing flew"));
+            for (role, phase, _) in agents_with_autopilots(&v) {
+                assert_eq!(phase, "not_launched", "{mission} {role}: a vehicle that never took off is not landed");
+            }
+        }
+    }
+
     #[test]
     fn lockstep_refuses_a_mission_with_a_real_autopilot() {
         let text = include_str!("../missions/paper-3-agents.yaml").replace("{sysid: 2, link: sim,", "{sysid: 2, link: 'udpin:127.0.0.1:14999',");

@@ -252,6 +252,13 @@ impl Hub {
             report.unconfirmed_landings.push(format!("{} ({}, last state {})", veh.id, veh.role_name(), veh.phase));
         }
     }
+    // A run in which no agent ever reached the swarm flew nothing, whatever ended it
+    // (`--max-duration` in preflight included): a failure. A preflight refusal and an
+    // interruption say so themselves (their own exit codes).
+    let said = report.failure.is_some() || report.preflight_error.is_some() || report.interrupted;
+    if !said && !hub.agents.is_empty() && hub.agents.iter().all(|&v| !hub.vehicles[v].reached_swarm) {
+        report.failure = Some(format!("nothing flew: no agent reached the swarm ({})", report.end_reason));
+    }
     if !report.unconfirmed_landings.is_empty() && report.failure.is_none() {
         report.failure = Some(format!("no confirmed landing within {:.0} s for {}", hub.cfg.timing.landing_timeout.as_secs_f64(), report.unconfirmed_landings.join(", ")));
     }

@@ -565,7 +565,14 @@ impl Ctx<'_> {
             }
         }
         if !v.cmd.busy() && self.confirmed_down(v) {
-            self.enter(v, Phase::Landed);
+            // One the run ended before its launch is down, but it never took off: not landed.
+            let launched = v.history.iter().any(|(_, p)| p.launching());
+            if launched {
+                self.enter(v, Phase::Landed);
+            } else {
+                v.event(format!("t={:.1}s: on the ground, disarmed: the run ended before its launch", self.t));
+                self.enter(v, Phase::Released(Release::NeverLaunched));
+            }
             return true;
         }
         if !v.cmd.busy() && v.retry_at.is_some_and(|t| self.now >= t) {

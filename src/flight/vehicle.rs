@@ -48,6 +48,9 @@ pub enum Release {
     Landed,
     /// It could not launch.
     LaunchFailed(String),
+    /// The run ended before it was launched (preflight refused, `--max-duration`, ...): it
+    /// never took off, so it is not "landed".
+    NeverLaunched,
 }
 
 impl Release {
@@ -70,6 +73,7 @@ impl Release {
             Release::Rebooted => "its autopilot rebooted".into(),
             Release::Landed => "on the ground".into(),
             Release::LaunchFailed(why) => format!("could not launch: {why}"),
+            Release::NeverLaunched => "never launched: the run ended before its takeoff".into(),
         }
     }
 }
@@ -129,6 +133,7 @@ impl Phase {
             Phase::Released(Release::Rebooted) => "rebooted",
             Phase::Released(Release::Landed) => "on_ground",
             Phase::Released(Release::LaunchFailed(_)) => "launch_failed",
+            Phase::Released(Release::NeverLaunched) => "not_launched",
             Phase::Ending => "ending",
             Phase::Landed => "landed",
         }
