@@ -21,9 +21,10 @@
 //! (so that UDP endpoints learn where to send telemetry), from its own system id
 //! ([`monitor_sysid`]: never the mission's GCS id, whose heartbeats feed the agents' GCS
 //! failsafe). With `end_on_exit`, and only then, stopping sends every agent the mission's
-//! end action (DO_SET_MODE to RTL or LAND), tracked to its COMMAND_ACK and retried as `fly`
+//! end action (DO_SET_MODE to RTL or LAND, in each agent's autopilot's numbers), tracked to its COMMAND_ACK and retried as `fly`
 //! tracks commands ([`crate::flight::command::Tracker`]), each within a limit.
 
+use crate::flight::autopilot::{Autopilot, Mode};
 use crate::flight::command::{Outcome, Tracker};
 use crate::flight::status::short_id;
 use crate::link::{LinkEvent, LinkTx};
@@ -73,6 +74,8 @@ struct Seen {
     telemetry: Option<Fix>,
     mesh: Option<Fix>,
     mode: Option<u32>,
+    /// The autopilot its HEARTBEAT names (the end action and the mode names are its own).
+    autopilot: Option<Autopilot>,
     armed: bool,
     mesh_decision: Option<u32>,
     tracker: Tracker,
@@ -128,10 +131,17 @@ fn geo_of(lat: i32, lon: i32, alt_mm: i32) -> Geo {
     Geo { lat: lat as f64 * 1e-7, lon: lon as f64 * 1e-7, alt: alt_mm as f64 * 1e-3 }
 }
 
-fn end_mode(m: &Mission) -> u32 {
+fn end_mode(m: &Mission) -> Mode {
     match m.end_action {
-        EndAction::Rtl => mav::copter_mode::RTL,
-        EndAction::Land => mav::copter_mode::LAND,
+        EndAction::Rtl => Mode::Rtl,
+        EndAction::Land => Mode::Land,
+    }
+}
+
+impl Seen {
+    /// Its autopilot: as its HEARTBEAT says, else as the mission pins it (agent `k`).
+    fn ap(&self, m: &Mission, k: usize) -> Autopilot {
+        self.autopilot.or_else(|| m.agents.get(k).and_then(|a| a.autopilot).map(Autopilot::pinned)).unwrap_or_default()
     }
 }
 
@@ -170,6 +180,7 @@ pub async fn run_monitor(
             MavMessage::GLOBAL_POSITION_INT(p) if !(p.lat == 0 && p.lon == 0) => seen[k].telemetry = Some(Fix { geo: geo_of(p.lat, p.lon, p.alt), at: ev.at }),
             MavMessage::HEARTBEAT(hb) => {
                 seen[k].mode = Some(hb.custom_mode);
+                seen[k].autopilot = Autopilot::from_heartbeat(hb.autopilot);
                 seen[k].armed = hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED);
             }
             MavMessage::COMMAND_ACK(ack) => return Some((k, ack.clone())),
@@ -246,7 +257,7 @@ pub async fn run_monitor(
             role: if k < n { format!("agent {}", k + 1) } else { format!("target {}", k - n + 1) },
             position: s.freshest().map(|(f, _)| [f.geo.lat, f.geo.lon, f.geo.alt]),
             source: s.freshest().map(|(f, src)| if now.saturating_duration_since(f.at) <= fresh { src.to_string() } else { format!("{src} (stale)") }),
-            mode: s.mode.map(|c| mav::copter_mode::name(c).to_string()),
+            mode: s.mode.map(|c| s.ap(&cfg.mission, k).mode_name(c).to_string()),
             armed: s.armed,
             mesh_decision: s.mesh_decision,
             end_action: s.end.clone(),
@@ -273,17 +284,18 @@ async fn end_all(
     let n = m.agents.len();
     let ack_timeout = Duration::from_secs(1).div_f64(scale);
     let mode = end_mode(m);
-    let params = [1.0, mode as f32, 0.0, 0.0, 0.0, 0.0, 0.0];
+    // Each agent's end mode in its own autopilot's numbers.
+    let aps: Vec<Autopilot> = (0..n).map(|k| seen[k].ap(m, k)).collect();
     let gcs = (enc.sysid, enc.compid);
     let send = |enc: &mut Encoder, k: usize, confirmation: u8| {
-        let frame = enc.encode(&mav::command_long(ids[k].sysid, MavCmd::MAV_CMD_DO_SET_MODE, confirmation, params));
+        let frame = enc.encode(&mav::command_long(ids[k].sysid, MavCmd::MAV_CMD_DO_SET_MODE, confirmation, aps[k].set_mode_params(mode)));
         if let Some(l) = links.iter().find(|l| l.id == vlinks[k]) {
             l.send(Some(ids[k].sysid), frame);
         }
     };
     let now = Instant::now();
     for k in 0..n {
-        let s = seen[k].tracker.start(MavCmd::MAV_CMD_DO_SET_MODE, params, now, ack_timeout);
+        let s = seen[k].tracker.start(MavCmd::MAV_CMD_DO_SET_MODE, aps[k].set_mode_params(mode), now, ack_timeout);
         send(enc, k, s.confirmation);
     }
     // The last limit: every try of every agent timed out, with room for the ACKs in flight.
@@ -311,7 +323,7 @@ async fn end_all(
                 Err(_) => {}
             }
             if let Some((_, outcome)) = seen[k].tracker.take_outcome() {
-                let what = mav::copter_mode::name(mode);
+                let what = aps[k].mode_name(aps[k].custom_mode(mode));
                 seen[k].end = Some(match outcome {
                     Outcome::Accepted => format!("{what} accepted"),
                     o => format!("{what}: {}", o.describe()),
@@ -319,8 +331,8 @@ async fn end_all(
             }
         }
     }
-    for s in seen[..n].iter_mut().filter(|s| s.end.is_none()) {
-        s.end = Some(format!("{}: no answer", mav::copter_mode::name(mode)));
+    for (k, s) in seen[..n].iter_mut().enumerate().filter(|(_, s)| s.end.is_none()) {
+        s.end = Some(format!("{}: no answer", aps[k].mode_name(aps[k].custom_mode(mode))));
     }
 }
 
@@ -340,7 +352,7 @@ fn status_line(r: &MonitorReport, sample: Option<bool>, ids: &[swarm_mission::Ve
             Some(_) => "stale",
             None => "unheard",
         };
-        let mode = s.mode.map(mav::copter_mode::name).unwrap_or("-");
+        let mode = s.mode.map(|c| s.autopilot.unwrap_or_default().mode_name(c)).unwrap_or("-");
         out.push_str(&format!(" | {}:{mode}/{heard}", short_id(id.network, id.sysid)));
     }
     out
