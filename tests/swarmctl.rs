@@ -509,7 +509,7 @@ mod sim {
             assert!(v["failure"].as_str().unwrap().contains("nothing flew"), "{}", v["failure"]);
             assert!(String::from_utf8_lossy(&out.stderr).contains("nothing flew"));
             for (role, phase, _) in agents_with_autopilots(&v) {
-                assert_eq!(phase, "not_launched", "{mission} {role}: a vehicle that never took off is not landed");
+                assert_eq!(phase, "never_took_off", "{mission} {role}: a vehicle that never took off is not landed");
             }
         }
     }

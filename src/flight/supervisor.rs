@@ -565,13 +565,14 @@ impl Ctx<'_> {
             }
         }
         if !v.cmd.busy() && self.confirmed_down(v) {
-            // One the run ended before its launch is down, but it never took off: not landed.
-            let launched = v.history.iter().any(|(_, p)| p.launching());
-            if launched {
+            // One that never got as far as its takeoff (the run ended before its launch, or
+            // the launch failed on the ground) is down, but it never took off: not landed.
+            let took_off = v.reached_swarm || v.history.iter().any(|(_, p)| *p == Phase::TakingOff);
+            if took_off {
                 self.enter(v, Phase::Landed);
             } else {
-                v.event(format!("t={:.1}s: on the ground, disarmed: the run ended before its launch", self.t));
-                self.enter(v, Phase::Released(Release::NeverLaunched));
+                v.event(format!("t={:.1}s: on the ground, disarmed: it never took off", self.t));
+                self.enter(v, Phase::Released(Release::NeverTookOff));
             }
             return true;
         }

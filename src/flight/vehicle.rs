@@ -48,9 +48,10 @@ pub enum Release {
     Landed,
     /// It could not launch.
     LaunchFailed(String),
-    /// The run ended before it was launched (preflight refused, `--max-duration`, ...): it
-    /// never took off, so it is not "landed".
-    NeverLaunched,
+    /// It never got as far as its takeoff (the run ended before its launch: preflight
+    /// refused, `--max-duration`; or its launch failed on the ground), and is down: not
+    /// "landed", since it never took off.
+    NeverTookOff,
 }
 
 impl Release {
@@ -73,7 +74,7 @@ impl Release {
             Release::Rebooted => "its autopilot rebooted".into(),
             Release::Landed => "on the ground".into(),
             Release::LaunchFailed(why) => format!("could not launch: {why}"),
-            Release::NeverLaunched => "never launched: the run ended before its takeoff".into(),
+            Release::NeverTookOff => "never took off".into(),
         }
     }
 }
@@ -133,7 +134,7 @@ impl Phase {
             Phase::Released(Release::Rebooted) => "rebooted",
             Phase::Released(Release::Landed) => "on_ground",
             Phase::Released(Release::LaunchFailed(_)) => "launch_failed",
-            Phase::Released(Release::NeverLaunched) => "not_launched",
+            Phase::Released(Release::NeverTookOff) => "never_took_off",
             Phase::Ending => "ending",
             Phase::Landed => "landed",
         }
