@@ -305,6 +305,7 @@ fn run_options(mission: PathBuf, f: FlightArgs) -> Result<crate::run::RunOptions
         preflight_timeout: secs(f.preflight_timeout, "preflight-timeout")?,
         forwards: f.forwards.iter().map(|a| crate::run::parse_forward(a)).collect::<Result<_, _>>()?,
         serve: f.serve.map(|addr| crate::view::ServeOptions { addr, control: f.serve_control }),
+        load: policies::LoadOptions { allow_untrained_size: f.allow_untrained_size, per_agent_runs: f.per_agent_runs },
     })
 }
 
@@ -399,22 +400,6 @@ pub fn main() -> u8 {
 
 /// Runs the command `cli` names; its failure is the exit code ([`crate::exit`]).
 pub fn run(cli: Cli) -> Result<(), Failure> {
-    policies::set_allow_untrained_size(match &cli.command {
-        Command::Eval(a) => a.allow_untrained_size,
-        Command::Fly(a) => a.flight.allow_untrained_size,
-        Command::Sim(a) => a.flight.allow_untrained_size,
-        Command::Agent(a) => a.allow_untrained_size,
-        Command::Beacon(_) | Command::Monitor(_) => false,
-        Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
-    });
-    policies::set_per_agent_runs(match &cli.command {
-        Command::Eval(a) => a.per_agent_runs,
-        Command::Fly(a) => a.flight.per_agent_runs,
-        Command::Sim(a) => a.flight.per_agent_runs,
-        // An onboard agent runs its own models, batch 1, whatever this says.
-        Command::Agent(_) | Command::Beacon(_) | Command::Monitor(_) => false,
-        Command::Mission(_) | Command::Replay(_) | Command::ViewDemo(_) => false,
-    });
     match cli.command {
         Command::Eval(args) => eval_cmd(args),
         Command::Replay(a) => {
@@ -584,6 +569,7 @@ fn agent_cmd(a: AgentArgs) -> Result<(), Failure> {
         tlog: a.tlog,
         speedup: a.speedup,
         mesh_signing_key: a.mesh_signing_key,
+        allow_untrained_size: a.allow_untrained_size,
     };
     let json = a.json;
     // The report first (whatever the outcome), then the exit code `fly`'s would be.
@@ -618,7 +604,8 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
             return Err(Failure::Invalid(format!("swarmctl sim --onboard: --policy given {} times: one flight flies one policy", f.policy.len())));
         }
     };
-    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, speedup, faults, seed, max_duration, preflight_timeout };
+    // Each onboard agent runs its own models, batch 1, whatever --per-agent-runs says.
+    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, speedup, faults, seed, max_duration, preflight_timeout, allow_untrained_size: f.allow_untrained_size };
     let (json, quiet) = (f.json, f.quiet);
     crate::agent::onboard_sim::run(opts).and_then(|r| {
         if json {
@@ -774,9 +761,10 @@ fn eval_cmd(args: EvalArgs) -> Result<(), Failure> {
     } else {
         args.policies.clone()
     };
+    let load = policies::LoadOptions { allow_untrained_size: args.allow_untrained_size, per_agent_runs: args.per_agent_runs };
     let mut loaded = Vec::new();
     for name in &names {
-        let mut primary = match policies::load(name, &task) {
+        let mut primary = match policies::load(name, &task, &load) {
             Ok(p) => p,
             Err(e) => {
                 return Err(Failure::Policy(format!("swarmctl eval: {e}")));
@@ -787,7 +775,7 @@ fn eval_cmd(args: EvalArgs) -> Result<(), Failure> {
         }
         loaded.push(match &args.fallback {
             None => primary,
-            Some(f) => match policies::load(f, &task) {
+            Some(f) => match policies::load(f, &task, &load) {
                 Ok(fb) => Box::new(bridging::policy::WithFallback::new(primary, fb)),
                 Err(e) => {
                     return Err(Failure::Policy(format!("swarmctl eval: fallback: {e}")));

@@ -439,7 +439,7 @@ mod tests {
     fn the_coverage_chart_keeps_long_rotated_policy_names_and_its_title_on_the_canvas() {
         let task = TaskConfig::paper(3);
         let plan = crate::eval::Plan::protocol(task.clone(), 2, 0, 0);
-        let policies = ["heuristic-paper-literal", "hold"].iter().map(|p| crate::policies::load(p, &task).expect("built-in")).collect();
+        let policies = ["heuristic-paper-literal", "hold"].iter().map(|p| crate::policies::builtin(p).expect("built-in")).collect();
         let report = crate::eval::evaluate(&plan, policies, |_, _| {});
         let svg = coverage(&report);
         let (w, h, texts) = texts(&svg);

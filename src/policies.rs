@@ -8,20 +8,18 @@
 //! else must be a policy bundle directory, loaded with the tract-onnx runtime of
 //! `dgn-runtime` (see `training/README.md`).
 //!
-//! A bundle is refused (exit 3) on a task with more or fewer agents than its manifest says
-//! it was trained and validated on, unless the operator passed `--allow-untrained-size`
-//! ([`set_allow_untrained_size`]).
-//!
-//! A bundle's models run batched, once per decision for the whole swarm
-//! ([`dgn_runtime::Execution::Batched`]), unless the operator passed `--per-agent-runs`
-//! ([`set_per_agent_runs`]): the same decisions either way.
+//! How bundles load is the caller's [`LoadOptions`], passed to [`load`] (no process-wide
+//! state): a bundle is refused (exit 3) on a task with more or fewer agents than its manifest
+//! says it was trained and validated on, unless the operator passed `--allow-untrained-size`
+//! ([`LoadOptions::allow_untrained_size`]); its models run batched, once per decision for the
+//! whole swarm ([`dgn_runtime::Execution::Batched`]), unless the operator passed
+//! `--per-agent-runs` ([`LoadOptions::per_agent_runs`]): the same decisions either way.
 
 use bridging::heuristic::{PaperHeuristic, PaperReading, RelayHeuristic};
 use bridging::policy::{Hold, Random};
 use bridging::relay_tree::TreeRelayHeuristic;
 use bridging::{Policy, TaskConfig};
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicBool, Ordering};
 use swarm_mission::BUILTIN_POLICIES;
 
 /// The name of the shipped learned policy.
@@ -31,32 +29,25 @@ pub const SHIPPED_DIR: &str = "policies/dgn";
 /// Overrides where `--policy dgn` looks (a bundle directory).
 pub const SHIPPED_ENV: &str = "SWARMCTL_DGN_BUNDLE";
 
-static ALLOW_UNTRAINED_SIZE: AtomicBool = AtomicBool::new(false);
-
-/// The operator's `--allow-untrained-size`: bundles load on swarm sizes outside the range
-/// their manifest states (for this process).
-pub fn set_allow_untrained_size(allow: bool) {
-    ALLOW_UNTRAINED_SIZE.store(allow, Ordering::Relaxed);
+/// The operator's choices for loading learned policy bundles (built-ins ignore them).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct LoadOptions {
+    /// `--allow-untrained-size`: bundles load on swarm sizes outside the range their
+    /// manifest states.
+    pub allow_untrained_size: bool,
+    /// `--per-agent-runs`: bundles run their models per node and per agent (batch 1) rather
+    /// than batched over the swarm.
+    pub per_agent_runs: bool,
 }
 
-pub fn allow_untrained_size() -> bool {
-    ALLOW_UNTRAINED_SIZE.load(Ordering::Relaxed)
-}
-
-static PER_AGENT_RUNS: AtomicBool = AtomicBool::new(false);
-
-/// The operator's `--per-agent-runs`: bundles run their models per node and per agent
-/// (batch 1) rather than batched over the swarm (for this process).
-pub fn set_per_agent_runs(per_agent: bool) {
-    PER_AGENT_RUNS.store(per_agent, Ordering::Relaxed);
-}
-
-/// How bundles loaded now run their models.
-pub fn execution() -> dgn_runtime::Execution {
-    if PER_AGENT_RUNS.load(Ordering::Relaxed) {
-        dgn_runtime::Execution::PerAgent
-    } else {
-        dgn_runtime::Execution::Batched
+impl LoadOptions {
+    /// How bundles loaded with these options run their models.
+    pub fn execution(&self) -> dgn_runtime::Execution {
+        if self.per_agent_runs {
+            dgn_runtime::Execution::PerAgent
+        } else {
+            dgn_runtime::Execution::Batched
+        }
     }
 }
 
@@ -110,27 +101,27 @@ pub fn builtin(name: &str) -> Option<Box<dyn Policy>> {
     })
 }
 
-/// Loads `spec` (name or bundle path) for a task `task`.
-pub fn load(spec: &str, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError> {
+/// Loads `spec` (name or bundle path) for a task `task`, a bundle as `opts` says.
+pub fn load(spec: &str, task: &TaskConfig, opts: &LoadOptions) -> Result<Box<dyn Policy>, LoadError> {
     if let Some(p) = builtin(spec) {
         return Ok(p);
     }
     if spec == SHIPPED_NAME {
-        return load_bundle(&shipped_bundle()?, task);
+        return load_bundle(&shipped_bundle()?, task, opts);
     }
     let path = Path::new(spec);
     if path.is_dir() {
-        return load_bundle(path, task);
+        return load_bundle(path, task, opts);
     }
     Err(LoadError::Unknown(spec.to_string()))
 }
 
 /// A learned policy bundle (`dgn-runtime`): manifest, models and the task it was trained
 /// for are all checked here, before anything flies.
-fn load_bundle(path: &Path, task: &TaskConfig) -> Result<Box<dyn Policy>, LoadError> {
-    dgn_runtime::DgnPolicy::load_for_task_with(path, task, allow_untrained_size())
+fn load_bundle(path: &Path, task: &TaskConfig, opts: &LoadOptions) -> Result<Box<dyn Policy>, LoadError> {
+    dgn_runtime::DgnPolicy::load_for_task_with(path, task, opts.allow_untrained_size)
         .map(|mut p| {
-            p.set_execution(execution());
+            p.set_execution(opts.execution());
             Box::new(p) as Box<dyn Policy>
         })
         .map_err(|e| LoadError::Bundle { path: path.to_path_buf(), message: e.to_string() })
@@ -160,7 +151,7 @@ mod tests {
     fn dgn_resolves_to_the_shipped_bundle() {
         let dir = shipped_bundle().unwrap();
         assert!(dir.join("manifest.json").is_file());
-        let p = load("dgn", &TaskConfig::paper(3)).unwrap();
+        let p = load("dgn", &TaskConfig::paper(3), &LoadOptions::default()).unwrap();
         assert_eq!(p.name(), "dgn");
     }
 
@@ -169,13 +160,11 @@ mod tests {
         // One past the largest swarm the shipped bundle's manifest states.
         let manifest = dgn_runtime::Manifest::load(&shipped_bundle().unwrap()).unwrap();
         let n = manifest.sizes().agents.max + 1;
-        let e = load("dgn", &TaskConfig::paper(n)).err().expect("refused");
+        let e = load("dgn", &TaskConfig::paper(n), &LoadOptions::default()).err().expect("refused");
         let msg = e.to_string();
         let range = manifest.sizes().agents.to_string();
         assert!(msg.contains(&format!("{n} agents")) && msg.contains(&range) && msg.contains("--allow-untrained-size"), "{msg}");
-        set_allow_untrained_size(true);
-        let ok = load("dgn", &TaskConfig::paper(n));
-        set_allow_untrained_size(false);
+        let ok = load("dgn", &TaskConfig::paper(n), &LoadOptions { allow_untrained_size: true, ..LoadOptions::default() });
         assert!(ok.is_ok());
     }
 }

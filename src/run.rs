@@ -40,6 +40,8 @@ pub struct RunOptions {
     pub forwards: Vec<Link>,
     /// The live view in a browser (`--serve`, `--serve-control`).
     pub serve: Option<crate::view::ServeOptions>,
+    /// How the policy and the fallback load (`--allow-untrained-size`, `--per-agent-runs`).
+    pub load: policies::LoadOptions,
 }
 
 /// Parses a `--forward` address as MAVProxy's `--out` does: `udp:HOST:PORT` (or
@@ -117,14 +119,14 @@ pub fn fly_recorded(opts: RunOptions, sim: Option<SimOptions>) -> Result<Flown, 
         mission.target_seed = s;
     }
     let policy_name = opts.policy.clone().unwrap_or_else(|| policy_spec(&mission.policy));
-    let policy = match policies::load(&policy_name, &mission.task) {
+    let policy = match policies::load(&policy_name, &mission.task, &opts.load) {
         Ok(p) => p,
         Err(e) => {
             return Err(Failure::Policy(format!("swarmctl: {e}")));
         }
     };
     let fallback_name = opts.fallback.clone().or_else(|| mission.fallback.as_ref().map(policy_spec));
-    let fallback = match fallback_name.as_deref().map(|f| policies::load(f, &mission.task)) {
+    let fallback = match fallback_name.as_deref().map(|f| policies::load(f, &mission.task, &opts.load)) {
         None => None,
         Some(Ok(p)) => Some(p),
         Some(Err(e)) => {
@@ -357,7 +359,7 @@ async fn run_async(
     }
     let mut eval_coverage_pct = None;
     if sim.is_some() {
-        let eval_cov = eval_same_scenario(&mission, &policy_name);
+        let eval_cov = eval_same_scenario(&mission, &policy_name, &opts.load);
         eval_coverage_pct = Some(eval_cov);
         json["eval_coverage_pct_same_seed"] = eval_cov.into();
         json["target_seed"] = mission.target_seed.into();
@@ -400,8 +402,8 @@ fn utc_stamp(secs: u64) -> String {
 }
 
 /// The pure-model coverage of the same policy on the same scenario (the sim-to-eval gap).
-fn eval_same_scenario(mission: &Mission, policy: &str) -> f64 {
-    match policies::load(policy, &mission.task) {
+fn eval_same_scenario(mission: &Mission, policy: &str, load: &policies::LoadOptions) -> f64 {
+    match policies::load(policy, &mission.task, load) {
         Ok(mut p) => crate::eval::run_episode(p.as_mut(), &mission.task, mission.target_seed, false).coverage_pct,
         Err(_) => f64::NAN,
     }

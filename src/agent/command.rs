@@ -30,6 +30,8 @@ pub struct AgentOptions {
     pub speedup: f64,
     /// The mesh signing key file ([`super::seal`]).
     pub mesh_signing_key: Option<PathBuf>,
+    /// `--allow-untrained-size`: the bundle loads on a swarm size its manifest does not state.
+    pub allow_untrained_size: bool,
 }
 
 /// Runs one agent until its flight ends; the report of its mesh and flight.
@@ -68,7 +70,7 @@ pub fn run(
     let policy = dgn_runtime::DgnPolicy::load_for_task_with(
         &bundle,
         &mission.task,
-        crate::policies::allow_untrained_size(),
+        opts.allow_untrained_size,
     )
     .map_err(|e| Failure::Policy(format!("swarmctl agent: {}: {e}", bundle.display())))?;
     let signing = crate::mav::load_optional_signing_key(opts.signing_key.as_deref())

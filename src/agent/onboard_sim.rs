@@ -25,6 +25,8 @@ pub struct OnboardOptions {
     pub seed: Option<u64>,
     pub max_duration: Option<Duration>,
     pub preflight_timeout: Option<Duration>,
+    /// `--allow-untrained-size`: the bundle loads on a swarm size its manifest does not state.
+    pub allow_untrained_size: bool,
 }
 
 /// One agent's part of the report.
@@ -90,7 +92,7 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
         let p = dgn_runtime::DgnPolicy::load_for_task_with(
             &bundle,
             &mission.task,
-            crate::policies::allow_untrained_size(),
+            opts.allow_untrained_size,
         )
         .map_err(|e| {
             Failure::Policy(format!("swarmctl sim --onboard: {}: {e}", bundle.display()))
