@@ -4,11 +4,8 @@
 //! contract in `main.rs` ([`crate::exit`]). Nothing below `main` calls `process::exit`, so
 //! every command's clean-up runs.
 
-use crate::eval::{self, Plan};
 use crate::exit::Failure;
-use crate::{plot, policies};
-use anyhow::Context;
-use bridging::TaskConfig;
+use crate::policies;
 use clap::{Args, Parser, Subcommand};
 use std::path::{Path, PathBuf};
 use swarm_mission::Mission;
@@ -326,16 +323,6 @@ pub enum MissionCommand {
         files: Vec<PathBuf>,
     },
 }
-
-/// The learned policy shipped with swarmctl, compared by default when it is present.
-pub const SHIPPED_POLICY: &str = "policies/dgn";
-
-/// Policies `swarmctl eval` compares when none is named (plus [`SHIPPED_POLICY`]).
-pub const DEFAULT_EVAL_POLICIES: [&str; 5] = ["heuristic", "heuristic-paper", "heuristic-paper-literal", "random", "hold"];
-
-/// Policies `swarmctl eval --targets K` compares for K > 2 when none is named: those that
-/// decide for any number of targets.
-pub const DEFAULT_EVAL_POLICIES_K: [&str; 3] = ["heuristic-tree", "random", "hold"];
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
@@ -712,116 +699,21 @@ fn check_fault_file(f: &Path) -> Option<bool> {
     }
 }
 
-fn eval_cmd(args: EvalArgs) -> Result<(), Failure> {
-    // Validate everything before any work.
-    if args.episodes == 0 {
-        return Err(Failure::Invalid("swarmctl eval: --episodes must be at least 1".into()));
-    }
-    let mut mission_seed = None;
-    let task = match &args.mission {
-        Some(path) => match Mission::load(path) {
-            Ok(m) => {
-                mission_seed = Some(m.target_seed);
-                m.task
-            }
-            Err(e) => {
-                return Err(Failure::Invalid(e.to_string()));
-            }
-        },
-        None => {
-            if args.agents == 0 || args.agents > 4096 {
-                return Err(Failure::Invalid(format!("swarmctl eval: --agents {} is not in 1..=4096", args.agents)));
-            }
-            if !(2..=bridging::config::MAX_TARGETS).contains(&args.targets) {
-                return Err(Failure::Invalid(format!("swarmctl eval: --targets {} is not in 2..={}", args.targets, bridging::config::MAX_TARGETS)));
-            }
-            TaskConfig::paper_with_targets(args.agents, args.targets)
-        }
+/// `swarmctl eval`'s flags, as [`crate::compare::eval_command`] takes them.
+fn eval_cmd(a: EvalArgs) -> Result<(), Failure> {
+    let task = match a.mission {
+        Some(path) => crate::compare::TaskSource::Mission(path),
+        None => crate::compare::TaskSource::Paper { agents: a.agents, targets: a.targets },
     };
-    if let Err(e) = task.validate() {
-        return Err(Failure::Invalid(format!("swarmctl eval: invalid task: {e}")));
-    }
-    let names: Vec<String> = if args.policies.is_empty() && task.target_count != 2 {
-        DEFAULT_EVAL_POLICIES_K.iter().map(|s| s.to_string()).collect()
-    } else if args.policies.is_empty() {
-        let mut v: Vec<String> = DEFAULT_EVAL_POLICIES.iter().map(|s| s.to_string()).collect();
-        if Path::new(SHIPPED_POLICY).join("manifest.json").is_file() {
-            // Compared by default only on the swarm sizes it was trained for (naming it with
-            // --policy outside them is refused with exit 3, unless --allow-untrained-size).
-            let covers = dgn_runtime::Manifest::load(Path::new(SHIPPED_POLICY))
-                .map(|m| args.allow_untrained_size || m.check_size(Path::new(SHIPPED_POLICY), &task).is_ok())
-                .unwrap_or(true);
-            if covers {
-                v.insert(1, SHIPPED_POLICY.to_string());
-            } else {
-                eprintln!("swarmctl eval: {SHIPPED_POLICY} left out: it was not trained on {} agents (--allow-untrained-size includes it)", task.n_agents());
-            }
-        }
-        v
-    } else {
-        args.policies.clone()
-    };
-    let load = policies::LoadOptions { allow_untrained_size: args.allow_untrained_size, per_agent_runs: args.per_agent_runs };
-    let mut loaded = Vec::new();
-    for name in &names {
-        let mut primary = match policies::load(name, &task, &load) {
-            Ok(p) => p,
-            Err(e) => {
-                return Err(Failure::Policy(format!("swarmctl eval: {e}")));
-            }
-        };
-        if let Some(why) = policies::refuses_k_targets(primary.as_mut(), &task, eval::scenario_seed(0, 0)) {
-            return Err(Failure::Invalid(format!("swarmctl eval: {why}; with {} targets use {}", task.target_count, DEFAULT_EVAL_POLICIES_K.join(", "))));
-        }
-        loaded.push(match &args.fallback {
-            None => primary,
-            Some(f) => match policies::load(f, &task, &load) {
-                Ok(fb) => Box::new(bridging::policy::WithFallback::new(primary, fb)),
-                Err(e) => {
-                    return Err(Failure::Policy(format!("swarmctl eval: fallback: {e}")));
-                }
-            },
-        });
-    }
-    let mut plan = Plan::protocol(task.clone(), args.episodes, args.seed, if args.plots.is_some() { 3 } else { 0 });
-    if args.mission_scenario {
-        // `--mission` is required with it (clap): the scenario its `sim` flies.
-        plan.only_scenario = mission_seed;
-        plan.episodes = 1;
-    }
-    let mut progress = crate::progress::EvalProgress::stderr(loaded.len(), plan.episodes);
-    let report = eval::evaluate(&plan, loaded, |policy, done| progress.tick(policy, done));
-    progress.finish();
-
-    if let Some(dir) = &args.plots {
-        if let Err(e) = write_plots(dir, &report, &task) {
-            return Err(Failure::Runtime(format!("swarmctl eval: {e:#}")));
-        }
-    }
-    if args.json {
-        match serde_json::to_string(&report) {
-            Ok(s) => println!("{s}"),
-            Err(e) => {
-                return Err(Failure::Runtime(format!("swarmctl eval: cannot encode the report: {e}")));
-            }
-        }
-    } else {
-        print!("{}", eval::format_table(&report, &task));
-        if let Some(dir) = &args.plots {
-            println!("\nfigures written to {}", dir.display());
-        }
-    }
-    Ok(())
-}
-
-fn write_plots(dir: &Path, report: &eval::Report, task: &TaskConfig) -> anyhow::Result<()> {
-    std::fs::create_dir_all(dir).with_context(|| format!("cannot create the plot directory {}", dir.display()))?;
-    for r in &report.results {
-        let eps: Vec<(usize, &eval::Episode)> = r.episodes.iter().enumerate().filter(|(_, e)| e.trajectory.is_some()).collect();
-        let path = dir.join(format!("trajectories-{}.svg", crate::plot::file_name_of(&r.policy)));
-        std::fs::write(&path, plot::trajectories(&r.policy, &eps, task)).with_context(|| format!("cannot write {}", path.display()))?;
-    }
-    let path = dir.join("coverage.svg");
-    std::fs::write(&path, plot::coverage(report)).with_context(|| format!("cannot write {}", path.display()))?;
-    Ok(())
+    crate::compare::eval_command(crate::compare::EvalOptions {
+        policies: a.policies,
+        fallback: a.fallback,
+        episodes: a.episodes,
+        seed: a.seed,
+        task,
+        mission_scenario: a.mission_scenario,
+        json: a.json,
+        plots: a.plots,
+        load: policies::LoadOptions { allow_untrained_size: a.allow_untrained_size, per_agent_runs: a.per_agent_runs },
+    })
 }

@@ -7,7 +7,8 @@
 //! * [`cli`]: argument parsing (raw flags, validated once) and dispatch, the exit-code
 //!   contract.
 //! * [`policies`]: turns a policy name or bundle path into a [`bridging::Policy`].
-//! * [`eval`]: the paper's evaluation protocol over seeded scenarios, with the oracle bound.
+//! * [`eval`]: the paper's evaluation protocol over seeded scenarios, with the oracle bound;
+//!   [`compare`]: `swarmctl eval`, the policies it compares, their table and figures.
 //! * [`plot`]: SVG figures of trajectories and coverage.
 //! * [`progress`]: `eval`'s progress on stderr (a bar on a terminal, plain lines elsewhere).
 //! * [`logging`]: the stderr log setup (filter, colours only on a terminal, component per line).
@@ -20,6 +21,7 @@
 
 pub mod agent;
 pub mod cli;
+pub mod compare;
 pub mod coverage;
 pub mod episodes;
 pub mod eval;
