@@ -382,11 +382,11 @@ pub fn main() -> u8 {
             return crate::exit::report(if e.use_stderr() { Err(Failure::Invalid(String::new())) } else { Ok(()) });
         }
     };
-    crate::exit::report(run(cli))
+    crate::exit::report(dispatch(cli))
 }
 
 /// Runs the command `cli` names; its failure is the exit code ([`crate::exit`]).
-pub fn run(cli: Cli) -> Result<(), Failure> {
+pub fn dispatch(cli: Cli) -> Result<(), Failure> {
     match cli.command {
         Command::Eval(args) => eval_cmd(args),
         Command::Replay(a) => {
@@ -410,7 +410,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
         Command::Mission(MissionCommand::Check { files }) => mission_check(&files),
         Command::Agent(a) => agent_cmd(a),
         Command::Monitor(a) => match secs_arg(a.max_duration, "max-duration").and_then(|m| speedup_arg(a.speedup).map(|()| m)) {
-            Ok(max_duration) => crate::agent::monitor::run(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key, json: a.json, quiet: a.quiet }).map(|_| ()),
+            Ok(max_duration) => crate::agent::monitor::monitor_command(crate::agent::monitor::MonitorOptions { mission: a.mission, mesh: a.mesh, end_on_exit: a.end_on_exit, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key, json: a.json, quiet: a.quiet }).map(|_| ()),
             Err(e) => Err(Failure::Invalid(format!("swarmctl monitor: {e}"))),
         },
         Command::Beacon(a) => {
@@ -420,10 +420,10 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                     return Err(Failure::Invalid(format!("swarmctl beacon: {e}")));
                 }
             };
-            crate::agent::beacon::run(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key }).map(|_| ())
+            crate::agent::beacon::beacon_command(crate::agent::beacon::BeaconOptions { mission: a.mission, sysid: a.sysid, from: a.from, mesh: a.mesh, max_duration, speedup: a.speedup, mesh_signing_key: a.mesh_signing_key }).map(|_| ())
         }
         Command::Fly(a) => match run_options(a.mission, a.flight) {
-            Ok(o) => crate::run::run(o, None),
+            Ok(o) => crate::run::fly_command(o, None),
             Err(e) => {
                 Err(Failure::Invalid(format!("swarmctl fly: {e}")))
             }
@@ -443,7 +443,7 @@ pub fn run(cli: Cli) -> Result<(), Failure> {
                 return onboard_cmd(mission, a.speedup, a.faults, a.seed, a.flight);
             }
             match run_options(mission, a.flight) {
-                Ok(o) => crate::run::run(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed, lockstep: a.lockstep })),
+                Ok(o) => crate::run::fly_command(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed, lockstep: a.lockstep })),
                 Err(e) => {
                     Err(Failure::Invalid(format!("swarmctl sim: {e}")))
                 }
@@ -544,7 +544,7 @@ fn agent_cmd(a: AgentArgs) -> Result<(), Failure> {
             return Err(Failure::Invalid(format!("swarmctl agent: {e}")));
         }
     };
-    let opts = crate::agent::command::AgentOptions {
+    let opts = crate::agent::field::AgentOptions {
         mission: a.mission,
         sysid: a.sysid,
         fc: a.fc,
@@ -560,7 +560,7 @@ fn agent_cmd(a: AgentArgs) -> Result<(), Failure> {
     };
     let json = a.json;
     // The report first (whatever the outcome), then the exit code `fly`'s would be.
-    crate::agent::command::run(opts).and_then(|(flight, mesh)| {
+    crate::agent::field::agent_command(opts).and_then(|(flight, mesh)| {
         if json {
             println!("{}", serde_json::json!({ "flight": flight, "mesh": mesh }));
         } else {
@@ -594,7 +594,7 @@ fn onboard_cmd(mission: PathBuf, speedup: f64, faults: Option<PathBuf>, seed: Op
     // Each onboard agent runs its own models, batch 1, whatever --per-agent-runs says.
     let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, speedup, faults, seed, max_duration, preflight_timeout, allow_untrained_size: f.allow_untrained_size };
     let (json, quiet) = (f.json, f.quiet);
-    crate::agent::onboard_sim::run(opts).and_then(|r| {
+    crate::agent::onboard_sim::onboard_command(opts).and_then(|r| {
         if json {
             println!("{}", serde_json::to_string(&r).unwrap_or_default());
         }

@@ -91,7 +91,7 @@ fn policy_spec(r: &PolicyRef) -> String {
 }
 
 /// Runs `fly` (no `sim`) or `sim`, and prints its summary (or its JSON).
-pub fn run(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
+pub fn fly_command(opts: RunOptions, sim: Option<SimOptions>) -> Result<(), Failure> {
     let (json, quiet) = (opts.json, opts.quiet);
     let flown = fly_recorded(opts, sim)?;
     if json {

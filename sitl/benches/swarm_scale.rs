@@ -4,7 +4,7 @@
 fn main() {
     let seconds = std::env::var("SITL_BENCH_SECONDS").ok().and_then(|s| s.parse().ok()).unwrap_or(10.0);
     for n in [100, 1000] {
-        match swarm_sitl::bench::run(n, seconds, false) {
+        match swarm_sitl::bench::measure(n, seconds, false) {
             Ok(r) => println!("{r}"),
             Err(e) => {
                 eprintln!("bench with {n} vehicles failed: {e:#}");

@@ -48,7 +48,7 @@ fn thread_cpu_s() -> f64 {
     ts.tv_sec as f64 + ts.tv_nsec as f64 * 1e-9
 }
 
-pub fn run(vehicles: usize, seconds: f64, tcp: bool) -> anyhow::Result<BenchReport> {
+pub fn measure(vehicles: usize, seconds: f64, tcp: bool) -> anyhow::Result<BenchReport> {
     let sink = UdpSocket::bind("127.0.0.1:0")?;
     sink.set_read_timeout(Some(Duration::from_millis(100)))?;
     let sink_addr = sink.local_addr()?;

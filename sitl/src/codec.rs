@@ -6,13 +6,13 @@
 //! else (noise, wrong CRCs, truncated frames, unknown message ids, unknown incompatibility
 //! flags, values the dialect cannot represent) is skipped and counted, never an error and
 //! never a panic. A signed frame is decoded like any other and keeps its bytes
-//! ([`Frame::signed`]) for the signature check, which is the transports' ([`crate::link`],
+//! ([`Frame::signed`]) for the signature check, which is the transports' ([`crate::transport`],
 //! with the vehicle's key). [`encode`] writes MAVLink 2 frames; [`sign`] signs one.
 //!
 //! `COMMAND_LONG` and `COMMAND_INT` are decoded here by hand into [`Command`], and
 //! `COMMAND_ACK` is encoded by hand, because the generated `MavCmd` enum cannot hold a
 //! command id the dialect does not know, and ArduPilot answers such a command with
-//! `MAV_RESULT_UNSUPPORTED` rather than silence. Callers: [`crate::link`] (decoding) and
+//! `MAV_RESULT_UNSUPPORTED` rather than silence. Callers: [`crate::transport`] (decoding) and
 //! [`crate::vehicle`] (encoding, through [`crate::world`]).
 
 use mavlink::dialects::ardupilotmega::MavMessage;

@@ -135,7 +135,7 @@ pub struct SitlConfig {
     pub out_port_per_network: bool,
     /// MAVLink 2 signing key every vehicle holds from boot, as an ArduPilot that was given
     /// one by SETUP_SIGNING keeps it in storage: with it, vehicles sign what they send and
-    /// refuse unsigned, wrongly signed and replayed frames ([`crate::link`] says how).
+    /// refuse unsigned, wrongly signed and replayed frames ([`crate::transport`] says how).
     pub signing_key: Option<mav_signing::Key>,
     /// The mesh radio between the copters' companion computers and the ground radios
     /// (`swarmctl sim --onboard`), emulated on sockets bound on `endpoints.bind`; `None`: no

@@ -24,7 +24,7 @@
 //!   switches, battery failsafes, reboots, telemetry stops; the fault-file checker.
 //! * [`config`]: [`SitlConfig`], what a run simulates; [`mission`]: built from a mission.
 //! * [`world`]: all of the above on a simulated clock, no I/O: the deterministic core.
-//! * [`link`]: the sockets (per-vehicle TCP and UDP, `--out` GCS addresses, peer table).
+//! * [`transport`]: the sockets (per-vehicle TCP and UDP, `--out` GCS addresses, peer table).
 //! * [`mesh`]: the mesh radio between the agents' companion computers and the ground
 //!   radios, delivering by range from the simulated positions, with the mesh faults.
 //! * [`truth`]: ground truth sampled on the simulated clock (coverage without a GCS).
@@ -58,7 +58,6 @@ pub mod bench;
 pub mod codec;
 pub mod config;
 pub mod fault;
-pub mod link;
 pub mod mesh;
 pub mod mission;
 pub mod mode;
@@ -66,6 +65,7 @@ pub mod params;
 pub mod sitl;
 pub mod target;
 pub mod telemetry;
+pub mod transport;
 pub mod truth;
 pub mod vehicle;
 pub mod world;
@@ -73,9 +73,9 @@ pub mod world;
 pub use autopilot::Autopilot;
 pub use config::{Endpoints, SitlConfig, TargetsSpec, VehicleSpec, CMAC};
 pub use fault::FaultConfig;
-pub use link::VehicleEndpoint;
 pub use sitl::{Sitl, SitlError, SitlHandle, StopHandle};
 pub use swarm_mission::{Geo, VehicleId};
+pub use transport::VehicleEndpoint;
 pub use mav_signing;
 pub use vehicle::{BatteryLevel, Failure, VehicleKind};
 pub use world::World;

@@ -360,7 +360,7 @@ fn main() {
     let colour = std::io::IsTerminal::is_terminal(&std::io::stderr()) && std::env::var_os("NO_COLOR").is_none_or(|v| v.is_empty());
     tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).with_ansi(colour).with_target(true).init();
     let r = match &cli.command {
-        Some(Cmd::Bench { vehicles, seconds, tcp }) => swarm_sitl::bench::run(*vehicles, *seconds, *tcp).map(|report| {
+        Some(Cmd::Bench { vehicles, seconds, tcp }) => swarm_sitl::bench::measure(*vehicles, *seconds, *tcp).map(|report| {
             println!("{report}");
         }),
         None => run(&cli.run),

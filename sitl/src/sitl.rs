@@ -15,7 +15,7 @@
 //!   runs with the same seed and inputs produce the same bytes.
 
 use crate::config::{ConfigError, SitlConfig};
-use crate::link::{LinkError, Transports, VehicleEndpoint};
+use crate::transport::{LinkError, Transports, VehicleEndpoint};
 use crate::mesh::{MeshEndpoint, MeshRadio};
 use crate::truth::{TruthRecorder, TruthSample};
 use crate::world::World;
@@ -151,7 +151,7 @@ impl Sitl {
 
     /// UDP datagrams the vehicles' sockets have received and sent so far (what a lockstep
     /// driver counts against its peers' own counts).
-    pub fn datagrams(&self) -> crate::link::DatagramCounts {
+    pub fn datagrams(&self) -> crate::transport::DatagramCounts {
         self.transports.datagrams()
     }
 

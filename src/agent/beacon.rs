@@ -93,7 +93,7 @@ pub struct BeaconOptions {
 }
 
 /// Runs a beacon until Ctrl-C or SIGTERM (exit 130) or `max_duration`, and says what it sent.
-pub fn run(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
+pub fn beacon_command(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::Failure> {
     use crate::exit::Failure;
     let mission = swarm_mission::Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
     let (k, t) = mission.targets.iter().enumerate().find(|(_, t)| t.id.sysid == opts.sysid).ok_or_else(|| {

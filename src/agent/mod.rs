@@ -5,13 +5,14 @@
 //! neighbourhood is who it hears; the ground station is not needed (nor used).
 //!
 //! * [`dgn`]: one agent's DGN decision from what it heard (pure).
-//! * [`view`]: the agent's mesh view: rounds by decision, late messages, target gossip (pure).
+//! * [`heard`]: what the agent heard on the mesh: rounds by decision, late messages, target
+//!   gossip (pure).
 //! * [`fallback`]: the local fallback, from the same view (pure).
 //! * [`runtime`]: the mesh task (the two rounds per period on the socket) and the policy
 //!   adapters the controller calls.
 //! * [`mesh_link`]: the mesh socket (`udpout:` to a radio, `udpbcast:` on a mesh LAN).
 //! * [`seal`]: mesh signing (`--mesh-signing-key`), every frame signed and checked.
-//! * [`command`]: `swarmctl agent` in the field (the wall clock aligns the periods).
+//! * [`field`]: `swarmctl agent` in the field (the wall clock aligns the periods).
 //! * [`beacon`]: `swarmctl beacon`, a ground radio's position on the mesh in the field.
 //! * [`monitor`]: `swarmctl monitor`, the ground station as a listener (vehicles' telemetry
 //!   and the mesh), coverage as heard, the end action only when asked.
@@ -27,16 +28,16 @@
 //! action) is the FC link's; everything about the others comes from the mesh task.
 
 pub mod beacon;
-pub mod command;
 pub mod dgn;
 pub mod fallback;
+pub mod field;
+pub mod heard;
 pub mod mesh_link;
 pub mod monitor;
 #[cfg(feature = "sim")]
 pub mod onboard_sim;
 pub mod runtime;
 pub mod seal;
-pub mod view;
 
 use crate::flight::{self, FlightConfig, FlightReport, Timing};
 use crate::link::{self, LinkEvent, LinkStats};

@@ -365,7 +365,7 @@ pub struct MonitorOptions {
 
 /// Runs a monitor until Ctrl-C or SIGTERM (exit 130) or `max_duration`, then prints its
 /// report.
-pub fn run(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> {
+pub fn monitor_command(opts: MonitorOptions) -> Result<MonitorReport, crate::exit::Failure> {
     use crate::exit::Failure;
     let mission = Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
     super::check_mission(&mission).map_err(|e| Failure::Invalid(format!("swarmctl monitor: {e}")))?;

@@ -72,7 +72,7 @@ use crate::sim::truth_coverage;
 
 /// Runs it: everything validated first, then the SITL, then the agents; returns when every
 /// agent's flight has ended (and the SITL is stopped).
-pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
+pub fn onboard_command(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
     let mut mission = Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
     if let Some(s) = opts.seed {
         mission.target_seed = s;

@@ -29,7 +29,7 @@
 //! An agent that knows both targets' positions and its own takes part; otherwise (or when the
 //! policy errs) it publishes a fault and the controller flies the local fallback
 //! ([`super::fallback`]) from the same view. Target beacons and their relays are handled as
-//! they arrive ([`super::view`]).
+//! they arrive ([`super::heard`]).
 //!
 //! [`OnboardPolicy`] and [`LocalFallback`] are what the controller (`crate::flight`, the very
 //! code `fly` runs, on a one-agent mission) calls at each of its decisions: the first returns
@@ -41,7 +41,7 @@ use super::dgn::{self, Geometry, Memory, Round};
 use super::fallback::{local_fallback, Search};
 use super::mesh_link::MeshSocket;
 use super::seal::Seal;
-use super::view::MeshView;
+use super::heard::MeshView;
 use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;

@@ -60,7 +60,7 @@ fn special(i: usize) -> Option<(&'static str, &'static str)> {
 
 /// Streams a synthetic swarm of `vehicles` (two of them targets) to `publisher` until `stop`
 /// resolves or `duration` passes.
-pub async fn run(vehicles: usize, seed: u64, publisher: &mut Publisher, duration: Option<Duration>, stop: impl std::future::Future<Output = ()>) {
+pub async fn stream(vehicles: usize, seed: u64, publisher: &mut Publisher, duration: Option<Duration>, stop: impl std::future::Future<Output = ()>) {
     tokio::pin!(stop);
     let agents = vehicles.saturating_sub(2).max(1);
     let mut rng = Rng(seed);

@@ -98,7 +98,7 @@ pub fn replay_command(o: ReplayOptions) -> Result<(), Failure> {
 pub fn demo_command(vehicles: usize, seed: u64, addr: &str, duration: Option<std::time::Duration>) -> Result<(), Failure> {
     runtime()?.block_on(async {
         let (mut publisher, server) = start(&ServeOptions { addr: addr.to_string(), control: false }, demo::map_info(vehicles)).await.map_err(|e| Failure::Link(format!("swarmctl view-demo: {e}")))?;
-        demo::run(vehicles, seed, &mut publisher, duration, crate::shutdown::signal()).await;
+        demo::stream(vehicles, seed, &mut publisher, duration, crate::shutdown::signal()).await;
         drop(publisher);
         server.stop(std::time::Duration::from_secs(2)).await;
         Ok(())

@@ -35,7 +35,7 @@ pub struct AgentOptions {
 }
 
 /// Runs one agent until its flight ends; the report of its mesh and flight.
-pub fn run(
+pub fn agent_command(
     opts: AgentOptions,
 ) -> Result<(crate::flight::FlightReport, super::runtime::MeshReport), Failure> {
     let mission = Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;

@@ -1,4 +1,5 @@
-//! The agent's mesh view: everything it knows of the others, all of it heard on the mesh.
+//! What the agent heard on the mesh (its mesh view, not the browser view of [`crate::view`]):
+//! everything it knows of the others.
 //!
 //! [`MeshView::receive`] takes each decoded mesh message: a SWARM_MESH_NODE is kept under its
 //! decision index and round (phase 1: features, phase 2: latent) until the runtime takes that
