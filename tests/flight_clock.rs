@@ -8,16 +8,17 @@
 
 #![allow(deprecated)]
 
+mod common;
+
 use bridging::policy::Hold;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::MavHeader;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use swarm_mission::Mission;
-use swarmctl::flight::{self, FlightConfig, FlightReport, Phase, Release, Timing};
+use swarmctl::flight::{self, FlightConfig, FlightReport, Phase, Release};
 use swarmctl::link::{LinkEvent, LinkTx, Outgoing};
 use swarmctl::mav::{Decoder, Encoder, Inbound};
-use swarmctl::tlog::Tlog;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
@@ -213,11 +214,6 @@ async fn vehicle(mut sim: Sim, link: usize, mut rx: mpsc::Receiver<Outgoing>, ev
     }
 }
 
-fn mission() -> Mission {
-    let text = include_str!("../missions/paper-3-agents.yaml").replace("episode_steps: 100", "episode_steps: 6");
-    Mission::parse(&text, std::path::Path::new("missions/paper-3-agents.yaml")).unwrap()
-}
-
 /// Flies the 3-agent mission against scripted vehicles; `shutdown_after` interrupts it.
 async fn fly_scripted(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Option<Duration>) -> FlightReport {
     fly_scripted_with(scripts, shutdown_after, |_| {}).await
@@ -230,7 +226,7 @@ async fn fly_scripted_with(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Opt
 
 /// As [`fly_scripted`], with the flight's configuration (mission, policies) edited first.
 async fn fly_scripted_cfg(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Option<Duration>, edit: impl FnOnce(&mut FlightConfig)) -> FlightReport {
-    let m = mission();
+    let m = common::paper_mission_of(6);
     let (events_tx, events_rx) = mpsc::channel(4096);
     let start = Instant::now();
     let mut links: Vec<LinkTx> = Vec::new();
@@ -245,24 +241,7 @@ async fn fly_scripted_cfg(scripts: Vec<Arc<Mutex<Script>>>, shutdown_after: Opti
         tokio::spawn(vehicle(sim, n, rx, events_tx.clone(), scripts[n].clone(), start));
     }
     drop(events_tx);
-    let mut cfg = FlightConfig {
-        agent_links: vec![0, 1, 2],
-        target_links: vec![3, 4],
-        links,
-        forwards: Vec::new(),
-        policy: Box::new(Hold),
-        fallback: None,
-        time_scale: 1.0,
-        max_duration: None,
-        allow_missing: false,
-        timing: Timing::default(),
-        signing: None,
-        tlog: Tlog::disabled(),
-        decisions: None,
-        status: None,
-        observer: None,
-        mission: m,
-    };
+    let mut cfg = common::scripted_flight(m, links);
     edit(&mut cfg);
     let shutdown = async move {
         match shutdown_after {

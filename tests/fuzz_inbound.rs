@@ -20,7 +20,8 @@
 
 #![allow(deprecated)]
 
-use bridging::policy::Hold;
+mod common;
+
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::MavHeader;
 use proptest::prelude::*;
@@ -28,11 +29,9 @@ use proptest::test_runner::{Config, TestRunner};
 use std::collections::BTreeMap;
 use std::sync::Mutex;
 use std::time::Duration;
-use swarm_mission::Mission;
 use swarmctl::flight::{self, FlightConfig, Timing};
 use swarmctl::link::{LinkEvent, LinkTx};
 use swarmctl::mav::{Decoder, Encoder, Inbound};
-use swarmctl::tlog::Tlog;
 use tokio::sync::mpsc;
 use tokio::time::Instant;
 
@@ -263,11 +262,6 @@ fn inbound(enc: &mut Encoder, sysid: u8, message: MavMessage) -> Inbound {
     Inbound { header: MavHeader { system_id: sysid as u32, component_id: 1, sequence: 0 }, message, raw }
 }
 
-fn mission() -> Mission {
-    let text = include_str!("../missions/paper-3-agents.yaml").replace("episode_steps: 100", "episode_steps: 6");
-    Mission::parse(&text, std::path::Path::new("missions/paper-3-agents.yaml")).unwrap()
-}
-
 /// How the flights ended ("end reason" and whether any decision was taken), for the summary.
 static OUTCOMES: Mutex<BTreeMap<String, usize>> = Mutex::new(BTreeMap::new());
 
@@ -275,7 +269,7 @@ static OUTCOMES: Mutex<BTreeMap<String, usize>> = Mutex::new(BTreeMap::new());
 fn fly_against((shots, tempers): (Vec<Shot>, Vec<Temper>)) -> Result<(), TestCaseError> {
     let rt = tokio::runtime::Builder::new_current_thread().enable_time().start_paused(true).build().unwrap();
     rt.block_on(async move {
-        let mission = mission();
+        let mission = common::paper_mission_of(6);
         let steps = mission.task.episode_steps;
         let (events_tx, events_rx) = mpsc::channel(4096);
         let mut links = Vec::new();
@@ -332,24 +326,7 @@ fn fly_against((shots, tempers): (Vec<Shot>, Vec<Temper>)) -> Result<(), TestCas
             }
         });
         let timing = Timing { preflight_timeout: Duration::from_secs(20), ..Timing::default() };
-        let cfg = FlightConfig {
-            agent_links: vec![0, 1, 2],
-            target_links: vec![3, 4],
-            links,
-            forwards: Vec::new(),
-            policy: Box::new(Hold),
-            fallback: None,
-            time_scale: 1.0,
-            max_duration: Some(Duration::from_secs(120)),
-            allow_missing: true,
-            timing,
-            signing: None,
-            tlog: Tlog::disabled(),
-            decisions: None,
-            status: None,
-            observer: None,
-            mission,
-        };
+        let cfg = FlightConfig { max_duration: Some(Duration::from_secs(120)), allow_missing: true, timing, ..common::scripted_flight(mission, links) };
         // Every wait of the controller is bounded: preflight 20 s, launch 240 s, the mission
         // 120 s, landing 180 s; an hour of paused time is far past all of them.
         let report = tokio::time::timeout(Duration::from_secs(3600), flight::fly(cfg, events_rx, std::future::pending()))

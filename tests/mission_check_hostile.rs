@@ -2,18 +2,17 @@
 //! exit 2 and `FILE:LINE:COLUMN: ...`, as every other bad mission is, and the deep one fast
 //! enough for a test (it took 50 s before; the figures are in BENCHMARKS.md, RELIABILITY).
 
+mod common;
+
 use std::path::PathBuf;
-use std::process::Command;
 
 const GOOD: &str = include_str!("../missions/paper-3-agents.yaml");
 
 fn check(name: &str, text: &str) -> (Option<i32>, String, PathBuf) {
-    let dir = std::env::temp_dir().join(format!("swarmctl-hostile-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = common::scratch(name);
     let path = dir.join("mission.yaml");
     std::fs::write(&path, text).unwrap();
-    let out = Command::new(env!("CARGO_BIN_EXE_swarmctl")).args(["mission", "check", path.to_str().unwrap()]).output().unwrap();
+    let out = common::swarmctl(&["mission", "check", path.to_str().unwrap()]);
     let _ = std::fs::remove_dir_all(&dir);
     (out.status.code(), String::from_utf8_lossy(&out.stderr).into_owned(), path)
 }

@@ -6,12 +6,14 @@
 //! every command. Agent 3's telemetry is silent: the monitor hears it on the mesh only
 //! (SWARM_MESH_NODE datagrams sent to its mesh socket). Every wait has a limit.
 
+mod common;
+
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::MavHeader;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 use swarm_mesh::{Header, MeshMessage, NodeState, Phase, QuantizedLatent, MESH_COMPONENT};
-use swarm_mission::{Geo, Link, Mission};
+use swarm_mission::{Geo, Link};
 use swarmctl::agent::monitor::{run_monitor, MonitorConfig, MonitorReport};
 use tokio::net::UdpSocket;
 
@@ -64,7 +66,7 @@ struct Run {
 /// The 3-agent mission with every vehicle at `agents` / the two targets (map points), each on
 /// its own loopback socket; the monitor runs ~1 s of wall time at 50x (10 mission periods).
 async fn fly(agents: [[f64; 2]; 3], end_on_exit: bool) -> Run {
-    let mut m = Mission::load(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("missions/paper-3-agents.yaml").as_path()).unwrap();
+    let mut m = common::paper_mission();
     let targets = [[0.2, 0.5], [0.8, 0.5]];
     let placed: Vec<Geo> = agents.iter().chain(targets.iter()).map(|p| m.frame.map_to_geo(bridging::Point::new(p[0], p[1]), 20.0)).collect();
     let mut socks = Vec::new();

@@ -8,18 +8,16 @@
 //! * `field`: the field arrangement as processes: one `swarmctl agent` per UAV and one
 //!   `swarmctl beacon` per ground radio, each with only its own links, against the SITL.
 
+mod common;
+
 use bridging::{Action, Env, Graph, Point, Policy, TaskConfig, World, ACTION_COUNT};
 use std::path::Path;
 use swarm_mesh::{NodeState, Phase, QuantizedLatent};
 use swarmctl::agent::dgn::{self, Geometry, HeardAgent, Memory, Round};
-use swarm_mission::{MapFrame, Mission};
+use swarm_mission::MapFrame;
 
 fn bundle() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/policies/dgn"))
-}
-
-fn mission() -> Mission {
-    Mission::load(concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents.yaml")).unwrap()
 }
 
 /// A map point as a flight controller reports it: degE7, degE7, MSL mm.
@@ -83,7 +81,7 @@ mod parity {
     /// onboard from a perfect mesh (it hears exactly its graph neighbours). Returns
     /// `(decisions, equal, decisions with exact target proxies, equal among those)`.
     fn compare(scenarios: u64, quantized: bool) -> (usize, usize, usize, usize) {
-        let m = mission();
+        let m = common::paper_mission();
         let cfg = TaskConfig::paper(3);
         let n = 3;
         let mut gcs = dgn_runtime::DgnPolicy::load_for_task(bundle(), &cfg).unwrap();
@@ -247,7 +245,7 @@ mod construction {
     }
 
     fn geometry() -> Geometry {
-        let m = mission();
+        let m = common::paper_mission();
         // K and the observation layout are the shipped bundle's, whichever it is.
         let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
         Geometry { frame: m.frame.clone(), n_agents: 3, range: 0.25, k: policy.neighborhood_size(), observation: policy.observation() }
@@ -351,15 +349,11 @@ mod construction {
 mod e2e {
     //! `swarmctl sim --onboard`, the binary, on the paper's 3-agent mission: the SITL in
     //! real time at 20x, three agents each with its own FC link and mesh radio.
-    use std::process::Command;
+    use crate::common::{swarmctl, PAPER_MISSION};
 
     #[test]
     fn sim_onboard_flies_the_three_agent_mission_with_decisions_taken_from_the_mesh() {
-        let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(["sim", "--onboard", "--mission", "missions/paper-3-agents.yaml", "--policy", "dgn", "--speedup", "20", "--max-duration", "300", "--json", "--quiet"])
-            .output()
-            .expect("swarmctl runs");
+        let out = swarmctl(&["sim", "--onboard", "--mission", PAPER_MISSION, "--policy", "dgn", "--speedup", "20", "--max-duration", "300", "--json", "--quiet"]);
         let stderr = String::from_utf8_lossy(&out.stderr);
         assert!(out.status.success(), "exit {:?}: {stderr}", out.status.code());
         let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the JSON report");
@@ -398,8 +392,7 @@ mod field {
     const MISSION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents.yaml");
 
     fn swarmctl(args: &[String], out: Stdio) -> Child {
-        Command::new(env!("CARGO_BIN_EXE_swarmctl"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
+        crate::common::swarmctl_command()
             .args(args)
             .stdout(out)
             .stderr(Stdio::piped())
@@ -662,14 +655,6 @@ mod field {
         }
     }
 
-    /// An empty directory of this test process for `name`'s tlogs.
-    fn scratch_dir(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("swarmctl-sigterm-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
     /// Sends SIGTERM to `child`, as `systemctl stop` does.
     fn sigterm(child: &Child) {
         let ok = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().expect("kill runs").success();
@@ -686,7 +671,7 @@ mod field {
     /// sends its vehicle the end action, waits for the landing and exits 130.
     #[test]
     fn an_agent_given_sigterm_once_airborne_sends_its_end_action_and_exits_130() {
-        let (field, dir) = (Field::new(), scratch_dir("agent"));
+        let (field, dir) = (Field::new(), crate::common::scratch("sigterm-agent"));
         let tlog_of = |sysid: u8| dir.join(format!("agent-{sysid}.tlog"));
         let beacons = field.beacons();
         let agents = field.agents_with("400", |sysid| vec!["--tlog".into(), tlog_of(sysid).display().to_string()]);
@@ -718,7 +703,7 @@ mod field {
     /// vehicle before it exits 130.
     #[test]
     fn a_monitor_given_sigterm_sends_its_end_action_and_exits_130() {
-        let (field, dir) = (Field::new(), scratch_dir("monitor"));
+        let (field, dir) = (Field::new(), crate::common::scratch("sigterm-monitor"));
         let tlog_of = |sysid: u8| dir.join(format!("agent-{sysid}.tlog"));
         let beacons = field.beacons();
         let agents = field.agents_with("400", |sysid| vec!["--tlog".into(), tlog_of(sysid).display().to_string()]);
@@ -804,10 +789,8 @@ mod beacon {
 mod cli {
     //! `swarmctl agent` and `swarmctl beacon` refuse what they cannot fly, before opening
     //! anything (exit 2 for arguments, 3 for a policy).
-    use std::process::Command;
-
     fn run(args: &[&str]) -> (i32, String) {
-        let out = Command::new(env!("CARGO_BIN_EXE_swarmctl")).current_dir(env!("CARGO_MANIFEST_DIR")).args(args).output().expect("swarmctl runs");
+        let out = crate::common::swarmctl(args);
         (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
     }
 

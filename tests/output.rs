@@ -3,26 +3,20 @@
 //! trajectory figure of a `sim` run with the report's coverage in its caption and every label
 //! on the canvas. (The figure is also rendered to PNG by scripts/ci.d/50-figures.sh.)
 
-use std::path::PathBuf;
-use std::process::{Command, Output, Stdio};
+mod common;
+
+use common::scratch;
+use std::process::{Output, Stdio};
 
 /// Runs swarmctl with stdout and stderr on pipes (never a terminal), with `env`.
 fn swarmctl(args: &[&str], env: &[(&str, &str)]) -> Output {
-    let mut c = Command::new(env!("CARGO_BIN_EXE_swarmctl"));
+    let mut c = common::swarmctl_command();
     c.args(args).stdin(Stdio::null()).stdout(Stdio::piped()).stderr(Stdio::piped());
     c.env_remove("SWARMCTL_LOG").env_remove("RUST_LOG").env_remove("NO_COLOR");
     for (k, v) in env {
         c.env(k, v);
     }
-    c.current_dir(env!("CARGO_MANIFEST_DIR"));
     c.output().expect("swarmctl runs")
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("swarmctl-output-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
 }
 
 fn assert_no_escapes(what: &str, bytes: &[u8]) {

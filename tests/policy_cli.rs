@@ -1,13 +1,11 @@
 //! The learned policy through the `swarmctl` binary: `--policy dgn` and the swarm-size check.
 
-use std::process::{Command, Output};
+mod common;
 
-fn swarmctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_swarmctl")).args(args).current_dir(env!("CARGO_MANIFEST_DIR")).output().expect("swarmctl runs")
-}
+use common::{repo, scratch, swarmctl, swarmctl_command};
 
 fn shipped_agents() -> (u64, u64) {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/dgn/manifest.json");
+    let path = repo().join("policies/dgn/manifest.json");
     let m: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
     let a = &m["swarm_sizes"]["agents"];
     (a["min"].as_u64().unwrap(), a["max"].as_u64().unwrap())
@@ -15,7 +13,7 @@ fn shipped_agents() -> (u64, u64) {
 
 #[test]
 fn policy_dgn_is_the_shipped_bundle_from_any_working_directory() {
-    let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+    let out = swarmctl_command()
         .args(["eval", "--episodes", "2", "--policy", "dgn", "--json"])
         .current_dir(std::env::temp_dir())
         .output()
@@ -29,10 +27,8 @@ fn policy_dgn_is_the_shipped_bundle_from_any_working_directory() {
 fn a_model_that_makes_tract_panic_is_refused_with_exit_3_and_no_panic_report() {
     // tests/fuzz_bundle.rs found it: a Transpose `perm` naming axis 101 panics tract's
     // shape inference. The bundle is refused like any damaged one.
-    let dir = std::env::temp_dir().join(format!("swarmctl-perm-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("policies/dgn");
+    let dir = scratch("perm");
+    let shipped = repo().join("policies/dgn");
     for f in ["manifest.json", "encoder.onnx", "agent.onnx"] {
         std::fs::copy(shipped.join(f), dir.join(f)).unwrap();
     }
@@ -50,7 +46,7 @@ fn a_model_that_makes_tract_panic_is_refused_with_exit_3_and_no_panic_report() {
 
 #[test]
 fn a_missing_shipped_bundle_is_a_clear_exit_3() {
-    let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+    let out = swarmctl_command()
         .args(["eval", "--episodes", "1", "--policy", "dgn"])
         .env("SWARMCTL_DGN_BUNDLE", "/nonexistent/bundle")
         .output()

@@ -4,24 +4,11 @@
 //! - `eval`: the evaluation's JSON shape, reproducibility, plots, argument errors.
 //! - `mission_check`: every kind of bad mission gets exit 2 and `FILE:LINE:COLUMN: ...`.
 
+mod common;
+
+use common::{repo, scratch, swarmctl};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn swarmctl(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_swarmctl")).args(args).output().expect("swarmctl runs")
-}
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-/// A fresh scratch directory for one test.
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("swarmctl-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use std::process::Output;
 
 mod eval {
     use super::*;
@@ -543,7 +530,7 @@ mod sim {
         gcs.set_read_timeout(Some(std::time::Duration::from_millis(200))).unwrap();
         let port = gcs.local_addr().unwrap().port();
         let run = scratch("forward").join("run");
-        let child = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
+        let child = common::swarmctl_command()
             .args(["sim", "--speedup", "15", "--json", "--quiet", "--run-dir", run.to_str().unwrap(), "--forward", &format!("udp:127.0.0.1:{port}")])
             .stdout(std::process::Stdio::piped())
             .stderr(std::process::Stdio::piped())

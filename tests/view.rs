@@ -9,9 +9,11 @@
 //!
 //! Every server binds `127.0.0.1:0`; every wait has a limit.
 
+mod common;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
+use std::process::Stdio;
 use std::time::Duration;
 use swarmctl::view::state::{Kind, MapInfo, Snapshot, VehicleView};
 use swarmctl::view::{server, Publisher};
@@ -21,20 +23,8 @@ use tokio::time::timeout;
 
 const LIMIT: Duration = Duration::from_secs(20);
 
-fn swarmctl() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_swarmctl"))
-}
-
-fn repo() -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("swarmctl-view-test-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
-}
+use common::swarmctl_command as swarmctl;
+use common::{repo, scratch};
 
 /// A response: status, headers (lower-case names), body.
 struct Response {
