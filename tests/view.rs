@@ -5,7 +5,9 @@
 //! Modules:
 //! - `http`: the page and its assets, the state, the event stream, the end action's guard.
 //! - `cli`: `--serve` refusals (address in use, `--serve-control` alone).
-//! - `replay`: a recorded run played and drawn again; bad files are errors with the place.
+//! - `replay`: a recorded run played and drawn again; bad files are errors with the place;
+//!   Ctrl-C or SIGTERM ends `replay --serve` with exit 0, while it plays or after.
+//! - `demo`: `view-demo` streams until Ctrl-C or SIGTERM, then exits 0.
 //!
 //! Every server binds `127.0.0.1:0`; every wait has a limit.
 
@@ -13,7 +15,7 @@ mod common;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::Stdio;
+use std::process::{Child, Command, Stdio};
 use std::time::Duration;
 use swarmctl::view::state::{Kind, MapInfo, Snapshot, VehicleView};
 use swarmctl::view::{server, Publisher};
@@ -59,6 +61,61 @@ fn parse_response(raw: &str) -> Response {
     let status = lines.next().and_then(|l| l.split_whitespace().nth(1)).and_then(|c| c.parse().ok()).unwrap_or(0);
     let headers = lines.filter_map(|l| l.split_once(':')).map(|(k, v)| (k.trim().to_ascii_lowercase(), v.trim().to_string())).collect();
     Response { status, headers, body: body.to_string() }
+}
+
+/// Spawns `swarmctl ARGS`, which serves the live view, and waits for the address it announces
+/// on stderr (stderr is read to its end meanwhile).
+fn spawn_serving(args: &[&str]) -> (Child, std::net::SocketAddr) {
+    let mut child = swarmctl().args(args).stderr(Stdio::piped()).spawn().unwrap();
+    let stderr = child.stderr.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            let _ = tx.send(line);
+        }
+    });
+    let addr = loop {
+        let line = rx.recv_timeout(LIMIT).expect("the view's address on stderr in time");
+        if let Some(rest) = line.split("http://").nth(1) {
+            break rest.split('/').next().unwrap().parse().unwrap();
+        }
+    };
+    (child, addr)
+}
+
+/// The first state frame served at `addr` whose stage is `stage` (any stage: `None`).
+fn frame_served(addr: std::net::SocketAddr, stage: Option<&str>) -> serde_json::Value {
+    let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
+    rt.block_on(async {
+        let mut ev = Events::open(addr).await;
+        loop {
+            let f = ev.next().await.expect("frames until the one looked for");
+            if stage.is_none_or(|s| f["stage"] == s) {
+                return f;
+            }
+        }
+    })
+}
+
+/// Sends `child` the signal `name` (`TERM`, as `systemctl stop` does; `INT`, as Ctrl-C does).
+fn signal(child: &Child, name: &str) {
+    let ok = Command::new("kill").args([&format!("-{name}"), &child.id().to_string()]).status().expect("kill runs").success();
+    assert!(ok, "kill -{name} {}", child.id());
+}
+
+/// `child`'s exit code (`None`: killed by a signal), once it exits within [`LIMIT`].
+fn exit_code(child: &mut Child) -> Option<i32> {
+    let deadline = std::time::Instant::now() + LIMIT;
+    loop {
+        if let Some(status) = child.try_wait().unwrap() {
+            return status.code();
+        }
+        if std::time::Instant::now() > deadline {
+            let _ = child.kill();
+            panic!("swarmctl did not exit within {LIMIT:?} of the signal");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
 }
 
 /// An open event stream: yields the JSON of each `event: state`.
@@ -257,6 +314,21 @@ mod http {
     }
 }
 
+mod demo {
+    use super::*;
+
+    /// `view-demo` without `--seconds` streams until told: SIGTERM or Ctrl-C ends it, exit 0.
+    #[test]
+    fn view_demo_given_sigterm_or_ctrl_c_exits_0() {
+        for sig in ["TERM", "INT"] {
+            let (mut child, addr) = spawn_serving(&["view-demo", "--vehicles", "20", "--serve", "127.0.0.1:0"]);
+            frame_served(addr, None);
+            signal(&child, sig);
+            assert_eq!(exit_code(&mut child), Some(0), "view-demo, SIG{sig}");
+        }
+    }
+}
+
 mod cli {
     use super::*;
 
@@ -357,37 +429,27 @@ mod replay {
 
     /// Replays `dir` at speed 20 and returns the last frame of state it served.
     fn last_frame_served(dir: &Path) -> serde_json::Value {
-        let mut child = swarmctl()
-            .args(["replay", dir.to_str().unwrap(), "--serve", "127.0.0.1:0", "--speed", "20"])
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let stderr = child.stderr.take().unwrap();
-        let (tx, rx) = std::sync::mpsc::channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                let _ = tx.send(line);
-            }
-        });
-        let addr: std::net::SocketAddr = loop {
-            let line = rx.recv_timeout(LIMIT).expect("the view's address on stderr in time");
-            if let Some(rest) = line.split("http://").nth(1) {
-                break rest.split('/').next().unwrap().parse().unwrap();
-            }
-        };
-        let rt = tokio::runtime::Builder::new_current_thread().enable_all().build().unwrap();
-        let last = rt.block_on(async {
-            let mut ev = Events::open(addr).await;
-            loop {
-                let f = ev.next().await.expect("frames until the replay is over");
-                if f["stage"] == "done" {
-                    return f;
-                }
-            }
-        });
+        let (mut child, addr) = spawn_serving(&["replay", dir.to_str().unwrap(), "--serve", "127.0.0.1:0", "--speed", "20"]);
+        let last = frame_served(addr, Some("done"));
         let _ = child.kill();
         let _ = child.wait();
         last
+    }
+
+    /// `replay --serve` runs until told: SIGTERM (`systemctl stop`) or Ctrl-C ends it with
+    /// exit 0, whether it is still playing the run or serving its final state.
+    #[test]
+    fn a_replay_given_sigterm_or_ctrl_c_while_playing_or_after_exits_0() {
+        let (dir, _) = run_dir("stop");
+        let dir = dir.to_str().unwrap();
+        // At 0.05 mission seconds per second, the record's 9 s play for three minutes.
+        for (speed, stage, sig) in [("0.05", None, "TERM"), ("0.05", None, "INT"), ("20", Some("done"), "TERM")] {
+            let (mut child, addr) = spawn_serving(&["replay", dir, "--serve", "127.0.0.1:0", "--speed", speed]);
+            let f = frame_served(addr, stage);
+            assert_ne!(stage.is_none(), f["stage"] == "done", "{f}");
+            signal(&child, sig);
+            assert_eq!(exit_code(&mut child), Some(0), "replay at speed {speed}, SIG{sig} at stage {}", f["stage"]);
+        }
     }
 
     #[test]

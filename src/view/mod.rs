@@ -63,7 +63,8 @@ fn runtime() -> Result<tokio::runtime::Runtime, Failure> {
 use crate::exit::Failure;
 
 /// `swarmctl replay RUN_DIR`: loads and checks the run, then draws its figure (`--svg`) and/or
-/// plays it in the live view (`--serve`), serving the final state until Ctrl-C.
+/// plays it in the live view (`--serve`), serving the final state until Ctrl-C or SIGTERM
+/// ([`crate::shutdown::signal`]; exit 0).
 pub fn replay_command(o: ReplayOptions) -> Result<(), Failure> {
     let mission = match &o.mission {
         Some(p) => Some(swarm_mission::Mission::load(p).map_err(|e| Failure::Invalid(e.to_string()))?),
@@ -81,24 +82,29 @@ pub fn replay_command(o: ReplayOptions) -> Result<(), Failure> {
     let Some(addr) = o.serve else { return Ok(()) };
     let speed = o.speed.unwrap_or(run.time_scale);
     runtime()?.block_on(async {
-        let (mut publisher, server) = start(&ServeOptions { addr, control: false }, run.map_info()).await.map_err(|e| Failure::Link(format!("swarmctl replay: {e}")))?;
-        eprintln!("swarmctl replay: {} decisions over {:.0} mission seconds, at {speed} mission seconds per second", run.decisions.len(), run.end_t());
+        // Listening before the address is announced: a signal from then on stops the replay.
         let stop = crate::shutdown::signal();
         tokio::pin!(stop);
-        run.play(&mut publisher, speed, &mut stop).await;
-        eprintln!("swarmctl replay: over; serving the final state until Ctrl-C");
-        stop.await;
+        let (mut publisher, server) = start(&ServeOptions { addr, control: false }, run.map_info()).await.map_err(|e| Failure::Link(format!("swarmctl replay: {e}")))?;
+        eprintln!("swarmctl replay: {} decisions over {:.0} mission seconds, at {speed} mission seconds per second", run.decisions.len(), run.end_t());
+        if run.play(&mut publisher, speed, &mut stop).await == replay::Played::ToTheEnd {
+            eprintln!("swarmctl replay: over; serving the final state until Ctrl-C or SIGTERM");
+            stop.await;
+        }
         drop(publisher);
         server.stop(std::time::Duration::from_secs(2)).await;
         Ok(())
     })
 }
 
-/// `swarmctl view-demo`: the synthetic swarm in the live view until Ctrl-C or `duration`.
+/// `swarmctl view-demo`: the synthetic swarm in the live view until `duration`, Ctrl-C or
+/// SIGTERM ([`crate::shutdown::signal`]; exit 0).
 pub fn demo_command(vehicles: usize, seed: u64, addr: &str, duration: Option<std::time::Duration>) -> Result<(), Failure> {
     runtime()?.block_on(async {
+        // Listening before the address is announced: a signal from then on stops the demo.
+        let stop = crate::shutdown::signal();
         let (mut publisher, server) = start(&ServeOptions { addr: addr.to_string(), control: false }, demo::map_info(vehicles)).await.map_err(|e| Failure::Link(format!("swarmctl view-demo: {e}")))?;
-        demo::stream(vehicles, seed, &mut publisher, duration, crate::shutdown::signal()).await;
+        demo::stream(vehicles, seed, &mut publisher, duration, stop).await;
         drop(publisher);
         server.stop(std::time::Duration::from_secs(2)).await;
         Ok(())

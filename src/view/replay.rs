@@ -125,6 +125,15 @@ enum Telemetry {
     Other,
 }
 
+/// How [`Run::play`] ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Played {
+    /// The whole run was played, its end published.
+    ToTheEnd,
+    /// Its `stop` resolved first.
+    Stopped,
+}
+
 /// A recorded run, loaded and checked.
 pub struct Run {
     pub dir: PathBuf,
@@ -228,8 +237,9 @@ impl Run {
     }
 
     /// Plays the run at `speed` mission seconds per second, from its start to its end,
-    /// publishing snapshots to `publisher`; returns early when `stop` resolves.
-    pub async fn play(&self, publisher: &mut Publisher, speed: f64, stop: impl std::future::Future<Output = ()>) {
+    /// publishing snapshots to `publisher`; returns early when `stop` resolves. Whether it did
+    /// ([`Played::Stopped`]): `stop` is then spent.
+    pub async fn play(&self, publisher: &mut Publisher, speed: f64, stop: impl std::future::Future<Output = ()>) -> Played {
         tokio::pin!(stop);
         let frame = MapFrame::new(self.map.origin, self.map.size_m);
         let mut cursor = Cursor::new(self.report.vehicles.len());
@@ -238,14 +248,14 @@ impl Run {
         let mut ticker = tokio::time::interval(Duration::from_millis(100));
         loop {
             tokio::select! {
-                _ = &mut stop => return,
+                _ = &mut stop => return Played::Stopped,
                 at = ticker.tick() => {
                     let t = (at.duration_since(start).as_secs_f64() * speed).min(end);
                     cursor.advance(self, t, publisher);
                     publisher.publish(at, self.snapshot(&cursor, &frame, t));
                     if t >= end {
                         publisher.publish_end(at, &format!("replay over: {}", self.report.end_reason));
-                        return;
+                        return Played::ToTheEnd;
                     }
                 }
             }
