@@ -2,11 +2,11 @@
 //!
 //! Everything that differs between ArduCopter and PX4 is chosen here or in the personality's
 //! own module: the HEARTBEAT autopilot id, the version and capabilities AUTOPILOT_VERSION
-//! reports, how parameter values are encoded, which telemetry streams by default, and (in
+//! reports, how parameter values are encoded (which telemetry it streams by default is
+//! [`crate::telemetry`]'s [`Telemetry::streamed_by`](crate::telemetry::Telemetry::streamed_by)), and (in
 //! [`crate::vehicle`], `vehicle/px4.rs`) the PX4 mode encoding, OFFBOARD, arming, takeoff,
 //! failsafes and parameter names. The ArduPilot personality is the SITL as it always was.
 
-use crate::telemetry::Telemetry;
 use mavlink::dialects::ardupilotmega::{MavAutopilot, MavProtocolCapability};
 
 /// The autopilot a copter emulates.
@@ -71,26 +71,6 @@ impl Autopilot {
             Autopilot::Px4 => {
                 common | C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE | C::MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
             }
-        }
-    }
-
-    /// Whether this autopilot streams `t` at all (SET_MESSAGE_INTERVAL refuses the others):
-    /// ArduPilot sends EKF_STATUS_REPORT, PX4 ESTIMATOR_STATUS.
-    pub fn streams(self, t: Telemetry) -> bool {
-        !matches!((self, t), (Autopilot::ArduPilot, Telemetry::EstimatorStatus) | (Autopilot::Px4, Telemetry::EkfStatusReport))
-    }
-
-    /// Default rate of `t`, Hz (`None`: not streamed unasked). ArduPilot's are the SITL's
-    /// defaults ([`Telemetry::default_hz`]); PX4 streams its default set without being asked
-    /// (mavlink_main.cpp's stream lists), ESTIMATOR_STATUS included, HOME_POSITION at 0.5 Hz.
-    pub fn default_hz(self, t: Telemetry) -> Option<f64> {
-        if !self.streams(t) {
-            return None;
-        }
-        match (self, t) {
-            (Autopilot::Px4, Telemetry::HomePosition) => Some(0.5),
-            (Autopilot::Px4, Telemetry::EstimatorStatus) => Some(1.0),
-            (_, t) => Some(t.default_hz()),
         }
     }
 

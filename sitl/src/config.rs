@@ -140,11 +140,36 @@ pub struct SitlConfig {
     /// The mesh radio between the copters' companion computers and the ground radios
     /// (`swarmctl sim --onboard`), emulated on sockets bound on `endpoints.bind`; `None`: no
     /// mesh.
-    pub mesh: Option<crate::mesh::MeshSpec>,
+    pub mesh: Option<MeshSpec>,
     /// PX4 SITL's offboard API link (`--px4-ports`): the vehicle at place `i` also sends, from
     /// its UDP socket, to this host at port + `i` (PX4's 14540 + i, where MAVSDK and MAVROS
     /// listen), besides `endpoints.out` (PX4's GCS link, 14550). `None`: no such link.
     pub offboard_out: Option<SocketAddr>,
+}
+
+/// How the mesh radio ([`crate::mesh`]) is emulated in a run ([`SitlConfig::mesh`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct MeshSpec {
+    /// Radio range, normalized map units (the mission's `comm_range`: the radio's range).
+    pub range: f64,
+    pub map_origin: Geo,
+    /// East and north extent of the map, metres.
+    pub map_size_m: [f64; 2],
+    /// The ground radios: `(target index, vehicle)`; each beacons that vehicle's position.
+    pub ground_radios: Vec<(u8, VehicleId)>,
+    /// Simulated seconds between two beacons of a ground radio.
+    pub beacon_period_s: f64,
+    /// Whether the ground radios beacon their target's true position themselves
+    /// (SWARM_MESH_TARGET every `beacon_period_s`, what `swarmctl sim --onboard` relies on);
+    /// `false`: they transmit only what is written to their sockets, as in the field, where a
+    /// `swarmctl beacon` per target reads the target's GPS and writes its beacons.
+    pub sitl_beacons: bool,
+}
+
+impl MeshSpec {
+    pub fn map(&self) -> swarm_mission::MapFrame {
+        swarm_mission::MapFrame::new(self.map_origin, self.map_size_m)
+    }
 }
 
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -41,6 +41,27 @@ pub const ALL: [Telemetry; 11] = [
 ];
 
 impl Telemetry {
+    /// Whether `autopilot` streams this at all (SET_MESSAGE_INTERVAL refuses the others):
+    /// ArduPilot sends EKF_STATUS_REPORT, PX4 ESTIMATOR_STATUS.
+    pub fn streamed_by(self, autopilot: Autopilot) -> bool {
+        !matches!((autopilot, self), (Autopilot::ArduPilot, Telemetry::EstimatorStatus) | (Autopilot::Px4, Telemetry::EkfStatusReport))
+    }
+
+    /// `autopilot`'s default rate of this, Hz (`None`: not streamed unasked). ArduPilot's are
+    /// the SITL's defaults ([`Telemetry::default_hz`]); PX4 streams its default set without
+    /// being asked (mavlink_main.cpp's stream lists), ESTIMATOR_STATUS included, HOME_POSITION
+    /// at 0.5 Hz.
+    pub fn default_hz_of(self, autopilot: Autopilot) -> Option<f64> {
+        if !self.streamed_by(autopilot) {
+            return None;
+        }
+        match (autopilot, self) {
+            (Autopilot::Px4, Telemetry::HomePosition) => Some(0.5),
+            (Autopilot::Px4, Telemetry::EstimatorStatus) => Some(1.0),
+            (_, t) => Some(t.default_hz()),
+        }
+    }
+
     pub fn message_id(self) -> u32 {
         match self {
             Telemetry::Heartbeat => 0,
@@ -123,12 +144,12 @@ impl Schedule {
         Schedule::for_autopilot(Autopilot::ArduPilot, boot_us, phase_us)
     }
 
-    /// `autopilot`'s default rates ([`Autopilot::default_hz`]) for a vehicle (re)booted at
+    /// `autopilot`'s default rates ([`Telemetry::default_hz_of`]) for a vehicle (re)booted at
     /// `boot_us`.
     pub fn for_autopilot(autopilot: Autopilot, boot_us: u64, phase_us: u64) -> Schedule {
         let mut s = Schedule { autopilot, interval: [None; ALL.len()], next: [0; ALL.len()] };
         for (k, t) in ALL.iter().enumerate() {
-            s.interval[k] = autopilot.default_hz(*t).and_then(interval_us);
+            s.interval[k] = t.default_hz_of(autopilot).and_then(interval_us);
             s.next[k] = boot_us + phase_us % s.interval[k].unwrap_or(1_000_000);
         }
         s
@@ -148,11 +169,11 @@ impl Schedule {
     /// SET_MESSAGE_INTERVAL: `interval_us` < 0 disables, 0 restores the default. Returns
     /// false for a message this vehicle does not stream.
     pub fn set_message_interval(&mut self, message_id: u32, interval_us: i64, now_us: u64) -> bool {
-        let Some(t) = Telemetry::from_message_id(message_id).filter(|t| self.autopilot.streams(*t)) else { return false };
+        let Some(t) = Telemetry::from_message_id(message_id).filter(|t| t.streamed_by(self.autopilot)) else { return false };
         let k = ALL.iter().position(|x| *x == t).unwrap_or(0);
         self.interval[k] = match interval_us {
             i if i < 0 => None,
-            0 => self.autopilot.default_hz(t).and_then(self::interval_us),
+            0 => t.default_hz_of(self.autopilot).and_then(self::interval_us),
             i => Some((i as u64).max(1000)),
         };
         self.next[k] = now_us;
@@ -161,7 +182,7 @@ impl Schedule {
 
     /// The interval in microseconds (for MESSAGE_INTERVAL), `None` when disabled.
     pub fn message_interval(&self, message_id: u32) -> Option<Option<u64>> {
-        let t = Telemetry::from_message_id(message_id).filter(|t| self.autopilot.streams(*t))?;
+        let t = Telemetry::from_message_id(message_id).filter(|t| t.streamed_by(self.autopilot))?;
         ALL.iter().position(|x| *x == t).map(|k| self.interval[k])
     }
 

@@ -10,42 +10,12 @@
 
 use crate::codec::Frame;
 use crate::config::{ConfigError, SitlConfig};
-use crate::fault::{scheduled_events, Direction, Event, LinkShaper};
+use crate::fault::{scheduled_events, DelayLine, Direction, Event, LinkShaper};
 use crate::autopilot::Autopilot;
 use crate::params::Params;
 use crate::target::TargetTrack;
 use crate::vehicle::{Outbox, Vehicle, VehicleInit, VehicleKind};
-use std::collections::VecDeque;
 use swarm_mission::VehicleId;
-
-/// Frames delayed on a link, ordered by release time (then arrival order). Also the mesh
-/// radios' inboxes ([`crate::mesh::air`]).
-#[derive(Debug)]
-pub(crate) struct DelayLine<T> {
-    items: VecDeque<(u64, T)>,
-}
-
-impl<T> Default for DelayLine<T> {
-    fn default() -> Self {
-        DelayLine { items: VecDeque::new() }
-    }
-}
-
-impl<T> DelayLine<T> {
-    pub(crate) fn push(&mut self, release: u64, item: T) {
-        // Usually appended at the back; jitter may need an earlier slot.
-        let at = self.items.iter().rposition(|(r, _)| *r <= release).map(|i| i + 1).unwrap_or(0);
-        self.items.insert(at, (release, item));
-    }
-
-    pub(crate) fn pop_due(&mut self, now: u64) -> Option<T> {
-        if self.items.front().is_some_and(|(r, _)| *r <= now) {
-            self.items.pop_front().map(|(_, t)| t)
-        } else {
-            None
-        }
-    }
-}
 
 struct Place {
     vehicle: Vehicle,
@@ -267,7 +237,7 @@ impl World {
             }
             // Through the link's faults to the ready queue.
             let out = &mut p.vehicle.outbox;
-            if out.is_empty() && p.delayed_out.items.is_empty() {
+            if out.is_empty() && p.delayed_out.is_empty() {
                 continue;
             }
             match &mut p.shaper {

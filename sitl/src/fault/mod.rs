@@ -22,6 +22,7 @@ pub use file::{
 };
 pub use schedule::{scheduled_events, Event};
 pub use shaping::{Direction, LinkShaper};
+pub(crate) use shaping::DelayLine;
 
 /// Simulated seconds as the microseconds the SITL's clock counts.
 fn us(s: f64) -> u64 {

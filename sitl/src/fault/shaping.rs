@@ -7,6 +7,7 @@
 
 use super::{us, FaultConfig};
 use bridging::rng::{derive_seed, TaskRng};
+use std::collections::VecDeque;
 use swarm_mission::VehicleId;
 
 /// The link faults of one vehicle, with its own seeded generators.
@@ -74,6 +75,41 @@ impl LinkShaper {
         }
         let jitter = if self.jitter_us > 0 { (rng.unit() * self.jitter_us as f64) as u64 } else { 0 };
         Some(now_us + self.latency_us + jitter)
+    }
+}
+
+/// Frames delayed on a link, ordered by release time (then arrival order): what a
+/// [`LinkShaper`] delays waits here until the simulated clock reaches its release. The
+/// vehicles' links in [`crate::world`], the mesh radios' inboxes in [`crate::mesh`].
+#[derive(Debug)]
+pub(crate) struct DelayLine<T> {
+    items: VecDeque<(u64, T)>,
+}
+
+impl<T> Default for DelayLine<T> {
+    fn default() -> Self {
+        DelayLine { items: VecDeque::new() }
+    }
+}
+
+impl<T> DelayLine<T> {
+    pub(crate) fn push(&mut self, release: u64, item: T) {
+        // Usually appended at the back; jitter may need an earlier slot.
+        let at = self.items.iter().rposition(|(r, _)| *r <= release).map(|i| i + 1).unwrap_or(0);
+        self.items.insert(at, (release, item));
+    }
+
+    /// Whether nothing waits.
+    pub(crate) fn is_empty(&self) -> bool {
+        self.items.is_empty()
+    }
+
+    pub(crate) fn pop_due(&mut self, now: u64) -> Option<T> {
+        if self.items.front().is_some_and(|(r, _)| *r <= now) {
+            self.items.pop_front().map(|(_, t)| t)
+        } else {
+            None
+        }
     }
 }
 

@@ -7,8 +7,7 @@
 //! are passed in (normalized map coordinates by place), so a test drives it with any
 //! geometry.
 
-use crate::fault::{Direction, FaultConfig, LinkShaper};
-use crate::world::DelayLine;
+use crate::fault::{DelayLine, Direction, FaultConfig, LinkShaper};
 use bridging::Point;
 use swarm_mesh::{Header, MeshMessage, TargetPosition, MESH_COMPONENT};
 use swarm_mission::VehicleId;

@@ -20,31 +20,6 @@ pub mod air;
 pub mod radio;
 
 pub use air::{MeshAir, MeshStats};
+/// How the mesh is emulated in a run: part of the run's [`crate::SitlConfig`], defined there.
+pub use crate::config::MeshSpec;
 pub use radio::{MeshEndpoint, MeshRadio};
-
-use swarm_mission::{Geo, VehicleId};
-
-/// How the mesh is emulated in a run.
-#[derive(Debug, Clone, PartialEq)]
-pub struct MeshSpec {
-    /// Radio range, normalized map units (the mission's `comm_range`: the radio's range).
-    pub range: f64,
-    pub map_origin: Geo,
-    /// East and north extent of the map, metres.
-    pub map_size_m: [f64; 2],
-    /// The ground radios: `(target index, vehicle)`; each beacons that vehicle's position.
-    pub ground_radios: Vec<(u8, VehicleId)>,
-    /// Simulated seconds between two beacons of a ground radio.
-    pub beacon_period_s: f64,
-    /// Whether the ground radios beacon their target's true position themselves
-    /// (SWARM_MESH_TARGET every `beacon_period_s`, what `swarmctl sim --onboard` relies on);
-    /// `false`: they transmit only what is written to their sockets, as in the field, where a
-    /// `swarmctl beacon` per target reads the target's GPS and writes its beacons.
-    pub sitl_beacons: bool,
-}
-
-impl MeshSpec {
-    pub fn map(&self) -> swarm_mission::MapFrame {
-        swarm_mission::MapFrame::new(self.map_origin, self.map_size_m)
-    }
-}

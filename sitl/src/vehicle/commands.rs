@@ -30,7 +30,7 @@ impl Vehicle {
     }
 
     pub(super) fn can_send_on_request(&self, id: u32) -> bool {
-        Telemetry::from_message_id(id).is_some_and(|t| self.autopilot.streams(t)) || matches!(id, 148 | 49)
+        Telemetry::from_message_id(id).is_some_and(|t| t.streamed_by(self.autopilot)) || matches!(id, 148 | 49)
     }
 
     pub(super) fn send_requested(&mut self, id: u32, now_us: u64) {
