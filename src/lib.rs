@@ -4,8 +4,8 @@
 //! baselines, oracle) is the pure `bridging` crate; mission files are `swarm-mission`. This
 //! crate holds what the commands do:
 //!
-//! * [`cli`]: argument parsing (raw flags, validated once) and dispatch, the exit-code
-//!   contract.
+//! * [`cli`]: argument parsing (the clap flags in [`cli::args`], validated once) and dispatch,
+//!   the exit-code contract.
 //! * [`policies`]: turns a policy name or bundle path into a [`bridging::Policy`].
 //! * [`eval`]: the paper's evaluation protocol over seeded scenarios, with the oracle bound;
 //!   [`compare`]: `swarmctl eval`, the policies it compares, their table and figures.
