@@ -239,7 +239,7 @@ fn fly_one(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(S
 fn fly_one_onboard(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(String, EpisodeResult), Failure> {
     use crate::agent::onboard_sim;
     let run_dir = opts.dir.join(crate::plot::file_name_of(policy.unwrap_or("mission-policy"))).join(format!("seed-{seed}"));
-    let r = onboard_sim::run(onboard_sim::OnboardOptions {
+    let r = onboard_sim::onboard_command(onboard_sim::OnboardOptions {
         mission: opts.flight.mission.clone(),
         policy: policy.map(str::to_string),
         clock: crate::sim::Clock::Lockstep { pace: None },
@@ -247,6 +247,7 @@ fn fly_one_onboard(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> R
         seed: Some(seed),
         max_duration: opts.flight.max_duration,
         preflight_timeout: opts.flight.preflight_timeout,
+        allow_untrained_size: opts.flight.load.allow_untrained_size,
     })?;
     std::fs::create_dir_all(&run_dir)
         .and_then(|_| std::fs::write(run_dir.join("report.json"), serde_json::to_string_pretty(&r).unwrap_or_default()))
@@ -254,7 +255,7 @@ fn fly_one_onboard(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> R
     let mut mission = swarm_mission::Mission::load(&opts.flight.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
     mission.target_seed = seed;
     let name = policy.map(str::to_string).unwrap_or_else(|| run::policy_spec(&mission.policy));
-    let model = Some(run::eval_same_scenario(&mission, &name)).filter(|m| m.is_finite());
+    let model = Some(run::eval_same_scenario(&mission, &name, &opts.flight.load)).filter(|m| m.is_finite());
     let failure = crate::exit::Failure::worst(r.agents.iter().filter_map(|a| a.outcome.clone())).map(|f| f.to_string());
     let truth = (r.samples > 0).then_some(r.coverage_pct);
     let mut reasons: Vec<&str> = r.agents.iter().map(|a| a.end_reason.as_str()).collect();

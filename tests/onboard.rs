@@ -8,18 +8,16 @@
 //! * `field`: the field arrangement as processes: one `swarmctl agent` per UAV and one
 //!   `swarmctl beacon` per ground radio, each with only its own links, against the SITL.
 
+mod common;
+
 use bridging::{Action, Env, Graph, Point, Policy, TaskConfig, World, ACTION_COUNT};
 use std::path::Path;
 use swarm_mesh::{NodeState, Phase, QuantizedLatent};
 use swarmctl::agent::dgn::{self, Geometry, HeardAgent, Memory, Round};
-use swarm_mission::{MapFrame, Mission};
+use swarm_mission::MapFrame;
 
 fn bundle() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/policies/dgn"))
-}
-
-fn mission() -> Mission {
-    Mission::load(concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents.yaml")).unwrap()
 }
 
 /// A map point as a flight controller reports it: degE7, degE7, MSL mm.
@@ -83,7 +81,7 @@ mod parity {
     /// onboard from a perfect mesh (it hears exactly its graph neighbours). Returns
     /// `(decisions, equal, decisions with exact target proxies, equal among those)`.
     fn compare(scenarios: u64, quantized: bool) -> (usize, usize, usize, usize) {
-        let m = mission();
+        let m = common::paper_mission();
         let cfg = TaskConfig::paper(3);
         let n = 3;
         let mut gcs = dgn_runtime::DgnPolicy::load_for_task(bundle(), &cfg).unwrap();
@@ -247,7 +245,7 @@ mod construction {
     }
 
     fn geometry() -> Geometry {
-        let m = mission();
+        let m = common::paper_mission();
         // K and the observation layout are the shipped bundle's, whichever it is.
         let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
         Geometry { frame: m.frame.clone(), n_agents: 3, range: 0.25, k: policy.neighborhood_size(), observation: policy.observation() }
@@ -351,14 +349,10 @@ mod construction {
 mod e2e {
     //! `swarmctl sim --onboard --lockstep`, the binary, on the paper's 3-agent mission: three
     //! agents each with its own FC link and mesh radio, on the SITL's virtual clock.
-    use std::process::Command;
+    use crate::common::{swarmctl, PAPER_MISSION};
 
     fn sim(args: &[&str]) -> (std::process::Output, String) {
-        let out = Command::new(env!("CARGO_BIN_EXE_swarmctl"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
-            .args(args)
-            .output()
-            .expect("swarmctl runs");
+        let out = swarmctl(args);
         let stderr = String::from_utf8_lossy(&out.stderr).into_owned();
         assert!(out.status.success(), "exit {:?}: {stderr}", out.status.code());
         (out, stderr)
@@ -374,7 +368,7 @@ mod e2e {
 
     #[test]
     fn sim_onboard_flies_the_three_agent_mission_from_the_mesh_and_replays_exactly_in_lockstep() {
-        let args = ["sim", "--onboard", "--lockstep", "--mission", "missions/paper-3-agents.yaml", "--policy", "dgn", "--seed", "1", "--json", "--quiet"];
+        let args = ["sim", "--onboard", "--lockstep", "--mission", PAPER_MISSION, "--policy", "dgn", "--seed", "1", "--json", "--quiet"];
         let (out, _) = sim(&args);
         let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the JSON report");
         let agents = r["agents"].as_array().unwrap();
@@ -400,7 +394,7 @@ mod e2e {
     #[test]
     fn sim_onboard_episodes_score_the_ground_truth_against_the_task_model() {
         let dir = std::env::temp_dir().join(format!("swarmctl-onboard-episodes-{}", std::process::id()));
-        let (out, _) = sim(&["sim", "--onboard", "--episodes", "2", "--seed", "3", "--jobs", "2", "--mission", "missions/paper-3-agents.yaml", "--policy", "dgn", "--json", "--run-dir", dir.to_str().unwrap()]);
+        let (out, _) = sim(&["sim", "--onboard", "--episodes", "2", "--seed", "3", "--jobs", "2", "--mission", PAPER_MISSION, "--policy", "dgn", "--json", "--run-dir", dir.to_str().unwrap()]);
         let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the JSON report");
         assert_eq!(r["onboard"], true);
         let p = &r["results"][0];
@@ -439,8 +433,7 @@ mod field {
     const MISSION: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents.yaml");
 
     fn swarmctl(args: &[String], out: Stdio) -> Child {
-        Command::new(env!("CARGO_BIN_EXE_swarmctl"))
-            .current_dir(env!("CARGO_MANIFEST_DIR"))
+        crate::common::swarmctl_command()
             .args(args)
             .stdout(out)
             .stderr(Stdio::piped())
@@ -703,14 +696,6 @@ mod field {
         }
     }
 
-    /// An empty directory of this test process for `name`'s tlogs.
-    fn scratch_dir(name: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("swarmctl-sigterm-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        std::fs::create_dir_all(&dir).unwrap();
-        dir
-    }
-
     /// Sends SIGTERM to `child`, as `systemctl stop` does.
     fn sigterm(child: &Child) {
         let ok = Command::new("kill").args(["-TERM", &child.id().to_string()]).status().expect("kill runs").success();
@@ -727,7 +712,7 @@ mod field {
     /// sends its vehicle the end action, waits for the landing and exits 130.
     #[test]
     fn an_agent_given_sigterm_once_airborne_sends_its_end_action_and_exits_130() {
-        let (field, dir) = (Field::new(), scratch_dir("agent"));
+        let (field, dir) = (Field::new(), crate::common::scratch("sigterm-agent"));
         let tlog_of = |sysid: u8| dir.join(format!("agent-{sysid}.tlog"));
         let beacons = field.beacons();
         let agents = field.agents_with("400", |sysid| vec!["--tlog".into(), tlog_of(sysid).display().to_string()]);
@@ -759,7 +744,7 @@ mod field {
     /// vehicle before it exits 130.
     #[test]
     fn a_monitor_given_sigterm_sends_its_end_action_and_exits_130() {
-        let (field, dir) = (Field::new(), scratch_dir("monitor"));
+        let (field, dir) = (Field::new(), crate::common::scratch("sigterm-monitor"));
         let tlog_of = |sysid: u8| dir.join(format!("agent-{sysid}.tlog"));
         let beacons = field.beacons();
         let agents = field.agents_with("400", |sysid| vec!["--tlog".into(), tlog_of(sysid).display().to_string()]);
@@ -845,10 +830,8 @@ mod beacon {
 mod cli {
     //! `swarmctl agent` and `swarmctl beacon` refuse what they cannot fly, before opening
     //! anything (exit 2 for arguments, 3 for a policy).
-    use std::process::Command;
-
     fn run(args: &[&str]) -> (i32, String) {
-        let out = Command::new(env!("CARGO_BIN_EXE_swarmctl")).current_dir(env!("CARGO_MANIFEST_DIR")).args(args).output().expect("swarmctl runs");
+        let out = crate::common::swarmctl(args);
         (out.status.code().unwrap_or(-1), String::from_utf8_lossy(&out.stderr).into_owned())
     }
 

@@ -32,6 +32,8 @@ pub struct OnboardOptions {
     pub seed: Option<u64>,
     pub max_duration: Option<Duration>,
     pub preflight_timeout: Option<Duration>,
+    /// `--allow-untrained-size`: the bundle loads on a swarm size its manifest does not state.
+    pub allow_untrained_size: bool,
 }
 
 /// One agent's part of the report.
@@ -80,7 +82,7 @@ use crate::sim::truth_coverage;
 
 /// Runs it: everything validated first, then the SITL, then the agents; returns when every
 /// agent's flight has ended (and the SITL is stopped).
-pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
+pub fn onboard_command(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
     let mut mission = Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
     if let Some(s) = opts.seed {
         mission.target_seed = s;
@@ -100,7 +102,7 @@ pub fn run(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
         let p = dgn_runtime::DgnPolicy::load_for_task_with(
             &bundle,
             &mission.task,
-            crate::policies::allow_untrained_size(),
+            opts.allow_untrained_size,
         )
         .map_err(|e| {
             Failure::Policy(format!("swarmctl sim --onboard: {}: {e}", bundle.display()))

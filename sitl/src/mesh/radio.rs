@@ -54,7 +54,7 @@ pub struct MeshRadio {
     buf: Vec<u8>,
     /// Read, not yet transmitted: (the radio's place, the datagram).
     pending: Vec<(usize, Vec<u8>)>,
-    datagrams: crate::link::DatagramCounts,
+    datagrams: crate::transport::DatagramCounts,
 }
 
 impl MeshRadio {
@@ -96,7 +96,7 @@ impl MeshRadio {
     }
 
     /// Datagrams the radios' sockets have read and sent so far.
-    pub fn datagrams(&self) -> crate::link::DatagramCounts {
+    pub fn datagrams(&self) -> crate::transport::DatagramCounts {
         self.datagrams
     }
 
