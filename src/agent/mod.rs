@@ -1,6 +1,6 @@
 //! # The onboard mode: `swarmctl agent`, one per UAV, deciding from what it hears
 //!
-//! Issue 11's distributed mode. An agent runs on a UAV's companion computer and has exactly
+//! The distributed mode. An agent runs on a UAV's companion computer and has exactly
 //! two inputs: its own flight controller's link (`--fc`) and the mesh radio (`--mesh`). Its
 //! neighbourhood is who it hears; the ground station is not needed (nor used).
 //!

@@ -107,6 +107,40 @@ fn arm() -> Request {
     Request::Command(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 }
 
+/// What every launch phase reads of a vehicle before it acts ([`Ctx::launch_step`]).
+struct LaunchState {
+    /// The agent's altitude, metres above home.
+    alt: f64,
+    /// A command is still awaiting its ACK.
+    busy: bool,
+    /// The last command's outcome, once it has one (taken only when none is awaiting).
+    outcome: Option<(MavCmd, Outcome)>,
+    /// A HEARTBEAT came after the last command was sent.
+    hb_after_cmd: bool,
+    /// The vehicle shows the control mode (GUIDED, OFFBOARD), and its name.
+    in_control: bool,
+    out_of_control: bool,
+    control: &'static str,
+}
+
+impl LaunchState {
+    fn of(sup: &Ctx<'_>, v: &mut Vehicle) -> LaunchState {
+        let agent = v.agent().expect("agents launch");
+        let busy = v.cmd.busy();
+        let in_control = v.in_control();
+        LaunchState {
+            alt: sup.mission.agents[agent].altitude_m,
+            busy,
+            outcome: if busy { None } else { v.cmd.take_outcome() },
+            hb_after_cmd: v.tel.heartbeat.is_some_and(|h| sup.after_last_command(v, h)),
+            in_control,
+            out_of_control: v.tel.mode.is_some() && !in_control,
+            control: v.ap().control_name(),
+        }
+    }
+}
+
+
 impl Ctx<'_> {
     fn supervision(&self) -> Supervision {
         self.mission.supervision
@@ -286,106 +320,114 @@ impl Ctx<'_> {
         v.step_started.is_some_and(|s| self.now.duration_since(s) > limit)
     }
 
+    /// One step of an agent's launch: the phase's own method.
     fn launch_step(&self, v: &mut Vehicle, out: &mut Vec<Request>) {
-        let agent = v.agent().expect("agents launch");
-        let alt = self.mission.agents[agent].altitude_m;
-        let busy = v.cmd.busy();
-        let outcome = if busy { None } else { v.cmd.take_outcome() };
-        let hb_after_cmd = v.tel.heartbeat.is_some_and(|h| self.after_last_command(v, h));
-        let secs = |d| self.mission_secs(d);
-        let control = v.ap().control_name();
-        let in_control = v.in_control();
-        let out_of_control = v.tel.mode.is_some() && !in_control;
+        let s = LaunchState::of(self, v);
         match v.phase {
-            Phase::SettingGuided => {
-                // The ACK, or the effect once a retry went unanswered too: on a lossy link
-                // the ACKs may be lost while the HEARTBEAT already shows GUIDED.
-                if in_control && hb_after_cmd && (!busy || v.cmd.retried()) {
-                    v.cmd.settle();
-                    v.retry_at = None;
-                    out.push(arm());
-                    v.step_started = Some(self.now);
-                    self.enter(v, Phase::Arming);
-                } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
-                    if o.is_transient() && !self.step_overdue(v, self.timing.mode_timeout) {
-                        v.retry_at = Some(self.now + self.timing.arm_retry_period);
-                    } else {
-                        self.fail_launch(v, format!("{control} refused: {}", o.describe()), out);
-                    }
-                } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
-                    // A transient refusal: PX4 answers TEMPORARILY_REJECTED to OFFBOARD until
-                    // its setpoint stream counts (the hub streams from before the switch).
-                    v.retry_at = None;
-                    out.push(set_mode(v, Mode::Control));
-                } else if self.step_overdue(v, self.timing.mode_timeout) && !busy {
-                    self.fail_launch(v, format!("{control} not shown in its HEARTBEAT within {:.0} s", secs(self.timing.mode_timeout)), out);
-                }
-            }
-            Phase::Arming => {
-                if v.tel.armed && hb_after_cmd && in_control && (!busy || v.cmd.retried()) {
-                    v.cmd.settle();
-                    v.retry_at = None;
-                    out.extend(takeoff(v, alt));
-                    v.step_started = Some(self.now);
-                    self.enter(v, Phase::TakingOff);
-                } else if hb_after_cmd && out_of_control && !busy {
-                    let mode = v.tel.mode.unwrap_or(0);
-                    self.release_for_mode(v, mode, out);
-                } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
-                    let last = v.last_prearm_text.clone().map(|t| format!("; last: \"{t}\"")).unwrap_or_default();
-                    if o.is_transient() && !self.step_overdue(v, self.timing.arm_timeout) {
-                        // ArduCopter refuses arming for a while after boot: ask again.
-                        if v.retry_at.is_none() {
-                            tracing::info!(vehicle = %v.id, "arming refused ({}{last}): asking again", o.describe());
-                        }
-                        v.retry_at = Some(self.now + self.timing.arm_retry_period);
-                    } else if o.is_transient() {
-                        self.fail_launch(v, format!("arming refused for {:.0} s: {}{last}", secs(self.timing.arm_timeout), o.describe()), out);
-                    } else {
-                        self.fail_launch(v, format!("arming refused: {}{last}", o.describe()), out);
-                    }
-                } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
-                    v.retry_at = None;
-                    out.push(arm());
-                } else if self.step_overdue(v, self.timing.arm_timeout) && !busy && v.retry_at.is_none() {
-                    self.fail_launch(v, format!("not armed within {:.0} s", secs(self.timing.arm_timeout)), out);
-                }
-            }
-            Phase::TakingOff => {
-                let climbed = self.fresh_position(v) && v.tel.position.is_some_and(|(_, rel, _)| rel >= 0.9 * alt);
-                if climbed && v.tel.armed && in_control {
-                    v.cmd.settle();
-                    v.reached_swarm = true;
-                    self.enter(v, Phase::Relaying);
-                } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
-                    // ArduCopter refuses a takeoff once the vehicle has left the ground: a
-                    // retry (after a lost ACK) of a takeoff that has begun is refused while
-                    // the first one climbs. That is no failure; the takeoff limit still holds.
-                    let climbing = v.tel.armed && in_control && (v.tel.airborne() || v.tel.position.is_some_and(|(_, rel, _)| rel > 0.3));
-                    let ready = v.tel.armed && in_control;
-                    if climbing && v.cmd.retries > 0 {
-                        v.event(format!("t={:.1}s: a resent takeoff was refused ({}) while the first one climbs: waiting for the altitude", self.t, o.describe()));
-                    } else if o.is_transient() && ready && !self.step_overdue(v, self.timing.takeoff_timeout) {
-                        // Still armed in GUIDED on the ground: ask again (within the takeoff limit;
-                        // a disarm meanwhile ends the launch below).
-                        v.event(format!("t={:.1}s: takeoff refused ({}) while armed in {control}: asking again", self.t, o.describe()));
-                        v.retry_at = Some(self.now + self.timing.arm_retry_period);
-                    } else {
-                        self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
-                    }
-                } else if hb_after_cmd && !busy && out_of_control {
-                    let mode = v.tel.mode.unwrap_or(0);
-                    self.release_for_mode(v, mode, out);
-                } else if hb_after_cmd && !busy && !v.tel.armed {
-                    self.fail_launch(v, "disarmed during the takeoff".into(), out);
-                } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
-                    v.retry_at = None;
-                    out.extend(takeoff(v, alt));
-                } else if self.step_overdue(v, self.timing.takeoff_timeout) && !busy {
-                    self.fail_launch(v, format!("did not reach {alt:.0} m within {:.0} s", secs(self.timing.takeoff_timeout)), out);
-                }
-            }
+            Phase::SettingGuided => self.launch_setting_control(v, s, out),
+            Phase::Arming => self.launch_arming(v, s, out),
+            Phase::TakingOff => self.launch_taking_off(v, s, out),
             _ => {}
+        }
+    }
+
+    /// Waiting for the control mode (GUIDED, OFFBOARD) to show, then arming.
+    fn launch_setting_control(&self, v: &mut Vehicle, s: LaunchState, out: &mut Vec<Request>) {
+        let LaunchState { busy, outcome, hb_after_cmd, in_control, control, .. } = s;
+        let secs = |d| self.mission_secs(d);
+        // The ACK, or the effect once a retry went unanswered too: on a lossy link
+        // the ACKs may be lost while the HEARTBEAT already shows GUIDED.
+        if in_control && hb_after_cmd && (!busy || v.cmd.retried()) {
+            v.cmd.settle();
+            v.retry_at = None;
+            out.push(arm());
+            v.step_started = Some(self.now);
+            self.enter(v, Phase::Arming);
+        } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
+            if o.is_transient() && !self.step_overdue(v, self.timing.mode_timeout) {
+                v.retry_at = Some(self.now + self.timing.arm_retry_period);
+            } else {
+                self.fail_launch(v, format!("{control} refused: {}", o.describe()), out);
+            }
+        } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
+            // A transient refusal: PX4 answers TEMPORARILY_REJECTED to OFFBOARD until
+            // its setpoint stream counts (the hub streams from before the switch).
+            v.retry_at = None;
+            out.push(set_mode(v, Mode::Control));
+        } else if self.step_overdue(v, self.timing.mode_timeout) && !busy {
+            self.fail_launch(v, format!("{control} not shown in its HEARTBEAT within {:.0} s", secs(self.timing.mode_timeout)), out);
+        }
+    }
+
+    /// Waiting for the vehicle to arm, then taking off.
+    fn launch_arming(&self, v: &mut Vehicle, s: LaunchState, out: &mut Vec<Request>) {
+        let LaunchState { alt, busy, outcome, hb_after_cmd, in_control, out_of_control, .. } = s;
+        let secs = |d| self.mission_secs(d);
+        if v.tel.armed && hb_after_cmd && in_control && (!busy || v.cmd.retried()) {
+            v.cmd.settle();
+            v.retry_at = None;
+            out.extend(takeoff(v, alt));
+            v.step_started = Some(self.now);
+            self.enter(v, Phase::TakingOff);
+        } else if hb_after_cmd && out_of_control && !busy {
+            let mode = v.tel.mode.unwrap_or(0);
+            self.release_for_mode(v, mode, out);
+        } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
+            let last = v.last_prearm_text.clone().map(|t| format!("; last: \"{t}\"")).unwrap_or_default();
+            if o.is_transient() && !self.step_overdue(v, self.timing.arm_timeout) {
+                // ArduCopter refuses arming for a while after boot: ask again.
+                if v.retry_at.is_none() {
+                    tracing::info!(vehicle = %v.id, "arming refused ({}{last}): asking again", o.describe());
+                }
+                v.retry_at = Some(self.now + self.timing.arm_retry_period);
+            } else if o.is_transient() {
+                self.fail_launch(v, format!("arming refused for {:.0} s: {}{last}", secs(self.timing.arm_timeout), o.describe()), out);
+            } else {
+                self.fail_launch(v, format!("arming refused: {}{last}", o.describe()), out);
+            }
+        } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
+            v.retry_at = None;
+            out.push(arm());
+        } else if self.step_overdue(v, self.timing.arm_timeout) && !busy && v.retry_at.is_none() {
+            self.fail_launch(v, format!("not armed within {:.0} s", secs(self.timing.arm_timeout)), out);
+        }
+    }
+
+    /// Waiting for the climb to the agent's altitude, then relaying.
+    fn launch_taking_off(&self, v: &mut Vehicle, s: LaunchState, out: &mut Vec<Request>) {
+        let LaunchState { alt, busy, outcome, hb_after_cmd, in_control, out_of_control, control } = s;
+        let secs = |d| self.mission_secs(d);
+        let climbed = self.fresh_position(v) && v.tel.position.is_some_and(|(_, rel, _)| rel >= 0.9 * alt);
+        if climbed && v.tel.armed && in_control {
+            v.cmd.settle();
+            v.reached_swarm = true;
+            self.enter(v, Phase::Relaying);
+        } else if let Some((_, o)) = outcome.filter(|(_, o)| *o != Outcome::Accepted) {
+            // ArduCopter refuses a takeoff once the vehicle has left the ground: a
+            // retry (after a lost ACK) of a takeoff that has begun is refused while
+            // the first one climbs. That is no failure; the takeoff limit still holds.
+            let climbing = v.tel.armed && in_control && (v.tel.airborne() || v.tel.position.is_some_and(|(_, rel, _)| rel > 0.3));
+            let ready = v.tel.armed && in_control;
+            if climbing && v.cmd.retries > 0 {
+                v.event(format!("t={:.1}s: a resent takeoff was refused ({}) while the first one climbs: waiting for the altitude", self.t, o.describe()));
+            } else if o.is_transient() && ready && !self.step_overdue(v, self.timing.takeoff_timeout) {
+                // Still armed in GUIDED on the ground: ask again (within the takeoff limit;
+                // a disarm meanwhile ends the launch below).
+                v.event(format!("t={:.1}s: takeoff refused ({}) while armed in {control}: asking again", self.t, o.describe()));
+                v.retry_at = Some(self.now + self.timing.arm_retry_period);
+            } else {
+                self.fail_launch(v, format!("takeoff refused: {}", o.describe()), out);
+            }
+        } else if hb_after_cmd && !busy && out_of_control {
+            let mode = v.tel.mode.unwrap_or(0);
+            self.release_for_mode(v, mode, out);
+        } else if hb_after_cmd && !busy && !v.tel.armed {
+            self.fail_launch(v, "disarmed during the takeoff".into(), out);
+        } else if v.retry_at.is_some_and(|r| self.now >= r) && !busy {
+            v.retry_at = None;
+            out.extend(takeoff(v, alt));
+        } else if self.step_overdue(v, self.timing.takeoff_timeout) && !busy {
+            self.fail_launch(v, format!("did not reach {alt:.0} m within {:.0} s", secs(self.timing.takeoff_timeout)), out);
         }
     }
 

@@ -1,6 +1,6 @@
 //! # swarm-mesh: what the agents of a bridging swarm say to one another over the mesh radio
 //!
-//! The mesh protocol of `swarmctl agent` (issue 11), as a small MAVLink 2 dialect extension
+//! The mesh protocol of `swarmctl agent`, as a small MAVLink 2 dialect extension
 //! (`message_definitions/swarmctl.xml`, ids 44000-44009): SWARM_MESH_NODE, one agent's
 //! features and first-layer latent per decision period (DGN's two rounds), and
 //! SWARM_MESH_TARGET, a ground radio's position, relayed by agents with its age and hop
@@ -14,7 +14,7 @@
 //!
 //! Hand-written rather than generated: two fixed messages are ~200 lines, while generating
 //! them with `mavlink-bindgen` at build time adds a build dependency (and its XML parser and
-//! code generator) to every first build, which issue 14 is trying to halve. The dialect test
+//! code generator) to every first build, which this project keeps small. The dialect test
 //! recomputes each message's CRC_EXTRA and layout from the XML, which is what a generator
 //! would guarantee. What does not live here: who hears whom (the radio, or the SITL's
 //! emulation of it in `swarm_sitl::mesh`) and what an agent does with what it hears

@@ -1,5 +1,5 @@
-//! The mesh radio: the IP radio network the agents' companion computers broadcast on
-//! (issue 11), emulated from the simulated positions.
+//! The mesh radio: the IP radio network the agents' companion computers broadcast on,
+//! emulated from the simulated positions.
 //!
 //! Every copter carries a mesh radio; the ground targets carry one too (the ground radios the
 //! swarm bridges), which beacons the target's position as SWARM_MESH_TARGET
