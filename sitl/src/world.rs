@@ -24,6 +24,8 @@ struct Place {
     delayed_out: DelayLine<Vec<u8>>,
     /// Frames ready for the transports.
     ready: Outbox,
+    /// The last position target that reached it (what [`Setpoint::starts_targets`] compares).
+    last_setpoint: Option<Setpoint>,
 }
 
 /// Counters for benchmarks and logs.
@@ -35,8 +37,50 @@ pub struct WorldStats {
     pub frames_dropped: u64,
 }
 
-/// SET_POSITION_TARGET_LOCAL_NED (84) and SET_POSITION_TARGET_GLOBAL_INT (86).
-const POSITION_TARGETS: [u32; 2] = [84, 86];
+/// What a position target (SET_POSITION_TARGET_LOCAL_NED or _GLOBAL_INT) asks for, less its
+/// timestamp: two frames with the same are one setpoint sent twice. Floats by their bits.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Setpoint {
+    Local { frame: u8, mask: u16, xyz: [u32; 3], v: [u32; 3], yaw: u32 },
+    Global { frame: u8, mask: u16, lat: i32, lon: i32, alt: u32, v: [u32; 3], yaw: u32 },
+}
+
+impl Setpoint {
+    fn of(frame: &Frame) -> Option<Setpoint> {
+        use mavlink::dialects::ardupilotmega::MavMessage;
+        let crate::codec::Payload::Message(m) = &frame.payload else { return None };
+        let bits = |v: [f32; 3]| v.map(f32::to_bits);
+        match m {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(t) => Some(Setpoint::Local {
+                frame: t.coordinate_frame as u8,
+                mask: t.type_mask.bits(),
+                xyz: bits([t.x, t.y, t.z]),
+                v: bits([t.vx, t.vy, t.vz]),
+                yaw: t.yaw.to_bits(),
+            }),
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(t) => Some(Setpoint::Global {
+                frame: t.coordinate_frame as u8,
+                mask: t.type_mask.bits(),
+                lat: t.lat_int,
+                lon: t.lon_int,
+                alt: t.alt.to_bits(),
+                v: bits([t.vx, t.vy, t.vz]),
+                yaw: t.yaw.to_bits(),
+            }),
+            _ => None,
+        }
+    }
+
+    /// Whether this position target, reaching a copter whose previous one was `last`, is the
+    /// swarm's first decision ([`crate::config::TargetStart::FirstWaypoint`]): the copter is
+    /// armed and the setpoint is a new one. ArduCopter is sent none before its first waypoint;
+    /// PX4's OFFBOARD stream sends its hold setpoint (the launch point at altitude) from
+    /// before the switch, through the arming and the climb, until that waypoint: a repeat,
+    /// which must not set the targets off before the swarm decides.
+    fn starts_targets(&self, last: Option<&Setpoint>, armed: bool) -> bool {
+        armed && last != Some(self)
+    }
+}
 
 pub struct World {
     now_us: u64,
@@ -92,6 +136,7 @@ impl World {
                 inbox: DelayLine::default(),
                 delayed_out: DelayLine::default(),
                 ready: Outbox::default(),
+                last_setpoint: None,
             });
         }
         let targets = cfg.targets.as_ref().map(|t| {
@@ -221,12 +266,15 @@ impl World {
         let stats = &mut self.stats;
         for (place, p) in self.places.iter_mut().enumerate() {
             while let Some(frame) = p.inbox.pop_due(now) {
-                if let Some((track, _)) = self.targets.as_mut().filter(|(t, _)| !t.is_started()) {
-                    // The swarm's first decision reaches a copter: parked targets set off.
-                    if p.vehicle.kind == VehicleKind::Copter && POSITION_TARGETS.contains(&frame.message_id) {
-                        tracing::info!(t_ms = now / 1000, "first position target: the targets set off");
-                        track.start(now);
+                if let Some(sp) = Setpoint::of(&frame).filter(|_| p.vehicle.kind == VehicleKind::Copter) {
+                    if let Some((track, _)) = self.targets.as_mut().filter(|(t, _)| !t.is_started()) {
+                        // The swarm's first decision reaches a copter: parked targets set off.
+                        if sp.starts_targets(p.last_setpoint.as_ref(), p.vehicle.is_armed()) {
+                            tracing::info!(t_ms = now / 1000, sysid = p.vehicle.id.sysid, "first waypoint: the targets set off");
+                            track.start(now);
+                        }
                     }
+                    p.last_setpoint = Some(sp);
                 }
                 p.vehicle.handle(&frame, now);
             }
