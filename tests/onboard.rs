@@ -391,6 +391,28 @@ mod e2e {
         assert_eq!(without_wall_clock(r), without_wall_clock(r2), "two lockstep runs of one seed differ");
     }
 
+    /// PX4's OFFBOARD setpoint stream runs from before the switch to OFFBOARD with a hold
+    /// setpoint; the SITL's parked targets must not take it for the swarm's first decision (it
+    /// once set them off at the agents' preflight, 10 s early, and seed 0 scored 38.6 % on
+    /// PX4 against 77.2 % on ArduPilot). The same seed flown onboard by PX4 agents and by
+    /// ArduPilot agents covers within a few points.
+    #[test]
+    fn px4_agents_onboard_cover_as_the_ardupilot_ones_do_on_the_same_seed() {
+        let coverage = |mission: &str| {
+            let (out, _) = sim(&["sim", "--onboard", "--lockstep", "--mission", mission, "--policy", "dgn", "--seed", "0", "--json", "--quiet"]);
+            let r: serde_json::Value = serde_json::from_slice(&out.stdout).expect("the JSON report");
+            for a in r["agents"].as_array().unwrap() {
+                assert_eq!(a["landed"], true, "{mission}: {a}");
+                assert_eq!(a["flight_decisions"], 100, "{mission}: {a}");
+            }
+            assert!(r["samples"].as_u64().unwrap() >= 90, "{mission}: {r}");
+            r["coverage_pct"].as_f64().unwrap()
+        };
+        let ardupilot = coverage(PAPER_MISSION);
+        let px4 = coverage("missions/paper-3-agents-px4.yaml");
+        assert!((px4 - ardupilot).abs() <= 5.0, "seed 0 onboard: PX4 {px4:.1} %, ArduPilot {ardupilot:.1} %");
+    }
+
     #[test]
     fn sim_onboard_episodes_score_the_ground_truth_against_the_task_model() {
         let dir = std::env::temp_dir().join(format!("swarmctl-onboard-episodes-{}", std::process::id()));
