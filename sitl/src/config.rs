@@ -61,7 +61,10 @@ pub enum TargetStart {
     #[default]
     Boot,
     /// Parked at the model's `P_0` until the first position target reaches a copter (the
-    /// swarm's first decision), then along the track from there: the targets' decision-level
+    /// swarm's first decision), then along the track from there. "First": the first to reach
+    /// an armed copter that is not a repeat of the one before it, so that PX4's OFFBOARD
+    /// stream, which sends a hold setpoint from before the switch until the first waypoint,
+    /// sets them off at the same event as ArduCopter's first waypoint. The targets' decision-level
     /// positions are the model's `P_0, P_1, ...` at the controller's decisions `0, 1, ...`, so
     /// a flight and `swarmctl eval --mission-scenario` score one scenario. What a mission run
     /// (`swarmctl sim`, `swarm-sitl --mission`) uses.

@@ -343,3 +343,41 @@ impl World {
         self.places.iter().enumerate().filter(|(_, p)| !p.ready.is_empty()).map(|(i, _)| i)
     }
 }
+
+#[cfg(test)]
+mod target_start {
+    use super::Setpoint;
+    use crate::codec::{Frame, Payload};
+    use mavlink::dialects::ardupilotmega::*;
+
+    fn global(ms: u32, lat: i32, lon: i32, alt: f32) -> Frame {
+        let m = MavMessage::SET_POSITION_TARGET_GLOBAL_INT(SET_POSITION_TARGET_GLOBAL_INT_DATA {
+            time_boot_ms: ms,
+            lat_int: lat,
+            lon_int: lon,
+            alt,
+            type_mask: PositionTargetTypemask::from_bits_truncate(0b1101_1111_1000),
+            target_system: 1,
+            target_component: 1,
+            coordinate_frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+            ..Default::default()
+        });
+        Frame { version: mavlink::MavlinkVersion::V2, sequence: 0, system_id: 255, component_id: 190, message_id: 86, payload: Payload::Message(m), signed: None }
+    }
+
+    #[test]
+    fn px4s_hold_stream_does_not_set_the_targets_off_and_the_first_waypoint_does() {
+        let hold = |ms| Setpoint::of(&global(ms, 473_977_420, 85_455_940, 20.0)).unwrap();
+        let waypoint = Setpoint::of(&global(9_000, 473_978_000, 85_456_500, 20.0)).unwrap();
+        // The stream from preflight: disarmed, then armed, the same setpoint at each tick.
+        assert!(!hold(0).starts_targets(None, false), "disarmed: a setpoint only feeds PX4's stream");
+        assert!(!hold(200).starts_targets(Some(&hold(0)), false));
+        assert!(!hold(400).starts_targets(Some(&hold(200)), true), "armed, the hold setpoint again (its timestamp aside)");
+        assert!(waypoint.starts_targets(Some(&hold(400)), true), "the first waypoint");
+        // ArduCopter: nothing before its first waypoint, which sets them off.
+        assert!(waypoint.starts_targets(None, true));
+        // Not a position target.
+        let hb = Frame { message_id: 0, payload: Payload::Message(MavMessage::HEARTBEAT(Default::default())), ..global(0, 0, 0, 0.0) };
+        assert!(Setpoint::of(&hb).is_none());
+    }
+}
