@@ -381,8 +381,9 @@ pub async fn start(
         cfg.faults = faults;
         // The same key on both sides: the vehicles sign and verify as the controller does.
         cfg.signing_key = signing.clone();
-        // As a field operator would: if the controller vanishes, the copters return home.
-        cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
+        // As a field operator would: if the controller vanishes, the copters return home
+        // (ArduPilot's FS_GCS_ENABLE, PX4's NAV_DLL_ACT).
+        cfg.return_home_on_gcs_loss();
         cfg.endpoints = swarm_sitl::config::Endpoints {
             bind: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
             tcp_base: None,

@@ -327,6 +327,16 @@ impl SitlConfig {
         Ok(())
     }
 
+    /// The GCS failsafe on, as a field operator sets it for a GCS-driven swarm: a copter that
+    /// stops hearing its ground station returns home. Each personality takes its own
+    /// parameter from [`Self::params`]: ArduCopter's FS_GCS_ENABLE = 1 (RTL after
+    /// FS_GCS_TIMEOUT, events.cpp), PX4's NAV_DLL_ACT = 2 ("Return mode" after COM_DL_LOSS_T,
+    /// src/modules/commander/commander_params.yaml; PX4 ships 0, "Disabled").
+    pub fn return_home_on_gcs_loss(&mut self) {
+        self.params.push(("FS_GCS_ENABLE".into(), 1.0));
+        self.params.push(("NAV_DLL_ACT".into(), 2.0));
+    }
+
     /// Sets every copter's autopilot.
     pub fn set_autopilot(&mut self, autopilot: crate::autopilot::Autopilot) {
         for v in self.vehicles.iter_mut().filter(|v| v.kind == VehicleKind::Copter) {

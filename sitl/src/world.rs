@@ -60,9 +60,10 @@ impl World {
         for (place, spec) in cfg.vehicles.iter().enumerate() {
             let mut params = Params::defaults(spec.id.sysid);
             params.set(crate::params::id::SIM_EKF_READY_S, cfg.ekf_ready_s as f32);
+            // Each copter takes the names its own autopilot's table has (a name both know, as
+            // SIM_EKF_READY_S, goes to both); one neither knows was refused by validate.
             let ap_params = if spec.kind == VehicleKind::Copter && spec.autopilot == Autopilot::ArduPilot {
-                // A name only PX4 knows is PX4 vehicles' business.
-                for (name, value) in cfg.params.iter().filter(|(n, _)| crate::params::px4::index_of(n).is_none()) {
+                for (name, value) in cfg.params.iter().filter(|(n, _)| crate::params::index_of(n).is_some()) {
                     params.set_named(name, *value)?;
                 }
                 Vec::new()
@@ -81,7 +82,7 @@ impl World {
             });
             if spec.kind == VehicleKind::Copter && spec.autopilot == Autopilot::Px4 {
                 // PX4's names; an ArduPilot-only name (FS_GCS_ENABLE, ...) is ArduPilot
-                // vehicles' business, one neither knows was refused by validate.
+                // vehicles' business.
                 for (name, value) in &ap_params {
                     vehicle.set_px4_param(name, *value);
                 }

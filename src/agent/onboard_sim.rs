@@ -118,8 +118,9 @@ pub fn onboard_command(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
     };
     cfg.speedup = time_scale;
     cfg.faults = faults;
-    // Each agent is its vehicle's controller: if it vanishes, the copter returns home.
-    cfg.params.push(("FS_GCS_ENABLE".into(), 1.0));
+    // Each agent is its vehicle's controller: if it vanishes, the copter returns home
+    // (ArduPilot's FS_GCS_ENABLE, PX4's NAV_DLL_ACT).
+    cfg.return_home_on_gcs_loss();
     cfg.endpoints = swarm_sitl::config::Endpoints {
         bind: std::net::IpAddr::V4(std::net::Ipv4Addr::LOCALHOST),
         tcp_base: None,

@@ -44,6 +44,18 @@ pub(super) enum Px4Action {
 }
 
 impl Px4Action {
+    /// framework.h's order of Action: a larger one overrides a smaller one.
+    fn severity(self) -> u8 {
+        match self {
+            Px4Action::None => 0,
+            Px4Action::Hold => 1,
+            Px4Action::Rtl => 2,
+            Px4Action::Land => 3,
+            Px4Action::Disarm => 4,
+            Px4Action::Terminate => 5,
+        }
+    }
+
     /// NAV_DLL_ACT / NAV_RCL_ACT (fromNavDllOrRclActParam).
     fn from_nav_dll_act(v: i32) -> Px4Action {
         match v {
@@ -545,9 +557,34 @@ impl Vehicle {
         self.px4.failsafe = true;
     }
 
+    /// The failsafe action in force: the one waiting out its Hold, or the one flown.
+    fn px4_failsafe_action(&self) -> Option<Px4Action> {
+        if !self.px4.failsafe {
+            return None;
+        }
+        if let Some((a, _)) = self.px4.pending {
+            return Some(a);
+        }
+        match self.px4.mode {
+            Px4Mode::AutoRtl => Some(Px4Action::Rtl),
+            Px4Mode::AutoLand => Some(Px4Action::Land),
+            Px4Mode::AutoLoiter => Some(Px4Action::Hold),
+            _ => None,
+        }
+    }
+
     /// A failsafe whose action waits COM_FAIL_ACT_T in Hold (UserTakeoverAllowed::Auto).
+    /// Under a failsafe already in force the more severe action wins (framework.cpp takes
+    /// the largest Action, framework.h's order, of all active conditions): an action no more severe than the one
+    /// flown changes nothing, a more severe one is taken at once.
     fn px4_act_delayed(&mut self, action: Px4Action, now_us: u64) {
         if action == Px4Action::None {
+            return;
+        }
+        if let Some(current) = self.px4_failsafe_action() {
+            if action.severity() > current.severity() {
+                self.px4_act(action, now_us);
+            }
             return;
         }
         self.text(now_us, MavSeverity::MAV_SEVERITY_CRITICAL, &format!("Failsafe activated: entering Hold for {} seconds", FAIL_ACT_T_US / 1_000_000));
