@@ -63,8 +63,10 @@ impl Default for Timing {
             heartbeat_period: Duration::from_secs(1),
             // 2.5 Hz: "2 Hz or more" with room for scheduling jitter.
             resend_period: Duration::from_millis(400),
-            // 5 Hz: twice PX4's minimum, five setpoints per default COM_OF_LOSS_T.
-            setpoint_period: Duration::from_millis(200),
+            // 20 Hz, every supervisor tick: MAVSDK's offboard rate (offboard_impl.h's
+            // SEND_INTERVAL_S 0.05). At 5 Hz, five setpoints per default COM_OF_LOSS_T, a link
+            // losing 30-50 % of frames starved the stream within the launch (fault matrix).
+            setpoint_period: Duration::from_millis(50),
             lost_after: Duration::from_secs(3),
             max_position_age: Duration::from_secs(2),
             stream_stale_after: Duration::from_secs(3),
