@@ -244,7 +244,7 @@ impl Hub {
         let veh = &hub.vehicles[v];
         let awaited = match &veh.phase {
             Phase::Ending => true,
-            Phase::Released(Release::PilotOverride { mode }) => veh.reached_swarm && veh.ap().comes_down(*mode),
+            Phase::Released(Release::PilotOverride { mode }) => veh.reached_swarm && veh.comes_down_after_pilot(*mode),
             Phase::Released(_) => veh.reached_swarm,
             _ => false,
         };

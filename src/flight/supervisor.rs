@@ -528,17 +528,19 @@ impl Ctx<'_> {
             Phase::Released(r) => {
                 // Released agents are not commanded; those that flew are still awaited on the
                 // ground, except one a pilot holds in the air (LOITER, POSHOLD, ...). One the
-                // pilot sent to RTL or LAND is coming down by itself and is awaited, as is a
-                // GCS failsafe whose STATUSTEXT a lossy link lost (it looks like a pilot's).
-                let coming_down = matches!(r, Release::PilotOverride { mode } if v.ap().comes_down(mode));
-                if (matches!(r, Release::PilotOverride { .. }) && !coming_down) || !v.reached_swarm {
+                // pilot sent to RTL or LAND is coming down by itself and is awaited, as is one
+                // whose own failsafe took it home after the pilot's switch, and a GCS failsafe
+                // whose STATUSTEXT a lossy link lost (it looks like a pilot's). One already on
+                // the ground, disarmed, is landed, whoever brought it down.
+                if !v.reached_swarm {
                     return true;
                 }
                 if self.confirmed_down(v) {
                     self.enter(v, Phase::Landed);
                     return true;
                 }
-                return false;
+                let coming_down = matches!(r, Release::PilotOverride { mode } if v.comes_down_after_pilot(mode));
+                return matches!(r, Release::PilotOverride { .. }) && !coming_down;
             }
             _ => return true,
         }

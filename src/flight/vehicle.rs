@@ -342,6 +342,13 @@ impl Vehicle {
         self.tel.autopilot.or(self.pinned).unwrap_or_default()
     }
 
+    /// Whether a vehicle a pilot took over in `pilot_mode` is coming down by itself: the mode
+    /// the pilot chose is an RTL or LAND, or the one it flies now is (a failsafe of its own
+    /// after the switch: PX4's NAV_DLL_ACT return when the link goes while the pilot holds it).
+    pub fn comes_down_after_pilot(&self, pilot_mode: u32) -> bool {
+        self.ap().comes_down(pilot_mode) || self.tel.mode.is_some_and(|m| self.ap().comes_down(m))
+    }
+
     /// Whether it is in the controller's mode (GUIDED, OFFBOARD), as its HEARTBEAT says.
     pub fn in_control(&self) -> bool {
         self.ap().in_control(self.tel.mode)
