@@ -618,3 +618,65 @@ fn a_link_cut_stalls_the_setpoint_stream_and_px4_leaves_offboard_as_a_failsafe()
     assert_eq!(hb.custom_mode, Px4Mode::AutoRtl.custom_mode());
     assert_eq!(hb.system_status, MavState::MAV_STATE_CRITICAL);
 }
+
+#[test]
+fn the_gcs_failsafe_on_gives_each_personality_its_own_parameter() {
+    let mut c = SitlConfig::swarm(2, false, CMAC, 0);
+    c.vehicles[1].autopilot = Autopilot::Px4;
+    c.return_home_on_gcs_loss();
+    // A name both tables have reaches both kinds of copter.
+    c.params.push(("SIM_EKF_READY_S".into(), 7.0));
+    let w = World::new(&c).unwrap();
+    use swarm_sitl::params::id;
+    assert_eq!(w.vehicle(0).params.get(id::FS_GCS_ENABLE), 1.0, "ArduCopter: RTL on GCS loss");
+    assert_eq!(w.vehicle(0).params.get(id::SIM_EKF_READY_S), 7.0);
+    assert_eq!(w.vehicle(1).px4_param("NAV_DLL_ACT"), Some(2.0), "PX4: Return mode on GCS loss");
+    assert_eq!(w.vehicle(1).px4_param("SIM_EKF_READY_S"), Some(7.0));
+    assert_eq!(w.vehicle(1).px4_param("FS_GCS_ENABLE"), None);
+}
+
+#[test]
+fn a_data_link_loss_during_an_offboard_loss_return_keeps_returning() {
+    // The link goes at 25 s for 20 s: setpoints and GCS heartbeats with it. PX4 leaves
+    // OFFBOARD for AUTO.RTL after COM_OF_LOSS_T; COM_DL_LOSS_T (10 s) later the data-link
+    // loss wants a return too: no more severe than the one flown, so no Hold, no new delay.
+    let mut c = cfg(1);
+    c.return_home_on_gcs_loss();
+    let v = VehicleRef(c.vehicles[0].id);
+    c.faults.cuts.push(swarm_sitl::fault::LinkCut { vehicles: swarm_sitl::fault::Selector::Some(vec![v]), at_s: 25.0, restore_s: Some(45.0) });
+    let mut w = World::new(&c).unwrap();
+    // The first GCS heartbeat after the takeoff (none before: no data link to lose).
+    in_offboard(&mut w);
+    let go = setpoint(10.0, 0.0, -10.0);
+    while w.now_us() < 24_000_000 {
+        w.deliver(0, gcs_heartbeat_from(255, MavType::MAV_TYPE_GCS));
+        fly(&mut w, 1.0, Some(&go));
+    }
+    assert_eq!(mode(&w), Px4Mode::Offboard);
+    fly(&mut w, 3.0, Some(&go));
+    assert_eq!(mode(&w), Px4Mode::AutoRtl, "offboard lost: return");
+    let mut modes = Vec::new();
+    while w.now_us() < 44_000_000 {
+        w.deliver(0, gcs_heartbeat_from(255, MavType::MAV_TYPE_GCS));
+        fly(&mut w, 0.5, Some(&go));
+        modes.push(mode(&w));
+    }
+    assert!(modes.iter().all(|m| *m == Px4Mode::AutoRtl), "the data-link loss at ~35 s must not put it back in Hold: {modes:?}");
+    assert!(w.vehicle(0).in_px4_failsafe());
+}
+
+#[test]
+fn a_data_link_loss_while_a_pilot_holds_it_returns_with_the_gcs_failsafe_on() {
+    // A pilot's AUTO.LOITER, then no GCS heartbeat: NAV_DLL_ACT 2 (return_home_on_gcs_loss)
+    // returns after COM_DL_LOSS_T and the Hold delay; PX4's default 0 would hover on.
+    let mut c = cfg(1);
+    c.return_home_on_gcs_loss();
+    let mut w = World::new(&c).unwrap();
+    take_off(&mut w, 10.0);
+    w.deliver(0, gcs_heartbeat_from(255, MavType::MAV_TYPE_GCS));
+    fly(&mut w, 10.5, None);
+    assert_eq!(mode(&w), Px4Mode::AutoLoiter, "COM_DL_LOSS_T not yet over, or holding before the return");
+    fly(&mut w, 6.0, None);
+    assert_eq!(mode(&w), Px4Mode::AutoRtl);
+    assert!(w.vehicle(0).in_px4_failsafe());
+}
