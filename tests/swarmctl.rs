@@ -484,6 +484,38 @@ mod sim {
     }
 
     #[test]
+    fn px4s_data_link_loss_returns_home_and_is_recorded_as_a_failsafe() {
+        let dir = scratch("px4-link-loss");
+        let mission = repo().join("missions/paper-3-agents-px4.yaml");
+        let faults = repo().join("missions/faults/px4-link-loss.yaml");
+        let (out, v) = lockstep_into(&dir.join("run"), &["--mission", mission.to_str().unwrap(), "--faults", faults.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        // `sim` turns PX4's GCS failsafe on, as ArduPilot's: every agent reported it.
+        for sysid in 1..=3 {
+            let a = agent(&v, sysid);
+            assert_eq!(a["gcs_params"]["NAV_DLL_ACT"], 2.0, "agent {sysid}: {}", a["gcs_params"]);
+            assert_eq!(a["gcs_params"]["COM_DL_LOSS_T"], 10.0);
+        }
+        // Agent 2: cut 30 s in OFFBOARD, heard again in AUTO.RTL: a failsafe during the
+        // outage, and it comes home.
+        let a2 = agent(&v, 2);
+        let left = a2["left_swarm"].as_str().unwrap();
+        assert!(left.contains("failsafe: now in AUTO.RTL after a link outage"), "{left}");
+        let hist: Vec<&str> = a2["history"].as_array().unwrap().iter().map(|h| h[1].as_str().unwrap()).collect();
+        assert!(hist.ends_with(&["lost", "failsafe", "landed"]), "{hist:?}");
+        // Agent 1: the pilot's AUTO.LOITER is not fought; the cut then leaves it without its
+        // GCS for COM_DL_LOSS_T and NAV_DLL_ACT brings it down at home; a vehicle on the
+        // ground is landed, whoever brought it down (it was reported `pilot_control`).
+        let a1 = agent(&v, 1);
+        assert!(a1["left_swarm"].as_str().unwrap().contains("a pilot's override, not fought"), "{}", a1["left_swarm"]);
+        let texts: Vec<&str> = a1["statustexts"].as_array().unwrap().iter().map(|t| t["text"].as_str().unwrap()).collect();
+        assert!(texts.contains(&"Data link regained") && texts.contains(&"Disarmed by landing"), "{texts:?}");
+        assert_eq!(a1["final_phase"], "landed", "{a1}");
+        assert_eq!(agent(&v, 3)["final_phase"], "landed");
+        assert_eq!(v["unconfirmed_landings"].as_array().map(|a| a.len()), Some(0), "{}", v["unconfirmed_landings"]);
+    }
+
+    #[test]
     fn a_run_that_ends_in_preflight_exits_1_and_lands_nobody() {
         // 20 s: inside the estimator's warm-up (40 s), so no agent ever arms.
         for mission in ["paper-3-agents", "paper-3-agents-px4"] {
