@@ -191,6 +191,11 @@ fn summarize(policy: String, episodes: Vec<EpisodeResult>) -> PolicyResult {
     }
 }
 
+/// Scenario `seed`'s run directory: `DIR/POLICY/seed-S`.
+fn run_dir_of(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> PathBuf {
+    opts.dir.join(crate::plot::file_name_of(policy.unwrap_or("mission-policy"))).join(format!("seed-{seed}"))
+}
+
 /// Flies scenario `seed` with `policy` (the mission's when `None`), quietly, into its own run
 /// directory. An error is a refusal before anything flew.
 fn fly_one(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(String, EpisodeResult), Failure> {
@@ -201,7 +206,7 @@ fn fly_one(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(S
     flight.policy = policy.map(str::to_string);
     flight.quiet = true;
     flight.json = false;
-    let run_dir = opts.dir.join(crate::plot::file_name_of(policy.unwrap_or("mission-policy"))).join(format!("seed-{seed}"));
+    let run_dir = run_dir_of(opts, policy, seed);
     flight.run_dir = Some(run_dir.clone());
     let mut sim = opts.sim.clone();
     sim.seed = Some(seed);
@@ -238,7 +243,7 @@ fn fly_one(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(S
 #[cfg(feature = "sim")]
 fn fly_one_onboard(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> Result<(String, EpisodeResult), Failure> {
     use crate::agent::onboard_sim;
-    let run_dir = opts.dir.join(crate::plot::file_name_of(policy.unwrap_or("mission-policy"))).join(format!("seed-{seed}"));
+    let run_dir = run_dir_of(opts, policy, seed);
     let r = onboard_sim::onboard_command(onboard_sim::OnboardOptions {
         mission: opts.flight.mission.clone(),
         policy: policy.map(str::to_string),

@@ -91,7 +91,7 @@ impl Running {
         #[cfg(feature = "sim")]
         {
             let (sitl, stats) = self.stop_sitl().await;
-            let Some(sitl) = sitl else { return (None, stats) };
+            let Ok(sitl) = sitl else { return (None, stats) };
             let place = |id| sitl.world().vehicles().position(|v| v.id == id);
             let agents: Option<Vec<usize>> = mission.agents.iter().map(|a| place(a.id)).collect();
             let targets: Option<Vec<usize>> = mission.targets.iter().map(|t| place(t.id)).collect();
@@ -123,16 +123,16 @@ impl Running {
         Running { inner }
     }
 
-    /// Stops it and hands the SITL back (`None` when it failed), with what lockstep counted
+    /// Stops it and hands the SITL back (or why it failed), with what lockstep counted
     /// (`None` in real time).
-    pub async fn stop_sitl(self) -> (Option<swarm_sitl::sitl::Sitl>, Option<LockstepStats>) {
+    pub async fn stop_sitl(self) -> (Result<swarm_sitl::sitl::Sitl, String>, Option<LockstepStats>) {
         match self.inner {
-            Inner::Thread(h) => (h.shutdown().ok(), None),
+            Inner::Thread(h) => (h.shutdown().map_err(|e| e.to_string()), None),
             Inner::Lockstep { stop, task } => {
                 stop.store(true, std::sync::atomic::Ordering::SeqCst);
                 match task.await {
-                    Ok((sitl, stats)) => (Some(sitl), Some(stats)),
-                    Err(_) => (None, None),
+                    Ok((sitl, stats)) => (Ok(sitl), Some(stats)),
+                    Err(e) => (Err(format!("its lockstep task ended: {e}")), None),
                 }
             }
         }

@@ -226,7 +226,7 @@ pub fn onboard_command(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
         (out, sitl, stats)
     });
     runtime.shutdown_timeout(Duration::from_secs(2));
-    let sitl = sitl.ok_or_else(|| Failure::Runtime("swarmctl sim --onboard: the SITL failed".into()))?;
+    let sitl = sitl.map_err(|e| Failure::Runtime(format!("swarmctl sim --onboard: the SITL failed: {e}")))?;
     let mut agents = Vec::new();
     for (i, r) in results.into_iter().enumerate() {
         let run = match r {
