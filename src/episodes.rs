@@ -46,6 +46,8 @@ pub struct EpisodesOptions {
     pub dir: PathBuf,
     /// Every episode flown by onboard agents (`sim --onboard`) instead of the ground station.
     pub onboard: bool,
+    /// Onboard, the agents start from the targets' start positions (`sim --brief-targets`).
+    pub brief_targets: bool,
 }
 
 /// One flown scenario.
@@ -250,6 +252,7 @@ fn fly_one_onboard(opts: &EpisodesOptions, policy: Option<&str>, seed: u64) -> R
         clock: crate::sim::Clock::Lockstep { pace: None },
         faults: opts.sim.faults.clone(),
         seed: Some(seed),
+        brief_targets: opts.brief_targets,
         max_duration: opts.flight.max_duration,
         preflight_timeout: opts.flight.preflight_timeout,
         allow_untrained_size: opts.flight.load.allow_untrained_size,
@@ -292,7 +295,11 @@ fn fly_one_onboard(_: &EpisodesOptions, _: Option<&str>, _: u64) -> Result<(Stri
 
 /// The command that flies one scenario of the sweep alone.
 pub fn command_for(opts: &EpisodesOptions, policy: &str, seed: u64) -> String {
-    let onboard = if opts.onboard { " --onboard" } else { "" };
+    let onboard = match (opts.onboard, opts.brief_targets) {
+        (false, _) => "",
+        (true, false) => " --onboard",
+        (true, true) => " --onboard --brief-targets",
+    };
     let policy = policy.strip_suffix(" (onboard)").unwrap_or(policy);
     let mut c = format!("swarmctl sim{onboard} --lockstep --mission {} --policy {policy} --seed {seed}", opts.flight.mission.display());
     if let Some(f) = &opts.sim.faults {

@@ -193,6 +193,11 @@ mod construction {
     }
 
     async fn start(geometry: Geometry, sysids: Vec<u8>) -> Mesh {
+        start_briefed(geometry, sysids, Vec::new()).await
+    }
+
+    /// With the mission's briefing of where the targets stand (`last_known`).
+    async fn start_briefed(geometry: Geometry, sysids: Vec<u8>, briefed: Vec<Option<[i32; 3]>>) -> Mesh {
         let test = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let socket = tokio::net::UdpSocket::bind("127.0.0.1:0").await.unwrap();
         let agent = socket.local_addr().unwrap();
@@ -201,7 +206,7 @@ mod construction {
         let (position, rx) = tokio::sync::watch::channel(None);
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let epoch = Instant::now();
-        let cfg = MeshConfig { geometry, sysids, me: 0, period: PERIOD, time_scale: 1.0, epoch, index_offset: 0, signing: None };
+        let cfg = MeshConfig { geometry, sysids, me: 0, period: PERIOD, time_scale: 1.0, epoch, index_offset: 0, signing: None, briefed };
         let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
         let task = tokio::spawn(run_mesh(cfg, policy, mesh, rx, shared.clone(), async move {
             let _ = stop_rx.await;
@@ -316,6 +321,36 @@ mod construction {
         let _ = mesh.stop.send(());
         let report = mesh.task.await.unwrap();
         assert_eq!(report.dgn_decisions, 0);
+    }
+
+    #[tokio::test(flavor = "current_thread", start_paused = true)]
+    async fn a_briefed_agent_decides_by_dgn_from_its_first_period_and_a_beacon_replaces_the_briefing() {
+        let g = geometry();
+        let f = &g.frame;
+        let me = report(f, Point::new(0.3, 0.5), 20.0);
+        let (t1, t2) = (report(f, Point::new(0.1, 0.5), 0.0), report(f, Point::new(0.7, 0.5), 0.0));
+        let mesh = start_briefed(g.clone(), vec![1, 2, 3], vec![Some(t1), Some(t2)]).await;
+        mesh.position.send(Some(me)).unwrap();
+        mesh.controller_asks();
+        mesh.at(in_decision_1(decide_at(PERIOD), 100)).await;
+        let p = mesh.shared.lock().unwrap().published.clone().expect("decision 1 published");
+        assert!(p.action.is_ok(), "both targets briefed: a DGN decision with nothing heard: {:?}", p.action);
+        let to_map = |at: [i32; 3]| dgn::to_map(f, at);
+        assert_eq!(p.targets, [Some(to_map(t1)), Some(to_map(t2))], "the fallback's view holds the briefing");
+        let sent = mesh.broadcasts();
+        assert_eq!((sent[0].phase, sent[0].targets), (Phase::Features, [t1, t2]), "its features carry the briefed targets");
+        // Decision 2: T2's radio is heard somewhere else; the beacon wins over the briefing.
+        let t2_now = report(f, Point::new(0.65, 0.55), 0.0);
+        mesh.at(PERIOD * 2 - Duration::from_millis(500)).await;
+        mesh.send(2, MeshMessage::Target(TargetPosition { age_ms: 200, lat: t2_now[0], lon: t2_now[1], alt: t2_now[2], target: 1, hops: 1 })).await;
+        mesh.controller_asks();
+        mesh.at(PERIOD * 2 + Duration::from_millis(100)).await;
+        let sent = mesh.broadcasts();
+        let features: Vec<_> = sent.iter().filter(|s| s.decision == 2 && s.phase == Phase::Features).collect();
+        assert_eq!(features.first().map(|s| s.targets), Some([t1, t2_now]), "{sent:?}");
+        let _ = mesh.stop.send(());
+        let report = mesh.task.await.unwrap();
+        assert_eq!(report.relayed, 1, "the beacon is relayed once; the briefing never is");
     }
 
     #[tokio::test(flavor = "current_thread", start_paused = true)]

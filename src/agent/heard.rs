@@ -8,7 +8,8 @@
 //! system id the mission does not list. A SWARM_MESH_TARGET updates what the agent believes of
 //! that target when it is newer than what it holds (its position and the time it was true,
 //! `now - age`), and is then relayed once, one hop more, while under [`MAX_HOPS`] (gossip: a
-//! copy that is not newer stops there, so a beacon crosses the swarm once). Time is passed in
+//! copy that is not newer stops there, so a beacon crosses the swarm once). A target the
+//! mission briefs (`last_known`) is believed from the start ([`MeshView::brief`]). Time is passed in
 //! (the runtime's clock), so the view is pure.
 
 use super::dgn::HeardAgent;
@@ -191,6 +192,16 @@ impl MeshView {
         std::mem::take(&mut r.latents).into_iter().collect()
     }
 
+    /// Starts from the operator's briefing: target `k` stood at `at` when the mission began
+    /// (mission time 0). Any beacon heard later is newer and replaces it; the briefing
+    /// itself is never relayed (every agent has the mission) and makes no target a
+    /// neighbour (it was not heard).
+    pub fn brief(&mut self, k: usize, at: [i32; 3]) {
+        if let Some(slot @ None) = self.targets.get_mut(k) {
+            *slot = Some(TargetBelief { at, true_at: Duration::ZERO, heard_at: None, hops: MAX_HOPS });
+        }
+    }
+
     pub fn target(&self, k: usize) -> Option<TargetBelief> {
         self.targets.get(k).copied().flatten()
     }
@@ -340,5 +351,20 @@ mod tests {
             None
         );
         assert_eq!(v.counters.unknown_target, 1);
+    }
+
+    #[test]
+    fn a_briefing_is_believed_until_a_beacon_is_heard_and_is_never_relayed_nor_a_neighbour() {
+        let mut v = MeshView::new(&[10, 11], 0, 2);
+        let s = Duration::from_secs;
+        v.brief(1, [7, 8, 9]);
+        assert_eq!(v.target(1).map(|b| (b.at, b.true_at, b.heard_at)), Some(([7, 8, 9], s(0), None)));
+        assert!(v.target(0).is_none(), "only what was briefed");
+        assert!(v.targets_heard(s(1), s(5)).is_empty(), "a briefed target was not heard: no neighbour");
+        let beacon = TargetPosition { age_ms: 0, lat: 1, lon: 2, alt: 3, target: 1, hops: 0 };
+        assert!(v.receive(s(60), header(100), MeshMessage::Target(beacon)).is_some(), "the beacon is newer, and relayed");
+        assert_eq!(v.target(1).map(|b| b.at), Some([1, 2, 3]));
+        v.brief(1, [7, 8, 9]);
+        assert_eq!(v.target(1).map(|b| b.at), Some([1, 2, 3]), "a briefing never overwrites what was heard");
     }
 }

@@ -30,6 +30,9 @@ pub struct OnboardOptions {
     pub clock: crate::sim::Clock,
     pub faults: Option<PathBuf>,
     pub seed: Option<u64>,
+    /// `--brief-targets`: every agent starts from the simulated radios' start positions, as
+    /// the mission's `last_known` would brief them.
+    pub brief_targets: bool,
     pub max_duration: Option<Duration>,
     pub preflight_timeout: Option<Duration>,
     /// `--allow-untrained-size`: the bundle loads on a swarm size its manifest does not state.
@@ -80,12 +83,28 @@ pub struct OnboardReport {
 
 use crate::sim::truth_coverage;
 
+/// Sets every simulated target's `last_known` to where the SITL will place it at launch (the
+/// start of its track; the targets wait there for the swarm's first waypoint), as an operator
+/// who knows where the ground radios stand would brief the swarm.
+fn brief_from_track(mission: &mut Mission) {
+    let mut track = swarm_sitl::target::TargetTrack::new(mission.target_motion(), &mission.task, mission.target_seed, mission.frame.clone(), 1);
+    let start = track.normalized_at(0);
+    for (t, at) in mission.targets.iter_mut().zip(start) {
+        if t.link.is_sim() {
+            t.last_known = Some(at);
+        }
+    }
+}
+
 /// Runs it: everything validated first, then the SITL, then the agents; returns when every
 /// agent's flight has ended (and the SITL is stopped).
 pub fn onboard_command(opts: OnboardOptions) -> Result<OnboardReport, Failure> {
     let mut mission = Mission::load(&opts.mission).map_err(|e| Failure::Invalid(e.to_string()))?;
     if let Some(s) = opts.seed {
         mission.target_seed = s;
+    }
+    if opts.brief_targets {
+        brief_from_track(&mut mission);
     }
     super::check_mission(&mission)
         .map_err(|e| Failure::Invalid(format!("swarmctl sim --onboard: {e}")))?;

@@ -153,6 +153,9 @@ pub struct MeshConfig {
     pub index_offset: u64,
     /// The mesh signing key ([`super::seal`]); none: the mesh is unsigned.
     pub signing: Option<mav_signing::Key>,
+    /// Where each target stood at launch, as the mission briefs it (`last_known`: degE7,
+    /// degE7, mm), believed until the radio itself is heard.
+    pub briefed: Vec<Option<[i32; 3]>>,
 }
 
 /// The agent's side of the mesh: its socket, its sequence numbers, its signing, its counters.
@@ -207,6 +210,11 @@ pub async fn run_mesh(
     let started = Instant::now();
     let mut report = MeshReport::default();
     let mut view = MeshView::new(&cfg.sysids, cfg.me, 2);
+    for (k, at) in cfg.briefed.iter().enumerate() {
+        if let Some(at) = at {
+            view.brief(k, *at);
+        }
+    }
     let mut memory = Memory::zeros(&policy);
     let mut tx = MeshTx { mesh, seal: Seal::new(cfg.signing.clone()), sysid: cfg.sysids[cfg.me], sequence: 0 };
     let mut buf = vec![0u8; 2048];

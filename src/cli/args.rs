@@ -168,6 +168,12 @@ pub struct SimArgs {
     /// truth. Takes --policy, --max-duration, --preflight-timeout, --json, --quiet.
     #[arg(long)]
     pub onboard: bool,
+    /// With --onboard: every agent starts knowing where the ground radios stand at launch,
+    /// as an operator would brief them (the mission's `last_known`; here, the simulated
+    /// radios' start positions). Without it, an agent knows a radio only once the swarm
+    /// has heard it.
+    #[arg(long, requires = "onboard")]
+    pub brief_targets: bool,
     #[command(flatten)]
     pub flight: FlightArgs,
 }

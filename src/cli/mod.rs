@@ -113,7 +113,7 @@ pub fn dispatch(cli: Cli) -> Result<(), Failure> {
             if a.onboard {
                 // No --serve onboard (refused below), so nothing to pace a lockstep run to.
                 let clock = if a.lockstep { crate::sim::Clock::Lockstep { pace: None } } else { crate::sim::Clock::RealTime { speedup: a.speedup } };
-                return onboard_cmd(mission, clock, a.faults, a.seed, a.flight);
+                return onboard_cmd(mission, clock, a.faults, a.seed, a.brief_targets, a.flight);
             }
             match run_options(mission, a.flight) {
                 Ok(o) => crate::run::fly_command(o, Some(crate::run::SimOptions { speedup: a.speedup, faults: a.faults, seed: a.seed, lockstep: a.lockstep })),
@@ -168,6 +168,7 @@ fn episodes_cmd(mission: PathBuf, n: usize, mut a: SimArgs) -> Result<(), Failur
         jobs,
         dir,
         onboard: a.onboard,
+        brief_targets: a.brief_targets,
     };
     let progress = |done: usize, total: usize| {
         if !quiet && !json && (done == total || done % 10 == 0) {
@@ -248,7 +249,7 @@ fn agent_cmd(a: AgentArgs) -> Result<(), Failure> {
 }
 
 #[cfg(feature = "sim")]
-fn onboard_cmd(mission: PathBuf, clock: crate::sim::Clock, faults: Option<PathBuf>, seed: Option<u64>, f: FlightArgs) -> Result<(), Failure> {
+fn onboard_cmd(mission: PathBuf, clock: crate::sim::Clock, faults: Option<PathBuf>, seed: Option<u64>, brief_targets: bool, f: FlightArgs) -> Result<(), Failure> {
     if f.fallback.is_some() || f.serve.is_some() || !f.forwards.is_empty() || f.signing_key.is_some() || f.allow_missing || f.run_dir.is_some() {
         return Err(Failure::Invalid("swarmctl sim --onboard: --fallback, --serve, --forward, --signing-key, --allow-missing and --run-dir are not supported onboard (the fallback is the agents' local one)".into()));
     }
@@ -266,7 +267,7 @@ fn onboard_cmd(mission: PathBuf, clock: crate::sim::Clock, faults: Option<PathBu
         }
     };
     // Each onboard agent runs its own models, batch 1, whatever --per-agent-runs says.
-    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, clock, faults, seed, max_duration, preflight_timeout, allow_untrained_size: f.allow_untrained_size };
+    let opts = crate::agent::onboard_sim::OnboardOptions { mission, policy, clock, faults, seed, brief_targets, max_duration, preflight_timeout, allow_untrained_size: f.allow_untrained_size };
     let (json, quiet) = (f.json, f.quiet);
     crate::agent::onboard_sim::onboard_command(opts).and_then(|r| {
         if json {
@@ -292,7 +293,7 @@ fn onboard_cmd(mission: PathBuf, clock: crate::sim::Clock, faults: Option<PathBu
 }
 
 #[cfg(not(feature = "sim"))]
-fn onboard_cmd(_: PathBuf, _: crate::sim::Clock, _: Option<PathBuf>, _: Option<u64>, _: FlightArgs) -> Result<(), Failure> {
+fn onboard_cmd(_: PathBuf, _: crate::sim::Clock, _: Option<PathBuf>, _: Option<u64>, _: bool, _: FlightArgs) -> Result<(), Failure> {
     Err(Failure::Invalid("swarmctl sim --onboard: this swarmctl was built without the `sim` feature (the bundled SITL)".into()))
 }
 

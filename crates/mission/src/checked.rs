@@ -213,6 +213,10 @@ pub fn band_capacity(w: f64, h: f64, sep: f64) -> usize {
 pub struct TargetNode {
     pub id: VehicleId,
     pub link: Link,
+    /// `last_known`: where the ground radio stands at launch (a point of the map), as the
+    /// operator briefed it. The onboard agents believe it until they hear the radio; the
+    /// ground station, which has the radio's own link, does not use it.
+    pub last_known: Option<Point>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -510,5 +514,16 @@ mod tests {
         // Any case is fine.
         let text = good.replacen("altitude_m: 25}", "altitude_m: 25, autopilot: PX4}", 1);
         assert_eq!(Mission::parse(&text, Path::new("m.yaml")).unwrap().agents[1].autopilot, Some(Autopilot::Px4));
+    }
+
+    #[test]
+    fn a_targets_last_known_position_is_a_point_of_the_map() {
+        let good = include_str!("../../../missions/paper-3-agents.yaml");
+        let text = good.replacen("{sysid: 102, link: sim}", "{sysid: 102, link: sim, last_known: [0.8, 0.45]}", 1);
+        let m = Mission::parse(&text, Path::new("m.yaml")).unwrap();
+        assert_eq!(m.targets.iter().map(|t| t.last_known).collect::<Vec<_>>(), [None, Some(Point::new(0.8, 0.45))]);
+        let text = good.replacen("{sysid: 102, link: sim}", "{sysid: 102, link: sim, last_known: [1.3, 0.45]}", 1);
+        let e = Mission::parse(&text, Path::new("m.yaml")).unwrap_err().to_string();
+        assert!(e.contains("targets.nodes[1].last_known") && e.contains("(1.3, 0.45) is not a point of the map: expected [x, y] in [0, 1]^2"), "{e}");
     }
 }

@@ -345,6 +345,10 @@ pub struct RawTargetNode {
     pub network: u32,
     /// `sim` (moved by the SITL with `motion`) or the link its telemetry arrives on.
     pub link: String,
+    /// Where the ground radio stands at launch, on the normalized map (the operator's
+    /// briefing): onboard agents start from it until they hear the radio itself.
+    #[serde(default)]
+    pub last_known: Option<RawPoint>,
 }
 
 #[derive(Debug, Clone, Deserialize)]

@@ -538,7 +538,13 @@ pub(crate) fn check_targets(t: &RawTargets, size_m: [f64; 2], ids: &mut VehicleI
         let path = format!("targets.nodes[{i}]");
         let id = ids.claim(&path, &path, tn.sysid, tn.network)?;
         let link = Link::parse(&tn.link).map_err(|e| FieldError::new(format!("{path}.link"), e.to_string()))?;
-        targets.push(TargetNode { id, link });
+        let last_known = match tn.last_known.map(Point::from) {
+            Some(p) if !(p.is_finite() && p.in_unit_square()) => {
+                return fail(format!("{path}.last_known"), format!("({}, {}) is not a point of the map: expected [x, y] in [0, 1]^2", N(p.x), N(p.y)));
+            }
+            p => p,
+        };
+        targets.push(TargetNode { id, link, last_known });
     }
     let motion: TargetMotionSpec = t.motion.clone().into();
     motion.validate().map_err(|e| FieldError::new("targets.motion", e.to_string()))?;
