@@ -349,7 +349,7 @@ fn addr(host: &str, port: u16) -> String {
 }
 
 /// Datagrams a UDP link reads before it yields to the other tasks (the hub among them, on
-/// the controller's one thread).
+/// the controller's one thread), and at most with one system call ([`Inbox`]).
 pub const RECV_BURST: usize = 16;
 
 /// How long a peer may stay silent before the table forgets its address.
@@ -372,7 +372,7 @@ async fn udp_task(
 ) {
     let mut decoder = Decoder::new(signing.as_ref());
     let mut peers: HashMap<u8, (SocketAddr, Instant)> = HashMap::new();
-    let mut buf = vec![0u8; 65_536];
+    let mut inbox = Inbox::new();
     let mut frames = Vec::new();
     let mut since_yield = 0;
     // Which side goes first when both are ready: they take turns, so that neither a flood of
@@ -385,19 +385,19 @@ async fn udp_task(
             tokio::select! {
                 biased;
                 out = rx.recv() => UdpWake::Out(out),
-                r = sock.recv_from(&mut buf) => UdpWake::In(r),
+                r = inbox.next(&sock) => UdpWake::In(r),
             }
         } else {
             tokio::select! {
                 biased;
-                r = sock.recv_from(&mut buf) => UdpWake::In(r),
+                r = inbox.next(&sock) => UdpWake::In(r),
                 out = rx.recv() => UdpWake::Out(out),
             }
         };
         match wake {
             UdpWake::In(r) => {
                 out_first = true;
-                let Ok((n, from)) = r else { continue };
+                let Ok((slot, n, from)) = r else { continue };
                 stats.datagrams_in.fetch_add(1, Relaxed);
                 since_yield += 1;
                 if since_yield == RECV_BURST {
@@ -407,7 +407,7 @@ async fn udp_task(
                     tokio::task::yield_now().await;
                 }
                 frames.clear();
-                decoder.push(&buf[..n], false, &mut frames);
+                decoder.push(&inbox.slot(slot)[..n], false, &mut frames);
                 stats.count_rejections(&mut decoder);
                 let now = Instant::now();
                 for f in frames.drain(..) {
@@ -458,10 +458,118 @@ async fn udp_task(
     }
 }
 
-/// What woke a UDP link's task.
+/// What woke a UDP link's task: a datagram (its [`Inbox`] slot, length and source), or
+/// something to send.
 enum UdpWake {
-    In(std::io::Result<(usize, SocketAddr)>),
+    In(std::io::Result<(usize, usize, SocketAddr)>),
     Out(Option<Outgoing>),
+}
+
+/// The largest datagram a UDP link reads whole (a longer one is cut, as by `recv_from` into
+/// a buffer of this size).
+const MAX_DATAGRAM: usize = 65_536;
+
+/// Datagrams a UDP link has read from its socket and not yet handled, read [`RECV_BURST`]
+/// at a time with one `recvmmsg(2)` on Linux (one `recv_from` elsewhere). A swarm's
+/// telemetry arrives as one datagram per vehicle per report, each from the vehicle's own
+/// socket: the kernel's cost of entering and leaving a system call was a good part of the
+/// controller's reading them one by one. The task handles them one at a time, in the order
+/// the socket received them, exactly as if each had been read on its own.
+struct Inbox {
+    /// [`RECV_BURST`] buffers of [`MAX_DATAGRAM`] bytes.
+    bufs: Vec<u8>,
+    /// Slot, length and source of each datagram read, in order.
+    got: Vec<(usize, usize, SocketAddr)>,
+    /// The next one to hand out.
+    next: usize,
+}
+
+impl Inbox {
+    fn new() -> Inbox {
+        Inbox { bufs: vec![0; RECV_BURST * MAX_DATAGRAM], got: Vec::with_capacity(RECV_BURST), next: 0 }
+    }
+
+    /// The next datagram: `(slot, length, source)`. Reads the socket only when every datagram
+    /// read before has been handed out. Cancel-safe: nothing is taken until it returns.
+    async fn next(&mut self, sock: &UdpSocket) -> std::io::Result<(usize, usize, SocketAddr)> {
+        while self.next == self.got.len() {
+            self.next = 0;
+            self.got.clear();
+            let (bufs, got) = (&mut self.bufs, &mut self.got);
+            sock.async_io(tokio::io::Interest::READABLE, || recv_batch(sock, bufs, got)).await?;
+        }
+        self.next += 1;
+        Ok(self.got[self.next - 1])
+    }
+
+    /// The buffer of the datagram in `slot`.
+    fn slot(&self, slot: usize) -> &[u8] {
+        &self.bufs[slot * MAX_DATAGRAM..(slot + 1) * MAX_DATAGRAM]
+    }
+}
+
+/// Reads up to [`RECV_BURST`] datagrams waiting on `sock` into the slots of `bufs` with one
+/// system call, their slots, lengths and sources into `got` (empty on entry); `WouldBlock`
+/// when none is waiting.
+#[cfg(target_os = "linux")]
+fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, SocketAddr)>) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: all-zero bytes are valid values of these plain C structs.
+    let mut addrs: [libc::sockaddr_storage; RECV_BURST] = unsafe { std::mem::zeroed() };
+    let mut iovs: [libc::iovec; RECV_BURST] = unsafe { std::mem::zeroed() };
+    let mut msgs: [libc::mmsghdr; RECV_BURST] = unsafe { std::mem::zeroed() };
+    for (k, ((iov, msg), addr)) in iovs.iter_mut().zip(msgs.iter_mut()).zip(addrs.iter_mut()).enumerate() {
+        iov.iov_base = bufs[k * MAX_DATAGRAM..].as_mut_ptr().cast();
+        iov.iov_len = MAX_DATAGRAM;
+        msg.msg_hdr.msg_name = (addr as *mut libc::sockaddr_storage).cast();
+        msg.msg_hdr.msg_namelen = std::mem::size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+        msg.msg_hdr.msg_iov = iov;
+        msg.msg_hdr.msg_iovlen = 1;
+    }
+    // SAFETY: every message points at its own iovec (one buffer of MAX_DATAGRAM bytes inside
+    // `bufs`, which is RECV_BURST * MAX_DATAGRAM long) and its own address storage, all of
+    // which outlive the call; the fd is owned by `sock`. MSG_DONTWAIT: the socket is tokio's
+    // (non-blocking already), and a blocking call would stall the runtime.
+    let n = unsafe { libc::recvmmsg(sock.as_raw_fd(), msgs.as_mut_ptr(), RECV_BURST as libc::c_uint, libc::MSG_DONTWAIT, std::ptr::null_mut()) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    for (k, (msg, addr)) in msgs.iter().zip(&addrs).take(n as usize).enumerate() {
+        // A datagram longer than its buffer is cut to it, as recv_from would; one from an
+        // address that is not IP (which a UDP socket cannot receive) is skipped.
+        if let Some(from) = sockaddr(addr) {
+            got.push((k, (msg.msg_len as usize).min(MAX_DATAGRAM), from));
+        }
+    }
+    Ok(())
+}
+
+/// The source address `recvmmsg` wrote, if IPv4 or IPv6.
+#[cfg(target_os = "linux")]
+fn sockaddr(a: &libc::sockaddr_storage) -> Option<SocketAddr> {
+    let a: *const libc::sockaddr_storage = a;
+    // SAFETY: the family says which struct the kernel wrote; sockaddr_storage is large and
+    // aligned enough for either.
+    match unsafe { (*a).ss_family } as libc::c_int {
+        libc::AF_INET => {
+            let a = unsafe { &*a.cast::<libc::sockaddr_in>() };
+            Some(SocketAddr::from((a.sin_addr.s_addr.to_ne_bytes(), u16::from_be(a.sin_port))))
+        }
+        libc::AF_INET6 => {
+            let a = unsafe { &*a.cast::<libc::sockaddr_in6>() };
+            let ip = std::net::Ipv6Addr::from(a.sin6_addr.s6_addr);
+            Some(SocketAddr::V6(std::net::SocketAddrV6::new(ip, u16::from_be(a.sin6_port), a.sin6_flowinfo, a.sin6_scope_id)))
+        }
+        _ => None,
+    }
+}
+
+/// One datagram at a time where `recvmmsg` is not there.
+#[cfg(not(target_os = "linux"))]
+fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, SocketAddr)>) -> std::io::Result<()> {
+    let (n, from) = sock.try_recv_from(&mut bufs[..MAX_DATAGRAM])?;
+    got.push((0, n, from));
+    Ok(())
 }
 
 /// The peer-table rule: a new sysid takes the address it speaks from (while the table has
