@@ -18,7 +18,6 @@
 
 use crate::mav::{Decoder, Inbound, SigningKey};
 use mav_signing::Rejection;
-use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::Arc;
@@ -371,7 +370,7 @@ async fn udp_task(
     stats: Arc<LinkStats>,
 ) {
     let mut decoder = Decoder::new(signing.as_ref());
-    let mut peers: HashMap<u8, (SocketAddr, Instant)> = HashMap::new();
+    let mut peers = Peers::default();
     let mut inbox = Inbox::new();
     let mut frames = Vec::new();
     let mut since_yield = 0;
@@ -413,7 +412,7 @@ async fn udp_task(
                 for f in frames.drain(..) {
                     if fixed.is_none() {
                         let Ok(sysid) = u8::try_from(f.header.system_id) else { continue };
-                        if !admit_peer(&mut peers, sysid, from, now) {
+                        if !peers.admit(sysid, from, now) {
                             stats.rejected_spoofed.fetch_add(1, Relaxed);
                             tracing::debug!(sysid, %from, "frame claims a vehicle that speaks from another address: dropped");
                             continue;
@@ -428,23 +427,18 @@ async fn udp_task(
                 out_first = false;
                 let Some(out) = out else { return };
                 let now = Instant::now();
-                peers.retain(|_, (_, seen)| now.duration_since(*seen) < PEER_EXPIRY);
+                peers.expire(now);
                 let targets: Vec<SocketAddr> = match (fixed, out.to) {
                     (Some(remote), _) => vec![remote],
-                    (None, Some(sysid)) => match peers.get(&sysid) {
-                        Some(p) => vec![p.0],
+                    (None, Some(sysid)) => match peers.get(sysid) {
+                        Some(p) => vec![p],
                         None => {
                             // Not heard yet (or forgotten): nowhere to send it.
                             stats.dropped_outbound.fetch_add(1, Relaxed);
                             Vec::new()
                         }
                     },
-                    (None, None) => {
-                        let mut v: Vec<SocketAddr> = peers.values().map(|p| p.0).collect();
-                        v.sort();
-                        v.dedup();
-                        v
-                    }
+                    (None, None) => peers.addresses(),
                 };
                 for t in targets {
                     if sock.send_to(&out.bytes, t).await.is_err() {
@@ -572,34 +566,74 @@ fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, So
     Ok(())
 }
 
-/// The peer-table rule: a new sysid takes the address it speaks from (while the table has
-/// room); a known sysid keeps its address until that address has been silent for
-/// [`PEER_MOVE_AFTER`]. Returns whether the frame is admitted.
-pub fn admit_peer(peers: &mut HashMap<u8, (SocketAddr, Instant)>, sysid: u8, from: SocketAddr, now: Instant) -> bool {
-    match peers.get_mut(&sysid) {
-        Some((addr, seen)) if *addr == from => {
-            *seen = now;
-            true
+/// A `udpin` socket's peer table: the address each system id speaks from and when it was
+/// last heard. It is looked up for every frame received, so it is indexed by system id
+/// rather than hashed.
+pub struct Peers {
+    by_sysid: Box<[Option<(SocketAddr, Instant)>; 256]>,
+    len: usize,
+}
+
+impl Default for Peers {
+    fn default() -> Peers {
+        Peers { by_sysid: Box::new([None; 256]), len: 0 }
+    }
+}
+
+impl Peers {
+    /// Where `sysid` was last heard from.
+    pub fn get(&self, sysid: u8) -> Option<SocketAddr> {
+        self.by_sysid[usize::from(sysid)].map(|(addr, _)| addr)
+    }
+
+    /// Every peer's address, sorted, each once.
+    fn addresses(&self) -> Vec<SocketAddr> {
+        let mut v: Vec<SocketAddr> = self.by_sysid.iter().flatten().map(|p| p.0).collect();
+        v.sort();
+        v.dedup();
+        v
+    }
+
+    /// Forgets the peers silent for [`PEER_EXPIRY`].
+    fn expire(&mut self, now: Instant) {
+        for p in self.by_sysid.iter_mut() {
+            if p.is_some_and(|(_, seen)| now.duration_since(seen) >= PEER_EXPIRY) {
+                *p = None;
+                self.len -= 1;
+            }
         }
-        Some((addr, seen)) => {
-            if now.duration_since(*seen) >= PEER_MOVE_AFTER {
-                tracing::warn!(sysid, old = %addr, new = %from, "vehicle heard from a new address after {:.1} s of silence: commands follow it", now.duration_since(*seen).as_secs_f64());
-                *addr = from;
+    }
+
+    /// The peer-table rule: a new sysid takes the address it speaks from (while the table
+    /// has room); a known sysid keeps its address until that address has been silent for
+    /// [`PEER_MOVE_AFTER`]. Returns whether the frame is admitted.
+    pub fn admit(&mut self, sysid: u8, from: SocketAddr, now: Instant) -> bool {
+        match &mut self.by_sysid[usize::from(sysid)] {
+            Some((addr, seen)) if *addr == from => {
                 *seen = now;
                 true
-            } else {
-                false
             }
-        }
-        None => {
-            if peers.len() >= MAX_PEERS {
-                peers.retain(|_, (_, seen)| now.duration_since(*seen) < PEER_EXPIRY);
-                if peers.len() >= MAX_PEERS {
-                    return false;
+            Some((addr, seen)) => {
+                if now.duration_since(*seen) >= PEER_MOVE_AFTER {
+                    tracing::warn!(sysid, old = %addr, new = %from, "vehicle heard from a new address after {:.1} s of silence: commands follow it", now.duration_since(*seen).as_secs_f64());
+                    *addr = from;
+                    *seen = now;
+                    true
+                } else {
+                    false
                 }
             }
-            peers.insert(sysid, (from, now));
-            true
+            None => {
+                if self.len >= MAX_PEERS {
+                    self.expire(now);
+                    if self.len >= MAX_PEERS {
+                        return false;
+                    }
+                }
+                self.by_sysid[usize::from(sysid)] = Some((from, now));
+                self.len += 1;
+                true
+            }
         }
     }
 }
@@ -701,16 +735,16 @@ mod tests {
     async fn a_sysid_claimed_from_another_address_does_not_move_the_peer_until_the_owner_is_silent() {
         let owner: SocketAddr = "127.0.0.1:5001".parse().unwrap();
         let stranger: SocketAddr = "127.0.0.1:6666".parse().unwrap();
-        let mut peers = HashMap::new();
+        let mut peers = Peers::default();
         let t0 = Instant::now();
-        assert!(admit_peer(&mut peers, 1, owner, t0));
-        assert!(!admit_peer(&mut peers, 1, stranger, t0 + Duration::from_millis(100)));
-        assert!(admit_peer(&mut peers, 1, owner, t0 + Duration::from_secs(1)));
-        assert!(!admit_peer(&mut peers, 1, stranger, t0 + Duration::from_secs(3)), "the owner spoke 2 s ago");
-        assert_eq!(peers[&1].0, owner);
+        assert!(peers.admit(1, owner, t0));
+        assert!(!peers.admit(1, stranger, t0 + Duration::from_millis(100)));
+        assert!(peers.admit(1, owner, t0 + Duration::from_secs(1)));
+        assert!(!peers.admit(1, stranger, t0 + Duration::from_secs(3)), "the owner spoke 2 s ago");
+        assert_eq!(peers.get(1), Some(owner));
         // The owner silent for the move limit: a vehicle that really moved is followed.
-        assert!(admit_peer(&mut peers, 1, stranger, t0 + Duration::from_secs(1) + PEER_MOVE_AFTER));
-        assert_eq!(peers[&1].0, stranger);
+        assert!(peers.admit(1, stranger, t0 + Duration::from_secs(1) + PEER_MOVE_AFTER));
+        assert_eq!(peers.get(1), Some(stranger));
     }
 
     #[test]
@@ -723,12 +757,15 @@ mod tests {
 
     #[tokio::test(start_paused = true)]
     async fn the_peer_table_is_bounded() {
-        let mut peers = HashMap::new();
+        let mut peers = Peers::default();
         let t0 = Instant::now();
         for s in 0..=254u8 {
-            assert!(admit_peer(&mut peers, s, format!("127.0.0.1:{}", 1000 + s as u16).parse().unwrap(), t0));
+            assert!(peers.admit(s, format!("127.0.0.1:{}", 1000 + s as u16).parse().unwrap(), t0));
         }
-        assert_eq!(peers.len(), MAX_PEERS);
-        assert!(!admit_peer(&mut peers, 255, "127.0.0.1:9".parse().unwrap(), t0));
+        assert_eq!(peers.addresses().len(), MAX_PEERS);
+        assert!(!peers.admit(255, "127.0.0.1:9".parse().unwrap(), t0));
+        // Once the others have been silent long enough, a newcomer takes a forgotten place.
+        assert!(peers.admit(255, "127.0.0.1:9".parse().unwrap(), t0 + PEER_EXPIRY));
+        assert_eq!(peers.addresses(), vec!["127.0.0.1:9".parse().unwrap()]);
     }
 }

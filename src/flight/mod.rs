@@ -81,7 +81,6 @@ use journal::Journal;
 use mavlink::dialects::ardupilotmega::*;
 use mavlink::Message;
 use record::{Counters, DecisionLine};
-use std::collections::HashMap;
 use std::future::Future;
 use std::ops::ControlFlow;
 use std::sync::Arc;
@@ -220,12 +219,30 @@ enum Event {
     Send,
 }
 
+/// Which vehicle a frame is from, by its link and system id: looked up for every frame
+/// received, so a table per link rather than a hashed map.
+#[derive(Default)]
+struct VehicleIndex(Vec<[Option<usize>; 256]>);
+
+impl VehicleIndex {
+    fn insert(&mut self, link: usize, sysid: u8, vehicle: usize) {
+        if self.0.len() <= link {
+            self.0.resize(link + 1, [None; 256]);
+        }
+        self.0[link][usize::from(sysid)] = Some(vehicle);
+    }
+
+    fn get(&self, link: usize, sysid: u8) -> Option<usize> {
+        self.0.get(link)?[usize::from(sysid)]
+    }
+}
+
 struct Hub {
     cfg: FlightConfig,
     /// `cfg.timing` scaled to the run's clock.
     timing: Timing,
     vehicles: Vec<Vehicle>,
-    index: HashMap<(usize, u8), usize>,
+    index: VehicleIndex,
     /// Vehicle index of agent `i`, of target `k`.
     agents: Vec<usize>,
     targets: Vec<usize>,
@@ -349,10 +366,10 @@ impl Hub {
     fn new(mut cfg: FlightConfig, now: Instant) -> Hub {
         let mission = cfg.mission.clone();
         let mut vehicles = Vec::new();
-        let mut index = HashMap::new();
+        let mut index = VehicleIndex::default();
         let mut agents = Vec::new();
         for (i, a) in mission.agents.iter().enumerate() {
-            index.insert((cfg.agent_links[i], a.id.sysid), vehicles.len());
+            index.insert(cfg.agent_links[i], a.id.sysid, vehicles.len());
             agents.push(vehicles.len());
             let mut v = Vehicle::new(a.id, cfg.agent_links[i], Role::Agent(i), now);
             v.pinned = a.autopilot.map(autopilot::Autopilot::pinned);
@@ -363,7 +380,7 @@ impl Hub {
             // A config without a link for a target reaches it on the first one (the caller's
             // mistake, which then shows as that target never heard).
             let link = cfg.target_links.get(k).copied().unwrap_or(0);
-            index.insert((link, tn.id.sysid), vehicles.len());
+            index.insert(link, tn.id.sysid, vehicles.len());
             targets.push(vehicles.len());
             vehicles.push(Vehicle::new(tn.id, link, Role::Target(k), now));
         }
@@ -646,7 +663,7 @@ impl Hub {
         }
         self.journal.frame(self.network_of(ev.link), &ev.inbound.raw);
         let Ok(sysid) = u8::try_from(ev.inbound.header.system_id) else { return };
-        let Some(&v) = self.index.get(&(ev.link, sysid)) else { return };
+        let Some(v) = self.index.get(ev.link, sysid) else { return };
         for f in &self.cfg.forwards {
             f.send(None, ev.inbound.raw.clone());
         }
