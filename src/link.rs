@@ -348,7 +348,7 @@ fn addr(host: &str, port: u16) -> String {
 }
 
 /// Datagrams a UDP link reads before it yields to the other tasks (the hub among them, on
-/// the controller's one thread), and at most with one system call ([`Inbox`]).
+/// the controller's one thread), and the most it reads with one system call ([`Inbox`]).
 pub const RECV_BURST: usize = 16;
 
 /// How long a peer may stay silent before the table forgets its address.
@@ -463,14 +463,21 @@ enum UdpWake {
 /// a buffer of this size).
 const MAX_DATAGRAM: usize = 65_536;
 
-/// Datagrams a UDP link has read from its socket and not yet handled, read [`RECV_BURST`]
+/// Datagrams one read of a UDP link's socket takes at most: [`RECV_BURST`] with
+/// `recvmmsg`, one without.
+#[cfg(target_os = "linux")]
+const RECV_BATCH: usize = RECV_BURST;
+#[cfg(not(target_os = "linux"))]
+const RECV_BATCH: usize = 1;
+
+/// Datagrams a UDP link has read from its socket and not yet handled, read [`RECV_BATCH`]
 /// at a time with one `recvmmsg(2)` on Linux (one `recv_from` elsewhere). A swarm's
 /// telemetry arrives as one datagram per vehicle per report, each from the vehicle's own
 /// socket: the kernel's cost of entering and leaving a system call was a good part of the
 /// controller's reading them one by one. The task handles them one at a time, in the order
 /// the socket received them, exactly as if each had been read on its own.
 struct Inbox {
-    /// [`RECV_BURST`] buffers of [`MAX_DATAGRAM`] bytes.
+    /// [`RECV_BATCH`] buffers of [`MAX_DATAGRAM`] bytes.
     bufs: Vec<u8>,
     /// Slot, length and source of each datagram read, in order.
     got: Vec<(usize, usize, SocketAddr)>,
@@ -480,7 +487,7 @@ struct Inbox {
 
 impl Inbox {
     fn new() -> Inbox {
-        Inbox { bufs: vec![0; RECV_BURST * MAX_DATAGRAM], got: Vec::with_capacity(RECV_BURST), next: 0 }
+        Inbox { bufs: vec![0; RECV_BATCH * MAX_DATAGRAM], got: Vec::with_capacity(RECV_BATCH), next: 0 }
     }
 
     /// The next datagram: `(slot, length, source)`. Reads the socket only when every datagram
@@ -502,18 +509,20 @@ impl Inbox {
     }
 }
 
-/// Reads up to [`RECV_BURST`] datagrams waiting on `sock` into the slots of `bufs` with one
+/// Reads up to [`RECV_BATCH`] datagrams waiting on `sock` into the slots of `bufs` with one
 /// system call, their slots, lengths and sources into `got` (empty on entry); `WouldBlock`
 /// when none is waiting.
 #[cfg(target_os = "linux")]
 fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, SocketAddr)>) -> std::io::Result<()> {
     use std::os::fd::AsRawFd;
     // SAFETY: all-zero bytes are valid values of these plain C structs.
-    let mut addrs: [libc::sockaddr_storage; RECV_BURST] = unsafe { std::mem::zeroed() };
-    let mut iovs: [libc::iovec; RECV_BURST] = unsafe { std::mem::zeroed() };
-    let mut msgs: [libc::mmsghdr; RECV_BURST] = unsafe { std::mem::zeroed() };
+    let mut addrs: [libc::sockaddr_storage; RECV_BATCH] = unsafe { std::mem::zeroed() };
+    let mut iovs: [libc::iovec; RECV_BATCH] = unsafe { std::mem::zeroed() };
+    let mut msgs: [libc::mmsghdr; RECV_BATCH] = unsafe { std::mem::zeroed() };
+    assert_eq!(bufs.len(), RECV_BATCH * MAX_DATAGRAM);
+    let base = bufs.as_mut_ptr();
     for (k, ((iov, msg), addr)) in iovs.iter_mut().zip(msgs.iter_mut()).zip(addrs.iter_mut()).enumerate() {
-        iov.iov_base = bufs[k * MAX_DATAGRAM..].as_mut_ptr().cast();
+        iov.iov_base = base.wrapping_add(k * MAX_DATAGRAM).cast();
         iov.iov_len = MAX_DATAGRAM;
         msg.msg_hdr.msg_name = (addr as *mut libc::sockaddr_storage).cast();
         msg.msg_hdr.msg_namelen = std::mem::size_of::<libc::sockaddr_storage>() as libc::socklen_t;
@@ -521,10 +530,10 @@ fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, So
         msg.msg_hdr.msg_iovlen = 1;
     }
     // SAFETY: every message points at its own iovec (one buffer of MAX_DATAGRAM bytes inside
-    // `bufs`, which is RECV_BURST * MAX_DATAGRAM long) and its own address storage, all of
+    // `bufs`, which is RECV_BATCH * MAX_DATAGRAM long) and its own address storage, all of
     // which outlive the call; the fd is owned by `sock`. MSG_DONTWAIT: the socket is tokio's
     // (non-blocking already), and a blocking call would stall the runtime.
-    let n = unsafe { libc::recvmmsg(sock.as_raw_fd(), msgs.as_mut_ptr(), RECV_BURST as libc::c_uint, libc::MSG_DONTWAIT, std::ptr::null_mut()) };
+    let n = unsafe { libc::recvmmsg(sock.as_raw_fd(), msgs.as_mut_ptr(), RECV_BATCH as libc::c_uint, libc::MSG_DONTWAIT, std::ptr::null_mut()) };
     if n < 0 {
         return Err(std::io::Error::last_os_error());
     }
