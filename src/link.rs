@@ -18,7 +18,6 @@
 
 use crate::mav::{Decoder, Inbound, SigningKey};
 use mav_signing::Rejection;
-use std::collections::HashMap;
 use std::net::SocketAddr;
 use std::sync::atomic::{AtomicU64, Ordering::Relaxed};
 use std::sync::Arc;
@@ -349,7 +348,7 @@ fn addr(host: &str, port: u16) -> String {
 }
 
 /// Datagrams a UDP link reads before it yields to the other tasks (the hub among them, on
-/// the controller's one thread).
+/// the controller's one thread), and the most it reads with one system call ([`Inbox`]).
 pub const RECV_BURST: usize = 16;
 
 /// How long a peer may stay silent before the table forgets its address.
@@ -371,8 +370,8 @@ async fn udp_task(
     stats: Arc<LinkStats>,
 ) {
     let mut decoder = Decoder::new(signing.as_ref());
-    let mut peers: HashMap<u8, (SocketAddr, Instant)> = HashMap::new();
-    let mut buf = vec![0u8; 65_536];
+    let mut peers = Peers::default();
+    let mut inbox = Inbox::new();
     let mut frames = Vec::new();
     let mut since_yield = 0;
     // Which side goes first when both are ready: they take turns, so that neither a flood of
@@ -385,19 +384,19 @@ async fn udp_task(
             tokio::select! {
                 biased;
                 out = rx.recv() => UdpWake::Out(out),
-                r = sock.recv_from(&mut buf) => UdpWake::In(r),
+                r = inbox.next(&sock) => UdpWake::In(r),
             }
         } else {
             tokio::select! {
                 biased;
-                r = sock.recv_from(&mut buf) => UdpWake::In(r),
+                r = inbox.next(&sock) => UdpWake::In(r),
                 out = rx.recv() => UdpWake::Out(out),
             }
         };
         match wake {
             UdpWake::In(r) => {
                 out_first = true;
-                let Ok((n, from)) = r else { continue };
+                let Ok((slot, n, from)) = r else { continue };
                 stats.datagrams_in.fetch_add(1, Relaxed);
                 since_yield += 1;
                 if since_yield == RECV_BURST {
@@ -407,13 +406,13 @@ async fn udp_task(
                     tokio::task::yield_now().await;
                 }
                 frames.clear();
-                decoder.push(&buf[..n], false, &mut frames);
+                decoder.push(&inbox.slot(slot)[..n], false, &mut frames);
                 stats.count_rejections(&mut decoder);
                 let now = Instant::now();
                 for f in frames.drain(..) {
                     if fixed.is_none() {
                         let Ok(sysid) = u8::try_from(f.header.system_id) else { continue };
-                        if !admit_peer(&mut peers, sysid, from, now) {
+                        if !peers.admit(sysid, from, now) {
                             stats.rejected_spoofed.fetch_add(1, Relaxed);
                             tracing::debug!(sysid, %from, "frame claims a vehicle that speaks from another address: dropped");
                             continue;
@@ -428,23 +427,18 @@ async fn udp_task(
                 out_first = false;
                 let Some(out) = out else { return };
                 let now = Instant::now();
-                peers.retain(|_, (_, seen)| now.duration_since(*seen) < PEER_EXPIRY);
+                peers.expire(now);
                 let targets: Vec<SocketAddr> = match (fixed, out.to) {
                     (Some(remote), _) => vec![remote],
-                    (None, Some(sysid)) => match peers.get(&sysid) {
-                        Some(p) => vec![p.0],
+                    (None, Some(sysid)) => match peers.get(sysid) {
+                        Some(p) => vec![p],
                         None => {
                             // Not heard yet (or forgotten): nowhere to send it.
                             stats.dropped_outbound.fetch_add(1, Relaxed);
                             Vec::new()
                         }
                     },
-                    (None, None) => {
-                        let mut v: Vec<SocketAddr> = peers.values().map(|p| p.0).collect();
-                        v.sort();
-                        v.dedup();
-                        v
-                    }
+                    (None, None) => peers.addresses(),
                 };
                 for t in targets {
                     if sock.send_to(&out.bytes, t).await.is_err() {
@@ -458,40 +452,197 @@ async fn udp_task(
     }
 }
 
-/// What woke a UDP link's task.
+/// What woke a UDP link's task: a datagram (its [`Inbox`] slot, length and source), or
+/// something to send.
 enum UdpWake {
-    In(std::io::Result<(usize, SocketAddr)>),
+    In(std::io::Result<(usize, usize, SocketAddr)>),
     Out(Option<Outgoing>),
 }
 
-/// The peer-table rule: a new sysid takes the address it speaks from (while the table has
-/// room); a known sysid keeps its address until that address has been silent for
-/// [`PEER_MOVE_AFTER`]. Returns whether the frame is admitted.
-pub fn admit_peer(peers: &mut HashMap<u8, (SocketAddr, Instant)>, sysid: u8, from: SocketAddr, now: Instant) -> bool {
-    match peers.get_mut(&sysid) {
-        Some((addr, seen)) if *addr == from => {
-            *seen = now;
-            true
+/// The largest datagram a UDP link reads whole (a longer one is cut, as by `recv_from` into
+/// a buffer of this size).
+const MAX_DATAGRAM: usize = 65_536;
+
+/// Datagrams one read of a UDP link's socket takes at most: [`RECV_BURST`] with
+/// `recvmmsg`, one without.
+#[cfg(target_os = "linux")]
+const RECV_BATCH: usize = RECV_BURST;
+#[cfg(not(target_os = "linux"))]
+const RECV_BATCH: usize = 1;
+
+/// Datagrams a UDP link has read from its socket and not yet handled, read [`RECV_BATCH`]
+/// at a time with one `recvmmsg(2)` on Linux (one `recv_from` elsewhere). A swarm's
+/// telemetry arrives as one datagram per vehicle per report, each from the vehicle's own
+/// socket: the kernel's cost of entering and leaving a system call was a good part of the
+/// controller's reading them one by one. The task handles them one at a time, in the order
+/// the socket received them, exactly as if each had been read on its own.
+struct Inbox {
+    /// [`RECV_BATCH`] buffers of [`MAX_DATAGRAM`] bytes.
+    bufs: Vec<u8>,
+    /// Slot, length and source of each datagram read, in order.
+    got: Vec<(usize, usize, SocketAddr)>,
+    /// The next one to hand out.
+    next: usize,
+}
+
+impl Inbox {
+    fn new() -> Inbox {
+        Inbox { bufs: vec![0; RECV_BATCH * MAX_DATAGRAM], got: Vec::with_capacity(RECV_BATCH), next: 0 }
+    }
+
+    /// The next datagram: `(slot, length, source)`. Reads the socket only when every datagram
+    /// read before has been handed out. Cancel-safe: nothing is taken until it returns.
+    async fn next(&mut self, sock: &UdpSocket) -> std::io::Result<(usize, usize, SocketAddr)> {
+        while self.next == self.got.len() {
+            self.next = 0;
+            self.got.clear();
+            let (bufs, got) = (&mut self.bufs, &mut self.got);
+            sock.async_io(tokio::io::Interest::READABLE, || recv_batch(sock, bufs, got)).await?;
         }
-        Some((addr, seen)) => {
-            if now.duration_since(*seen) >= PEER_MOVE_AFTER {
-                tracing::warn!(sysid, old = %addr, new = %from, "vehicle heard from a new address after {:.1} s of silence: commands follow it", now.duration_since(*seen).as_secs_f64());
-                *addr = from;
+        self.next += 1;
+        Ok(self.got[self.next - 1])
+    }
+
+    /// The buffer of the datagram in `slot`.
+    fn slot(&self, slot: usize) -> &[u8] {
+        &self.bufs[slot * MAX_DATAGRAM..(slot + 1) * MAX_DATAGRAM]
+    }
+}
+
+/// Reads up to [`RECV_BATCH`] datagrams waiting on `sock` into the slots of `bufs` with one
+/// system call, their slots, lengths and sources into `got` (empty on entry); `WouldBlock`
+/// when none is waiting.
+#[cfg(target_os = "linux")]
+fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, SocketAddr)>) -> std::io::Result<()> {
+    use std::os::fd::AsRawFd;
+    // SAFETY: all-zero bytes are valid values of these plain C structs.
+    let mut addrs: [libc::sockaddr_storage; RECV_BATCH] = unsafe { std::mem::zeroed() };
+    let mut iovs: [libc::iovec; RECV_BATCH] = unsafe { std::mem::zeroed() };
+    let mut msgs: [libc::mmsghdr; RECV_BATCH] = unsafe { std::mem::zeroed() };
+    assert_eq!(bufs.len(), RECV_BATCH * MAX_DATAGRAM);
+    let base = bufs.as_mut_ptr();
+    for (k, ((iov, msg), addr)) in iovs.iter_mut().zip(msgs.iter_mut()).zip(addrs.iter_mut()).enumerate() {
+        iov.iov_base = base.wrapping_add(k * MAX_DATAGRAM).cast();
+        iov.iov_len = MAX_DATAGRAM;
+        msg.msg_hdr.msg_name = (addr as *mut libc::sockaddr_storage).cast();
+        msg.msg_hdr.msg_namelen = std::mem::size_of::<libc::sockaddr_storage>() as libc::socklen_t;
+        msg.msg_hdr.msg_iov = iov;
+        msg.msg_hdr.msg_iovlen = 1;
+    }
+    // SAFETY: every message points at its own iovec (one buffer of MAX_DATAGRAM bytes inside
+    // `bufs`, which is RECV_BATCH * MAX_DATAGRAM long) and its own address storage, all of
+    // which outlive the call; the fd is owned by `sock`. MSG_DONTWAIT: the socket is tokio's
+    // (non-blocking already), and a blocking call would stall the runtime.
+    let n = unsafe { libc::recvmmsg(sock.as_raw_fd(), msgs.as_mut_ptr(), RECV_BATCH as libc::c_uint, libc::MSG_DONTWAIT, std::ptr::null_mut()) };
+    if n < 0 {
+        return Err(std::io::Error::last_os_error());
+    }
+    for (k, (msg, addr)) in msgs.iter().zip(&addrs).take(n as usize).enumerate() {
+        // A datagram longer than its buffer is cut to it, as recv_from would; one from an
+        // address that is not IP (which a UDP socket cannot receive) is skipped.
+        if let Some(from) = sockaddr(addr) {
+            got.push((k, (msg.msg_len as usize).min(MAX_DATAGRAM), from));
+        }
+    }
+    Ok(())
+}
+
+/// The source address `recvmmsg` wrote, if IPv4 or IPv6.
+#[cfg(target_os = "linux")]
+fn sockaddr(a: &libc::sockaddr_storage) -> Option<SocketAddr> {
+    let a: *const libc::sockaddr_storage = a;
+    // SAFETY: the family says which struct the kernel wrote; sockaddr_storage is large and
+    // aligned enough for either.
+    match unsafe { (*a).ss_family } as libc::c_int {
+        libc::AF_INET => {
+            let a = unsafe { &*a.cast::<libc::sockaddr_in>() };
+            Some(SocketAddr::from((a.sin_addr.s_addr.to_ne_bytes(), u16::from_be(a.sin_port))))
+        }
+        libc::AF_INET6 => {
+            let a = unsafe { &*a.cast::<libc::sockaddr_in6>() };
+            let ip = std::net::Ipv6Addr::from(a.sin6_addr.s6_addr);
+            Some(SocketAddr::V6(std::net::SocketAddrV6::new(ip, u16::from_be(a.sin6_port), a.sin6_flowinfo, a.sin6_scope_id)))
+        }
+        _ => None,
+    }
+}
+
+/// One datagram at a time where `recvmmsg` is not there.
+#[cfg(not(target_os = "linux"))]
+fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, SocketAddr)>) -> std::io::Result<()> {
+    let (n, from) = sock.try_recv_from(&mut bufs[..MAX_DATAGRAM])?;
+    got.push((0, n, from));
+    Ok(())
+}
+
+/// A `udpin` socket's peer table: the address each system id speaks from and when it was
+/// last heard. It is looked up for every frame received, so it is indexed by system id
+/// rather than hashed.
+pub struct Peers {
+    by_sysid: Box<[Option<(SocketAddr, Instant)>; 256]>,
+    len: usize,
+}
+
+impl Default for Peers {
+    fn default() -> Peers {
+        Peers { by_sysid: Box::new([None; 256]), len: 0 }
+    }
+}
+
+impl Peers {
+    /// Where `sysid` was last heard from.
+    pub fn get(&self, sysid: u8) -> Option<SocketAddr> {
+        self.by_sysid[usize::from(sysid)].map(|(addr, _)| addr)
+    }
+
+    /// Every peer's address, sorted, each once.
+    fn addresses(&self) -> Vec<SocketAddr> {
+        let mut v: Vec<SocketAddr> = self.by_sysid.iter().flatten().map(|p| p.0).collect();
+        v.sort();
+        v.dedup();
+        v
+    }
+
+    /// Forgets the peers silent for [`PEER_EXPIRY`].
+    fn expire(&mut self, now: Instant) {
+        for p in self.by_sysid.iter_mut() {
+            if p.is_some_and(|(_, seen)| now.duration_since(seen) >= PEER_EXPIRY) {
+                *p = None;
+                self.len -= 1;
+            }
+        }
+    }
+
+    /// The peer-table rule: a new sysid takes the address it speaks from (while the table
+    /// has room); a known sysid keeps its address until that address has been silent for
+    /// [`PEER_MOVE_AFTER`]. Returns whether the frame is admitted.
+    pub fn admit(&mut self, sysid: u8, from: SocketAddr, now: Instant) -> bool {
+        match &mut self.by_sysid[usize::from(sysid)] {
+            Some((addr, seen)) if *addr == from => {
                 *seen = now;
                 true
-            } else {
-                false
             }
-        }
-        None => {
-            if peers.len() >= MAX_PEERS {
-                peers.retain(|_, (_, seen)| now.duration_since(*seen) < PEER_EXPIRY);
-                if peers.len() >= MAX_PEERS {
-                    return false;
+            Some((addr, seen)) => {
+                if now.duration_since(*seen) >= PEER_MOVE_AFTER {
+                    tracing::warn!(sysid, old = %addr, new = %from, "vehicle heard from a new address after {:.1} s of silence: commands follow it", now.duration_since(*seen).as_secs_f64());
+                    *addr = from;
+                    *seen = now;
+                    true
+                } else {
+                    false
                 }
             }
-            peers.insert(sysid, (from, now));
-            true
+            None => {
+                if self.len >= MAX_PEERS {
+                    self.expire(now);
+                    if self.len >= MAX_PEERS {
+                        return false;
+                    }
+                }
+                self.by_sysid[usize::from(sysid)] = Some((from, now));
+                self.len += 1;
+                true
+            }
         }
     }
 }
@@ -593,16 +744,16 @@ mod tests {
     async fn a_sysid_claimed_from_another_address_does_not_move_the_peer_until_the_owner_is_silent() {
         let owner: SocketAddr = "127.0.0.1:5001".parse().unwrap();
         let stranger: SocketAddr = "127.0.0.1:6666".parse().unwrap();
-        let mut peers = HashMap::new();
+        let mut peers = Peers::default();
         let t0 = Instant::now();
-        assert!(admit_peer(&mut peers, 1, owner, t0));
-        assert!(!admit_peer(&mut peers, 1, stranger, t0 + Duration::from_millis(100)));
-        assert!(admit_peer(&mut peers, 1, owner, t0 + Duration::from_secs(1)));
-        assert!(!admit_peer(&mut peers, 1, stranger, t0 + Duration::from_secs(3)), "the owner spoke 2 s ago");
-        assert_eq!(peers[&1].0, owner);
+        assert!(peers.admit(1, owner, t0));
+        assert!(!peers.admit(1, stranger, t0 + Duration::from_millis(100)));
+        assert!(peers.admit(1, owner, t0 + Duration::from_secs(1)));
+        assert!(!peers.admit(1, stranger, t0 + Duration::from_secs(3)), "the owner spoke 2 s ago");
+        assert_eq!(peers.get(1), Some(owner));
         // The owner silent for the move limit: a vehicle that really moved is followed.
-        assert!(admit_peer(&mut peers, 1, stranger, t0 + Duration::from_secs(1) + PEER_MOVE_AFTER));
-        assert_eq!(peers[&1].0, stranger);
+        assert!(peers.admit(1, stranger, t0 + Duration::from_secs(1) + PEER_MOVE_AFTER));
+        assert_eq!(peers.get(1), Some(stranger));
     }
 
     #[test]
@@ -615,12 +766,15 @@ mod tests {
 
     #[tokio::test(start_paused = true)]
     async fn the_peer_table_is_bounded() {
-        let mut peers = HashMap::new();
+        let mut peers = Peers::default();
         let t0 = Instant::now();
         for s in 0..=254u8 {
-            assert!(admit_peer(&mut peers, s, format!("127.0.0.1:{}", 1000 + s as u16).parse().unwrap(), t0));
+            assert!(peers.admit(s, format!("127.0.0.1:{}", 1000 + s as u16).parse().unwrap(), t0));
         }
-        assert_eq!(peers.len(), MAX_PEERS);
-        assert!(!admit_peer(&mut peers, 255, "127.0.0.1:9".parse().unwrap(), t0));
+        assert_eq!(peers.addresses().len(), MAX_PEERS);
+        assert!(!peers.admit(255, "127.0.0.1:9".parse().unwrap(), t0));
+        // Once the others have been silent long enough, a newcomer takes a forgotten place.
+        assert!(peers.admit(255, "127.0.0.1:9".parse().unwrap(), t0 + PEER_EXPIRY));
+        assert_eq!(peers.addresses(), vec!["127.0.0.1:9".parse().unwrap()]);
     }
 }
