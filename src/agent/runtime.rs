@@ -156,6 +156,8 @@ pub struct MeshConfig {
     /// Where each target stood at launch, as the mission briefs it (`last_known`: degE7,
     /// degE7, mm), believed until the radio itself is heard.
     pub briefed: Vec<Option<[i32; 3]>>,
+    /// The task's step (map units): how far an agent flies in a period.
+    pub step: f64,
 }
 
 /// The agent's side of the mesh: its socket, its sequence numbers, its signing, its counters.
@@ -236,6 +238,23 @@ pub async fn run_mesh(
     let mut compute = Duration::ZERO;
     let mut ending: Option<Instant> = None;
     let mut position_open = true;
+    // Mission time of the first period in which the agent relays: a belief's age counts
+    // from there at the earliest (a briefing is as good as new when the swarm sets off).
+    let mut relaying_since: Option<Duration> = None;
+    let mission_period = cfg.period.mul_f64(cfg.time_scale).as_secs_f64();
+    // Where the agent believes target `k` is at mission time `t` (degE7, degE7, mm): the
+    // belief, or, once no agent has heard the target for a while, the lost target's search
+    // point ([`fallback::lost_target_search`]).
+    let believe = |view: &MeshView, k: usize, t: Duration, since: Duration| -> Option<[i32; 3]> {
+        let b = view.target(k)?;
+        let unheard = t.saturating_sub(b.true_at.max(since)).as_secs_f64() / mission_period;
+        if unheard <= super::fallback::LOST_AFTER_PERIODS {
+            return Some(b.at);
+        }
+        let frame = &cfg.geometry.frame;
+        let at = super::fallback::lost_target_search(dgn::to_map(frame, b.at), unheard, cfg.step);
+        Some(dgn::geo_e7(frame.map_to_geo(at, 0.0)))
+    };
     // A HEARTBEAT a second (mission time), the first at once.
     let mut heartbeat =
         tokio::time::interval(Duration::from_secs(1).div_f64(cfg.time_scale.max(1e-6)));
@@ -269,11 +288,16 @@ pub async fn run_mesh(
                     0 => {
                         // Phase 1: own features, if the agent relays and knows what it needs.
                         own_state = None;
-                        let targets = [view.target(0), view.target(1)];
+                        let t = mission_now(now);
+                        if own.relaying && relaying_since.is_none() {
+                            relaying_since = Some(t);
+                        }
+                        let since = relaying_since.unwrap_or(t);
+                        let targets = [believe(&view, 0, t, since), believe(&view, 1, t, since)];
                         let asked = own.asked.is_some_and(|t| now.saturating_duration_since(t) <= p * 2);
                         if let (true, Some([lat, lon, alt]), [Some(t1), Some(t2)]) = (own.relaying && asked, own.position, targets) {
                             let s = NodeState {
-                                decision, lat, lon, alt, targets: [t1.at, t2.at], phase: Phase::Features,
+                                decision, lat, lon, alt, targets: [t1, t2], phase: Phase::Features,
                                 last_action: own.last_action.min(8), degree, latent: QuantizedLatent { scale: 0.0, values: Vec::new() },
                             };
                             tx.send(&MeshMessage::Node(s.clone()), &mut report).await;
@@ -315,7 +339,9 @@ pub async fn run_mesh(
                             compute = started.elapsed();
                         }
                         let pos = |st: &NodeState| dgn::to_map(&cfg.geometry.frame, [st.lat, st.lon, st.alt]);
-                        let believed = |k: usize| view.target(k).map(|b| dgn::to_map(&cfg.geometry.frame, b.at));
+                        let t = mission_now(now);
+                        let since = relaying_since.unwrap_or(t);
+                        let believed = |k: usize| believe(&view, k, t, since).map(|at| dgn::to_map(&cfg.geometry.frame, at));
                         let mut l = lock(&shared);
                         // What the fallback needs, fresh for this period.
                         l.published = Some(Published {
