@@ -460,6 +460,44 @@ mod sim {
         }
     }
 
+    /// Issue 26's setup: three PX4 vehicles, system ids 1-3, on one `udpin` link (the SITL's
+    /// network 0 socket), cold-started. PX4 streams SYS_STATUS, GPS_RAW_INT,
+    /// EXTENDED_SYS_STATE and ESTIMATOR_STATUS from boot but no GLOBAL_POSITION_INT until its
+    /// estimator has a global position (40 s here, about 35 s on a PX4 v1.15 SIH): that is
+    /// not lost telemetry, and the streams are asked for once, with SET_MESSAGE_INTERVAL.
+    #[test]
+    #[allow(deprecated)] // REQUEST_DATA_STREAM, counted to be absent
+    fn px4s_estimator_warm_up_on_one_link_is_not_read_as_lost_telemetry() {
+        use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
+        use mavlink::Message as _;
+        let dir = scratch("px4-one-link");
+        let mission = repo().join("missions/paper-3-agents-px4.yaml");
+        let (out, v) = lockstep_into(&dir.join("run"), &["--mission", mission.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(v["links"].as_array().unwrap().len(), 1, "one udpin link: {}", v["links"]);
+        for sysid in 1..=3u8 {
+            let veh = agent(&v, sysid as u64);
+            assert_eq!((veh["autopilot"].as_str(), veh["final_phase"].as_str()), (Some("px4"), Some("landed")), "{veh}");
+            let events = veh["events"].to_string();
+            assert!(!events.contains("no telemetry") && !events.contains("asked for again"), "agent {sysid}: {events}");
+        }
+        let tlog = swarmctl::tlog::path_for_network(&dir.join("run/traffic.tlog"), 0);
+        let bytes = std::fs::read(&tlog).unwrap();
+        let frames = swarmctl::tlog::read(&bytes, &tlog).unwrap();
+        for sysid in 1..=3u32 {
+            let from = |pick: fn(&MavMessage) -> bool| frames.iter().filter(move |(_, f)| f.header.system_id == sysid && pick(&f.message)).map(|(at, _)| *at);
+            let first_hb = from(|m| matches!(m, MavMessage::HEARTBEAT(_))).next().unwrap();
+            let first_pos = from(|m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_))).next().unwrap();
+            assert!(first_pos - first_hb > 30_000_000, "sysid {sysid}: the warm-up sent no position for {} s", (first_pos - first_hb) as f64 * 1e-6);
+            let status_before = from(|m| matches!(m, MavMessage::SYS_STATUS(_) | MavMessage::ESTIMATOR_STATUS(_))).filter(|&at| at < first_pos).count();
+            assert!(status_before > 30, "sysid {sysid}: its other streams went on ({status_before} before the first position)");
+            let to = |pick: &dyn Fn(&MavMessage) -> bool| frames.iter().filter(|(_, f)| f.header.system_id != sysid && f.message.target_system_id() == Some(sysid as u8) && pick(&f.message)).count();
+            assert_eq!(to(&|m| matches!(m, MavMessage::REQUEST_DATA_STREAM(_))), 0, "PX4 ignores REQUEST_DATA_STREAM: none sent");
+            let position_interval = to(&|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && c.param1 == 33.0));
+            assert_eq!(position_interval, 1, "sysid {sysid}: GLOBAL_POSITION_INT's rate asked for once");
+        }
+    }
+
     #[test]
     fn px4s_offboard_loss_is_a_failsafe_and_a_pilots_switch_is_not() {
         let dir = scratch("px4-offboard-loss");

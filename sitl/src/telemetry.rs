@@ -48,16 +48,23 @@ impl Telemetry {
     }
 
     /// `autopilot`'s default rate of this, Hz (`None`: not streamed unasked). ArduPilot's are
-    /// the SITL's defaults ([`Telemetry::default_hz`]); PX4 streams its default set without
-    /// being asked (mavlink_main.cpp's stream lists), ESTIMATOR_STATUS included, HOME_POSITION
-    /// at 0.5 Hz.
+    /// the SITL's defaults ([`Telemetry::default_hz`]). PX4 streams its default set without
+    /// being asked, at the rates of mavlink_main.cpp's `configure_streams_to_default` for a
+    /// link in MAVLINK_MODE_NORMAL (a telemetry radio, a GCS): GLOBAL_POSITION_INT 5 Hz,
+    /// ATTITUDE 15 Hz, VFR_HUD 4 Hz, GPS_RAW_INT, LOCAL_POSITION_NED, SYS_STATUS and
+    /// EXTENDED_SYS_STATE 1 Hz, ESTIMATOR_STATUS and HOME_POSITION 0.5 Hz (PX4 v1.15; its
+    /// main branch has since raised GPS_RAW_INT to 5 Hz). GLOBAL_POSITION_INT comes only once
+    /// the estimator has a global position (the vehicle's own rule, not the schedule's).
     pub fn default_hz_of(self, autopilot: Autopilot) -> Option<f64> {
         if !self.streamed_by(autopilot) {
             return None;
         }
         match (autopilot, self) {
-            (Autopilot::Px4, Telemetry::HomePosition) => Some(0.5),
-            (Autopilot::Px4, Telemetry::EstimatorStatus) => Some(1.0),
+            (Autopilot::Px4, Telemetry::GlobalPositionInt) => Some(5.0),
+            (Autopilot::Px4, Telemetry::Attitude) => Some(15.0),
+            (Autopilot::Px4, Telemetry::VfrHud) => Some(4.0),
+            (Autopilot::Px4, Telemetry::GpsRawInt | Telemetry::LocalPositionNed | Telemetry::SysStatus | Telemetry::ExtendedSysState) => Some(1.0),
+            (Autopilot::Px4, Telemetry::HomePosition | Telemetry::EstimatorStatus) => Some(0.5),
             (_, t) => Some(t.default_hz()),
         }
     }

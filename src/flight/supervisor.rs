@@ -267,21 +267,44 @@ impl Ctx<'_> {
     }
 
     /// Asks for the telemetry streams when first heard, and again whenever heartbeats go on
-    /// but positions stop (a lost stream-rate setting, an autopilot reboot).
+    /// but the streams stop (a lost stream-rate setting, an autopilot reboot).
+    ///
+    /// "The streams stop" means no streamed message at all ([`Telemetry::streamed`]), not
+    /// "no position": PX4 streams SYS_STATUS, GPS_RAW_INT, EXTENDED_SYS_STATE and
+    /// ESTIMATOR_STATUS from boot but GLOBAL_POSITION_INT only once its estimator has a
+    /// global position (EKF2's `PublishGlobalPosition`), tens of seconds after a cold boot;
+    /// asking again then changes nothing, and the preflight waits with "no position". A
+    /// vehicle whose positions stop after it had some while the rest of its telemetry goes on
+    /// is asked for them again (one event per outage).
+    ///
+    /// [`Telemetry::streamed`]: super::vehicle::Telemetry::streamed
     fn keep_streams(&self, v: &mut Vehicle, out: &mut Vec<Request>) {
+        let stale = |at: Option<Instant>| at.is_none_or(|a| self.now.duration_since(a) > self.timing.stream_stale_after);
+        let pos_at = v.tel.position.map(|(_, _, p)| p);
+        if !stale(pos_at) {
+            v.positions_stopped = false;
+        }
         let due = match v.streams_requested {
             // At the first HEARTBEAT, which says whose streams to ask for.
             None => v.tel.heartbeat.is_some(),
             Some(at) => {
                 let hb_fresh = v.tel.heartbeat.is_some_and(|h| self.now.duration_since(h) <= self.timing.lost_after);
-                let pos_stale = v.tel.position.is_none_or(|(_, _, p)| self.now.duration_since(p) > self.timing.stream_stale_after);
-                hb_fresh && pos_stale && self.now.duration_since(at) > self.timing.stream_stale_after
+                let asked_long_ago = self.now.duration_since(at) > self.timing.stream_stale_after;
+                let streams_stopped = stale(v.tel.streamed);
+                let positions_stopped = pos_at.is_some() && stale(pos_at);
+                hb_fresh && asked_long_ago && (streams_stopped || positions_stopped)
             }
         };
         if due {
             if v.streams_requested.is_some() {
-                tracing::info!(vehicle = %v.id, "heartbeats but no position: telemetry streams asked for again");
-                v.event(format!("no telemetry at t={:.1}s while its heartbeat went on: streams asked for again", self.t));
+                if stale(v.tel.streamed) {
+                    tracing::info!(vehicle = %v.id, "heartbeats but no telemetry: streams asked for again");
+                    v.event(format!("no telemetry at t={:.1}s while its heartbeat went on: streams asked for again", self.t));
+                } else if !v.positions_stopped {
+                    v.positions_stopped = true;
+                    tracing::info!(vehicle = %v.id, "its other telemetry goes on but its positions stopped: asked for again");
+                    v.event(format!("no position at t={:.1}s while its other telemetry went on: positions asked for again", self.t));
+                }
             }
             v.streams_requested = Some(self.now);
             out.push(Request::Streams);

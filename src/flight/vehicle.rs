@@ -169,6 +169,12 @@ pub struct Telemetry {
     /// Any frame from the vehicle's autopilot.
     pub heard: Option<Instant>,
     pub heartbeat: Option<Instant>,
+    /// The last streamed telemetry message (GLOBAL_POSITION_INT, GPS_RAW_INT, SYS_STATUS,
+    /// EXTENDED_SYS_STATE, EKF_STATUS_REPORT, ESTIMATOR_STATUS, HOME_POSITION): whether the
+    /// streams are on. Not the position alone: PX4 sends no GLOBAL_POSITION_INT before its
+    /// estimator has a global position (tens of seconds after a cold boot), while its other
+    /// streams go on.
+    pub streamed: Option<Instant>,
     /// The autopilot its HEARTBEAT names (`None`: not heard, or one of neither kind).
     pub autopilot: Option<Autopilot>,
     /// HEARTBEAT.autopilot as sent, for the report when it is not the one pinned.
@@ -285,6 +291,8 @@ pub struct Vehicle {
     pub last_prearm_text: Option<String>,
     /// Whether the vehicle was silent (lost) just before the frame being handled.
     pub was_silent: bool,
+    /// Its positions stopped while its other telemetry went on (recorded once per outage).
+    pub positions_stopped: bool,
     /// Whether it ever relayed (reached the swarm).
     pub reached_swarm: bool,
     pub history: Vec<(f64, Phase)>,
@@ -319,6 +327,7 @@ impl Vehicle {
             step_started: None,
             last_prearm_text: None,
             was_silent: false,
+            positions_stopped: false,
             reached_swarm: false,
             history: vec![(0.0, Phase::Waiting)],
             events: Vec::new(),
@@ -398,6 +407,7 @@ impl Vehicle {
             }
             MavMessage::GLOBAL_POSITION_INT(p) => {
                 self.tel.heard = Some(now);
+                self.tel.streamed = Some(now);
                 let geo = Geo { lat: p.lat as f64 * 1e-7, lon: p.lon as f64 * 1e-7, alt: p.alt as f64 * 1e-3 };
                 if geo.lat.abs() <= 90.0 && geo.lon.abs() <= 180.0 && !(p.lat == 0 && p.lon == 0) {
                     if let Some(jump) = self.implausible_jump(geo, p.time_boot_ms) {
@@ -413,6 +423,7 @@ impl Vehicle {
             }
             MavMessage::GPS_RAW_INT(g) => {
                 self.tel.heard = Some(now);
+                self.tel.streamed = Some(now);
                 self.tel.fix_3d = matches!(
                     g.fix_type,
                     GpsFixType::GPS_FIX_TYPE_3D_FIX
@@ -425,10 +436,12 @@ impl Vehicle {
             }
             MavMessage::EXTENDED_SYS_STATE(s) => {
                 self.tel.heard = Some(now);
+                self.tel.streamed = Some(now);
                 self.tel.landed_state = Some((s.landed_state, now));
             }
             MavMessage::SYS_STATUS(s) => {
                 self.tel.heard = Some(now);
+                self.tel.streamed = Some(now);
                 let bit = MavSysStatusSensor::MAV_SYS_STATUS_PREARM_CHECK;
                 if s.onboard_control_sensors_present.contains(bit) {
                     self.tel.prearm_ok = Some(s.onboard_control_sensors_health.contains(bit));
@@ -436,17 +449,20 @@ impl Vehicle {
             }
             MavMessage::EKF_STATUS_REPORT(e) => {
                 self.tel.heard = Some(now);
+                self.tel.streamed = Some(now);
                 self.tel.ekf_ok = Some(e.flags.contains(EkfStatusFlags::EKF_POS_HORIZ_ABS));
             }
             MavMessage::ESTIMATOR_STATUS(e) => {
                 // PX4's estimator: an absolute horizontal position, not dead-reckoning a
                 // constant one (what it does without GPS).
                 self.tel.heard = Some(now);
+                self.tel.streamed = Some(now);
                 let f = e.flags;
                 self.tel.ekf_ok = Some(f.contains(EstimatorStatusFlags::ESTIMATOR_POS_HORIZ_ABS) && !f.contains(EstimatorStatusFlags::ESTIMATOR_CONST_POS_MODE));
             }
             MavMessage::HOME_POSITION(_) => {
                 self.tel.heard = Some(now);
+                self.tel.streamed = Some(now);
                 self.tel.home = Some(now);
             }
             MavMessage::PARAM_VALUE(p) => {

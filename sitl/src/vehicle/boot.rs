@@ -53,6 +53,9 @@ impl Vehicle {
         }
         self.ekf_using_gps = using;
         if using {
+            if self.autopilot == Autopilot::Px4 {
+                self.px4.global_position = true;
+            }
             // ArduPilot's EKF3 says so; PX4's EKF2 says nothing (its preflight texts stop).
             if self.autopilot == Autopilot::ArduPilot {
                 self.text(now_us, MavSeverity::MAV_SEVERITY_INFO, "EKF3 IMU0 is using GPS");

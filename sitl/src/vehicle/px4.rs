@@ -107,6 +107,11 @@ pub(super) struct State {
     pub battery_acted: BatteryLevel,
     /// A setpoint is lifting the vehicle off in OFFBOARD (between liftoff and settle).
     pub lifted: bool,
+    /// The estimator has had a global position since boot: until then PX4 publishes no
+    /// vehicle_global_position (EKF2.cpp's PublishGlobalPosition, only while
+    /// `global_position_is_valid()`), so its GLOBAL_POSITION_INT stream sends nothing
+    /// (streams/GLOBAL_POSITION_INT.hpp sends on an update of that topic only).
+    pub global_position: bool,
 }
 
 impl State {
@@ -124,6 +129,7 @@ impl State {
             next_check_us: 0,
             battery_acted: BatteryLevel::Ok,
             lifted: false,
+            global_position: false,
         }
     }
 }

@@ -36,6 +36,11 @@ impl Vehicle {
             // ArduPilot sends no HOME_POSITION before home is set.
             return;
         }
+        if t == Telemetry::GlobalPositionInt && self.autopilot == Autopilot::Px4 && self.kind == VehicleKind::Copter && !self.px4.global_position {
+            // PX4 sends no GLOBAL_POSITION_INT before its estimator has a global position
+            // (its other streams go on): vehicle_global_position is not published yet.
+            return;
+        }
         let ms = (self.since_boot(now_us) / 1000) as u32;
         let msg = match t {
             Telemetry::Heartbeat => {

@@ -460,6 +460,28 @@ fn parameters_have_px4s_names_and_integers_are_encoded_bytewise() {
 }
 
 #[test]
+fn px4_sends_no_global_position_int_before_its_estimator_has_a_global_position() {
+    // mavlink_main.cpp streams its default set from boot, but GLOBAL_POSITION_INT.hpp sends
+    // on an update of vehicle_global_position only, which EKF2 publishes once it has a global
+    // position: during the warm-up, every stream but the position comes.
+    let mut c = cfg(1);
+    c.ekf_ready_s = 6.0;
+    let mut w = World::new(&c).unwrap();
+    let f = fly(&mut w, 5.0, None);
+    let ids: std::collections::BTreeSet<u32> = f.iter().map(|f| f.message_id).collect();
+    for id in [0, 1, 24, 230, 245] {
+        assert!(ids.contains(&id), "message {id} streamed during the warm-up: {ids:?}");
+    }
+    assert!(!ids.contains(&33), "no GLOBAL_POSITION_INT before the estimator has a global position: {ids:?}");
+    let f = fly(&mut w, 4.0, None);
+    let n = f.iter().filter(|f| f.message_id == 33).count();
+    // PX4's default rate on a GCS link (MAVLINK_MODE_NORMAL): 5 Hz, from the estimator's
+    // first global position on (3 s of the 4).
+    assert!((12..=17).contains(&n), "GLOBAL_POSITION_INT at 5 Hz once the estimator is ready: {n}");
+    assert!(f.iter().any(|f| f.message_id == 242), "home set with the first global position");
+}
+
+#[test]
 fn px4_streams_its_default_set_unasked_and_takes_set_message_interval_not_request_data_stream() {
     let mut w = world(1);
     let f = fly(&mut w, 5.0, None);
