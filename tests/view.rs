@@ -470,6 +470,34 @@ mod replay {
         assert!((x - want).abs() < 0.5, "x {x} m, recorded {want} m");
     }
 
+    /// Each agent's mode in its own autopilot's words: PX4's (OFFBOARD, AUTO.RTL, ...) for a
+    /// PX4 vehicle, ArduCopter's for an ArduPilot one; the report's `autopilot` where the
+    /// HEARTBEAT names neither.
+    #[test]
+    fn a_replay_names_each_agents_mode_as_its_autopilot_does() {
+        let (dir, _) = run_dir("modes");
+        let report_path = dir.join("report.json");
+        let mut report: serde_json::Value = serde_json::from_slice(&std::fs::read(&report_path).unwrap()).unwrap();
+        report["vehicles"][2]["autopilot"] = "px4".into();
+        std::fs::write(&report_path, report.to_string()).unwrap();
+        let tlog = swarmctl::tlog::path_for_network(&dir.join("traffic.tlog"), 0);
+        let mut bytes = std::fs::read(&tlog).unwrap();
+        let px4 = |main: u32, sub: u32| (main << 16) | (sub << 24);
+        for (sysid, autopilot, custom_mode) in [
+            (1u8, MavAutopilot::MAV_AUTOPILOT_PX4, px4(4, 5)),
+            (2, MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 4),
+            (3, MavAutopilot::MAV_AUTOPILOT_GENERIC, px4(6, 0)),
+        ] {
+            let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA { custom_mode, mavtype: MavType::MAV_TYPE_QUADROTOR, autopilot, ..Default::default() });
+            bytes.extend_from_slice(&(1_000_000_000u64 + 500_000).to_be_bytes());
+            bytes.extend_from_slice(&swarmctl::mav::Encoder::new(sysid, 1, None).encode(&hb));
+        }
+        std::fs::write(&tlog, bytes).unwrap();
+        let last = last_frame_served(&dir);
+        let modes: Vec<&str> = last["vehicles"].as_array().unwrap()[..3].iter().map(|v| v["mode"].as_str().unwrap_or("-")).collect();
+        assert_eq!(modes, ["AUTO.RTL", "GUIDED", "OFFBOARD"]);
+    }
+
     #[test]
     fn a_replay_tells_apart_two_networks_that_reuse_a_system_id() {
         // Agent 3 is system 1 of network 1, like agent 1 of network 0: its frames are in

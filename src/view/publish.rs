@@ -167,6 +167,30 @@ fn vehicle_view(v: &Vehicle, mission: &Mission, now: Instant, time_scale: f64, m
 mod tests {
     use super::*;
 
+    /// The live view names an agent's mode in its autopilot's words (the one its HEARTBEAT
+    /// names, else the one the mission pins): OFFBOARD and AUTO.* for PX4, GUIDED for ArduPilot.
+    #[tokio::test(start_paused = true)]
+    async fn an_agents_mode_is_named_in_its_autopilots_words() {
+        use crate::flight::autopilot::{Autopilot, Mode};
+        use mavlink::dialects::ardupilotmega::{MavAutopilot, MavMessage, MavType, HEARTBEAT_DATA};
+        let mission = Mission::load(concat!(env!("CARGO_MANIFEST_DIR"), "/missions/paper-3-agents-px4.yaml")).unwrap();
+        let now = Instant::now();
+        let view = |autopilot: MavAutopilot, custom_mode: u32, pinned: Option<Autopilot>| {
+            let mut v = Vehicle::new(swarm_mission::VehicleId { network: 0, sysid: 1 }, 0, Role::Agent(0), now);
+            v.pinned = pinned;
+            let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA { custom_mode, autopilot, mavtype: MavType::MAV_TYPE_QUADROTOR, ..Default::default() });
+            v.ingest(1, &hb, now, 0.0);
+            vehicle_view(&v, &mission, now, 1.0, Duration::from_secs(3)).mode
+        };
+        let px4 = |m| Autopilot::Px4.custom_mode(m);
+        assert_eq!(view(MavAutopilot::MAV_AUTOPILOT_PX4, px4(Mode::Control), None), Some("OFFBOARD"));
+        assert_eq!(view(MavAutopilot::MAV_AUTOPILOT_PX4, px4(Mode::Rtl), None), Some("AUTO.RTL"));
+        assert_eq!(view(MavAutopilot::MAV_AUTOPILOT_PX4, (4 << 16) | (3 << 24), None), Some("AUTO.LOITER"));
+        assert_eq!(view(MavAutopilot::MAV_AUTOPILOT_PX4, 3 << 16, None), Some("POSCTL"));
+        assert_eq!(view(MavAutopilot::MAV_AUTOPILOT_GENERIC, px4(Mode::Land), Some(Autopilot::Px4)), Some("AUTO.LAND"));
+        assert_eq!(view(MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA, 4, Some(Autopilot::Px4)), Some("GUIDED"));
+    }
+
     #[tokio::test(start_paused = true)]
     async fn between_decisions_snapshots_are_published_at_the_bounded_rate_only() {
         let (mut p, rx) = Publisher::new(5.0);

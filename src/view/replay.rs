@@ -19,6 +19,7 @@
 
 use super::publish::Publisher;
 use super::state::{Kind, MapInfo, Snapshot, VehicleView};
+use crate::flight::autopilot::Autopilot;
 use crate::mav::Inbound;
 use bridging::{Point, TaskConfig};
 use mavlink::dialects::ardupilotmega::{MavMessage, MavModeFlag, MavState, MavType};
@@ -68,6 +69,19 @@ pub struct ReportVehicle {
     pub role: String,
     /// (mission seconds, state name) at every change.
     pub history: Vec<(f64, String)>,
+    /// The autopilot the run read from its HEARTBEAT ("ardupilot", "px4"; absent in reports
+    /// from before PX4): whose words name its modes until the tlog's HEARTBEAT says.
+    #[serde(default)]
+    pub autopilot: Option<String>,
+}
+
+impl ReportVehicle {
+    fn autopilot(&self) -> Autopilot {
+        match self.autopilot.as_deref() {
+            Some("px4") => Autopilot::Px4,
+            _ => Autopilot::ArduPilot,
+        }
+    }
 }
 
 /// The map as `report.json` records it (what the view and the figure need of the mission).
@@ -121,7 +135,8 @@ pub struct DecisionAgent {
 #[derive(Debug, Clone, Copy)]
 enum Telemetry {
     Position { geo: Geo, rel_alt: f64 },
-    Heartbeat { mode: u32, armed: bool, critical: bool },
+    /// `autopilot`: HEARTBEAT.autopilot's, when it names ArduPilot or PX4.
+    Heartbeat { mode: u32, autopilot: Option<Autopilot>, armed: bool, critical: bool },
     Other,
 }
 
@@ -295,7 +310,8 @@ impl Run {
                     failsafe: phase == "failsafe" || s.critical,
                     fallback: false,
                     phase,
-                    mode: if kind == Kind::Agent { s.mode.map(crate::mav::copter_mode::name) } else { None },
+                    // In its autopilot's words: GUIDED, RTL for ArduCopter; OFFBOARD, AUTO.RTL for PX4.
+                    mode: if kind == Kind::Agent { s.mode.map(|m| s.autopilot.unwrap_or_else(|| v.autopilot()).mode_name(m)) } else { None },
                     armed: s.armed,
                     pos_m: map.map(|p| [p.x * w, p.y * h]),
                     alt_m: s.position.map(|(_, rel, _)| rel),
@@ -344,6 +360,7 @@ struct VehicleAt {
     position: Option<(Geo, f64, f64)>,
     heard: Option<f64>,
     mode: Option<u32>,
+    autopilot: Option<Autopilot>,
     armed: bool,
     critical: bool,
 }
@@ -360,8 +377,9 @@ impl Cursor {
             s.heard = Some(at);
             match what {
                 Telemetry::Position { geo, rel_alt } => s.position = Some((geo, rel_alt, at)),
-                Telemetry::Heartbeat { mode, armed, critical } => {
+                Telemetry::Heartbeat { mode, autopilot, armed, critical } => {
                     s.mode = Some(mode);
+                    s.autopilot = autopilot.or(s.autopilot);
                     s.armed = armed;
                     s.critical = critical;
                 }
@@ -409,6 +427,7 @@ fn telemetry_of(m: &MavMessage) -> Telemetry {
         }
         MavMessage::HEARTBEAT(hb) => Telemetry::Heartbeat {
             mode: hb.custom_mode,
+            autopilot: Autopilot::from_heartbeat(hb.autopilot),
             armed: hb.base_mode.contains(MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED),
             critical: matches!(hb.system_status, MavState::MAV_STATE_CRITICAL | MavState::MAV_STATE_EMERGENCY),
         },
