@@ -122,6 +122,31 @@ mod mission_check {
         }
     }
 
+    /// `mission check` lists the autopilot each agent is pinned to (`autopilot:`).
+    #[test]
+    fn the_check_lists_each_agents_pinned_autopilot() {
+        let check_out = |m: &str| {
+            let out = swarmctl(&["mission", "check", repo().join("missions").join(m).to_str().unwrap()]);
+            assert!(out.status.success(), "{m}: {}", String::from_utf8_lossy(&out.stderr));
+            String::from_utf8_lossy(&out.stdout).into_owned()
+        };
+        let mixed = check_out("paper-3-agents-mixed.yaml");
+        for want in ["agents[0]: agent sysid 1: autopilot: ardupilot", "agents[1]: agent sysid 2: autopilot: px4", "agents[2]: agent sysid 3: autopilot: ardupilot"] {
+            assert!(mixed.contains(want), "`{want}` in: {mixed}");
+        }
+        let px4 = check_out("paper-3-agents-px4.yaml");
+        assert_eq!(px4.matches("autopilot: px4").count(), 3, "{px4}");
+        assert!(check_out("paper-3-agents.yaml").contains("autopilot: none pinned"));
+        // One agent pinned, the others named unpinned.
+        let text = GOOD.replace("{sysid: 2, link: sim, base: [0.1, 0.52], altitude_m: 25}", "{sysid: 2, link: sim, base: [0.1, 0.52], altitude_m: 25, autopilot: px4}");
+        assert_ne!(text, GOOD, "the mission's agent 2 line changed");
+        let path = scratch("check-autopilot").join("mission.yaml");
+        std::fs::write(&path, &text).unwrap();
+        let out = swarmctl(&["mission", "check", path.to_str().unwrap()]);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.contains("agents[1]: agent sysid 2: autopilot: px4") && stdout.contains("agents[0]: agent sysid 1: autopilot: not pinned"), "{stdout}");
+    }
+
     #[test]
     fn bad_yaml_is_refused_with_its_position() {
         let text = GOOD.replace("  size_m: [300.0, 300.0]", "  size_m: [300.0, 300.0\n  oops: {");

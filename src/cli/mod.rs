@@ -318,18 +318,23 @@ fn mission_check(files: &[PathBuf]) -> Result<(), Failure> {
             continue;
         }
         match Mission::load(f) {
-            Ok(m) if m.targets.len() == 2 && m.agent_groups.iter().all(|g| !g.generated) && m.bands.is_none() => println!(
-                "{}: ok: mission ({} agents, targets {} and {}, policy {})",
-                f.display(),
-                m.agents.len(),
-                m.targets[0].id,
-                m.targets[1].id,
-                m.policy
-            ),
+            Ok(m) if m.targets.len() == 2 && m.agent_groups.iter().all(|g| !g.generated) && m.bands.is_none() => {
+                println!(
+                    "{}: ok: mission ({} agents, targets {} and {}, policy {})",
+                    f.display(),
+                    m.agents.len(),
+                    m.targets[0].id,
+                    m.targets[1].id,
+                    m.policy
+                );
+                for line in m.autopilot_lines() {
+                    println!("  {line}");
+                }
+            }
             Ok(m) => {
                 let (first, last) = (&m.targets[0].id, &m.targets[m.targets.len() - 1].id);
                 println!("{}: ok: mission ({} agents, {} targets {first} to {last}, policy {})", f.display(), m.agents.len(), m.targets.len(), m.policy);
-                for line in m.summary() {
+                for line in m.summary().into_iter().chain(m.autopilot_lines()) {
                     println!("  {line}");
                 }
             }

@@ -429,6 +429,23 @@ impl Mission {
 
     /// What `mission check` shows: how the agents were declared and what they expanded to,
     /// the networks, the bands and the targets, one line each.
+    /// The autopilot each agent is pinned to (`autopilot:`), a line per entry of `agents:`
+    /// (a grid's agents share its pin), or one line when none is pinned.
+    pub fn autopilot_lines(&self) -> Vec<String> {
+        if self.agents.iter().all(|a| a.autopilot.is_none()) {
+            return vec!["autopilot: none pinned (each agent's is the one its HEARTBEAT names)".into()];
+        }
+        self.agent_groups
+            .iter()
+            .map(|g| {
+                let a = &self.agents[g.first..g.first + g.count];
+                let pin = a[0].autopilot.map_or_else(|| "not pinned (its HEARTBEAT's)".to_string(), |p| p.to_string());
+                let who = if g.count == 1 { format!("agent {}", a[0].id) } else { format!("{} agents, {} to {}", g.count, a[0].id, a[g.count - 1].id) };
+                format!("{}: {who}: autopilot: {pin}", g.path)
+            })
+            .collect()
+    }
+
     pub fn summary(&self) -> Vec<String> {
         let mut lines = Vec::new();
         for g in &self.agent_groups {
