@@ -260,17 +260,39 @@ impl std::fmt::Display for Autopilot {
     }
 }
 
-/// Whether a STATUSTEXT announces a failsafe, in either autopilot's words: ArduPilot's
-/// "... Failsafe", battery, "Fence Breach", "EKF variance"; PX4's "Failsafe activated",
-/// "Connection to ground station lost", "Critical battery level", "Geofence ..." texts.
-pub fn is_failsafe_text(text: &str) -> bool {
-    let l = text.to_ascii_lowercase();
-    l.contains("failsafe")
-        || l.contains("battery")
-        || l.contains("fence breach")
-        || l.contains("geofence")
-        || l.contains("ekf variance")
-        || l.contains("connection to ground station lost")
+impl Autopilot {
+    /// Whether a STATUSTEXT announces a failsafe that acts (takes the vehicle over), in this
+    /// autopilot's words; a mere warning is not one.
+    ///
+    /// * ArduPilot: "... Failsafe", its battery failsafe's texts, "Fence Breach", "EKF
+    ///   variance".
+    /// * PX4: "Failsafe activated" (and "Failsafe activated: entering Hold for N seconds"),
+    ///   the one STATUSTEXT `failsafe/framework.cpp`'s `notifyUser` sends for an action,
+    ///   whatever its cause (battery, data link, offboard, geofence); PX4 before the failsafe
+    ///   framework (v1.13's `commander_helper.cpp`, `warn_user_about_battery`) said "Critical
+    ///   battery level, executing Return in N seconds" ("Dangerous battery level, executing
+    ///   ..."); "Connection to ground station lost"; "Geofence ...". Not its warnings, sent
+    ///   when COM_LOW_BAT_ACT's action is only a warning or at the low level, where PX4 never
+    ///   acts (`failsafe.cpp`'s `fromBatteryWarningActParam`: Low is always Warn): "Low
+    ///   battery level, return advised", "Critical battery level, land now", "Emergency
+    ///   battery level, land immediately", v1.13's "Critical battery level, return now" and
+    ///   "Dangerous battery level, land now", "Battery failure detected, ...", "Low remaining
+    ///   flight time, return advised", "Failsafe warning: ...", nor a "Preflight Fail: ...
+    ///   battery" refusal.
+    pub fn is_failsafe_text(self, text: &str) -> bool {
+        let l = text.to_ascii_lowercase();
+        match self {
+            Autopilot::ArduPilot => {
+                l.contains("failsafe") || l.contains("battery") || l.contains("fence breach") || l.contains("geofence") || l.contains("ekf variance")
+            }
+            Autopilot::Px4 => {
+                (l.contains("failsafe") && !l.contains("failsafe warning") && !l.contains("deactivated"))
+                    || l.contains("battery level, executing")
+                    || l.contains("connection to ground station lost")
+                    || (l.contains("geofence") && !l.starts_with("preflight fail"))
+            }
+        }
+    }
 }
 
 #[cfg(test)]
@@ -328,9 +350,34 @@ mod tests {
 
     #[test]
     fn failsafe_texts_of_both_autopilots_are_recognised() {
-        for t in ["Radio Failsafe", "GCS Failsafe", "Failsafe activated", "Connection to ground station lost", "Critical battery level, land now", "Fence Breach"] {
-            assert!(is_failsafe_text(t), "{t}");
+        let a = Autopilot::ArduPilot;
+        for t in ["Radio Failsafe", "GCS Failsafe", "Battery 1 is critical 13.10V used 2500 mAh", "Fence Breach", "EKF variance"] {
+            assert!(a.is_failsafe_text(t), "{t}");
         }
-        assert!(!is_failsafe_text("Armed by external command"));
+        assert!(!a.is_failsafe_text("Armed by external command"));
+        let p = Autopilot::Px4;
+        for t in ["Failsafe activated", "Failsafe activated: entering Hold for 5 seconds", "Connection to ground station lost", "Critical battery level, executing Return in 5 seconds", "Dangerous battery level, executing Land in 5 seconds", "Geofence violated"] {
+            assert!(p.is_failsafe_text(t), "{t}");
+        }
+        assert!(!p.is_failsafe_text("Armed by external command"));
+    }
+
+    /// PX4's battery warnings (failsafe/framework.cpp's notifyUser for Action::Warn; v1.13's
+    /// warn_user_about_battery without an action) say what to do; the vehicle does nothing.
+    #[test]
+    fn px4s_battery_warnings_are_not_failsafes() {
+        for t in [
+            "Low battery level, return advised",
+            "Critical battery level, land now",
+            "Emergency battery level, land immediately",
+            "Critical battery level, return now",
+            "Dangerous battery level, land now",
+            "Battery failure detected, land and check battery",
+            "Low remaining flight time, return advised",
+            "Failsafe warning: Low battery level",
+            "Preflight Fail: low battery",
+        ] {
+            assert!(!Autopilot::Px4.is_failsafe_text(t), "{t}");
+        }
     }
 }

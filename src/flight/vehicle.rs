@@ -7,7 +7,7 @@
 
 #![allow(deprecated)]
 
-use super::autopilot::{self, Autopilot, Mode};
+use super::autopilot::{Autopilot, Mode};
 use super::command::Tracker;
 use bridging::{Action, Point};
 use mavlink::dialects::ardupilotmega::*;
@@ -514,7 +514,7 @@ impl Vehicle {
             .iter()
             .rev()
             .take_while(|s| s.at.is_some_and(|a| a >= since))
-            .find(|s| autopilot::is_failsafe_text(&s.text))
+            .find(|s| self.ap().is_failsafe_text(&s.text))
             .map(|s| s.text.clone())
     }
 }

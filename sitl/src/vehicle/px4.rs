@@ -682,12 +682,18 @@ impl Vehicle {
                 Px4Action::None
             }
             _ => {
-                self.text(now_us, MavSeverity::MAV_SEVERITY_CRITICAL, "Critical battery level, land now");
-                match act {
+                let action = match act {
                     2 => Px4Action::Land,
                     1 | 3 => Px4Action::Rtl,
                     _ => Px4Action::None,
+                };
+                // framework.cpp's notifyUser: "Critical battery level, land now" is the
+                // warning of COM_LOW_BAT_ACT 0 (Action::Warn); an action is announced
+                // "Failsafe activated: entering Hold for N seconds" (px4_act_delayed).
+                if action == Px4Action::None {
+                    self.text(now_us, MavSeverity::MAV_SEVERITY_CRITICAL, "Critical battery level, land now");
                 }
+                action
             }
         };
         if self.landed && action != Px4Action::None {

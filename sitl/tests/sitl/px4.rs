@@ -395,9 +395,27 @@ fn a_critical_battery_returns_with_com_low_bat_act_3_after_the_hold_delay() {
     assert!(texts(&f).iter().any(|t| t == "Low battery level, return advised"), "{:?}", texts(&f));
     assert_eq!(mode(&w), Px4Mode::AutoLoiter);
     let f = fly(&mut w, 1.5, None);
-    assert!(texts(&f).iter().any(|t| t == "Critical battery level, land now"));
+    // An action is announced as one (framework.cpp's notifyUser); "Critical battery level,
+    // land now" is the text of the warning only (COM_LOW_BAT_ACT 0).
+    assert!(texts(&f).iter().any(|t| t == "Failsafe activated: entering Hold for 5 seconds"), "{:?}", texts(&f));
+    assert!(!texts(&f).iter().any(|t| t == "Critical battery level, land now"), "{:?}", texts(&f));
     fly(&mut w, 5.0, None);
     assert_eq!(mode(&w), Px4Mode::AutoRtl);
+}
+
+#[test]
+fn a_critical_battery_with_com_low_bat_act_0_is_only_a_warning() {
+    let mut c = cfg(1);
+    c.params.push(("COM_LOW_BAT_ACT".into(), 0.0));
+    let v = VehicleRef(c.vehicles[0].id);
+    c.faults.battery.push(BatteryFault { vehicle: v, at_s: 20.0, level: BatteryLevel::Critical });
+    let mut w = World::new(&c).unwrap();
+    take_off(&mut w, 10.0);
+    let f = fly(&mut w, 8.0, None);
+    assert!(texts(&f).iter().any(|t| t == "Critical battery level, land now"), "{:?}", texts(&f));
+    assert!(!texts(&f).iter().any(|t| t.starts_with("Failsafe activated")), "{:?}", texts(&f));
+    assert_eq!(mode(&w), Px4Mode::AutoLoiter, "no action: it holds where it was");
+    assert!(!w.vehicle(0).in_px4_failsafe());
 }
 
 #[test]
