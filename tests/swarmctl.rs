@@ -523,6 +523,25 @@ mod sim {
         }
     }
 
+    /// A rebooted PX4 comes back in POSCTL and sends no position until its estimator has one
+    /// again (40 s): its boot clock in ESTIMATOR_STATUS says it rebooted, not a pilot's switch.
+    #[test]
+    fn a_px4_reboot_is_read_from_its_estimators_clock_not_as_a_pilots_switch() {
+        let dir = scratch("px4-reboot");
+        let faults = dir.join("faults.yaml");
+        std::fs::write(&faults, r#"{"faults": {"reboots": [{"vehicle": 2, "at_s": 100}]}}"#).unwrap();
+        let mission = repo().join("missions/paper-3-agents-px4.yaml");
+        let (out, v) = lockstep_into(&dir.join("run"), &["--mission", mission.to_str().unwrap(), "--faults", faults.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let a2 = agent(&v, 2);
+        let left = a2["left_swarm"].as_str().unwrap();
+        assert!(left.contains("rebooted") && !left.contains("override"), "{left}; {}", a2["events"]);
+        assert!(!a2["events"].to_string().contains("asked for again"), "{}", a2["events"]);
+        for s in [1, 2, 3] {
+            assert_eq!(agent(&v, s)["final_phase"], "landed", "{}", agent(&v, s));
+        }
+    }
+
     #[test]
     fn px4s_offboard_loss_is_a_failsafe_and_a_pilots_switch_is_not() {
         let dir = scratch("px4-offboard-loss");

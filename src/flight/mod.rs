@@ -669,6 +669,10 @@ impl Hub {
                 supervisor::watch_boot_clock(veh, p.time_boot_ms, t);
                 veh.ingest(ev.inbound.header.component_id, &ev.inbound.message, now, t);
             }
+            MavMessage::ESTIMATOR_STATUS(e) if ev.inbound.header.component_id == 1 => {
+                supervisor::watch_estimator_clock(veh, e.time_usec, t);
+                veh.ingest(ev.inbound.header.component_id, &ev.inbound.message, now, t);
+            }
             m => veh.ingest(ev.inbound.header.component_id, m, now, t),
         }
     }

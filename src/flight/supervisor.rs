@@ -69,13 +69,32 @@ pub const GCS_PARAMS: [&str; 3] = ["FS_GCS_ENABLE", "MAV_GCS_SYSID", "SYSID_MYGC
 pub fn watch_boot_clock(v: &mut Vehicle, time_boot_ms: u32, t: f64) {
     let Some(old) = v.tel.boot_ms else { return };
     if time_boot_ms.saturating_add(5000) < old {
-        let msg = format!("t={t:.1}s: its boot clock went back ({old} ms -> {time_boot_ms} ms): the autopilot rebooted");
-        tracing::warn!(vehicle = %v.id, "{msg}");
-        v.event(msg);
-        v.streams_requested = None;
-        v.params_requested = false;
-        v.rebooted = true;
+        rebooted(v, old, time_boot_ms, t);
     }
+}
+
+/// The same from ESTIMATOR_STATUS.time_usec (PX4's boot clock too): a rebooted PX4 sends no
+/// GLOBAL_POSITION_INT until its estimator has a global position again, tens of seconds
+/// later, but its ESTIMATOR_STATUS from boot; without this its reboot would read as a
+/// pilot's switch to POSCTL.
+pub fn watch_estimator_clock(v: &mut Vehicle, time_usec: u64, t: f64) {
+    let ms = u32::try_from(time_usec / 1000).unwrap_or(u32::MAX);
+    let old = v.tel.estimator_ms.replace(ms);
+    if let Some(old) = old.filter(|&old| ms.saturating_add(5000) < old) {
+        rebooted(v, old, ms, t);
+    }
+}
+
+fn rebooted(v: &mut Vehicle, old: u32, new: u32, t: f64) {
+    let msg = format!("t={t:.1}s: its boot clock went back ({old} ms -> {new} ms): the autopilot rebooted");
+    tracing::warn!(vehicle = %v.id, "{msg}");
+    v.event(msg);
+    v.streams_requested = None;
+    v.params_requested = false;
+    v.rebooted = true;
+    // Both clocks start again: neither reads this reboot a second time.
+    v.tel.boot_ms = None;
+    v.tel.estimator_ms = None;
 }
 
 /// What the supervisor works with this tick.
@@ -275,7 +294,8 @@ impl Ctx<'_> {
     /// global position (EKF2's `PublishGlobalPosition`), tens of seconds after a cold boot;
     /// asking again then changes nothing, and the preflight waits with "no position". A
     /// vehicle whose positions stop after it had some while the rest of its telemetry goes on
-    /// is asked for them again (one event per outage).
+    /// (and its estimator does not say it lost its position) is asked for them again (one
+    /// event per outage).
     ///
     /// [`Telemetry::streamed`]: super::vehicle::Telemetry::streamed
     fn keep_streams(&self, v: &mut Vehicle, out: &mut Vec<Request>) {
@@ -291,7 +311,9 @@ impl Ctx<'_> {
                 let hb_fresh = v.tel.heartbeat.is_some_and(|h| self.now.duration_since(h) <= self.timing.lost_after);
                 let asked_long_ago = self.now.duration_since(at) > self.timing.stream_stale_after;
                 let streams_stopped = stale(v.tel.streamed);
-                let positions_stopped = pos_at.is_some() && stale(pos_at);
+                // Not while its estimator says it has no position (a PX4 warming up again
+                // after a reboot, a GPS loss): it has none to send.
+                let positions_stopped = pos_at.is_some() && stale(pos_at) && v.tel.ekf_ok != Some(false);
                 hb_fresh && asked_long_ago && (streams_stopped || positions_stopped)
             }
         };

@@ -198,6 +198,9 @@ pub struct Telemetry {
     pub home: Option<Instant>,
     /// The autopilot's boot clock (GLOBAL_POSITION_INT.time_boot_ms): a jump back is a reboot.
     pub boot_ms: Option<u32>,
+    /// The same clock in ESTIMATOR_STATUS.time_usec (PX4 streams it from boot, before any
+    /// position), ms.
+    pub estimator_ms: Option<u32>,
     /// Parameters read back (PARAM_VALUE).
     pub params: std::collections::BTreeMap<String, f32>,
     /// The downlink's loss, from the autopilot's sequence numbers.

@@ -792,7 +792,7 @@ impl Vehicle {
         }
         let ratio = if ok { 0.1 } else { 1.5 };
         MavMessage::ESTIMATOR_STATUS(ESTIMATOR_STATUS_DATA {
-            time_usec: now_us,
+            time_usec: self.since_boot(now_us),
             vel_ratio: ratio,
             pos_horiz_ratio: ratio,
             pos_vert_ratio: 0.1,
