@@ -122,6 +122,31 @@ mod mission_check {
         }
     }
 
+    /// `mission check` lists the autopilot each agent is pinned to (`autopilot:`).
+    #[test]
+    fn the_check_lists_each_agents_pinned_autopilot() {
+        let check_out = |m: &str| {
+            let out = swarmctl(&["mission", "check", repo().join("missions").join(m).to_str().unwrap()]);
+            assert!(out.status.success(), "{m}: {}", String::from_utf8_lossy(&out.stderr));
+            String::from_utf8_lossy(&out.stdout).into_owned()
+        };
+        let mixed = check_out("paper-3-agents-mixed.yaml");
+        for want in ["agents[0]: agent sysid 1: autopilot: ardupilot", "agents[1]: agent sysid 2: autopilot: px4", "agents[2]: agent sysid 3: autopilot: ardupilot"] {
+            assert!(mixed.contains(want), "`{want}` in: {mixed}");
+        }
+        let px4 = check_out("paper-3-agents-px4.yaml");
+        assert_eq!(px4.matches("autopilot: px4").count(), 3, "{px4}");
+        assert!(check_out("paper-3-agents.yaml").contains("autopilot: none pinned"));
+        // One agent pinned, the others named unpinned.
+        let text = GOOD.replace("{sysid: 2, link: sim, base: [0.1, 0.52], altitude_m: 25}", "{sysid: 2, link: sim, base: [0.1, 0.52], altitude_m: 25, autopilot: px4}");
+        assert_ne!(text, GOOD, "the mission's agent 2 line changed");
+        let path = scratch("check-autopilot").join("mission.yaml");
+        std::fs::write(&path, &text).unwrap();
+        let out = swarmctl(&["mission", "check", path.to_str().unwrap()]);
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        assert!(stdout.contains("agents[1]: agent sysid 2: autopilot: px4") && stdout.contains("agents[0]: agent sysid 1: autopilot: not pinned"), "{stdout}");
+    }
+
     #[test]
     fn bad_yaml_is_refused_with_its_position() {
         let text = GOOD.replace("  size_m: [300.0, 300.0]", "  size_m: [300.0, 300.0\n  oops: {");
@@ -457,6 +482,63 @@ mod sim {
         assert!(ardupilot > 60.0, "{coverage:?}");
         for c in &coverage[1..] {
             assert!((c - ardupilot).abs() <= 2.0, "coverage {coverage:?}: PX4 and mixed must be within 2 points of ArduPilot's");
+        }
+    }
+
+    /// Issue 26's setup: three PX4 vehicles, system ids 1-3, on one `udpin` link (the SITL's
+    /// network 0 socket), cold-started. PX4 streams SYS_STATUS, GPS_RAW_INT,
+    /// EXTENDED_SYS_STATE and ESTIMATOR_STATUS from boot but no GLOBAL_POSITION_INT until its
+    /// estimator has a global position (40 s here, about 35 s on a PX4 v1.15 SIH): that is
+    /// not lost telemetry, and the streams are asked for once, with SET_MESSAGE_INTERVAL.
+    #[test]
+    #[allow(deprecated)] // REQUEST_DATA_STREAM, counted to be absent
+    fn px4s_estimator_warm_up_on_one_link_is_not_read_as_lost_telemetry() {
+        use mavlink::dialects::ardupilotmega::{MavCmd, MavMessage};
+        use mavlink::Message as _;
+        let dir = scratch("px4-one-link");
+        let mission = repo().join("missions/paper-3-agents-px4.yaml");
+        let (out, v) = lockstep_into(&dir.join("run"), &["--mission", mission.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert_eq!(v["links"].as_array().unwrap().len(), 1, "one udpin link: {}", v["links"]);
+        for sysid in 1..=3u8 {
+            let veh = agent(&v, sysid as u64);
+            assert_eq!((veh["autopilot"].as_str(), veh["final_phase"].as_str()), (Some("px4"), Some("landed")), "{veh}");
+            let events = veh["events"].to_string();
+            assert!(!events.contains("no telemetry") && !events.contains("asked for again"), "agent {sysid}: {events}");
+        }
+        let tlog = swarmctl::tlog::path_for_network(&dir.join("run/traffic.tlog"), 0);
+        let bytes = std::fs::read(&tlog).unwrap();
+        let frames = swarmctl::tlog::read(&bytes, &tlog).unwrap();
+        for sysid in 1..=3u32 {
+            let from = |pick: fn(&MavMessage) -> bool| frames.iter().filter(move |(_, f)| f.header.system_id == sysid && pick(&f.message)).map(|(at, _)| *at);
+            let first_hb = from(|m| matches!(m, MavMessage::HEARTBEAT(_))).next().unwrap();
+            let first_pos = from(|m| matches!(m, MavMessage::GLOBAL_POSITION_INT(_))).next().unwrap();
+            assert!(first_pos - first_hb > 30_000_000, "sysid {sysid}: the warm-up sent no position for {} s", (first_pos - first_hb) as f64 * 1e-6);
+            let status_before = from(|m| matches!(m, MavMessage::SYS_STATUS(_) | MavMessage::ESTIMATOR_STATUS(_))).filter(|&at| at < first_pos).count();
+            assert!(status_before > 30, "sysid {sysid}: its other streams went on ({status_before} before the first position)");
+            let to = |pick: &dyn Fn(&MavMessage) -> bool| frames.iter().filter(|(_, f)| f.header.system_id != sysid && f.message.target_system_id() == Some(sysid as u8) && pick(&f.message)).count();
+            assert_eq!(to(&|m| matches!(m, MavMessage::REQUEST_DATA_STREAM(_))), 0, "PX4 ignores REQUEST_DATA_STREAM: none sent");
+            let position_interval = to(&|m| matches!(m, MavMessage::COMMAND_LONG(c) if c.command == MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL && c.param1 == 33.0));
+            assert_eq!(position_interval, 1, "sysid {sysid}: GLOBAL_POSITION_INT's rate asked for once");
+        }
+    }
+
+    /// A rebooted PX4 comes back in POSCTL and sends no position until its estimator has one
+    /// again (40 s): its boot clock in ESTIMATOR_STATUS says it rebooted, not a pilot's switch.
+    #[test]
+    fn a_px4_reboot_is_read_from_its_estimators_clock_not_as_a_pilots_switch() {
+        let dir = scratch("px4-reboot");
+        let faults = dir.join("faults.yaml");
+        std::fs::write(&faults, r#"{"faults": {"reboots": [{"vehicle": 2, "at_s": 100}]}}"#).unwrap();
+        let mission = repo().join("missions/paper-3-agents-px4.yaml");
+        let (out, v) = lockstep_into(&dir.join("run"), &["--mission", mission.to_str().unwrap(), "--faults", faults.to_str().unwrap()]);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let a2 = agent(&v, 2);
+        let left = a2["left_swarm"].as_str().unwrap();
+        assert!(left.contains("rebooted") && !left.contains("override"), "{left}; {}", a2["events"]);
+        assert!(!a2["events"].to_string().contains("asked for again"), "{}", a2["events"]);
+        for s in [1, 2, 3] {
+            assert_eq!(agent(&v, s)["final_phase"], "landed", "{}", agent(&v, s));
         }
     }
 

@@ -107,6 +107,11 @@ pub(super) struct State {
     pub battery_acted: BatteryLevel,
     /// A setpoint is lifting the vehicle off in OFFBOARD (between liftoff and settle).
     pub lifted: bool,
+    /// The estimator has had a global position since boot: until then PX4 publishes no
+    /// vehicle_global_position (EKF2.cpp's PublishGlobalPosition, only while
+    /// `global_position_is_valid()`), so its GLOBAL_POSITION_INT stream sends nothing
+    /// (streams/GLOBAL_POSITION_INT.hpp sends on an update of that topic only).
+    pub global_position: bool,
 }
 
 impl State {
@@ -124,6 +129,7 @@ impl State {
             next_check_us: 0,
             battery_acted: BatteryLevel::Ok,
             lifted: false,
+            global_position: false,
         }
     }
 }
@@ -676,12 +682,18 @@ impl Vehicle {
                 Px4Action::None
             }
             _ => {
-                self.text(now_us, MavSeverity::MAV_SEVERITY_CRITICAL, "Critical battery level, land now");
-                match act {
+                let action = match act {
                     2 => Px4Action::Land,
                     1 | 3 => Px4Action::Rtl,
                     _ => Px4Action::None,
+                };
+                // framework.cpp's notifyUser: "Critical battery level, land now" is the
+                // warning of COM_LOW_BAT_ACT 0 (Action::Warn); an action is announced
+                // "Failsafe activated: entering Hold for N seconds" (px4_act_delayed).
+                if action == Px4Action::None {
+                    self.text(now_us, MavSeverity::MAV_SEVERITY_CRITICAL, "Critical battery level, land now");
                 }
+                action
             }
         };
         if self.landed && action != Px4Action::None {
@@ -780,7 +792,7 @@ impl Vehicle {
         }
         let ratio = if ok { 0.1 } else { 1.5 };
         MavMessage::ESTIMATOR_STATUS(ESTIMATOR_STATUS_DATA {
-            time_usec: now_us,
+            time_usec: self.since_boot(now_us),
             vel_ratio: ratio,
             pos_horiz_ratio: ratio,
             pos_vert_ratio: 0.1,

@@ -395,9 +395,27 @@ fn a_critical_battery_returns_with_com_low_bat_act_3_after_the_hold_delay() {
     assert!(texts(&f).iter().any(|t| t == "Low battery level, return advised"), "{:?}", texts(&f));
     assert_eq!(mode(&w), Px4Mode::AutoLoiter);
     let f = fly(&mut w, 1.5, None);
-    assert!(texts(&f).iter().any(|t| t == "Critical battery level, land now"));
+    // An action is announced as one (framework.cpp's notifyUser); "Critical battery level,
+    // land now" is the text of the warning only (COM_LOW_BAT_ACT 0).
+    assert!(texts(&f).iter().any(|t| t == "Failsafe activated: entering Hold for 5 seconds"), "{:?}", texts(&f));
+    assert!(!texts(&f).iter().any(|t| t == "Critical battery level, land now"), "{:?}", texts(&f));
     fly(&mut w, 5.0, None);
     assert_eq!(mode(&w), Px4Mode::AutoRtl);
+}
+
+#[test]
+fn a_critical_battery_with_com_low_bat_act_0_is_only_a_warning() {
+    let mut c = cfg(1);
+    c.params.push(("COM_LOW_BAT_ACT".into(), 0.0));
+    let v = VehicleRef(c.vehicles[0].id);
+    c.faults.battery.push(BatteryFault { vehicle: v, at_s: 20.0, level: BatteryLevel::Critical });
+    let mut w = World::new(&c).unwrap();
+    take_off(&mut w, 10.0);
+    let f = fly(&mut w, 8.0, None);
+    assert!(texts(&f).iter().any(|t| t == "Critical battery level, land now"), "{:?}", texts(&f));
+    assert!(!texts(&f).iter().any(|t| t.starts_with("Failsafe activated")), "{:?}", texts(&f));
+    assert_eq!(mode(&w), Px4Mode::AutoLoiter, "no action: it holds where it was");
+    assert!(!w.vehicle(0).in_px4_failsafe());
 }
 
 #[test]
@@ -457,6 +475,28 @@ fn parameters_have_px4s_names_and_integers_are_encoded_bytewise() {
         .collect();
     assert_eq!(names.len(), swarm_sitl::params::px4::COUNT);
     assert!(names.iter().any(|n| n == "NAV_DLL_ACT") && !names.iter().any(|n| n == "FS_GCS_ENABLE"));
+}
+
+#[test]
+fn px4_sends_no_global_position_int_before_its_estimator_has_a_global_position() {
+    // mavlink_main.cpp streams its default set from boot, but GLOBAL_POSITION_INT.hpp sends
+    // on an update of vehicle_global_position only, which EKF2 publishes once it has a global
+    // position: during the warm-up, every stream but the position comes.
+    let mut c = cfg(1);
+    c.ekf_ready_s = 6.0;
+    let mut w = World::new(&c).unwrap();
+    let f = fly(&mut w, 5.0, None);
+    let ids: std::collections::BTreeSet<u32> = f.iter().map(|f| f.message_id).collect();
+    for id in [0, 1, 24, 230, 245] {
+        assert!(ids.contains(&id), "message {id} streamed during the warm-up: {ids:?}");
+    }
+    assert!(!ids.contains(&33), "no GLOBAL_POSITION_INT before the estimator has a global position: {ids:?}");
+    let f = fly(&mut w, 4.0, None);
+    let n = f.iter().filter(|f| f.message_id == 33).count();
+    // PX4's default rate on a GCS link (MAVLINK_MODE_NORMAL): 5 Hz, from the estimator's
+    // first global position on (3 s of the 4).
+    assert!((12..=17).contains(&n), "GLOBAL_POSITION_INT at 5 Hz once the estimator is ready: {n}");
+    assert!(f.iter().any(|f| f.message_id == 242), "home set with the first global position");
 }
 
 #[test]
