@@ -37,8 +37,27 @@ class Randomizer:
     - ``shortfall_prob`` (per agent): a moving agent stops short of its waypoint by up to
       ``shortfall_max`` of the step (applied after the step is scored, so it shapes the
       next decision's start).
+    - ``member_drop = [lo, hi]`` (the onboard mesh): per episode and env a rate ``r`` drawn
+      uniformly in ``[lo, hi]``; per agent, decision and *agent* neighbour (not itself, not a
+      target: a target's latent is computed by the deciding agent itself onboard), the
+      neighbour's phase-1 message is missed with probability ``r``: it is not in the agent's
+      neighbourhood at all (neither in the encoder's slots of the agent's own latent nor in
+      its second attention layer; ``src/agent/dgn.rs``, ``Round::latent``); otherwise its
+      phase-2 latent is missed with probability ``r``: it stays in the encoder's slots but is
+      masked out of the second layer (``dgn::decide``'s ``dropped``). The mask then carries
+      code 2 for such a slot (``DGN.step_features``). A target's own neighbourhood (its
+      latent) loses agents at the same rate, as the deciding agent builds it from the agents
+      it heard. Onboard each round's message goes twice, so 30 % datagram loss misses a
+      member with about 0.3^2 = 0.09; ``[0, 0.3]`` covers that and a single copy.
+    - ``target_hold_prob``, ``target_hold_steps = [lo, hi]`` (onboard target beliefs): per
+      env, target and decision, while no active agent is within radio range of the target,
+      a hold starts with this probability: the target's observed position (the T1/T2 columns
+      of every node) stays at the value observed at the previous decision for ``lo..hi``
+      decisions, or until an agent comes within range (onboard a belief is refreshed only
+      when some agent hears the target's radio).
 
-    The communication graph (neighborhoods, masks, the degree feature) stays the true one.
+    The communication graph itself (who is within range, the degree feature) stays the true
+    one; ``member_drop`` only masks members out of it.
 
     With ``tiebreaks`` (observation v3) every episode also draws the agents' tie-breaks
     (column 1) afresh, uniform in [0, 1) and ascending in agent index: the flight runtime's
@@ -51,12 +70,25 @@ class Randomizer:
     def __init__(self, spec: dict | None, rng: np.random.Generator, step: float, tiebreaks: bool = False):
         self.s = spec or {}
         self.rng, self.step, self.tiebreaks = rng, step, tiebreaks
-        self.on = any(float(v) > 0 for k, v in self.s.items() if k != "dropout_steps")
+        scalars = {k: v for k, v in self.s.items() if k not in ("dropout_steps", "member_drop", "target_hold_steps")}
+        self.on = any(float(v) > 0 for v in scalars.values())
+        md = self.s.get("member_drop", [0.0, 0.0])
+        if len(md) != 2 or not 0.0 <= float(md[0]) <= float(md[1]) <= 1.0:
+            raise ValueError(f"[randomization] member_drop = {md}: expected [lo, hi] with 0 <= lo <= hi <= 1")
+        self.member_drop = (float(md[0]), float(md[1]))
+        self.hold_p = float(self.s.get("target_hold_prob", 0.0))
+        self.hold_steps = tuple(int(x) for x in self.s.get("target_hold_steps", [5, 40]))
         self.tb = None
+        self.drop_rate = None
 
     def begin(self, env: bp.VecEnv):
         e, n, steps = env.n_envs, env.n_agents, env.episode_steps
         self.prev_xy = None
+        self.range = float(env.comm_range)
+        lo, hi = self.member_drop
+        self.drop_rate = self.rng.uniform(lo, hi, e) if hi > 0 else None
+        self.hold_left = np.zeros((e, 2), np.int64)
+        self.hold_xy = np.zeros((e, 2, 2), np.float32)
         self.tb = np.sort(self.rng.random((e, n)), axis=1).astype(np.float32) if self.tiebreaks else None
         self.drop = []  # (env, agent, start, end)
         p = float(self.s.get("dropout_prob", 0.0))
@@ -78,15 +110,39 @@ class Randomizer:
                 changed = True
         return changed
 
+    def mask(self, obs) -> np.ndarray:
+        """The neighbourhood masks the network sees (``member_drop``): ``obs.mask`` itself
+        when off, else uint8 codes, 0 = not a member, 1 = member, 2 = in the encoder's slots
+        but its latent missed (masked out of the second attention layer)."""
+        if self.drop_rate is None:
+            return obs.mask
+        m = np.asarray(obs.mask).astype(np.uint8)
+        nb = np.asarray(obs.neighbors)
+        e, v, k = m.shape
+        n = v - 2
+        r = self.drop_rate[:, None, None]
+        agent_member = (m > 0) & (nb < n)
+        agent_member[:, :, 0] = False  # itself
+        u = self.rng.random((e, v, k))
+        phase1 = agent_member & (u < r)
+        m[phase1] = 0
+        # Phase 2 (agents' rows only): a latent missed after its phase 1 was heard.
+        phase2 = agent_member & ~phase1 & (u < r + (1.0 - r) * r)
+        phase2[:, n:] = False
+        m[phase2] = 2
+        return m
+
     def features(self, feats: np.ndarray) -> np.ndarray:
-        if not self.on and self.tb is None:
+        hold = self.hold_p > 0
+        if not self.on and self.tb is None and not hold:
             return feats
         f = np.array(feats, copy=True)
         if self.tb is not None:
             f[:, :self.tb.shape[1], 1] = self.tb
-        if not self.on:
+        if not self.on and not hold:
             return f
         e, v = f.shape[:2]
+        true_xy = np.array(f[:, :, 2:4], copy=True)
         xy = f[:, :, 2:4]
         sigma = float(self.s.get("position_noise", 0.0))
         if sigma > 0:
@@ -102,8 +158,35 @@ class Randomizer:
         f[:, :, 2:4] = xy
         f[:, :, 5:7] = xy[:, v - 2:v - 1, :]
         f[:, :, 7:9] = xy[:, v - 1:v, :]
+        if hold:
+            self.hold_targets(f, true_xy, xy)
         self.prev_xy = xy.copy()
         return f
+
+    def hold_targets(self, f: np.ndarray, true_xy: np.ndarray, xy: np.ndarray):
+        """``target_hold_*``: the T1/T2 columns (5-8) of held targets at their held value."""
+        e, v = f.shape[:2]
+        n = v - 2
+        agents = true_xy[:, :n, None, :]  # [E,N,1,2]
+        targets = true_xy[:, None, n:, :]  # [E,1,2,2]
+        dist = np.linalg.norm(agents - targets, axis=-1)  # [E,N,2]
+        # Inactive agents (dropout) sit where they left; they are not excluded here (a small
+        # overestimate of who hears a target).
+        heard = (dist <= self.range + 1e-9).any(1)  # [E,2]
+        self.hold_left[heard] = 0
+        prev = self.prev_xy[:, n:, :] if self.prev_xy is not None else xy[:, n:, :]
+        start = ~heard & (self.hold_left == 0) & (self.rng.random((e, 2)) < self.hold_p)
+        lo, hi = self.hold_steps
+        if start.any():
+            self.hold_left[start] = self.rng.integers(lo, hi + 1, int(start.sum()))
+            self.hold_xy[start] = prev[start]
+        held = self.hold_left > 0
+        if held.any():
+            for j in range(2):
+                rows = held[:, j]
+                f[rows, :, 5 + 2 * j:7 + 2 * j] = self.hold_xy[rows, j][:, None, :]
+            self.hold_left[held] -= 1
+        self.held_decisions = getattr(self, "held_decisions", 0) + int(held.sum())
 
     def after_step(self, env: bp.VecEnv, before: np.ndarray, obs) -> object:
         """Waypoint shortfall; returns the observation to continue from."""
@@ -123,6 +206,17 @@ class Randomizer:
         return env.observe()
 
 
+class _Seen:
+    """An observation with the randomized masks (``Randomizer.mask``) in place of the true
+    ones; every other attribute is the observation's."""
+
+    def __init__(self, obs, mask):
+        self._obs, self.mask = obs, mask
+
+    def __getattr__(self, name):
+        return getattr(self._obs, name)
+
+
 def run_episodes(env: bp.VecEnv, seeds, policy, scale: float, rand: Randomizer | None = None):
     """Plays one episode in each env; ``policy(obs, feats, t) -> actions [E,N]`` (``feats``:
     the randomized features the policy sees). Returns the arrays the replay stores plus the
@@ -131,7 +225,7 @@ def run_episodes(env: bp.VecEnv, seeds, policy, scale: float, rand: Randomizer |
     v, k, n = env.n_nodes, env.neighborhood_size, env.n_agents
     feats = np.zeros((e, steps, v, 9), np.float32)
     nbrs = np.zeros((e, steps, v, k), np.int8)
-    mask = np.zeros((e, steps, v, k), bool)
+    mask = np.zeros((e, steps, v, k), np.uint8)  # 0/1, or Randomizer.mask's codes
     acts = np.zeros((e, steps, n), np.int8)
     rew = np.zeros((e, steps), np.float32)
     linked = np.zeros((e, steps), bool)
@@ -143,8 +237,9 @@ def run_episodes(env: bp.VecEnv, seeds, policy, scale: float, rand: Randomizer |
         if rand is not None and rand.before_decision(env, t):
             obs = env.observe()
         f = rand.features(obs.features) if rand is not None else obs.features
-        feats[:, t], nbrs[:, t], mask[:, t], active[:, t] = f, obs.neighbors, obs.mask, obs.active
-        a = policy(obs, f, t)
+        m = rand.mask(obs) if rand is not None else obs.mask
+        feats[:, t], nbrs[:, t], mask[:, t], active[:, t] = f, obs.neighbors, m, obs.active
+        a = policy(obs if m is obs.mask else _Seen(obs, m), f, t)
         before = obs.features[:, :n, 2:4].copy()
         r = env.step(a)
         acts[:, t], rew[:, t], linked[:, t] = a, r.reward * scale, r.linked

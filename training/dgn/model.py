@@ -186,14 +186,21 @@ class DGN(nn.Module):
         feats [B,V,9] raw, neighbors [B,V,K] long, mask [B,V,K] float -> [B, N, 2H].
         Every node's h1 comes from its own neighborhood; agents then attend over their
         neighbors' h1 (decentralized: the same values a radio link would carry).
+
+        ``mask`` is 0/1, or with ``[randomization] member_drop`` 0/1/2: 2 is a member in the
+        encoder's slots whose latent did not arrive (masked out of the second layer only, as
+        the onboard runtime's ``decide`` drops it). The exported models take one 0/1 mask
+        each, so the bundle is unchanged.
         """
         b, v, k = neighbors.shape
         n = v - 2
+        m1 = (mask > 0.5).to(feats.dtype)
+        m2 = ((mask > 0.5) & (mask < 1.5)).to(feats.dtype)
         bidx = torch.arange(b, device=feats.device).reshape(b, 1, 1)
         nb_feats = feats[bidx, neighbors]  # [B,V,K,9]
-        h1 = self.encoder(nb_feats.reshape(b * v, k, NODE_FEATURES), mask.reshape(b * v, k)).reshape(b, v, -1)
+        h1 = self.encoder(nb_feats.reshape(b * v, k, NODE_FEATURES), m1.reshape(b * v, k)).reshape(b, v, -1)
         nb_lat = h1[bidx[:, :, :], neighbors[:, :n, :]]  # [B,N,K,H]
-        x = self.agent.features(nb_lat.reshape(b * n, k, -1), mask[:, :n, :].reshape(b * n, k))
+        x = self.agent.features(nb_lat.reshape(b * n, k, -1), m2[:, :n, :].reshape(b * n, k))
         return x.reshape(b, n, -1)
 
     def initial_state(self, batch: int, device=None):

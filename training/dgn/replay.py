@@ -11,7 +11,7 @@ FIELDS = ("feats", "neighbors", "mask", "actions", "rewards", "linked", "active"
 class EpisodeReplay:
     """A ring buffer of ``capacity`` episodes of ``steps`` decisions, all of one swarm size.
 
-    Per episode: ``feats [T,V,9]`` f32, ``neighbors [T,V,K]`` i8, ``mask [T,V,K]`` bool for the
+    Per episode: ``feats [T,V,9]`` f32, ``neighbors [T,V,K]`` i8, ``mask [T,V,K]`` uint8 (0/1, or ``Randomizer.mask``'s codes 0/1/2) for the
     observations before each decision (as the policy saw them, randomization included),
     ``actions [T,N]`` i8, ``rewards [T]`` f32 (scaled), ``linked [T]`` bool, ``active [T,N]``
     bool (agents in the graph at that decision; the others' actions are not trained on).
@@ -21,7 +21,7 @@ class EpisodeReplay:
         self.capacity, self.size, self.next = capacity, 0, 0
         self.feats = np.zeros((capacity, steps, n_nodes, 9), np.float32)
         self.neighbors = np.zeros((capacity, steps, n_nodes, k), np.int8)
-        self.mask = np.zeros((capacity, steps, n_nodes, k), bool)
+        self.mask = np.zeros((capacity, steps, n_nodes, k), np.uint8)
         self.actions = np.zeros((capacity, steps, n_agents), np.int8)
         self.rewards = np.zeros((capacity, steps), np.float32)
         self.linked = np.zeros((capacity, steps), bool)

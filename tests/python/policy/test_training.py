@@ -109,6 +109,72 @@ def test_randomization_perturbs_positions_drops_agents_and_stops_short():
     assert (moved[moved > 0] < 0.05 - 1e-6).any()
 
 
+def test_member_drop_masks_agent_neighbours_as_the_onboard_mesh_does():
+    """member_drop: agent members (never self, never a target) missing from an agent's
+    neighbourhood (code 0: phase 1 missed) or only from its second layer (code 2: the latent
+    missed); targets' rows lose agents, never code 2; the network sees exactly these masks."""
+    rng = np.random.default_rng(3)
+    v = bp.VecEnv(4, n_agents=6, neighborhood_size=8, observation="v3")
+    rand = Randomizer({"member_drop": [0.3, 0.3]}, rng, v.step_size, tiebreaks=True)
+    seen = []
+
+    def policy(obs, f, t):
+        seen.append(np.asarray(obs.mask).copy())
+        return np.asarray(v.heuristic_actions())
+
+    data, _, _ = run_episodes(v, [1, 2, 3, 4], policy, 0.01, rand)
+    feats, nbrs, mask, acts, rew, linked, active = data
+    n = 6
+    np.testing.assert_array_equal(np.stack(seen, 1), mask)  # what the policy saw is what is stored
+    assert (mask[..., 0] == 1).all()  # itself, always
+    assert (mask[:, :, n:] != 2).all()  # targets have no second layer
+    obs = v.reset([1, 2, 3, 4])  # the first decision's true masks: every code-0/2 slot was a member
+    true_mask = np.asarray(obs.mask)
+    m0 = mask[:, 0]
+    assert ((m0 > 0) <= true_mask).all()
+    target_slots = nbrs[:, 0] >= n
+    np.testing.assert_array_equal((m0 > 0)[target_slots], true_mask[target_slots])  # targets are never dropped
+    dropped = (mask[:, :, :n] == 0).mean()
+    assert 0 < (mask == 2).sum() and 0 < dropped
+    # The network reads code 2 as "in layer 1, not layer 2": unlike 0 or 1 for that slot.
+    m = DGN(n, 16, 2, 16, observation="v3")
+    ft, nb = torch.from_numpy(feats[:1, :1]), torch.from_numpy(nbrs[:1, :1].astype(np.int64))
+    mk = torch.from_numpy(mask[:1, :1].astype(np.float32))
+    e, a = np.nonzero(mask[0, 0, :n] == 2) if (mask[0, 0, :n] == 2).any() else (None, None)
+    if e is not None:
+        q2, _ = m.unroll(ft, nb, mk)
+        m1 = mk.clone(); m1[0, 0, e[0], a[0]] = 1.0
+        m0_ = mk.clone(); m0_[0, 0, e[0], a[0]] = 0.0
+        q1, _ = m.unroll(ft, nb, m1)
+        q0, _ = m.unroll(ft, nb, m0_)
+        assert not torch.allclose(q2, q1) and not torch.allclose(q2, q0)
+
+
+def test_target_hold_keeps_an_unheard_targets_columns():
+    rng = np.random.default_rng(4)
+    v = bp.VecEnv(8, n_agents=3, neighborhood_size=8, observation="v3")
+    rand = Randomizer({"target_hold_prob": 1.0, "target_hold_steps": [5, 5]}, rng, v.step_size, tiebreaks=True)
+    seen = []
+
+    def policy(obs, f, t):
+        seen.append((obs.features.copy(), f.copy()))
+        return np.full((8, 3), 4)  # hold: agents stay, targets walk away or not
+
+    run_episodes(v, list(range(8)), policy, 0.01, rand)
+    assert rand.held_decisions > 0
+    held = 0
+    for true, f in seen:
+        for j in range(2):
+            col = slice(5 + 2 * j, 7 + 2 * j)
+            diff = np.abs(f[:, :, col] - true[:, -2 + j:(None if j else -1), 2:4]).max((1, 2))
+            held += int((diff > 1e-6).sum())
+            # Every node carries the same belief.
+            assert (f[:, :, col] == f[:, :1, col]).all()
+    assert held > 0
+    # Positions themselves are the true ones (no other randomization on).
+    np.testing.assert_array_equal(seen[-1][1][:, :, 2:4], seen[-1][0][:, :, 2:4])
+
+
 def test_dropped_out_agents_are_not_trained_on():
     torch.manual_seed(2)
     m = DGN(3, 16, 2, 16, observation="v2")
