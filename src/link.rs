@@ -371,7 +371,9 @@ async fn udp_task(
 ) {
     let mut decoder = Decoder::new(signing.as_ref());
     let mut peers = Peers::default();
-    let mut inbox = Inbox::new();
+    // A link to one remote (`udpout`) hears one vehicle, a `udpin` link a whole swarm: only
+    // the latter reads in batches, and only it pays for a batch's buffers (1 MiB).
+    let mut inbox = Inbox::new(if fixed.is_some() { 1 } else { RECV_BATCH });
     let mut frames = Vec::new();
     let mut since_yield = 0;
     // Which side goes first when both are ready: they take turns, so that neither a flood of
@@ -477,7 +479,7 @@ const RECV_BATCH: usize = 1;
 /// controller's reading them one by one. The task handles them one at a time, in the order
 /// the socket received them, exactly as if each had been read on its own.
 struct Inbox {
-    /// [`RECV_BATCH`] buffers of [`MAX_DATAGRAM`] bytes.
+    /// One buffer of [`MAX_DATAGRAM`] bytes per datagram a read takes (1..=[`RECV_BATCH`]).
     bufs: Vec<u8>,
     /// Slot, length and source of each datagram read, in order.
     got: Vec<(usize, usize, SocketAddr)>,
@@ -486,8 +488,10 @@ struct Inbox {
 }
 
 impl Inbox {
-    fn new() -> Inbox {
-        Inbox { bufs: vec![0; RECV_BATCH * MAX_DATAGRAM], got: Vec::with_capacity(RECV_BATCH), next: 0 }
+    /// An inbox that reads up to `batch` datagrams at a time (clamped to 1..=[`RECV_BATCH`]).
+    fn new(batch: usize) -> Inbox {
+        let batch = batch.clamp(1, RECV_BATCH);
+        Inbox { bufs: vec![0; batch * MAX_DATAGRAM], got: Vec::with_capacity(batch), next: 0 }
     }
 
     /// The next datagram: `(slot, length, source)`. Reads the socket only when every datagram
@@ -509,8 +513,8 @@ impl Inbox {
     }
 }
 
-/// Reads up to [`RECV_BATCH`] datagrams waiting on `sock` into the slots of `bufs` with one
-/// system call, their slots, lengths and sources into `got` (empty on entry); `WouldBlock`
+/// Reads up to one datagram per [`MAX_DATAGRAM`] slot of `bufs` (at most [`RECV_BATCH`])
+/// waiting on `sock` with one system call, their slots, lengths and sources into `got` (empty on entry); `WouldBlock`
 /// when none is waiting.
 #[cfg(target_os = "linux")]
 fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, SocketAddr)>) -> std::io::Result<()> {
@@ -519,9 +523,10 @@ fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, So
     let mut addrs: [libc::sockaddr_storage; RECV_BATCH] = unsafe { std::mem::zeroed() };
     let mut iovs: [libc::iovec; RECV_BATCH] = unsafe { std::mem::zeroed() };
     let mut msgs: [libc::mmsghdr; RECV_BATCH] = unsafe { std::mem::zeroed() };
-    assert_eq!(bufs.len(), RECV_BATCH * MAX_DATAGRAM);
+    let batch = bufs.len() / MAX_DATAGRAM;
+    assert!((1..=RECV_BATCH).contains(&batch) && bufs.len() == batch * MAX_DATAGRAM);
     let base = bufs.as_mut_ptr();
-    for (k, ((iov, msg), addr)) in iovs.iter_mut().zip(msgs.iter_mut()).zip(addrs.iter_mut()).enumerate() {
+    for (k, ((iov, msg), addr)) in iovs.iter_mut().zip(msgs.iter_mut()).zip(addrs.iter_mut()).take(batch).enumerate() {
         iov.iov_base = base.wrapping_add(k * MAX_DATAGRAM).cast();
         iov.iov_len = MAX_DATAGRAM;
         msg.msg_hdr.msg_name = (addr as *mut libc::sockaddr_storage).cast();
@@ -530,10 +535,10 @@ fn recv_batch(sock: &UdpSocket, bufs: &mut [u8], got: &mut Vec<(usize, usize, So
         msg.msg_hdr.msg_iovlen = 1;
     }
     // SAFETY: every message points at its own iovec (one buffer of MAX_DATAGRAM bytes inside
-    // `bufs`, which is RECV_BATCH * MAX_DATAGRAM long) and its own address storage, all of
+    // `bufs`, which is batch * MAX_DATAGRAM long) and its own address storage, all of
     // which outlive the call; the fd is owned by `sock`. MSG_DONTWAIT: the socket is tokio's
     // (non-blocking already), and a blocking call would stall the runtime.
-    let n = unsafe { libc::recvmmsg(sock.as_raw_fd(), msgs.as_mut_ptr(), RECV_BATCH as libc::c_uint, libc::MSG_DONTWAIT, std::ptr::null_mut()) };
+    let n = unsafe { libc::recvmmsg(sock.as_raw_fd(), msgs.as_mut_ptr(), batch as libc::c_uint, libc::MSG_DONTWAIT, std::ptr::null_mut()) };
     if n < 0 {
         return Err(std::io::Error::last_os_error());
     }
