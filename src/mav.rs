@@ -13,7 +13,7 @@
 
 use mavlink::dialects::ardupilotmega::*;
 use mav_signing::{Rejection, Signer};
-use mavlink::{MAVLinkMessageRaw, MavHeader, Message};
+use mavlink::{MavHeader, MavlinkVersion, Message};
 
 /// ArduCopter flight modes (HEARTBEAT.custom_mode).
 pub mod copter_mode {
@@ -136,7 +136,7 @@ impl Decoder {
             let frame = &data[i..i + len];
             match parse_exact(frame) {
                 Some(raw) => {
-                    if let Some(inb) = self.accept(raw, frame.to_vec()) {
+                    if let Some(inb) = self.accept(raw, frame) {
                         out.push(inb);
                     }
                     i += len;
@@ -154,24 +154,19 @@ impl Decoder {
         }
     }
 
-    fn accept(&mut self, raw: MAVLinkMessageRaw, bytes: Vec<u8>) -> Option<Inbound> {
+    fn accept(&mut self, raw: Checked<'_>, bytes: &[u8]) -> Option<Inbound> {
         if let Some(signer) = &mut self.signing {
             signer.observe_clock(mav_signing::timestamp_now());
-            if let Err(why) = signer.verify(&bytes) {
+            if let Err(why) = signer.verify(bytes) {
                 self.rejected[why.index()] += 1;
                 if self.refused.len() < MAX_REFUSED_KEPT {
-                    self.refused.push((u8::try_from(raw.system_id()).unwrap_or(0), why));
+                    self.refused.push((u8::try_from(raw.header.system_id).unwrap_or(0), why));
                 }
                 return None;
             }
         }
-        let header = MavHeader {
-            system_id: raw.system_id(),
-            component_id: raw.component_id(),
-            sequence: raw.sequence(),
-        };
-        let message = MavMessage::parse(raw.version(), raw.message_id(), raw.payload()).ok()?;
-        Some(Inbound { header, message, raw: bytes })
+        let message = MavMessage::parse(raw.version, raw.message_id, raw.payload).ok()?;
+        Some(Inbound { header: raw.header, message, raw: bytes.to_vec() })
     }
 }
 
@@ -196,19 +191,49 @@ pub fn frame_len(data: &[u8]) -> Option<usize> {
     }
 }
 
-/// `frame` as one valid frame of the dialect (CRC checked), or `None`.
-fn parse_exact(frame: &[u8]) -> Option<MAVLinkMessageRaw> {
-    let mut reader = mavlink::MavlinkReader::with_capacity(MAX_FRAME + 8, frame);
-    let raw = reader.read_any_raw_message::<MavMessage>().ok()?;
-    // The crate scans on past a bad candidate: accept only the frame that fills the slice.
-    (raw_bytes(&raw) == frame).then_some(raw)
+/// A frame whose CRC checked: its header, message id and payload, borrowed from the bytes.
+struct Checked<'a> {
+    version: MavlinkVersion,
+    header: MavHeader,
+    message_id: u32,
+    payload: &'a [u8],
 }
 
-fn raw_bytes(raw: &MAVLinkMessageRaw) -> &[u8] {
-    match raw {
-        MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
-        MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
+/// MAVLink 2's incompatibility flag for a signed frame, the only one accepted (a frame with
+/// another, such as the 32-bit system id extension, is not one of ours).
+const IFLAG_SIGNED: u8 = 0x01;
+
+/// `frame` as one valid frame of the dialect, or `None`: exactly the frames that the mavlink
+/// crate's reader accepts as filling the slice (its marker, length and incompatibility flags,
+/// and the CRC with the message's CRC_EXTRA, 0 for an id the dialect does not know), checked
+/// in place without the reader's buffer and copies (a test compares the two on every kind of
+/// frame and on noise).
+fn parse_exact(frame: &[u8]) -> Option<Checked<'_>> {
+    // Bytes between the marker and the payload.
+    let (version, header_len, signature_len) = match *frame.first()? {
+        STX_V1 => (MavlinkVersion::V1, 5, 0),
+        STX_V2 => match *frame.get(2)? {
+            0 => (MavlinkVersion::V2, 9, 0),
+            IFLAG_SIGNED => (MavlinkVersion::V2, 9, 13),
+            _ => return None,
+        },
+        _ => return None,
+    };
+    let crc_at = 1 + header_len + *frame.get(1)? as usize;
+    if frame.len() != crc_at + 2 + signature_len {
+        return None;
     }
+    let (sequence, system_id, component_id, message_id) = match version {
+        MavlinkVersion::V1 => (frame[2], u32::from(frame[3]), frame[4], u32::from(frame[5])),
+        MavlinkVersion::V2 => (frame[4], u32::from(frame[5]), frame[6], u32::from_le_bytes([frame[7], frame[8], frame[9], 0])),
+    };
+    let expected = u16::from_le_bytes([frame[crc_at], frame[crc_at + 1]]);
+    (mavlink::calculate_crc(&frame[1..crc_at], MavMessage::extra_crc(message_id)) == expected).then(|| Checked {
+        version,
+        header: MavHeader { system_id, component_id, sequence },
+        message_id,
+        payload: &frame[1 + header_len..crc_at],
+    })
 }
 
 /// Encodes GCS frames: MAVLink 2, one sequence counter, optional signing.
@@ -386,6 +411,62 @@ mod tests {
         }
     }
 
+    /// What the mavlink crate's reader makes of `frame` as a whole (the check that
+    /// [`parse_exact`] stands in for): header, message id and payload.
+    fn by_the_crates_reader(frame: &[u8]) -> Option<(MavlinkVersion, MavHeader, u32, Vec<u8>)> {
+        use mavlink::MAVLinkMessageRaw;
+        let mut reader = mavlink::MavlinkReader::with_capacity(MAX_FRAME + 8, frame);
+        let raw = reader.read_any_raw_message::<MavMessage>().ok()?;
+        let bytes = match &raw {
+            MAVLinkMessageRaw::V1(m) => m.raw_bytes(),
+            MAVLinkMessageRaw::V2(m) => m.raw_bytes(),
+        };
+        let header = MavHeader { system_id: raw.system_id(), component_id: raw.component_id(), sequence: raw.sequence() };
+        (bytes == frame).then(|| (raw.version(), header, raw.message_id(), raw.payload().to_vec()))
+    }
+
+    fn checked(frame: &[u8]) -> Option<(MavlinkVersion, MavHeader, u32, Vec<u8>)> {
+        parse_exact(frame).map(|c| (c.version, c.header, c.message_id, c.payload.to_vec()))
+    }
+
+    proptest::proptest! {
+        #![proptest_config(proptest::prelude::ProptestConfig::with_cases(2048))]
+        /// Frames of both versions, signed or not (or with other incompatibility flags), known ids and unknown, with bytes flipped
+        /// and lengths cut or extended: `parse_exact` accepts exactly what the crate's reader
+        /// accepts as the whole slice, with the same fields.
+        #[test]
+        fn frames_are_checked_as_the_mavlink_crates_reader_checks_them(
+            v1 in proptest::prelude::any::<bool>(),
+            incompat in proptest::prop_oneof![proptest::prelude::Just(0u8), proptest::prelude::Just(IFLAG_SIGNED), proptest::prelude::any::<u8>()],
+            message_id in proptest::prop_oneof![proptest::prelude::Just(0u32), proptest::prelude::Just(33), proptest::prelude::Just(76), 0u32..300, proptest::prelude::any::<u32>()],
+            payload in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..60),
+            flips in proptest::collection::vec((0usize..90, proptest::prelude::any::<u8>()), 0..3),
+            resize in -3i32..4,
+        ) {
+            let extra = MavMessage::extra_crc(message_id);
+            let mut f = if v1 {
+                vec![STX_V1, payload.len() as u8, 7, 2, 1, message_id as u8]
+            } else {
+                let id = message_id.to_le_bytes();
+                vec![STX_V2, payload.len() as u8, incompat, 0, 7, 2, 1, id[0], id[1], id[2]]
+            };
+            f.extend_from_slice(&payload);
+            let crc = mavlink::calculate_crc(&f[1..], extra);
+            f.extend_from_slice(&crc.to_le_bytes());
+            if incompat & IFLAG_SIGNED != 0 && !v1 {
+                f.extend_from_slice(&[9u8; 13]);
+            }
+            for (i, b) in flips {
+                if let Some(x) = f.get_mut(i) {
+                    *x ^= b;
+                }
+            }
+            let n = (f.len() as i32 + resize).max(0) as usize;
+            f.resize(n, 0);
+            proptest::prop_assert_eq!(checked(&f), by_the_crates_reader(&f));
+        }
+    }
+
     #[test]
     fn with_signing_frames_are_dropped_and_counted_by_reason() {
         let key = SigningKey([7u8; 32]);
@@ -431,7 +512,7 @@ mod tests {
         let key = SigningKey([3u8; 32]);
         let frame = Encoder::new(255, 190, Some(&key)).encode(&gcs_heartbeat());
         let mut reader = mavlink::MavlinkReader::with_capacity(MAX_FRAME + 8, &frame[..]);
-        let Ok(MAVLinkMessageRaw::V2(raw)) = reader.read_any_raw_message::<MavMessage>() else { panic!("not a v2 frame") };
+        let Ok(mavlink::MAVLinkMessageRaw::V2(raw)) = reader.read_any_raw_message::<MavMessage>() else { panic!("not a v2 frame") };
         let reference = mavlink::SigningData::from_config(mavlink::SigningConfig::new(key.0, 0, false, false));
         assert!(reference.verify_signature(&raw));
     }

@@ -137,6 +137,9 @@ pub struct Schedule {
     /// `None`: not sent.
     interval: [Option<u64>; ALL.len()],
     next: [u64; ALL.len()],
+    /// No message is due before this (at most the earliest `next` of a message sent): most
+    /// physics steps send nothing, and a thousand vehicles ask every step.
+    earliest: u64,
 }
 
 impl Schedule {
@@ -154,11 +157,12 @@ impl Schedule {
     /// `autopilot`'s default rates ([`Telemetry::default_hz_of`]) for a vehicle (re)booted at
     /// `boot_us`.
     pub fn for_autopilot(autopilot: Autopilot, boot_us: u64, phase_us: u64) -> Schedule {
-        let mut s = Schedule { autopilot, interval: [None; ALL.len()], next: [0; ALL.len()] };
+        let mut s = Schedule { autopilot, interval: [None; ALL.len()], next: [0; ALL.len()], earliest: 0 };
         for (k, t) in ALL.iter().enumerate() {
             s.interval[k] = t.default_hz_of(autopilot).and_then(interval_us);
             s.next[k] = boot_us + phase_us % s.interval[k].unwrap_or(1_000_000);
         }
+        s.earliest = s.earliest_next();
         s
     }
 
@@ -184,6 +188,7 @@ impl Schedule {
             i => Some((i as u64).max(1000)),
         };
         self.next[k] = now_us;
+        self.earliest = self.earliest.min(now_us);
         true
     }
 
@@ -199,6 +204,7 @@ impl Schedule {
             if t.in_stream(stream) {
                 self.interval[k] = if start { interval_us(hz as f64) } else { None };
                 self.next[k] = now_us;
+                self.earliest = self.earliest.min(now_us);
             }
         }
     }
@@ -206,6 +212,9 @@ impl Schedule {
     /// Calls `send` for every message due at `now_us` and moves its next time on. A
     /// schedule that fell far behind (a paused clock) skips ahead rather than bursting.
     pub fn take_due(&mut self, now_us: u64, mut send: impl FnMut(Telemetry)) {
+        if now_us < self.earliest {
+            return;
+        }
         for (k, t) in ALL.iter().enumerate() {
             let Some(iv) = self.interval[k] else { continue };
             if self.next[k] <= now_us {
@@ -216,6 +225,12 @@ impl Schedule {
                 }
             }
         }
+        self.earliest = self.earliest_next();
+    }
+
+    /// The earliest next time of a message that is sent (`u64::MAX`: none is).
+    fn earliest_next(&self) -> u64 {
+        (0..ALL.len()).filter(|&k| self.interval[k].is_some()).map(|k| self.next[k]).min().unwrap_or(u64::MAX)
     }
 }
 

@@ -162,6 +162,27 @@ enum Guidance {
     Idle,
 }
 
+/// The last NED point converted to WGS84, with the result. A step's telemetry converts the
+/// same position several times (GLOBAL_POSITION_INT, GPS_RAW_INT, the ground truth, the mesh
+/// radio) and home with each GLOBAL_POSITION_INT, and each conversion is an iteration of
+/// trigonometry; the memo gives the very same bits as converting again.
+#[derive(Debug, Clone, Default)]
+struct GeoMemo(std::cell::Cell<Option<([u64; 3], Geo)>>);
+
+impl GeoMemo {
+    fn get(&self, p: Vector3<f64>, convert: impl FnOnce(Vector3<f64>) -> Geo) -> Geo {
+        let key = [p.x.to_bits(), p.y.to_bits(), p.z.to_bits()];
+        if let Some((k, g)) = self.0.get() {
+            if k == key {
+                return g;
+            }
+        }
+        let g = convert(p);
+        self.0.set(Some((key, g)));
+        g
+    }
+}
+
 /// One simulated vehicle.
 #[derive(Debug, Clone)]
 pub struct Vehicle {
@@ -175,6 +196,9 @@ pub struct Vehicle {
     pub origin: Geo,
     frame: MapFrame,
     home: Vector3<f64>,
+    /// The last WGS84 conversions of the position and of home ([`Vehicle::geo`]).
+    geo_memo: GeoMemo,
+    home_geo_memo: GeoMemo,
     /// NED metres from the origin, and NED m/s.
     pos: Vector3<f64>,
     vel: Vector3<f64>,
@@ -264,6 +288,8 @@ impl Vehicle {
             origin: init.origin,
             frame: MapFrame::new(init.origin, [1.0, 1.0]),
             home: Vector3::zeros(),
+            geo_memo: GeoMemo::default(),
+            home_geo_memo: GeoMemo::default(),
             pos: Vector3::zeros(),
             vel: Vector3::zeros(),
             accel: Vector3::zeros(),
@@ -350,10 +376,10 @@ impl Vehicle {
     }
     /// WGS84 position (altitude AMSL).
     pub fn geo(&self) -> Geo {
-        self.ned_to_geo(self.pos)
+        self.geo_memo.get(self.pos, |p| self.ned_to_geo(p))
     }
     pub fn home_geo(&self) -> Geo {
-        self.ned_to_geo(self.home)
+        self.home_geo_memo.get(self.home, |p| self.ned_to_geo(p))
     }
 
     fn ned_to_geo(&self, p: Vector3<f64>) -> Geo {
