@@ -228,7 +228,7 @@ fn parse_exact(frame: &[u8]) -> Option<Checked<'_>> {
         MavlinkVersion::V2 => (frame[4], u32::from(frame[5]), frame[6], u32::from_le_bytes([frame[7], frame[8], frame[9], 0])),
     };
     let expected = u16::from_le_bytes([frame[crc_at], frame[crc_at + 1]]);
-    (mavlink::calculate_crc(&frame[1..crc_at], MavMessage::extra_crc(message_id)) == expected).then(|| Checked {
+    (mav_signing::crc::frame_crc(&frame[1..crc_at], MavMessage::extra_crc(message_id)) == expected).then(|| Checked {
         version,
         header: MavHeader { system_id, component_id, sequence },
         message_id,
@@ -427,6 +427,17 @@ mod tests {
 
     fn checked(frame: &[u8]) -> Option<(MavlinkVersion, MavHeader, u32, Vec<u8>)> {
         parse_exact(frame).map(|c| (c.version, c.header, c.message_id, c.payload.to_vec()))
+    }
+
+    proptest::proptest! {
+        /// The checksum both sides use is the mavlink crate's, on any bytes.
+        #[test]
+        fn the_frame_checksum_is_the_mavlink_crates(
+            data in proptest::collection::vec(proptest::prelude::any::<u8>(), 0..300),
+            extra in proptest::prelude::any::<u8>(),
+        ) {
+            proptest::prop_assert_eq!(mav_signing::crc::frame_crc(&data, extra), mavlink::calculate_crc(&data, extra));
+        }
     }
 
     proptest::proptest! {

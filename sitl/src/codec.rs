@@ -224,7 +224,7 @@ fn parse_frame(buf: &[u8]) -> Scan {
     let Some(extra) = extra_crc(msgid) else {
         return Scan::Skip(Reject::Crc);
     };
-    let crc = mavlink::calculate_crc(&buf[1..header + len], extra);
+    let crc = mav_signing::crc::frame_crc(&buf[1..header + len], extra);
     let got = u16::from_le_bytes([buf[header + len], buf[header + len + 1]]);
     if crc != got {
         return Scan::Skip(Reject::Crc);
@@ -369,7 +369,7 @@ fn write_v2(out: &mut Vec<u8>, sender: Sender, sequence: u8, id: u32, extra: u8,
     let idb = id.to_le_bytes();
     out.extend_from_slice(&[STX_V2, n as u8, 0, 0, sequence, sender.system_id, sender.component_id, idb[0], idb[1], idb[2]]);
     out.extend_from_slice(&payload[..n]);
-    let crc = mavlink::calculate_crc(&out[start + 1..], extra);
+    let crc = mav_signing::crc::frame_crc(&out[start + 1..], extra);
     out.extend_from_slice(&crc.to_le_bytes());
 }
 

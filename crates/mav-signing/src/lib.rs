@@ -17,6 +17,10 @@
 //!
 //! This crate does no I/O and reads no clock: callers pass the time in (the controller and
 //! the SITL read the wall clock at their socket edge; tests pass whatever they need).
+//!
+//! It also has the frame checksum that both check and write ([`crc`]).
+
+pub mod crc;
 
 use sha2::{Digest, Sha256};
 use std::collections::HashMap;
