@@ -46,7 +46,7 @@ pub fn to_map(frame: &MapFrame, at: [i32; 3]) -> Point {
 
 /// A WGS84 point as the mesh carries it: degE7, degE7, mm.
 pub fn geo_e7(g: Geo) -> [i32; 3] {
-    [(g.lat * 1e7).round() as i32, (g.lon * 1e7).round() as i32, (g.alt * 1e3).round() as i32]
+    g.e7()
 }
 
 /// What an agent knows of one other agent this period: its phase-1 features.

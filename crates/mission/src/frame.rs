@@ -22,6 +22,14 @@ pub struct Geo {
     pub alt: f64,
 }
 
+impl Geo {
+    /// As MAVLink's integer positions (and the swarm's mesh) carry it: latitude and longitude
+    /// in degE7, altitude in millimetres, each rounded to the nearest.
+    pub fn e7(self) -> [i32; 3] {
+        [(self.lat * 1e7).round() as i32, (self.lon * 1e7).round() as i32, (self.alt * 1e3).round() as i32]
+    }
+}
+
 fn ecef(g: Geo) -> Vector3<f64> {
     let e2 = WGS84_F * (2.0 - WGS84_F);
     let (lat, lon) = (g.lat.to_radians(), g.lon.to_radians());

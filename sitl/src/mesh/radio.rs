@@ -139,8 +139,8 @@ impl MeshRadio {
         let geo: Vec<(i32, i32, i32)> = world
             .vehicles()
             .map(|v| {
-                let g = v.geo();
-                ((g.lat * 1e7).round() as i32, (g.lon * 1e7).round() as i32, (g.alt * 1e3).round() as i32)
+                let [lat, lon, alt] = v.geo().e7();
+                (lat, lon, alt)
             })
             .collect();
         let positions: Vec<Option<Point>> = world.vehicles().map(|v| Some(self.map.geo_to_map(v.geo()))).collect();

@@ -56,11 +56,11 @@ impl Vehicle {
                 }));
             }
             49 => {
-                let o = self.origin;
+                let [latitude, longitude, altitude] = self.origin.e7();
                 self.send(&MavMessage::GPS_GLOBAL_ORIGIN(GPS_GLOBAL_ORIGIN_DATA {
-                    latitude: (o.lat * 1e7).round() as i32,
-                    longitude: (o.lon * 1e7).round() as i32,
-                    altitude: (o.alt * 1000.0).round() as i32,
+                    latitude,
+                    longitude,
+                    altitude,
                     time_usec: now_us,
                 }));
             }

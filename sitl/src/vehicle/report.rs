@@ -130,21 +130,21 @@ impl Vehicle {
             }
             Telemetry::GpsRawInt => {
                 let ok = self.gps_ok(now_us);
-                let g = self.geo();
+                let [lat, lon, alt] = if ok { self.geo().e7() } else { [0; 3] };
                 let gs = self.vel.xy().norm();
                 let cog = if gs > 0.2 { self.vel.y.atan2(self.vel.x) } else { self.yaw };
                 MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
                     time_usec: now_us,
-                    lat: if ok { (g.lat * 1e7).round() as i32 } else { 0 },
-                    lon: if ok { (g.lon * 1e7).round() as i32 } else { 0 },
-                    alt: if ok { (g.alt * 1000.0).round() as i32 } else { 0 },
+                    lat,
+                    lon,
+                    alt,
                     eph: if ok { 121 } else { u16::MAX },
                     epv: if ok { 200 } else { u16::MAX },
                     vel: (gs * 100.0).round().min(65534.0) as u16,
                     cog: (cog.to_degrees().rem_euclid(360.0) * 100.0).round() as u16 % 36000,
                     fix_type: if ok { GpsFixType::GPS_FIX_TYPE_3D_FIX } else { GpsFixType::GPS_FIX_TYPE_NO_FIX },
                     satellites_visible: if ok { 10 } else { 0 },
-                    alt_ellipsoid: if ok { (g.alt * 1000.0).round() as i32 } else { 0 },
+                    alt_ellipsoid: alt,
                     h_acc: if ok { 300 } else { 0 },
                     v_acc: if ok { 500 } else { 0 },
                     vel_acc: if ok { 200 } else { 0 },
@@ -157,11 +157,12 @@ impl Vehicle {
                 let fix = self.gps_ok(now_us) || self.ekf_using_gps || self.home_set;
                 let g = if fix { self.geo() } else { Geo { lat: 0.0, lon: 0.0, alt: self.geo().alt } };
                 let home_alt = self.home_geo().alt;
+                let [lat, lon, alt] = g.e7();
                 MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
                     time_boot_ms: ms,
-                    lat: (g.lat * 1e7).round() as i32,
-                    lon: (g.lon * 1e7).round() as i32,
-                    alt: (g.alt * 1000.0).round() as i32,
+                    lat,
+                    lon,
+                    alt,
                     relative_alt: ((g.alt - home_alt) * 1000.0).round() as i32,
                     vx: (self.vel.x * 100.0).round().clamp(-32767.0, 32767.0) as i16,
                     vy: (self.vel.y * 100.0).round().clamp(-32767.0, 32767.0) as i16,
@@ -206,11 +207,11 @@ impl Vehicle {
                 })
             }
             Telemetry::HomePosition => {
-                let h = self.home_geo();
+                let [latitude, longitude, altitude] = self.home_geo().e7();
                 MavMessage::HOME_POSITION(HOME_POSITION_DATA {
-                    latitude: (h.lat * 1e7).round() as i32,
-                    longitude: (h.lon * 1e7).round() as i32,
-                    altitude: (h.alt * 1000.0).round() as i32,
+                    latitude,
+                    longitude,
+                    altitude,
                     x: self.home.x as f32,
                     y: self.home.y as f32,
                     z: self.home.z as f32,
