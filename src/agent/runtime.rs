@@ -245,9 +245,10 @@ pub async fn run_mesh(
     // Where the agent believes target `k` is at mission time `t` (degE7, degE7, mm): the
     // belief, or, once no agent has heard the target for a while, the lost target's search
     // point ([`fallback::lost_target_search`]).
-    let believe = |view: &MeshView, k: usize, t: Duration, since: Duration| -> Option<[i32; 3]> {
+    // (`relaying_since`: before the agent relays, a belief is as good as new.)
+    let believe = |view: &MeshView, k: usize, t: Duration, relaying_since: Option<Duration>| -> Option<[i32; 3]> {
         let b = view.target(k)?;
-        let unheard = t.saturating_sub(b.true_at.max(since)).as_secs_f64() / mission_period;
+        let unheard = t.saturating_sub(b.true_at.max(relaying_since.unwrap_or(t))).as_secs_f64() / mission_period;
         if unheard <= super::fallback::LOST_AFTER_PERIODS {
             return Some(b.at);
         }
@@ -292,8 +293,7 @@ pub async fn run_mesh(
                         if own.relaying && relaying_since.is_none() {
                             relaying_since = Some(t);
                         }
-                        let since = relaying_since.unwrap_or(t);
-                        let targets = [believe(&view, 0, t, since), believe(&view, 1, t, since)];
+                        let targets = [believe(&view, 0, t, relaying_since), believe(&view, 1, t, relaying_since)];
                         let asked = own.asked.is_some_and(|t| now.saturating_duration_since(t) <= p * 2);
                         if let (true, Some([lat, lon, alt]), [Some(t1), Some(t2)]) = (own.relaying && asked, own.position, targets) {
                             let s = NodeState {
@@ -340,8 +340,7 @@ pub async fn run_mesh(
                         }
                         let pos = |st: &NodeState| dgn::to_map(&cfg.geometry.frame, [st.lat, st.lon, st.alt]);
                         let t = mission_now(now);
-                        let since = relaying_since.unwrap_or(t);
-                        let believed = |k: usize| believe(&view, k, t, since).map(|at| dgn::to_map(&cfg.geometry.frame, at));
+                        let believed = |k: usize| believe(&view, k, t, relaying_since).map(|at| dgn::to_map(&cfg.geometry.frame, at));
                         let mut l = lock(&shared);
                         // What the fallback needs, fresh for this period.
                         l.published = Some(Published {
