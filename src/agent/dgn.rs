@@ -44,11 +44,6 @@ pub fn to_map(frame: &MapFrame, at: [i32; 3]) -> Point {
         .clamp_unit()
 }
 
-/// A WGS84 point as the mesh carries it: degE7, degE7, mm.
-pub fn geo_e7(g: Geo) -> [i32; 3] {
-    g.e7()
-}
-
 /// What an agent knows of one other agent this period: its phase-1 features.
 #[derive(Debug, Clone, PartialEq)]
 pub struct HeardAgent {

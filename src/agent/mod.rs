@@ -219,7 +219,7 @@ pub async fn fly_agent(
         index_offset: setup.index_offset,
         signing: setup.mesh_signing.clone(),
         step: m.task.step,
-        briefed: m.targets.iter().map(|t| t.last_known.map(|p| dgn::geo_e7(m.frame.map_to_geo(p, 0.0)))).collect(),
+        briefed: m.targets.iter().map(|t| t.last_known.map(|p| m.frame.map_to_geo(p, 0.0).e7())).collect(),
     };
     let (stop_tx, stop_rx) = oneshot::channel::<()>();
     let mesh_task = tokio::spawn(runtime::run_mesh(

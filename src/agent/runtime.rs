@@ -245,7 +245,6 @@ pub async fn run_mesh(
     // Where the agent believes target `k` is at mission time `t` (degE7, degE7, mm): the
     // belief, or, once no agent has heard the target for a while, the lost target's search
     // point ([`fallback::lost_target_search`]).
-    // (`relaying_since`: before the agent relays, a belief is as good as new.)
     let believe = |view: &MeshView, k: usize, t: Duration, relaying_since: Option<Duration>| -> Option<[i32; 3]> {
         let b = view.target(k)?;
         let unheard = t.saturating_sub(b.true_at.max(relaying_since.unwrap_or(t))).as_secs_f64() / mission_period;
@@ -254,7 +253,7 @@ pub async fn run_mesh(
         }
         let frame = &cfg.geometry.frame;
         let at = super::fallback::lost_target_search(dgn::to_map(frame, b.at), unheard, cfg.step);
-        Some(dgn::geo_e7(frame.map_to_geo(at, 0.0)))
+        Some(frame.map_to_geo(at, 0.0).e7())
     };
     // A HEARTBEAT a second (mission time), the first at once.
     let mut heartbeat =

@@ -80,6 +80,7 @@ class Randomizer:
         self.hold_steps = tuple(int(x) for x in self.s.get("target_hold_steps", [5, 40]))
         self.tb = None
         self.drop_rate = None
+        self.held_decisions = 0  # decisions x targets held so far (target_hold_*)
 
     def begin(self, env: bp.VecEnv):
         e, n, steps = env.n_envs, env.n_agents, env.episode_steps
@@ -186,7 +187,7 @@ class Randomizer:
                 rows = held[:, j]
                 f[rows, :, 5 + 2 * j:7 + 2 * j] = self.hold_xy[rows, j][:, None, :]
             self.hold_left[held] -= 1
-        self.held_decisions = getattr(self, "held_decisions", 0) + int(held.sum())
+        self.held_decisions += int(held.sum())
 
     def after_step(self, env: bp.VecEnv, before: np.ndarray, obs) -> object:
         """Waypoint shortfall; returns the observation to continue from."""
