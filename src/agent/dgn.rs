@@ -10,7 +10,8 @@
 //!    gives the latent it broadcasts in phase 2.
 //! 2. [`Round::decide`]: `agent.onnx` over the members' latents (the phase-2 broadcasts that
 //!    arrived; a member whose latent did not is masked out, as DGN masks an absent slot) and
-//!    the agent's own LSTM state gives the Q-values; the action is the first argmax.
+//!    the agent's own LSTM state gives the Q-values; the action is the first argmax, or the
+//!    bundle's co-located rank ([`dgn_runtime::select`]) from the members' positions.
 //!
 //! Node indices and features follow the mission, as on the ground station: agents are
 //! numbered in the mission's order (their sysids say who is who), targets after them.
@@ -96,6 +97,9 @@ pub struct Neighborhood {
     pub own_latent: Vec<f32>,
     /// Latents of the target members, by node index.
     pub target_latents: Vec<(usize, Vec<f32>)>,
+    /// The agent's rank among the agent members at its point, under the bundle's action
+    /// selection ([`dgn_runtime::select`]; 0 takes the argmax).
+    pub rank: usize,
 }
 
 impl Round<'_> {
@@ -225,10 +229,17 @@ impl Round<'_> {
             let tm = self.bounded(*t, around);
             target_latents.push((t.index, self.encode(policy, &tm)?));
         }
+        let n = self.geometry.n_agents;
+        let rank = policy.selection().rank(
+            self.me,
+            me.pos,
+            members.iter().filter(|m| m.index < n).map(|m| (m.index, m.pos)),
+        );
         Ok(Neighborhood {
             members: members.iter().map(|m| m.index).collect(),
             own_latent,
             target_latents,
+            rank,
         })
     }
 }
@@ -292,12 +303,7 @@ pub fn decide(
     }
     let (q, h, c) = policy.agent_step(&lat, &mask, &memory.h, &memory.c)?;
     *memory = Memory { h, c };
-    let mut best = 0;
-    for a in 1..ACTION_COUNT {
-        if q[a] > q[best] {
-            best = a;
-        }
-    }
+    let best = dgn_runtime::select::ranked(&q, nb.rank);
     let mut arr = [0f32; ACTION_COUNT];
     arr.copy_from_slice(&q[..ACTION_COUNT]);
     Ok(Decided {

@@ -11,6 +11,11 @@ layout, v1 or the size-free v2 or v3, and ``swarm_sizes`` the agent counts it co
 - ``manifest.json``: format, feature layout and normalization, K, action map, the task it was
   trained for (comm range, step), training config, seed, commit, demonstrations used.
 - ``golden.json``: inputs and PyTorch outputs of both models, and a greedy episode prefix.
+- with ``--co-located-within W``, the manifest's ``action_selection`` is
+  ``{"rule": "co_located_rank", "within": W}`` (crates/dgn-runtime ``select``: an agent with
+  ``r`` agents within ``W`` of it before it in tie-break order takes its ``r``-th best
+  action); without it the runtime takes the argmax. Given without ``--checkpoint``, it is
+  only recorded in OUT's manifest.
 """
 
 from __future__ import annotations
@@ -108,10 +113,21 @@ def golden_vectors(model: DGN, k: int, n: int, seed: int = 4242, observation: st
                         "steps": steps}}
 
 
+def action_selection(within: float | None, step: float) -> dict | None:
+    """The manifest's ``action_selection`` for ``--co-located-within`` (None: the argmax)."""
+    if within is None:
+        return None
+    if not (0.0 < within <= step):
+        raise SystemExit(f"--co-located-within {within}: needs a distance in map units above 0 and at most the task's step {step}")
+    return {"rule": "co_located_rank", "within": within}
+
+
 def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_path: str | None = None,
-                  evaluation: dict | None = None, agents_range: tuple[int, int] | None = None) -> str:
+                  evaluation: dict | None = None, agents_range: tuple[int, int] | None = None,
+                  co_located_within: float | None = None) -> str:
     """``agents_range``: the swarm sizes the manifest states the bundle covers (default: the
-    sizes it was trained on); widen it only to sizes it was validated on."""
+    sizes it was trained on); widen it only to sizes it was validated on.
+    ``co_located_within``: the manifest's co-located rank selection (module docs)."""
     ck = torch.load(checkpoint, weights_only=False, map_location="cpu")
     cfg = ck["cfg"]
     sizes = task_sizes(cfg)
@@ -198,6 +214,9 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
             f"the episodes and minutes above")
     if evaluation is not None:
         manifest["evaluation"] = evaluation
+    selection = action_selection(co_located_within, task["step"])
+    if selection is not None:
+        manifest["action_selection"] = selection
     golden = golden_vectors(model, k, min(max(sizes), 10), observation=observation)
     with open(os.path.join(out, "manifest.json"), "w") as fo:
         json.dump(manifest, fo, indent=2)
@@ -223,8 +242,11 @@ def main(argv=None):
     ap.add_argument("--attach-selection", default=None, metavar="TEXT",
                     help="only record in OUT's manifest (training.selection) which runs the bundle was chosen from "
                          "and by what rule")
+    ap.add_argument("--co-located-within", type=float, default=None, metavar="W",
+                    help="the runtime's co-located rank selection within W map units (module docs); without "
+                         "--checkpoint, only recorded in OUT's manifest")
     args = ap.parse_args(argv)
-    if args.attach_evaluation or args.attach_selection:
+    if args.attach_evaluation or args.attach_selection or (args.co_located_within is not None and not args.checkpoint):
         path = os.path.join(args.out, "manifest.json")
         with open(path) as f:
             manifest = json.load(f)
@@ -233,15 +255,18 @@ def main(argv=None):
                 manifest["evaluation"] = json.load(f)
         if args.attach_selection:
             manifest["training"]["selection"] = args.attach_selection
+        if args.co_located_within is not None:
+            manifest["action_selection"] = action_selection(args.co_located_within, manifest["task"]["step"])
         with open(path, "w") as f:
             json.dump(manifest, f, indent=2)
             f.write("\n")
-        print(f"{'evaluation' if args.attach_evaluation else 'selection'} recorded in {path}")
+        print(f"manifest updated: {path}")
         return
     if not args.checkpoint:
         ap.error("--checkpoint is required")
     rng = tuple(int(x) for x in args.agents_range.split("-")) if args.agents_range else None
-    export_bundle(args.checkpoint, args.out, run_dir=args.run_dir, config_path=args.config, agents_range=rng)
+    export_bundle(args.checkpoint, args.out, run_dir=args.run_dir, config_path=args.config, agents_range=rng,
+                  co_located_within=args.co_located_within)
 
 
 if __name__ == "__main__":

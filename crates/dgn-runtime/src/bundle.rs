@@ -13,6 +13,7 @@
 //! [`crate::DgnPolicy::load`] then checks that the ONNX files agree with it. Each failure is a
 //! [`BundleError`] naming the file and the field, and what would have been accepted.
 
+use crate::select::Selection;
 use bridging::observation::ObservationVersion;
 use bridging::{Action, DiagonalMode, TaskConfig, ACTION_COUNT, NODE_FEATURES};
 use serde::Deserialize;
@@ -221,6 +222,18 @@ pub struct Manifest {
     pub training: serde_json::Value,
     #[serde(default)]
     pub evaluation: Option<serde_json::Value>,
+    /// How the action is taken from the Q-values ([`crate::select`]); absent: the argmax.
+    #[serde(default)]
+    pub action_selection: Option<ActionSelectionSpec>,
+}
+
+/// `action_selection` as written: `{"rule": "argmax"}` or
+/// `{"rule": "co_located_rank", "within": W}` (W in map units, `0 < W <= task.step`).
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+pub struct ActionSelectionSpec {
+    pub rule: String,
+    #[serde(default)]
+    pub within: Option<f64>,
 }
 
 fn default_name() -> String {
@@ -305,6 +318,7 @@ impl Manifest {
         if a.signs != expected {
             return Err(field("actions.signs", format!("{:?} is not the action map index = 3*ix + iy: {expected:?}", a.signs)));
         }
+        self.selection_checked().map_err(|m| field("action_selection", m))?;
         if self.recurrent_state.size == 0 {
             return Err(field("recurrent_state.size", "must be at least 1".into()));
         }
@@ -338,6 +352,28 @@ impl Manifest {
             &[("q", vec![1, ACTION_COUNT]), ("h_out", vec![1, l]), ("c_out", vec![1, l])],
             "agent",
         )
+    }
+
+    /// The action selection ([`crate::select`]), or what is wrong with the manifest's.
+    fn selection_checked(&self) -> Result<Selection, String> {
+        let Some(spec) = &self.action_selection else {
+            return Ok(Selection::Argmax);
+        };
+        match (spec.rule.as_str(), spec.within) {
+            ("argmax", None) => Ok(Selection::Argmax),
+            ("co_located_rank", Some(w)) if w.is_finite() && w > 0.0 && w <= self.task.step => Ok(Selection::CoLocatedRank { within: w }),
+            ("co_located_rank", w) => Err(format!(
+                "co_located_rank needs \"within\": a distance in map units above 0 and at most the task's step {}, got {w:?}",
+                self.task.step
+            )),
+            ("argmax", Some(w)) => Err(format!("argmax takes no \"within\" (got {w})")),
+            (rule, _) => Err(format!("rule {rule:?} is not one of {:?}", crate::select::RULES)),
+        }
+    }
+
+    /// How the action is taken from the Q-values (checked at load).
+    pub fn selection(&self) -> Selection {
+        self.selection_checked().unwrap_or_default()
     }
 
     /// `H`, the size of the latent a node shares, from the encoder's output.

@@ -37,8 +37,10 @@
 
 pub mod bundle;
 mod guard;
+pub mod select;
 
 pub use bundle::{BundleError, Manifest};
+pub use select::Selection;
 
 use bridging::observation::{node_features_versioned, NodeFeatures, ObservationVersion};
 use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World, ACTION_COUNT, NODE_FEATURES};
@@ -110,6 +112,7 @@ pub struct DgnPolicy {
     latent: usize,
     lstm: usize,
     observation: ObservationVersion,
+    selection: Selection,
     states: Vec<AgentState>,
     last_q: Vec<Option<[f32; ACTION_COUNT]>>,
 }
@@ -252,6 +255,7 @@ impl DgnPolicy {
             latent: manifest.latent(),
             lstm: manifest.recurrent_state.size,
             observation: manifest.observation_version(),
+            selection: manifest.selection(),
             manifest,
             encoder,
             agent,
@@ -299,6 +303,19 @@ impl DgnPolicy {
     /// The node-feature layout this bundle observes.
     pub fn observation(&self) -> ObservationVersion {
         self.observation
+    }
+
+    /// How this bundle takes an action from its Q-values ([`select`]).
+    pub fn selection(&self) -> Selection {
+        self.selection
+    }
+
+    /// Agent `i`'s rank under the bundle's selection among the agents of its neighborhood
+    /// `members` (node indices; targets and inactive agents do not count).
+    fn rank(&self, world: &World, members: &[usize], i: usize) -> usize {
+        let n = world.agents.len();
+        let others = members.iter().filter(|&&u| u < n && world.active[u]).map(|&u| (u, world.agents[u]));
+        self.selection.rank(i, world.agents[i], others)
     }
 
     /// Refuses a task whose comm range, step or diagonal mode differ from the bundle's.
@@ -545,26 +562,23 @@ impl DgnPolicy {
                 *slot = Err(e);
                 continue;
             }
+            let rank = self.rank(world, &members[i], i);
             *slot = row.map(|(q, h, c)| {
                 self.states[i] = AgentState { h, c };
-                self.take_q(i, &q)
+                self.take_q(i, &q, rank)
             });
         }
         Ok(())
     }
 
-    /// The greedy action of Q-values `q`, kept as agent `i`'s last.
-    fn take_q(&mut self, i: usize, q: &[f32]) -> Action {
-        let mut best = 0;
-        for a in 1..ACTION_COUNT {
-            if q[a] > q[best] {
-                best = a;
-            }
-        }
+    /// The `rank`-th best action of Q-values `q` (0: the greedy one), the Q-values kept as
+    /// agent `i`'s last.
+    fn take_q(&mut self, i: usize, q: &[f32], rank: usize) -> Action {
+        let best = select::ranked(q, rank);
         let mut arr = [0f32; ACTION_COUNT];
         arr.copy_from_slice(q);
         self.last_q[i] = Some(arr);
-        Action::from_index(best).expect("argmax < 9")
+        Action::from_index(best).expect("ranked < 9")
     }
 
     fn ensure_states(&mut self, n: usize) {
@@ -596,7 +610,8 @@ impl DgnPolicy {
         let st = &self.states[i];
         let (q, h, c) = self.agent_step(&lat, &mask, &st.h, &st.c)?;
         self.states[i] = AgentState { h, c };
-        Ok(self.take_q(i, &q))
+        let rank = self.rank(world, &members, i);
+        Ok(self.take_q(i, &q, rank))
     }
 }
 

@@ -89,12 +89,22 @@ fn decentralized_decisions_reproduce_a_pytorch_episode() {
             let q = p.last_q_values()[i].expect("active agent decided");
             let d = max_abs_diff(&q, &want_q[i * 9..(i + 1) * 9]);
             assert!(d <= TOLERANCE, "t={} agent {i}: max abs diff {d}", step["t"]);
-            // The same greedy action, unless PyTorch's top two were within the tolerance
-            // (then either is a faithful reproduction).
-            let mut sorted = want_q[i * 9..(i + 1) * 9].to_vec();
+            // The bundle's selection over PyTorch's Q-values (its greedy action, or a
+            // co-located agent's ranked one: dgn_runtime::select), unless the two actions
+            // around that rank were within the tolerance (then either is faithful).
+            let members = dgn_runtime::bounded_neighborhood(env.world(), env.graph(), i, p.neighborhood_size());
+            let w = env.world();
+            let rank = p.selection().rank(i, w.agents[i], members.iter().filter(|&&u| u < n).map(|&u| (u, w.agents[u])));
+            let mine = &want_q[i * 9..(i + 1) * 9];
+            let mut sorted = mine.to_vec();
             sorted.sort_by(|a, b| b.total_cmp(a));
-            if sorted[0] - sorted[1] > 2.0 * TOLERANCE {
-                assert_eq!(out[i].as_ref().unwrap().index(), want_a[i], "t={} agent {i}", step["t"]);
+            let clear = |r: usize| r == 0 || sorted[r - 1] - sorted[r] > 2.0 * TOLERANCE;
+            if clear(rank) && (rank + 1 >= 9 || sorted[rank] - sorted[rank + 1] > 2.0 * TOLERANCE) {
+                let want = dgn_runtime::select::ranked(mine, rank);
+                assert_eq!(out[i].as_ref().unwrap().index(), want, "t={} agent {i} (rank {rank})", step["t"]);
+                if rank == 0 {
+                    assert_eq!(want, want_a[i], "t={} agent {i}: PyTorch's greedy action", step["t"]);
+                }
             }
         }
         let acts: Vec<Action> = want_a.iter().map(|&a| Action::from_index(a).unwrap()).collect();
@@ -293,6 +303,63 @@ fn the_observation_version_must_be_known_and_match_the_feature_names() {
     s.edit_manifest(|m| m["observation"] = other.into());
     let e = DgnPolicy::load(&s.0).unwrap_err();
     assert!(e.to_string().contains("node_features.names"), "{e}");
+}
+
+#[test]
+fn an_action_selection_must_be_a_known_rule_with_its_distance() {
+    for (name, sel, needle) in [
+        ("selrule", serde_json::json!({"rule": "softmax"}), "\"softmax\" is not one of [\"argmax\", \"co_located_rank\"]"),
+        ("selnone", serde_json::json!({"rule": "co_located_rank"}), "needs \"within\""),
+        ("selneg", serde_json::json!({"rule": "co_located_rank", "within": -0.1}), "above 0 and at most the task's step 0.05"),
+        ("selfar", serde_json::json!({"rule": "co_located_rank", "within": 0.3}), "at most the task's step"),
+        ("selargw", serde_json::json!({"rule": "argmax", "within": 0.01}), "argmax takes no"),
+    ] {
+        let s = Scratch::copy(name);
+        s.edit_manifest(|m| m["action_selection"] = sel.clone());
+        let e = DgnPolicy::load(&s.0).unwrap_err();
+        assert!(e.to_string().contains("action_selection") && e.to_string().contains(needle), "{sel}: {e}");
+    }
+    let s = Scratch::copy("selok");
+    s.edit_manifest(|m| m["action_selection"] = serde_json::json!({"rule": "argmax"}));
+    assert_eq!(DgnPolicy::load(&s.0).unwrap().selection(), dgn_runtime::Selection::Argmax);
+}
+
+#[test]
+fn co_located_agents_are_sent_different_ways_and_the_first_keeps_its_argmax() {
+    // Three agents on one point (the mission's common base), the targets far apart.
+    let cfg = TaskConfig::paper(3);
+    let s = Scratch::copy("selrank");
+    s.edit_manifest(|m| m["action_selection"] = serde_json::json!({"rule": "co_located_rank", "within": 0.025}));
+    let mut ranked = DgnPolicy::load_for_task(&s.0, &cfg).unwrap();
+    let a = Scratch::copy("selargmax");
+    a.edit_manifest(|m| m["action_selection"] = serde_json::json!({"rule": "argmax"}));
+    let mut greedy = DgnPolicy::load_for_task(&a.0, &cfg).unwrap();
+    let mut env = Env::new(cfg.clone(), 7).unwrap();
+    for i in 0..3 {
+        env.set_agent_position(i, bridging::Point::new(0.5, 0.1));
+    }
+    let (mut r, mut g) = (vec![Ok(Action::HOLD); 3], vec![Ok(Action::HOLD); 3]);
+    ranked.decide(&cfg, env.world(), env.graph(), &mut r);
+    greedy.decide(&cfg, env.world(), env.graph(), &mut g);
+    let r: Vec<usize> = r.iter().map(|d| d.as_ref().unwrap().index()).collect();
+    let g: Vec<usize> = g.iter().map(|d| d.as_ref().unwrap().index()).collect();
+    // Where the three rank the actions alike (so with the shipped bundle; a smoke bundle's
+    // may not), they go three ways.
+    let order = |i: usize| {
+        let q = greedy.last_q_values()[i].unwrap();
+        (0..3).map(|k| dgn_runtime::select::ranked(&q, k)).collect::<Vec<_>>()
+    };
+    if order(0) == order(1) && order(1) == order(2) {
+        assert!(r[0] != r[1] && r[1] != r[2] && r[0] != r[2], "ranked actions {r:?}");
+    }
+    let tb = bridging::observation::tiebreak;
+    let first = (0..3).min_by(|&x, &y| tb(x).total_cmp(&tb(y))).unwrap();
+    assert_eq!(r[first], g[first], "the first in tie-break order takes its argmax");
+    for i in 0..3 {
+        let q = ranked.last_q_values()[i].unwrap();
+        let rank = (0..3).filter(|&j| tb(j) < tb(i)).count();
+        assert_eq!(r[i], dgn_runtime::select::ranked(&q, rank), "agent {i}");
+    }
 }
 
 #[test]
