@@ -1,13 +1,17 @@
 """Where a checkpoint's swarm merges: the figures of training/README.md "What limits 3 agents".
 
     python -m dgn.merges RUN/best.pt [--sizes 3 5] [--seed 1000] [--scenarios 100] [--tiebreaks runtime|ascending|random]
+                         [--co-located-within W]
     python -m dgn.merges --teacher [--sizes 3 5 10 30]
 
 For a checkpoint: greedy episodes on the validation scenarios (scenario i = derive_seed(seed,
 i, 0)), the mean coverage, how many episodes ever had two agents at one point, and the mean
 coverage of those and of the others; when the first meeting happens, how long agents stay at one
 point, and how often the network gives two agents at one point the same action (v3 tells them
-apart by their tie-breaks, ``--tiebreaks`` which ones). With ``--teacher``: the relay heuristic's coverage with
+apart by their tie-breaks, ``--tiebreaks`` which ones). ``--co-located-within W`` plays the
+runtime's co-located rank selection (crates/dgn-runtime ``select``: an agent with ``r`` agents
+within ``W`` before it in tie-break order takes its ``r``-th best action), as a bundle exported
+with ``dgn.export --co-located-within W`` flies. With ``--teacher``: the relay heuristic's coverage with
 and without ``dgn.imitate.separated`` labels, and the env-steps with two agents at one point.
 """
 
@@ -35,6 +39,16 @@ def at_one_point(xy: np.ndarray) -> np.ndarray:
 def co_located(xy: np.ndarray) -> np.ndarray:
     """``[E]``: some two agents share a position."""
     return at_one_point(xy).any((1, 2))
+
+
+def co_located_ranks(xy: np.ndarray, tiebreaks: np.ndarray, within: float) -> np.ndarray:
+    """``[E,N]``: how many agents within ``within`` (Chebyshev) of each agent come before it in
+    tie-break order (``xy [E,N,2]``, ``tiebreaks [E,N]``): the runtime's co-located rank. All
+    agents count, where the runtime counts those of the bounded neighborhood: the same while
+    fewer than K agents share a point."""
+    near = np.abs(xy[:, :, None, :] - xy[:, None, :, :]).max(-1) < within
+    before = tiebreaks[:, None, :] < tiebreaks[:, :, None]
+    return (near & before).sum(-1)
 
 
 def run(n: int, seed: int, scenarios: int, act, observation: str = "v2"):
@@ -66,6 +80,8 @@ def main(argv=None):
     ap.add_argument("--tiebreaks", choices=["runtime", "ascending", "random"], default="runtime",
                     help="v3: the agents' tie-breaks: the runtime's (a hash of the node index), or drawn per "
                          "episode, ascending in agent index as in training, or in random order")
+    ap.add_argument("--co-located-within", type=float, default=None, metavar="W",
+                    help="the runtime's co-located rank selection within W map units instead of the argmax")
     args = ap.parse_args(argv)
     torch.set_num_threads(1)
     if args.teacher:
@@ -98,7 +114,12 @@ def main(argv=None):
                 f = f.copy()
                 f[:, :n, 1] = tb
             q, state[0] = model.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
-            a = q.argmax(-1).numpy()
+            if args.co_located_within is None:
+                a = q.argmax(-1).numpy()
+            else:
+                order = torch.sort(q, dim=-1, descending=True, stable=True).indices.numpy()
+                r = co_located_ranks(obs.features[:, :n, 2:4], f[:, :n, 1], args.co_located_within)
+                a = np.take_along_axis(order, np.minimum(r, order.shape[-1] - 1)[..., None], -1)[..., 0]
             at_one = at_one_point(obs.features[:, :n, 2:4])
             pairs[0] += int(at_one.sum())
             pairs[1] += int((at_one & (a[:, :, None] == a[:, None, :])).sum())

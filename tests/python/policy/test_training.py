@@ -242,6 +242,29 @@ def test_attach_selection_records_the_choice_and_leaves_the_models_alone(tmp_pat
     assert (tmp_path / "agent.onnx").read_bytes() == b"weights"
 
 
+def test_co_located_within_writes_the_action_selection_the_runtime_reads(tmp_path):
+    import json
+
+    import pytest
+
+    from dgn.export import main as export_main
+    from dgn.merges import co_located_ranks
+
+    manifest = {"format": "swarmctl-dgn", "task": {"step": 0.05}, "training": {"seed": 1}}
+    (tmp_path / "manifest.json").write_text(json.dumps(manifest))
+    (tmp_path / "agent.onnx").write_bytes(b"weights")
+    export_main(["--out", str(tmp_path), "--co-located-within", "0.025"])
+    got = json.loads((tmp_path / "manifest.json").read_text())
+    assert got["action_selection"] == {"rule": "co_located_rank", "within": 0.025}
+    assert got["training"] == manifest["training"] and (tmp_path / "agent.onnx").read_bytes() == b"weights"
+    with pytest.raises(SystemExit, match="at most the task's step 0.05"):
+        export_main(["--out", str(tmp_path), "--co-located-within", "0.3"])
+    # The ranks: three agents at one point get 0, 1, 2 in tie-break order; one a step away, 0.
+    xy = np.array([[[0.4, 0.6], [0.41, 0.6], [0.4, 0.59], [0.45, 0.6]]])
+    tb = np.array([[0.7, 0.2, 0.5, 0.1]])
+    assert co_located_ranks(xy, tb, 0.025).tolist() == [[2, 0, 1, 0]]
+
+
 def test_device_auto_is_the_cpu_without_a_gpu_and_cuda_is_refused_clearly():
     import pytest
 
