@@ -143,15 +143,11 @@ def test_position_targets_are_resent_between_decisions_at_about_2_hz(flight):
         assert len(gaps) / sum(gaps) >= 2.0, gaps
 
 
-def test_position_targets_keep_a_500_ms_schedule_between_decisions(flight):
-    # Each decision restarts the schedule: re-sends 0.5 and 1.0 s after it, the next decision
-    # 1.2 s after it, so two gaps in three are one period. A re-send goes out on the first
-    # supervisor tick it is due, and a tick the loaded machine delays makes one gap longer
-    # (the bound of the test above) without moving the schedule: the median is the period.
-    # 10 ms: the millisecond resolution of time_boot_ms and a little timer jitter.
+def test_position_targets_are_never_more_than_500_ms_apart_between_decisions(flight):
     for a in flight.swarm.agents:
         _, gaps = swarm_position_targets(a)
-        assert statistics.median(gaps) == pytest.approx(RESEND_PERIOD_S, abs=0.01), (a.sysid, gaps)
+        # 10 ms: the millisecond resolution of time_boot_ms and a little timer jitter.
+        assert max(gaps) <= RESEND_PERIOD_S + 0.01, (a.sysid, gaps)
 
 
 def test_the_end_action_rtl_goes_to_every_agent_and_position_targets_stop(flight):
