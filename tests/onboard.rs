@@ -171,7 +171,7 @@ mod construction {
     use std::time::Duration;
     use swarm_mesh::{Header, MeshMessage, TargetPosition, MESH_COMPONENT};
     use swarmctl::agent::mesh_link::MeshSocket;
-    use swarmctl::agent::runtime::{decide_at, latent_at, run_mesh, MeshConfig, Shared};
+    use swarmctl::agent::runtime::{decide_at, latent_at, run_mesh, MeshConfig, Shared, COPIES};
     use tokio::time::Instant;
 
     const PERIOD: Duration = Duration::from_secs(5);
@@ -292,13 +292,16 @@ mod construction {
         let published = mesh.shared.lock().unwrap().published.clone().expect("decision 1 published");
         assert_eq!(published.decision, 1);
         assert_eq!(published.action, Ok(expected.action));
-        // What it broadcast: its features, then the latent it computed, int8; each twice.
+        // What it broadcast: its features, then the latent it computed, int8; each COPIES
+        // times within its round.
         let sent = mesh.broadcasts();
-        assert_eq!(sent.len(), 4, "{sent:?}");
+        let c = COPIES as usize;
+        assert!(c >= 2);
+        assert_eq!(sent.len(), 2 * c, "{sent:?}");
         assert_eq!((sent[0].phase, sent[0].lat, sent[0].targets), (Phase::Features, me[0], [t1, t2]));
-        assert_eq!(sent[1], sent[0], "phase 1 again, half a round later");
-        assert_eq!(sent[2].latent, QuantizedLatent::quantize(&nb.own_latent));
-        assert_eq!(sent[3], sent[2], "phase 2 again");
+        assert!(sent[1..c].iter().all(|m| *m == sent[0]), "phase 1 again, within its round: {sent:?}");
+        assert_eq!(sent[c].latent, QuantizedLatent::quantize(&nb.own_latent));
+        assert!(sent[c + 1..].iter().all(|m| *m == sent[c]), "phase 2 again: {sent:?}");
         let _ = mesh.stop.send(());
         let report = mesh.task.await.unwrap();
         assert_eq!((report.dgn_decisions, report.dropped_members, report.late), (1, 0, 0));

@@ -7,13 +7,15 @@
 //! on a shared clock (`epoch + k * period`: the wall clock's epoch on a companion computer,
 //! whose clock GPS or NTP keeps; the process start in `sim --onboard`), and split in three:
 //!
-//! * at `t0`: broadcast SWARM_MESH_NODE phase 1 (own features), and again half a round
-//!   later (each round's message goes twice, so a neighbour misses it only when both copies
-//!   are lost);
+//! * at `t0`: broadcast SWARM_MESH_NODE phase 1 (own features), and again a third and two
+//!   thirds of a round later (each round's message goes [`COPIES`] times, so a neighbour
+//!   misses it only when every copy is lost: 2.7 % of the time at 30 % loss, against 9 % with
+//!   two copies, which left 11.4 members a flight out of the decisions of each of 3 agents
+//!   and 3.7 with three; BENCHMARKS.md has the coverage);
 //! * a round later ([`latent_at`]: [`round_length`], a 32nd of the period, at least
 //!   [`ROUND_MIN`]): take the phase-1 broadcasts of this decision heard so far (later ones are
 //!   late: counted, not used), compute the latent ([`super::dgn::Round::latent`]) and
-//!   broadcast phase 2, twice likewise;
+//!   broadcast phase 2, [`COPIES`] times likewise;
 //! * two rounds after `t0` ([`decide_at`]): take the latents that arrived, decide
 //!   ([`super::dgn::decide`]); a member whose latent did not arrive is dropped from this
 //!   decision and counted.
@@ -64,6 +66,9 @@ pub const ROUND_MIN: Duration = Duration::from_millis(5);
 pub fn round_length(period: Duration) -> Duration {
     period.mul_f64(ROUND_FRACTION).max(ROUND_MIN).min(period / 8)
 }
+
+/// How many times each round's message goes, spread evenly over the round.
+pub const COPIES: u32 = 3;
 
 /// From `t0`: when the phase-1 broadcasts are taken and the latent is computed and sent.
 pub fn latent_at(period: Duration) -> Duration {
@@ -227,7 +232,7 @@ pub async fn run_mesh(
     let first_k = (since(Instant::now()).as_nanos() / p.as_nanos().max(1)) as u64 + 1;
     let mut k = first_k;
     // 0: phase 1 due, 1: its repeat, 2: the latent, 3: its repeat, 4: the decision.
-    let mut stage = 0u8;
+    let mut stage = 0u32;
     let mut nb: Option<dgn::Neighborhood> = None;
     let mut own_state: Option<NodeState> = None;
     let mut own_latent: Option<NodeState> = None;
@@ -261,12 +266,10 @@ pub async fn run_mesh(
     heartbeat.set_missed_tick_behavior(tokio::time::MissedTickBehavior::Delay);
     loop {
         let t0 = cfg.epoch + p * k as u32;
-        let half = round_length(p) / 2;
+        let copy = round_length(p) / COPIES;
         let due = match stage {
-            0 => t0,
-            1 => t0 + half,
-            2 => t0 + latent_at(p),
-            3 => t0 + latent_at(p) + half,
+            s if s < COPIES => t0 + copy * s,
+            s if s < 2 * COPIES => t0 + latent_at(p) + copy * (s - COPIES),
             _ => t0 + decide_at(p),
         };
         // Biased, for a run that replays exactly (lockstep): the end, then the period's
@@ -306,16 +309,16 @@ pub async fn run_mesh(
                         }
                         stage = 1;
                     }
-                    1 | 3 => {
-                        // Each round's message goes twice, half a round apart: a neighbour
-                        // then misses it only when both copies are lost.
-                        let again = if stage == 1 { own_state.clone() } else { own_latent.clone() };
+                    s if s != COPIES && s < 2 * COPIES => {
+                        // Each round's message goes COPIES times, spread over the round: a
+                        // neighbour then misses it only when every copy is lost.
+                        let again = if s < COPIES { own_state.clone() } else { own_latent.clone() };
                         if let Some(msg) = again {
                             tx.send(&MeshMessage::Node(msg), &mut report).await;
                         }
                         stage += 1;
                     }
-                    2 => {
+                    s if s == COPIES => {
                         own_latent = None;
                         let heard = view.take_features(decision);
                         let targets_heard = view.targets_heard(mission_now(now), cfg.period.mul_f64(cfg.time_scale));
@@ -350,7 +353,7 @@ pub async fn run_mesh(
                             heard: heard.iter().map(|h| pos(&h.state)).collect(),
                             targets: [believed(0), believed(1)],
                         });
-                        stage = 3;
+                        stage = COPIES + 1;
                     }
                     _ => {
                         let latents = view.take_latents(decision);
