@@ -318,6 +318,29 @@ async fn fly_to_end(s: &[Arc<Mutex<Script>>]) -> FlightReport {
     tokio::time::timeout(Duration::from_secs(2000), fly_scripted(s.to_vec(), None)).await.expect("flight ends")
 }
 
+/// The resend schedule on the paused clock: the policy holds every agent still, so every
+/// position target after the first of a decision is a re-send; between the first and the end
+/// action no two are more than 500 ms apart (the resend period, 400 ms, plus at most one
+/// supervisor tick). The real-time pymavlink flight checks the same with slack for a loaded
+/// machine (tests/python/controller/test_fly_on_the_wire.py).
+#[tokio::test(start_paused = true)]
+async fn position_targets_are_never_more_than_500_ms_apart_until_the_end_action() {
+    let s = scripts();
+    let report = fly_to_end(&s).await;
+    assert_eq!(report.end_reason, "episode complete", "{report:?}");
+    for (i, sc) in s.iter().take(3).enumerate() {
+        let sc = sc.lock().unwrap();
+        let rtl = sc.seen_commands.iter().zip(&sc.seen_at).find(|(c, _)| c.0 == MavCmd::MAV_CMD_DO_SET_MODE && c.2 == 6.0).map(|(_, t)| *t).expect("RTL");
+        let at: Vec<f64> = sc.position_targets_at.iter().copied().filter(|&t| t < rtl).collect();
+        // Six decisions 5 s apart, re-sent about twice a second in between.
+        assert!(at.len() >= 6 * 10, "agent {i}: {} position targets", at.len());
+        let gaps: Vec<f64> = at.windows(2).map(|w| w[1] - w[0]).collect();
+        let widest = gaps.iter().copied().fold(0.0, f64::max);
+        assert!(widest <= 0.5 + 1e-6, "agent {i}: position targets {widest:.3} s apart: {gaps:?}");
+        assert!(sc.position_targets_at.iter().all(|&t| t < rtl + 0.05), "agent {i}: position targets after the end action");
+    }
+}
+
 fn commands_after(s: &Arc<Mutex<Script>>, t: f64) -> Vec<(MavCmd, u8, f32)> {
     let s = s.lock().unwrap();
     s.seen_commands.iter().zip(&s.seen_at).filter(|(_, &at)| at >= t).map(|(c, _)| *c).collect()

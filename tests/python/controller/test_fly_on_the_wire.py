@@ -135,19 +135,15 @@ def test_position_targets_are_resent_between_decisions_at_about_2_hz(flight):
     for a in flight.swarm.agents:
         targets, gaps = swarm_position_targets(a)
         assert gaps, f"vehicle {a.sysid}: fewer than two position targets"
+        # The 500 ms bound itself is held on the paused clock, where no loaded machine delays
+        # a tick (tests/flight_clock.rs, position_targets_are_never_more_than_500_ms_apart_...);
+        # here, in real time, with the slack of a loaded machine.
         assert max(gaps) <= RESEND_PERIOD_S + RESEND_SLACK_S, gaps
         # Between two decisions 1.2 s apart there are at least two re-sends of the same point.
         resent = sum(1 for p, q in zip(targets, targets[1:]) if (p.msg.lat_int, p.msg.lon_int) == (q.msg.lat_int, q.msg.lon_int))
         assert resent >= 2 * (EPISODE_STEPS - 1), (a.sysid, resent)
         # Decisions and re-sends together: more than 2 per second.
         assert len(gaps) / sum(gaps) >= 2.0, gaps
-
-
-def test_position_targets_are_never_more_than_500_ms_apart_between_decisions(flight):
-    for a in flight.swarm.agents:
-        _, gaps = swarm_position_targets(a)
-        # 10 ms: the millisecond resolution of time_boot_ms and a little timer jitter.
-        assert max(gaps) <= RESEND_PERIOD_S + 0.01, (a.sysid, gaps)
 
 
 def test_the_end_action_rtl_goes_to_every_agent_and_position_targets_stop(flight):
