@@ -29,11 +29,15 @@ from .model import model_of
 from .train import to_t
 
 
+def within(xy: np.ndarray, d: float) -> np.ndarray:
+    """``[E,N,N]``: the agent pairs less than ``d`` apart (Chebyshev; ``xy [E,N,2]``)."""
+    return np.abs(xy[:, :, None, :] - xy[:, None, :, :]).max(-1) < d
+
+
 def at_one_point(xy: np.ndarray) -> np.ndarray:
     """``[E,N,N]``: the agent pairs ``i < j`` that share a position (``xy [E,N,2]``)."""
     n = xy.shape[1]
-    same = np.abs(xy[:, :, None, :] - xy[:, None, :, :]).max(-1) < 1e-6
-    return same & np.triu(np.ones((n, n), bool), 1)[None]
+    return within(xy, 1e-6) & np.triu(np.ones((n, n), bool), 1)[None]
 
 
 def co_located(xy: np.ndarray) -> np.ndarray:
@@ -41,14 +45,13 @@ def co_located(xy: np.ndarray) -> np.ndarray:
     return at_one_point(xy).any((1, 2))
 
 
-def co_located_ranks(xy: np.ndarray, tiebreaks: np.ndarray, within: float) -> np.ndarray:
-    """``[E,N]``: how many agents within ``within`` (Chebyshev) of each agent come before it in
+def co_located_ranks(xy: np.ndarray, tiebreaks: np.ndarray, d: float) -> np.ndarray:
+    """``[E,N]``: how many agents within ``d`` (Chebyshev) of each agent come before it in
     tie-break order (``xy [E,N,2]``, ``tiebreaks [E,N]``): the runtime's co-located rank. All
     agents count, where the runtime counts those of the bounded neighborhood: the same while
     fewer than K agents share a point."""
-    near = np.abs(xy[:, :, None, :] - xy[:, None, :, :]).max(-1) < within
     before = tiebreaks[:, None, :] < tiebreaks[:, :, None]
-    return (near & before).sum(-1)
+    return (within(xy, d) & before).sum(-1)
 
 
 def run(n: int, seed: int, scenarios: int, act, observation: str = "v2"):

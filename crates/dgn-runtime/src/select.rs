@@ -49,10 +49,12 @@ impl Selection {
 /// The index of the `rank`-th best of `q` (0 = the first argmax; equal values in index
 /// order; a rank past the last action takes the last).
 pub fn ranked(q: &[f32], rank: usize) -> usize {
-    let mut order: Vec<usize> = (0..q.len().min(ACTION_COUNT)).collect();
+    // Called for every agent at every decision: on the stack, no allocation.
+    let n = q.len().min(ACTION_COUNT);
+    let mut order: [usize; ACTION_COUNT] = std::array::from_fn(|i| i);
     // Stable: equal values keep index order, so rank 0 is the first argmax.
-    order.sort_by(|&a, &b| q[b].total_cmp(&q[a]));
-    order.get(rank.min(order.len().saturating_sub(1))).copied().unwrap_or(0)
+    order[..n].sort_by(|&a, &b| q[b].total_cmp(&q[a]));
+    if n == 0 { 0 } else { order[rank.min(n - 1)] }
 }
 
 #[cfg(test)]
