@@ -1,7 +1,8 @@
 """What a round plays, shared by the learner (``dgn.train``, ``dgn.imitate``) and the rollout
 workers (``dgn.rollout``): the episodes' domain randomization (:class:`Randomizer`), the
 episode loop (:func:`run_episodes`), the heuristic's actions with no two agents on one point
-(:func:`separated`) and the observation batch onto a worker's device (:func:`to_t_on`). It
+(:func:`separated`), the greedy action the deployed runtime takes, argmax or co-located rank
+(:func:`greedy_actions`), and the observation batch onto a worker's device (:func:`to_t_on`). It
 imports neither the trainers nor the workers, so they can import it without a cycle.
 """
 
@@ -13,6 +14,45 @@ import torch
 import bridging_py as bp
 
 from .model import N_ACTIONS
+
+
+def within(xy: np.ndarray, d: float) -> np.ndarray:
+    """``[..., N, N]``: the agent pairs less than ``d`` apart (Chebyshev; ``xy [..., N, 2]``)."""
+    return np.abs(xy[..., :, None, :] - xy[..., None, :, :]).max(-1) < d
+
+
+def co_located_ranks(xy: np.ndarray, tiebreaks: np.ndarray, d: float) -> np.ndarray:
+    """``[E,N]``: how many agents within ``d`` (Chebyshev) of each agent come before it in
+    tie-break order (``xy [E,N,2]``, ``tiebreaks [E,N]``): the runtime's co-located rank. All
+    agents count, where the runtime counts those of the bounded neighborhood: the same while
+    fewer than K agents share a point."""
+    before = tiebreaks[:, None, :] < tiebreaks[:, :, None]
+    return (within(xy, d) & before).sum(-1)
+
+
+def greedy_actions(q: torch.Tensor, feats: np.ndarray, within_d: float | None) -> np.ndarray:
+    """The action each agent's runtime takes from its scores ``q [E,N,9]``: the argmax, or with
+    ``within_d`` the co-located rank selection (crates/dgn-runtime ``select``, a bundle's
+    ``action_selection``): an agent with ``r`` agents within ``within_d`` of it that come before
+    it in tie-break order takes its ``r``-th best action. ``feats [E,V,9]``: the observation
+    the network read (agents' tie-breaks in column 1, observed positions in columns 2-3, v3)."""
+    if within_d is None:
+        return q.argmax(-1).cpu().numpy()
+    n = q.shape[1]
+    order = torch.sort(q, dim=-1, descending=True, stable=True).indices.cpu().numpy()
+    r = co_located_ranks(np.asarray(feats[:, :n, 2:4]), np.asarray(feats[:, :n, 1]), within_d)
+    return np.take_along_axis(order, np.minimum(r, order.shape[-1] - 1)[..., None], -1)[..., 0]
+
+
+def co_located_within(cfg: dict | None) -> float | None:
+    """``[model] co_located_within``: the co-located rank selection the run acts, validates and
+    exports with (None: the argmax). Observation v3 only (it reads the tie-breaks)."""
+    w = ((cfg or {}).get("model") or {}).get("co_located_within")
+    if w is None:
+        return None
+    if (cfg.get("task") or {}).get("observation") != "v3" or not float(w) > 0:
+        raise ValueError(f"[model] co_located_within = {w}: a positive distance (map units), with [task] observation = \"v3\"")
+    return float(w)
 
 
 def to_t_on(dev: torch.device, obs_feats, obs_nb, obs_mask):

@@ -14,8 +14,9 @@ layout, v1 or the size-free v2 or v3, and ``swarm_sizes`` the agent counts it co
 - with ``--co-located-within W``, the manifest's ``action_selection`` is
   ``{"rule": "co_located_rank", "within": W}`` (crates/dgn-runtime ``select``: an agent with
   ``r`` agents within ``W`` of it before it in tie-break order takes its ``r``-th best
-  action); without it the runtime takes the argmax. Given without ``--checkpoint``, it is
-  only recorded in OUT's manifest.
+  action); without it the runtime takes the argmax, unless the run trained with the ranks
+  (``[model] co_located_within``), whose distance is then written. Given without
+  ``--checkpoint``, it is only recorded in OUT's manifest.
 """
 
 from __future__ import annotations
@@ -36,6 +37,7 @@ import bridging_py as bp
 
 from .config import neighborhood_of, observation_of, task_sizes
 from .device import to_t
+from .episodes import co_located_within as co_located_within_of
 from .model import DGN, N_ACTIONS, NODE_FEATURES, model_of, normalization_for
 
 FORMAT = "swarmctl-dgn"
@@ -214,6 +216,8 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
             f"the episodes and minutes above")
     if evaluation is not None:
         manifest["evaluation"] = evaluation
+    if co_located_within is None:
+        co_located_within = co_located_within_of(cfg)  # a run that trained with the ranks exports them
     selection = action_selection(co_located_within, task["step"])
     if selection is not None:
         manifest["action_selection"] = selection

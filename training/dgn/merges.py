@@ -24,14 +24,9 @@ import torch
 
 import bridging_py as bp
 
-from .imitate import separated
+from .episodes import co_located_ranks, greedy_actions, separated, within  # noqa: F401 (dgn.merges' names)
 from .model import model_of
 from .train import to_t
-
-
-def within(xy: np.ndarray, d: float) -> np.ndarray:
-    """``[E,N,N]``: the agent pairs less than ``d`` apart (Chebyshev; ``xy [E,N,2]``)."""
-    return np.abs(xy[:, :, None, :] - xy[:, None, :, :]).max(-1) < d
 
 
 def at_one_point(xy: np.ndarray) -> np.ndarray:
@@ -43,15 +38,6 @@ def at_one_point(xy: np.ndarray) -> np.ndarray:
 def co_located(xy: np.ndarray) -> np.ndarray:
     """``[E]``: some two agents share a position."""
     return at_one_point(xy).any((1, 2))
-
-
-def co_located_ranks(xy: np.ndarray, tiebreaks: np.ndarray, d: float) -> np.ndarray:
-    """``[E,N]``: how many agents within ``d`` (Chebyshev) of each agent come before it in
-    tie-break order (``xy [E,N,2]``, ``tiebreaks [E,N]``): the runtime's co-located rank. All
-    agents count, where the runtime counts those of the bounded neighborhood: the same while
-    fewer than K agents share a point."""
-    before = tiebreaks[:, None, :] < tiebreaks[:, :, None]
-    return (within(xy, d) & before).sum(-1)
 
 
 def run(n: int, seed: int, scenarios: int, act, observation: str = "v2"):
@@ -117,12 +103,7 @@ def main(argv=None):
                 f = f.copy()
                 f[:, :n, 1] = tb
             q, state[0] = model.act_step(*to_t(f, obs.neighbors, obs.mask), state[0])
-            if args.co_located_within is None:
-                a = q.argmax(-1).numpy()
-            else:
-                order = torch.sort(q, dim=-1, descending=True, stable=True).indices.numpy()
-                r = co_located_ranks(obs.features[:, :n, 2:4], f[:, :n, 1], args.co_located_within)
-                a = np.take_along_axis(order, np.minimum(r, order.shape[-1] - 1)[..., None], -1)[..., 0]
+            a = greedy_actions(q, f, args.co_located_within)
             at_one = at_one_point(obs.features[:, :n, 2:4])
             pairs[0] += int(at_one.sum())
             pairs[1] += int((at_one & (a[:, :, None] == a[:, None, :])).sum())

@@ -89,7 +89,7 @@ class RolloutWorker:
         the round's start; ``param``: epsilon (train) or beta (imitate). Returns the arrays the
         replay stores (train: the executed actions; imitate: the heuristic's labels), and the
         unscaled return and the coverage per episode."""
-        from .episodes import Randomizer, run_episodes, separated, to_t_on
+        from .episodes import Randomizer, co_located_within, greedy_actions, run_episodes, separated, to_t_on
         self.model.load_state_dict(weights)
         env = self.envs[n]
         rng = np.random.default_rng([self.seed, PURPOSE_ROLLOUT, first_episode, self.index])
@@ -97,13 +97,14 @@ class RolloutWorker:
         seeds = [bp.derive_seed(self.seed, first_episode + self.lo + i, PURPOSE_TRAIN) for i in range(env.n_envs)]
         state = [self.model.initial_state(env.n_envs * n)]
         model, dev = self.model, self.device
+        within_d = co_located_within(self.cfg)  # the network's greedy action is the runtime's
         if self.mode == "train":
             eps = param
 
             @torch.no_grad()
             def policy(obs, f, t):
                 q, state[0] = model.act_step(*to_t_on(dev, f, obs.neighbors, obs.mask), state[0])
-                a = q.argmax(-1).cpu().numpy()
+                a = greedy_actions(q, f, within_d)
                 explore = rng.random(a.shape) < eps
                 a[explore] = rng.integers(0, N_ACTIONS, size=int(explore.sum()))
                 return a
@@ -125,7 +126,7 @@ class RolloutWorker:
                 expert = separated(obs.features[:, :n, 2:4], expert, obs.active, env.step_size).astype(np.uint8)
             labels[:, t] = expert
             q, state[0] = model.act_step(*to_t_on(dev, f, obs.neighbors, obs.mask), state[0])
-            a = q.argmax(-1).cpu().numpy().astype(np.uint8)
+            a = greedy_actions(q, f, within_d).astype(np.uint8)
             take = rng.random(a.shape) < beta
             a[take] = expert[take]
             explore = rng.random(a.shape) < eps

@@ -52,7 +52,7 @@ from .config import apply_override, load_config, neighborhood_of, observation_of
 from .device import device, tensor, to_t, use_device
 from .model import DGN, N_ACTIONS, model_of
 from .replay import EpisodeReplay
-from .episodes import Randomizer, run_episodes, to_t_on  # noqa: F401 (dgn.train's names)
+from .episodes import Randomizer, co_located_within, greedy_actions, run_episodes, to_t_on  # noqa: F401 (dgn.train's names)
 from .rollout import PURPOSE_TRAIN, Rollouts  # PURPOSE_TRAIN: training scenarios' derive_seed purpose (eval: 0)
 
 PURPOSE_DEMO = 8
@@ -64,15 +64,17 @@ def make_env(cfg: dict, n_envs: int, n_agents: int) -> bp.VecEnv:
 
 @torch.no_grad()
 def evaluate(model: DGN, base_seed: int, scenarios: int, n_agents: int, cfg: dict | None = None) -> dict:
-    """Greedy episodes on scenario i = derive_seed(base_seed, i, 0): coverage % and return."""
+    """Greedy episodes on scenario i = derive_seed(base_seed, i, 0): coverage % and return. The
+    greedy action is the runtime's: the argmax, or ``[model] co_located_within``'s ranks."""
     env = make_env(cfg, scenarios, n_agents) if cfg is not None else bp.VecEnv(scenarios, n_agents=n_agents)
     obs = env.reset([bp.derive_seed(base_seed, i, 0) for i in range(scenarios)])
     state = model.initial_state(scenarios * n_agents)
     linked = np.zeros(scenarios)
     ret = np.zeros(scenarios)
+    within_d = co_located_within(cfg)
     for _ in range(env.episode_steps):
         q, state = model.act_step(*to_t(obs.features, obs.neighbors, obs.mask), state)
-        r = env.step(q.argmax(-1).cpu().numpy())
+        r = env.step(greedy_actions(q, obs.features, within_d))
         obs = r.obs
         linked += r.linked
         ret += r.reward

@@ -265,6 +265,26 @@ def test_co_located_within_writes_the_action_selection_the_runtime_reads(tmp_pat
     assert co_located_ranks(xy, tb, 0.025).tolist() == [[2, 0, 1, 0]]
 
 
+def test_a_run_with_co_located_ranks_acts_and_validates_as_the_runtime_selects():
+    import pytest
+
+    from dgn.episodes import co_located_within, greedy_actions
+
+    # Agents 0 and 2 at one point (2 first in tie-break order), agent 1 alone.
+    f = np.zeros((1, 5, 9), np.float32)
+    f[0, :3, 1] = [0.6, 0.3, 0.1]
+    f[0, :3, 2:4] = [[0.5, 0.5], [0.8, 0.2], [0.51, 0.5]]
+    q = torch.tensor([[[0.0, 3, 2, 1, 0, 0, 0, 0, 0]] * 3])
+    assert greedy_actions(q, f, None).tolist() == [[1, 1, 1]]  # the argmax
+    assert greedy_actions(q, f, 0.025).tolist() == [[2, 1, 1]]  # agent 0 has one agent before it: its second best
+    cfg = {"task": {"observation": "v3"}, "model": {"co_located_within": 0.025}}
+    assert co_located_within(cfg) == 0.025 and co_located_within({"task": {}, "model": {}}) is None
+    for bad in ({"task": {"observation": "v2"}, "model": {"co_located_within": 0.025}},
+                {"task": {"observation": "v3"}, "model": {"co_located_within": 0}}):
+        with pytest.raises(ValueError, match="co_located_within"):
+            co_located_within(bad)
+
+
 def test_device_auto_is_the_cpu_without_a_gpu_and_cuda_is_refused_clearly():
     import pytest
 
