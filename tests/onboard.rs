@@ -206,7 +206,7 @@ mod construction {
         let (position, rx) = tokio::sync::watch::channel(None);
         let (stop, stop_rx) = tokio::sync::oneshot::channel::<()>();
         let epoch = Instant::now();
-        let cfg = MeshConfig { geometry, sysids, me: 0, period: PERIOD, time_scale: 1.0, epoch, index_offset: 0, signing: None, briefed, step: 0.05 };
+        let cfg = MeshConfig { geometry, sysids, me: 0, period: PERIOD, time_scale: 1.0, epoch, index_offset: 0, signing: None, briefed, step: 0.05, target_separation: (0.5, 0.7) };
         let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
         let task = tokio::spawn(run_mesh(cfg, policy, mesh, rx, shared.clone(), async move {
             let _ = stop_rx.await;

@@ -55,36 +55,6 @@ pub fn local_fallback(
     go(Point::new((a.x + b.x) / 2.0, (a.y + b.y) / 2.0))
 }
 
-/// Periods a target may go unheard before the swarm looks for it elsewhere
-/// ([`lost_target_search`]).
-pub const LOST_AFTER_PERIODS: f64 = 10.0;
-/// Distance between the turns of the lost target's search spiral (map units): under twice
-/// the paper's radio range (0.25), so the turns' hearing overlaps.
-pub const SPIRAL_SPACING: f64 = 0.4;
-/// The search spiral's largest radius.
-pub const SPIRAL_MAX_RADIUS: f64 = 0.5;
-
-/// Where to believe a target that no agent has heard for `unheard` periods, last known at
-/// `last`: there for [`LOST_AFTER_PERIODS`], then a point that runs out from it along an
-/// Archimedean spiral at one `step` a period (as fast as an agent flies), its turns
-/// [`SPIRAL_SPACING`] apart, starting toward the map's centre. The target walks a step a
-/// period in a direction of its own; the policy, bridging to this point, sweeps the chain's
-/// end over the ground where the target can be, until a beacon is heard again. Every agent
-/// computes the same point from the same gossiped belief.
-pub fn lost_target_search(last: Point, unheard: f64, step: f64) -> Point {
-    let s = step * (unheard - LOST_AFTER_PERIODS);
-    if s <= 0.0 {
-        return last;
-    }
-    let b = SPIRAL_SPACING / std::f64::consts::TAU;
-    // Arc length of r = b theta from 0 is about b theta^2 / 2.
-    let theta = (2.0 * s / b).sqrt();
-    let r = (b * theta).min(SPIRAL_MAX_RADIUS);
-    let to_centre = Point::new(0.5 - last.x, 0.5 - last.y);
-    let a = theta + to_centre.y.atan2(to_centre.x);
-    Point::new(last.x + r * a.cos(), last.y + r * a.sin()).clamp_unit()
-}
-
 /// Ring points of the search.
 pub const RING_POINTS: usize = 8;
 /// The search ring's radius, normalized map units.
@@ -185,32 +155,5 @@ mod tests {
         );
         let r = 0.3 * std::f64::consts::FRAC_1_SQRT_2;
         assert!(a.at().dist(Point::new(0.5 - r, 0.5 - r - 0.1)) < 1e-9, "{:?}", a.at());
-    }
-
-    #[test]
-    fn a_lost_target_is_sought_on_a_spiral_out_from_where_it_was_last_heard() {
-        let last = Point::new(0.3, 0.8);
-        let at = |periods: f64| lost_target_search(last, LOST_AFTER_PERIODS + periods, 0.05);
-        assert_eq!(lost_target_search(last, LOST_AFTER_PERIODS, 0.05), last, "held for a while");
-        // The spiral's first step goes toward the map's centre, (0.5, 0.5): south-east.
-        let first = at(0.5);
-        assert!(first.x > last.x && first.y < last.y, "{first:?}");
-        // It runs at about a step a period, its radius growing a turn's spacing a turn.
-        let mut prev = last;
-        for k in 1..=20 {
-            let p = at(k as f64);
-            assert!(p.dist(prev) <= 0.05 * 1.6, "period {k}: {prev:?} -> {p:?}");
-            prev = p;
-        }
-        let r = |p: Point| p.dist(last);
-        assert!(r(at(10.0)) > 0.2 && r(at(10.0)) < 0.3, "{}", r(at(10.0)));
-        let centre = Point::new(0.5, 0.5);
-        let far = lost_target_search(centre, LOST_AFTER_PERIODS + 1000.0, 0.05);
-        assert!((far.dist(centre) - SPIRAL_MAX_RADIUS).abs() < 1e-9, "the radius stops growing: {far:?}");
-        // Never off the map.
-        for k in 0..400 {
-            let p = lost_target_search(Point::new(0.02, 0.98), LOST_AFTER_PERIODS + k as f64 * 0.25, 0.05);
-            assert!((0.0..=1.0).contains(&p.x) && (0.0..=1.0).contains(&p.y), "{p:?}");
-        }
     }
 }

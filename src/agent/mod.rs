@@ -38,6 +38,7 @@ pub mod monitor;
 pub mod onboard_sim;
 pub mod runtime;
 pub mod seal;
+pub mod track;
 
 use crate::flight::{self, FlightConfig, FlightReport, Timing};
 use crate::link::{self, LinkEvent, LinkStats};
@@ -219,6 +220,7 @@ pub async fn fly_agent(
         index_offset: setup.index_offset,
         signing: setup.mesh_signing.clone(),
         step: m.task.step,
+        target_separation: (m.task.target_min_sep, m.task.target_max_sep),
         briefed: m.targets.iter().map(|t| t.last_known.map(|p| m.frame.map_to_geo(p, 0.0).e7())).collect(),
     };
     let (stop_tx, stop_rx) = oneshot::channel::<()>();

@@ -30,7 +30,10 @@
 //!
 //! An agent that knows both targets' positions and its own takes part; otherwise (or when the
 //! policy errs) it publishes a fault and the controller flies the local fallback
-//! ([`super::fallback`]) from the same view. Target beacons and their relays are handled as
+//! ([`super::fallback`]) from the same view. What it knows of a target is the last news of it
+//! (a beacon, first-hand or relayed, or the briefing) until [`super::track::HOLD_PERIODS`]
+//! pass without any; then the target's grid filter ([`super::track`]) places it where its walk
+//! can have taken it and where neither this agent nor those it heard would have heard it. Target beacons and their relays are handled as
 //! they arrive ([`super::heard`]).
 //!
 //! [`OnboardPolicy`] and [`LocalFallback`] are what the controller (`crate::flight`, the very
@@ -44,6 +47,9 @@ use super::fallback::{local_fallback, Search};
 use super::mesh_link::MeshSocket;
 use super::seal::Seal;
 use super::heard::MeshView;
+use super::track::{TargetFilter, TrackGeometry};
+#[cfg(test)]
+use super::track::HOLD_PERIODS;
 use bridging::{Action, Decision, Graph, Policy, PolicyFault, TaskConfig, World};
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
@@ -163,6 +169,9 @@ pub struct MeshConfig {
     pub briefed: Vec<Option<[i32; 3]>>,
     /// The task's step (map units): how far an agent flies in a period.
     pub step: f64,
+    /// The task's target walk: no two targets closer than the first, each within the second
+    /// of its partner ([`super::track`] follows an unheard target with it).
+    pub target_separation: (f64, f64),
 }
 
 /// The agent's side of the mesh: its socket, its sequence numbers, its signing, its counters.
@@ -197,6 +206,73 @@ pub type SharedState = Arc<Mutex<Shared>>;
 
 fn lock(s: &SharedState) -> std::sync::MutexGuard<'_, Shared> {
     s.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+/// What the agent believes of the two targets, updated once a period at phase 1.
+struct Beliefs {
+    track: TrackGeometry,
+    /// A period in mission seconds.
+    period_s: f64,
+    /// Per target: its filter, and the mission time of the news it started from.
+    filters: [Option<(TargetFilter, Duration)>; 2],
+    /// The positions of the agents heard in the last phase 1 (map): where the swarm listened.
+    heard: Vec<bridging::Point>,
+    /// The points believed this period (degE7, degE7, mm).
+    at: [Option<[i32; 3]>; 2],
+}
+
+impl Beliefs {
+    fn new(track: TrackGeometry, period_s: f64) -> Beliefs {
+        Beliefs { track, period_s, filters: [None, None], heard: Vec::new(), at: [None, None] }
+    }
+
+    /// This period's beliefs at mission time `t`. Before the swarm sets off (`relaying_since`)
+    /// they are the view's; from then on a target with no news for a period is followed by
+    /// its filter: the walk, the silence of this agent (at `me`) and of the agents it heard
+    /// last period, and the partner's band while the partner's news is fresh.
+    fn update(&mut self, view: &MeshView, t: Duration, relaying_since: Option<Duration>, me: Option<bridging::Point>, frame: &swarm_mission::MapFrame) -> [Option<[i32; 3]>; 2] {
+        let Some(since) = relaying_since else {
+            self.at = [view.target(0).map(|b| b.at), view.target(1).map(|b| b.at)];
+            return self.at;
+        };
+        let mut listeners = self.heard.clone();
+        listeners.extend(me);
+        // A partner heard of within the last period holds the other in its band.
+        let fresh = |k: usize| {
+            view.target(k)
+                .filter(|b| t.saturating_sub(b.true_at).as_secs_f64() <= self.period_s)
+                .map(|b| dgn::to_map(frame, b.at))
+        };
+        let partners = [fresh(1), fresh(0)];
+        for k in 0..2 {
+            let Some(b) = view.target(k) else {
+                self.filters[k] = None;
+                continue;
+            };
+            // A briefing (or a beacon heard before take-off) is news as of the set-off.
+            let news_at = b.true_at.max(since);
+            match &mut self.filters[k] {
+                Some((f, at)) if news_at <= *at => f.period(&listeners, partners[k]),
+                slot => {
+                    let mut f = TargetFilter::new(self.track, dgn::to_map(frame, b.at));
+                    // News already a period old or more has walked on since, unseen.
+                    let old = (t.saturating_sub(news_at).as_secs_f64() / self.period_s).floor() as u32;
+                    for _ in 0..old.min(100) {
+                        f.period(&[], None);
+                    }
+                    *slot = Some((f, news_at));
+                }
+            }
+        }
+        for k in 0..2 {
+            self.at[k] = match (&self.filters[k], view.target(k)) {
+                (Some((f, _)), Some(b)) if f.walked() == 0 => Some(b.at),
+                (Some((f, _)), Some(_)) => Some(frame.map_to_geo(f.estimate(), 0.0).e7()),
+                (_, b) => b.map(|b| b.at),
+            };
+        }
+        self.at
+    }
 }
 
 /// How long the mesh task still reads after it is told to end (one millisecond: a tick of
@@ -247,19 +323,11 @@ pub async fn run_mesh(
     // from there at the earliest (a briefing is as good as new when the swarm sets off).
     let mut relaying_since: Option<Duration> = None;
     let mission_period = cfg.period.mul_f64(cfg.time_scale).as_secs_f64();
-    // Where the agent believes target `k` is at mission time `t` (degE7, degE7, mm): the
-    // belief, or, once no agent has heard the target for a while, the lost target's search
-    // point ([`fallback::lost_target_search`]).
-    let believe = |view: &MeshView, k: usize, t: Duration, relaying_since: Option<Duration>| -> Option<[i32; 3]> {
-        let b = view.target(k)?;
-        let unheard = t.saturating_sub(b.true_at.max(relaying_since.unwrap_or(t))).as_secs_f64() / mission_period;
-        if unheard <= super::fallback::LOST_AFTER_PERIODS {
-            return Some(b.at);
-        }
-        let frame = &cfg.geometry.frame;
-        let at = super::fallback::lost_target_search(dgn::to_map(frame, b.at), unheard, cfg.step);
-        Some(frame.map_to_geo(at, 0.0).e7())
-    };
+    // Where the agent believes each target is: the last news of it until a period passes
+    // without any, then the grid filter's estimate ([`super::track`]), which follows the
+    // target's walk away from where the swarm heard nothing.
+    let track = TrackGeometry { step: cfg.step, range: cfg.geometry.range, min_sep: cfg.target_separation.0, max_sep: cfg.target_separation.1 };
+    let mut beliefs = Beliefs::new(track, mission_period);
     // A HEARTBEAT a second (mission time), the first at once.
     let mut heartbeat =
         tokio::time::interval(Duration::from_secs(1).div_f64(cfg.time_scale.max(1e-6)));
@@ -295,7 +363,8 @@ pub async fn run_mesh(
                         if own.relaying && relaying_since.is_none() {
                             relaying_since = Some(t);
                         }
-                        let targets = [believe(&view, 0, t, relaying_since), believe(&view, 1, t, relaying_since)];
+                        let me_at = own.position.map(|at| dgn::to_map(&cfg.geometry.frame, at));
+                        let targets = beliefs.update(&view, t, relaying_since, me_at, &cfg.geometry.frame);
                         let asked = own.asked.is_some_and(|t| now.saturating_duration_since(t) <= p * 2);
                         if let (true, Some([lat, lon, alt]), [Some(t1), Some(t2)]) = (own.relaying && asked, own.position, targets) {
                             let s = NodeState {
@@ -341,8 +410,8 @@ pub async fn run_mesh(
                             compute = started.elapsed();
                         }
                         let pos = |st: &NodeState| dgn::to_map(&cfg.geometry.frame, [st.lat, st.lon, st.alt]);
-                        let t = mission_now(now);
-                        let believed = |k: usize| believe(&view, k, t, relaying_since).map(|at| dgn::to_map(&cfg.geometry.frame, at));
+                        beliefs.heard = heard.iter().map(|h| pos(&h.state)).collect();
+                        let believed = |k: usize| beliefs.at[k].map(|at| dgn::to_map(&cfg.geometry.frame, at));
                         let mut l = lock(&shared);
                         // What the fallback needs, fresh for this period.
                         l.published = Some(Published {
@@ -350,7 +419,7 @@ pub async fn run_mesh(
                             at: l.published.as_ref().map(|p| p.at).unwrap_or(now),
                             action: l.published.as_ref().map(|p| p.action.clone()).unwrap_or(Err(PolicyFault::Failed("no decision yet".into()))),
                             me: own.position.map(|at| dgn::to_map(&cfg.geometry.frame, at)),
-                            heard: heard.iter().map(|h| pos(&h.state)).collect(),
+                            heard: beliefs.heard.clone(),
                             targets: [believed(0), believed(1)],
                         });
                         stage = COPIES + 1;
@@ -489,5 +558,41 @@ impl Policy for LocalFallback {
             None => Action::HOLD,
         };
         out.fill(Ok(a));
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use swarm_mission::{Geo, MapFrame};
+
+    fn frame() -> MapFrame {
+        MapFrame::new(Geo { lat: -35.36, lon: 149.16, alt: 584.0 }, [300.0, 300.0])
+    }
+
+    #[test]
+    fn a_briefed_target_no_agent_hears_is_believed_away_from_the_agents_that_listened() {
+        let f = frame();
+        let e7 = |x: f64, y: f64| f.map_to_geo(bridging::Point::new(x, y), 0.0).e7();
+        let track = TrackGeometry { step: 0.05, range: 0.25, min_sep: 0.5, max_sep: 0.7 };
+        let mut view = MeshView::new(&[1, 2], 0, 2);
+        view.brief(0, e7(0.65, 0.45));
+        view.brief(1, e7(0.1, 0.1));
+        let mut b = Beliefs::new(track, 5.0);
+        let me = Some(bridging::Point::new(0.6, 0.37));
+        // Before the swarm sets off, and for the first periods after, the briefing stands.
+        assert_eq!(b.update(&view, Duration::ZERO, None, me, &f)[0], Some(e7(0.65, 0.45)));
+        let since = Some(Duration::from_secs(5));
+        for k in 1..=HOLD_PERIODS {
+            let at = b.update(&view, Duration::from_secs(5 * k as u64), since, me, &f)[0];
+            assert_eq!(at, Some(e7(0.65, 0.45)), "period {k}");
+        }
+        // Then the silence where the agent flies moves the belief beyond its range.
+        let mut at = None;
+        for k in HOLD_PERIODS + 1..=10 {
+            at = b.update(&view, Duration::from_secs(5 * k as u64), since, me, &f)[0];
+        }
+        let p = dgn::to_map(&f, at.unwrap());
+        assert!(p.dist(me.unwrap()) > 0.25, "believed at {p:?}, within range of the agent");
     }
 }
