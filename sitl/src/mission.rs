@@ -54,14 +54,14 @@ pub fn autopilot_of(pinned: Option<swarm_mission::Autopilot>) -> crate::autopilo
 
 /// The mesh a mission's onboard run emulates (`swarmctl sim --onboard`): the radio's range
 /// is the mission's `comm_range`; every simulated target is a ground radio beaconing its
-/// position twice per decision period.
+/// position [`swarm_mesh::BEACONS_PER_PERIOD`] times a decision period.
 pub fn mesh_from_mission(m: &Mission) -> crate::mesh::MeshSpec {
     crate::mesh::MeshSpec {
         range: m.task.comm_range,
         map_origin: m.frame.origin,
         map_size_m: m.frame.size_m,
         ground_radios: m.targets.iter().enumerate().filter(|(_, t)| t.link.is_sim()).map(|(k, t)| (k as u8, t.id)).collect(),
-        beacon_period_s: m.decision_period.as_secs_f64() / 2.0,
+        beacon_period_s: m.decision_period.as_secs_f64() / f64::from(swarm_mesh::BEACONS_PER_PERIOD),
         sitl_beacons: true,
     }
 }

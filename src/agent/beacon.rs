@@ -3,8 +3,8 @@
 //!
 //! A target of the mission (a ground station the swarm bridges) reports its position over
 //! MAVLink (GLOBAL_POSITION_INT from its own GPS, on the link the mission gives it); the beacon
-//! broadcasts it on the mesh as SWARM_MESH_TARGET, first-hand (hops 0) with its age, twice per
-//! decision period, as the target's own system id. A position older than [`MAX_AGE`] is not
+//! broadcasts it on the mesh as SWARM_MESH_TARGET, first-hand (hops 0) with its age,
+//! [`swarm_mesh::BEACONS_PER_PERIOD`] times a decision period, as the target's own system id. A position older than [`MAX_AGE`] is not
 //! beaconed (the agents keep the last one they heard, with its age). [`run_beacon`]'s inputs
 //! are its arguments: the link's frames, the mesh socket, the clock.
 
@@ -108,7 +108,7 @@ pub fn beacon_command(opts: BeaconOptions) -> Result<BeaconReport, crate::exit::
         return Err(Failure::Invalid("swarmctl beacon: the target's link is `sim`: give --from LINK (simulated targets beacon from the SITL)".into()));
     }
     let mesh_link: super::mesh_link::MeshLink = opts.mesh.parse().map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh {e}")))?;
-    let period = (mission.decision_period / 2).div_f64(opts.speedup);
+    let period = (mission.decision_period / swarm_mesh::BEACONS_PER_PERIOD).div_f64(opts.speedup);
     let mesh_signing = crate::mav::load_optional_signing_key(opts.mesh_signing_key.as_deref()).map_err(|e| Failure::Invalid(format!("swarmctl beacon: --mesh-signing-key: {e}")))?;
     let runtime = tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().map_err(|e| Failure::Runtime(format!("swarmctl: cannot start the runtime: {e}")))?;
     let (r, signalled) = runtime.block_on(async {

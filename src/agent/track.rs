@@ -32,7 +32,8 @@
 use bridging::Point;
 
 /// The share of a cell's mass kept when an agent within radio range of it heard no beacon
-/// in a period: beacons go twice a period, so at 30 % mesh loss both are lost 9 % of the time.
+/// in a period: with four beacons a period all are lost 0.8 % of the time at 30 % mesh loss,
+/// and relays, bursts of loss and the target's own walk in and out of range make it likelier.
 pub const MISSED_BEACON: f64 = 0.1;
 /// The share kept by a cell outside the separation band from the partner target (the walk
 /// never goes there, but the partner's position may itself be old).

@@ -24,4 +24,11 @@ pub mod frame;
 pub mod message;
 
 pub use frame::{Header, Reject};
+
+/// How many times a period a ground radio beacons its position (SWARM_MESH_TARGET): the
+/// field's `swarmctl beacon` and the SITL's simulated radios alike. Four: at 30 % datagram loss
+/// a radio in range then goes a whole period unheard 0.8 % of the time, against 9 % with two,
+/// and drops out of the agents' neighbourhoods that much less (BENCHMARKS.md, "Four beacons a
+/// period"). A beacon is one small datagram.
+pub const BEACONS_PER_PERIOD: u32 = 4;
 pub use message::{decode, decode_signed, lookup, MeshMessage, NodeState, Phase, QuantizedLatent, TargetPosition, MAX_LATENT, MESH_COMPONENT};
