@@ -80,4 +80,15 @@ mod tests {
         assert_eq!(copters, [(1, Autopilot::ArduPilot), (2, Autopilot::Px4), (3, Autopilot::ArduPilot)]);
         assert!(cfg.vehicles.iter().filter(|v| v.kind == VehicleKind::Target).all(|v| v.autopilot == Autopilot::ArduPilot));
     }
+
+    #[test]
+    fn the_simulated_radios_beacon_as_often_as_swarmctl_beacon_in_the_field() {
+        let text = include_str!("../../missions/paper-3-agents.yaml");
+        let m = Mission::parse(text, std::path::Path::new("paper-3-agents.yaml")).unwrap();
+        let mesh = mesh_from_mission(&m);
+        let per_period = m.decision_period.as_secs_f64() / mesh.beacon_period_s;
+        assert!((per_period - f64::from(swarm_mesh::BEACONS_PER_PERIOD)).abs() < 1e-9, "{per_period} beacons a period");
+        assert_eq!(swarm_mesh::BEACONS_PER_PERIOD, 4, "BENCHMARKS.md's onboard figures are for four beacons a period");
+        assert_eq!(mesh.range, m.task.comm_range);
+    }
 }
