@@ -5,7 +5,8 @@
 //!
 //! 1. [`Round::latent`]: the agent's one-hop neighborhood is who it heard this period (the
 //!    SWARM_MESH_NODE phase-1 broadcasts of this decision, and the ground radios heard
-//!    first-hand), bounded to the bundle's K slots by the task model's rule (itself first,
+//!    first-hand in the period whose latest position is within radio range of it: a radio
+//!    that has just walked out of range is no neighbour, as in the task model), bounded to the bundle's K slots by the task model's rule (itself first,
 //!    then its K-1 nearest in node order); `encoder.onnx` over those members' own features
 //!    gives the latent it broadcasts in phase 2.
 //! 2. [`Round::decide`]: `agent.onnx` over the members' latents (the phase-2 broadcasts that
@@ -80,7 +81,8 @@ pub struct Round<'a> {
     pub own: &'a NodeState,
     /// The agents heard this period (phase 1 of this decision), any order.
     pub heard: &'a [HeardAgent],
-    /// The targets heard first-hand this period: `(target index, position)`.
+    /// The targets heard first-hand this period and believed within radio range of the
+    /// agent: `(target index, position)`.
     pub targets_heard: &'a [(usize, [i32; 3])],
     /// What the agent believes of T1 and T2 (columns 5-8 of a target's features).
     pub targets_known: [[i32; 3]; 2],

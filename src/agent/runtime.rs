@@ -390,7 +390,16 @@ pub async fn run_mesh(
                     s if s == COPIES => {
                         own_latent = None;
                         let heard = view.take_features(decision);
-                        let targets_heard = view.targets_heard(mission_now(now), cfg.period.mul_f64(cfg.time_scale));
+                        // A radio heard this period is a neighbour only while its latest
+                        // position is within range: one that has just walked out of range is
+                        // not, as in the task model's graph (BENCHMARKS.md, "Target neighbours
+                        // in range").
+                        let me_now = own_state.as_ref().map(|s| dgn::to_map(&cfg.geometry.frame, [s.lat, s.lon, s.alt]));
+                        let targets_heard: Vec<_> = view
+                            .targets_heard(mission_now(now), cfg.period.mul_f64(cfg.time_scale))
+                            .into_iter()
+                            .filter(|(_, at)| me_now.is_none_or(|me| me.dist(dgn::to_map(&cfg.geometry.frame, *at)) <= cfg.geometry.range))
+                            .collect();
                         degree = (heard.len() + targets_heard.len()).min(255) as u8;
                         nb = None;
                         if let Some(s) = &own_state {
