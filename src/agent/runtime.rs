@@ -33,8 +33,8 @@
 //! ([`super::fallback`]) from the same view. What it knows of a target is the last news of it
 //! (a beacon, first-hand or relayed, or the briefing) until [`super::track::HOLD_PERIODS`]
 //! pass without any; then the target's grid filter ([`super::track`]) places it where its walk
-//! can have taken it and where neither this agent nor those it heard would have heard it. Target beacons and their relays are handled as
-//! they arrive ([`super::heard`]).
+//! can have taken it and where neither this agent nor those it heard would have heard it.
+//! Target beacons and their relays are handled as they arrive ([`super::heard`]).
 //!
 //! [`OnboardPolicy`] and [`LocalFallback`] are what the controller (`crate::flight`, the very
 //! code `fly` runs, on a one-agent mission) calls at each of its decisions: the first returns

@@ -118,20 +118,23 @@ impl TargetFilter {
                 continue;
             }
             let (x, y) = ((c as i64) % n, (c as i64) / n);
-            let moves: Vec<usize> = (-1..=1)
-                .flat_map(|dy| (-1..=1).map(move |dx| (dx, dy)))
-                .filter(|&(dx, dy)| (dx, dy) != (0, 0))
-                .filter_map(|(dx, dy)| {
-                    let (u, v) = (x + dx, y + dy);
-                    (u >= 0 && u < n && v >= 0 && v < n).then_some((v * n + u) as usize)
-                })
-                .collect();
-            if moves.is_empty() {
+            // The walk's moves from this cell that stay on the map (no allocation: this runs
+            // for every cell of two filters every period).
+            let mut moves = [0usize; 8];
+            let mut count = 0;
+            for (dx, dy) in (-1..=1).flat_map(|dy| (-1..=1).map(move |dx| (dx, dy))).filter(|&d| d != (0, 0)) {
+                let (u, v) = (x + dx, y + dy);
+                if u >= 0 && u < n && v >= 0 && v < n {
+                    moves[count] = (v * n + u) as usize;
+                    count += 1;
+                }
+            }
+            if count == 0 {
                 next[c] += m;
                 continue;
             }
-            let share = m / moves.len() as f64;
-            for d in moves {
+            let share = m / count as f64;
+            for &d in &moves[..count] {
                 next[d] += share;
             }
         }
