@@ -1,0 +1,41 @@
+"""When a ranked checkpoint loses decisions against the relay heuristic (training/README.md, "Ranks in the
+loop"): per decision bin, the decisions linked by the heuristic and not by the network, and the reverse.
+
+    python checks/when.py CKPT N SEED    (e.g. runs/imitate-v3split-s1/best.pt 3 10000)
+"""
+import sys, numpy as np, torch
+sys.path.insert(0, __import__('os').path.join(__import__('os').path.dirname(__file__), '..'))
+import bridging_py as bp
+from dgn.merges import co_located_ranks
+from dgn.model import model_of
+from dgn.train import to_t
+torch.set_num_threads(1)
+n = int(sys.argv[2]); seed = int(sys.argv[3]); S=100
+ck = torch.load(sys.argv[1], weights_only=False, map_location='cpu')
+m = model_of(ck['cfg'], 3); m.load_state_dict(ck['online']); m.eval()
+def play(act):
+    env = bp.VecEnv(S, n_agents=n, neighborhood_size=8, observation='v3')
+    obs = env.reset([bp.derive_seed(seed, i, 0) for i in range(S)])
+    L = []
+    for t in range(env.episode_steps):
+        r = env.step(act(env, obs)); obs = r.obs; L.append(np.asarray(r.linked))
+    return np.stack(L, 1)
+st = [m.initial_state(S * n)]
+@torch.no_grad()
+def act(env, obs):
+    f = obs.features
+    q, st[0] = m.act_step(*to_t(f, obs.neighbors, obs.mask), st[0])
+    order = torch.sort(q, dim=-1, descending=True, stable=True).indices.numpy()
+    r = co_located_ranks(f[:, :n, 2:4], f[:, :n, 1], 0.025)
+    return np.take_along_axis(order, np.minimum(r, 8)[..., None], -1)[..., 0]
+d = play(act); h = play(lambda env, obs: env.heuristic_actions())
+lost = (h > d); won = (d > h)
+T = d.shape[1]
+bins = [0,5,10,15,20,30,50,75,100]
+print('decision bins', bins)
+print('lost', [int(lost[:, a:b].sum()) for a,b in zip(bins, bins[1:])])
+print('won ', [int(won[:, a:b].sum()) for a,b in zip(bins, bins[1:])])
+print('first link dgn median', np.median(d.argmax(1)), 'heur', np.median(h.argmax(1)))
+fl = d.argmax(1) - h.argmax(1)
+print('first-link later by', np.bincount(np.clip(fl+5,0,15)))
+
