@@ -1,5 +1,7 @@
 """When a ranked checkpoint loses decisions against the relay heuristic (training/README.md, "Ranks in the
-loop"): per decision bin, the decisions linked by the heuristic and not by the network, and the reverse.
+loop", "The decisions around the first link"): per decision bin, the decisions linked by the heuristic and
+not by the network, and the reverse; then, for each, the mean first linked decision and the unlinked
+decisions after it by their distance from it (30: 30 or more).
 
     python checks/when.py CKPT N SEED    (e.g. runs/imitate-v3split-s1/best.pt 3 10000)
 """
@@ -39,3 +41,8 @@ print('first link dgn median', np.median(d.argmax(1)), 'heur', np.median(h.argma
 fl = d.argmax(1) - h.argmax(1)
 print('first-link later by', np.bincount(np.clip(fl+5,0,15)))
 
+for name, x in (('dgn', d), ('heur', h)):
+    first = x.argmax(1)
+    after = [t for i in range(S) for t in np.nonzero(~x[i, first[i]:].astype(bool))[0]]
+    print(name, 'first link mean', first.mean(), 'unlinked after it', len(after),
+          'by distance', np.bincount(np.minimum(after, 30), minlength=31).tolist())

@@ -66,6 +66,16 @@ def crowded(xy: np.ndarray, active: np.ndarray, distance: float) -> np.ndarray:
     return (nearest_other(xy, active) <= distance + 1e-6) & active
 
 
+def first_link_window(linked: np.ndarray, before: int, after: int) -> np.ndarray:
+    """``[E, T]`` bool from ``linked [E, T]``: the decisions from ``before`` ahead of each
+    episode's first linked decision to ``after`` past it, where a fresh chain forms and is
+    easily broken again (training/README, "The decisions around the first link"), weighted
+    ``first_link_weight`` in the loss. An episode that never links has none."""
+    t = np.arange(linked.shape[1])
+    first = np.where(linked.any(1), linked.argmax(1), -(10 ** 9))[:, None]
+    return (t >= first - before) & (t <= first + after) & linked.any(1)[:, None]
+
+
 def size_weights(cfg: dict, sizes: list[int]) -> np.ndarray:
     w = cfg["imitation"].get("size_weights")
     w = np.ones(len(sizes)) if w is None else np.asarray(w, np.float64)
@@ -178,7 +188,7 @@ class Imitator:
         n = int(sizes[self.rng.choice(len(sizes), p=w / w.sum())])
         # Larger swarms hold more agent-decisions per episode: fewer episodes per batch.
         bsz = max(2, int(round(im["batch_agent_decisions"] / (n * self.steps))))
-        feats, nbrs, mask, labels, _rew, active = self.data[n].sample(self.rng, bsz)
+        feats, nbrs, mask, labels, _rew, active, linked = self.data[n].sample(self.rng, bsz, with_linked=True)
         ft, nb, mk = tensor(feats), tensor(nbrs), tensor(mask.astype(np.float32))
         q, _ = self.online.unroll(ft, nb, mk)
         w = active.astype(np.float32)
@@ -190,6 +200,10 @@ class Imitator:
             if at_one != 1.0:
                 factor = np.where(d <= float(im.get("merged_distance", 0.02)) + 1e-6, at_one, factor)
             w = w * factor
+        fresh = float(im.get("first_link_weight", 1.0))
+        if fresh != 1.0:
+            before, after = (int(v) for v in im.get("first_link_window", [1, 4]))
+            w = w * np.where(first_link_window(linked, before, after), fresh, 1.0)[:, :, None]
         w = tensor(w.astype(np.float32)).reshape(-1)
         y = tensor(labels).reshape(-1)
         ce = F.cross_entropy(q.reshape(-1, N_ACTIONS), y, reduction="none")

@@ -37,10 +37,12 @@ class EpisodeReplay:
             self.next = (i + 1) % self.capacity
             self.size = min(self.size + 1, self.capacity)
 
-    def sample(self, rng: np.random.Generator, count: int):
+    def sample(self, rng: np.random.Generator, count: int, with_linked: bool = False):
+        """``count`` episodes drawn with replacement; ``with_linked`` appends their ``linked [T]``."""
         idx = rng.integers(0, self.size, size=count)
-        return (self.feats[idx], self.neighbors[idx].astype(np.int64), self.mask[idx], self.actions[idx].astype(np.int64),
-                self.rewards[idx], self.active[idx])
+        out = (self.feats[idx], self.neighbors[idx].astype(np.int64), self.mask[idx], self.actions[idx].astype(np.int64),
+               self.rewards[idx], self.active[idx])
+        return out + (self.linked[idx],) if with_linked else out
 
     def state(self) -> dict:
         return {"size": self.size, "next": self.next, **{k: getattr(self, k) for k in FIELDS}}

@@ -136,6 +136,42 @@ def test_crowded_marks_agents_with_an_active_neighbour_within_the_distance():
     np.testing.assert_array_equal(crowded(xy, np.ones((1, 4), bool), 0.1), [[True, True, True, True]])
 
 
+def test_first_link_window_spans_the_decisions_around_each_episodes_first_link():
+    from dgn.imitate import first_link_window
+
+    linked = np.zeros((3, 10), bool)
+    linked[0, 4:] = True          # first link at decision 4
+    linked[1, [0, 7]] = True      # at 0: nothing before it
+    np.testing.assert_array_equal(first_link_window(linked, 1, 2)[0], [0, 0, 0, 1, 1, 1, 1, 0, 0, 0])
+    np.testing.assert_array_equal(first_link_window(linked, 1, 2)[1], [1, 1, 1, 0, 0, 0, 0, 0, 0, 0])
+    assert not first_link_window(linked, 1, 2)[2].any()  # never linked
+
+
+def test_first_link_weight_puts_the_loss_on_the_window(tmp_path):
+    import copy
+    import torch.nn.functional as F
+    from dgn.imitate import first_link_window
+    from dgn.train import tensor
+
+    torch.manual_seed(2)
+    cfg = config(1.0)
+    cfg["imitation"].update(first_link_weight=1e9, first_link_window=[0, 1])
+    im = Imitator(cfg, seed=5, run_dir=str(tmp_path))
+    im.play_round(3, 1.0)
+    assert im.data[3].linked[:4].any(1).all()  # the heuristic links every episode
+    rng = copy.deepcopy(im.rng)
+    rng.choice(1, p=[1.0])  # update() draws the size first (one size here), then the episodes
+    bsz = max(2, int(round(cfg["imitation"]["batch_agent_decisions"] / (3 * im.steps))))
+    feats, nbrs, mask, labels, _r, active, linked = im.data[3].sample(rng, bsz, with_linked=True)
+    with torch.no_grad():
+        q, _ = im.online.unroll(tensor(feats), tensor(nbrs), tensor(mask.astype(np.float32)))
+    ce = F.cross_entropy(q.reshape(-1, q.shape[-1]), tensor(labels).reshape(-1), reduction="none").reshape(labels.shape)
+    window = first_link_window(linked, 0, 1)[:, :, None] & active
+    loss, _ = im.update()
+    np.testing.assert_allclose(loss, float(ce[torch.from_numpy(window)].mean()), rtol=1e-4)
+    assert abs(loss - float(ce.mean())) > 1e-3  # the window's loss is not the whole episode's
+
+
 def test_v3_training_draws_fresh_ascending_tiebreaks_each_episode_and_validation_sees_the_runtimes(tmp_path):
     cfg = config(1.0)
     cfg["task"]["observation"] = "v3"
