@@ -6,13 +6,12 @@ action that lands nowhere an earlier one lands), and both.
 """
 import sys, numpy as np, torch
 sys.path.insert(0, __import__('os').path.join(__import__('os').path.dirname(__file__), '..'))
-from dgn.merges import run, co_located_ranks
-from dgn.model import model_of
+from dgn.episodes import greedy_actions
+from dgn.merges import load_checkpoint, run
 from dgn.train import to_t
 torch.set_num_threads(1)
 n_list = [int(x) for x in sys.argv[2].split(',')]; seed = int(sys.argv[3])
-ck = torch.load(sys.argv[1], weights_only=False, map_location='cpu')
-m = model_of(ck['cfg'], 3); m.load_state_dict(ck['online']); m.eval()
+m, _ = load_checkpoint(sys.argv[1])
 signs = np.array([[i // 3 - 1, i % 3 - 1] for i in range(9)], np.float64)
 W = 0.025
 for n in n_list:
@@ -26,14 +25,12 @@ for n in n_list:
         xy = f[:, :n, 2:4].astype(np.float64); tb = f[:, :n, 1]
         E = xy.shape[0]
         if mode == 'rank':
-            r = co_located_ranks(xy, tb, W)
-            return np.take_along_axis(order, np.minimum(r, 8)[..., None], -1)[..., 0]
+            return greedy_actions(q, f, W)
         step = env.step_size
         cand = np.clip(xy[:, :, None, :] + signs[None, None] * step, 0, 1)
         out = order[:, :, 0].copy()
         if mode == 'both':
-            r = co_located_ranks(xy, tb, W)
-            out = np.take_along_axis(order, np.minimum(r, 8)[..., None], -1)[..., 0]
+            out = greedy_actions(q, f, W)
         seq = np.argsort(tb, 1)
         for e in range(E):
             lands = []

@@ -8,13 +8,12 @@ decisions after it by their distance from it (30: 30 or more).
 import sys, numpy as np, torch
 sys.path.insert(0, __import__('os').path.join(__import__('os').path.dirname(__file__), '..'))
 import bridging_py as bp
-from dgn.merges import co_located_ranks
-from dgn.model import model_of
+from dgn.episodes import greedy_actions
+from dgn.merges import load_checkpoint
 from dgn.train import to_t
 torch.set_num_threads(1)
 n = int(sys.argv[2]); seed = int(sys.argv[3]); S=100
-ck = torch.load(sys.argv[1], weights_only=False, map_location='cpu')
-m = model_of(ck['cfg'], 3); m.load_state_dict(ck['online']); m.eval()
+m, _ = load_checkpoint(sys.argv[1])
 def play(act):
     env = bp.VecEnv(S, n_agents=n, neighborhood_size=8, observation='v3')
     obs = env.reset([bp.derive_seed(seed, i, 0) for i in range(S)])
@@ -27,9 +26,7 @@ st = [m.initial_state(S * n)]
 def act(env, obs):
     f = obs.features
     q, st[0] = m.act_step(*to_t(f, obs.neighbors, obs.mask), st[0])
-    order = torch.sort(q, dim=-1, descending=True, stable=True).indices.numpy()
-    r = co_located_ranks(f[:, :n, 2:4], f[:, :n, 1], 0.025)
-    return np.take_along_axis(order, np.minimum(r, 8)[..., None], -1)[..., 0]
+    return greedy_actions(q, f, 0.025)
 d = play(act); h = play(lambda env, obs: env.heuristic_actions())
 lost = (h > d); won = (d > h)
 T = d.shape[1]

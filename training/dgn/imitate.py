@@ -72,8 +72,8 @@ def first_link_window(linked: np.ndarray, before: int, after: int) -> np.ndarray
     easily broken again (training/README, "The decisions around the first link"), weighted
     ``first_link_weight`` in the loss. An episode that never links has none."""
     t = np.arange(linked.shape[1])
-    first = np.where(linked.any(1), linked.argmax(1), -(10 ** 9))[:, None]
-    return (t >= first - before) & (t <= first + after) & linked.any(1)[:, None]
+    first = linked.argmax(1)[:, None]
+    return linked.any(1)[:, None] & (t >= first - before) & (t <= first + after)
 
 
 def size_weights(cfg: dict, sizes: list[int]) -> np.ndarray:

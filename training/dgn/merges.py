@@ -59,6 +59,16 @@ def run(n: int, seed: int, scenarios: int, act, observation: str = "v2"):
     return linked / env.episode_steps * 100.0, merged, merged_steps, first, per_episode
 
 
+def load_checkpoint(path: str):
+    """The network of a ``dgn.train``/``dgn.imitate`` checkpoint, in eval mode, and its
+    observation layout."""
+    ck = torch.load(path, weights_only=False, map_location="cpu")
+    model = model_of(ck["cfg"], 3)
+    model.load_state_dict(ck["online"])
+    model.eval()
+    return model, ck["cfg"]["task"].get("observation", "v1")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("checkpoint", nargs="?")
@@ -85,11 +95,7 @@ def main(argv=None):
         return
     if not args.checkpoint:
         ap.error("a checkpoint, or --teacher")
-    ck = torch.load(args.checkpoint, weights_only=False, map_location="cpu")
-    observation = ck["cfg"]["task"].get("observation", "v1")
-    model = model_of(ck["cfg"], 3)
-    model.load_state_dict(ck["online"])
-    model.eval()
+    model, observation = load_checkpoint(args.checkpoint)
     rng = np.random.default_rng(0)
     for n in args.sizes:
         state = [model.initial_state(args.scenarios * n)]
