@@ -1,7 +1,10 @@
 """When a ranked checkpoint loses decisions against the relay heuristic (training/README.md, "Ranks in the
 loop", "The decisions around the first link"): per decision bin, the decisions linked by the heuristic and
 not by the network, and the reverse; then, for each, the mean first linked decision and the unlinked
-decisions after it by their distance from it (30: 30 or more).
+decisions after it by their distance from it (30: 30 or more); last, for the network, the chains it breaks
+in the three decisions after its first link: how many break on a decision where some agent's action is not
+the heuristic's in that state, or where some agent took a ranked (not its best) action, and how many
+members (itself included, of the 5 nodes at 3 agents) an agent's neighbourhood holds on average.
 
     python checks/when.py CKPT N SEED    (e.g. runs/imitate-v3split-s1/best.pt 3 10000)
 """
@@ -9,7 +12,7 @@ import sys, numpy as np, torch
 sys.path.insert(0, __import__('os').path.join(__import__('os').path.dirname(__file__), '..'))
 import bridging_py as bp
 from dgn.episodes import greedy_actions
-from dgn.merges import load_checkpoint
+from dgn.merges import co_located_ranks, load_checkpoint
 from dgn.train import to_t
 torch.set_num_threads(1)
 n = int(sys.argv[2]); seed = int(sys.argv[3]); S=100
@@ -26,7 +29,12 @@ st = [m.initial_state(S * n)]
 def act(env, obs):
     f = obs.features
     q, st[0] = m.act_step(*to_t(f, obs.neighbors, obs.mask), st[0])
-    return greedy_actions(q, f, 0.025)
+    a = greedy_actions(q, f, 0.025)
+    seen['differs'].append((a != np.asarray(env.heuristic_actions())).any(1))
+    seen['ranked'].append((co_located_ranks(f[:, :n, 2:4], f[:, :n, 1], 0.025) > 0).any(1))
+    seen['members'].append(np.asarray(obs.mask)[:, :n].sum(-1).mean())
+    return a
+seen = {'differs': [], 'ranked': [], 'members': []}
 d = play(act); h = play(lambda env, obs: env.heuristic_actions())
 lost = (h > d); won = (d > h)
 T = d.shape[1]
@@ -43,3 +51,9 @@ for name, x in (('dgn', d), ('heur', h)):
     after = [t for i in range(S) for t in np.nonzero(~x[i, first[i]:].astype(bool))[0]]
     print(name, 'first link mean', first.mean(), 'unlinked after it', len(after),
           'by distance', np.bincount(np.minimum(after, 30), minlength=31).tolist())
+differs, ranked = np.stack(seen['differs'], 1), np.stack(seen['ranked'], 1)
+first = d.argmax(1)
+breaks = [(i, t) for i in range(S) for t in range(first[i] + 1, min(first[i] + 4, T)) if d[i, t - 1] and not d[i, t]]
+print('dgn: chains broken 1-3 decisions after the first link', len(breaks), 'with an action not the heuristic\'s',
+      sum(int(differs[i, t]) for i, t in breaks), 'with a ranked action', sum(int(ranked[i, t]) for i, t in breaks),
+      '; members per agent neighbourhood', round(float(np.mean(seen['members'])), 2))
