@@ -1,4 +1,6 @@
-"""Demonstration-assisted training by imitation: DAgger on the centralized relay heuristic.
+"""Demonstration-assisted training by imitation: DAgger on the centralized relay heuristic
+(or, with ``[imitation] teacher = "lookahead"``, on ``dgn.lookahead``, the heuristic with a
+one-step lookahead at up to 3 agents).
 
     python -m dgn.imitate --config configs/imitate.toml --seed 1 --run-dir RUN [--export DIR]
 
@@ -41,6 +43,7 @@ import torch.nn.functional as F
 
 from .model import N_ACTIONS, model_of
 from .replay import EpisodeReplay
+from .lookahead import Lookahead, coverage as lookahead_coverage
 from .episodes import separated  # noqa: F401 (dgn.imitate's name; used by the rollout workers)
 from .rollout import Rollouts
 from .train import (device, heuristic_eval, make_env, observation_of, plot_safely, resumed_best, run_cli, schedule,
@@ -260,12 +263,18 @@ class Imitator:
               f"best validation score {self.best:.2f} %", flush=True)
 
     def report_references(self):
-        """The teacher's coverage on the validation scenarios, for the record."""
+        """The teacher's coverage on the validation scenarios, for the record (with
+        ``teacher = "lookahead"``, also the lookahead's where it applies)."""
         ev = self.cfg["eval"]
+        look = self.cfg["imitation"].get("teacher", "relay") == "lookahead"
         for n in validation_sizes(self.cfg):
             cov = heuristic_eval(ev["validation_seed"], ev["scenarios"], n)["coverage_pct"]
             self.log({"kind": "teacher", "n_agents": n, "coverage_pct": cov})
             print(f"teacher (relay heuristic, centralized) on the validation scenarios: {n} agents {cov:.2f} %", flush=True)
+            if look and n <= Lookahead.MAX_AGENTS:
+                cov = float(lookahead_coverage(ev["validation_seed"], ev["scenarios"], n, True).mean())
+                self.log({"kind": "teacher", "teacher": "lookahead", "n_agents": n, "coverage_pct": cov})
+                print(f"teacher (the relay heuristic with a one-step lookahead, dgn.lookahead): {n} agents {cov:.2f} %", flush=True)
 
 
 def main(argv=None):

@@ -118,10 +118,13 @@ class RolloutWorker:
         labels = np.zeros((env.n_envs, steps, n), np.int8)
         eps = float(im.get("epsilon", 0.0))
         separate = bool(im.get("separate", False))
+        look = teacher_of(im, env)
 
         @torch.no_grad()
         def mixture(obs, f, t):
             expert = np.asarray(env.heuristic_actions(), np.uint8)
+            if look is not None:
+                expert = look.actions(env, expert, np.asarray(obs.active, bool))
             if separate:
                 expert = separated(obs.features[:, :n, 2:4], expert, obs.active, env.step_size).astype(np.uint8)
             labels[:, t] = expert
@@ -136,6 +139,18 @@ class RolloutWorker:
         (feats, nbrs, mask, _acts, rew, linked, active), ret, cov = run_episodes(
             env, seeds, mixture, im.get("reward_scale", 0.01), rand)
         return (feats, nbrs, mask, labels, rew, linked, active), ret, cov
+
+
+def teacher_of(im: dict, env):
+    """``[imitation] teacher``: ``"relay"`` (the relay heuristic, the default) or ``"lookahead"``
+    (``dgn.lookahead``: the heuristic with a one-step lookahead at up to 3 agents)."""
+    name = im.get("teacher", "relay")
+    if name == "relay":
+        return None
+    if name == "lookahead":
+        from .lookahead import Lookahead
+        return Lookahead(env.config)
+    raise ValueError(f"[imitation] teacher = {name!r}: \"relay\" or \"lookahead\"")
 
 
 def _concat(results):
