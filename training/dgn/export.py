@@ -155,7 +155,10 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
     offset, scale = normalization_for(n, observation)
     demo = cfg.get("demonstrations", {})
     im = cfg.get("imitation")
-    imitation = (f"imitation (DAgger) of the centralized relay heuristic (bridging::heuristic::RelayHeuristic): "
+    teacher = ("the centralized relay heuristic (bridging::heuristic::RelayHeuristic) with a one-step lookahead "
+               "over the targets' walk at up to 3 agents (dgn.lookahead), the relay heuristic itself above"
+               if im and im.get("teacher") == "lookahead" else "the centralized relay heuristic (bridging::heuristic::RelayHeuristic)")
+    imitation = (f"imitation (DAgger) of {teacher}: "
                  f"every decision labelled with its action for the true state, the agents executing it with a "
                  f"probability decaying {im['beta_start']} -> {im['beta_end']} over {im['beta_decay_rounds']} rounds and the "
                  f"network's greedy action otherwise; cross-entropy of the action scores against the labels; no "
