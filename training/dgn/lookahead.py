@@ -113,6 +113,35 @@ class Lookahead:
         dist = np.linalg.norm(placed[cand] - placed[h][None], axis=-1).sum(1)
         return joint[cand[int(dist.argmin())]].astype(heuristic.dtype)
 
+    def coordinate(self, agents: np.ndarray, targets: np.ndarray, heuristic: np.ndarray, passes: int = 2) -> np.ndarray:
+        """The same objective by coordinate ascent, for any swarm size: from the heuristic's
+        joint action, each agent in turn takes the action (the others' held) that most raises
+        the probability of staying linked, never landing on another agent; at most ``passes``
+        rounds over the agents, fewer when a round changes nothing. ``9 N`` placements a round
+        instead of ``9^N``; at 3 agents it covers what the joint search covers
+        (training/README, "A teacher that looks one step ahead")."""
+        n = len(agents)
+        t1, t2 = targets[0], targets[1]
+        a = np.asarray(heuristic, np.int64).copy()
+        p = self.linked_probability(np.clip(agents + self.moves[a], 0.0, 1.0)[None], t1, t2)[0]
+        for _ in range(passes if p < 1.0 - 1e-9 else 0):
+            improved = False
+            for i in range(n):
+                cands = np.repeat(a[None], N_ACTIONS, 0)
+                cands[:, i] = np.arange(N_ACTIONS)
+                placed = np.clip(agents[None] + self.moves[cands], 0.0, 1.0)
+                pc = self.linked_probability(placed, t1, t2)
+                for k in np.argsort(-pc, kind="stable"):
+                    if pc[k] <= p + 1e-9:
+                        break
+                    others = np.delete(placed[k], i, 0)
+                    if (np.abs(others - placed[k][i]).max(1) > 1e-9).all():
+                        a, p, improved = cands[k], pc[k], True
+                        break
+            if not improved:
+                break
+        return a.astype(np.asarray(heuristic).dtype)
+
     def actions(self, env, heuristic: np.ndarray, active: np.ndarray) -> np.ndarray:
         """The teacher's actions ``[E, N]`` for every environment of a ``bridging_py.VecEnv``,
         given the heuristic's ``[E, N]`` and which agents are active ``[E, N]`` (the
@@ -132,9 +161,11 @@ class Lookahead:
         return out
 
 
-def coverage(seed: int, scenarios: int, n: int, lookahead: bool) -> np.ndarray:
-    """Coverage % per scenario of the relay heuristic, or of this teacher, on the evaluation
-    protocol's scenarios of ``seed`` (``bridging_py.derive_seed(seed, i, 0)``, as ``swarmctl eval``)."""
+def coverage(seed: int, scenarios: int, n: int, lookahead: bool, search: str = "joint") -> np.ndarray:
+    """Coverage % per scenario of the relay heuristic, or of this teacher (``search``:
+    ``"joint"``, :meth:`Lookahead.actions`, or ``"coordinate"``, :meth:`Lookahead.coordinate`
+    at any size), on the evaluation protocol's scenarios of ``seed``
+    (``bridging_py.derive_seed(seed, i, 0)``, as ``swarmctl eval``)."""
     import bridging_py as bp
     env = bp.VecEnv(scenarios, n_agents=n, neighborhood_size=8, observation="v3")
     obs = env.reset([bp.derive_seed(seed, i, 0) for i in range(scenarios)])
@@ -142,7 +173,13 @@ def coverage(seed: int, scenarios: int, n: int, lookahead: bool) -> np.ndarray:
     linked = np.zeros(scenarios)
     for _ in range(env.episode_steps):
         a = np.asarray(env.heuristic_actions())
-        if teacher is not None:
+        if teacher is not None and search == "coordinate":
+            active = np.asarray(obs.active, bool)
+            for e in range(scenarios):
+                agents, targets, _t = env.positions(e)
+                if teacher.applies and active[e].all() and len(targets) == 2:
+                    a[e] = teacher.coordinate(np.asarray(agents, np.float64), np.asarray(targets, np.float64), a[e])
+        elif teacher is not None:
             a = teacher.actions(env, a, np.asarray(obs.active, bool))
         r = env.step(a)
         obs, linked = r.obs, linked + np.asarray(r.linked)
@@ -155,12 +192,15 @@ def main(argv=None):
     ap.add_argument("--seed", type=int, default=10000)
     ap.add_argument("--scenarios", type=int, default=100)
     ap.add_argument("--agents", type=int, default=3)
+    ap.add_argument("--search", choices=["joint", "coordinate"], default="joint",
+                    help="joint: every joint action (the teacher of dgn.imitate, up to 3 agents); coordinate: "
+                         "coordinate ascent from the heuristic's, at any size")
     args = ap.parse_args(argv)
     h = coverage(args.seed, args.scenarios, args.agents, False)
-    look = coverage(args.seed, args.scenarios, args.agents, True)
+    look = coverage(args.seed, args.scenarios, args.agents, True, args.search)
     d = look - h
     print(f"{args.agents} agents, {args.scenarios} scenarios of seed {args.seed}: relay heuristic {h.mean():.2f} %, "
-          f"lookahead {look.mean():.2f} % (paired {d.mean():+.2f} +- {1.96 * d.std(ddof=1) / np.sqrt(len(d)):.2f}; "
+          f"lookahead ({args.search}) {look.mean():.2f} % (paired {d.mean():+.2f} +- {1.96 * d.std(ddof=1) / np.sqrt(len(d)):.2f}; "
           f"lower in {int((d < 0).sum())}, higher in {int((d > 0).sum())})", flush=True)
 
 

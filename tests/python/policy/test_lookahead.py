@@ -86,3 +86,25 @@ def test_the_imitation_teacher_is_named_in_the_config():
     assert isinstance(teacher_of({"teacher": "lookahead"}, env), Lookahead)
     with pytest.raises(ValueError, match="relay.*lookahead"):
         teacher_of({"teacher": "oracle"}, env)
+
+
+def test_coordinate_ascent_never_lowers_the_chance_to_stay_linked_at_any_size():
+    env, obs = env_of(12, n=5)
+    look = Lookahead(env.config)
+    changed = 0
+    for _ in range(30):
+        h = np.asarray(env.heuristic_actions())
+        a = h.copy()
+        for e in range(env.n_envs):
+            agents, targets, _ = env.positions(e)
+            agents, tg = np.asarray(agents), np.asarray(targets)
+            a[e] = look.coordinate(agents, tg, h[e])
+            place = lambda acts: np.clip(agents + look.moves[acts], 0.0, 1.0)  # noqa: E731
+            p_h = look.linked_probability(place(h[e])[None], tg[0], tg[1])[0]
+            p_a = look.linked_probability(place(a[e])[None], tg[0], tg[1])[0]
+            assert p_a >= p_h - 1e-12
+            if (a[e] != h[e]).any():
+                changed += 1
+                assert p_a > p_h and p_h < 1.0
+        obs = env.step(a).obs
+    assert changed > 0
