@@ -142,13 +142,16 @@ class Lookahead:
                 break
         return a.astype(np.asarray(heuristic).dtype)
 
-    def actions(self, env, heuristic: np.ndarray, active: np.ndarray) -> np.ndarray:
+    def actions(self, env, heuristic: np.ndarray, active: np.ndarray, search: str = "joint") -> np.ndarray:
         """The teacher's actions ``[E, N]`` for every environment of a ``bridging_py.VecEnv``,
-        given the heuristic's ``[E, N]`` and which agents are active ``[E, N]`` (the
-        heuristic's actions are kept for an environment with an inactive agent, and wherever
-        the lookahead does not apply)."""
-        n = heuristic.shape[1]
-        if not self.applies or n > self.max_agents:
+        given the heuristic's ``[E, N]`` and which agents are active ``[E, N]``; ``search``:
+        ``"joint"`` (:meth:`one`, up to ``max_agents``) or ``"coordinate"`` (:meth:`coordinate`,
+        any size). The heuristic's actions are kept for an environment with an inactive agent,
+        and wherever the lookahead does not apply."""
+        if search not in ("joint", "coordinate"):
+            raise ValueError(f"search {search!r}: \"joint\" or \"coordinate\"")
+        decide = self.one if search == "joint" else self.coordinate
+        if not self.applies or (search == "joint" and heuristic.shape[1] > self.max_agents):
             return heuristic
         out = heuristic.copy()
         for e in range(heuristic.shape[0]):
@@ -157,33 +160,26 @@ class Lookahead:
             agents, targets, _t = env.positions(e)
             if len(targets) != 2:
                 continue
-            out[e] = self.one(np.asarray(agents, np.float64), np.asarray(targets, np.float64), heuristic[e])
+            out[e] = decide(np.asarray(agents, np.float64), np.asarray(targets, np.float64), heuristic[e])
         return out
 
 
 def coverage(seed: int, scenarios: int, n: int, lookahead: bool, search: str = "joint") -> np.ndarray:
-    """Coverage % per scenario of the relay heuristic, or of this teacher (``search``:
-    ``"joint"``, :meth:`Lookahead.actions`, or ``"coordinate"``, :meth:`Lookahead.coordinate`
-    at any size), on the evaluation protocol's scenarios of ``seed``
-    (``bridging_py.derive_seed(seed, i, 0)``, as ``swarmctl eval``)."""
-    import bridging_py as bp
-    env = bp.VecEnv(scenarios, n_agents=n, neighborhood_size=8, observation="v3")
-    obs = env.reset([bp.derive_seed(seed, i, 0) for i in range(scenarios)])
-    teacher = Lookahead(env.config) if lookahead else None
-    linked = np.zeros(scenarios)
-    for _ in range(env.episode_steps):
+    """Coverage % per scenario of the relay heuristic, or of this teacher (``search`` as in
+    :meth:`Lookahead.actions`), on the evaluation protocol's scenarios of ``seed``
+    (``dgn.merges.run``: ``bridging_py.derive_seed(seed, i, 0)``, as ``swarmctl eval``)."""
+    from .merges import run
+    teacher = []
+
+    def act(env, obs):
         a = np.asarray(env.heuristic_actions())
-        if teacher is not None and search == "coordinate":
-            active = np.asarray(obs.active, bool)
-            for e in range(scenarios):
-                agents, targets, _t = env.positions(e)
-                if teacher.applies and active[e].all() and len(targets) == 2:
-                    a[e] = teacher.coordinate(np.asarray(agents, np.float64), np.asarray(targets, np.float64), a[e])
-        elif teacher is not None:
-            a = teacher.actions(env, a, np.asarray(obs.active, bool))
-        r = env.step(a)
-        obs, linked = r.obs, linked + np.asarray(r.linked)
-    return linked / env.episode_steps * 100.0
+        if not lookahead:
+            return a
+        if not teacher:
+            teacher.append(Lookahead(env.config))
+        return teacher[0].actions(env, a, np.asarray(obs.active, bool), search)
+
+    return run(n, seed, scenarios, act, "v3")[0]
 
 
 def main(argv=None):
