@@ -167,19 +167,21 @@ class Lookahead:
 def coverage(seed: int, scenarios: int, n: int, lookahead: bool, search: str = "joint") -> np.ndarray:
     """Coverage % per scenario of the relay heuristic, or of this teacher (``search`` as in
     :meth:`Lookahead.actions`), on the evaluation protocol's scenarios of ``seed``
-    (``dgn.merges.run``: ``bridging_py.derive_seed(seed, i, 0)``, as ``swarmctl eval``)."""
-    from .merges import run
-    teacher = []
-
-    def act(env, obs):
+    (``bridging_py.derive_seed(seed, i, 0)``, as ``swarmctl eval``). Its own episode loop:
+    ``dgn.merges.run`` plays the same, but importing it here would close an import cycle
+    (merges -> train -> rollout -> lookahead)."""
+    import bridging_py as bp
+    env = bp.VecEnv(scenarios, n_agents=n, neighborhood_size=8, observation="v3")
+    obs = env.reset([bp.derive_seed(seed, i, 0) for i in range(scenarios)])
+    teacher = Lookahead(env.config) if lookahead else None
+    linked = np.zeros(scenarios)
+    for _ in range(env.episode_steps):
         a = np.asarray(env.heuristic_actions())
-        if not lookahead:
-            return a
-        if not teacher:
-            teacher.append(Lookahead(env.config))
-        return teacher[0].actions(env, a, np.asarray(obs.active, bool), search)
-
-    return run(n, seed, scenarios, act, "v3")[0]
+        if teacher is not None:
+            a = teacher.actions(env, a, np.asarray(obs.active, bool), search)
+        r = env.step(a)
+        obs, linked = r.obs, linked + np.asarray(r.linked)
+    return linked / env.episode_steps * 100.0
 
 
 def main(argv=None):
