@@ -101,7 +101,7 @@ mod parity {
                 let states: Vec<NodeState> = (0..n).map(|i| state(&t, i, n)).collect();
                 let mut rounds = Vec::new();
                 for i in 0..n {
-                    let heard: Vec<HeardAgent> = t.graph.neighbors(i).iter().map(|&u| u as usize).filter(|&u| u < n).map(|u| HeardAgent { node: u, state: states[u].clone() }).collect();
+                    let heard: Vec<HeardAgent> = t.graph.neighbors(i).iter().map(|&u| u as usize).filter(|&u| u < n).map(|u| HeardAgent { node: u, state: states[u].clone(), age: 0 }).collect();
                     let targets_heard: Vec<(usize, [i32; 3])> = t.graph.neighbors(i).iter().map(|&u| u as usize).filter(|&u| u >= n).map(|u| (u - n, t.reports[u])).collect();
                     let round = Round { geometry: &geometry, me: i, own: &states[i], heard: &heard, targets_heard: &targets_heard, targets_known: [t.reports[n], t.reports[n + 1]] };
                     rounds.push(round.latent(&agents[i]).unwrap());
@@ -284,7 +284,7 @@ mod construction {
         // The pure computation over exactly those inputs.
         let policy = dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap();
         let own = NodeState { decision: 1, lat: me[0], lon: me[1], alt: me[2], targets: [t1, t2], phase: Phase::Features, last_action: 4, degree: 0, latent: QuantizedLatent { scale: 0.0, values: vec![] } };
-        let heard = [HeardAgent { node: 1, state: agent2.clone() }];
+        let heard = [HeardAgent { node: 1, state: agent2.clone(), age: 0 }];
         let round = Round { geometry: &g, me: 0, own: &own, heard: &heard, targets_heard: &[(0, t1)], targets_known: [t1, t2] };
         let nb = round.latent(&policy).unwrap();
         assert_eq!(nb.members, vec![0, 1, 3], "itself, agent 2, and T1 (heard first-hand); T2 is out of range");

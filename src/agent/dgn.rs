@@ -4,7 +4,9 @@
 //! every agent at once, here for one agent from its mesh view only:
 //!
 //! 1. [`Round::latent`]: the agent's one-hop neighborhood is who it heard this period (the
-//!    SWARM_MESH_NODE phase-1 broadcasts of this decision, and the ground radios heard
+//!    SWARM_MESH_NODE phase-1 broadcasts of this decision; with a bundle that reads message
+//!    ages, also the agents last heard up to its `message_age.max` decisions before, with the
+//!    features they were heard with and their age as the encoder's `age` input; and the ground radios heard
 //!    first-hand in the period whose latest position is within radio range of it: a radio
 //!    that has just walked out of range is no neighbour, as in the task model), bounded to the bundle's K slots by the task model's rule (itself first,
 //!    then its K-1 nearest in node order); `encoder.onnx` over those members' own features
@@ -52,6 +54,8 @@ pub struct HeardAgent {
     /// Its node index (its place in the mission's agent list).
     pub node: usize,
     pub state: NodeState,
+    /// Decisions since `state` was heard: 0 this decision ([`super::heard::MeshView::take_features`]).
+    pub age: u32,
 }
 
 /// The task's geometry and the bundle's shape: what every agent knows from the mission file
@@ -71,6 +75,8 @@ struct Node {
     index: usize,
     pos: Point,
     features: NodeFeatures,
+    /// Decisions since its features were heard (0: this decision, itself, a target).
+    age: u32,
 }
 
 /// One decision period of one agent.
@@ -79,7 +85,8 @@ pub struct Round<'a> {
     /// The deciding agent: its node index and its own phase-1 state.
     pub me: usize,
     pub own: &'a NodeState,
-    /// The agents heard this period (phase 1 of this decision), any order.
+    /// The agents heard this period (phase 1 of this decision), any order, and those kept
+    /// from earlier decisions with their age (only for a bundle that reads message ages).
     pub heard: &'a [HeardAgent],
     /// The targets heard first-hand this period and believed within radio range of the
     /// agent: `(target index, position)`.
@@ -105,7 +112,7 @@ pub struct Neighborhood {
 }
 
 impl Round<'_> {
-    fn agent_node(&self, node: usize, s: &NodeState) -> Node {
+    fn agent_node(&self, node: usize, s: &NodeState, age: u32) -> Node {
         let g = self.geometry;
         let pos = to_map(&g.frame, [s.lat, s.lon, s.alt]);
         let t1 = to_map(&g.frame, s.targets[0]);
@@ -118,6 +125,7 @@ impl Round<'_> {
         Node {
             index: node,
             pos,
+            age,
             features: [
                 0.0,
                 id,
@@ -145,6 +153,7 @@ impl Round<'_> {
         Node {
             index: g.n_agents + k,
             pos,
+            age: 0,
             features: [
                 1.0,
                 id,
@@ -185,25 +194,28 @@ impl Round<'_> {
         let k = self.geometry.k;
         let mut raw = vec![[0f32; NODE_FEATURES]; k];
         let mut mask = vec![false; k];
+        let mut age = vec![0u32; k];
         for (s, m) in members.iter().enumerate().take(k) {
             raw[s] = m.features;
             mask[s] = true;
+            age[s] = m.age;
         }
-        policy.encode(&raw, &mask)
+        policy.encode_aged(&raw, &mask, &age)
     }
 
     /// Phase 1 -> 2: the neighborhood, the agent's latent and the heard targets' latents.
     pub fn latent(&self, policy: &dgn_runtime::DgnPolicy) -> Result<Neighborhood, PolicyFault> {
-        let me = self.agent_node(self.me, self.own);
+        let me = self.agent_node(self.me, self.own, 0);
         let agents: Vec<Node> = self
             .heard
             .iter()
             .filter(|h| h.node != self.me)
-            .map(|h| self.agent_node(h.node, &h.state))
+            .map(|h| self.agent_node(h.node, &h.state, h.age))
             .collect();
         let range = self.geometry.range;
-        // Every agent the deciding agent knows of, itself included: a target's neighborhood.
-        let mut everyone = agents.clone();
+        // Every agent the deciding agent heard this decision, itself included: a target's
+        // neighborhood (training drops a missed agent from it, as here).
+        let mut everyone: Vec<Node> = agents.iter().filter(|a| a.age == 0).copied().collect();
         everyone.push(me);
         let targets: Vec<Node> = self
             .targets_heard

@@ -63,6 +63,8 @@ pub struct MeshView {
     rounds: BTreeMap<u32, Rounds>,
     /// Decisions before this one are past.
     oldest: u32,
+    /// Each agent's latest phase-1 state and the decision it was heard in (message ages).
+    last_heard: BTreeMap<usize, (u32, NodeState)>,
     pub counters: ViewCounters,
 }
 
@@ -75,6 +77,7 @@ impl MeshView {
             targets: vec![None; target_count],
             rounds: BTreeMap::new(),
             oldest: 0,
+            last_heard: BTreeMap::new(),
             counters: ViewCounters::default(),
         }
     }
@@ -173,16 +176,27 @@ impl MeshView {
         }
     }
 
-    /// Phase 1 of `decision` is over: the agents heard in it. Older decisions are forgotten.
-    pub fn take_features(&mut self, decision: u32) -> Vec<HeardAgent> {
+    /// Phase 1 of `decision` is over: the agents heard in it (age 0), then, with
+    /// `max_age > 0`, every other agent last heard at most `max_age` decisions before, with
+    /// the state it was heard with and its age (a policy that reads message ages keeps
+    /// them). Older decisions are forgotten.
+    pub fn take_features(&mut self, decision: u32, max_age: u32) -> Vec<HeardAgent> {
         self.oldest = decision;
         self.rounds = self.rounds.split_off(&decision);
         let r = self.rounds.entry(decision).or_default();
         r.features_taken = true;
-        std::mem::take(&mut r.features)
-            .into_iter()
-            .map(|(node, state)| HeardAgent { node, state })
-            .collect()
+        let fresh = std::mem::take(&mut r.features);
+        for (&node, state) in &fresh {
+            self.last_heard.insert(node, (decision, state.clone()));
+        }
+        let mut heard: Vec<HeardAgent> = fresh.into_iter().map(|(node, state)| HeardAgent { node, state, age: 0 }).collect();
+        for (&node, (at, state)) in &self.last_heard {
+            let age = decision.wrapping_sub(*at);
+            if *at < decision && age <= max_age {
+                heard.push(HeardAgent { node, state: state.clone(), age });
+            }
+        }
+        heard
     }
 
     /// Phase 2 of `decision` is over: the latents that arrived, by node.
@@ -257,6 +271,21 @@ mod tests {
     }
 
     #[test]
+    fn an_agent_missed_this_decision_is_kept_with_its_age_up_to_the_limit() {
+        let mut v = MeshView::new(&[10, 11, 12], 0, 2);
+        let t = Duration::ZERO;
+        v.receive(t, header(11), node(5, Phase::Features));
+        v.receive(t, header(12), node(5, Phase::Features));
+        let ages = |h: &[HeardAgent]| h.iter().map(|h| (h.node, h.age)).collect::<Vec<_>>();
+        assert_eq!(ages(&v.take_features(5, 2)), vec![(1, 0), (2, 0)]);
+        v.receive(t, header(12), node(6, Phase::Features));
+        assert_eq!(ages(&v.take_features(6, 2)), vec![(2, 0), (1, 1)], "agent 1 missed: kept, one decision old");
+        assert_eq!(ages(&v.take_features(7, 2)), vec![(1, 2), (2, 1)]);
+        assert_eq!(ages(&v.take_features(8, 2)), vec![(2, 2)], "three decisions old is past the limit");
+        assert!(v.take_features(9, 0).is_empty(), "max_age 0: only this decision's");
+    }
+
+    #[test]
     fn rounds_are_kept_per_decision_and_late_messages_are_counted() {
         let mut v = MeshView::new(&[10, 11, 12], 0, 2);
         let t = Duration::ZERO;
@@ -264,7 +293,7 @@ mod tests {
         v.receive(t, header(12), node(6, Phase::Features));
         v.receive(t, header(99), node(5, Phase::Features));
         v.receive(t, header(10), node(5, Phase::Features));
-        let heard = v.take_features(5);
+        let heard = v.take_features(5, 0);
         assert_eq!(
             heard.iter().map(|h| h.node).collect::<Vec<_>>(),
             vec![1],
@@ -280,7 +309,7 @@ mod tests {
         v.receive(t, header(11), node(5, Phase::Latent));
         assert_eq!(v.take_latents(5).len(), 1);
         assert_eq!(
-            v.take_features(6).len(),
+            v.take_features(6, 0).len(),
             1,
             "the next decision's round was kept"
         );

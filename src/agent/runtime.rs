@@ -389,7 +389,7 @@ pub async fn run_mesh(
                     }
                     s if s == COPIES => {
                         own_latent = None;
-                        let heard = view.take_features(decision);
+                        let heard = view.take_features(decision, policy.message_age());
                         // A radio heard this period is a neighbour only while its latest
                         // position is within range: one that has just walked out of range is
                         // not, as in the task model's graph (BENCHMARKS.md, "Target neighbours
@@ -400,7 +400,7 @@ pub async fn run_mesh(
                             .into_iter()
                             .filter(|(_, at)| me_now.is_none_or(|me| me.dist(dgn::to_map(&cfg.geometry.frame, *at)) <= cfg.geometry.range))
                             .collect();
-                        degree = (heard.len() + targets_heard.len()).min(255) as u8;
+                        degree = (heard.iter().filter(|h| h.age == 0).count() + targets_heard.len()).min(255) as u8;
                         nb = None;
                         if let Some(s) = &own_state {
                             let started = std::time::Instant::now();
@@ -419,7 +419,7 @@ pub async fn run_mesh(
                             compute = started.elapsed();
                         }
                         let pos = |st: &NodeState| dgn::to_map(&cfg.geometry.frame, [st.lat, st.lon, st.alt]);
-                        beliefs.heard = heard.iter().map(|h| pos(&h.state)).collect();
+                        beliefs.heard = heard.iter().filter(|h| h.age == 0).map(|h| pos(&h.state)).collect();
                         let believed = |k: usize| beliefs.at[k].map(|at| dgn::to_map(&cfg.geometry.frame, at));
                         let mut l = lock(&shared);
                         // What the fallback needs, fresh for this period.

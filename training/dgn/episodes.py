@@ -89,6 +89,14 @@ class Randomizer:
       latent) loses agents at the same rate, as the deciding agent builds it from the agents
       it heard. Onboard each round's message goes twice, so 30 % datagram loss misses a
       member with about 0.3^2 = 0.09; ``[0, 0.3]`` covers that and a single copy.
+    - with ``message_age = A > 0`` (``[model] message_age``: the network reads each member's
+      message age), a member whose phase-1 message was missed but was heard within the last
+      ``A`` decisions stays in the agent's neighbourhood with the features it was last heard
+      with and its age (decisions since; mask code ``1 + 2 * age + missed``,
+      :func:`dgn.model.mask_codes`), as the onboard runtime keeps it; its phase-2 latent is
+      then missed with probability ``r``. Misses are counted per observer and member, and a
+      pair that is not in the graph is not heard (its count runs on). Targets' own
+      neighbourhoods drop missed agents as before.
     - ``target_hold_prob``, ``target_hold_steps = [lo, hi]`` (onboard target beliefs): per
       env, target and decision, while no active agent is within radio range of the target,
       a hold starts with this probability: the target's observed position (the T1/T2 columns
@@ -107,9 +115,11 @@ class Randomizer:
     co-located agents by index: the lower tie-break keeps the heuristic's move.
     """
 
-    def __init__(self, spec: dict | None, rng: np.random.Generator, step: float, tiebreaks: bool = False):
+    def __init__(self, spec: dict | None, rng: np.random.Generator, step: float, tiebreaks: bool = False,
+                 message_age: int = 0):
         self.s = spec or {}
         self.rng, self.step, self.tiebreaks = rng, step, tiebreaks
+        self.max_age = int(message_age)
         scalars = {k: v for k, v in self.s.items() if k not in ("dropout_steps", "member_drop", "target_hold_steps")}
         self.on = any(float(v) > 0 for v in scalars.values())
         md = self.s.get("member_drop", [0.0, 0.0])
@@ -131,6 +141,11 @@ class Randomizer:
         self.hold_left = np.zeros((e, 2), np.int64)
         self.hold_xy = np.zeros((e, 2, 2), np.float32)
         self.tb = np.sort(self.rng.random((e, n)), axis=1).astype(np.float32) if self.tiebreaks else None
+        v = n + 2
+        # message_age: decisions since observer v last heard agent u's phase 1 (A + 1: never).
+        self.miss = np.full((e, v, v), self.max_age + 1, np.int64) if self.max_age else None
+        self.hist = []  # the features of the previous decisions, newest first (message_age)
+        self.past = None
         self.drop = []  # (env, agent, start, end)
         p = float(self.s.get("dropout_prob", 0.0))
         lo, hi = self.s.get("dropout_steps", [5, 25])
@@ -166,6 +181,8 @@ class Randomizer:
         agent_member[:, :, 0] = False  # itself
         u = self.rng.random((e, v, k))
         phase1 = agent_member & (u < r)
+        if self.miss is not None:
+            return self.aged(m, nb, agent_member, phase1, r, n)
         m[phase1] = 0
         # Phase 2 (agents' rows only): a latent missed after its phase 1 was heard.
         phase2 = agent_member & ~phase1 & (u < r + (1.0 - r) * r)
@@ -173,7 +190,41 @@ class Randomizer:
         m[phase2] = 2
         return m
 
+    def aged(self, m, nb, agent_member, phase1, r, n):
+        """:meth:`mask` with message ages (``message_age``)."""
+        e, v, k = m.shape
+        ei = np.arange(e)[:, None, None]
+        vi = np.arange(v)[None, :, None]
+        nbl = nb.astype(np.int64)
+        before = self.miss[ei, vi, nbl]
+        self.miss += 1
+        np.minimum(self.miss, self.max_age + 1, out=self.miss)
+        heard = agent_member & ~phase1
+        ee, vv, kk = np.nonzero(heard)
+        self.miss[ee, vv, nbl[ee, vv, kk]] = 0
+        age = np.where(phase1, np.minimum(before + 1, self.max_age + 1), 0)
+        stale = phase1 & (age <= self.max_age)
+        stale[:, n:] = False  # a target's neighbourhood: the agents heard this decision
+        gone = phase1 & ~stale
+        missed2 = agent_member & ~gone & (self.rng.random((e, v, k)) < r)
+        missed2[:, n:] = False
+        out = np.where(m > 0, 1 + 2 * np.where(stale, age, 0) + missed2, 0).astype(np.uint8)
+        out[gone] = 0
+        return out
+
     def features(self, feats: np.ndarray) -> np.ndarray:
+        f = self.randomized(feats)
+        if self.max_age:
+            # What ``past`` gives the acting network: the previous decisions' features.
+            self.past = np.stack(self.hist, 1) if self.hist else None
+            self.hist = ([np.array(f, copy=True)] + self.hist)[:self.max_age]
+        return f
+
+    def past_on(self, dev: torch.device):
+        """``past`` for :meth:`dgn.model.DGN.act_step` on ``dev`` (None without message ages)."""
+        return None if self.past is None else torch.from_numpy(self.past).to(dev)
+
+    def randomized(self, feats: np.ndarray) -> np.ndarray:
         hold = self.hold_p > 0
         if not self.on and self.tb is None and not hold:
             return feats

@@ -5,7 +5,9 @@
 Bundle (format version 1, read by crates/dgn-runtime; ``observation`` says the node-feature
 layout, v1 or the size-free v2 or v3, and ``swarm_sizes`` the agent counts it covers):
 - ``encoder.onnx``: ``features [1,K,9]`` (normalized as the manifest says), ``mask [1,K]``
-  -> ``latent [1,H]``. Every node (agents and targets) runs it on its own neighborhood.
+  -> ``latent [1,H]``. Every node (agents and targets) runs it on its own neighborhood. A
+  network trained with ``[model] message_age = A`` has a third input ``age [1,K]`` (each
+  member's message age in decisions, raw) and the manifest says ``"message_age": {"max": A}``.
 - ``agent.onnx``: ``latents [1,K,H]`` (self first, then neighbors), ``mask [1,K]``,
   ``h [1,L]``, ``c [1,L]`` -> ``q [1,9]``, ``h_out [1,L]``, ``c_out [1,L]``.
 - ``manifest.json``: format, feature layout and normalization, K, action map, the task it was
@@ -60,8 +62,8 @@ class EncoderExport(nn.Module):
         super().__init__()
         self.enc = m.encoder
 
-    def forward(self, features, mask):
-        return self.enc.forward_normalized(features, mask)
+    def forward(self, features, mask, age=None):
+        return self.enc.forward_normalized(features, mask, age)
 
 
 class AgentExport(nn.Module):
@@ -99,6 +101,15 @@ def golden_vectors(model: DGN, k: int, n: int, seed: int = 4242, observation: st
                     out = model.encoder.forward_normalized(torch.from_numpy(norm[None]).float(), torch.from_numpy(m[None]))
                     lat.append(out[0].numpy())
                     encoder_cases.append({"raw_features": rounded(raw), "mask": m.tolist(), "latent": rounded(out[0])})
+                    if model.encoder.message_age and v < n:
+                        # The same neighborhood with its members' messages of every age up to
+                        # the largest (the node itself stays fresh).
+                        age = np.where(m > 0, np.arange(k) % (model.encoder.message_age + 1), 0).astype(np.float32)
+                        age[0] = 0.0
+                        out = model.encoder.forward_normalized(torch.from_numpy(norm[None]).float(), torch.from_numpy(m[None]),
+                                                               torch.from_numpy(age[None]))
+                        encoder_cases.append({"raw_features": rounded(raw), "mask": m.tolist(), "age": age.tolist(),
+                                              "latent": rounded(out[0])})
                 for i in range(n):
                     m = obs.mask[0, i].astype(np.float32)
                     L = np.stack([lat[u] for u in obs.neighbors[0, i]]) * m[:, None]
@@ -144,7 +155,9 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
     os.makedirs(out, exist_ok=True)
     f = torch.zeros(1, k, NODE_FEATURES)
     m = torch.ones(1, k)
-    torch.onnx.export(EncoderExport(model), (f, m), os.path.join(out, "encoder.onnx"), input_names=["features", "mask"],
+    aged = model.encoder.message_age > 0
+    enc_in, enc_names = ((f, m, torch.zeros(1, k)), ["features", "mask", "age"]) if aged else ((f, m), ["features", "mask"])
+    torch.onnx.export(EncoderExport(model), enc_in, os.path.join(out, "encoder.onnx"), input_names=enc_names,
                       output_names=["latent"], opset_version=OPSET, dynamo=False)
     lat, h, c = torch.zeros(1, k, H), torch.zeros(1, L), torch.zeros(1, L)
     torch.onnx.export(AgentExport(model), (lat, m, h, c), os.path.join(out, "agent.onnx"),
@@ -189,7 +202,8 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
                  "episode_steps": task["episode_steps"], "diagonal": task["diagonal"]},
         "models": {
             "encoder": {"file": "encoder.onnx", "opset": OPSET,
-                        "inputs": [{"name": "features", "shape": [1, k, NODE_FEATURES]}, {"name": "mask", "shape": [1, k]}],
+                        "inputs": [{"name": "features", "shape": [1, k, NODE_FEATURES]}, {"name": "mask", "shape": [1, k]}]
+                        + ([{"name": "age", "shape": [1, k]}] if aged else []),
                         "outputs": [{"name": "latent", "shape": [1, H]}]},
             "agent": {"file": "agent.onnx", "opset": OPSET,
                       "inputs": [{"name": "latents", "shape": [1, k, H]}, {"name": "mask", "shape": [1, k]},
@@ -217,6 +231,13 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
             f"started from the network of {im['init_from']} (relative to the config), its first-layer weights on "
             f"feature columns {im.get('init_reset_columns', [])} set to zero; that network's own training is not in "
             f"the episodes and minutes above")
+    if aged:
+        manifest["message_age"] = {
+            "max": model.encoder.message_age,
+            "input": "encoder input age [1,K]: per slot, the decisions since that member's features were heard "
+                     "(0: this decision, the node itself, a target, padding); divided by max inside the model",
+            "onboard": "an agent keeps a member it did not hear this decision, with the features it last heard, "
+                       "while they are at most max decisions old; the ground station gives 0"}
     if evaluation is not None:
         manifest["evaluation"] = evaluation
     if co_located_within is None:

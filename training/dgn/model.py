@@ -84,24 +84,54 @@ class MaskedAttention(nn.Module):
         return torch.relu(self.out(o)) + x[:, 0, :]
 
 
-class Encoder(nn.Module):
-    """Node encoder + first attention layer: (features [B,K,9] raw, mask [B,K]) -> h1 [B,H]."""
+def mask_codes(mask):
+    """A neighbourhood mask's codes (``Randomizer.mask``) -> (member, latent arrived, age).
 
-    def __init__(self, n_agents: int, hidden: int, heads: int, observation: str = "v1", relative_tiebreak: bool = False):
+    Code 0 is no member; a member's code is ``1 + 2 * age + missed``: ``age`` the decisions
+    since its phase-1 message was last heard (0: this decision; only with ``[model]
+    message_age``), ``missed`` 1 when its phase-2 latent did not arrive. A plain 0/1 mask is
+    fresh members whose latents all arrived."""
+    code = torch.round(mask)
+    member = code > 0.5
+    arrived = member & (torch.remainder(code, 2.0) > 0.5)
+    age = torch.where(member, torch.div(code - 1.0, 2.0, rounding_mode="floor"), torch.zeros_like(code))
+    return member.to(mask.dtype), arrived.to(mask.dtype), age
+
+
+def mask_code(member, missed, age):
+    """The inverse of :func:`mask_codes` (numpy or torch, elementwise)."""
+    return member * (1 + 2 * age + missed)
+
+
+class Encoder(nn.Module):
+    """Node encoder + first attention layer: (features [B,K,9] raw, mask [B,K]) -> h1 [B,H].
+
+    With ``message_age`` (the largest age kept, in decisions; 0: off) it also reads each
+    member's message age ``age [B,K]`` (decisions since the member's features were heard;
+    0 for the node itself, a target and padding), divided by ``message_age``, as one more
+    input of the first layer: the onboard runtime keeps a member it missed this decision
+    with the features it last heard, up to ``message_age`` decisions old."""
+
+    def __init__(self, n_agents: int, hidden: int, heads: int, observation: str = "v1", relative_tiebreak: bool = False,
+                 message_age: int = 0):
         super().__init__()
         if relative_tiebreak and observation != "v3":
             raise ValueError(f"relative_tiebreak needs observation v3 (the tie-break column), not {observation!r}")
+        if message_age < 0:
+            raise ValueError(f"message_age = {message_age}: expected 0 (off) or the largest age kept, in decisions")
         self.norm = Normalizer(*normalization_for(n_agents, observation))
         self.relative_tiebreak = relative_tiebreak
-        extra = 6 + (1 if relative_tiebreak else 0)
+        self.message_age = int(message_age)
+        extra = 6 + (1 if relative_tiebreak else 0) + (1 if message_age else 0)
         self.embed = nn.Sequential(nn.Linear(NODE_FEATURES + extra, hidden), nn.ReLU(), nn.Linear(hidden, hidden), nn.ReLU())
         self.att = MaskedAttention(hidden, heads)
 
-    def forward(self, feats, mask):
-        return self.forward_normalized(self.norm(feats), mask)
+    def forward(self, feats, mask, age=None):
+        return self.forward_normalized(self.norm(feats), mask, age)
 
-    def forward_normalized(self, x, mask):
-        """What ``encoder.onnx`` computes: the runtime applies the manifest's normalization."""
+    def forward_normalized(self, x, mask, age=None):
+        """What ``encoder.onnx`` computes: the runtime applies the manifest's normalization
+        (to the features; the age is divided by ``message_age`` here)."""
         # Geometry the attention would otherwise have to discover: each member's position
         # relative to the centre node, and each member's vectors to T1 and T2.
         rel = x[:, :, XY] - x[:, 0:1, XY]
@@ -113,6 +143,9 @@ class Encoder(nn.Module):
             # co-located agents is the lower one, which the attention would otherwise have to
             # work out from a product of the two.
             parts.append(x[:, :, 1:2] - x[:, 0:1, 1:2])
+        if self.message_age:
+            a = age if age is not None else torch.zeros_like(mask)
+            parts.append((a / float(self.message_age)).unsqueeze(-1))
         e = self.embed(torch.cat(parts, dim=-1))
         return self.att(e, mask)
 
@@ -161,7 +194,7 @@ def model_of(cfg: dict, n_agents: int) -> "DGN":
     """The network ``[model]`` and ``[task] observation`` describe (``n_agents``: v1's id scale)."""
     m = cfg["model"]
     return DGN(n_agents, m["hidden"], m["heads"], m["lstm"], observation=cfg["task"].get("observation", "v1"),
-               relative_tiebreak=bool(m.get("relative_tiebreak", False)))
+               relative_tiebreak=bool(m.get("relative_tiebreak", False)), message_age=int(m.get("message_age", 0)))
 
 
 class DGN(nn.Module):
@@ -173,34 +206,43 @@ class DGN(nn.Module):
     """
 
     def __init__(self, n_agents: int, hidden: int = 64, heads: int = 4, lstm: int = 64, observation: str = "v1",
-                 relative_tiebreak: bool = False):
+                 relative_tiebreak: bool = False, message_age: int = 0):
         super().__init__()
         self.n_agents, self.hidden, self.heads, self.lstm_size = n_agents, hidden, heads, lstm
         self.observation = observation
-        self.encoder = Encoder(n_agents, hidden, heads, observation, relative_tiebreak)
+        self.encoder = Encoder(n_agents, hidden, heads, observation, relative_tiebreak, message_age)
         self.agent = AgentCore(hidden, heads, lstm)
 
-    def step_features(self, feats, neighbors, mask):
+    def step_features(self, feats, neighbors, mask, past=None):
         """Per-agent LSTM inputs for a batch of graph observations.
 
         feats [B,V,9] raw, neighbors [B,V,K] long, mask [B,V,K] float -> [B, N, 2H].
         Every node's h1 comes from its own neighborhood; agents then attend over their
         neighbors' h1 (decentralized: the same values a radio link would carry).
 
-        ``mask`` is 0/1, or with ``[randomization] member_drop`` 0/1/2: 2 is a member in the
-        encoder's slots whose latent did not arrive (masked out of the second layer only, as
-        the onboard runtime's ``decide`` drops it). The exported models take one 0/1 mask
-        each, so the bundle is unchanged.
+        ``mask`` is 0/1, or with ``[randomization] member_drop`` the codes of
+        :func:`mask_codes`: a member whose latent did not arrive is in the encoder's slots but
+        masked out of the second layer (as the onboard runtime's ``decide`` drops it), and a
+        member of age ``a > 0`` enters the encoder with its features of ``a`` decisions ago,
+        ``past[:, a - 1]`` (``past [B,A,V,9]``, the previous decisions' features, newest first).
         """
+        member, arrived, age = mask_codes(mask)
+        bidx = torch.arange(neighbors.shape[0], device=feats.device).reshape(-1, 1, 1)
+        nb_feats = feats[bidx, neighbors]  # [B,V,K,9]
+        if past is not None and past.shape[1] > 0:
+            old = past[bidx, (age.long() - 1).clamp(0, past.shape[1] - 1), neighbors]
+            nb_feats = torch.where((age > 0.5).unsqueeze(-1), old, nb_feats)
+        return self.slot_features(nb_feats, neighbors, member, arrived, age)
+
+    def slot_features(self, nb_feats, neighbors, member, arrived, age):
+        """:meth:`step_features` from each slot's features ``nb_feats [B,V,K,9]``."""
         b, v, k = neighbors.shape
         n = v - 2
-        m1 = (mask > 0.5).to(feats.dtype)
-        m2 = ((mask > 0.5) & (mask < 1.5)).to(feats.dtype)
-        bidx = torch.arange(b, device=feats.device).reshape(b, 1, 1)
-        nb_feats = feats[bidx, neighbors]  # [B,V,K,9]
-        h1 = self.encoder(nb_feats.reshape(b * v, k, NODE_FEATURES), m1.reshape(b * v, k)).reshape(b, v, -1)
-        nb_lat = h1[bidx[:, :, :], neighbors[:, :n, :]]  # [B,N,K,H]
-        x = self.agent.features(nb_lat.reshape(b * n, k, -1), m2[:, :n, :].reshape(b * n, k))
+        bidx = torch.arange(b, device=nb_feats.device).reshape(b, 1, 1)
+        h1 = self.encoder(nb_feats.reshape(b * v, k, NODE_FEATURES), member.reshape(b * v, k),
+                          age.reshape(b * v, k)).reshape(b, v, -1)
+        nb_lat = h1[bidx, neighbors[:, :n, :]]  # [B,N,K,H]
+        x = self.agent.features(nb_lat.reshape(b * n, k, -1), arrived[:, :n, :].reshape(b * n, k))
         return x.reshape(b, n, -1)
 
     def initial_state(self, batch: int, device=None):
@@ -213,7 +255,13 @@ class DGN(nn.Module):
         -> q [B,T,N,9] (LSTM from ``state`` or zeros at t = 0)."""
         b, t, v, k = neighbors.shape
         n = v - 2
-        x = self.step_features(feats.reshape(b * t, v, -1), neighbors.reshape(b * t, v, k), mask.reshape(b * t, v, k))
+        member, arrived, age = mask_codes(mask)
+        # Each slot's features from its own decision, ``age`` decisions back in the sequence.
+        bidx = torch.arange(b, device=feats.device).reshape(b, 1, 1, 1)
+        src = (torch.arange(t, device=feats.device).reshape(1, t, 1, 1) - age.long()).clamp(min=0)
+        nb_feats = feats[bidx, src, neighbors]  # [B,T,V,K,9]
+        x = self.slot_features(nb_feats.reshape(b * t, v, k, -1), neighbors.reshape(b * t, v, k),
+                               member.reshape(b * t, v, k), arrived.reshape(b * t, v, k), age.reshape(b * t, v, k))
         x = x.reshape(b, t, n, -1)
         h, c = state if state is not None else self.initial_state(b * n, feats.device)
         # torch's fused LSTM computes exactly AgentCore.cell (same gate order i, f, g, o), much
@@ -227,9 +275,10 @@ class DGN(nn.Module):
         q = self.agent.head(hs.reshape(b * t * n, -1)).reshape(b, t, n, N_ACTIONS)
         return q, (h, c)
 
-    def act_step(self, feats, neighbors, mask, state):
-        """One decision for a batch of envs: -> q [B,N,9], new state (each [B*N, L])."""
+    def act_step(self, feats, neighbors, mask, state, past=None):
+        """One decision for a batch of envs: -> q [B,N,9], new state (each [B*N, L]).
+        ``past``: :meth:`step_features`'s, for masks with ages."""
         b, n = feats.shape[0], feats.shape[1] - 2
-        x = self.step_features(feats, neighbors, mask).reshape(b * n, -1)
+        x = self.step_features(feats, neighbors, mask, past).reshape(b * n, -1)
         h, c = self.agent.cell(x, *state)
         return self.agent.head(h).reshape(b, n, N_ACTIONS), (h, c)

@@ -11,7 +11,7 @@ FIELDS = ("feats", "neighbors", "mask", "actions", "rewards", "linked", "active"
 class EpisodeReplay:
     """A ring buffer of ``capacity`` episodes of ``steps`` decisions, all of one swarm size.
 
-    Per episode: ``feats [T,V,9]`` f32, ``neighbors [T,V,K]`` i8, ``mask [T,V,K]`` uint8 (0/1, or ``Randomizer.mask``'s codes 0/1/2) for the
+    Per episode: ``feats [T,V,9]`` f32, ``neighbors [T,V,K]`` i8, ``mask [T,V,K]`` uint8 (0/1, or ``Randomizer.mask``'s codes, ``dgn.model.mask_codes``) for the
     observations before each decision (as the policy saw them, randomization included),
     ``actions [T,N]`` i8, ``rewards [T]`` f32 (scaled), ``linked [T]`` bool, ``active [T,N]``
     bool (agents in the graph at that decision; the others' actions are not trained on).

@@ -93,7 +93,8 @@ class RolloutWorker:
         self.model.load_state_dict(weights)
         env = self.envs[n]
         rng = np.random.default_rng([self.seed, PURPOSE_ROLLOUT, first_episode, self.index])
-        rand = Randomizer(self.cfg.get("randomization"), rng, env.step_size, tiebreaks=self.tiebreaks)
+        rand = Randomizer(self.cfg.get("randomization"), rng, env.step_size, tiebreaks=self.tiebreaks,
+                          message_age=int(self.cfg["model"].get("message_age", 0)))
         seeds = [bp.derive_seed(self.seed, first_episode + self.lo + i, PURPOSE_TRAIN) for i in range(env.n_envs)]
         state = [self.model.initial_state(env.n_envs * n)]
         model, dev = self.model, self.device
@@ -103,7 +104,7 @@ class RolloutWorker:
 
             @torch.no_grad()
             def policy(obs, f, t):
-                q, state[0] = model.act_step(*to_t_on(dev, f, obs.neighbors, obs.mask), state[0])
+                q, state[0] = model.act_step(*to_t_on(dev, f, obs.neighbors, obs.mask), state[0], past=rand.past_on(dev))
                 a = greedy_actions(q, f, within_d)
                 explore = rng.random(a.shape) < eps
                 a[explore] = rng.integers(0, N_ACTIONS, size=int(explore.sum()))
@@ -128,7 +129,7 @@ class RolloutWorker:
             if separate:
                 expert = separated(obs.features[:, :n, 2:4], expert, obs.active, env.step_size).astype(np.uint8)
             labels[:, t] = expert
-            q, state[0] = model.act_step(*to_t_on(dev, f, obs.neighbors, obs.mask), state[0])
+            q, state[0] = model.act_step(*to_t_on(dev, f, obs.neighbors, obs.mask), state[0], past=rand.past_on(dev))
             a = greedy_actions(q, f, within_d).astype(np.uint8)
             take = rng.random(a.shape) < beta
             a[take] = expert[take]

@@ -183,7 +183,8 @@ class Trainer:
         self.steps, self.k = e.episode_steps, e.neighborhood_size
         # Demonstrations are played here, from the learner's stream; training rounds by the
         # rollout workers (dgn.rollout), each from its own.
-        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size, tiebreaks=obs == "v3")
+        self.rand = Randomizer(cfg.get("randomization"), self.rng, e.step_size, tiebreaks=obs == "v3",
+                               message_age=int(cfg["model"].get("message_age", 0)))
         self.rollouts = None  # dgn.rollout.Rollouts: one local worker unless use_rollouts() says otherwise
         cap = max(1, tr["replay_capacity"] // len(self.sizes))
         self.replays = {n: EpisodeReplay(cap, self.steps, n + 2, self.k, n) for n in self.sizes}

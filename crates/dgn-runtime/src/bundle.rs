@@ -5,7 +5,7 @@
 //! | file | what |
 //! |---|---|
 //! | `manifest.json` | format and version, node-feature layout and normalization, neighborhood size, action map, the task it was trained for, model I/O shapes, training record |
-//! | `encoder.onnx` | node encoder + first attention layer: `features [1,K,9]`, `mask [1,K]` -> `latent [1,H]` |
+//! | `encoder.onnx` | node encoder + first attention layer: `features [1,K,9]`, `mask [1,K]` (and `age [1,K]` with `message_age`) -> `latent [1,H]` |
 //! | `agent.onnx` | second attention layer + LSTM + dueling head: `latents [1,K,H]`, `mask [1,K]`, `h [1,L]`, `c [1,L]` -> `q [1,9]`, `h_out [1,L]`, `c_out [1,L]` |
 //! | `golden.json` | inputs and PyTorch outputs, for the parity test (not needed to fly) |
 //!
@@ -225,7 +225,24 @@ pub struct Manifest {
     /// How the action is taken from the Q-values ([`crate::select`]); absent: the argmax.
     #[serde(default)]
     pub action_selection: Option<ActionSelectionSpec>,
+    /// The encoder reads each member's message age (absent: it does not).
+    #[serde(default)]
+    pub message_age: Option<MessageAgeSpec>,
 }
+
+/// `message_age` as written: `{"max": A, ...}`. The encoder has a third input `age [1,K]`:
+/// per slot, the decisions since that member's features were heard (0: this decision, and
+/// for the node itself, a target and padding). An onboard agent keeps a member it did not
+/// hear this decision, with the features it last heard, while that is at most `A`
+/// decisions old; the ground station, which reads every vehicle's telemetry, gives 0.
+#[derive(Debug, Clone, Deserialize, PartialEq)]
+pub struct MessageAgeSpec {
+    pub max: u32,
+}
+
+/// The largest `message_age.max` this runtime accepts (a member is kept at most this many
+/// decisions after it was last heard).
+pub const MAX_MESSAGE_AGE: u32 = 16;
 
 /// `action_selection` as written: `{"rule": "argmax"}` or
 /// `{"rule": "co_located_rank", "within": W}` (W in map units, `0 < W <= task.step`).
@@ -325,6 +342,11 @@ impl Manifest {
         if self.task.n_agents == 0 || !self.task.comm_range.is_finite() || !self.task.step.is_finite() {
             return Err(field("task", "n_agents, comm_range and step must be positive numbers".into()));
         }
+        if let Some(a) = &self.message_age {
+            if a.max == 0 || a.max > MAX_MESSAGE_AGE {
+                return Err(field("message_age.max", format!("{}: needs 1 to {MAX_MESSAGE_AGE} decisions (omit message_age for an encoder without the age input)", a.max)));
+            }
+        }
         let (k, l) = (self.neighborhood.size, self.recurrent_state.size);
         let h = self.latent_size(path)?;
         let want = |spec: &ModelSpec, ins: &[(&str, Vec<usize>)], outs: &[(&str, Vec<usize>)], which: &str| {
@@ -340,12 +362,11 @@ impl Manifest {
             }
             Ok(())
         };
-        want(
-            &self.models.encoder,
-            &[("features", vec![1, k, NODE_FEATURES]), ("mask", vec![1, k])],
-            &[("latent", vec![1, h])],
-            "encoder",
-        )?;
+        let mut encoder_inputs = vec![("features", vec![1, k, NODE_FEATURES]), ("mask", vec![1, k])];
+        if self.message_age.is_some() {
+            encoder_inputs.push(("age", vec![1, k]));
+        }
+        want(&self.models.encoder, &encoder_inputs, &[("latent", vec![1, h])], "encoder")?;
         want(
             &self.models.agent,
             &[("latents", vec![1, k, h]), ("mask", vec![1, k]), ("h", vec![1, l]), ("c", vec![1, l])],
@@ -390,6 +411,11 @@ impl Manifest {
 
     pub fn latent(&self) -> usize {
         self.models.encoder.outputs[0].shape[1]
+    }
+
+    /// The largest message age the encoder reads (`message_age.max`); 0: it reads none.
+    pub fn message_age(&self) -> u32 {
+        self.message_age.as_ref().map_or(0, |a| a.max)
     }
 
     /// The observation layout (checked at load).

@@ -113,6 +113,8 @@ pub struct DgnPolicy {
     lstm: usize,
     observation: ObservationVersion,
     selection: Selection,
+    /// The manifest's `message_age.max` (0: the encoder has no age input).
+    message_age: u32,
     states: Vec<AgentState>,
     last_q: Vec<Option<[f32; ACTION_COUNT]>>,
 }
@@ -256,6 +258,7 @@ impl DgnPolicy {
             lstm: manifest.recurrent_state.size,
             observation: manifest.observation_version(),
             selection: manifest.selection(),
+            message_age: manifest.message_age(),
             manifest,
             encoder,
             agent,
@@ -346,33 +349,53 @@ impl DgnPolicy {
 
     /// `encoder.onnx` on one neighborhood of raw node features (`raw.len() == mask.len() ==
     /// K`; member 0 is the node itself). Normalizes as the manifest says; masked slots are
-    /// zeros.
+    /// zeros. Every member's message is taken as fresh (age 0): [`DgnPolicy::encode_aged`].
     pub fn encode(&self, raw: &[NodeFeatures], mask: &[bool]) -> Result<Vec<f32>, PolicyFault> {
+        self.encode_aged(raw, mask, &[])
+    }
+
+    /// [`DgnPolicy::encode`] with each slot's message age in decisions (`age.len() == K`, or
+    /// empty for all fresh). A bundle without `message_age` reads no ages: any given must be 0.
+    pub fn encode_aged(&self, raw: &[NodeFeatures], mask: &[bool], age: &[u32]) -> Result<Vec<f32>, PolicyFault> {
         let k = self.k;
-        if raw.len() != k || mask.len() != k {
+        if raw.len() != k || mask.len() != k || !(age.is_empty() || age.len() == k) {
             return Err(fault(format!("encoder needs {k} members, got {}", raw.len())));
+        }
+        if self.message_age == 0 && age.iter().any(|&a| a > 0) {
+            return Err(fault("this bundle's encoder reads no message ages, but a member's message is old"));
         }
         let nf = &self.manifest.node_features;
         let mut x = vec![0f32; k * NODE_FEATURES];
         let mut m = vec![0f32; k];
+        let mut a = vec![0f32; k];
         for s in 0..k {
             if mask[s] {
                 m[s] = 1.0;
+                a[s] = age.get(s).copied().unwrap_or(0) as f32;
                 for j in 0..NODE_FEATURES {
                     x[s * NODE_FEATURES + j] = (raw[s][j] - nf.offset[j]) * nf.scale[j];
                 }
             }
         }
-        let inputs = tvec![
+        let mut inputs = tvec![
             Tensor::from_shape(&[1, k, NODE_FEATURES], &x).map_err(fault)?.into_tvalue(),
             Tensor::from_shape(&[1, k], &m).map_err(fault)?.into_tvalue(),
         ];
+        if self.message_age > 0 {
+            inputs.push(Tensor::from_shape(&[1, k], &a).map_err(fault)?.into_tvalue());
+        }
         let out = self.encoder.run(inputs).map_err(fault)?;
         let v = values(&out[0])?;
         if v.iter().any(|x| !x.is_finite()) {
             return Err(PolicyFault::NonFinite);
         }
         Ok(v)
+    }
+
+    /// The largest message age the encoder reads (the manifest's `message_age.max`; 0: none,
+    /// and an onboard agent keeps only the members it heard this decision).
+    pub fn message_age(&self) -> u32 {
+        self.message_age
     }
 
     /// `agent.onnx`: `latents` is `K * H` (member 0 the agent itself, masked slots ignored),
@@ -451,10 +474,14 @@ impl DgnPolicy {
                 }
             }
         }
-        let inputs = tvec![
+        let mut inputs = tvec![
             Tensor::from_shape(&[b, k, NODE_FEATURES], &x).map_err(fault)?.into_tvalue(),
             Tensor::from_shape(&[b, k], &m).map_err(fault)?.into_tvalue(),
         ];
+        if self.message_age > 0 {
+            // The ground station reads every vehicle's own telemetry: every member is fresh.
+            inputs.push(Tensor::from_shape(&[b, k], &vec![0f32; b * k]).map_err(fault)?.into_tvalue());
+        }
         let out = plans.encoder.run(inputs).map_err(fault)?;
         let v = values(&out[0])?;
         if v.len() != b * hd {

@@ -47,9 +47,11 @@ fn encoder_reproduces_the_pytorch_latents() {
     for (i, case) in cases.iter().enumerate() {
         let raw: Vec<[f32; 9]> = case["raw_features"].as_array().unwrap().iter().map(|r| floats(r).try_into().unwrap()).collect();
         let mask: Vec<bool> = floats(&case["mask"]).iter().map(|&m| m > 0.5).collect();
-        let latent = p.encode(&raw, &mask).unwrap();
+        // A bundle with `message_age` has cases with its members' ages too.
+        let age: Vec<u32> = case.get("age").map(|a| floats(a).iter().map(|&x| x as u32).collect()).unwrap_or_default();
+        let latent = p.encode_aged(&raw, &mask, &age).unwrap();
         let d = max_abs_diff(&latent, &floats(&case["latent"]));
-        assert!(d <= TOLERANCE, "encoder case {i}: max abs diff {d}");
+        assert!(d <= TOLERANCE, "encoder case {i} (ages {age:?}): max abs diff {d}");
     }
 }
 
@@ -202,13 +204,57 @@ fn unknown_format_version_says_which_are_supported() {
 }
 
 #[test]
+fn message_age_must_match_the_encoders_inputs() {
+    let aged = bundle_reads_message_ages();
+    // The manifest's message_age and the encoder's age input go together: either one alone
+    // is refused at load, naming the encoder's inputs.
+    let s = Scratch::copy("age-mismatch");
+    s.edit_manifest(|m| {
+        if aged {
+            m.as_object_mut().unwrap().remove("message_age");
+        } else {
+            m["message_age"] = serde_json::json!({"max": 3});
+        }
+    });
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(e.to_string().contains("models.encoder"), "{e}");
+    let s = Scratch::copy("age-zero");
+    s.edit_manifest(|m| m["message_age"] = serde_json::json!({"max": 0}));
+    let e = DgnPolicy::load(&s.0).unwrap_err();
+    assert!(e.to_string().contains("message_age.max"), "{e}");
+    // A bundle that reads no ages refuses an old member rather than ignoring its age.
+    let p = DgnPolicy::load(&bundle_dir()).unwrap();
+    let k = p.neighborhood_size();
+    let raw = vec![[0.5f32; 9]; k];
+    let mask = vec![true; k];
+    let mut age = vec![0u32; k];
+    age[k - 1] = 1;
+    match p.message_age() {
+        0 => assert!(p.encode_aged(&raw, &mask, &age).is_err()),
+        max => {
+            let fresh = p.encode(&raw, &mask).unwrap();
+            assert_ne!(p.encode_aged(&raw, &mask, &age).unwrap(), fresh, "an aged bundle reads the age");
+            assert_eq!(p.encode_aged(&raw, &mask, &vec![0; k]).unwrap(), fresh);
+            assert!(max >= 1);
+        }
+    }
+}
+
+fn bundle_reads_message_ages() -> bool {
+    let m: Value = serde_json::from_str(&std::fs::read_to_string(bundle_dir().join("manifest.json")).unwrap()).unwrap();
+    m.get("message_age").is_some()
+}
+
+#[test]
 fn manifest_shapes_that_disagree_with_the_model_are_refused() {
     let s = Scratch::copy("shape");
     s.edit_manifest(|m| {
         let k = m["neighborhood"]["size"].as_u64().unwrap() + 1;
         m["neighborhood"]["size"] = k.into();
-        m["models"]["encoder"]["inputs"][0]["shape"][1] = k.into();
-        m["models"]["encoder"]["inputs"][1]["shape"][1] = k.into();
+        // Every encoder input has K slots (features, mask, and age with message_age).
+        for input in m["models"]["encoder"]["inputs"].as_array_mut().unwrap() {
+            input["shape"][1] = k.into();
+        }
         m["models"]["agent"]["inputs"][0]["shape"][1] = k.into();
         m["models"]["agent"]["inputs"][1]["shape"][1] = k.into();
     });
@@ -485,10 +531,11 @@ fn corrupt_onnx_file_is_a_model_error() {
 fn batched_runs_reproduce_the_golden_vectors() {
     let mut p = DgnPolicy::load(&bundle_dir()).unwrap();
     let g = golden();
-    let cases = g["encoder"].as_array().unwrap();
+    // The batched encoder is the ground station's: every message fresh.
+    let cases: Vec<&Value> = g["encoder"].as_array().unwrap().iter().filter(|c| c.get("age").is_none()).collect();
     let mut raw = Vec::new();
     let mut mask = Vec::new();
-    for case in cases {
+    for case in &cases {
         raw.extend(case["raw_features"].as_array().unwrap().iter().map(|r| -> [f32; 9] { floats(r).try_into().unwrap() }));
         mask.extend(floats(&case["mask"]).iter().map(|&m| m > 0.5));
     }

@@ -150,6 +150,63 @@ def test_member_drop_masks_agent_neighbours_as_the_onboard_mesh_does():
         assert not torch.allclose(q2, q1) and not torch.allclose(q2, q0)
 
 
+def test_message_ages_keep_missed_members_with_their_old_features():
+    """member_drop with message_age: a missed agent member stays in the agent's slots, its age
+    the decisions since the observer last heard it (at most message_age, never more than the
+    decision index), its features those of that decision; the acting network (act_step with
+    the randomizer's past) and the training unroll compute the same Q-values; and a network
+    whose age input has zero weights is the network without it."""
+    from dgn.episodes import to_t_on
+    from dgn.model import mask_codes
+    rng = np.random.default_rng(5)
+    n, A = 5, 3
+    v = bp.VecEnv(3, n_agents=n, neighborhood_size=8, observation="v3")
+    rand = Randomizer({"member_drop": [0.5, 0.5]}, rng, v.step_size, tiebreaks=True, message_age=A)
+    torch.manual_seed(1)
+    m = DGN(n, 16, 2, 16, observation="v3", relative_tiebreak=True, message_age=A).eval()
+    with torch.no_grad():
+        m.encoder.embed[0].weight[:, -1] = torch.randn(16)
+    state, acted = [m.initial_state(3 * n)], []
+    cpu = torch.device("cpu")
+
+    @torch.no_grad()
+    def policy(obs, f, t):
+        q, state[0] = m.act_step(*to_t_on(cpu, f, obs.neighbors, obs.mask), state[0], past=rand.past_on(cpu))
+        acted.append(q)
+        return q.argmax(-1).numpy()
+
+    data, _, _ = run_episodes(v, [1, 2, 3], policy, 0.01, rand)
+    feats, nbrs, mask, *_ = data
+    member, arrived, age = (x.numpy() for x in mask_codes(torch.from_numpy(mask.astype(np.float32))))
+    steps = mask.shape[1]
+    assert age.max() == A and (age <= np.arange(steps)[None, :, None, None]).all()
+    assert (age[:, :, :, 0] == 0).all() and (age[:, :, n:] == 0).all()  # itself, targets' rows
+    assert (nbrs[age > 0] < n).all()  # only agents age
+    assert (age == 1).sum() > (age == A).sum() > 0  # ages fall off as 0.5 ** age
+    with torch.no_grad():
+        q, _ = m.unroll(torch.from_numpy(feats), torch.from_numpy(nbrs.astype(np.int64)),
+                        torch.from_numpy(mask.astype(np.float32)))
+    np.testing.assert_allclose(q.numpy(), torch.stack(acted, 1).numpy(), atol=1e-5)
+    # The stale features are read: the same masks with fresh features give other Q-values.
+    e, t, i, k = (int(x[0]) for x in np.nonzero((age > 0) & (np.arange(mask.shape[2]) < n)[None, None, :, None]))
+    fresh = m.slot_features(torch.from_numpy(feats[e, t][nbrs[e, t].astype(np.int64)][None]),
+                            torch.from_numpy(nbrs[e:e + 1, t].astype(np.int64)), *(torch.from_numpy(x[e:e + 1, t])
+                                                                                   for x in (member, arrived, age)))
+    old = m.step_features(torch.from_numpy(feats[e:e + 1, t]), torch.from_numpy(nbrs[e:e + 1, t].astype(np.int64)),
+                          torch.from_numpy(mask[e:e + 1, t].astype(np.float32)),
+                          torch.from_numpy(np.stack([feats[e:e + 1, max(t - a, 0)] for a in range(1, A + 1)], 1)))
+    assert not torch.allclose(fresh, old)
+    # Zero weights on the age input: the network without it, on any mask.
+    plain = DGN(n, 16, 2, 16, observation="v3", relative_tiebreak=True).eval()
+    sd = m.state_dict()
+    sd["encoder.embed.0.weight"] = sd["encoder.embed.0.weight"][:, :-1]
+    plain.load_state_dict(sd)
+    with torch.no_grad():
+        m.encoder.embed[0].weight[:, -1] = 0.0
+        ft, nb, mk = torch.from_numpy(feats), torch.from_numpy(nbrs.astype(np.int64)), torch.from_numpy(np.minimum(mask, 2).astype(np.float32))
+        np.testing.assert_allclose(m.unroll(ft, nb, mk)[0].numpy(), plain.unroll(ft, nb, mk)[0].numpy(), atol=1e-6)
+
+
 def test_target_hold_keeps_an_unheard_targets_columns():
     rng = np.random.default_rng(4)
     v = bp.VecEnv(8, n_agents=3, neighborhood_size=8, observation="v3")
