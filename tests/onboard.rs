@@ -384,6 +384,46 @@ mod construction {
     }
 }
 
+/// The shipped bundle reads message ages (manifest `message_age`): what an agent kept from
+/// an earlier decision gives the encoder.
+mod ages {
+    use super::*;
+
+    fn aged_bundle() -> dgn_runtime::DgnPolicy {
+        dgn_runtime::DgnPolicy::load_for_task(bundle(), &TaskConfig::paper(3)).unwrap()
+    }
+
+    fn state(frame: &MapFrame, at: Point, targets: [[i32; 3]; 2]) -> NodeState {
+        let r = report(frame, at, 20.0);
+        NodeState { decision: 7, lat: r[0], lon: r[1], alt: r[2], targets, phase: Phase::Features, last_action: 4, degree: 1, latent: QuantizedLatent { scale: 0.0, values: vec![] } }
+    }
+
+    #[test]
+    fn a_member_kept_from_an_earlier_decision_enters_the_encoder_with_its_age_while_in_range() {
+        let policy = aged_bundle();
+        assert!(policy.message_age() >= 1);
+        let m = common::paper_mission();
+        let g = Geometry { frame: m.frame.clone(), n_agents: 3, range: 0.25, k: policy.neighborhood_size(), observation: policy.observation() };
+        let f = &g.frame;
+        let targets = [report(f, Point::new(0.1, 0.5), 0.0), report(f, Point::new(0.7, 0.5), 0.0)];
+        let own = state(f, Point::new(0.3, 0.5), targets);
+        let near = state(f, Point::new(0.4, 0.5), targets);
+        let far = state(f, Point::new(0.6, 0.5), targets);
+        let latent = |heard: &[HeardAgent]| {
+            let round = Round { geometry: &g, me: 0, own: &own, heard, targets_heard: &[], targets_known: targets };
+            round.latent(&policy).unwrap()
+        };
+        let fresh = latent(&[HeardAgent { node: 1, state: near.clone(), age: 0 }]);
+        let kept = latent(&[HeardAgent { node: 1, state: near.clone(), age: 2 }]);
+        assert_eq!((fresh.members.clone(), kept.members.clone()), (vec![0, 1], vec![0, 1]));
+        assert_ne!(fresh.own_latent, kept.own_latent, "the encoder reads the member's age");
+        // Last heard out of radio range of where this agent is now: no longer a member.
+        let gone = latent(&[HeardAgent { node: 1, state: near, age: 0 }, HeardAgent { node: 2, state: far, age: 1 }]);
+        assert_eq!(gone.members, vec![0, 1]);
+        assert_eq!(gone.own_latent, fresh.own_latent);
+    }
+}
+
 mod e2e {
     //! `swarmctl sim --onboard --lockstep`, the binary, on the paper's 3-agent mission: three
     //! agents each with its own FC link and mesh radio, on the SITL's virtual clock.

@@ -213,6 +213,10 @@ impl Round<'_> {
             .map(|h| self.agent_node(h.node, &h.state, h.age))
             .collect();
         let range = self.geometry.range;
+        // An agent kept from an earlier decision is a member only while where it was last
+        // heard is within radio range of this agent now (training keeps only members of the
+        // true graph; one that has left it is not heard again).
+        let agents: Vec<Node> = agents.into_iter().filter(|a| a.age == 0 || a.pos.dist(me.pos) <= range).collect();
         // Every agent the deciding agent heard this decision, itself included: a target's
         // neighborhood (training drops a missed agent from it, as here).
         let mut everyone: Vec<Node> = agents.iter().filter(|a| a.age == 0).copied().collect();
@@ -244,10 +248,12 @@ impl Round<'_> {
             target_latents.push((t.index, self.encode(policy, &tm)?));
         }
         let n = self.geometry.n_agents;
+        // Ranks among the agents heard this decision: an old position says nothing of who is
+        // at this agent's point now.
         let rank = policy.selection().rank(
             self.me,
             me.pos,
-            members.iter().filter(|m| m.index < n).map(|m| (m.index, m.pos)),
+            members.iter().filter(|m| m.index < n && m.age == 0).map(|m| (m.index, m.pos)),
         );
         Ok(Neighborhood {
             members: members.iter().map(|m| m.index).collect(),
