@@ -10,7 +10,8 @@
 #      errors, and an evaluation run through the Policy interface and `swarmctl eval`;
 #   5. the same for a size-free (observation v2) smoke bundle trained on 3 and 5 agents, and
 #      the swarm-size refusal (exit 3) outside that range;
-#   6. the same for a bundle of the imitation trainer (dgn.imitate).
+#   6. the same for a bundle of the imitation trainer (dgn.imitate), with message ages
+#      (configs/smoke-aged.toml: the encoder's age input, parity at every age).
 # (The same Rust tests run against the shipped policies/dgn in `cargo test --workspace`.)
 # `scripts/test-all --no-training` skips this suite.
 set -euo pipefail
@@ -67,9 +68,10 @@ set -e
 [ "$rc" -eq 3 ] && grep -q -- "--allow-untrained-size" "$tmp/refused.txt" || { echo "untrained size not refused (exit $rc)" >&2; cat "$tmp/refused.txt" >&2; exit 1; }
 "$swarmctl" eval --episodes 1 --agents 6 --policy "$tmp/bundle-v2" --allow-untrained-size >/dev/null
 
-echo "-- imitation (DAgger on the centralized heuristic, python -m dgn.imitate) smoke run + export"
-(cd training && "$VENV/bin/python" -m dgn.imitate --config configs/smoke-imitate.toml --seed 1 --run-dir "$tmp/run-im" --export "$tmp/bundle-im")
+echo "-- imitation (DAgger on the centralized heuristic, python -m dgn.imitate) smoke run + export, with message ages"
+(cd training && "$VENV/bin/python" -m dgn.imitate --config configs/smoke-aged.toml --seed 1 --run-dir "$tmp/run-im" --export "$tmp/bundle-im")
 grep -q '"method": "demonstration-assisted (imitation' "$tmp/bundle-im/manifest.json" || { echo "imitation bundle's manifest does not say how it was trained" >&2; exit 1; }
+grep -q '"message_age"' "$tmp/bundle-im/manifest.json" || { echo "the aged smoke bundle's manifest has no message_age" >&2; exit 1; }
 DGN_BUNDLE="$tmp/bundle-im" cargo test --locked --workspace --test bundle
 "$swarmctl" eval --episodes 3 --agents 5 --policy "$tmp/bundle-im" --policy heuristic
 echo "policy suite passed"

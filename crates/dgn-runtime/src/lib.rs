@@ -359,7 +359,12 @@ impl DgnPolicy {
     pub fn encode_aged(&self, raw: &[NodeFeatures], mask: &[bool], age: &[u32]) -> Result<Vec<f32>, PolicyFault> {
         let k = self.k;
         if raw.len() != k || mask.len() != k || !(age.is_empty() || age.len() == k) {
-            return Err(fault(format!("encoder needs {k} members, got {}", raw.len())));
+            return Err(fault(format!(
+                "encoder needs {k} members, {k} mask slots and no ages or {k}, got {}, {} and {}",
+                raw.len(),
+                mask.len(),
+                age.len()
+            )));
         }
         if self.message_age == 0 && age.iter().any(|&a| a > 0) {
             return Err(fault("this bundle's encoder reads no message ages, but a member's message is old"));
