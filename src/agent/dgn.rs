@@ -206,17 +206,17 @@ impl Round<'_> {
     /// Phase 1 -> 2: the neighborhood, the agent's latent and the heard targets' latents.
     pub fn latent(&self, policy: &dgn_runtime::DgnPolicy) -> Result<Neighborhood, PolicyFault> {
         let me = self.agent_node(self.me, self.own, 0);
+        let range = self.geometry.range;
+        // An agent kept from an earlier decision is a member only while where it was last
+        // heard is within radio range of this agent now (training keeps only members of the
+        // true graph; one that has left it is not heard again).
         let agents: Vec<Node> = self
             .heard
             .iter()
             .filter(|h| h.node != self.me)
             .map(|h| self.agent_node(h.node, &h.state, h.age))
+            .filter(|a| a.age == 0 || a.pos.dist(me.pos) <= range)
             .collect();
-        let range = self.geometry.range;
-        // An agent kept from an earlier decision is a member only while where it was last
-        // heard is within radio range of this agent now (training keeps only members of the
-        // true graph; one that has left it is not heard again).
-        let agents: Vec<Node> = agents.into_iter().filter(|a| a.age == 0 || a.pos.dist(me.pos) <= range).collect();
         // Every agent the deciding agent heard this decision, itself included: a target's
         // neighborhood (training drops a missed agent from it, as here).
         let mut everyone: Vec<Node> = agents.iter().filter(|a| a.age == 0).copied().collect();

@@ -63,7 +63,8 @@ pub struct MeshView {
     rounds: BTreeMap<u32, Rounds>,
     /// Decisions before this one are past.
     oldest: u32,
-    /// Each agent's latest phase-1 state and the decision it was heard in (message ages).
+    /// Each agent's latest phase-1 state and the decision it was heard in (kept only when
+    /// `take_features` is asked for message ages).
     last_heard: BTreeMap<usize, (u32, NodeState)>,
     pub counters: ViewCounters,
 }
@@ -186,14 +187,15 @@ impl MeshView {
         let r = self.rounds.entry(decision).or_default();
         r.features_taken = true;
         let fresh = std::mem::take(&mut r.features);
-        for (&node, state) in &fresh {
-            self.last_heard.insert(node, (decision, state.clone()));
+        if max_age > 0 {
+            for (&node, state) in &fresh {
+                self.last_heard.insert(node, (decision, state.clone()));
+            }
         }
         let mut heard: Vec<HeardAgent> = fresh.into_iter().map(|(node, state)| HeardAgent { node, state, age: 0 }).collect();
         for (&node, (at, state)) in &self.last_heard {
-            let age = decision.wrapping_sub(*at);
-            if *at < decision && age <= max_age {
-                heard.push(HeardAgent { node, state: state.clone(), age });
+            if *at < decision && decision - at <= max_age {
+                heard.push(HeardAgent { node, state: state.clone(), age: decision - at });
             }
         }
         heard

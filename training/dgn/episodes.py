@@ -13,7 +13,7 @@ import torch
 
 import bridging_py as bp
 
-from .model import N_ACTIONS
+from .model import N_ACTIONS, mask_code
 
 
 def within(xy: np.ndarray, d: float) -> np.ndarray:
@@ -208,9 +208,7 @@ class Randomizer:
         gone = phase1 & ~stale
         missed2 = agent_member & ~gone & (self.rng.random((e, v, k)) < r)
         missed2[:, n:] = False
-        out = np.where(m > 0, 1 + 2 * np.where(stale, age, 0) + missed2, 0).astype(np.uint8)
-        out[gone] = 0
-        return out
+        return mask_code((m > 0) & ~gone, missed2, np.where(stale, age, 0)).astype(np.uint8)
 
     def features(self, feats: np.ndarray) -> np.ndarray:
         f = self.randomized(feats)

@@ -40,6 +40,7 @@ import bridging_py as bp
 from .config import neighborhood_of, observation_of, task_sizes
 from .device import to_t
 from .episodes import co_located_within as co_located_within_of
+from .lookahead import teaches
 from .model import DGN, N_ACTIONS, NODE_FEATURES, model_of, normalization_for
 
 FORMAT = "swarmctl-dgn"
@@ -170,7 +171,7 @@ def export_bundle(checkpoint: str, out: str, run_dir: str | None = None, config_
     im = cfg.get("imitation")
     teacher = ("the centralized relay heuristic (bridging::heuristic::RelayHeuristic) with a one-step lookahead "
                "over the targets' walk at up to 3 agents (dgn.lookahead), the relay heuristic itself above"
-               if im and im.get("teacher") == "lookahead" else "the centralized relay heuristic (bridging::heuristic::RelayHeuristic)")
+               if teaches(im) else "the centralized relay heuristic (bridging::heuristic::RelayHeuristic)")
     imitation = (f"imitation (DAgger) of {teacher}: "
                  f"every decision labelled with its action for the true state, the agents executing it with a "
                  f"probability decaying {im['beta_start']} -> {im['beta_end']} over {im['beta_decay_rounds']} rounds and the "

@@ -43,7 +43,7 @@ import torch.nn.functional as F
 
 from .model import N_ACTIONS, model_of
 from .replay import EpisodeReplay
-from .lookahead import Lookahead, coverage as lookahead_coverage
+from .lookahead import Lookahead, coverage as lookahead_coverage, teaches
 from .episodes import separated  # noqa: F401 (dgn.imitate's name; used by the rollout workers)
 from .rollout import Rollouts
 from .train import (device, heuristic_eval, make_env, observation_of, plot_safely, resumed_best, run_cli, schedule,
@@ -266,7 +266,7 @@ class Imitator:
         """The teacher's coverage on the validation scenarios, for the record (with
         ``teacher = "lookahead"``, also the lookahead's where it applies)."""
         ev = self.cfg["eval"]
-        look = self.cfg["imitation"].get("teacher", "relay") == "lookahead"
+        look = teaches(self.cfg["imitation"])
         for n in validation_sizes(self.cfg):
             cov = heuristic_eval(ev["validation_seed"], ev["scenarios"], n)["coverage_pct"]
             self.log({"kind": "teacher", "n_agents": n, "coverage_pct": cov})

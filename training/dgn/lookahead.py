@@ -30,6 +30,17 @@ import itertools
 import numpy as np
 
 N_ACTIONS = 9
+# ``[imitation] teacher``: the relay heuristic (the default) or this module's lookahead.
+TEACHERS = ("relay", "lookahead")
+
+
+def teaches(im: dict | None) -> bool:
+    """Whether ``[imitation]`` (None: no imitation) labels with the lookahead; any other
+    ``teacher`` than :data:`TEACHERS` is refused."""
+    name = (im or {}).get("teacher", TEACHERS[0])
+    if name not in TEACHERS:
+        raise ValueError(f"[imitation] teacher = {name!r}: one of {', '.join(repr(t) for t in TEACHERS)}")
+    return name == TEACHERS[1]
 
 
 class Lookahead:

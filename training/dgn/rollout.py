@@ -145,13 +145,8 @@ class RolloutWorker:
 def teacher_of(im: dict, env):
     """``[imitation] teacher``: ``"relay"`` (the relay heuristic, the default) or ``"lookahead"``
     (``dgn.lookahead``: the heuristic with a one-step lookahead at up to 3 agents)."""
-    name = im.get("teacher", "relay")
-    if name == "relay":
-        return None
-    if name == "lookahead":
-        from .lookahead import Lookahead
-        return Lookahead(env.config)
-    raise ValueError(f"[imitation] teacher = {name!r}: \"relay\" or \"lookahead\"")
+    from .lookahead import Lookahead, teaches
+    return Lookahead(env.config) if teaches(im) else None
 
 
 def _concat(results):
